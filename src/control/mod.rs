@@ -1,0 +1,126 @@
+//! Control laws: each law is a [`Controller`] that turns one step's measurements into a camera
+//! twist (linear then angular velocity, in the current camera frame).
+
+mod pbvs;
+
+pub use pbvs::{pbvs_twist, PbvsOracle};
+
+use crate::geometry::{Intrinsics, Pose, Twist};
+use crate::world::Frame;
+use nalgebra::Point2;
+use std::fmt;
+use std::str::FromStr;
+
+/// The control laws a scene can name in `[control] law`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum LawKind {
+    /// The 3D law fed with the true pose: the ground-truth reference.
+    PbvsOracle,
+}
+
+impl LawKind {
+    pub const ALL: [LawKind; 1] = [LawKind::PbvsOracle];
+
+    /// The name used in scene files, on the command line and in output folders.
+    pub fn name(self) -> &'static str {
+        match self {
+            LawKind::PbvsOracle => "pbvs-oracle",
+        }
+    }
+}
+
+impl fmt::Display for LawKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for LawKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        LawKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = LawKind::ALL.iter().map(|k| k.name()).collect();
+                format!("unknown law {s:?}; expected one of: {}", names.join(", "))
+            })
+    }
+}
+
+/// What a controller sees at one step.
+pub struct Observation<'a> {
+    pub step: u32,
+    pub camera: &'a Intrinsics,
+    /// The tracker's output at this step.
+    pub frame: &'a Frame,
+    /// The goal image (pixels), indexed by feature; `None` for features the goal view misses.
+    pub goal_px: &'a [Option<Point2<f64>>],
+    /// True camera pose `wTc`: only oracle laws may read it.
+    pub true_pose: &'a Pose,
+    /// True goal pose `wTc*`: only oracle laws may read it.
+    pub true_goal: &'a Pose,
+}
+
+/// Per-plane weight components of one step (the rows of `weights.csv`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WeightRow {
+    pub plane: usize,
+    pub lambda: f64,
+    pub w_reproj: f64,
+    pub w_det: f64,
+    pub w_area: f64,
+    pub reproj_err: f64,
+    pub det: f64,
+    pub area_rate: f64,
+    pub points: usize,
+    pub selected: bool,
+}
+
+/// What a controller reports besides its twist, reused from step to step.
+#[derive(Debug, Clone, Default)]
+pub struct Diagnostics {
+    pub weights: Vec<WeightRow>,
+    /// The plane, triplet or estimate the twist comes from (the `source` column).
+    pub source: String,
+}
+
+/// Why a controller cannot produce a twist.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlError {
+    /// Too few features to estimate anything.
+    Lost(String),
+}
+
+impl fmt::Display for ControlError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ControlError::Lost(why) => write!(f, "features lost: {why}"),
+        }
+    }
+}
+
+/// A control law. It may keep state from step to step.
+pub trait Controller {
+    /// The twist to apply now; `diag` is cleared by the caller before each call.
+    fn compute(&mut self, obs: &Observation, diag: &mut Diagnostics)
+        -> Result<Twist, ControlError>;
+}
+
+/// Gains of the laws, from `[control]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    pub v: f64,
+    pub w: f64,
+}
+
+/// The controller of a law, configured from the scene.
+pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Controller + Send> {
+    let gains = Gains {
+        v: scene.control.gain,
+        w: scene.control.gain,
+    };
+    match law {
+        LawKind::PbvsOracle => Box::new(PbvsOracle::new(gains)),
+    }
+}

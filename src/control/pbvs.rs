@@ -1,0 +1,45 @@
+//! The 3D (position-based) law: `v = -lambda_v R^T t`, `w = -lambda_w theta u`.
+//!
+//! `(R, t) = C*TC` is the pose of the current camera in the goal frame (`P* = R P + t`), so
+//! the camera centre seen from the goal is `t` and `dt/dt = R v = -lambda_v t`: a straight
+//! path to the goal. (The paper writes `-lambda_v (t/d) d`; without `R^T` the path bends under
+//! rotation, see DESIGN.md.)
+
+use super::{ControlError, Controller, Diagnostics, Gains, Observation};
+use crate::geometry::{theta_u, Twist};
+use nalgebra::{Matrix3, Vector3};
+
+/// The 3D law's twist from the displacement `(R, t) = C*TC`.
+pub fn pbvs_twist(r: &Matrix3<f64>, t: &Vector3<f64>, gains: Gains) -> Twist {
+    let v = -gains.v * (r.transpose() * t);
+    let w = -gains.w * theta_u(r);
+    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+}
+
+/// The 3D law fed with the true pose: exact, noise-free, the reference for every other law.
+#[derive(Debug, Clone)]
+pub struct PbvsOracle {
+    gains: Gains,
+}
+
+impl PbvsOracle {
+    pub fn new(gains: Gains) -> Self {
+        Self { gains }
+    }
+}
+
+impl Controller for PbvsOracle {
+    fn compute(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Twist, ControlError> {
+        let goal_t_cur = obs.true_goal.inverse() * obs.true_pose;
+        diag.source.push_str("truth");
+        Ok(pbvs_twist(
+            goal_t_cur.rotation.to_rotation_matrix().matrix(),
+            &goal_t_cur.translation.vector,
+            self.gains,
+        ))
+    }
+}

@@ -1,0 +1,121 @@
+//! One run of a scene with one law, end to end: controller, loop, logs in an atomic folder.
+
+use crate::control::{make_controller, LawKind};
+use crate::log::{CsvLog, McapLog, OutputDir, RunLog, Summary};
+use crate::scene::Scene;
+use crate::sim::{self, Recorder, Status, StepRecord};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+/// How to run and where to write.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Output folder; default `runs/<scene>/<law>`.
+    pub out: Option<PathBuf>,
+    /// Replace an existing output folder.
+    pub force: bool,
+    /// Show a progress bar (only drawn on a terminal, for runs longer than a second).
+    pub progress: bool,
+}
+
+/// A finished run: its summary and where its logs are.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub summary: Summary,
+    pub dir: PathBuf,
+}
+
+/// The default output folder of a run.
+pub fn default_out(scene: &Scene, law: LawKind) -> PathBuf {
+    Path::new("runs").join(&scene.name).join(law.name())
+}
+
+/// A progress bar that appears only after a second, and only on a terminal.
+struct Progress<'a> {
+    inner: &'a mut dyn Recorder,
+    bar: Option<ProgressBar>,
+    started: Instant,
+    total: u64,
+}
+
+impl Recorder for Progress<'_> {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        self.inner.record(rec)?;
+        if rec.step.is_multiple_of(32) && self.started.elapsed() > Duration::from_secs(1) {
+            let total = self.total;
+            let bar = self.bar.get_or_insert_with(|| {
+                let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+                bar.set_style(
+                    ProgressStyle::with_template(
+                        "{bar:40} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}",
+                    )
+                    .expect("valid template"),
+                );
+                bar
+            });
+            bar.set_position(rec.step as u64);
+            bar.set_message(format!(
+                "err {:.4} m {:.3} deg",
+                rec.errors.translation, rec.errors.rotation_deg
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Runs `scene` with `law` and writes its logs. The folder appears complete or not at all; a
+/// run that ends badly (lost, diverged, max_steps, interrupted) still writes every file.
+pub fn run(
+    scene: &Scene,
+    law: LawKind,
+    opts: &RunOptions,
+    interrupt: Option<&AtomicBool>,
+) -> std::io::Result<RunReport> {
+    let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
+    let dir = OutputDir::create(&target, opts.force)?;
+    let mut log = RunLog {
+        csv: CsvLog::create(&dir.file(""), scene)?,
+        mcap: Some(McapLog::create(&dir.file("run.mcap"), scene)?),
+    };
+    let mut controller = make_controller(law, scene);
+    let show = opts.progress && std::io::stderr().is_terminal();
+    let outcome = {
+        let mut progress = Progress {
+            inner: &mut log,
+            bar: None,
+            started: Instant::now(),
+            total: scene.control.max_steps as u64,
+        };
+        let out = sim::run(
+            scene,
+            controller.as_mut(),
+            if show { &mut progress } else { progress.inner },
+            interrupt,
+        )?;
+        if let Some(bar) = progress.bar {
+            bar.finish_and_clear();
+        }
+        out
+    };
+    let summary = Summary::new(scene, law.name(), &outcome);
+    let RunLog { csv, mcap } = log;
+    csv.finish()?;
+    if let Some(mcap) = mcap {
+        let level = match outcome.status {
+            Status::Converged => foxglove::schemas::log::Level::Info,
+            Status::MaxSteps | Status::Interrupted => foxglove::schemas::log::Level::Warning,
+            Status::Lost | Status::Diverged => foxglove::schemas::log::Level::Error,
+        };
+        mcap.event(
+            level,
+            &format!("{}: {}", outcome.status.name(), outcome.reason),
+        );
+        mcap.finish()?;
+    }
+    std::fs::write(dir.file("summary.json"), summary.to_json())?;
+    let dir = dir.commit()?;
+    Ok(RunReport { summary, dir })
+}

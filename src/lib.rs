@@ -1,0 +1,18 @@
+//! servo: a simulator for homography-based visual servoing in piecewise planar scenes.
+//!
+//! The layout follows the data flow of one servo step:
+//! - [`geometry`]: SE(3), theta-u, the pinhole camera, convex polygons;
+//! - [`scene`]: the TOML scene file, validated into a [`scene::Scene`];
+//! - [`world`]: what the camera sees (visibility, occlusion) and the noisy tracker;
+//! - [`control`]: the control laws behind one [`control::Controller`] trait;
+//! - [`sim`]: the closed loop and its metrics;
+//! - [`log`]: CSV, MCAP and summary outputs;
+//! - [`experiment`]: one run end to end, as the CLI calls it.
+
+pub mod control;
+pub mod experiment;
+pub mod geometry;
+pub mod log;
+pub mod scene;
+pub mod sim;
+pub mod world;

@@ -1,0 +1,507 @@
+//! `run.mcap`: the run for Foxglove, on its well-known schemas (3D, Image, Plot panels) plus
+//! three small numeric messages for plotting. Topics (README, "Output reference"):
+//!
+//! | topic | schema | when |
+//! |---|---|---|
+//! | `/tf` | `foxglove.FrameTransforms` (world -> camera, world -> goal_camera) | every step |
+//! | `/camera/calibration` | `foxglove.CameraCalibration` (frame `camera`) | every step |
+//! | `/camera/annotations` | `foxglove.ImageAnnotations` (measured, true, goal points, trails) | every step |
+//! | `/twist` | `servotwist.ServoTwist` | every step |
+//! | `/errors` | `servoerrors.ServoErrors` | every step |
+//! | `/weights` | `servoweights.ServoWeights` | every step |
+//! | `/scene` | `foxglove.SceneUpdate` (planes, features, both frusta) | first step, then every 50 |
+//! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far) | every 10 steps and the last |
+//! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
+
+use crate::geometry::{Intrinsics, Pose};
+use crate::scene::Scene;
+use crate::sim::StepRecord;
+use foxglove::schemas::{
+    line_primitive, log, points_annotation, CameraCalibration, Color, FrameTransform,
+    FrameTransforms, ImageAnnotations, LinePrimitive, Log, Point2, Point3, PointsAnnotation,
+    Pose as FxPose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive,
+    Timestamp, TriangleListPrimitive, Vector3,
+};
+use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::Path;
+use std::sync::Arc;
+
+/// Twist applied at a step, camera frame.
+#[derive(Debug, Clone, foxglove::Encode)]
+pub struct ServoTwist {
+    pub vx: f64,
+    pub vy: f64,
+    pub vz: f64,
+    pub wx: f64,
+    pub wy: f64,
+    pub wz: f64,
+}
+
+/// Errors to the goal at a step.
+#[derive(Debug, Clone, foxglove::Encode)]
+pub struct ServoErrors {
+    pub translation_m: f64,
+    pub rotation_deg: f64,
+    pub image_px: f64,
+    pub visible: u32,
+}
+
+/// One plane's weight components (as in `weights.csv`).
+#[derive(Debug, Clone, foxglove::Encode)]
+pub struct PlaneWeight {
+    pub plane: String,
+    pub lambda: f64,
+    pub w_reproj: f64,
+    pub w_det: f64,
+    pub w_area: f64,
+    pub reproj_err: f64,
+    pub det: f64,
+    pub area_rate: f64,
+    pub points: u32,
+    pub selected: bool,
+}
+
+/// Per-plane weights at a step.
+#[derive(Debug, Clone, foxglove::Encode)]
+pub struct ServoWeights {
+    pub planes: Vec<PlaneWeight>,
+}
+
+const SCENE_EVERY: u32 = 50;
+const PATH_EVERY: u32 = 10;
+/// The stored path is halved (every other point kept) when it reaches this many points.
+const PATH_CAP: usize = 4096;
+const TRAIL_LEN: usize = 8;
+const TRAIL_EVERY: u32 = 5;
+
+fn color(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
+    Some(Color { r, g, b, a })
+}
+
+fn stamp(t: f64) -> Timestamp {
+    let ns = (t * 1e9).round().max(0.0) as u64;
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+fn fx_pose(p: &Pose) -> FxPose {
+    let (t, q) = (p.translation.vector, p.rotation);
+    FxPose {
+        position: Some(Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        }),
+        orientation: Some(Quaternion {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        }),
+    }
+}
+
+fn point3(v: &nalgebra::Vector3<f64>) -> Point3 {
+    Point3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+fn transform(t: f64, child: &str, p: &Pose) -> FrameTransform {
+    let pose = fx_pose(p);
+    FrameTransform {
+        timestamp: Some(stamp(t)),
+        parent_frame_id: "world".into(),
+        child_frame_id: child.into(),
+        translation: pose.position,
+        rotation: pose.orientation,
+    }
+}
+
+/// The MCAP writer of a run, with one Foxglove context of its own (so that runs in parallel
+/// threads never share channels).
+pub struct McapLog {
+    _context: Arc<Context>,
+    handle: Option<McapWriterHandle<BufWriter<File>>>,
+    tf: Channel<FrameTransforms>,
+    calibration: Channel<CameraCalibration>,
+    annotations: Channel<ImageAnnotations>,
+    twist: Channel<ServoTwist>,
+    errors: Channel<ServoErrors>,
+    weights: Channel<ServoWeights>,
+    scene_channel: Channel<SceneUpdate>,
+    path_channel: Channel<SceneUpdate>,
+    events: Channel<Log>,
+    camera: Intrinsics,
+    goal: Pose,
+    plane_names: Vec<String>,
+    scene_update: SceneUpdate,
+    path: Vec<Point3>,
+    path_stride: u32,
+    trails: Vec<Vec<Point2>>,
+    last_t: f64,
+}
+
+impl McapLog {
+    pub fn create(path: &Path, scene: &Scene) -> io::Result<Self> {
+        let context = Context::new();
+        let options = McapWriteOptions::new()
+            .compression(Some(McapCompression::Zstd))
+            .chunk_size(Some(1 << 20));
+        let file = File::create(path).map_err(|e| {
+            io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
+        })?;
+        let handle = context
+            .mcap_writer_with_options(options)
+            .create(BufWriter::new(file))
+            .map_err(|e| io::Error::other(format!("cannot start {}: {e}", path.display())))?;
+        Ok(Self {
+            tf: context.channel_builder("/tf").build(),
+            calibration: context.channel_builder("/camera/calibration").build(),
+            annotations: context.channel_builder("/camera/annotations").build(),
+            twist: context.channel_builder("/twist").build(),
+            errors: context.channel_builder("/errors").build(),
+            weights: context.channel_builder("/weights").build(),
+            scene_channel: context.channel_builder("/scene").build(),
+            path_channel: context.channel_builder("/camera_path").build(),
+            events: context.channel_builder("/events").build(),
+            _context: context,
+            handle: Some(handle),
+            camera: scene.camera,
+            goal: scene.goal,
+            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
+            scene_update: static_scene(scene),
+            path: Vec::new(),
+            path_stride: 1,
+            trails: vec![Vec::with_capacity(TRAIL_LEN); scene.features.len()],
+            last_t: 0.0,
+        })
+    }
+
+    pub fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
+        let t = rec.t;
+        let ns = stamp(t).total_nanos();
+        self.last_t = t;
+        self.tf.log_with_time(
+            &FrameTransforms {
+                transforms: vec![
+                    transform(t, "camera", rec.pose),
+                    transform(t, "goal_camera", &self.goal),
+                ],
+            },
+            ns,
+        );
+        self.calibration
+            .log_with_time(&calibration(&self.camera, t), ns);
+        let annotations = self.annotations_of(rec);
+        self.annotations.log_with_time(&annotations, ns);
+        let tw = rec.twist;
+        self.twist.log_with_time(
+            &ServoTwist {
+                vx: tw[0],
+                vy: tw[1],
+                vz: tw[2],
+                wx: tw[3],
+                wy: tw[4],
+                wz: tw[5],
+            },
+            ns,
+        );
+        self.errors.log_with_time(
+            &ServoErrors {
+                translation_m: rec.errors.translation,
+                rotation_deg: rec.errors.rotation_deg,
+                image_px: rec.errors.image_px,
+                visible: rec.frame.visible as u32,
+            },
+            ns,
+        );
+        let planes = rec
+            .weights
+            .iter()
+            .map(|w| PlaneWeight {
+                plane: self.plane_names[w.plane].clone(),
+                lambda: w.lambda,
+                w_reproj: w.w_reproj,
+                w_det: w.w_det,
+                w_area: w.w_area,
+                reproj_err: w.reproj_err,
+                det: w.det,
+                area_rate: w.area_rate,
+                points: w.points as u32,
+                selected: w.selected,
+            })
+            .collect();
+        self.weights.log_with_time(&ServoWeights { planes }, ns);
+        if rec.step.is_multiple_of(SCENE_EVERY) {
+            self.scene_channel.log_with_time(&self.scene_update, ns);
+        }
+        if rec.step.is_multiple_of(self.path_stride) {
+            self.path.push(point3(&rec.pose.translation.vector));
+            if self.path.len() >= PATH_CAP {
+                let kept: Vec<Point3> = self.path.iter().step_by(2).cloned().collect();
+                self.path = kept;
+                self.path_stride *= 2;
+            }
+        }
+        if rec.step.is_multiple_of(PATH_EVERY) {
+            self.log_path(ns);
+        }
+        Ok(())
+    }
+
+    fn log_path(&self, ns: u64) {
+        let entity = SceneEntity {
+            frame_id: "world".into(),
+            id: "camera_path".into(),
+            lines: vec![LinePrimitive {
+                r#type: line_primitive::Type::LineStrip as i32,
+                pose: Some(fx_pose(&Pose::identity())),
+                thickness: 2.0,
+                scale_invariant: true,
+                points: self.path.clone(),
+                color: color(1.0, 0.6, 0.0, 1.0),
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        self.path_channel.log_with_time(
+            &SceneUpdate {
+                deletions: vec![],
+                entities: vec![entity],
+            },
+            ns,
+        );
+    }
+
+    fn annotations_of(&mut self, rec: &StepRecord) -> ImageAnnotations {
+        let ts = Some(stamp(rec.t));
+        let collect = |v: &[Option<nalgebra::Point2<f64>>]| -> Vec<Point2> {
+            v.iter()
+                .flatten()
+                .map(|p| Point2 { x: p.x, y: p.y })
+                .collect()
+        };
+        let points = |pts: Vec<Point2>, c: Option<Color>, size: f64| PointsAnnotation {
+            timestamp: ts,
+            r#type: points_annotation::Type::Points as i32,
+            points: pts,
+            outline_color: c,
+            fill_color: c,
+            thickness: size,
+            ..Default::default()
+        };
+        let mut list = vec![
+            points(collect(rec.goal_px), color(0.2, 0.5, 1.0, 1.0), 6.0),
+            points(collect(&rec.frame.true_px), color(0.2, 0.9, 0.2, 1.0), 4.0),
+            points(
+                collect(&rec.frame.measured_px),
+                color(1.0, 0.2, 0.2, 1.0),
+                4.0,
+            ),
+        ];
+        for (f, trail) in self.trails.iter_mut().enumerate() {
+            match rec.frame.measured_px[f] {
+                None => trail.clear(),
+                Some(p) if rec.step.is_multiple_of(TRAIL_EVERY) => {
+                    if trail.len() == TRAIL_LEN {
+                        trail.remove(0);
+                    }
+                    trail.push(Point2 { x: p.x, y: p.y });
+                }
+                Some(_) => {}
+            }
+            if trail.len() >= 2 {
+                list.push(PointsAnnotation {
+                    timestamp: ts,
+                    r#type: points_annotation::Type::LineStrip as i32,
+                    points: trail.clone(),
+                    outline_color: color(1.0, 0.5, 0.5, 0.8),
+                    thickness: 1.0,
+                    ..Default::default()
+                });
+            }
+        }
+        ImageAnnotations {
+            points: list,
+            ..Default::default()
+        }
+    }
+
+    /// Logs how the run ended (or any other event) on `/events`.
+    pub fn event(&self, level: log::Level, message: &str) {
+        let msg = Log {
+            timestamp: Some(stamp(self.last_t)),
+            level: level as i32,
+            message: message.into(),
+            name: "servo".into(),
+            ..Default::default()
+        };
+        self.events
+            .log_with_time(&msg, stamp(self.last_t).total_nanos());
+    }
+
+    /// Writes the final path and closes the file (summary and indexes).
+    pub fn finish(mut self) -> io::Result<()> {
+        self.log_path(stamp(self.last_t).total_nanos());
+        if let Some(h) = self.handle.take() {
+            let w = h
+                .close()
+                .map_err(|e| io::Error::other(format!("cannot finish run.mcap: {e}")))?;
+            w.into_inner().map_err(|e| e.into_error())?;
+        }
+        Ok(())
+    }
+}
+
+fn calibration(c: &Intrinsics, t: f64) -> CameraCalibration {
+    CameraCalibration {
+        timestamp: Some(stamp(t)),
+        frame_id: "camera".into(),
+        width: c.width,
+        height: c.height,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: vec![c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![
+            c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
+    }
+}
+
+/// A camera frustum (image corners at depth `depth`) as a line list in the camera frame.
+fn frustum(c: &Intrinsics, depth: f64, id: &str, frame: &str, rgb: (f64, f64, f64)) -> SceneEntity {
+    let corner = |u: f64, v: f64| {
+        point3(&(nalgebra::Vector3::new((u - c.cx) / c.fx, (v - c.cy) / c.fy, 1.0) * depth))
+    };
+    let (w, h) = (c.width as f64, c.height as f64);
+    let corners = [
+        corner(0.0, 0.0),
+        corner(w, 0.0),
+        corner(w, h),
+        corner(0.0, h),
+    ];
+    let o = Point3 {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+    };
+    let mut points = Vec::new();
+    for i in 0..4 {
+        points.extend([
+            o,
+            corners[i],
+            corners[i],
+            corners[(i + 1) % 4],
+        ]);
+    }
+    SceneEntity {
+        frame_id: frame.into(),
+        id: id.into(),
+        frame_locked: true,
+        lines: vec![LinePrimitive {
+            r#type: line_primitive::Type::LineList as i32,
+            pose: Some(fx_pose(&Pose::identity())),
+            thickness: 2.0,
+            scale_invariant: true,
+            points,
+            color: color(rgb.0, rgb.1, rgb.2, 1.0),
+            ..Default::default()
+        }],
+        ..Default::default()
+    }
+}
+
+/// The static scene: each plane as a translucent triangle fan with its outline and name, the
+/// feature points as small spheres, and both camera frusta.
+fn static_scene(scene: &Scene) -> SceneUpdate {
+    let mut entities = Vec::new();
+    let palette = [
+        (0.9, 0.4, 0.3),
+        (0.3, 0.7, 0.4),
+        (0.3, 0.5, 0.9),
+        (0.9, 0.8, 0.3),
+        (0.7, 0.4, 0.9),
+        (0.3, 0.8, 0.8),
+    ];
+    let extent = scene
+        .features
+        .iter()
+        .map(|f| (f.position - scene.goal.translation.vector).norm())
+        .fold(0.0, f64::max);
+    for (i, plane) in scene.planes.iter().enumerate() {
+        let (r, g, b) = palette[i % palette.len()];
+        let v = plane.polygon.vertices();
+        let mut tri = Vec::new();
+        for k in 1..v.len() - 1 {
+            tri.extend([point3(&v[0]), point3(&v[k]), point3(&v[k + 1])]);
+        }
+        let centroid = v.iter().sum::<nalgebra::Vector3<f64>>() / v.len() as f64;
+        let mut label = Pose::identity();
+        label.translation.vector = centroid;
+        entities.push(SceneEntity {
+            frame_id: "world".into(),
+            id: format!("plane/{}", plane.name),
+            triangles: vec![TriangleListPrimitive {
+                pose: Some(fx_pose(&Pose::identity())),
+                points: tri,
+                color: color(r, g, b, 0.35),
+                ..Default::default()
+            }],
+            lines: vec![LinePrimitive {
+                r#type: line_primitive::Type::LineLoop as i32,
+                pose: Some(fx_pose(&Pose::identity())),
+                thickness: 2.0,
+                scale_invariant: true,
+                points: v.iter().map(point3).collect(),
+                color: color(r, g, b, 1.0),
+                ..Default::default()
+            }],
+            texts: vec![TextPrimitive {
+                pose: Some(fx_pose(&label)),
+                billboard: true,
+                font_size: 14.0,
+                scale_invariant: true,
+                color: color(1.0, 1.0, 1.0, 1.0),
+                text: plane.name.clone(),
+            }],
+            spheres: scene.features[plane.features.clone()]
+                .iter()
+                .map(|f| {
+                    let mut at = Pose::identity();
+                    at.translation.vector = f.position;
+                    let s = 0.01 * extent.max(0.1);
+                    SpherePrimitive {
+                        pose: Some(fx_pose(&at)),
+                        size: Some(Vector3 { x: s, y: s, z: s }),
+                        color: color(r, g, b, 1.0),
+                    }
+                })
+                .collect(),
+            ..Default::default()
+        });
+    }
+    let depth = 0.15 * extent.max(0.1);
+    entities.push(frustum(
+        &scene.camera,
+        depth,
+        "frustum/camera",
+        "camera",
+        (1.0, 0.6, 0.0),
+    ));
+    entities.push(frustum(
+        &scene.camera,
+        depth,
+        "frustum/goal",
+        "goal_camera",
+        (0.2, 0.5, 1.0),
+    ));
+    SceneUpdate {
+        deletions: vec![],
+        entities,
+    }
+}

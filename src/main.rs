@@ -1,0 +1,186 @@
+//! The `servo` command line: a thin layer over the `servo` library.
+
+use clap::{Parser, Subcommand};
+use servo::control::LawKind;
+use servo::experiment::{self, RunOptions};
+use servo::scene::Scene;
+use servo::world::World;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+#[derive(Parser)]
+#[command(
+    name = "servo",
+    version,
+    about = "Homography-based visual servoing simulator"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the closed servo loop on a scene and write its logs.
+    Run {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Law(s) to run instead of the scene's `[control] law`, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        law: Vec<String>,
+        /// Output folder (default `runs/<scene>/<law>`; with several laws, `DIR/<law>`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
+        /// No progress bar and no summary line.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Check a scene file and print a summary of it.
+    Validate {
+        /// Scene file (TOML).
+        scene: PathBuf,
+    },
+}
+
+static INTERRUPT: AtomicBool = AtomicBool::new(false);
+static INTERRUPTS: AtomicUsize = AtomicUsize::new(0);
+
+/// First Ctrl-C: finish the current step and close the logs. Second: exit at once (the output
+/// folder then stays under its temporary `.partial` name, never looking complete).
+fn install_interrupt_handler() {
+    let _ = ctrlc::set_handler(|| {
+        INTERRUPT.store(true, Ordering::SeqCst);
+        if INTERRUPTS.fetch_add(1, Ordering::SeqCst) >= 1 {
+            eprintln!("servo: interrupted twice, exiting now");
+            std::process::exit(130);
+        }
+    });
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Validate { scene } => match Scene::load(&scene) {
+            Ok(s) => {
+                print!("{}", describe(&s));
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Run {
+            scene,
+            law,
+            out,
+            force,
+            quiet,
+        } => {
+            let scene = match Scene::load(&scene) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let laws: Result<Vec<LawKind>, String> = if law.is_empty() {
+                Ok(vec![scene.control.law])
+            } else {
+                law.iter().map(|l| l.trim().parse()).collect()
+            };
+            let laws = match laws {
+                Ok(l) => l,
+                Err(e) => {
+                    eprintln!("error: --law: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            install_interrupt_handler();
+            let mut code = ExitCode::SUCCESS;
+            for l in &laws {
+                let out = out.as_ref().map(|o| {
+                    if laws.len() > 1 {
+                        o.join(l.name())
+                    } else {
+                        o.clone()
+                    }
+                });
+                let opts = RunOptions {
+                    out,
+                    force,
+                    progress: !quiet,
+                };
+                match experiment::run(&scene, *l, &opts, Some(&INTERRUPT)) {
+                    Ok(r) => {
+                        if !quiet {
+                            let s = &r.summary;
+                            println!(
+                                "{} {}: {} after {} steps (t = {:.2} s): error {:.2e} m, {:.3} deg -> {}",
+                                s.scene,
+                                s.law,
+                                s.status.name(),
+                                s.steps,
+                                s.time,
+                                s.final_errors.translation,
+                                s.final_errors.rotation_deg,
+                                r.dir.display()
+                            );
+                        }
+                    }
+                    Err(e) => {
+                        eprintln!("error: {}: {e}", l.name());
+                        code = ExitCode::FAILURE;
+                    }
+                }
+                if INTERRUPT.load(Ordering::SeqCst) {
+                    break;
+                }
+            }
+            code
+        }
+    }
+}
+
+/// A short human-readable description of a valid scene.
+fn describe(s: &Scene) -> String {
+    let world = World::new(s);
+    let seen = |pose, range: std::ops::Range<usize>| {
+        range.filter(|&f| world.observe(pose, f).is_some()).count()
+    };
+    let rel = s.goal.inverse() * s.start;
+    let mut out = format!(
+        "scene {:?}: valid\n  camera {}x{} px, f = ({}, {}), c = ({}, {})\n  start -> goal: {:.3} m, {:.1} deg\n  law {}, gain {}, dt {} s, max_steps {}\n  noise: pixel {} px, drift {} px/step, seed {}\n  planes:\n",
+        s.name,
+        s.camera.width,
+        s.camera.height,
+        s.camera.fx,
+        s.camera.fy,
+        s.camera.cx,
+        s.camera.cy,
+        rel.translation.vector.norm(),
+        rel.rotation.angle().to_degrees(),
+        s.control.law,
+        s.control.gain,
+        s.control.dt,
+        s.control.max_steps,
+        s.noise.pixel_sigma,
+        s.noise.drift_sigma,
+        s.noise.seed,
+    );
+    for p in &s.planes {
+        out += &format!(
+            "    {:<12} {:>3} features, {:>3} seen from the start, {:>3} from the goal{}\n",
+            p.name,
+            p.features.len(),
+            seen(&s.start, p.features.clone()),
+            seen(&s.goal, p.features.clone()),
+            if p.two_sided { ", two-sided" } else { "" }
+        );
+    }
+    out
+}

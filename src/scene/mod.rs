@@ -1,0 +1,491 @@
+//! Scenes: loading and validating a TOML scene file into a [`Scene`].
+//!
+//! Every rule a scene must satisfy is checked here, and every failure is a [`SceneError`]
+//! that names the file, line, column and field.
+
+mod error;
+mod spec;
+
+pub use error::{FieldPath, SceneError, Seg};
+pub use spec::SceneSpec;
+
+use crate::control::LawKind;
+use crate::geometry::{exp_se3, Intrinsics, Polygon, Pose, Twist};
+use crate::world::World;
+use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use spec::{FeatureSpec, PlaneSpec, PoseSpec};
+use std::path::Path;
+
+/// Fewest features a plane needs for a homography.
+pub const MIN_PLANE_FEATURES: usize = 4;
+
+/// A planar patch: a convex polygon whose normal faces the goal camera, and its features.
+#[derive(Debug, Clone)]
+pub struct Plane {
+    pub name: String,
+    pub polygon: Polygon,
+    pub two_sided: bool,
+    /// Indices of this plane's features in [`Scene::features`].
+    pub features: std::ops::Range<usize>,
+}
+
+/// A 3D feature point (world frame) on one plane.
+#[derive(Debug, Clone, Copy)]
+pub struct Feature {
+    pub position: Vector3<f64>,
+    pub plane: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    pub pixel_sigma: f64,
+    pub drift_sigma: f64,
+    pub seed: u64,
+    pub goal_noise: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Control {
+    pub law: LawKind,
+    pub gain: f64,
+    pub dt: f64,
+    pub max_steps: u32,
+    pub desired_depth: f64,
+    pub max_speed: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stop {
+    pub translation: f64,
+    pub rotation_deg: f64,
+}
+
+/// A validated scene: everything a run needs.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    pub name: String,
+    pub camera: Intrinsics,
+    /// Goal camera pose in the world frame, `wTc*`.
+    pub goal: Pose,
+    /// Start camera pose in the world frame.
+    pub start: Pose,
+    pub planes: Vec<Plane>,
+    /// All features, plane by plane in file order.
+    pub features: Vec<Feature>,
+    pub noise: Noise,
+    pub control: Control,
+    pub stop: Stop,
+}
+
+impl Scene {
+    /// Reads and validates a scene file.
+    pub fn load(path: &Path) -> Result<Self, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            SceneError::unreadable(path, format!("cannot read the scene file: {e}"))
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Parses and validates scene text; `path` names it in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, SceneError> {
+        let doc = toml_edit::ImDocument::parse(text).map_err(|e| {
+            SceneError::at(
+                path,
+                text,
+                e.span().unwrap_or(0..0),
+                String::new(),
+                clean(e.message()),
+            )
+        })?;
+        let spec: SceneSpec = toml::from_str(text).map_err(|e| {
+            SceneError::at(
+                path,
+                text,
+                e.span().unwrap_or(0..0),
+                String::new(),
+                clean(e.message()),
+            )
+        })?;
+        let fail = |field: FieldPath, message: String| {
+            SceneError::at(
+                path,
+                text,
+                error::locate(&doc, &field),
+                field.to_string(),
+                message,
+            )
+        };
+        let default_name = path
+            .file_stem()
+            .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
+        build(spec, default_name).map_err(|(field, message)| fail(field, message))
+    }
+}
+
+/// Strips the trailing newline toml puts on its messages.
+fn clean(message: &str) -> String {
+    message.trim_end().to_string()
+}
+
+type Invalid = (FieldPath, String);
+
+fn root(key: &'static str) -> FieldPath {
+    FieldPath::default().key(key)
+}
+
+fn finite(path: FieldPath, values: &[f64]) -> Result<(), Invalid> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) if values.len() > 1 => Err((
+            path.index(i),
+            format!("expected a finite number, got {}", values[i]),
+        )),
+        Some(i) => Err((path, format!("expected a finite number, got {}", values[i]))),
+    }
+}
+
+fn positive(path: FieldPath, value: f64) -> Result<f64, Invalid> {
+    finite(path.clone(), &[value])?;
+    if value > 0.0 {
+        Ok(value)
+    } else {
+        Err((path, format!("must be positive, got {value}")))
+    }
+}
+
+fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> {
+    finite(path.clone(), &[value])?;
+    if value >= 0.0 {
+        Ok(value)
+    } else {
+        Err((path, format!("must be zero or positive, got {value}")))
+    }
+}
+
+fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
+    let name = spec.name.unwrap_or(default_name);
+    if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+        return Err((
+            root("name"),
+            format!("{name:?} cannot name an output folder: use letters, digits, '-' or '_'"),
+        ));
+    }
+    let c = &spec.camera;
+    let cam = root("camera");
+    for (key, v) in [("width", c.width), ("height", c.height)] {
+        if v == 0 {
+            return Err((cam.key(key), "must be a positive number of pixels".into()));
+        }
+    }
+    let camera = Intrinsics {
+        width: c.width,
+        height: c.height,
+        fx: positive(cam.key("fx"), c.fx)?,
+        fy: positive(cam.key("fy"), c.fy)?,
+        cx: {
+            finite(cam.key("cx"), &[c.cx])?;
+            c.cx
+        },
+        cy: {
+            finite(cam.key("cy"), &[c.cy])?;
+            c.cy
+        },
+    };
+    let goal = pose(&spec.goal, root("goal"))?;
+    let start = pose(&spec.start, root("start"))?;
+    if spec.planes.is_empty() {
+        return Err((
+            FieldPath::default(),
+            "a scene needs at least one [[plane]]".into(),
+        ));
+    }
+    let mut planes = Vec::with_capacity(spec.planes.len());
+    let mut features = Vec::new();
+    for (i, p) in spec.planes.iter().enumerate() {
+        let at = root("plane").index(i);
+        if p.name.is_empty() {
+            return Err((at.key("name"), "a plane needs a non-empty name".into()));
+        }
+        if let Some(j) = spec.planes[..i].iter().position(|q| q.name == p.name) {
+            return Err((
+                at.key("name"),
+                format!("plane name {:?} is already used by plane[{j}]", p.name),
+            ));
+        }
+        let polygon = polygon(p, &at, &goal)?;
+        let first = features.len();
+        plane_features(p, &polygon, i, &at, &mut features)?;
+        let count = features.len() - first;
+        if count < MIN_PLANE_FEATURES {
+            return Err((
+                at.key("features"),
+                format!("plane {:?} has {count} feature(s); a homography needs at least {MIN_PLANE_FEATURES}", p.name),
+            ));
+        }
+        planes.push(Plane {
+            name: p.name.clone(),
+            polygon,
+            two_sided: p.two_sided,
+            features: first..features.len(),
+        });
+    }
+    let n = &spec.noise;
+    let noise = Noise {
+        pixel_sigma: non_negative(root("noise").key("pixel_sigma"), n.pixel_sigma)?,
+        drift_sigma: non_negative(root("noise").key("drift_sigma"), n.drift_sigma)?,
+        seed: n.seed,
+        goal_noise: n.goal_noise,
+    };
+    let k = &spec.control;
+    let ctl = root("control");
+    let law = k.law.parse::<LawKind>().map_err(|e| (ctl.key("law"), e))?;
+    if k.max_steps == 0 {
+        return Err((ctl.key("max_steps"), "must be at least 1".into()));
+    }
+    let control = Control {
+        law,
+        gain: positive(ctl.key("gain"), k.gain)?,
+        dt: positive(ctl.key("dt"), k.dt)?,
+        max_steps: k.max_steps,
+        desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,
+        max_speed: positive(ctl.key("max_speed"), k.max_speed)?,
+    };
+    let stop = Stop {
+        translation: positive(root("stop").key("translation"), spec.stop.translation)?,
+        rotation_deg: positive(root("stop").key("rotation_deg"), spec.stop.rotation_deg)?,
+    };
+    let scene = Scene {
+        name,
+        camera,
+        goal,
+        start,
+        planes,
+        features,
+        noise,
+        control,
+        stop,
+    };
+    check_views(&scene)?;
+    Ok(scene)
+}
+
+/// A camera pose from a position and either theta-u (degrees) or a look-at target.
+fn pose(spec: &PoseSpec, at: FieldPath) -> Result<Pose, Invalid> {
+    finite(at.key("position"), &spec.position)?;
+    let position = Vector3::from(spec.position);
+    let rotation = match (spec.theta_u_deg, spec.look_at) {
+        (Some(_), Some(_)) => {
+            return Err((
+                at.key("look_at"),
+                "give either theta_u_deg or look_at, not both".into(),
+            ))
+        }
+        (Some(tu), None) => {
+            finite(at.key("theta_u_deg"), &tu)?;
+            if spec.up.is_some() {
+                return Err((
+                    at.key("up"),
+                    "up goes with look_at, not with theta_u_deg".into(),
+                ));
+            }
+            let w = Vector3::from(tu) * std::f64::consts::PI / 180.0;
+            exp_se3(&Twist::new(0.0, 0.0, 0.0, w.x, w.y, w.z)).rotation
+        }
+        (None, Some(target)) => {
+            finite(at.key("look_at"), &target)?;
+            let up = spec.up.unwrap_or([0.0, -1.0, 0.0]);
+            finite(at.key("up"), &up)?;
+            look_at(&position, &Vector3::from(target), &Vector3::from(up))
+                .map_err(|m| (at.key("look_at"), m))?
+        }
+        (None, None) => UnitQuaternion::identity(),
+    };
+    Ok(Pose::from_parts(position.into(), rotation))
+}
+
+/// The orientation whose optical axis (z) points from `eye` to `target`, with `up` appearing
+/// upwards in the image (camera y points down, so `y` is `-up` made orthogonal to z).
+fn look_at(
+    eye: &Vector3<f64>,
+    target: &Vector3<f64>,
+    up: &Vector3<f64>,
+) -> Result<UnitQuaternion<f64>, String> {
+    let z = target - eye;
+    if z.norm() < 1e-9 {
+        return Err("look_at must differ from position".into());
+    }
+    let z = z.normalize();
+    let down = -(up - z * z.dot(up));
+    if down.norm() < 1e-9 * up.norm().max(1e-300) || up.norm() == 0.0 {
+        return Err("up is parallel to the viewing direction (or zero): give another up".into());
+    }
+    let y = down.normalize();
+    let x = y.cross(&z);
+    let r = Matrix3::from_columns(&[x, y, z]);
+    Ok(UnitQuaternion::from_rotation_matrix(
+        &Rotation3::from_matrix_unchecked(r),
+    ))
+}
+
+/// The plane's polygon, its normal turned towards the goal camera centre.
+fn polygon(p: &PlaneSpec, at: &FieldPath, goal: &Pose) -> Result<Polygon, Invalid> {
+    for (j, v) in p.vertices.iter().enumerate() {
+        finite(at.key("vertices").index(j), v)?;
+    }
+    let vertices = p.vertices.iter().map(|v| Vector3::from(*v)).collect();
+    let mut polygon = Polygon::new(vertices).map_err(|e| (at.key("vertices"), e.to_string()))?;
+    let side = polygon.signed_distance(&goal.translation.vector);
+    if side.abs() < 1e-6 {
+        return Err((
+            at.key("vertices"),
+            format!(
+                "the goal camera lies in the plane of {:?}: it must see the plane's front",
+                p.name
+            ),
+        ));
+    }
+    if side < 0.0 {
+        polygon.flip();
+    }
+    Ok(polygon)
+}
+
+fn plane_features(
+    p: &PlaneSpec,
+    polygon: &Polygon,
+    plane: usize,
+    at: &FieldPath,
+    out: &mut Vec<Feature>,
+) -> Result<(), Invalid> {
+    let at = at.key("features");
+    let flat = polygon.flat_vertices();
+    let (lo, hi) = flat.iter().fold(
+        (
+            Point2::new(f64::MAX, f64::MAX),
+            Point2::new(f64::MIN, f64::MIN),
+        ),
+        |(lo, hi), q| {
+            (
+                Point2::new(lo.x.min(q.x), lo.y.min(q.y)),
+                Point2::new(hi.x.max(q.x), hi.y.max(q.y)),
+            )
+        },
+    );
+    let mut push = |q: Point2<f64>| {
+        out.push(Feature {
+            position: polygon.from_flat(&q),
+            plane,
+        })
+    };
+    match &p.features {
+        FeatureSpec::Grid([nx, ny]) => {
+            if *nx == 0 || *ny == 0 {
+                return Err((
+                    at.key("grid"),
+                    "grid needs at least one point along each side".into(),
+                ));
+            }
+            // Cell centres of an nx x ny grid over the bounding rectangle, inside the polygon.
+            for j in 0..*ny {
+                for i in 0..*nx {
+                    let q = Point2::new(
+                        lo.x + (hi.x - lo.x) * (i as f64 + 0.5) / *nx as f64,
+                        lo.y + (hi.y - lo.y) * (j as f64 + 0.5) / *ny as f64,
+                    );
+                    if polygon.contains_flat(&q, 0.0) {
+                        push(q);
+                    }
+                }
+            }
+        }
+        FeatureSpec::Random(count) => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed_f00d ^ plane as u64);
+            let mut placed = 0;
+            let mut tries = 0u64;
+            while placed < *count {
+                tries += 1;
+                if tries > 1000 * (*count as u64 + 1) {
+                    return Err((
+                        at.key("random"),
+                        "could not place random points inside the polygon".into(),
+                    ));
+                }
+                let q = Point2::new(rng.gen_range(lo.x..=hi.x), rng.gen_range(lo.y..=hi.y));
+                if polygon.contains_flat(&q, 0.0) {
+                    push(q);
+                    placed += 1;
+                }
+            }
+        }
+        FeatureSpec::Points(points) => {
+            let extent = (hi - lo).norm().max(1.0);
+            for (j, pt) in points.iter().enumerate() {
+                let at = at.key("points").index(j);
+                finite(at.clone(), pt)?;
+                let v = Vector3::from(*pt);
+                let off = polygon.signed_distance(&v).abs();
+                if off > 1e-6 * extent {
+                    return Err((
+                        at,
+                        format!("the point lies {off:.3e} m off the plane of {:?}", p.name),
+                    ));
+                }
+                let q = polygon.to_flat(&v);
+                if !polygon.contains_flat(&q, -1e-9 * extent) {
+                    return Err((
+                        at,
+                        format!("the point is outside the polygon of {:?}", p.name),
+                    ));
+                }
+                push(q);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The goal camera must see at least 4 features of every plane (it defines the goal image) and
+/// the start camera at least 4 features of some plane.
+fn check_views(scene: &Scene) -> Result<(), Invalid> {
+    let world = World::new(scene);
+    for (i, plane) in scene.planes.iter().enumerate() {
+        let seen = plane
+            .features
+            .clone()
+            .filter(|&f| world.observe(&scene.goal, f).is_some())
+            .count();
+        if seen < MIN_PLANE_FEATURES {
+            return Err((
+                root("plane").index(i),
+                format!(
+                    "the goal camera sees {seen} of the {} features of plane {:?}; every plane needs at \
+                     least {MIN_PLANE_FEATURES} in the goal image (move the goal or the plane)",
+                    plane.features.len(),
+                    plane.name
+                ),
+            ));
+        }
+    }
+    let best = scene
+        .planes
+        .iter()
+        .map(|p| {
+            p.features
+                .clone()
+                .filter(|&f| world.observe(&scene.start, f).is_some())
+                .count()
+        })
+        .max()
+        .unwrap_or(0);
+    if best < MIN_PLANE_FEATURES {
+        return Err((
+            root("start"),
+            format!(
+                "the start camera sees no plane (at most {best} features of one plane are in view, \
+                 {MIN_PLANE_FEATURES} needed): turn it towards the scene"
+            ),
+        ));
+    }
+    Ok(())
+}

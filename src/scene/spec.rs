@@ -1,0 +1,138 @@
+//! The scene file as written in TOML: every table and field, with its default.
+//!
+//! These names are a contract shared with other tools (see the README's scene reference).
+//! Unknown fields are rejected so that a typo is reported, not silently ignored.
+
+use serde::Deserialize;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSpec {
+    /// Scene name; default: the file name without its extension.
+    pub name: Option<String>,
+    pub camera: CameraSpec,
+    pub goal: PoseSpec,
+    pub start: PoseSpec,
+    #[serde(rename = "plane", default)]
+    pub planes: Vec<PlaneSpec>,
+    #[serde(default)]
+    pub noise: NoiseSpec,
+    #[serde(default)]
+    pub control: ControlSpec,
+    #[serde(default)]
+    pub stop: StopSpec,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+/// A camera pose in the world frame: a position and either a theta-u orientation or a target.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSpec {
+    pub position: [f64; 3],
+    /// Axis-angle vector in degrees (`wRc = exp([theta u]x)`); default: identity.
+    pub theta_u_deg: Option<[f64; 3]>,
+    /// A world point the optical axis passes through (instead of `theta_u_deg`).
+    pub look_at: Option<[f64; 3]>,
+    /// World direction that appears upwards in the image with `look_at`; default `[0, -1, 0]`.
+    pub up: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlaneSpec {
+    pub name: String,
+    pub vertices: Vec<[f64; 3]>,
+    pub features: FeatureSpec,
+    /// Both sides visible (a plane normally shows only the side that faces the goal camera).
+    #[serde(default)]
+    pub two_sided: bool,
+}
+
+/// How the feature points of a plane are laid out.
+#[derive(Debug, Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+pub enum FeatureSpec {
+    /// `[nx, ny]` points on a regular grid over the polygon (see the README).
+    Grid([u32; 2]),
+    /// That many points drawn uniformly inside the polygon (fixed per plane, not per seed).
+    Random(u32),
+    /// Explicit world points, which must lie on the plane and inside the polygon.
+    Points(Vec<[f64; 3]>),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseSpec {
+    /// Standard deviation of the white noise on every measurement, pixels.
+    pub pixel_sigma: f64,
+    /// Standard deviation of each step of every feature's random-walk drift, pixels.
+    pub drift_sigma: f64,
+    pub seed: u64,
+    /// Add pixel noise to the goal image too (default: the goal image is exact).
+    pub goal_noise: bool,
+}
+
+impl Default for NoiseSpec {
+    fn default() -> Self {
+        Self {
+            pixel_sigma: 0.0,
+            drift_sigma: 0.0,
+            seed: 0,
+            goal_noise: false,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSpec {
+    pub law: String,
+    pub gain: f64,
+    pub dt: f64,
+    pub max_steps: u32,
+    /// Coarse distance to the scene in the goal view (the paper's `d*`), metres.
+    pub desired_depth: f64,
+    /// A twist whose linear (m/s) or angular (rad/s) norm exceeds this is a divergence.
+    pub max_speed: f64,
+}
+
+impl Default for ControlSpec {
+    fn default() -> Self {
+        Self {
+            law: "pbvs-oracle".into(),
+            gain: 0.5,
+            dt: 0.04,
+            max_steps: 2000,
+            desired_depth: 1.0,
+            max_speed: 100.0,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StopSpec {
+    /// Converged when the camera is closer than this to the goal position, metres...
+    pub translation: f64,
+    /// ...and its rotation to the goal orientation is below this, degrees.
+    pub rotation_deg: f64,
+}
+
+impl Default for StopSpec {
+    fn default() -> Self {
+        Self {
+            translation: 1e-3,
+            rotation_deg: 0.1,
+        }
+    }
+}

@@ -1,0 +1,154 @@
+//! Run metrics, accumulated step by step in constant memory (no per-step allocation).
+
+use super::StepRecord;
+use crate::geometry::Intrinsics;
+use crate::scene::Scene;
+use nalgebra::{Point2, Vector3};
+use serde::Serialize;
+
+/// The metrics of `summary.json` (see the README for each field).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Length of the camera path, metres.
+    pub path_length: f64,
+    /// Distance from the start camera centre to the goal centre, metres.
+    pub straight_distance: f64,
+    /// `path_length / straight_distance` (1 for a straight path; NaN when the start is the goal).
+    pub path_length_ratio: f64,
+    /// Largest distance of the camera centre from the segment start -> goal, metres.
+    pub max_path_deviation: f64,
+    /// Mean and largest distance of a feature's true pixel from the segment between its start
+    /// and goal pixels, over the steps it is measured, pixels.
+    pub mean_image_deviation_px: f64,
+    pub max_image_deviation_px: f64,
+    /// Smallest distance of any measured feature to the image border, pixels.
+    pub min_border_distance_px: f64,
+    /// Feature-steps in which a feature of the goal image was not measured.
+    pub lost_feature_steps: u64,
+    /// Largest step-to-step change of the applied twist: whole 6-vector, linear part (m/s),
+    /// angular part (rad/s).
+    pub max_twist_jump: f64,
+    pub max_twist_jump_v: f64,
+    pub max_twist_jump_w: f64,
+}
+
+/// Accumulates [`Metrics`] over the steps of a run.
+#[derive(Debug, Clone)]
+pub struct MetricsAccumulator {
+    camera: Intrinsics,
+    goal_centre: Vector3<f64>,
+    start_centre: Option<Vector3<f64>>,
+    last_centre: Option<Vector3<f64>>,
+    /// Per feature, the pixel segment start -> goal (for features seen at the start and goal).
+    segments: Vec<Option<(Point2<f64>, Point2<f64>)>>,
+    goal_seen: Vec<bool>,
+    last_twist: Option<nalgebra::Vector6<f64>>,
+    m: Metrics,
+    image_dev_sum: f64,
+    image_dev_count: u64,
+}
+
+/// Distance from `p` to the segment `a -> b` in any dimension.
+fn segment_distance<const D: usize>(
+    p: &nalgebra::SVector<f64, D>,
+    a: &nalgebra::SVector<f64, D>,
+    b: &nalgebra::SVector<f64, D>,
+) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let s = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * s)).norm()
+}
+
+impl MetricsAccumulator {
+    pub fn new(scene: &Scene, goal_px: &[Option<Point2<f64>>]) -> Self {
+        Self {
+            camera: scene.camera,
+            goal_centre: scene.goal.translation.vector,
+            start_centre: None,
+            last_centre: None,
+            segments: vec![None; goal_px.len()],
+            goal_seen: goal_px.iter().map(Option::is_some).collect(),
+            last_twist: None,
+            m: Metrics {
+                path_length: 0.0,
+                straight_distance: 0.0,
+                path_length_ratio: f64::NAN,
+                max_path_deviation: 0.0,
+                mean_image_deviation_px: 0.0,
+                max_image_deviation_px: 0.0,
+                min_border_distance_px: f64::INFINITY,
+                lost_feature_steps: 0,
+                max_twist_jump: 0.0,
+                max_twist_jump_v: 0.0,
+                max_twist_jump_w: 0.0,
+            },
+            image_dev_sum: 0.0,
+            image_dev_count: 0,
+        }
+    }
+
+    /// Adds one step; `applied` says whether its twist was applied (not a final row).
+    pub fn record(&mut self, rec: &StepRecord, applied: bool) {
+        let c = rec.pose.translation.vector;
+        let start = *self.start_centre.get_or_insert(c);
+        if rec.step == 0 {
+            for (f, seg) in self.segments.iter_mut().enumerate() {
+                if let (Some(s), Some(g)) = (rec.frame.true_px[f], rec.goal_px[f]) {
+                    *seg = Some((s, g));
+                }
+            }
+        }
+        if let Some(last) = self.last_centre {
+            self.m.path_length += (c - last).norm();
+        }
+        self.last_centre = Some(c);
+        let m = &mut self.m;
+        m.max_path_deviation =
+            m.max_path_deviation
+                .max(segment_distance(&c, &start, &self.goal_centre));
+        let cam = &rec.frame;
+        for (f, px) in cam.true_px.iter().enumerate() {
+            match px {
+                Some(px) => {
+                    m.min_border_distance_px = m
+                        .min_border_distance_px
+                        .min(self.camera.border_distance(px));
+                    if let Some((s, g)) = &self.segments[f] {
+                        let d = segment_distance(&px.coords, &s.coords, &g.coords);
+                        self.image_dev_sum += d;
+                        self.image_dev_count += 1;
+                        m.max_image_deviation_px = m.max_image_deviation_px.max(d);
+                    }
+                }
+                None if self.goal_seen[f] => m.lost_feature_steps += 1,
+                None => {}
+            }
+        }
+        if applied {
+            if let Some(last) = self.last_twist {
+                let d = rec.twist - last;
+                m.max_twist_jump = m.max_twist_jump.max(d.norm());
+                m.max_twist_jump_v = m.max_twist_jump_v.max(d.fixed_rows::<3>(0).norm());
+                m.max_twist_jump_w = m.max_twist_jump_w.max(d.fixed_rows::<3>(3).norm());
+            }
+            self.last_twist = Some(*rec.twist);
+        }
+    }
+
+    pub fn finish(mut self) -> Metrics {
+        let start = self.start_centre.unwrap_or(self.goal_centre);
+        self.m.straight_distance = (start - self.goal_centre).norm();
+        if self.m.straight_distance > 0.0 {
+            self.m.path_length_ratio = self.m.path_length / self.m.straight_distance;
+        }
+        if self.image_dev_count > 0 {
+            self.m.mean_image_deviation_px = self.image_dev_sum / self.image_dev_count as f64;
+        }
+        self.m
+    }
+}

@@ -1,0 +1,213 @@
+//! The closed servo loop: measure, control, record, integrate, until a stop condition.
+
+mod metrics;
+
+pub use metrics::{Metrics, MetricsAccumulator};
+
+use crate::control::{ControlError, Controller, Diagnostics, Observation, WeightRow};
+use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
+use crate::scene::Scene;
+use crate::world::{Frame, Sensor, World};
+use nalgebra::Point2;
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    /// Both `[stop]` thresholds met.
+    Converged,
+    /// `max_steps` reached first.
+    MaxSteps,
+    /// The law had too few features to compute anything.
+    Lost,
+    /// Non-finite twist or one faster than `[control] max_speed`.
+    Diverged,
+    /// Stopped by the user (Ctrl-C).
+    Interrupted,
+}
+
+impl Status {
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Converged => "converged",
+            Status::MaxSteps => "max_steps",
+            Status::Lost => "lost",
+            Status::Diverged => "diverged",
+            Status::Interrupted => "interrupted",
+        }
+    }
+}
+
+/// One row of the run: the state at a step and the twist applied from it.
+pub struct StepRecord<'a> {
+    pub step: u32,
+    /// Simulated time, seconds.
+    pub t: f64,
+    /// Camera pose in the world frame, `wTc`, before the twist is applied.
+    pub pose: &'a Pose,
+    /// The twist applied at this step (zero at a final row where the run stops).
+    pub twist: &'a Twist,
+    pub errors: Errors,
+    pub frame: &'a Frame,
+    pub goal_px: &'a [Option<Point2<f64>>],
+    pub weights: &'a [WeightRow],
+    pub source: &'a str,
+}
+
+/// Errors to the goal at one step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Errors {
+    /// Distance of the camera centre to the goal centre, metres.
+    pub translation: f64,
+    /// Rotation angle between the camera and goal orientations, degrees.
+    pub rotation_deg: f64,
+    /// Mean distance between the true and goal pixels of the features measured now and in the
+    /// goal image, pixels (NaN when there is none).
+    pub image_px: f64,
+}
+
+/// Receives every step of a run (CSV, MCAP, metrics...).
+pub trait Recorder {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()>;
+}
+
+/// The end of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    pub status: Status,
+    /// What ended it, in words.
+    pub reason: String,
+    /// Number of rows recorded (loop iterations).
+    pub steps: u32,
+    pub final_errors: Errors,
+    pub metrics: Metrics,
+}
+
+/// Errors between a pose and the goal, with the image error from a frame.
+pub fn errors(pose: &Pose, goal: &Pose, frame: &Frame, goal_px: &[Option<Point2<f64>>]) -> Errors {
+    let rel = goal.inverse() * pose;
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (now, g) in frame.true_px.iter().zip(goal_px) {
+        if let (Some(now), Some(g)) = (now, g) {
+            sum += (now - g).norm();
+            n += 1;
+        }
+    }
+    Errors {
+        translation: rel.translation.vector.norm(),
+        rotation_deg: rotation_angle(rel.rotation.to_rotation_matrix().matrix()).to_degrees(),
+        image_px: if n > 0 { sum / n as f64 } else { f64::NAN },
+    }
+}
+
+/// Runs the closed loop of `scene` with `controller`, feeding every step to `recorder`.
+///
+/// Each iteration measures the features at the current pose, checks convergence (both
+/// `[stop]` thresholds), asks the controller for a twist, records the row and integrates the
+/// pose exactly, `wTc <- wTc exp(dt [v, w])`. `interrupt`, when set, ends the run after the
+/// current step with status `interrupted`.
+pub fn run(
+    scene: &Scene,
+    controller: &mut dyn Controller,
+    recorder: &mut dyn Recorder,
+    interrupt: Option<&AtomicBool>,
+) -> std::io::Result<Outcome> {
+    let world = World::new(scene);
+    let mut sensor = Sensor::new(scene.noise, world.features.len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features.len());
+    let mut diag = Diagnostics::default();
+    let mut metrics = MetricsAccumulator::new(scene, &goal_px);
+    let dt = scene.control.dt;
+    let mut pose = scene.start;
+    let zero = Twist::zeros();
+    let mut step = 0u32;
+    loop {
+        sensor.measure(&world, &pose, &mut frame);
+        let errors = errors(&pose, &scene.goal, &frame, &goal_px);
+        diag.weights.clear();
+        diag.source.clear();
+        let (stop, twist) = if errors.translation < scene.stop.translation
+            && errors.rotation_deg < scene.stop.rotation_deg
+        {
+            (
+                Some((Status::Converged, "both stop thresholds met".to_string())),
+                zero,
+            )
+        } else if interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
+            (
+                Some((Status::Interrupted, "interrupted by the user".to_string())),
+                zero,
+            )
+        } else if step == scene.control.max_steps - 1 {
+            (
+                Some((
+                    Status::MaxSteps,
+                    format!("max_steps = {} reached", scene.control.max_steps),
+                )),
+                zero,
+            )
+        } else {
+            let obs = Observation {
+                step,
+                camera: &scene.camera,
+                frame: &frame,
+                goal_px: &goal_px,
+                true_pose: &pose,
+                true_goal: &scene.goal,
+            };
+            match controller.compute(&obs, &mut diag) {
+                Err(ControlError::Lost(why)) => {
+                    (Some((Status::Lost, format!("features lost: {why}"))), zero)
+                }
+                Ok(xi) if !xi.iter().all(|c| c.is_finite()) => (
+                    Some((
+                        Status::Diverged,
+                        "the law returned a non-finite twist".to_string(),
+                    )),
+                    zero,
+                ),
+                Ok(xi)
+                    if xi.fixed_rows::<3>(0).norm() > scene.control.max_speed
+                        || xi.fixed_rows::<3>(3).norm() > scene.control.max_speed =>
+                {
+                    let why = format!(
+                        "twist |v| = {:.3e} m/s, |w| = {:.3e} rad/s exceeds max_speed = {}",
+                        xi.fixed_rows::<3>(0).norm(),
+                        xi.fixed_rows::<3>(3).norm(),
+                        scene.control.max_speed
+                    );
+                    (Some((Status::Diverged, why)), zero)
+                }
+                Ok(xi) => (None, xi),
+            }
+        };
+        let rec = StepRecord {
+            step,
+            t: step as f64 * dt,
+            pose: &pose,
+            twist: &twist,
+            errors,
+            frame: &frame,
+            goal_px: &goal_px,
+            weights: &diag.weights,
+            source: &diag.source,
+        };
+        metrics.record(&rec, stop.is_none());
+        recorder.record(&rec)?;
+        step += 1;
+        if let Some((status, reason)) = stop {
+            return Ok(Outcome {
+                status,
+                reason,
+                steps: step,
+                final_errors: errors,
+                metrics: metrics.finish(),
+            });
+        }
+        pose *= exp_se3(&(twist * dt));
+        pose.rotation.renormalize();
+    }
+}

@@ -1,0 +1,96 @@
+//! The feature tracker: true projection + white pixel noise + per-feature random-walk drift.
+
+use super::World;
+use crate::geometry::Pose;
+use crate::scene::Noise;
+use nalgebra::{Point2, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// What the tracker reports at one step, indexed by feature.
+#[derive(Debug, Clone, Default)]
+pub struct Frame {
+    /// Exact pixel of each measured feature (`None`: not measured at this step).
+    pub true_px: Vec<Option<Point2<f64>>>,
+    /// Measured pixel: `true_px` + drift + white noise.
+    pub measured_px: Vec<Option<Point2<f64>>>,
+    /// Number of measured features.
+    pub visible: usize,
+}
+
+impl Frame {
+    pub fn with_features(n: usize) -> Self {
+        Self {
+            true_px: vec![None; n],
+            measured_px: vec![None; n],
+            visible: 0,
+        }
+    }
+}
+
+/// A seeded tracker. Each measured feature carries a random walk (`drift_sigma` pixels per
+/// step); a feature that leaves view loses its track and restarts with zero drift when it is
+/// re-acquired. Every draw comes from one ChaCha8 generator seeded by `[noise] seed`.
+#[derive(Debug, Clone)]
+pub struct Sensor {
+    noise: Noise,
+    rng: ChaCha8Rng,
+    drift: Vec<Vector2<f64>>,
+}
+
+impl Sensor {
+    pub fn new(noise: Noise, features: usize) -> Self {
+        Self {
+            noise,
+            rng: ChaCha8Rng::seed_from_u64(noise.seed),
+            drift: vec![Vector2::zeros(); features],
+        }
+    }
+
+    fn gaussian2(&mut self, sigma: f64) -> Vector2<f64> {
+        if sigma == 0.0 {
+            return Vector2::zeros();
+        }
+        let x: f64 = StandardNormal.sample(&mut self.rng);
+        let y: f64 = StandardNormal.sample(&mut self.rng);
+        Vector2::new(x, y) * sigma
+    }
+
+    /// The goal image: exact projection at the goal pose, plus white noise when `goal_noise`.
+    pub fn goal_image(&mut self, world: &World, goal: &Pose) -> Vec<Option<Point2<f64>>> {
+        (0..world.features.len())
+            .map(|f| {
+                let px = world.observe(goal, f)?;
+                let sigma = if self.noise.goal_noise {
+                    self.noise.pixel_sigma
+                } else {
+                    0.0
+                };
+                Some(px + self.gaussian2(sigma))
+            })
+            .collect()
+    }
+
+    /// Measures every feature from the camera pose `wTc` into `frame` (no allocation).
+    pub fn measure(&mut self, world: &World, w_t_c: &Pose, frame: &mut Frame) {
+        frame.visible = 0;
+        for f in 0..world.features.len() {
+            let truth = world.observe(w_t_c, f);
+            frame.true_px[f] = truth;
+            frame.measured_px[f] = match truth {
+                None => {
+                    self.drift[f] = Vector2::zeros();
+                    None
+                }
+                Some(px) => {
+                    frame.visible += 1;
+                    let step = self.gaussian2(self.noise.drift_sigma);
+                    self.drift[f] += step;
+                    let white = self.gaussian2(self.noise.pixel_sigma);
+                    Some(px + self.drift[f] + white)
+                }
+            };
+        }
+    }
+}

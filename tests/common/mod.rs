@@ -1,0 +1,45 @@
+//! Shared helpers for the integration tests.
+#![allow(dead_code)]
+
+use servo::scene::Scene;
+use std::path::Path;
+
+/// A noise-free two-plane scene; `start` and `extra` are TOML spliced in.
+pub fn scene_text(start: &str, extra: &str) -> String {
+    format!(
+        r#"
+name = "test"
+[camera]
+width = 640
+height = 480
+fx = 800.0
+fy = 800.0
+cx = 320.0
+cy = 240.0
+[goal]
+position = [0.0, 0.0, 0.0]
+[start]
+{start}
+[[plane]]
+name = "A"
+vertices = [[-0.3, -0.2, 1.0], [0.0, -0.2, 1.1], [0.0, 0.2, 1.1], [-0.3, 0.2, 1.0]]
+features = {{ grid = [4, 4] }}
+[[plane]]
+name = "B"
+vertices = [[0.02, -0.2, 1.1], [0.3, -0.2, 0.95], [0.3, 0.2, 0.95], [0.02, 0.2, 1.1]]
+features = {{ grid = [4, 4] }}
+{extra}
+"#
+    )
+}
+
+pub fn parse(text: &str) -> Scene {
+    Scene::parse(Path::new("test.toml"), text).unwrap_or_else(|e| panic!("{e}"))
+}
+
+pub fn shipped(name: &str) -> Scene {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(name);
+    Scene::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}

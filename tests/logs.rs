@@ -1,0 +1,192 @@
+//! The output contract: byte-identical logs for a seed, an MCAP file Foxglove can index, and
+//! a folder that is complete or absent.
+
+mod common;
+
+use mcap::MessageStream;
+use servo::control::LawKind;
+use servo::experiment::{self, RunOptions};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+fn run_into(dir: &Path, seed: u64) -> experiment::RunReport {
+    let mut scene = common::shipped("paper-fig4.toml");
+    scene.noise.seed = seed;
+    let opts = RunOptions {
+        out: Some(dir.to_path_buf()),
+        force: false,
+        progress: false,
+    };
+    experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap()
+}
+
+#[test]
+fn same_seed_same_bytes_other_seed_differs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    run_into(&a, 7);
+    run_into(&b, 7);
+    run_into(&c, 8);
+    for f in [
+        "steps.csv",
+        "features.csv",
+        "weights.csv",
+        "summary.json",
+        "run.mcap",
+    ] {
+        let (x, y) = (
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+        );
+        assert!(x == y, "{f} differs between two runs with the same seed");
+    }
+    let x = std::fs::read(a.join("features.csv")).unwrap();
+    let z = std::fs::read(c.join("features.csv")).unwrap();
+    assert_ne!(x, z, "another seed must give other measurements");
+}
+
+#[test]
+fn csv_tables_have_the_contract_columns_and_one_row_a_step() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = run_into(&tmp.path().join("run"), 7);
+    let header = |f: &str| {
+        let mut rd = csv::Reader::from_path(r.dir.join(f)).unwrap();
+        let h: Vec<String> = rd.headers().unwrap().iter().map(String::from).collect();
+        (h, rd.records().count())
+    };
+    let (h, rows) = header("steps.csv");
+    assert_eq!(
+        h.join(","),
+        "step,t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,err_t,err_r_deg,err_px,visible,source"
+    );
+    assert_eq!(rows as u32, r.summary.steps);
+    let (h, rows) = header("features.csv");
+    assert_eq!(
+        h.join(","),
+        "step,feature,plane,visible,u,v,u_true,v_true,u_goal,v_goal"
+    );
+    assert_eq!(rows, r.summary.steps as usize * 79);
+    let (h, _) = header("weights.csv");
+    assert_eq!(
+        h.join(","),
+        "step,plane,lambda,w_reproj,w_det,w_area,reproj_err,det,area_rate,points,selected"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["status"], "converged");
+    assert_eq!(summary["law"], "pbvs-oracle");
+    for key in [
+        "path_length_ratio",
+        "max_path_deviation",
+        "mean_image_deviation_px",
+        "max_image_deviation_px",
+        "min_border_distance_px",
+        "lost_feature_steps",
+        "max_twist_jump",
+    ] {
+        assert!(summary["metrics"][key].is_number(), "metric {key} missing");
+    }
+}
+
+#[test]
+fn mcap_reads_back_indexed_with_the_expected_channels() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = run_into(&tmp.path().join("run"), 7);
+    let bytes = std::fs::read(r.dir.join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("summary section present");
+    assert!(!summary.chunk_indexes.is_empty(), "chunk indexes present");
+    let stats = summary.stats.expect("statistics present");
+    let schemas: BTreeMap<String, String> = summary
+        .channels
+        .values()
+        .map(|c| {
+            (
+                c.topic.clone(),
+                c.schema
+                    .as_ref()
+                    .map(|s| s.name.clone())
+                    .unwrap_or_default(),
+            )
+        })
+        .collect();
+    let expected = [
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/camera/calibration", "foxglove.CameraCalibration"),
+        ("/camera/annotations", "foxglove.ImageAnnotations"),
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/camera_path", "foxglove.SceneUpdate"),
+        ("/events", "foxglove.Log"),
+        ("/twist", "servotwist.ServoTwist"),
+        ("/errors", "servoerrors.ServoErrors"),
+        ("/weights", "servoweights.ServoWeights"),
+    ];
+    for (topic, schema) in expected {
+        assert_eq!(
+            schemas.get(topic).map(String::as_str),
+            Some(schema),
+            "channel {topic}"
+        );
+    }
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut last: BTreeMap<String, u64> = BTreeMap::new();
+    let mut total = 0;
+    for msg in MessageStream::new(&bytes).unwrap() {
+        let msg = msg.unwrap();
+        let topic = msg.channel.topic.clone();
+        let prev = last.insert(topic.clone(), msg.log_time).unwrap_or(0);
+        assert!(msg.log_time >= prev, "log time went backwards on {topic}");
+        *counts.entry(topic).or_default() += 1;
+        total += 1;
+    }
+    assert_eq!(stats.message_count, total);
+    for topic in [
+        "/tf",
+        "/camera/calibration",
+        "/camera/annotations",
+        "/twist",
+        "/errors",
+        "/weights",
+    ] {
+        assert_eq!(
+            counts[topic], r.summary.steps as u64,
+            "one message a step on {topic}"
+        );
+    }
+    assert_eq!(counts["/events"], 1);
+}
+
+#[test]
+fn an_existing_folder_is_kept_without_force_and_replaced_with_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::write(dir.join("keep.txt"), "mine").unwrap();
+    let scene = common::shipped("planar.toml");
+    let opts = RunOptions {
+        out: Some(dir.clone()),
+        force: false,
+        progress: false,
+    };
+    let err = experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap_err();
+    assert!(err.to_string().contains("--force"), "{err}");
+    assert!(dir.join("keep.txt").exists());
+    let opts = RunOptions {
+        force: true,
+        ..opts
+    };
+    experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap();
+    assert!(!dir.join("keep.txt").exists() && dir.join("summary.json").exists());
+    // No temporary folder is left beside it.
+    let names: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, vec![std::ffi::OsString::from("run")]);
+}

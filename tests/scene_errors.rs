@@ -1,0 +1,133 @@
+//! Broken scene files, each with the exact error it must produce: file, line, column, field,
+//! and what is wrong. Never a panic.
+
+mod common;
+
+use servo::scene::Scene;
+use std::path::Path;
+
+/// Replaces `from` (which must occur) in the base scene.
+fn edit(from: &str, to: &str) -> String {
+    let base = common::scene_text("position = [0.1, 0.0, -0.3]", "");
+    assert!(
+        base.contains(from),
+        "test bug: {from:?} not in the base scene"
+    );
+    base.replacen(from, to, 1)
+}
+
+fn error(text: &str) -> String {
+    match Scene::parse(Path::new("bad.toml"), text) {
+        Ok(_) => panic!("scene accepted:\n{text}"),
+        Err(e) => {
+            let full = e.to_string();
+            full.lines().next().unwrap().to_string()
+        }
+    }
+}
+
+#[test]
+fn each_broken_scene_gives_its_error() {
+    let cases: Vec<(String, &str)> = vec![
+        (edit("fx = 800.0", "fxx = 800.0"), "bad.toml:6:1: unknown field `fxx`"),
+        (edit("fx = 800.0", "fx = \"800\""), "bad.toml:6:6: invalid type: string \"800\", expected f64"),
+        (edit("fx = 800.0", "fx = -800.0"), "bad.toml:6:6: camera.fx: must be positive, got -800"),
+        (edit("fy = 800.0", "fy = 0.0"), "bad.toml:7:6: camera.fy: must be positive, got 0"),
+        (edit("fx = 800.0", "fx = nan"), "bad.toml:6:6: camera.fx: expected a finite number, got NaN"),
+        (edit("cx = 320.0", "cx = inf"), "bad.toml:8:6: camera.cx: expected a finite number, got inf"),
+        (edit("width = 640", "width = 0"), "bad.toml:4:9: camera.width: must be a positive number of pixels"),
+        (
+            edit("[0.0, -0.2, 1.1], [0.0, 0.2, 1.1]", "[0.0, -0.2, 1.1], [-0.15, 0.0, 1.05], [0.0, 0.2, 1.1]"),
+            "bad.toml:16:12: plane[0].vertices: the polygon is not convex",
+        ),
+        (
+            edit("vertices = [[-0.3, -0.2, 1.0], [0.0, -0.2, 1.1], [0.0, 0.2, 1.1], [-0.3, 0.2, 1.0]]", "vertices = [[-0.3, -0.2, 1.0], [0.0, -0.2, 1.1]]"),
+            "bad.toml:16:12: plane[0].vertices: a polygon needs at least 3 vertices, got 2",
+        ),
+        (
+            edit("[0.0, 0.2, 1.1], [-0.3, 0.2, 1.0]]", "[0.0, 0.2, 1.1], [-0.3, 0.2, 1.05]]"),
+            "bad.toml:16:12: plane[0].vertices: the vertices are not coplanar: a vertex lies",
+        ),
+        (
+            edit("vertices = [[-0.3, -0.2, 1.0], [0.0, -0.2, 1.1], [0.0, 0.2, 1.1], [-0.3, 0.2, 1.0]]", "vertices = [[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.2, 0.0, 1.0]]"),
+            "bad.toml:16:12: plane[0].vertices: the vertices are collinear or repeated",
+        ),
+        (
+            edit("features = { grid = [4, 4] }", "features = { points = [[-0.2, 0.0, 1.5], [-0.1, 0.0, 1.0], [-0.2, 0.1, 1.0], [-0.1, 0.1, 1.0]] }"),
+            "bad.toml:17:24: plane[0].features.points[0]: the point lies",
+        ),
+        (
+            edit("features = { grid = [4, 4] }", "features = { points = [[-0.2, 0.0, 1.0333333333333333], [-0.1, 0.0, 1.0666666666666667], [-0.2, 0.1, 1.0333333333333333]] }"),
+            "bad.toml:17:12: plane[0].features: plane \"A\" has 3 feature(s); a homography needs at least 4",
+        ),
+        (
+            edit("features = { grid = [4, 4] }", "features = { grid = [1, 2] }"),
+            "bad.toml:17:12: plane[0].features: plane \"A\" has 2 feature(s)",
+        ),
+        (
+            edit("features = { grid = [4, 4] }", "features = { hexagon = 4 }"),
+            "bad.toml:17:14: unknown variant `hexagon`, expected one of `grid`, `random`, `points`",
+        ),
+        (edit("name = \"B\"", "name = \"A\""), "bad.toml:19:8: plane[1].name: plane name \"A\" is already used by plane[0]"),
+        (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\nlook_at = [0.1, 0.0, -0.3]"), "bad.toml:14:11: start.look_at: look_at must differ from position"),
+        (
+            edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\ntheta_u_deg = [0.0, 180.0, 0.0]"),
+            "bad.toml:12:1: start: the start camera sees no plane",
+        ),
+        (
+            edit("[goal]\nposition = [0.0, 0.0, 0.0]", "[goal]\nposition = [0.0, 0.0, 0.0]\ntheta_u_deg = [0.0, 30.0, 0.0]"),
+            "bad.toml:15:1: plane[0]: the goal camera sees 0 of the 16 features of plane \"A\"",
+        ),
+        (edit("[[plane]]\nname = \"A\"", "[control]\nlaw = \"magic\"\n[[plane]]\nname = \"A\""), "bad.toml:15:7: control.law: unknown law \"magic\"; expected one of: pbvs-oracle"),
+        (edit("[[plane]]\nname = \"A\"", "[control]\ndt = -0.1\n[[plane]]\nname = \"A\""), "bad.toml:15:6: control.dt: must be positive, got -0.1"),
+        (edit("[[plane]]\nname = \"A\"", "[noise]\npixel_sigma = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: noise.pixel_sigma: must be zero or positive, got -1"),
+        (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be positive, got 0"),
+        (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: invalid length 2, expected an array of length 3"),
+        (edit("[camera]", "[camera"), "bad.toml:3:8: invalid table header"),
+    ];
+    let mut failures = Vec::new();
+    for (text, expected) in &cases {
+        let got = error(text);
+        if !got.starts_with(expected) {
+            failures.push(format!("expected: {expected}\n     got: {got}"));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} of {} cases differ:\n{}",
+        failures.len(),
+        cases.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn errors_show_the_source_line_with_a_caret() {
+    let e = Scene::parse(Path::new("bad.toml"), &edit("fx = 800.0", "fx = -800.0")).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "bad.toml:6:6: camera.fx: must be positive, got -800\n  | fx = -800.0\n  |      ^"
+    );
+}
+
+#[test]
+fn a_missing_file_is_an_error_not_a_panic() {
+    let e = Scene::load(Path::new("/nonexistent/scene.toml")).unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/scene.toml: cannot read the scene file"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_shipped_scenes_are_valid() {
+    for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml")
+            && path.file_name().unwrap() != "baseline.toml"
+        {
+            Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}
