@@ -4,6 +4,7 @@
 //! - [`geometry`]: SE(3), theta-u, the pinhole camera, convex polygons;
 //! - [`scene`]: the TOML scene file, validated into a [`scene::Scene`];
 //! - [`world`]: what the camera sees (visibility, occlusion) and the noisy tracker;
+//! - [`vision`]: per-plane homographies, weights, fusion, decomposition;
 //! - [`control`]: the control laws behind one [`control::Controller`] trait;
 //! - [`sim`]: the closed loop and its metrics;
 //! - [`log`]: CSV, MCAP and summary outputs;
@@ -15,4 +16,5 @@ pub mod geometry;
 pub mod log;
 pub mod scene;
 pub mod sim;
+pub mod vision;
 pub mod world;

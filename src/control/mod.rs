@@ -2,8 +2,10 @@
 //! twist (linear then angular velocity, in the current camera frame).
 
 mod pbvs;
+mod proposed;
 
 pub use pbvs::{pbvs_twist, PbvsOracle};
+pub use proposed::{point_rotation, Proposed, ProposedGains};
 
 use crate::geometry::{Intrinsics, Pose, Twist};
 use crate::world::Frame;
@@ -16,15 +18,18 @@ use std::str::FromStr;
 pub enum LawKind {
     /// The 3D law fed with the true pose: the ground-truth reference.
     PbvsOracle,
+    /// The paper's law on the fused homography (eqs. 3-9).
+    Proposed,
 }
 
 impl LawKind {
-    pub const ALL: [LawKind; 1] = [LawKind::PbvsOracle];
+    pub const ALL: [LawKind; 2] = [LawKind::PbvsOracle, LawKind::Proposed];
 
     /// The name used in scene files, on the command line and in output folders.
     pub fn name(self) -> &'static str {
         match self {
             LawKind::PbvsOracle => "pbvs-oracle",
+            LawKind::Proposed => "proposed",
         }
     }
 }
@@ -116,11 +121,20 @@ pub struct Gains {
 
 /// The controller of a law, configured from the scene.
 pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Controller + Send> {
-    let gains = Gains {
-        v: scene.control.gain,
-        w: scene.control.gain,
-    };
+    let c = &scene.control;
     match law {
-        LawKind::PbvsOracle => Box::new(PbvsOracle::new(gains)),
+        LawKind::PbvsOracle => Box::new(PbvsOracle::new(Gains {
+            v: c.gain_v,
+            w: c.gain,
+        })),
+        LawKind::Proposed => Box::new(Proposed::new(
+            scene,
+            ProposedGains {
+                v: c.gain_v,
+                xy: c.gain_xy,
+                z: c.gain_z,
+            },
+            scene.vision,
+        )),
     }
 }

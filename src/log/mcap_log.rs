@@ -392,12 +392,7 @@ fn frustum(c: &Intrinsics, depth: f64, id: &str, frame: &str, rgb: (f64, f64, f6
     };
     let mut points = Vec::new();
     for i in 0..4 {
-        points.extend([
-            o,
-            corners[i],
-            corners[i],
-            corners[(i + 1) % 4],
-        ]);
+        points.extend([o, corners[i], corners[i], corners[(i + 1) % 4]]);
     }
     SceneEntity {
         frame_id: frame.into(),

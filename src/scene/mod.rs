@@ -11,6 +11,7 @@ pub use spec::SceneSpec;
 
 use crate::control::LawKind;
 use crate::geometry::{exp_se3, Intrinsics, Polygon, Pose, Twist};
+use crate::vision::VisionParams;
 use crate::world::World;
 use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -49,6 +50,10 @@ pub struct Noise {
 pub struct Control {
     pub law: LawKind,
     pub gain: f64,
+    pub gain_v: f64,
+    pub gain_xy: f64,
+    pub gain_z: f64,
+    pub reference_feature: Option<usize>,
     pub dt: f64,
     pub max_steps: u32,
     pub desired_depth: f64,
@@ -76,6 +81,7 @@ pub struct Scene {
     pub noise: Noise,
     pub control: Control,
     pub stop: Stop,
+    pub vision: VisionParams,
 }
 
 impl Scene {
@@ -243,9 +249,27 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
     if k.max_steps == 0 {
         return Err((ctl.key("max_steps"), "must be at least 1".into()));
     }
+    let gain = positive(ctl.key("gain"), k.gain)?;
+    let optional_gain =
+        |key: &'static str, v: Option<f64>| v.map_or(Ok(gain), |v| positive(ctl.key(key), v));
+    if let Some(r) = k.reference_feature {
+        if r >= features.len() {
+            return Err((
+                ctl.key("reference_feature"),
+                format!(
+                    "feature {r} does not exist: the scene has {} (indices from 0)",
+                    features.len()
+                ),
+            ));
+        }
+    }
     let control = Control {
         law,
-        gain: positive(ctl.key("gain"), k.gain)?,
+        gain,
+        gain_v: optional_gain("gain_v", k.gain_v)?,
+        gain_xy: optional_gain("gain_xy", k.gain_xy)?,
+        gain_z: optional_gain("gain_z", k.gain_z)?,
+        reference_feature: k.reference_feature,
         dt: positive(ctl.key("dt"), k.dt)?,
         max_steps: k.max_steps,
         desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,
@@ -254,6 +278,24 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
     let stop = Stop {
         translation: positive(root("stop").key("translation"), spec.stop.translation)?,
         rotation_deg: positive(root("stop").key("rotation_deg"), spec.stop.rotation_deg)?,
+    };
+    let w = &spec.weights;
+    let at = root("weights");
+    if w.max_bases == 0 {
+        return Err((at.key("max_bases"), "must be at least 1".into()));
+    }
+    finite(at.key("area_rate_thres"), &[w.area_rate_thres])?;
+    let vision = VisionParams {
+        reproj_thres_px: non_negative(at.key("reproj_thres_px"), w.reproj_thres_px)?,
+        reproj_sigma_px: positive(at.key("reproj_sigma_px"), w.reproj_sigma_px)?,
+        det_thres: non_negative(at.key("det_thres"), w.det_thres)?,
+        det_sigma: positive(at.key("det_sigma"), w.det_sigma)?,
+        area_rate_thres: w.area_rate_thres,
+        area_rate_sigma: positive(at.key("area_rate_sigma"), w.area_rate_sigma)?,
+        border_margin_px: non_negative(at.key("border_margin_px"), w.border_margin_px)?,
+        smoothing_s: non_negative(at.key("smoothing_s"), w.smoothing_s)?,
+        max_bases: w.max_bases as usize,
+        robust: spec.vision.robust,
     };
     let scene = Scene {
         name,
@@ -265,6 +307,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         noise,
         control,
         stop,
+        vision,
     };
     check_views(&scene)?;
     Ok(scene)

@@ -21,6 +21,51 @@ pub struct SceneSpec {
     pub control: ControlSpec,
     #[serde(default)]
     pub stop: StopSpec,
+    #[serde(default)]
+    pub weights: WeightsSpec,
+    #[serde(default)]
+    pub vision: VisionSpec,
+}
+
+/// Weights of the fused homography (paper section 3.1); defaults in [`VisionParams`].
+///
+/// [`VisionParams`]: crate::vision::VisionParams
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WeightsSpec {
+    pub reproj_thres_px: f64,
+    pub reproj_sigma_px: f64,
+    pub det_thres: f64,
+    pub det_sigma: f64,
+    pub area_rate_thres: f64,
+    pub area_rate_sigma: f64,
+    pub border_margin_px: f64,
+    pub smoothing_s: f64,
+    pub max_bases: u32,
+}
+
+impl Default for WeightsSpec {
+    fn default() -> Self {
+        let d = crate::vision::VisionParams::default();
+        Self {
+            reproj_thres_px: d.reproj_thres_px,
+            reproj_sigma_px: d.reproj_sigma_px,
+            det_thres: d.det_thres,
+            det_sigma: d.det_sigma,
+            area_rate_thres: d.area_rate_thres,
+            area_rate_sigma: d.area_rate_sigma,
+            border_margin_px: d.border_margin_px,
+            smoothing_s: d.smoothing_s,
+            max_bases: d.max_bases as u32,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionSpec {
+    /// Trimmed refit of each homography against outlying features.
+    pub robust: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -104,6 +149,12 @@ pub struct ControlSpec {
     pub desired_depth: f64,
     /// A twist whose linear (m/s) or angular (rad/s) norm exceeds this is a divergence.
     pub max_speed: f64,
+    /// Gains of the translation, of the rotation about x and y, and about z (default: `gain`).
+    pub gain_v: Option<f64>,
+    pub gain_xy: Option<f64>,
+    pub gain_z: Option<f64>,
+    /// Index (file order) of the feature the laws with one reference point use.
+    pub reference_feature: Option<usize>,
 }
 
 impl Default for ControlSpec {
@@ -115,6 +166,10 @@ impl Default for ControlSpec {
             max_steps: 2000,
             desired_depth: 1.0,
             max_speed: 100.0,
+            gain_v: None,
+            gain_xy: None,
+            gain_z: None,
+            reference_feature: None,
         }
     }
 }

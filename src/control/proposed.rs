@@ -1,0 +1,137 @@
+//! The paper's law (section 4, eqs. 4-9) on the fused homography `H_res`.
+//!
+//! - translation as in the 3D law: `v = -lambda_v R^T t`, `t = (t/d) d_hat`,
+//!   `d_hat = d*_hat / det(H_res)` (eq. 7), so the camera centre heads straight for the goal
+//!   (the paper's `-lambda_v (t/d) d` lacks `R^T`; DESIGN.md);
+//! - rotation about z from the rotation matrix: `w_z = -lambda_z (theta u)_z`;
+//! - rotation about x and y from one image point `x` so that it moves on the straight image
+//!   line to `x*`: with `x_dot = L_v v + L_wxy w_xy + L_wz w_z` (eq. 4),
+//!   `w_xy = L_wxy^-1 (-lambda_xy (x - x*) - L_v v - L_wz w_z)` (eq. 5 with the sign that makes
+//!   `x_dot = -lambda_xy (x - x*)`; the paper's eq. 9 drops it). `det L_wxy = 1 + x^2 + y^2`.
+//!   The point's depth is eq. (8), `Z = d_hat / (n^T p)`, with `n` the fused (virtual) plane's
+//!   normal.
+//!
+//! Reference point: `[control] reference_feature` when given; otherwise, at the first step, the
+//! feature measured now and in the goal image whose goal pixel is nearest the principal point.
+//! It is kept while it is measured, so it does not move when the fused planes change; if it is
+//! lost, the measured feature nearest to its last pixel takes over.
+
+use super::{ControlError, Controller, Diagnostics, Observation};
+use crate::geometry::{theta_u, Twist};
+use crate::vision::{Pipeline, VisionParams};
+use nalgebra::{Matrix2, Matrix2x3, Point2, Vector2, Vector3};
+
+/// Gains of the proposed law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProposedGains {
+    pub v: f64,
+    pub xy: f64,
+    pub z: f64,
+}
+
+/// The proposed law and its state.
+#[derive(Debug, Clone)]
+pub struct Proposed {
+    pipeline: Pipeline,
+    gains: ProposedGains,
+    desired_depth: f64,
+    dt: f64,
+    reference: Option<usize>,
+    last_px: Option<Point2<f64>>,
+}
+
+impl Proposed {
+    pub fn new(scene: &crate::scene::Scene, gains: ProposedGains, params: VisionParams) -> Self {
+        Self {
+            pipeline: Pipeline::new(params, scene.camera, &scene.planes),
+            gains,
+            desired_depth: scene.control.desired_depth,
+            dt: scene.control.dt,
+            reference: scene.control.reference_feature,
+            last_px: None,
+        }
+    }
+
+    /// The reference feature for this step (see the module doc).
+    fn reference(&mut self, obs: &Observation) -> Option<usize> {
+        let usable = |f: usize| obs.frame.measured_px[f].is_some() && obs.goal_px[f].is_some();
+        if let Some(r) = self.reference.filter(|&r| usable(r)) {
+            return Some(r);
+        }
+        let anchor = match self.last_px {
+            Some(p) => p,
+            None if self.reference.is_some() => return None,
+            None => Point2::new(obs.camera.cx, obs.camera.cy),
+        };
+        let key = |f: usize| match self.last_px {
+            Some(_) => (obs.frame.measured_px[f].unwrap() - anchor).norm(),
+            None => (obs.goal_px[f].unwrap() - anchor).norm(),
+        };
+        let best = (0..obs.frame.measured_px.len())
+            .filter(|&f| usable(f))
+            .min_by(|&a, &b| key(a).total_cmp(&key(b)));
+        self.reference = best;
+        best
+    }
+}
+
+/// The rotation about x and y that moves the normalised point `x` on a straight image line
+/// to `x_goal` (eq. 5), given the translation `v`, the rotation `w_z` and the depth `z`.
+pub fn point_rotation(
+    x: &Point2<f64>,
+    x_goal: &Point2<f64>,
+    z: f64,
+    v: &Vector3<f64>,
+    w_z: f64,
+    gain_xy: f64,
+) -> Vector2<f64> {
+    let (u, w) = (x.x, x.y);
+    let l_v = Matrix2x3::new(-1.0 / z, 0.0, u / z, 0.0, -1.0 / z, w / z);
+    let l_wxy = Matrix2::new(u * w, -(1.0 + u * u), 1.0 + w * w, -u * w);
+    let l_wz = Vector2::new(w, -u);
+    let rhs = -(x - x_goal) * gain_xy - l_v * v - l_wz * w_z;
+    // det = 1 + u^2 + w^2 >= 1: always invertible.
+    l_wxy.try_inverse().expect("det(L_wxy) = 1 + x^2 + y^2") * rhs
+}
+
+impl Controller for Proposed {
+    fn compute(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Twist, ControlError> {
+        let est = self
+            .pipeline
+            .update(obs.frame, obs.goal_px, self.dt)
+            .map_err(|e| ControlError::Lost(e.to_string()));
+        diag.weights.extend(self.pipeline.rows().cloned());
+        let est = est?;
+        if !(est.det > 1e-6) {
+            return Err(ControlError::Lost(format!(
+                "det(H_res) = {:.3e}: the camera is at the fused plane",
+                est.det
+            )));
+        }
+        diag.source.push_str("fused/");
+        diag.source.push_str(est.rule.name());
+        let d_hat = self.desired_depth / est.det;
+        let r = est.motion.r;
+        let t = est.motion.t_over_d * d_hat;
+        let v = -(r.transpose() * t) * self.gains.v;
+        let w_z = -self.gains.z * theta_u(&r).z;
+        let f = self
+            .reference(obs)
+            .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
+        let px = obs.frame.measured_px[f].expect("reference is measured");
+        self.last_px = Some(px);
+        let x = obs.camera.to_normalized(&px);
+        let x_goal = obs
+            .camera
+            .to_normalized(&obs.goal_px[f].expect("reference is in the goal image"));
+        let np = est.motion.n.dot(&Vector3::new(x.x, x.y, 1.0));
+        // Eq. (8); a pure rotation (n = 0, t = 0) needs no depth.
+        let z = if np > 1e-6 { d_hat / np } else { d_hat };
+        let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
+        Ok(Twist::new(v.x, v.y, v.z, w_xy.x, w_xy.y, w_z))
+    }
+}

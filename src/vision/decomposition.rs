@@ -1,0 +1,242 @@
+//! Decomposition of a metrically normalised homography `H = R + t' n^T` (`t' = t/d`) into its
+//! motion and plane, after Malis and Vargas (INRIA RR-6303, 2007; ALGORITHMS.md section 1(a)),
+//! with the visibility constraint and disambiguation by a second plane.
+//!
+//! Frames: `H` maps the current view (frame 1) to the goal view (frame 2), so `R = c*Rc`,
+//! `t' = c*t_c / d` and `n` is the plane normal in the CURRENT frame.
+
+use nalgebra::{Matrix3, Point2, Vector3};
+
+/// One solution `(R, t/d, n)` of `H = R + t' n^T`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motion {
+    pub r: Matrix3<f64>,
+    /// `t / d`: the translation divided by the plane's distance in the current frame.
+    pub t_over_d: Vector3<f64>,
+    /// Unit plane normal in the current frame (zero for a pure rotation).
+    pub n: Vector3<f64>,
+}
+
+/// Which rule picked the solution (logged in the `source` column and on `/events`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rule {
+    /// `H^T H = I`: pure rotation, a single solution.
+    PureRotation,
+    /// Visibility left one solution.
+    Visibility,
+    /// The pair compatible with a second plane's homography.
+    SecondPlane,
+    /// Closest to the previous step's rotation (no second plane could decide).
+    Continuity,
+}
+
+impl Rule {
+    pub fn name(self) -> &'static str {
+        match self {
+            Rule::PureRotation => "pure-rotation",
+            Rule::Visibility => "visibility",
+            Rule::SecondPlane => "second-plane",
+            Rule::Continuity => "continuity",
+        }
+    }
+}
+
+/// Up to four solutions.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Solutions {
+    items: [Option<Motion>; 4],
+    len: usize,
+}
+
+impl Solutions {
+    fn push(&mut self, m: Motion) {
+        if self.len < 4 {
+            self.items[self.len] = Some(m);
+            self.len += 1;
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &Motion> {
+        self.items[..self.len].iter().flatten()
+    }
+
+    /// Keeps the solutions that see every reference point in front of the plane in both views
+    /// (`n^T m > 0` and `(R n)^T m* > 0`); if none passes for all, those with fewest failures.
+    pub fn visible(&self, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Solutions {
+        let failures = |m: &Motion| {
+            let rn = m.r * m.n;
+            cur.iter()
+                .filter(|p| m.n.dot(&Vector3::new(p.x, p.y, 1.0)) <= 0.0)
+                .count()
+                + goal
+                    .iter()
+                    .filter(|q| rn.dot(&Vector3::new(q.x, q.y, 1.0)) <= 0.0)
+                    .count()
+        };
+        let best = self.iter().map(failures).min().unwrap_or(0);
+        let mut out = Solutions::default();
+        for m in self.iter().filter(|m| failures(m) == best) {
+            out.push(*m);
+        }
+        out
+    }
+}
+
+/// Distance between two motions: `|R1 - R2|_F + (1 - |t1^ . t2^|)` (0 when they agree).
+pub fn motion_distance(a: &Motion, b: &Motion) -> f64 {
+    let (na, nb) = (a.t_over_d.norm(), b.t_over_d.norm());
+    let dir = if na > 1e-12 && nb > 1e-12 {
+        1.0 - (a.t_over_d.dot(&b.t_over_d) / (na * nb)).abs()
+    } else {
+        0.0
+    };
+    (a.r - b.r).norm() + dir
+}
+
+fn minor(s: &Matrix3<f64>, i: usize, j: usize) -> f64 {
+    let (r0, r1) = match i {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    let (c0, c1) = match j {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    s[(r0, c0)] * s[(r1, c1)] - s[(r0, c1)] * s[(r1, c0)]
+}
+
+fn sign(x: f64) -> f64 {
+    if x >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+/// All solutions of `H = R + t' n^T` for a metrically normalised `H` (middle singular value 1):
+/// one for a pure rotation, otherwise four, in two pairs `(R, t', n)`, `(R, -t', -n)`.
+pub fn decompose(h: &Matrix3<f64>) -> Solutions {
+    let mut out = Solutions::default();
+    let s = h.transpose() * h - Matrix3::identity();
+    if s.amax() < 1e-12 {
+        // Pure rotation: project onto SO(3) to remove rounding.
+        let svd = h.svd(true, true);
+        let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+        let mut r = u * vt;
+        if r.determinant() < 0.0 {
+            r = -r;
+        }
+        out.push(Motion {
+            r,
+            t_over_d: Vector3::zeros(),
+            n: Vector3::zeros(),
+        });
+        return out;
+    }
+    // M_ij = -minor_ij(S), clamped at 0 (they are >= 0 in exact arithmetic).
+    let m = |i: usize, j: usize| -minor(&s, i, j);
+    let sq = |i: usize| m(i, i).max(0.0).sqrt();
+    let eps = |i: usize, j: usize| sign(m(i, j));
+    let k = (0..3)
+        .max_by(|&a, &b| s[(a, a)].abs().total_cmp(&s[(b, b)].abs()))
+        .unwrap();
+    let (na, nb) = match k {
+        0 => (
+            Vector3::new(s[(0, 0)], s[(0, 1)] + sq(2), s[(0, 2)] + eps(1, 2) * sq(1)),
+            Vector3::new(s[(0, 0)], s[(0, 1)] - sq(2), s[(0, 2)] - eps(1, 2) * sq(1)),
+        ),
+        1 => (
+            Vector3::new(s[(0, 1)] + sq(2), s[(1, 1)], s[(1, 2)] - eps(0, 2) * sq(0)),
+            Vector3::new(s[(0, 1)] - sq(2), s[(1, 1)], s[(1, 2)] + eps(0, 2) * sq(0)),
+        ),
+        _ => (
+            Vector3::new(s[(0, 2)] + eps(0, 1) * sq(1), s[(1, 2)] + sq(0), s[(2, 2)]),
+            Vector3::new(s[(0, 2)] - eps(0, 1) * sq(1), s[(1, 2)] - sq(0), s[(2, 2)]),
+        ),
+    };
+    let (na, nb) = (na.normalize(), nb.normalize());
+    let tr = s.trace();
+    let nu = 2.0 * (1.0 + tr - m(0, 0) - m(1, 1) - m(2, 2)).max(0.0).sqrt();
+    let rho = (2.0 + tr + nu).max(0.0).sqrt();
+    let te = (2.0 + tr - nu).max(0.0).sqrt();
+    let e = sign(s[(k, k)]);
+    let ta = (na * (-te) + nb * (e * rho)) * (te / 2.0);
+    let tb = (nb * (-te) + na * (e * rho)) * (te / 2.0);
+    for (t_star, n) in [(ta, na), (tb, nb)] {
+        let mut r = h * (Matrix3::identity() - (t_star * n.transpose()) * (2.0 / nu));
+        if r.determinant() < 0.0 {
+            r = -r;
+        }
+        let t = r * t_star;
+        out.push(Motion { r, t_over_d: t, n });
+        out.push(Motion {
+            r,
+            t_over_d: -t,
+            n: -n,
+        });
+    }
+    out
+}
+
+/// Picks one solution among `candidates` (already filtered by visibility): the one alone, else
+/// the one compatible with `reference` (a motion decided by two planes), else the one closest to
+/// the previous rotation.
+pub fn choose(
+    candidates: &Solutions,
+    reference: Option<&Motion>,
+    previous: Option<&Matrix3<f64>>,
+) -> Option<(Motion, Rule)> {
+    let first = *candidates.iter().next()?;
+    if candidates.len() == 1 {
+        let rule = if first.n == Vector3::zeros() {
+            Rule::PureRotation
+        } else {
+            Rule::Visibility
+        };
+        return Some((first, rule));
+    }
+    if let Some(reference) = reference {
+        let best = candidates.iter().min_by(|a, b| {
+            motion_distance(a, reference).total_cmp(&motion_distance(b, reference))
+        })?;
+        return Some((*best, Rule::SecondPlane));
+    }
+    let prev = previous.copied().unwrap_or_else(Matrix3::identity);
+    let best = candidates
+        .iter()
+        .min_by(|a, b| (a.r - prev).norm().total_cmp(&(b.r - prev).norm()))?;
+    Some((*best, Rule::Continuity))
+}
+
+/// The motion two planes agree on: among the visible solutions of each, the compatible pair
+/// (smallest [`motion_distance`]), returned with that distance and the margin to the next-best
+/// pair (a small margin means the two planes cannot tell the solutions apart).
+pub fn compatible_pair(a: &Solutions, b: &Solutions) -> Option<(Motion, f64, f64)> {
+    let mut best: Option<(Motion, f64)> = None;
+    let mut second = f64::INFINITY;
+    for x in a.iter() {
+        for y in b.iter() {
+            let d = motion_distance(x, y);
+            match best {
+                Some((_, bd)) if d >= bd => second = second.min(d),
+                _ => {
+                    if let Some((_, bd)) = best {
+                        second = second.min(bd);
+                    }
+                    best = Some((*x, d));
+                }
+            }
+        }
+    }
+    best.map(|(m, d)| (m, d, second - d))
+}

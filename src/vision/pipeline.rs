@@ -1,0 +1,362 @@
+//! One step of the vision pipeline: per-plane homographies, basis selection, weights, fusion
+//! and decomposition, with buffers reused from step to step.
+
+use super::decomposition::{choose, compatible_pair, decompose, Motion, Rule, Solutions};
+use super::homography::{self, RobustScratch};
+use super::{hull_area, one_sided};
+use crate::control::WeightRow;
+use crate::geometry::Intrinsics;
+use crate::scene::Plane;
+use crate::world::Frame;
+use nalgebra::{Matrix3, Point2};
+use std::fmt;
+
+/// Parameters of the pipeline (`[weights]` and `[vision]` in the scene file).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionParams {
+    /// Reprojection (RMS transfer) error threshold and sigma, pixels.
+    pub reproj_thres_px: f64,
+    pub reproj_sigma_px: f64,
+    /// Scale-free determinant threshold and sigma.
+    pub det_thres: f64,
+    pub det_sigma: f64,
+    /// Relative area rate threshold and sigma, 1/s (negative: shrinking).
+    pub area_rate_thres: f64,
+    pub area_rate_sigma: f64,
+    /// A region whose feature centroid is closer than this to the image border is not a basis.
+    pub border_margin_px: f64,
+    /// Time constant of the low-pass on the weights, seconds (0: none).
+    pub smoothing_s: f64,
+    /// Most bases fused (the paper: 4).
+    pub max_bases: usize,
+    /// Trimmed refit against outliers in each homography.
+    pub robust: bool,
+}
+
+impl Default for VisionParams {
+    fn default() -> Self {
+        Self {
+            reproj_thres_px: 1.0,
+            reproj_sigma_px: 1.0,
+            det_thres: 0.2,
+            det_sigma: 0.08,
+            area_rate_thres: -0.3,
+            area_rate_sigma: 0.3,
+            border_margin_px: 20.0,
+            smoothing_s: 0.2,
+            max_bases: 4,
+            robust: false,
+        }
+    }
+}
+
+/// Why no estimate could be made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VisionError {
+    /// No plane has 4 measured features with a goal image.
+    NoPlane,
+}
+
+impl fmt::Display for VisionError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            VisionError::NoPlane => write!(f, "no plane has 4 measured features"),
+        }
+    }
+}
+
+/// The estimate of one step.
+#[derive(Debug, Clone, Copy)]
+pub struct Estimate {
+    /// `H_res = sum lambda_i H_i` (current -> goal, metrically normalised).
+    pub h: Matrix3<f64>,
+    /// Its chosen decomposition `(R, t/d, n)`, `n` the virtual plane's normal (current frame).
+    pub motion: Motion,
+    pub rule: Rule,
+    /// `det(H_res) = d*/d` (metric, for depth).
+    pub det: f64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct PlaneState {
+    h: Option<Matrix3<f64>>,
+    row: WeightRow,
+    prev_area: Option<f64>,
+    border: f64,
+    /// Range of this plane's correspondences in the pipeline's buffers.
+    range: std::ops::Range<usize>,
+}
+
+/// The pipeline and its state across steps (selection, smoothed weights, previous rotation).
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    params: VisionParams,
+    camera: Intrinsics,
+    planes: Vec<PlaneState>,
+    feature_ranges: Vec<std::ops::Range<usize>>,
+    cur: Vec<Point2<f64>>,
+    goal: Vec<Point2<f64>>,
+    px: Vec<Point2<f64>>,
+    hull: Vec<Point2<f64>>,
+    robust: RobustScratch,
+    vis_cur: Vec<Point2<f64>>,
+    vis_goal: Vec<Point2<f64>>,
+    previous_r: Option<Matrix3<f64>>,
+}
+
+impl Pipeline {
+    pub fn new(params: VisionParams, camera: Intrinsics, planes: &[Plane]) -> Self {
+        let n: usize = planes.iter().map(|p| p.features.len()).sum();
+        Self {
+            params,
+            camera,
+            planes: (0..planes.len())
+                .map(|i| PlaneState {
+                    row: WeightRow {
+                        plane: i,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                })
+                .collect(),
+            feature_ranges: planes.iter().map(|p| p.features.clone()).collect(),
+            cur: Vec::with_capacity(n),
+            goal: Vec::with_capacity(n),
+            px: Vec::with_capacity(n),
+            hull: Vec::with_capacity(n),
+            robust: RobustScratch::default(),
+            vis_cur: Vec::with_capacity(n),
+            vis_goal: Vec::with_capacity(n),
+            previous_r: None,
+        }
+    }
+
+    /// Per-plane weight rows of the last step (every plane, selected or not).
+    pub fn rows(&self) -> impl Iterator<Item = &WeightRow> {
+        self.planes.iter().map(|p| &p.row)
+    }
+
+    /// The current homography of plane `i`, if it has one.
+    pub fn plane_homography(&self, i: usize) -> Option<&Matrix3<f64>> {
+        self.planes[i].h.as_ref()
+    }
+
+    /// Runs one step on the tracker's frame.
+    pub fn update(
+        &mut self,
+        frame: &Frame,
+        goal_px: &[Option<Point2<f64>>],
+        dt: f64,
+    ) -> Result<Estimate, VisionError> {
+        self.estimate_planes(frame, goal_px, dt);
+        self.select();
+        self.weigh(dt);
+        let mut h = Matrix3::zeros();
+        for p in &self.planes {
+            if let (Some(hi), true) = (p.h, p.row.lambda > 0.0) {
+                h += hi * p.row.lambda;
+            }
+        }
+        if h == Matrix3::zeros() {
+            return Err(VisionError::NoPlane);
+        }
+        // Visibility with the points of the planes that carry weight.
+        self.vis_cur.clear();
+        self.vis_goal.clear();
+        for p in self.planes.iter().filter(|p| p.row.lambda > 0.05) {
+            self.vis_cur.extend_from_slice(&self.cur[p.range.clone()]);
+            self.vis_goal.extend_from_slice(&self.goal[p.range.clone()]);
+        }
+        let candidates = decompose(&h).visible(&self.vis_cur, &self.vis_goal);
+        let reference = self.reference_motion();
+        let (motion, rule) = choose(&candidates, reference.as_ref(), self.previous_r.as_ref())
+            .ok_or(VisionError::NoPlane)?;
+        self.previous_r = Some(motion.r);
+        Ok(Estimate {
+            h,
+            motion,
+            rule,
+            det: h.determinant(),
+        })
+    }
+
+    /// Homography, errors, determinant and area of every plane with 4+ correspondences.
+    fn estimate_planes(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
+        self.cur.clear();
+        self.goal.clear();
+        let cam = self.camera;
+        for (i, features) in self.feature_ranges.iter().enumerate() {
+            let start = self.cur.len();
+            self.px.clear();
+            for f in features.clone() {
+                if let (Some(m), Some(g)) = (frame.measured_px[f], goal_px[f]) {
+                    self.cur.push(cam.to_normalized(&m));
+                    self.goal.push(cam.to_normalized(&g));
+                    self.px.push(m);
+                }
+            }
+            let state = &mut self.planes[i];
+            state.range = start..self.cur.len();
+            let (cur, goal) = (
+                &self.cur[state.range.clone()],
+                &self.goal[state.range.clone()],
+            );
+            let n = cur.len();
+            state.row.points = n;
+            state.h = if n < 4 {
+                None
+            } else if self.params.robust {
+                homography::estimate_robust(cur, goal, cam.fx, cam.fy, 2.0, &mut self.robust)
+            } else {
+                homography::estimate(cur, goal)
+            };
+            let Some(h) = state.h else {
+                state.prev_area = None;
+                state.row.reproj_err = f64::NAN;
+                state.row.det = f64::NAN;
+                state.row.area_rate = f64::NAN;
+                continue;
+            };
+            state.row.reproj_err = homography::rms_transfer_px(&h, cur, goal, cam.fx, cam.fy);
+            state.row.det = homography::scale_free_det(&h);
+            let centroid = self
+                .px
+                .iter()
+                .fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords)
+                / n as f64;
+            state.border = cam.border_distance(&centroid.into());
+            let area = hull_area(&mut self.px, &mut self.hull);
+            state.row.area_rate = match state.prev_area {
+                Some(a) if a > 0.0 && dt > 0.0 => (area - a) / (a * dt),
+                _ => 0.0,
+            };
+            state.prev_area = Some(area);
+        }
+    }
+
+    /// Basis selection (paper, algorithm step 3): up to `max_bases` planes with a homography
+    /// whose feature centroid is at least `border_margin_px` inside the image, by image area.
+    /// The selection is kept while its planes stay eligible; a newcomer replaces the weakest
+    /// basis only when its area is 1.5 times larger (hysteresis), one change a step.
+    fn select(&mut self) {
+        let margin = self.params.border_margin_px;
+        let eligible = |p: &PlaneState| p.h.is_some() && p.border >= margin;
+        let area = |p: &PlaneState| p.prev_area.unwrap_or(0.0);
+        for p in &mut self.planes {
+            if !eligible(p) {
+                p.row.selected = false;
+            }
+        }
+        let max = self.params.max_bases;
+        loop {
+            let count = self.planes.iter().filter(|p| p.row.selected).count();
+            let best_out = (0..self.planes.len())
+                .filter(|&i| !self.planes[i].row.selected && eligible(&self.planes[i]))
+                .max_by(|&a, &b| area(&self.planes[a]).total_cmp(&area(&self.planes[b])));
+            let Some(best_out) = best_out else { break };
+            if count < max {
+                self.planes[best_out].row.selected = true;
+                continue;
+            }
+            let weakest = (0..self.planes.len())
+                .filter(|&i| self.planes[i].row.selected)
+                .min_by(|&a, &b| area(&self.planes[a]).total_cmp(&area(&self.planes[b])));
+            if let Some(w) = weakest {
+                if area(&self.planes[best_out]) > 1.5 * area(&self.planes[w]) {
+                    self.planes[w].row.selected = false;
+                    self.planes[best_out].row.selected = true;
+                }
+            }
+            break;
+        }
+        // No plane far enough from the border: fall back to every plane with a homography.
+        if !self.planes.iter().any(|p| p.row.selected) {
+            for p in &mut self.planes {
+                p.row.selected = p.h.is_some();
+            }
+        }
+    }
+
+    /// Weights of section 3.1, multiplied per plane (see `weigh`'s note), normalised, low-passed.
+    ///
+    /// Each family (reprojection error, scale-free determinant, area rate) is a one-sided
+    /// normal in [0, 1]. DESIGN.md sums the per-family normalised weights; that keeps up to 2/3
+    /// of a share for a plane whose determinant weight is 0, so `H_res` would still contain
+    /// the degenerate homography. The product makes a plane count only when all three
+    /// constraints accept it, which is what the weights are for.
+    fn weigh(&mut self, dt: f64) {
+        let p = self.params;
+        let mut total = 0.0;
+        for s in &mut self.planes {
+            let r = &mut s.row;
+            if s.h.is_none() {
+                (r.w_reproj, r.w_det, r.w_area) = (0.0, 0.0, 0.0);
+                continue;
+            }
+            r.w_reproj = one_sided(r.reproj_err, p.reproj_thres_px, p.reproj_sigma_px, true);
+            r.w_det = one_sided(r.det, p.det_thres, p.det_sigma, false);
+            r.w_area = one_sided(r.area_rate, p.area_rate_thres, p.area_rate_sigma, false);
+            if r.selected {
+                total += r.w_reproj * r.w_det * r.w_area;
+            }
+        }
+        let alpha = if p.smoothing_s > 0.0 {
+            (dt / p.smoothing_s).min(1.0)
+        } else {
+            1.0
+        };
+        let first = self.planes.iter().all(|s| s.row.lambda == 0.0);
+        let selected = self.planes.iter().filter(|s| s.row.selected).count().max(1) as f64;
+        let mut sum = 0.0;
+        for s in &mut self.planes {
+            let r = &mut s.row;
+            let target = match (r.selected, total > 1e-12) {
+                (false, _) => 0.0,
+                (true, true) => r.w_reproj * r.w_det * r.w_area / total,
+                (true, false) => 1.0 / selected,
+            };
+            r.lambda = if s.h.is_none() {
+                0.0
+            } else if first {
+                target
+            } else {
+                r.lambda + alpha * (target - r.lambda)
+            };
+            if r.lambda < 1e-9 {
+                r.lambda = 0.0;
+            }
+            sum += r.lambda;
+        }
+        if sum > 0.0 {
+            self.planes.iter_mut().for_each(|s| s.row.lambda /= sum);
+        }
+    }
+
+    /// The motion the two heaviest planes with distinct normals agree on, if clear.
+    fn reference_motion(&self) -> Option<Motion> {
+        let mut order: [(f64, usize); 2] = [(-1.0, usize::MAX); 2];
+        for (i, p) in self.planes.iter().enumerate() {
+            if p.h.is_none() {
+                continue;
+            }
+            let key = p.row.lambda + if p.row.selected { 1.0 } else { 0.0 };
+            if key > order[0].0 {
+                order[1] = order[0];
+                order[0] = (key, i);
+            } else if key > order[1].0 {
+                order[1] = (key, i);
+            }
+        }
+        let [(_, a), (_, b)] = order;
+        if b == usize::MAX {
+            return None;
+        }
+        let sols = |i: usize| -> Solutions {
+            let p = &self.planes[i];
+            decompose(&p.h.unwrap())
+                .visible(&self.cur[p.range.clone()], &self.goal[p.range.clone()])
+        };
+        let (motion, distance, margin) = compatible_pair(&sols(a), &sols(b))?;
+        (margin > 2.0 * distance + 1e-3).then_some(motion)
+    }
+}
