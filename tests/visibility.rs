@@ -18,7 +18,7 @@ fn a_point_behind_another_polygon_is_not_measured() {
     let (s, w) = world(
         r#"[[plane]]
 name = "occluder"
-vertices = [[-0.3, -0.3, 0.5], [-0.15, -0.3, 0.5], [-0.15, 0.3, 0.5], [-0.3, 0.3, 0.5]]
+vertices = [[-0.2, -0.2, 0.5], [-0.1, -0.2, 0.5], [-0.1, 0.2, 0.5], [-0.2, 0.2, 0.5]]
 features = { grid = [2, 2] }
 two_sided = true"#,
     );
@@ -28,7 +28,7 @@ two_sided = true"#,
         let p = s.features[f].position;
         // Independent test: does the ray from the origin to p cross z = 0.5 inside the occluder?
         let hit = p * (0.5 / p.z);
-        let behind = (-0.3..=-0.15).contains(&hit.x) && hit.y.abs() <= 0.3;
+        let behind = (-0.2..=-0.1).contains(&hit.x) && hit.y.abs() <= 0.2;
         assert_eq!(
             w.observe(&s.goal, f).is_none(),
             behind,

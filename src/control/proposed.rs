@@ -106,7 +106,7 @@ impl Controller for Proposed {
             .map_err(|e| ControlError::Lost(e.to_string()));
         diag.weights.extend(self.pipeline.rows().cloned());
         let est = est?;
-        if !(est.det > 1e-6) {
+        if est.det.is_nan() || est.det <= 1e-6 {
             return Err(ControlError::Lost(format!(
                 "det(H_res) = {:.3e}: the camera is at the fused plane",
                 est.det

@@ -26,6 +26,8 @@ pub enum Rule {
     Visibility,
     /// The pair compatible with a second plane's homography.
     SecondPlane,
+    /// Smallest epipolar residual over the points off the plane(s) (no second homography).
+    Epipolar,
     /// Closest to the previous step's rotation (no second plane could decide).
     Continuity,
 }
@@ -36,6 +38,7 @@ impl Rule {
             Rule::PureRotation => "pure-rotation",
             Rule::Visibility => "visibility",
             Rule::SecondPlane => "second-plane",
+            Rule::Epipolar => "epipolar",
             Rule::Continuity => "continuity",
         }
     }
@@ -188,12 +191,17 @@ pub fn decompose(h: &Matrix3<f64>) -> Solutions {
     out
 }
 
+/// Matched normalised points: (current view, goal view).
+pub type Correspondences<'a> = (&'a [Point2<f64>], &'a [Point2<f64>]);
+
 /// Picks one solution among `candidates` (already filtered by visibility): the one alone, else
-/// the one compatible with `reference` (a motion decided by two planes), else the one closest to
-/// the previous rotation.
+/// the one compatible with `reference` (a motion decided by two planes), else
+/// the one whose epipolar geometry fits all the correspondences `epipolar` (current, goal)
+/// clearly best, else the one closest to the previous rotation.
 pub fn choose(
     candidates: &Solutions,
     reference: Option<&Motion>,
+    epipolar: Option<Correspondences>,
     previous: Option<&Matrix3<f64>>,
 ) -> Option<(Motion, Rule)> {
     let first = *candidates.iter().next()?;
@@ -212,6 +220,24 @@ pub fn choose(
         return Some((*best, Rule::SecondPlane));
     }
     let prev = previous.copied().unwrap_or_else(Matrix3::identity);
+    if let Some((cur, goal)) = epipolar {
+        // Points off the plane satisfy p*^T [t]x R p = 0 only for the true motion.
+        let mut scored = candidates
+            .iter()
+            .map(|m| (epipolar_residual(m, cur, goal), m));
+        let (mut best, mut second) = ((f64::INFINITY, &first), f64::INFINITY);
+        for (e, m) in &mut scored {
+            if e < best.0 {
+                second = best.0;
+                best = (e, m);
+            } else {
+                second = second.min(e);
+            }
+        }
+        if second > 10.0 * best.0 + 1e-12 {
+            return Some((*best.1, Rule::Epipolar));
+        }
+    }
     let best = candidates
         .iter()
         .min_by(|a, b| (a.r - prev).norm().total_cmp(&(b.r - prev).norm()))?;
@@ -239,4 +265,23 @@ pub fn compatible_pair(a: &Solutions, b: &Solutions) -> Option<(Motion, f64, f64
         }
     }
     best.map(|(m, d)| (m, d, second - d))
+}
+
+/// Mean squared epipolar residual `(p*^T [t^]x R p)^2` of the correspondences under a motion
+/// (`t^` the unit translation direction; 0 for a pure rotation).
+pub fn epipolar_residual(m: &Motion, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> f64 {
+    let n = m.t_over_d.norm();
+    if n < 1e-12 || cur.is_empty() {
+        return 0.0;
+    }
+    let e = crate::geometry::skew(&(m.t_over_d / n)) * m.r;
+    cur.iter()
+        .zip(goal)
+        .map(|(p, q)| {
+            Vector3::new(q.x, q.y, 1.0)
+                .dot(&(e * Vector3::new(p.x, p.y, 1.0)))
+                .powi(2)
+        })
+        .sum::<f64>()
+        / cur.len() as f64
 }

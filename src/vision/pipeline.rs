@@ -39,7 +39,7 @@ impl Default for VisionParams {
             reproj_thres_px: 1.0,
             reproj_sigma_px: 1.0,
             det_thres: 0.2,
-            det_sigma: 0.08,
+            det_sigma: 0.06,
             area_rate_thres: -0.3,
             area_rate_sigma: 0.3,
             border_margin_px: 20.0,
@@ -102,6 +102,8 @@ pub struct Pipeline {
     vis_cur: Vec<Point2<f64>>,
     vis_goal: Vec<Point2<f64>>,
     previous_r: Option<Matrix3<f64>>,
+    /// Visible decomposition solutions of each plane's homography (reused buffer).
+    solutions: Vec<Option<Solutions>>,
 }
 
 impl Pipeline {
@@ -128,6 +130,7 @@ impl Pipeline {
             vis_cur: Vec::with_capacity(n),
             vis_goal: Vec::with_capacity(n),
             previous_r: None,
+            solutions: vec![None; planes.len()],
         }
     }
 
@@ -169,8 +172,14 @@ impl Pipeline {
         }
         let candidates = decompose(&h).visible(&self.vis_cur, &self.vis_goal);
         let reference = self.reference_motion();
-        let (motion, rule) = choose(&candidates, reference.as_ref(), self.previous_r.as_ref())
-            .ok_or(VisionError::NoPlane)?;
+        let epipolar = Some((&self.cur[..], &self.goal[..]));
+        let (motion, rule) = choose(
+            &candidates,
+            reference.as_ref(),
+            epipolar,
+            self.previous_r.as_ref(),
+        )
+        .ok_or(VisionError::NoPlane)?;
         self.previous_r = Some(motion.r);
         Ok(Estimate {
             h,
@@ -332,31 +341,30 @@ impl Pipeline {
         }
     }
 
-    /// The motion the two heaviest planes with distinct normals agree on, if clear.
-    fn reference_motion(&self) -> Option<Motion> {
-        let mut order: [(f64, usize); 2] = [(-1.0, usize::MAX); 2];
-        for (i, p) in self.planes.iter().enumerate() {
-            if p.h.is_none() {
-                continue;
-            }
-            let key = p.row.lambda + if p.row.selected { 1.0 } else { 0.0 };
-            if key > order[0].0 {
-                order[1] = order[0];
-                order[0] = (key, i);
-            } else if key > order[1].0 {
-                order[1] = (key, i);
+    /// The motion the planes agree on: over every pair of planes with a homography, the
+    /// compatible pair of visible solutions whose margin over the next-best pair is largest.
+    /// It is used when the margin is clear (> 2 x its own mismatch + 1e-3), and at the first
+    /// step whatever the margin (there is no previous rotation to fall back on).
+    fn reference_motion(&mut self) -> Option<Motion> {
+        for (k, p) in self.planes.iter().enumerate() {
+            self.solutions[k] = p.h.map(|h| {
+                decompose(&h).visible(&self.cur[p.range.clone()], &self.goal[p.range.clone()])
+            });
+        }
+        let mut best: Option<(Motion, f64, f64)> = None;
+        for a in 0..self.solutions.len() {
+            for b in a + 1..self.solutions.len() {
+                let (Some(sa), Some(sb)) = (&self.solutions[a], &self.solutions[b]) else {
+                    continue;
+                };
+                if let Some(pair) = compatible_pair(sa, sb) {
+                    if best.is_none_or(|(_, d, m)| pair.2 - 2.0 * pair.1 > m - 2.0 * d) {
+                        best = Some(pair);
+                    }
+                }
             }
         }
-        let [(_, a), (_, b)] = order;
-        if b == usize::MAX {
-            return None;
-        }
-        let sols = |i: usize| -> Solutions {
-            let p = &self.planes[i];
-            decompose(&p.h.unwrap())
-                .visible(&self.cur[p.range.clone()], &self.goal[p.range.clone()])
-        };
-        let (motion, distance, margin) = compatible_pair(&sols(a), &sols(b))?;
-        (margin > 2.0 * distance + 1e-3).then_some(motion)
+        let (motion, distance, margin) = best?;
+        (margin > 2.0 * distance + 1e-3 || self.previous_r.is_none()).then_some(motion)
     }
 }

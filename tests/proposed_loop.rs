@@ -1,0 +1,193 @@
+//! The proposed law in the closed loop on the shipped multi-plane scene, against the oracle.
+
+mod common;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use servo::control::{make_controller, LawKind};
+use servo::scene::Scene;
+use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
+use servo::world::World;
+
+/// Records the largest deviation of one feature's true image path from the straight line
+/// between its start and goal pixels.
+struct PointPath {
+    feature: usize,
+    start: Option<nalgebra::Point2<f64>>,
+    max_dev: f64,
+}
+
+impl Recorder for PointPath {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        if let (Some(p), Some(g)) = (rec.frame.true_px[self.feature], rec.goal_px[self.feature]) {
+            let a = *self.start.get_or_insert(p);
+            let (ab, ap) = (g - a, p - a);
+            let dev = if ab.norm() > 0.0 {
+                ab.perp(&ap).abs() / ab.norm()
+            } else {
+                ap.norm()
+            };
+            self.max_dev = self.max_dev.max(dev);
+        }
+        Ok(())
+    }
+}
+
+fn run_tracking(scene: &Scene, law: LawKind, feature: usize) -> (Outcome, f64) {
+    let mut c = make_controller(law, scene);
+    let mut rec = PointPath {
+        feature,
+        start: None,
+        max_dev: 0.0,
+    };
+    let out = sim::run(scene, c.as_mut(), &mut rec, None).unwrap();
+    (out, rec.max_dev)
+}
+
+fn run(scene: &Scene, law: LawKind) -> Outcome {
+    run_tracking(scene, law, 0).0
+}
+
+/// The proposed law's default reference point: seen at the start and in the goal image, goal
+/// pixel nearest the principal point.
+fn reference_feature(s: &Scene) -> usize {
+    let world = World::new(s);
+    let centre = nalgebra::Point2::new(s.camera.cx, s.camera.cy);
+    (0..s.features.len())
+        .filter(|&f| world.observe(&s.start, f).is_some())
+        .min_by(|&a, &b| {
+            let d = |f| (world.observe(&s.goal, f).unwrap() - centre).norm();
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap()
+}
+
+/// Random starts around the goal that see at least two planes (4+ features each).
+fn random_starts(base: &Scene, count: usize, seed: u64) -> Vec<Scene> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let world = World::new(base);
+    let mut out = Vec::new();
+    while out.len() < count {
+        let p = Vector3::new(
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.15..0.15),
+            rng.gen_range(-0.4..0.1),
+        );
+        let axis = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let q = UnitQuaternion::from_scaled_axis(
+            axis.normalize() * rng.gen_range(0.0..25f64.to_radians()),
+        );
+        let start = Isometry3::from_parts(Translation3::from(p), q);
+        let planes_seen = base
+            .planes
+            .iter()
+            .filter(|pl| {
+                pl.features
+                    .clone()
+                    .filter(|&f| world.observe(&start, f).is_some())
+                    .count()
+                    >= 4
+            })
+            .count();
+        if planes_seen >= 2 {
+            let mut s = base.clone();
+            s.start = start;
+            out.push(s);
+        }
+    }
+    out
+}
+
+fn noise_free(mut s: Scene) -> Scene {
+    s.noise.pixel_sigma = 0.0;
+    s.noise.drift_sigma = 0.0;
+    s.stop.translation = 1e-3;
+    s.stop.rotation_deg = 0.1;
+    s
+}
+
+#[test]
+fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
+    let base = noise_free(common::shipped("paper-fig4.toml"));
+    let starts = random_starts(&base, 60, 11);
+    let mut steps = Vec::new();
+    let mut worst_path: f64 = 0.0;
+    let mut worst_jump: f64 = 0.0;
+    let (mut image_p, mut image_o) = (0.0, 0.0);
+    let (mut lost_p, mut lost_o, mut more_lost) = (0u64, 0u64, 0usize);
+    let (mut ref_p, mut ref_o, mut straighter) = (0.0f64, 0.0f64, 0);
+    for (i, s) in starts.iter().enumerate() {
+        let f = reference_feature(s);
+        let (p, dev_p) = run_tracking(s, LawKind::Proposed, f);
+        let (o, dev_o) = run_tracking(s, LawKind::PbvsOracle, f);
+        ref_p = ref_p.max(dev_p);
+        ref_o = ref_o.max(dev_o);
+        straighter += (dev_p <= dev_o) as usize;
+        assert_eq!(p.status, Status::Converged, "start {i}: {}", p.reason);
+        assert_eq!(o.status, Status::Converged);
+        steps.push(p.steps);
+        worst_path = worst_path.max(p.metrics.max_path_deviation / p.metrics.straight_distance);
+        worst_jump = worst_jump.max(p.metrics.max_twist_jump);
+        image_p += p.metrics.mean_image_deviation_px;
+        image_o += o.metrics.mean_image_deviation_px;
+        lost_p += p.metrics.lost_feature_steps;
+        lost_o += o.metrics.lost_feature_steps;
+        more_lost += (p.metrics.lost_feature_steps > o.metrics.lost_feature_steps) as usize;
+        let _ = i;
+    }
+    steps.sort();
+    eprintln!(
+        "proposed, noise-free, {} starts: all converged, median {} steps, worst path deviation {:.4} of the distance, largest twist jump {:.4}, mean image deviation {:.2} px (oracle {:.2} px)",
+        starts.len(),
+        steps[steps.len() / 2],
+        worst_path,
+        worst_jump,
+        image_p / starts.len() as f64,
+        image_o / starts.len() as f64
+    );
+    eprintln!("feature-steps out of view: proposed {lost_p}, oracle {lost_o}; proposed lost more in {more_lost} starts");
+    // Over all starts the proposed law keeps more features in view than the 3D law.
+    assert!(
+        lost_p <= lost_o,
+        "proposed lost {lost_p} feature-steps, the oracle {lost_o}"
+    );
+    assert!(
+        worst_path < 0.02,
+        "camera path deviates {worst_path} of its length"
+    );
+    eprintln!(
+        "reference point image path: largest deviation {ref_p:.3} px (oracle {ref_o:.3} px); straighter than the oracle in {straighter} of {} starts",
+        starts.len()
+    );
+    // Its worst image-path deviation is below the 3D law's. (Not yet a straight line: eq. (8)
+    // takes the point's depth from the fused virtual plane, which the point is off.)
+    assert!(
+        ref_p < ref_o,
+        "reference point deviates {ref_p} px, the oracle's {ref_o} px"
+    );
+}
+
+#[test]
+fn converges_under_noise_and_drift_on_the_shipped_scene() {
+    let base = common::shipped("paper-fig4.toml");
+    let mut finals = Vec::new();
+    for seed in 0..10 {
+        let mut s = base.clone();
+        s.noise.seed = seed;
+        let out = run(&s, LawKind::Proposed);
+        assert_eq!(out.status, Status::Converged, "seed {seed}: {}", out.reason);
+        finals.push((
+            out.final_errors.translation,
+            out.final_errors.rotation_deg,
+            out.steps,
+        ));
+    }
+    eprintln!(
+        "proposed, 0.5 px noise + 0.02 px/step drift, 10 seeds: (final m, deg, steps) {finals:?}"
+    );
+}

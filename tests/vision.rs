@@ -1,0 +1,353 @@
+//! The vision pipeline against the simulator's ground truth, over many random configurations.
+
+mod common;
+
+use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use servo::vision::decomposition::{compatible_pair, decompose, motion_distance, Motion};
+use servo::vision::homography::{estimate, rank4_residual, scale_free_det};
+
+/// A random view pair and plane: `(R, t) = C*TC`, plane `n^T P = d` in the current frame.
+struct Case {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    n: Vector3<f64>,
+    d: f64,
+}
+
+impl Case {
+    fn random(rng: &mut ChaCha8Rng) -> Self {
+        let axis = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let r = *Rotation3::new(axis.normalize() * rng.gen_range(0.0..0.8)).matrix();
+        let t = Vector3::new(
+            rng.gen_range(-0.5..0.5),
+            rng.gen_range(-0.5..0.5),
+            rng.gen_range(-0.5..0.5),
+        );
+        // A plane facing the camera, tilted up to ~50 degrees.
+        let n = Vector3::new(rng.gen_range(-0.6..0.6), rng.gen_range(-0.6..0.6), -1.0).normalize()
+            * -1.0;
+        Self {
+            r,
+            t,
+            n,
+            d: rng.gen_range(1.0..3.0),
+        }
+    }
+
+    fn h(&self) -> Matrix3<f64> {
+        self.r + self.t * self.n.transpose() / self.d
+    }
+
+    fn motion(&self) -> Motion {
+        Motion {
+            r: self.r,
+            t_over_d: self.t / self.d,
+            n: self.n,
+        }
+    }
+
+    /// `count` points on the plane, in front of both cameras: normalised (current, goal) pairs.
+    fn points(&self, rng: &mut ChaCha8Rng, count: usize) -> (Vec<Point2<f64>>, Vec<Point2<f64>>) {
+        let (mut cur, mut goal) = (Vec::new(), Vec::new());
+        while cur.len() < count {
+            let m = Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3), 1.0);
+            let z = self.d / self.n.dot(&m);
+            let p = m * z;
+            let q = self.r * p + self.t;
+            if z > 0.1 && q.z > 0.1 {
+                cur.push(Point2::new(m.x, m.y));
+                goal.push(Point2::new(q.x / q.z, q.y / q.z));
+            }
+        }
+        (cur, goal)
+    }
+}
+
+fn rot_err_deg(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    servo::geometry::rotation_angle(&(a.transpose() * b)).to_degrees()
+}
+
+fn dir_err_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.normalize()
+        .dot(&b.normalize())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+#[test]
+fn dlt_recovers_the_true_homography_noise_free() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for _ in 0..2000 {
+        let case = Case::random(&mut rng);
+        let count = rng.gen_range(4..30);
+        let (cur, goal) = case.points(&mut rng, count);
+        let Some(h) = estimate(&cur, &goal) else {
+            continue; // four random points can be nearly collinear: rejected, not wrong
+        };
+        let truth = case.h();
+        assert!(
+            (h - truth).norm() < 1e-9 * truth.norm(),
+            "{count} points: |H - H_true| = {:e}",
+            (h - truth).norm()
+        );
+    }
+}
+
+#[test]
+fn dlt_error_shrinks_with_more_points_under_noise() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let sigma = 0.5 / 800.0;
+    let mean_err = |count: usize, rng: &mut ChaCha8Rng| {
+        let mut total = 0.0;
+        for _ in 0..300 {
+            let case = Case::random(rng);
+            let (cur, mut goal) = case.points(rng, count);
+            for q in &mut goal {
+                let (a, b): (f64, f64) = (StandardNormal.sample(rng), StandardNormal.sample(rng));
+                *q += nalgebra::Vector2::new(a, b) * sigma;
+            }
+            let h = estimate(&cur, &goal).unwrap();
+            total += (h - case.h()).norm();
+        }
+        total / 300.0
+    };
+    let (e8, e32, e128) = (
+        mean_err(8, &mut rng),
+        mean_err(32, &mut rng),
+        mean_err(128, &mut rng),
+    );
+    // Least squares: error ~ 1/sqrt(N); allow 30% slack on each halving.
+    assert!(
+        e32 < 0.65 * e8 && e128 < 0.65 * e32,
+        "errors {e8:e} {e32:e} {e128:e}"
+    );
+}
+
+#[test]
+fn homographies_of_one_view_pair_have_rank_four() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..200 {
+        let case = Case::random(&mut rng);
+        let mut hs = Vec::new();
+        for _ in 0..6 {
+            let plane = Case::random(&mut rng);
+            let other = Case {
+                r: case.r,
+                t: case.t,
+                n: plane.n,
+                d: plane.d,
+            };
+            let (cur, goal) = other.points(&mut rng, 12);
+            hs.push(estimate(&cur, &goal).unwrap() * rng.gen_range(-3.0..3.0));
+        }
+        assert!(
+            rank4_residual(&hs) < 1e-10,
+            "sigma5/sigma1 = {:e}",
+            rank4_residual(&hs)
+        );
+        // Homographies of different view pairs are not in one 4-dimensional subspace.
+        let mixed: Vec<Matrix3<f64>> = (0..6).map(|_| Case::random(&mut rng).h()).collect();
+        assert!(rank4_residual(&mixed) > 1e-4);
+    }
+}
+
+#[test]
+fn the_decomposition_contains_the_truth_and_a_second_plane_picks_it() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut picked = 0;
+    let total = 2000;
+    for _ in 0..total {
+        let a = Case::random(&mut rng);
+        let mut b = Case::random(&mut rng);
+        b.r = a.r;
+        b.t = a.t;
+        let all = decompose(&a.h());
+        let best = all
+            .iter()
+            .map(|m| motion_distance(m, &a.motion()) + (m.n - a.n).norm())
+            .fold(f64::MAX, f64::min);
+        assert!(
+            best < 1e-9,
+            "the truth is not among the solutions: {best:e}"
+        );
+        let (ca, ga) = a.points(&mut rng, 10);
+        let (cb, gb) = b.points(&mut rng, 10);
+        let va = decompose(&a.h()).visible(&ca, &ga);
+        let vb = decompose(&b.h()).visible(&cb, &gb);
+        assert!(va.len() <= 2 && !va.is_empty());
+        assert!(
+            va.iter().any(|m| motion_distance(m, &a.motion()) < 1e-9),
+            "visibility kept the truth"
+        );
+        let (m, _, _) = compatible_pair(&va, &vb).unwrap();
+        if motion_distance(&m, &a.motion()) < 1e-9 {
+            picked += 1;
+        }
+    }
+    // Two planes fail to decide only when their normals nearly coincide.
+    assert!(
+        picked as f64 > 0.99 * total as f64,
+        "second plane picked the truth in {picked} of {total}"
+    );
+}
+
+#[test]
+fn convex_combinations_of_normalised_homographies_decompose_to_the_truth_and_keep_their_weights() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut wrong_without = 0;
+    let total = 1000;
+    for _ in 0..total {
+        let base = Case::random(&mut rng);
+        let planes: Vec<Case> = (0..4)
+            .map(|_| {
+                let p = Case::random(&mut rng);
+                Case {
+                    r: base.r,
+                    t: base.t,
+                    n: p.n,
+                    d: p.d,
+                }
+            })
+            .collect();
+        let mut w: Vec<f64> = (0..4).map(|_| rng.gen_range(0.0..1.0)).collect();
+        let s: f64 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= s);
+        // Estimated from points: normalised and sign-fixed by the DLT.
+        let hs: Vec<Matrix3<f64>> = planes
+            .iter()
+            .map(|p| {
+                let (c, g) = p.points(&mut rng, 8);
+                estimate(&c, &g).unwrap()
+            })
+            .collect();
+        let fused: Matrix3<f64> = hs.iter().zip(&w).map(|(h, l)| h * *l).sum();
+        let ok = decompose(&fused).iter().any(|m| {
+            rot_err_deg(&m.r, &base.r) < 1e-6
+                && (base.t.norm() < 1e-9 || dir_err_deg(&m.t_over_d, &base.t) < 1e-4)
+        });
+        assert!(
+            ok,
+            "the fused homography must decompose to the true (R, t/|t|)"
+        );
+        // The virtual plane of the fused homography is the weighted mean of the planes:
+        // H_res - R = t m^T with m = sum lambda_i n_i / d_i (DESIGN.md).
+        let plane_of = |h: &Matrix3<f64>| (h - base.r).transpose() * base.t / base.t.norm_squared();
+        let m_true: Vector3<f64> = planes.iter().zip(&w).map(|(p, l)| p.n / p.d * *l).sum();
+        assert!((plane_of(&fused) - m_true).norm() < 1e-6 * m_true.norm());
+        // Raw DLT null vectors (unit Frobenius norm, arbitrary sign) combined with the same
+        // weights: a homography of some plane still (any combination of R + t m_i^T is one, up
+        // to scale), but the effective weights are no longer lambda, so the weights do not
+        // control which planes count.
+        let raw: Matrix3<f64> = hs
+            .iter()
+            .zip(&w)
+            .map(|(h, l)| h / h.norm() * *l * if rng.gen_bool(0.5) { 1.0 } else { -1.0 })
+            .sum();
+        let raw = servo::vision::homography::normalize(&raw, &[], &[]).unwrap();
+        let scale = if (raw - base.r).norm() < (raw + base.r).norm() {
+            1.0
+        } else {
+            -1.0
+        };
+        let off = (plane_of(&(raw * scale)) - m_true).norm() / m_true.norm();
+        wrong_without += (off > 0.1) as usize;
+    }
+    eprintln!("without normalisation {wrong_without} of {total} went wrong");
+    assert!(
+        wrong_without as f64 > 0.5 * total as f64,
+        "without normalisation only {wrong_without} of {total} went wrong"
+    );
+}
+
+#[test]
+fn the_scale_free_determinant_falls_smoothly_to_zero_at_the_plane() {
+    use servo::vision::one_sided;
+    let p = servo::vision::VisionParams::default();
+    // The camera centre moves towards the plane (the paper's Fig. 3 degeneracy) and edge-on.
+    let n = Vector3::new(0.3, 0.0, -1.0).normalize() * -1.0;
+    let mut last: Option<f64> = None;
+    let mut fell_before = false;
+    let steps = 400;
+    for k in 0..steps {
+        let d = 1.0 - k as f64 / steps as f64 * 0.999; // distance to the plane, 1 m -> 1 mm
+                                                       // Goal 1 m from the plane; current camera d from it, displaced along n and sideways.
+        let t = n * (1.0 - d) + Vector3::new(0.2, 0.0, 0.0) * (k as f64 / steps as f64);
+        let h = Matrix3::identity() + t * n.transpose() / d;
+        let w = one_sided(scale_free_det(&h), p.det_thres, p.det_sigma, false);
+        if let Some(prev) = last {
+            assert!(
+                w <= prev + 1e-12,
+                "the weight must not rise while approaching"
+            );
+            assert!(
+                prev - w < 0.05,
+                "the weight must fall smoothly: {prev} -> {w} at d = {d}"
+            );
+        }
+        if w < 0.01 && d > 0.02 {
+            fell_before = true;
+        }
+        last = Some(w);
+    }
+    assert!(
+        fell_before,
+        "the weight reaches its minimum before the camera reaches the plane"
+    );
+}
+
+#[test]
+fn depth_from_the_homography_matches_the_truth() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for noisy in [false, true] {
+        let (mut worst, mut sum, mut count) = (0.0f64, 0.0, 0);
+        for _ in 0..500 {
+            let case = Case::random(&mut rng);
+            let (cur, mut goal) = case.points(&mut rng, 30);
+            if noisy {
+                for q in &mut goal {
+                    let (a, b): (f64, f64) = (
+                        StandardNormal.sample(&mut rng),
+                        StandardNormal.sample(&mut rng),
+                    );
+                    *q += nalgebra::Vector2::new(a, b) * (0.5 / 800.0);
+                }
+            }
+            let h = estimate(&cur, &goal).unwrap();
+            let d_star = case.d + (case.r * case.n).dot(&case.t);
+            // Noise-free, the decomposition's normal is the truth; eq. (8) with it.
+            let m = decompose(&h)
+                .visible(&cur, &goal)
+                .iter()
+                .copied()
+                .min_by(|a, b| {
+                    motion_distance(a, &case.motion())
+                        .total_cmp(&motion_distance(b, &case.motion()))
+                })
+                .unwrap();
+            for p in cur.iter().take(5) {
+                let pv = Vector3::new(p.x, p.y, 1.0);
+                let z_true = case.d / case.n.dot(&pv);
+                let z = d_star / (h.determinant() * m.n.dot(&pv));
+                let e = (z - z_true).abs() / z_true;
+                worst = worst.max(e);
+                sum += e;
+                count += 1;
+            }
+        }
+        // Noisy (0.5 px, 30 points on random planes): 1% on average, 15% at worst.
+        let (mean_tol, worst_tol) = if noisy { (0.01, 0.15) } else { (1e-9, 1e-9) };
+        let mean = sum / count as f64;
+        assert!(
+            mean < mean_tol && worst < worst_tol,
+            "noisy = {noisy}: relative depth error mean {mean:e}, worst {worst:e}"
+        );
+    }
+}
