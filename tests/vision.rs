@@ -7,7 +7,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use servo::vision::decomposition::{compatible_pair, decompose, motion_distance, Motion};
-use servo::vision::homography::{estimate, rank4_residual, scale_free_det};
+use servo::vision::homography::{
+    estimate, rank4_residual, reprojection_error, rms_transfer_px, scale_free_det,
+};
 
 /// A random view pair and plane: `(R, t) = C*TC`, plane `n^T P = d` in the current frame.
 struct Case {
@@ -349,5 +351,23 @@ fn depth_from_the_homography_matches_the_truth() {
             mean < mean_tol && worst < worst_tol,
             "noisy = {noisy}: relative depth error mean {mean:e}, worst {worst:e}"
         );
+    }
+}
+
+#[test]
+fn reprojection_errors_vanish_for_the_truth_and_grow_with_noise() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..200 {
+        let case = Case::random(&mut rng);
+        let (cur, goal) = case.points(&mut rng, 20);
+        assert!(reprojection_error(&case.h(), &cur, &goal) < 1e-12);
+        assert!(rms_transfer_px(&case.h(), &cur, &goal, 800.0, 800.0) < 1e-9);
+        // Shift one goal point by 2 px: the RMS transfer error of the true H is 2/sqrt(20) px.
+        let mut moved = goal.clone();
+        moved[0].x += 2.0 / 800.0;
+        let rms = rms_transfer_px(&case.h(), &cur, &moved, 800.0, 800.0);
+        assert!((rms - 2.0 / 20f64.sqrt()).abs() < 1e-9, "{rms}");
+        // 2 px at f = 800 is 2.5e-3 in the image plane; on the unit sphere at least a quarter.
+        assert!(reprojection_error(&case.h(), &cur, &moved) > 2.5e-3 / 4.0);
     }
 }
