@@ -65,6 +65,17 @@ fn reference_feature(s: &Scene) -> usize {
 
 /// Random starts around the goal that see at least two planes (4+ features each).
 fn random_starts(base: &Scene, count: usize, seed: u64) -> Vec<Scene> {
+    random_starts_seeing(base, count, seed, 2, 4)
+}
+
+/// Random starts around the goal that see at least `planes` planes (`features`+ features each).
+fn random_starts_seeing(
+    base: &Scene,
+    count: usize,
+    seed: u64,
+    planes: usize,
+    features: usize,
+) -> Vec<Scene> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let world = World::new(base);
     let mut out = Vec::new();
@@ -91,10 +102,10 @@ fn random_starts(base: &Scene, count: usize, seed: u64) -> Vec<Scene> {
                     .clone()
                     .filter(|&f| world.observe(&start, f).is_some())
                     .count()
-                    >= 4
+                    >= features
             })
             .count();
-        if planes_seen >= 2 {
+        if planes_seen >= planes {
             let mut s = base.clone();
             s.start = start;
             out.push(s);
@@ -164,8 +175,8 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
         "reference point image path: largest deviation {ref_p:.3} px (oracle {ref_o:.3} px); straighter than the oracle in {straighter} of {} starts",
         starts.len()
     );
-    // Its worst image-path deviation is below the 3D law's. (Not yet a straight line: eq. (8)
-    // takes the point's depth from the fused virtual plane, which the point is off.)
+    // Its worst image-path deviation is below the 3D law's. (Not a straight line: here d* = 1 m
+    // is off the fused virtual plane's true goal distance by about 10%; see the planar test.)
     assert!(
         ref_p < ref_o,
         "reference point deviates {ref_p} px, the oracle's {ref_o} px"
@@ -189,5 +200,31 @@ fn converges_under_noise_and_drift_on_the_shipped_scene() {
     }
     eprintln!(
         "proposed, 0.5 px noise + 0.02 px/step drift, 10 seeds: (final m, deg, steps) {finals:?}"
+    );
+}
+
+#[test]
+fn with_the_exact_goal_distance_the_reference_point_moves_on_a_straight_image_line() {
+    // planar.toml: one plane 1 m in front of the goal and desired_depth = 1 m, so d* is exact.
+    let base = noise_free(common::shipped("planar.toml"));
+    let mut worst: f64 = 0.0;
+    let mut worst_oracle: f64 = 0.0;
+    for s in random_starts_seeing(&base, 30, 12, 1, 25) {
+        let f = reference_feature(&s);
+        let (p, dev) = run_tracking(&s, LawKind::Proposed, f);
+        assert_eq!(
+            p.status,
+            Status::Converged,
+            "{} from {:?}",
+            p.reason,
+            s.start
+        );
+        worst = worst.max(dev);
+        worst_oracle = worst_oracle.max(run_tracking(&s, LawKind::PbvsOracle, f).1);
+    }
+    eprintln!("planar, exact d*: reference point deviates at most {worst:.4} px (oracle {worst_oracle:.3} px)");
+    assert!(
+        worst < 0.5,
+        "reference point deviates {worst} px from its straight image line"
     );
 }

@@ -371,3 +371,159 @@ fn reprojection_errors_vanish_for_the_truth_and_grow_with_noise() {
         assert!(reprojection_error(&case.h(), &cur, &moved) > 2.5e-3 / 4.0);
     }
 }
+
+/// The paper's central claim: on the shipped multi-plane scene under 0.5 px noise, the pose
+/// decomposed from the fused homography is better than the best single plane's.
+#[test]
+fn fusion_beats_the_best_single_plane_under_noise() {
+    use servo::vision::Pipeline;
+    use servo::world::{Frame, Sensor, World};
+    let mut scene = common::shipped("paper-fig4.toml");
+    scene.noise.drift_sigma = 0.0;
+    scene.noise.pixel_sigma = 0.5;
+    // A start that sees every plane.
+    scene.start = nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(0.08, -0.05, -0.25),
+        nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.05, -0.08, 0.15)),
+    );
+    let world = World::new(&scene);
+    let truth = scene.goal.inverse() * scene.start;
+    let (r_true, t_true) = (
+        *truth.rotation.to_rotation_matrix().matrix(),
+        truth.translation.vector,
+    );
+    let planes = scene.planes.len();
+    let draws = 300;
+    let (mut fused_r, mut fused_t) = (0.0, 0.0);
+    let (mut paper_r, mut paper_t) = (0.0, 0.0);
+    let mut single_r = vec![0.0; planes];
+    let mut single_t = vec![0.0; planes];
+    for seed in 0..draws {
+        scene.noise.seed = seed;
+        let mut sensor = Sensor::new(scene.noise, world.features.len());
+        let goal_px = sensor.goal_image(&world, &scene.goal);
+        let mut frame = Frame::with_features(world.features.len());
+        sensor.measure(&world, &scene.start, &mut frame);
+        assert!(
+            frame.visible == world.features.len(),
+            "the start must see every feature"
+        );
+        let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+        let est = pipeline.update(&frame, &goal_px, scene.control.dt).unwrap();
+        fused_r += rot_err_deg(&est.motion.r, &r_true);
+        fused_t += dir_err_deg(&est.motion.t_over_d, &t_true);
+        let paper = servo::vision::VisionParams {
+            joint: false,
+            ..scene.vision
+        };
+        let plain = Pipeline::new(paper, scene.camera, &scene.planes)
+            .update(&frame, &goal_px, scene.control.dt)
+            .unwrap();
+        paper_r += rot_err_deg(&plain.motion.r, &r_true);
+        paper_t += dir_err_deg(&plain.motion.t_over_d, &t_true);
+        for (i, (r_acc, t_acc)) in single_r.iter_mut().zip(single_t.iter_mut()).enumerate() {
+            let h = *pipeline.plane_homography(i).unwrap();
+            // The single plane gets the solution nearest the truth: the most favourable choice.
+            let err = |m: &Motion| rot_err_deg(&m.r, &r_true) + dir_err_deg(&m.t_over_d, &t_true);
+            let best = decompose(&h)
+                .iter()
+                .copied()
+                .min_by(|a, b| err(a).total_cmp(&err(b)))
+                .unwrap();
+            *r_acc += rot_err_deg(&best.r, &r_true);
+            *t_acc += dir_err_deg(&best.t_over_d, &t_true);
+        }
+    }
+    let n = draws as f64;
+    let best_r = single_r.iter().cloned().fold(f64::MAX, f64::min) / n;
+    let best_t = single_t.iter().cloned().fold(f64::MAX, f64::min) / n;
+    let (fr, ft) = (fused_r / n, fused_t / n);
+    eprintln!(
+        "0.5 px noise, {draws} draws: mean rotation error fused {fr:.3} deg, best single plane {best_r:.3} deg (ratio {:.2}); translation direction fused {ft:.2} deg, best single {best_t:.2} deg (ratio {:.2}); per plane rotation {:?}",
+        fr / best_r,
+        ft / best_t,
+        single_r.iter().map(|e| (e / n * 1000.0).round() / 1000.0).collect::<Vec<_>>()
+    );
+    eprintln!(
+        "the paper's estimator (decompose H_res alone): rotation {:.3} deg, direction {:.2} deg",
+        paper_r / n,
+        paper_t / n
+    );
+    assert!(
+        fr <= best_r && ft <= best_t,
+        "fusion must be at least as good as the best single plane"
+    );
+    assert!(
+        fr <= paper_r / n && ft <= paper_t / n,
+        "the joint estimate must beat decomposing H_res alone"
+    );
+}
+
+#[test]
+fn joint_refinement_reaches_the_least_squares_optimum() {
+    use servo::vision::subspace::{joint_motion, refine};
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let sigma = 0.5 / 800.0;
+    let (mut joint_err, mut init_err) = (0.0, 0.0);
+    for _ in 0..200 {
+        let base = Case::random(&mut rng);
+        let (mut cur, mut goal, mut ranges, mut hs) = (vec![], vec![], vec![], vec![]);
+        let mut planes = vec![];
+        for _ in 0..4 {
+            let p = Case::random(&mut rng);
+            let c = Case {
+                r: base.r,
+                t: base.t,
+                n: p.n,
+                d: p.d,
+            };
+            let (a, mut b) = c.points(&mut rng, 16);
+            for q in &mut b {
+                let (x, y): (f64, f64) = (
+                    StandardNormal.sample(&mut rng),
+                    StandardNormal.sample(&mut rng),
+                );
+                *q += nalgebra::Vector2::new(x, y) * sigma;
+            }
+            let start = cur.len();
+            hs.push((estimate(&a, &b).unwrap(), 0.25));
+            cur.extend(a);
+            goal.extend(b);
+            ranges.push((start..cur.len(), 1.0));
+            planes.push(c);
+        }
+        let h_res: Matrix3<f64> = hs.iter().map(|(h, l)| h * *l).sum();
+        let init = joint_motion(&hs, &h_res, &cur).unwrap();
+        let t_hat = init.t_over_d.normalize();
+        let mut m: Vec<Vector3<f64>> = hs
+            .iter()
+            .map(|(h, _)| (h - init.r).transpose() * t_hat)
+            .collect();
+        let (r, t) = refine(&init.r, &t_hat, &ranges, (&cur, &goal), &mut m);
+        let cost = |r: &Matrix3<f64>, t: &Vector3<f64>, m: &[Vector3<f64>]| -> f64 {
+            let mut c = 0.0;
+            for ((range, _), mi) in ranges.iter().zip(m) {
+                let h = r + t * mi.transpose();
+                for (a, b) in cur[range.clone()].iter().zip(&goal[range.clone()]) {
+                    let y = h * Vector3::new(a.x, a.y, 1.0);
+                    c += (y.x / y.z - b.x).powi(2) + (y.y / y.z - b.y).powi(2);
+                }
+            }
+            c
+        };
+        let tn = base.t.normalize();
+        let m_true: Vec<Vector3<f64>> = planes.iter().map(|p| p.n / p.d * base.t.norm()).collect();
+        let (c_opt, c_true) = (cost(&r, &t, &m), cost(&base.r, &tn, &m_true));
+        assert!(
+            c_opt <= c_true * (1.0 + 1e-6),
+            "refined cost {c_opt:e} above the truth's {c_true:e}"
+        );
+        joint_err += rot_err_deg(&r, &base.r);
+        init_err += rot_err_deg(&init.r, &base.r);
+    }
+    eprintln!(
+        "joint refinement: mean rotation error {:.4} deg (subspace initial guess {:.4} deg)",
+        joint_err / 200.0,
+        init_err / 200.0
+    );
+}

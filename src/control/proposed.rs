@@ -8,8 +8,16 @@
 //!   line to `x*`: with `x_dot = L_v v + L_wxy w_xy + L_wz w_z` (eq. 4),
 //!   `w_xy = L_wxy^-1 (-lambda_xy (x - x*) - L_v v - L_wz w_z)` (eq. 5 with the sign that makes
 //!   `x_dot = -lambda_xy (x - x*)`; the paper's eq. 9 drops it). `det L_wxy = 1 + x^2 + y^2`.
-//!   The point's depth is eq. (8), `Z = d_hat / (n^T p)`, with `n` the fused (virtual) plane's
-//!   normal.
+//!   The point's depth: the paper's eq. (8), `Z = d_hat / (n^T p)`, holds for a point ON the
+//!   plane of `H_res`, and the fused plane is virtual: the reference point is off it, and that
+//!   error bends its image path (7.7 px on paper-fig4). So the depth comes from the point's own
+//!   plane `i`: all planes share `t`, so `d_i = d_hat |t/d| / |t/d_i|` and
+//!   `Z = d_i / (n_i^T p)`, `(t/d_i, n_i)` the solution of `H_i` that agrees with the chosen
+//!   motion. Both `Z` and `v` carry the scale error `k = d*_hat / d*` of the user's `d*`, so
+//!   the compensation `L_v v` is off by `1/k`: the image path is straight when `d*` is exact
+//!   and bends in proportion to `|1 - 1/k|` otherwise (the paper calls `d*` a gain ratio).
+//!   `v / Z` stays bounded as `t -> 0` (`-lambda_v R^T (t/|t|) |t/d_i| n_i^T p d*_hat/d*`).
+//!   Without a homography of the point's plane, eq. (8) is the fallback.
 //!
 //! Reference point: `[control] reference_feature` when given; otherwise, at the first step, the
 //! feature measured now and in the goal image whose goal pixel is nearest the principal point.
@@ -38,6 +46,8 @@ pub struct Proposed {
     dt: f64,
     reference: Option<usize>,
     last_px: Option<Point2<f64>>,
+    /// Plane of each feature.
+    feature_plane: Vec<usize>,
 }
 
 impl Proposed {
@@ -49,6 +59,7 @@ impl Proposed {
             dt: scene.control.dt,
             reference: scene.control.reference_feature,
             last_px: None,
+            feature_plane: scene.features.iter().map(|f| f.plane).collect(),
         }
     }
 
@@ -94,6 +105,33 @@ pub fn point_rotation(
     l_wxy.try_inverse().expect("det(L_wxy) = 1 + x^2 + y^2") * rhs
 }
 
+impl Proposed {
+    /// Depth of the reference point `f` at normalised `x` (see the module doc).
+    fn depth(&self, f: usize, x: &Point2<f64>, est: &crate::vision::Estimate, d_hat: f64) -> f64 {
+        let p = Vector3::new(x.x, x.y, 1.0);
+        if let Some((_, m_i)) = self
+            .pipeline
+            .plane_motion(self.feature_plane[f], &est.motion)
+        {
+            let (base, t_i, np_i) = (
+                est.motion.t_over_d.norm(),
+                m_i.t_over_d.norm(),
+                m_i.n.dot(&p),
+            );
+            if base > 1e-12 && t_i > 1e-12 && np_i > 1e-9 {
+                return d_hat * base / (t_i * np_i);
+            }
+        }
+        // Eq. (8) on the fused plane; a pure rotation (n = 0, t = 0) needs no depth.
+        let np = est.motion.n.dot(&p);
+        if np > 1e-6 {
+            d_hat / np
+        } else {
+            d_hat
+        }
+    }
+}
+
 impl Controller for Proposed {
     fn compute(
         &mut self,
@@ -128,10 +166,10 @@ impl Controller for Proposed {
         let x_goal = obs
             .camera
             .to_normalized(&obs.goal_px[f].expect("reference is in the goal image"));
-        let np = est.motion.n.dot(&Vector3::new(x.x, x.y, 1.0));
-        // Eq. (8); a pure rotation (n = 0, t = 0) needs no depth.
-        let z = if np > 1e-6 { d_hat / np } else { d_hat };
+        let z = self.depth(f, &x, &est, d_hat);
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
+        self.pipeline
+            .commanded(&Vector3::new(w_xy.x, w_xy.y, w_z), self.dt);
         Ok(Twist::new(v.x, v.y, v.z, w_xy.x, w_xy.y, w_z))
     }
 }

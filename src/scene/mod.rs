@@ -296,6 +296,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         smoothing_s: non_negative(at.key("smoothing_s"), w.smoothing_s)?,
         max_bases: w.max_bases as usize,
         robust: spec.vision.robust,
+        joint: spec.vision.estimator == spec::Estimator::Joint,
     };
     let scene = Scene {
         name,

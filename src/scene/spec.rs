@@ -61,11 +61,30 @@ impl Default for WeightsSpec {
     }
 }
 
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VisionSpec {
     /// Trimmed refit of each homography against outlying features.
     pub robust: bool,
+    /// `"joint"` (all planes at once, maximum likelihood) or `"fused"` (the paper: decompose
+    /// `H_res` alone).
+    pub estimator: Estimator,
+}
+
+impl Default for VisionSpec {
+    fn default() -> Self {
+        Self {
+            robust: false,
+            estimator: Estimator::Joint,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Estimator {
+    Joint,
+    Fused,
 }
 
 #[derive(Debug, Deserialize)]

@@ -24,12 +24,18 @@ pub enum Rule {
     PureRotation,
     /// Visibility left one solution.
     Visibility,
+    /// Decided by all planes at once through their shared rotation and translation
+    /// (`subspace.rs`): no ambiguity to resolve.
+    Subspace,
     /// The pair compatible with a second plane's homography.
     SecondPlane,
     /// Smallest epipolar residual over the points off the plane(s) (no second homography).
     Epipolar,
-    /// Closest to the previous step's rotation (no second plane could decide).
-    Continuity,
+    /// The hypothesis whose rotation has evolved as the commanded angular velocity predicts
+    /// (accumulated over the steps since the ambiguity arose).
+    Temporal,
+    /// No evidence yet: the normal closest to the optical axis (a plane seen from the front).
+    Prior,
 }
 
 impl Rule {
@@ -37,9 +43,11 @@ impl Rule {
         match self {
             Rule::PureRotation => "pure-rotation",
             Rule::Visibility => "visibility",
+            Rule::Subspace => "subspace",
             Rule::SecondPlane => "second-plane",
             Rule::Epipolar => "epipolar",
-            Rule::Continuity => "continuity",
+            Rule::Temporal => "temporal",
+            Rule::Prior => "prior",
         }
     }
 }
@@ -194,15 +202,14 @@ pub fn decompose(h: &Matrix3<f64>) -> Solutions {
 /// Matched normalised points: (current view, goal view).
 pub type Correspondences<'a> = (&'a [Point2<f64>], &'a [Point2<f64>]);
 
-/// Picks one solution among `candidates` (already filtered by visibility): the one alone, else
-/// the one compatible with `reference` (a motion decided by two planes), else
-/// the one whose epipolar geometry fits all the correspondences `epipolar` (current, goal)
-/// clearly best, else the one closest to the previous rotation.
+/// Picks one solution among `candidates` (already filtered by visibility) when the geometry
+/// of one step can: the one alone; else the one compatible with `reference` (a motion two
+/// planes agree on); else the one whose epipolar geometry clearly fits all the
+/// correspondences `epipolar` best. `None` when two candidates remain undecided.
 pub fn choose(
     candidates: &Solutions,
     reference: Option<&Motion>,
     epipolar: Option<Correspondences>,
-    previous: Option<&Matrix3<f64>>,
 ) -> Option<(Motion, Rule)> {
     let first = *candidates.iter().next()?;
     if candidates.len() == 1 {
@@ -219,29 +226,19 @@ pub fn choose(
         })?;
         return Some((*best, Rule::SecondPlane));
     }
-    let prev = previous.copied().unwrap_or_else(Matrix3::identity);
-    if let Some((cur, goal)) = epipolar {
-        // Points off the plane satisfy p*^T [t]x R p = 0 only for the true motion.
-        let mut scored = candidates
-            .iter()
-            .map(|m| (epipolar_residual(m, cur, goal), m));
-        let (mut best, mut second) = ((f64::INFINITY, &first), f64::INFINITY);
-        for (e, m) in &mut scored {
-            if e < best.0 {
-                second = best.0;
-                best = (e, m);
-            } else {
-                second = second.min(e);
-            }
-        }
-        if second > 10.0 * best.0 + 1e-12 {
-            return Some((*best.1, Rule::Epipolar));
+    let (cur, goal) = epipolar?;
+    // Points off the plane satisfy p*^T [t]x R p = 0 only for the true motion.
+    let (mut best, mut second) = ((f64::INFINITY, first), f64::INFINITY);
+    for m in candidates.iter() {
+        let e = epipolar_residual(m, cur, goal);
+        if e < best.0 {
+            second = best.0;
+            best = (e, *m);
+        } else {
+            second = second.min(e);
         }
     }
-    let best = candidates
-        .iter()
-        .min_by(|a, b| (a.r - prev).norm().total_cmp(&(b.r - prev).norm()))?;
-    Some((*best, Rule::Continuity))
+    (second > 10.0 * best.0 + 1e-12).then_some((best.1, Rule::Epipolar))
 }
 
 /// The motion two planes agree on: among the visible solutions of each, the compatible pair

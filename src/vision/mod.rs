@@ -5,6 +5,7 @@
 pub mod decomposition;
 pub mod homography;
 mod pipeline;
+pub mod subspace;
 
 pub use decomposition::{decompose, Motion, Rule, Solutions};
 use nalgebra::Point2;

@@ -1,8 +1,11 @@
 //! One step of the vision pipeline: per-plane homographies, basis selection, weights, fusion
 //! and decomposition, with buffers reused from step to step.
 
-use super::decomposition::{choose, compatible_pair, decompose, Motion, Rule, Solutions};
+use super::decomposition::{
+    choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
+};
 use super::homography::{self, RobustScratch};
+use super::subspace::{joint_motion, refine, MAX_JOINT_PLANES};
 use super::{hull_area, one_sided};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -31,6 +34,9 @@ pub struct VisionParams {
     pub max_bases: usize,
     /// Trimmed refit against outliers in each homography.
     pub robust: bool,
+    /// Estimate the motion from all planes jointly (subspace + maximum likelihood); false:
+    /// the paper's decomposition of `H_res` alone.
+    pub joint: bool,
 }
 
 impl Default for VisionParams {
@@ -46,6 +52,7 @@ impl Default for VisionParams {
             smoothing_s: 0.2,
             max_bases: 4,
             robust: false,
+            joint: true,
         }
     }
 }
@@ -87,6 +94,59 @@ struct PlaneState {
     range: std::ops::Range<usize>,
 }
 
+/// Rotations carried from step to step to resolve what one step's geometry cannot (a single
+/// plane: two visible solutions, no second homography, no off-plane points).
+///
+/// The true `R = c*Rc` evolves as `R <- R exp([w]x dt)` under the commanded angular velocity;
+/// the other solution of the decomposition does not. While two solutions stay undecided, each
+/// hypothesis is propagated and matched to the nearest new solution, and its mismatch is
+/// accumulated: the hypothesis with the smaller total is chosen (`temporal`). A new ambiguity
+/// starts from the solution nearest the previously chosen rotation, or, at the first step,
+/// from the one whose normal is closest to the optical axis (`prior`).
+#[derive(Debug, Clone, Default)]
+struct Tracks {
+    chosen: Option<Matrix3<f64>>,
+    hypotheses: Option<[(Matrix3<f64>, f64); 2]>,
+}
+
+impl Tracks {
+    fn resolve(&mut self, candidates: &Solutions) -> Option<(Motion, Rule)> {
+        let mut it = candidates.iter();
+        let c = [*it.next()?, *it.next()?];
+        let nearest = |r: &Matrix3<f64>| {
+            let (d0, d1) = ((c[0].r - r).norm(), (c[1].r - r).norm());
+            if d0 <= d1 {
+                (0, d0)
+            } else {
+                (1, d1)
+            }
+        };
+        if let Some(h) = &mut self.hypotheses {
+            let mut continues = [0usize; 2];
+            for (j, (r, score)) in h.iter_mut().enumerate() {
+                let (k, e) = nearest(r);
+                *score += e;
+                *r = c[k].r;
+                continues[j] = k;
+            }
+            let j = if h[0].1 <= h[1].1 { 0 } else { 1 };
+            return Some((c[continues[j]], Rule::Temporal));
+        }
+        self.hypotheses = Some([(c[0].r, 0.0), (c[1].r, 0.0)]);
+        match self.chosen {
+            Some(r) => Some((c[nearest(&r).0], Rule::Temporal)),
+            None => {
+                let k = if c[0].n.z.abs() >= c[1].n.z.abs() {
+                    0
+                } else {
+                    1
+                };
+                Some((c[k], Rule::Prior))
+            }
+        }
+    }
+}
+
 /// The pipeline and its state across steps (selection, smoothed weights, previous rotation).
 #[derive(Debug, Clone)]
 pub struct Pipeline {
@@ -101,9 +161,17 @@ pub struct Pipeline {
     robust: RobustScratch,
     vis_cur: Vec<Point2<f64>>,
     vis_goal: Vec<Point2<f64>>,
-    previous_r: Option<Matrix3<f64>>,
+    tracks: Tracks,
     /// Visible decomposition solutions of each plane's homography (reused buffer).
     solutions: Vec<Option<Solutions>>,
+    /// `(H_i, lambda_i)` of the planes with a homography (reused buffer).
+    weighted: Vec<(Matrix3<f64>, f64)>,
+    /// Planes of the joint refinement: (plane, correspondence range, weight), and their m_i.
+    joint_planes: Vec<(usize, std::ops::Range<usize>, f64)>,
+    joint_ranges: Vec<(std::ops::Range<usize>, f64)>,
+    joint_buf: Vec<nalgebra::Vector3<f64>>,
+    /// Per plane, its refined `m_i = |t| n_i / d_i` at this step (None: not refined).
+    joint_m: Vec<Option<nalgebra::Vector3<f64>>>,
 }
 
 impl Pipeline {
@@ -129,7 +197,12 @@ impl Pipeline {
             robust: RobustScratch::default(),
             vis_cur: Vec::with_capacity(n),
             vis_goal: Vec::with_capacity(n),
-            previous_r: None,
+            tracks: Tracks::default(),
+            weighted: Vec::with_capacity(planes.len()),
+            joint_planes: Vec::with_capacity(planes.len()),
+            joint_ranges: Vec::with_capacity(planes.len()),
+            joint_buf: Vec::with_capacity(planes.len()),
+            joint_m: vec![None; planes.len()],
             solutions: vec![None; planes.len()],
         }
     }
@@ -142,6 +215,44 @@ impl Pipeline {
     /// The current homography of plane `i`, if it has one.
     pub fn plane_homography(&self, i: usize) -> Option<&Matrix3<f64>> {
         self.planes[i].h.as_ref()
+    }
+
+    /// Plane `i`'s homography and its motion `(R, t/d_i, n_i)` consistent with `chosen`: from
+    /// the joint refinement when the plane took part, else the visible solution of its own
+    /// decomposition closest to `chosen` (all planes share `R` and the direction of `t`).
+    /// Valid after [`Pipeline::update`] in the same step.
+    pub fn plane_motion(&self, i: usize, chosen: &Motion) -> Option<(Matrix3<f64>, Motion)> {
+        let h = self.planes[i].h?;
+        if let Some(m) = self.joint_m[i].filter(|m| m.norm() > 0.0) {
+            let t_hat = chosen.t_over_d.normalize();
+            let h = chosen.r + t_hat * m.transpose();
+            return Some((
+                h,
+                Motion {
+                    r: chosen.r,
+                    t_over_d: t_hat * m.norm(),
+                    n: m.normalize(),
+                },
+            ));
+        }
+        self.solutions[i]?;
+        let best = self.solutions[i]?
+            .iter()
+            .min_by(|a, b| motion_distance(a, chosen).total_cmp(&motion_distance(b, chosen)))
+            .copied()?;
+        Some((h, best))
+    }
+
+    /// Tells the pipeline the angular velocity commanded for the next `dt` (camera frame), so
+    /// that it can predict the rotation `R <- R exp([w]x dt)` of each hypothesis it tracks.
+    pub fn commanded(&mut self, w: &nalgebra::Vector3<f64>, dt: f64) {
+        let step = *nalgebra::Rotation3::new(w * dt).matrix();
+        if let Some(r) = &mut self.tracks.chosen {
+            *r *= step;
+        }
+        for (r, _) in self.tracks.hypotheses.iter_mut().flatten() {
+            *r *= step;
+        }
     }
 
     /// Runs one step on the tracker's frame.
@@ -170,23 +281,117 @@ impl Pipeline {
             self.vis_cur.extend_from_slice(&self.cur[p.range.clone()]);
             self.vis_goal.extend_from_slice(&self.goal[p.range.clone()]);
         }
-        let candidates = decompose(&h).visible(&self.vis_cur, &self.vis_goal);
-        let reference = self.reference_motion();
-        let epipolar = Some((&self.cur[..], &self.goal[..]));
-        let (motion, rule) = choose(
-            &candidates,
-            reference.as_ref(),
-            epipolar,
-            self.previous_r.as_ref(),
-        )
-        .ok_or(VisionError::NoPlane)?;
-        self.previous_r = Some(motion.r);
-        Ok(Estimate {
+        self.weighted.clear();
+        self.weighted.extend(
+            self.planes
+                .iter()
+                .filter_map(|p| p.h.map(|h| (h, p.row.lambda))),
+        );
+        self.joint_m.iter_mut().for_each(|m| *m = None);
+        let subspace = if self.params.joint {
+            joint_motion(&self.weighted, &h, &self.vis_cur)
+        } else {
+            None
+        };
+        let (init, rule) = match subspace {
+            Some(m) => {
+                self.tracks.hypotheses = None;
+                (m, Rule::Subspace)
+            }
+            None => {
+                let candidates = decompose(&h).visible(&self.vis_cur, &self.vis_goal);
+                let reference = self.reference_motion();
+                let epipolar = Some((&self.cur[..], &self.goal[..]));
+                match choose(&candidates, reference.as_ref(), epipolar) {
+                    Some(decided) => {
+                        self.tracks.hypotheses = None;
+                        decided
+                    }
+                    None => self
+                        .tracks
+                        .resolve(&candidates)
+                        .ok_or(VisionError::NoPlane)?,
+                }
+            }
+        };
+        // The chosen solution seeds the joint maximum-likelihood refinement over all planes
+        // (a pure rotation has no translation direction to refine).
+        let estimate = if self.params.joint && init.t_over_d.norm() > 1e-12 {
+            self.refine_jointly(&init, rule)
+        } else {
+            Estimate {
+                h,
+                motion: init,
+                rule,
+                det: h.determinant(),
+            }
+        };
+        self.tracks.chosen = Some(estimate.motion.r);
+        Ok(estimate)
+    }
+
+    /// The joint refinement of `(R, t^, m_i)` over the weighted planes (heaviest
+    /// [`MAX_JOINT_PLANES`]), and the fused homography rebuilt from it,
+    /// `H_res = R + t^ (sum lambda_i m_i)^T`, decomposed uniquely.
+    fn refine_jointly(&mut self, init: &Motion, rule: Rule) -> Estimate {
+        let t_hat = init.t_over_d.normalize();
+        self.joint_planes.clear();
+        // Every plane with a homography adds its evidence on the shared motion, weighted by
+        // its three constraints (bases or not); the bases' lambdas make the virtual plane.
+        for (i, p) in self.planes.iter().enumerate() {
+            let w = p.row.w_reproj * p.row.w_det * p.row.w_area;
+            if let (Some(_), true) = (p.h, w > 1e-6) {
+                self.joint_planes.push((i, p.range.clone(), w));
+            }
+        }
+        self.joint_planes.sort_by(|a, b| b.2.total_cmp(&a.2));
+        self.joint_planes.truncate(MAX_JOINT_PLANES);
+        self.joint_ranges.clear();
+        self.joint_buf.clear();
+        for (i, range, w) in &self.joint_planes {
+            self.joint_ranges.push((range.clone(), *w));
+            self.joint_buf
+                .push((self.planes[*i].h.expect("has H") - init.r).transpose() * t_hat);
+        }
+        let (r, t_hat) = refine(
+            &init.r,
+            &t_hat,
+            &self.joint_ranges,
+            (&self.cur, &self.goal),
+            &mut self.joint_buf,
+        );
+        let mut m_res = nalgebra::Vector3::zeros();
+        let mut total = 0.0;
+        for ((i, _, _), m) in self.joint_planes.iter().zip(&self.joint_buf) {
+            self.joint_m[*i] = Some(*m);
+            let lambda = self.planes[*i].row.lambda;
+            m_res += m * lambda;
+            total += lambda;
+        }
+        if total > 0.0 {
+            m_res /= total;
+        }
+        let h = r + t_hat * m_res.transpose();
+        let len = m_res.norm();
+        let motion = if len > 0.0 {
+            Motion {
+                r,
+                t_over_d: t_hat * len,
+                n: m_res / len,
+            }
+        } else {
+            Motion {
+                r,
+                t_over_d: nalgebra::Vector3::zeros(),
+                n: nalgebra::Vector3::zeros(),
+            }
+        };
+        Estimate {
             h,
             motion,
             rule,
             det: h.determinant(),
-        })
+        }
     }
 
     /// Homography, errors, determinant and area of every plane with 4+ correspondences.
@@ -365,6 +570,6 @@ impl Pipeline {
             }
         }
         let (motion, distance, margin) = best?;
-        (margin > 2.0 * distance + 1e-3 || self.previous_r.is_none()).then_some(motion)
+        (margin > 2.0 * distance + 1e-3 || self.tracks.chosen.is_none()).then_some(motion)
     }
 }
