@@ -100,7 +100,8 @@ pub fn run(
         }
         out
     };
-    let summary = Summary::new(scene, law.name(), &outcome);
+    let reconstruction = controller.reconstruction();
+    let summary = Summary::new(scene, law.name(), &outcome, &reconstruction);
     let RunLog { csv, mcap } = log;
     csv.finish()?;
     if let Some(mcap) = mcap {

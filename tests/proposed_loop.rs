@@ -228,3 +228,60 @@ fn with_the_exact_goal_distance_the_reference_point_moves_on_a_straight_image_li
         "reference point deviates {worst} px from its straight image line"
     );
 }
+
+#[test]
+fn the_planes_are_reconstructed_up_to_one_scale() {
+    use servo::log::ReconstructedPlane;
+    let reconstruct = |noise: f64| -> Vec<ReconstructedPlane> {
+        let mut s = common::shipped("paper-fig4.toml");
+        s.noise.pixel_sigma = noise;
+        s.noise.drift_sigma = 0.0;
+        let mut c = make_controller(LawKind::Proposed, &s);
+        sim::run(
+            &s,
+            c.as_mut(),
+            &mut PointPath {
+                feature: 0,
+                start: None,
+                max_dev: 0.0,
+            },
+            None,
+        )
+        .unwrap();
+        c.reconstruction()
+            .iter()
+            .map(|r| ReconstructedPlane::new(&s, r))
+            .collect()
+    };
+    let exact = reconstruct(0.0);
+    assert_eq!(exact.len(), 5, "every plane is reconstructed");
+    let mean_ratio = exact.iter().map(|r| r.distance_ratio).sum::<f64>() / exact.len() as f64;
+    for r in &exact {
+        assert!(
+            r.normal_error_deg < 1e-6,
+            "plane {}: normal off by {} deg",
+            r.plane,
+            r.normal_error_deg
+        );
+        // One scale for all planes, to 1% (each plane's scale is that of the fused plane at
+        // the steps it was seen, and the fused plane changes with the weights).
+        assert!(
+            (r.distance_ratio / mean_ratio - 1.0).abs() < 0.01,
+            "plane {}: scale {}",
+            r.plane,
+            r.distance_ratio
+        );
+    }
+    // Under noise the error is that of each small patch's normal, linear in the noise.
+    let mean_error = |rows: &[ReconstructedPlane]| {
+        rows.iter().map(|r| r.normal_error_deg).sum::<f64>() / rows.len() as f64
+    };
+    let (e_small, e_large) = (mean_error(&reconstruct(0.1)), mean_error(&reconstruct(0.5)));
+    eprintln!(
+        "reconstructed normals: mean error {e_small:.2} deg at 0.1 px, {e_large:.2} deg at 0.5 px"
+    );
+    assert!(
+        e_small < 0.35 * e_large,
+        "normal errors {e_small} (0.1 px) vs {e_large} (0.5 px)"
+    );
+}

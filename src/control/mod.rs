@@ -110,6 +110,23 @@ pub trait Controller {
     /// The twist to apply now; `diag` is cleared by the caller before each call.
     fn compute(&mut self, obs: &Observation, diag: &mut Diagnostics)
         -> Result<Twist, ControlError>;
+
+    /// The scene planes this law reconstructed (paper section 5), if any.
+    fn reconstruction(&self) -> Vec<PlaneReconstruction> {
+        Vec::new()
+    }
+}
+
+/// One plane reconstructed from the homographies (paper section 5, eq. 10), in the GOAL
+/// camera frame: `normal^T P* = distance`, `normal` pointing away from the camera. Distances
+/// share the unknown scale of `[control] desired_depth` (the fused plane's `d*`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlaneReconstruction {
+    pub plane: usize,
+    pub normal: nalgebra::Vector3<f64>,
+    pub distance: f64,
+    /// Largest `|t|/d` of the fused plane among the steps it was estimated at.
+    pub baseline: f64,
 }
 
 /// Gains of the laws, from `[control]`.

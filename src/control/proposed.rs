@@ -24,7 +24,7 @@
 //! It is kept while it is measured, so it does not move when the fused planes change; if it is
 //! lost, the measured feature nearest to its last pixel takes over.
 
-use super::{ControlError, Controller, Diagnostics, Observation};
+use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction};
 use crate::geometry::{theta_u, Twist};
 use crate::vision::{Pipeline, VisionParams};
 use nalgebra::{Matrix2, Matrix2x3, Point2, Vector2, Vector3};
@@ -48,6 +48,8 @@ pub struct Proposed {
     last_px: Option<Point2<f64>>,
     /// Plane of each feature.
     feature_plane: Vec<usize>,
+    /// Per plane, the weighted sums of its reconstruction.
+    planes: Vec<ReconstructionSum>,
 }
 
 impl Proposed {
@@ -60,6 +62,7 @@ impl Proposed {
             reference: scene.control.reference_feature,
             last_px: None,
             feature_plane: scene.features.iter().map(|f| f.plane).collect(),
+            planes: vec![ReconstructionSum::default(); scene.planes.len()],
         }
     }
 
@@ -132,7 +135,60 @@ impl Proposed {
     }
 }
 
+impl Proposed {
+    /// Section 5: every plane's `(t/d_i, n_i)` with the shared `t = (t/d) d_hat` gives
+    /// `d_i = |t| / |t/d_i|` (eq. 10 without a common point: all planes share `t`), and in the
+    /// goal frame `n*_i = R n_i`, `d*_i = d_i + n*_i^T t`, constants of the scene. Each step's
+    /// estimate is averaged with weight `(|t|/d)^2 x points` (baseline and support).
+    fn reconstruct(&mut self, est: &crate::vision::Estimate, d_hat: f64) {
+        let baseline = est.motion.t_over_d.norm();
+        if baseline < 1e-9 {
+            return;
+        }
+        let t = est.motion.t_over_d * d_hat;
+        for (i, acc) in self.planes.iter_mut().enumerate() {
+            let Some((_, m)) = self.pipeline.plane_motion(i, &est.motion) else {
+                continue;
+            };
+            let t_i = m.t_over_d.norm();
+            if t_i < 1e-12 {
+                continue;
+            }
+            let normal = est.motion.r * m.n;
+            let distance = t.norm() / t_i + normal.dot(&t);
+            let w = baseline * baseline * self.pipeline.row(i).points as f64;
+            acc.weight += w;
+            acc.normal += normal * w;
+            acc.distance += distance * w;
+            acc.baseline = acc.baseline.max(baseline);
+        }
+    }
+}
+
+/// Weighted sums of one plane's reconstruction.
+#[derive(Debug, Clone, Copy, Default)]
+struct ReconstructionSum {
+    weight: f64,
+    normal: Vector3<f64>,
+    distance: f64,
+    baseline: f64,
+}
+
 impl Controller for Proposed {
+    fn reconstruction(&self) -> Vec<PlaneReconstruction> {
+        self.planes
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.weight > 0.0)
+            .map(|(plane, s)| PlaneReconstruction {
+                plane,
+                normal: s.normal.normalize(),
+                distance: s.distance / s.weight,
+                baseline: s.baseline,
+            })
+            .collect()
+    }
+
     fn compute(
         &mut self,
         obs: &Observation,
@@ -153,6 +209,7 @@ impl Controller for Proposed {
         diag.source.push_str("fused/");
         diag.source.push_str(est.rule.name());
         let d_hat = self.desired_depth / est.det;
+        self.reconstruct(&est, d_hat);
         let r = est.motion.r;
         let t = est.motion.t_over_d * d_hat;
         let v = -(r.transpose() * t) * self.gains.v;

@@ -344,6 +344,61 @@ impl McapLog {
             .log_with_time(&msg, stamp(self.last_t).total_nanos());
     }
 
+    /// Draws the reconstructed planes (section 5) on `/scene` in the goal camera frame: each
+    /// plane's goal-image features back-projected onto its estimated plane (white), beside the
+    /// true feature points. They coincide up to the one unknown scale of `desired_depth`.
+    pub fn reconstruction(&self, scene: &Scene, planes: &[crate::control::PlaneReconstruction]) {
+        if planes.is_empty() {
+            return;
+        }
+        let world = crate::world::World::new(scene);
+        let entities = planes
+            .iter()
+            .map(|r| {
+                let plane = &scene.planes[r.plane];
+                let spheres = plane
+                    .features
+                    .clone()
+                    .filter_map(|f| world.observe(&scene.goal, f))
+                    .filter_map(|px| {
+                        let m = scene.camera.to_normalized(&px);
+                        let ray = nalgebra::Vector3::new(m.x, m.y, 1.0);
+                        let along = r.normal.dot(&ray);
+                        (along > 1e-9).then(|| ray * (r.distance / along))
+                    })
+                    .map(|p| {
+                        let mut at = Pose::identity();
+                        at.translation.vector = p;
+                        SpherePrimitive {
+                            pose: Some(fx_pose(&at)),
+                            size: Some(Vector3 {
+                                x: 0.012,
+                                y: 0.012,
+                                z: 0.012,
+                            }),
+                            color: color(1.0, 1.0, 1.0, 0.9),
+                        }
+                    })
+                    .collect();
+                SceneEntity {
+                    frame_id: "goal_camera".into(),
+                    id: format!("reconstruction/{}", plane.name),
+                    frame_locked: true,
+                    spheres,
+                    ..Default::default()
+                }
+            })
+            .collect();
+        let ns = stamp(self.last_t).total_nanos();
+        self.scene_channel.log_with_time(
+            &SceneUpdate {
+                deletions: vec![],
+                entities,
+            },
+            ns,
+        );
+    }
+
     /// Writes the final path and closes the file (summary and indexes).
     pub fn finish(mut self) -> io::Result<()> {
         self.log_path(stamp(self.last_t).total_nanos());

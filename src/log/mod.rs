@@ -9,7 +9,7 @@ mod summary;
 pub use csv_log::CsvLog;
 pub use mcap_log::McapLog;
 pub use output::OutputDir;
-pub use summary::Summary;
+pub use summary::{ReconstructedPlane, Summary};
 
 use crate::sim::{Recorder, StepRecord};
 

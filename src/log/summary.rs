@@ -18,10 +18,53 @@ pub struct Summary {
     pub time: f64,
     pub final_errors: Errors,
     pub metrics: Metrics,
+    /// Planes reconstructed by the law (section 5), against the truth; empty for laws that
+    /// reconstruct nothing.
+    pub reconstruction: Vec<ReconstructedPlane>,
+}
+
+/// One plane of `summary.json`'s `reconstruction`, in the goal camera frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReconstructedPlane {
+    pub plane: String,
+    pub normal: [f64; 3],
+    pub normal_true: [f64; 3],
+    pub normal_error_deg: f64,
+    /// Estimated distance (in the scale of `desired_depth`) and the true one, metres.
+    pub distance: f64,
+    pub distance_true: f64,
+    /// `distance / distance_true`: the same for every plane when the reconstruction is right
+    /// up to the one unknown scale.
+    pub distance_ratio: f64,
+    /// `|t|/d` at the step the estimate comes from.
+    pub baseline: f64,
+}
+
+impl ReconstructedPlane {
+    pub fn new(scene: &crate::scene::Scene, r: &crate::control::PlaneReconstruction) -> Self {
+        let plane = &scene.planes[r.plane];
+        let (n_true, d_true) = plane.in_camera(&scene.goal);
+        let cos = r.normal.dot(&n_true).clamp(-1.0, 1.0);
+        Self {
+            plane: plane.name.clone(),
+            normal: r.normal.into(),
+            normal_true: n_true.into(),
+            normal_error_deg: cos.acos().to_degrees(),
+            distance: r.distance,
+            distance_true: d_true,
+            distance_ratio: r.distance / d_true,
+            baseline: r.baseline,
+        }
+    }
 }
 
 impl Summary {
-    pub fn new(scene: &crate::scene::Scene, law: &str, outcome: &Outcome) -> Self {
+    pub fn new(
+        scene: &crate::scene::Scene,
+        law: &str,
+        outcome: &Outcome,
+        reconstruction: &[crate::control::PlaneReconstruction],
+    ) -> Self {
         Self {
             scene: scene.name.clone(),
             law: law.to_string(),
@@ -32,6 +75,10 @@ impl Summary {
             time: outcome.steps.saturating_sub(1) as f64 * scene.control.dt,
             final_errors: outcome.final_errors,
             metrics: outcome.metrics.clone(),
+            reconstruction: reconstruction
+                .iter()
+                .map(|r| ReconstructedPlane::new(scene, r))
+                .collect(),
         }
     }
 

@@ -31,6 +31,19 @@ pub struct Plane {
     pub features: std::ops::Range<usize>,
 }
 
+impl Plane {
+    /// The plane in the frame of a camera at `wTc`, as `n^T P = d` with `n` pointing away from
+    /// the camera (`d > 0` on the visible side): `n = -R^T n_w`, `d = n_w^T t - offset`.
+    pub fn in_camera(&self, w_t_c: &Pose) -> (Vector3<f64>, f64) {
+        let n_w = self.polygon.normal();
+        let n = -(w_t_c.rotation.inverse() * n_w);
+        (
+            n,
+            n_w.dot(&w_t_c.translation.vector) - self.polygon.offset(),
+        )
+    }
+}
+
 /// A 3D feature point (world frame) on one plane.
 #[derive(Debug, Clone, Copy)]
 pub struct Feature {

@@ -212,6 +212,11 @@ impl Pipeline {
         self.planes.iter().map(|p| &p.row)
     }
 
+    /// Plane `i`'s weight row of the last step.
+    pub fn row(&self, i: usize) -> &WeightRow {
+        &self.planes[i].row
+    }
+
     /// The current homography of plane `i`, if it has one.
     pub fn plane_homography(&self, i: usize) -> Option<&Matrix3<f64>> {
         self.planes[i].h.as_ref()
