@@ -305,6 +305,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         det_sigma: positive(at.key("det_sigma"), w.det_sigma)?,
         area_rate_thres: w.area_rate_thres,
         area_rate_sigma: positive(at.key("area_rate_sigma"), w.area_rate_sigma)?,
+        area_smoothing_s: non_negative(at.key("area_smoothing_s"), w.area_smoothing_s)?,
         border_margin_px: non_negative(at.key("border_margin_px"), w.border_margin_px)?,
         smoothing_s: non_negative(at.key("smoothing_s"), w.smoothing_s)?,
         max_bases: w.max_bases as usize,

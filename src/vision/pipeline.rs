@@ -26,6 +26,8 @@ pub struct VisionParams {
     /// Relative area rate threshold and sigma, 1/s (negative: shrinking).
     pub area_rate_thres: f64,
     pub area_rate_sigma: f64,
+    /// Time constant of the low-pass on the area rate, seconds (0: none).
+    pub area_smoothing_s: f64,
     /// A region whose feature centroid is closer than this to the image border is not a basis.
     pub border_margin_px: f64,
     /// Time constant of the low-pass on the weights, seconds (0: none).
@@ -48,6 +50,7 @@ impl Default for VisionParams {
             det_sigma: 0.06,
             area_rate_thres: -0.3,
             area_rate_sigma: 0.3,
+            area_smoothing_s: 0.5,
             border_margin_px: 20.0,
             smoothing_s: 0.2,
             max_bases: 4,
@@ -445,10 +448,23 @@ impl Pipeline {
                 / n as f64;
             state.border = cam.border_distance(&centroid.into());
             let area = hull_area(&mut self.px, &mut self.hull);
-            state.row.area_rate = match state.prev_area {
+            // Relative rate (A_k - A_k-1) / (A_k-1 dt), low-passed over `area_smoothing_s` so
+            // that a persistent decrease (occlusion or exit coming) counts, not one lost point.
+            let instant = match state.prev_area {
                 Some(a) if a > 0.0 && dt > 0.0 => (area - a) / (a * dt),
                 _ => 0.0,
             };
+            let alpha = if self.params.area_smoothing_s > 0.0 {
+                (dt / self.params.area_smoothing_s).min(1.0)
+            } else {
+                1.0
+            };
+            let previous = if state.prev_area.is_some() && state.row.area_rate.is_finite() {
+                state.row.area_rate
+            } else {
+                0.0
+            };
+            state.row.area_rate = previous + alpha * (instant - previous);
             state.prev_area = Some(area);
         }
     }
@@ -513,7 +529,9 @@ impl Pipeline {
                 continue;
             }
             r.w_reproj = one_sided(r.reproj_err, p.reproj_thres_px, p.reproj_sigma_px, true);
-            r.w_det = one_sided(r.det, p.det_thres, p.det_sigma, false);
+            // |D|: a two-sided plane seen from its other side has det < 0 and is valid data;
+            // the degeneracy is |D| -> 0 (camera centre at the plane, or the plane edge-on).
+            r.w_det = one_sided(r.det.abs(), p.det_thres, p.det_sigma, false);
             r.w_area = one_sided(r.area_rate, p.area_rate_thres, p.area_rate_sigma, false);
             if r.selected {
                 total += r.w_reproj * r.w_det * r.w_area;

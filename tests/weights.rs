@@ -1,0 +1,153 @@
+//! The weights of section 3.1 in the pipeline: a plane heading into a degeneracy fades out
+//! smoothly before it (the paper's Fig. 4b), and an occluded plane fades as its area shrinks.
+
+mod common;
+
+use servo::control::{make_controller, LawKind};
+use servo::sim::{self, Recorder, Status, StepRecord};
+use servo::vision::Pipeline;
+use servo::world::{Frame, Sensor, World};
+
+/// Plane A's weight and the camera's signed distance to A's plane, step by step.
+struct Trace {
+    plane: usize,
+    lambda: Vec<f64>,
+    side: Vec<f64>,
+    scene: servo::scene::Scene,
+}
+
+impl Recorder for Trace {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        // The final row (no control computed) has no weights.
+        let Some(w) = rec.weights.iter().find(|w| w.plane == self.plane) else {
+            return Ok(());
+        };
+        self.lambda.push(w.lambda);
+        let polygon = &self.scene.planes[self.plane].polygon;
+        self.side
+            .push(polygon.signed_distance(&rec.pose.translation.vector));
+        Ok(())
+    }
+}
+
+#[test]
+fn a_plane_whose_extension_the_camera_crosses_fades_out_before_the_crossing() {
+    let scene = common::shipped("paper-fig3.toml");
+    let mut trace = Trace {
+        plane: 0,
+        lambda: vec![],
+        side: vec![],
+        scene: scene.clone(),
+    };
+    let mut c = make_controller(LawKind::Proposed, &scene);
+    let out = sim::run(&scene, c.as_mut(), &mut trace, None).unwrap();
+    assert_eq!(out.status, Status::Converged, "{}", out.reason);
+    let crossing = trace
+        .side
+        .windows(2)
+        .position(|w| w[0].signum() != w[1].signum())
+        .expect("the path crosses A's plane");
+    assert!(
+        crossing > 10,
+        "the crossing must come after the start: step {crossing}"
+    );
+    // Before the crossing A's weight has fallen to (nearly) nothing, without any jump.
+    assert!(
+        trace.lambda[crossing] < 1e-3,
+        "lambda_A = {} at the crossing",
+        trace.lambda[crossing]
+    );
+    let largest_step = trace
+        .lambda
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        largest_step < 0.05,
+        "lambda_A changed by {largest_step} in one step"
+    );
+    // ...and the velocity screw stays smooth through it: its largest step-to-step change is a
+    // small fraction of the initial speed.
+    let speed0 = out.metrics.path_length.max(1e-9); // scale reference
+    assert!(
+        out.metrics.max_twist_jump < 0.02,
+        "twist jump {} (path {speed0})",
+        out.metrics.max_twist_jump
+    );
+    eprintln!(
+        "paper-fig3: crossing at step {crossing}, lambda_A there {:.2e}, largest lambda step {largest_step:.4}, largest twist jump {:.4}",
+        trace.lambda[crossing], out.metrics.max_twist_jump
+    );
+}
+
+#[test]
+fn an_occluded_plane_fades_as_its_area_shrinks() {
+    // paper-fig4 with a dense plane B (12 x 12 features), so that its visible area shrinks
+    // nearly continuously as the occluder sweeps over it.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let b_at = text.find("name = \"B\"").unwrap();
+    let text = format!(
+        "{}{}",
+        &text[..b_at],
+        text[b_at..].replacen("grid = [4, 4]", "grid = [12, 12]", 1)
+    );
+    let scene = common::parse(&text);
+    let world = World::new(&scene);
+    let mut sensor = Sensor::new(
+        servo::scene::Noise {
+            pixel_sigma: 0.0,
+            drift_sigma: 0.0,
+            ..scene.noise
+        },
+        world.features.len(),
+    );
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features.len());
+    let start = scene.goal * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
+    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let b = 1;
+    let features = scene.planes[b].features.clone();
+    let (u_min, u_max) = features.clone().fold((f64::MAX, f64::MIN), |(lo, hi), f| {
+        let u = world.observe(&start, f).unwrap().x;
+        (lo.min(u), hi.max(u))
+    });
+    let mut lambdas = Vec::new();
+    let steps = 40;
+    for k in 0..steps {
+        sensor.measure(&world, &start, &mut frame);
+        // An occluder sweeps over B from its left edge: everything left of `edge` is hidden.
+        let edge = u_min - 1.0 + (u_max - u_min) * 0.8 * k as f64 / steps as f64;
+        for f in features.clone() {
+            if frame.true_px[f].is_some_and(|p| p.x < edge) {
+                frame.true_px[f] = None;
+                frame.measured_px[f] = None;
+            }
+        }
+        pipeline.update(&frame, &goal_px, scene.control.dt).unwrap();
+        lambdas.push(pipeline.row(b).lambda);
+    }
+    eprintln!(
+        "occluded plane B: lambda {:?}",
+        lambdas
+            .iter()
+            .map(|l| (l * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>()
+    );
+    assert!(
+        lambdas[steps - 1] < 0.25 * lambdas[0],
+        "lambda_B {:?}",
+        lambdas
+    );
+    // Its trend (means over 5 steps) falls throughout the sweep.
+    let means: Vec<f64> = lambdas
+        .chunks(5)
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+        .collect();
+    for w in means.windows(2) {
+        assert!(
+            w[1] < w[0] || w[1] == 0.0,
+            "lambda_B's trend rose while B was being hidden: {means:?}"
+        );
+    }
+}
