@@ -258,7 +258,7 @@ fn the_planes_are_reconstructed_up_to_one_scale() {
     let mean_ratio = exact.iter().map(|r| r.distance_ratio).sum::<f64>() / exact.len() as f64;
     for r in &exact {
         assert!(
-            r.normal_error_deg < 1e-6,
+            r.normal_error_deg < 1e-4, // acos near 1 resolves angles to about 1e-6 deg only
             "plane {}: normal off by {} deg",
             r.plane,
             r.normal_error_deg
