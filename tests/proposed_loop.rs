@@ -65,16 +65,18 @@ fn reference_feature(s: &Scene) -> usize {
 
 /// Random starts around the goal that see at least two planes (4+ features each).
 fn random_starts(base: &Scene, count: usize, seed: u64) -> Vec<Scene> {
-    random_starts_seeing(base, count, seed, 2, 4)
+    random_starts_seeing(base, count, seed, 2, 4, 25.0)
 }
 
-/// Random starts around the goal that see at least `planes` planes (`features`+ features each).
+/// Random starts around the goal, rotated up to `max_angle_deg` about a random axis, that see
+/// at least `planes` planes (`features`+ features each).
 fn random_starts_seeing(
     base: &Scene,
     count: usize,
     seed: u64,
     planes: usize,
     features: usize,
+    max_angle_deg: f64,
 ) -> Vec<Scene> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let world = World::new(base);
@@ -91,7 +93,7 @@ fn random_starts_seeing(
             rng.gen_range(-1.0..1.0),
         );
         let q = UnitQuaternion::from_scaled_axis(
-            axis.normalize() * rng.gen_range(0.0..25f64.to_radians()),
+            axis.normalize() * rng.gen_range(0.0..max_angle_deg.to_radians()),
         );
         let start = Isometry3::from_parts(Translation3::from(p), q);
         let planes_seen = base
@@ -146,9 +148,9 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
         worst_jump = worst_jump.max(p.metrics.max_twist_jump);
         image_p += p.metrics.mean_image_deviation_px;
         image_o += o.metrics.mean_image_deviation_px;
-        lost_p += p.metrics.lost_feature_steps;
-        lost_o += o.metrics.lost_feature_steps;
-        more_lost += (p.metrics.lost_feature_steps > o.metrics.lost_feature_steps) as usize;
+        lost_p += p.metrics.view_exits;
+        lost_o += o.metrics.view_exits;
+        more_lost += (p.metrics.view_exits > o.metrics.view_exits) as usize;
         let _ = i;
     }
     steps.sort();
@@ -161,11 +163,11 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
         image_p / starts.len() as f64,
         image_o / starts.len() as f64
     );
-    eprintln!("feature-steps out of view: proposed {lost_p}, oracle {lost_o}; proposed lost more in {more_lost} starts");
-    // Over all starts the proposed law keeps more features in view than the 3D law.
+    eprintln!("features leaving the view: proposed {lost_p}, oracle {lost_o}; the proposed law lost more in {more_lost} starts");
+    // The proposed law lets no more features leave the view than the 3D law.
     assert!(
         lost_p <= lost_o,
-        "proposed lost {lost_p} feature-steps, the oracle {lost_o}"
+        "{lost_p} features left the view under the proposed law, {lost_o} under the oracle"
     );
     assert!(
         worst_path < 0.02,
@@ -209,7 +211,7 @@ fn with_the_exact_goal_distance_the_reference_point_moves_on_a_straight_image_li
     let base = noise_free(common::shipped("planar.toml"));
     let mut worst: f64 = 0.0;
     let mut worst_oracle: f64 = 0.0;
-    for s in random_starts_seeing(&base, 30, 12, 1, 25) {
+    for s in random_starts_seeing(&base, 30, 12, 1, 25, 25.0) {
         let f = reference_feature(&s);
         let (p, dev) = run_tracking(&s, LawKind::Proposed, f);
         assert_eq!(
@@ -283,5 +285,60 @@ fn the_planes_are_reconstructed_up_to_one_scale() {
     assert!(
         e_small < 0.35 * e_large,
         "normal errors {e_small} (0.1 px) vs {e_large} (0.5 px)"
+    );
+}
+
+#[test]
+fn keeps_features_in_view_where_the_3d_law_loses_them() {
+    // Starts turned about the optical axis by 60-120 deg and displaced: on the way back the
+    // wide goal image turns through the narrower image height, and features leave it.
+    let base = noise_free(common::shipped("paper-fig4.toml"));
+    let world = World::new(&base);
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let mut starts = Vec::new();
+    while starts.len() < 40 {
+        let eye = Vector3::new(
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.15..0.15),
+            rng.gen_range(-0.5..0.0),
+        );
+        let roll =
+            rng.gen_range(60f64..120.0).to_radians() * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+        let tilt = Vector3::new(rng.gen_range(-0.15..0.15), rng.gen_range(-0.15..0.15), roll);
+        let start = Isometry3::from_parts(
+            Translation3::from(eye),
+            UnitQuaternion::from_scaled_axis(tilt),
+        );
+        let seen = |pl: &servo::scene::Plane| {
+            pl.features
+                .clone()
+                .filter(|&f| world.observe(&start, f).is_some())
+                .count()
+        };
+        if base.planes.iter().filter(|pl| seen(pl) >= 4).count() >= 2 {
+            let mut s = base.clone();
+            s.start = start;
+            starts.push(s);
+        }
+    }
+    let (mut exits_p, mut exits_o, mut worse, mut converged) = (0, 0, 0, 0);
+    for s in &starts {
+        let (p, o) = (run(s, LawKind::Proposed), run(s, LawKind::PbvsOracle));
+        exits_p += p.metrics.view_exits;
+        exits_o += o.metrics.view_exits;
+        worse += (p.metrics.view_exits > o.metrics.view_exits) as usize;
+        converged += (p.status == Status::Converged) as usize;
+    }
+    eprintln!(
+        "{} rolled starts: features leaving the view, proposed {exits_p}, oracle {exits_o}; proposed worse in {worse} starts; proposed converged in {converged}",
+        starts.len()
+    );
+    assert!(
+        exits_o > 0,
+        "the test needs starts where the 3D law loses features"
+    );
+    assert!(
+        exits_p < exits_o,
+        "proposed: {exits_p} exits, oracle: {exits_o}"
     );
 }

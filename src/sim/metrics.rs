@@ -25,6 +25,11 @@ pub struct Metrics {
     pub min_border_distance_px: f64,
     /// Feature-steps in which a feature of the goal image was not measured.
     pub lost_feature_steps: u64,
+    /// Of those, the feature-steps out of view (outside the image or behind the camera), as
+    /// opposed to hidden by another plane or its own.
+    pub out_of_view_feature_steps: u64,
+    /// Times a measured feature left the view (measured at one step, out of view at the next).
+    pub view_exits: u64,
     /// Largest step-to-step change of the applied twist: whole 6-vector, linear part (m/s),
     /// angular part (rad/s).
     pub max_twist_jump: f64,
@@ -42,6 +47,7 @@ pub struct MetricsAccumulator {
     /// Per feature, the pixel segment start -> goal (for features seen at the start and goal).
     segments: Vec<Option<(Point2<f64>, Point2<f64>)>>,
     goal_seen: Vec<bool>,
+    measured: Vec<bool>,
     last_twist: Option<nalgebra::Vector6<f64>>,
     m: Metrics,
     image_dev_sum: f64,
@@ -73,6 +79,7 @@ impl MetricsAccumulator {
             last_centre: None,
             segments: vec![None; goal_px.len()],
             goal_seen: goal_px.iter().map(Option::is_some).collect(),
+            measured: vec![false; goal_px.len()],
             last_twist: None,
             m: Metrics {
                 path_length: 0.0,
@@ -83,6 +90,8 @@ impl MetricsAccumulator {
                 max_image_deviation_px: 0.0,
                 min_border_distance_px: f64::INFINITY,
                 lost_feature_steps: 0,
+                out_of_view_feature_steps: 0,
+                view_exits: 0,
                 max_twist_jump: 0.0,
                 max_twist_jump_v: 0.0,
                 max_twist_jump_w: 0.0,
@@ -113,6 +122,10 @@ impl MetricsAccumulator {
                 .max(segment_distance(&c, &start, &self.goal_centre));
         let cam = &rec.frame;
         for (f, px) in cam.true_px.iter().enumerate() {
+            if self.measured[f] && cam.out_of_view[f] {
+                m.view_exits += 1;
+            }
+            self.measured[f] = px.is_some();
             match px {
                 Some(px) => {
                     m.min_border_distance_px = m
@@ -125,7 +138,10 @@ impl MetricsAccumulator {
                         m.max_image_deviation_px = m.max_image_deviation_px.max(d);
                     }
                 }
-                None if self.goal_seen[f] => m.lost_feature_steps += 1,
+                None if self.goal_seen[f] => {
+                    m.lost_feature_steps += 1;
+                    m.out_of_view_feature_steps += cam.out_of_view[f] as u64;
+                }
                 None => {}
             }
         }

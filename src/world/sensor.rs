@@ -17,6 +17,8 @@ pub struct Frame {
     pub measured_px: Vec<Option<Point2<f64>>>,
     /// Number of measured features.
     pub visible: usize,
+    /// Per feature, whether it is out of view (behind the camera or outside the image).
+    pub out_of_view: Vec<bool>,
 }
 
 impl Frame {
@@ -25,6 +27,7 @@ impl Frame {
             true_px: vec![None; n],
             measured_px: vec![None; n],
             visible: 0,
+            out_of_view: vec![false; n],
         }
     }
 }
@@ -76,7 +79,12 @@ impl Sensor {
     pub fn measure(&mut self, world: &World, w_t_c: &Pose, frame: &mut Frame) {
         frame.visible = 0;
         for f in 0..world.features.len() {
-            let truth = world.observe(w_t_c, f);
+            let sight = world.classify(w_t_c, f);
+            frame.out_of_view[f] = sight == super::Sight::OutOfView;
+            let truth = match sight {
+                super::Sight::Measured(px) => Some(px),
+                _ => None,
+            };
             frame.true_px[f] = truth;
             frame.measured_px[f] = match truth {
                 None => {
