@@ -1,11 +1,15 @@
 //! Control laws: each law is a [`Controller`] that turns one step's measurements into a camera
 //! twist (linear then angular velocity, in the current camera frame).
 
+mod estimator;
 mod pbvs;
 mod proposed;
+mod switching;
 
+pub use estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
 pub use pbvs::{pbvs_twist, PbvsOracle};
 pub use proposed::{point_rotation, Proposed, ProposedGains};
+pub use switching::{PlaneSwitcher, SWITCH_BELOW};
 
 use crate::geometry::{Intrinsics, Pose, Twist};
 use crate::world::Frame;
@@ -88,6 +92,10 @@ pub struct Diagnostics {
     pub weights: Vec<WeightRow>,
     /// The plane, triplet or estimate the twist comes from (the `source` column).
     pub source: String,
+    /// Events of this step (a plane or triplet switch), logged on `/events`.
+    pub events: Vec<String>,
+    /// The motion `(R, t/d, n)` the law estimated, when it estimates one.
+    pub motion: Option<crate::vision::Motion>,
 }
 
 /// Why a controller cannot produce a twist.
@@ -152,6 +160,7 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
                 z: c.gain_z,
             },
             scene.vision,
+            Mode::Fused,
         )),
     }
 }

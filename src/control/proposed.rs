@@ -24,9 +24,10 @@
 //! It is kept while it is measured, so it does not move when the fused planes change; if it is
 //! lost, the measured feature nearest to its last pixel takes over.
 
+use super::estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
 use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction};
 use crate::geometry::{theta_u, Twist};
-use crate::vision::{Pipeline, VisionParams};
+use crate::vision::VisionParams;
 use nalgebra::{Matrix2, Matrix2x3, Point2, Vector2, Vector3};
 
 /// Gains of the proposed law.
@@ -37,55 +38,29 @@ pub struct ProposedGains {
     pub z: f64,
 }
 
-/// The proposed law and its state.
+/// The proposed law (or, in single-plane mode, the same law on one plane at a time).
 #[derive(Debug, Clone)]
 pub struct Proposed {
-    pipeline: Pipeline,
+    estimator: HomographyEstimator,
+    reference: ReferencePoint,
     gains: ProposedGains,
-    desired_depth: f64,
-    dt: f64,
-    reference: Option<usize>,
-    last_px: Option<Point2<f64>>,
-    /// Plane of each feature.
-    feature_plane: Vec<usize>,
     /// Per plane, the weighted sums of its reconstruction.
     planes: Vec<ReconstructionSum>,
 }
 
 impl Proposed {
-    pub fn new(scene: &crate::scene::Scene, gains: ProposedGains, params: VisionParams) -> Self {
+    pub fn new(
+        scene: &crate::scene::Scene,
+        gains: ProposedGains,
+        params: VisionParams,
+        mode: Mode,
+    ) -> Self {
         Self {
-            pipeline: Pipeline::new(params, scene.camera, &scene.planes),
+            estimator: HomographyEstimator::new(scene, params, mode),
+            reference: ReferencePoint::new(scene.control.reference_feature),
             gains,
-            desired_depth: scene.control.desired_depth,
-            dt: scene.control.dt,
-            reference: scene.control.reference_feature,
-            last_px: None,
-            feature_plane: scene.features.iter().map(|f| f.plane).collect(),
             planes: vec![ReconstructionSum::default(); scene.planes.len()],
         }
-    }
-
-    /// The reference feature for this step (see the module doc).
-    fn reference(&mut self, obs: &Observation) -> Option<usize> {
-        let usable = |f: usize| obs.frame.measured_px[f].is_some() && obs.goal_px[f].is_some();
-        if let Some(r) = self.reference.filter(|&r| usable(r)) {
-            return Some(r);
-        }
-        let anchor = match self.last_px {
-            Some(p) => p,
-            None if self.reference.is_some() => return None,
-            None => Point2::new(obs.camera.cx, obs.camera.cy),
-        };
-        let key = |f: usize| match self.last_px {
-            Some(_) => (obs.frame.measured_px[f].unwrap() - anchor).norm(),
-            None => (obs.goal_px[f].unwrap() - anchor).norm(),
-        };
-        let best = (0..obs.frame.measured_px.len())
-            .filter(|&f| usable(f))
-            .min_by(|&a, &b| key(a).total_cmp(&key(b)));
-        self.reference = best;
-        best
     }
 }
 
@@ -109,45 +84,19 @@ pub fn point_rotation(
 }
 
 impl Proposed {
-    /// Depth of the reference point `f` at normalised `x` (see the module doc).
-    fn depth(&self, f: usize, x: &Point2<f64>, est: &crate::vision::Estimate, d_hat: f64) -> f64 {
-        let p = Vector3::new(x.x, x.y, 1.0);
-        if let Some((_, m_i)) = self
-            .pipeline
-            .plane_motion(self.feature_plane[f], &est.motion)
-        {
-            let (base, t_i, np_i) = (
-                est.motion.t_over_d.norm(),
-                m_i.t_over_d.norm(),
-                m_i.n.dot(&p),
-            );
-            if base > 1e-12 && t_i > 1e-12 && np_i > 1e-9 {
-                return d_hat * base / (t_i * np_i);
-            }
-        }
-        // Eq. (8) on the fused plane; a pure rotation (n = 0, t = 0) needs no depth.
-        let np = est.motion.n.dot(&p);
-        if np > 1e-6 {
-            d_hat / np
-        } else {
-            d_hat
-        }
-    }
-}
-
-impl Proposed {
     /// Section 5: every plane's `(t/d_i, n_i)` with the shared `t = (t/d) d_hat` gives
     /// `d_i = |t| / |t/d_i|` (eq. 10 without a common point: all planes share `t`), and in the
     /// goal frame `n*_i = R n_i`, `d*_i = d_i + n*_i^T t`, constants of the scene. Each step's
     /// estimate is averaged with weight `(|t|/d)^2 x points` (baseline and support).
-    fn reconstruct(&mut self, est: &crate::vision::Estimate, d_hat: f64) {
+    fn reconstruct(&mut self, step: &Step) {
+        let (est, d_hat) = (&step.est, step.d_hat);
         let baseline = est.motion.t_over_d.norm();
         if baseline < 1e-9 {
             return;
         }
         let t = est.motion.t_over_d * d_hat;
         for (i, acc) in self.planes.iter_mut().enumerate() {
-            let Some((_, m)) = self.pipeline.plane_motion(i, &est.motion) else {
+            let Some((_, m)) = self.estimator.pipeline().plane_motion(i, &est.motion) else {
                 continue;
             };
             let t_i = m.t_over_d.norm();
@@ -156,7 +105,7 @@ impl Proposed {
             }
             let normal = est.motion.r * m.n;
             let distance = t.norm() / t_i + normal.dot(&t);
-            let w = baseline * baseline * self.pipeline.row(i).points as f64;
+            let w = baseline * baseline * self.estimator.pipeline().row(i).points as f64;
             acc.weight += w;
             acc.normal += normal * w;
             acc.distance += distance * w;
@@ -194,39 +143,28 @@ impl Controller for Proposed {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
-        let est = self
-            .pipeline
-            .update(obs.frame, obs.goal_px, self.dt)
-            .map_err(|e| ControlError::Lost(e.to_string()));
-        diag.weights.extend(self.pipeline.rows().cloned());
-        let est = est?;
-        if est.det.is_nan() || est.det <= 1e-6 {
-            return Err(ControlError::Lost(format!(
-                "det(H_res) = {:.3e}: the camera is at the fused plane",
-                est.det
-            )));
-        }
-        diag.source.push_str("fused/");
-        diag.source.push_str(est.rule.name());
-        let d_hat = self.desired_depth / est.det;
-        self.reconstruct(&est, d_hat);
-        let r = est.motion.r;
-        let t = est.motion.t_over_d * d_hat;
+        let step = self.estimator.step(obs, diag)?;
+        self.reconstruct(&step);
+        let r = step.est.motion.r;
+        let t = step.est.motion.t_over_d * step.d_hat;
         let v = -(r.transpose() * t) * self.gains.v;
         let w_z = -self.gains.z * theta_u(&r).z;
+        let estimator = &self.estimator;
         let f = self
-            .reference(obs)
+            .reference
+            .select(obs, |f| {
+                step.plane.is_none_or(|p| estimator.plane_of(f) == p)
+            })
             .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
-        let px = obs.frame.measured_px[f].expect("reference is measured");
-        self.last_px = Some(px);
-        let x = obs.camera.to_normalized(&px);
+        let x = obs
+            .camera
+            .to_normalized(&obs.frame.measured_px[f].expect("reference is measured"));
         let x_goal = obs
             .camera
             .to_normalized(&obs.goal_px[f].expect("reference is in the goal image"));
-        let z = self.depth(f, &x, &est, d_hat);
+        let z = self.estimator.depth(f, &x, &step);
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
-        self.pipeline
-            .commanded(&Vector3::new(w_xy.x, w_xy.y, w_z), self.dt);
+        self.estimator.commanded(&Vector3::new(w_xy.x, w_xy.y, w_z));
         Ok(Twist::new(v.x, v.y, v.z, w_xy.x, w_xy.y, w_z))
     }
 }

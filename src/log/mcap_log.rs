@@ -236,6 +236,18 @@ impl McapLog {
             })
             .collect();
         self.weights.log_with_time(&ServoWeights { planes }, ns);
+        for e in rec.events {
+            self.events.log_with_time(
+                &Log {
+                    timestamp: Some(stamp(t)),
+                    level: log::Level::Info as i32,
+                    message: e.clone(),
+                    name: "servo".into(),
+                    ..Default::default()
+                },
+                ns,
+            );
+        }
         if rec.step.is_multiple_of(SCENE_EVERY) {
             self.scene_channel.log_with_time(&self.scene_update, ns);
         }

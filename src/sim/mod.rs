@@ -54,6 +54,8 @@ pub struct StepRecord<'a> {
     pub goal_px: &'a [Option<Point2<f64>>],
     pub weights: &'a [WeightRow],
     pub source: &'a str,
+    /// Events of the step (switches), in words.
+    pub events: &'a [String],
 }
 
 /// Errors to the goal at one step.
@@ -129,6 +131,8 @@ pub fn run(
         let errors = errors(&pose, &scene.goal, &frame, &goal_px);
         diag.weights.clear();
         diag.source.clear();
+        diag.events.clear();
+        diag.motion = None;
         let (stop, twist) = if errors.translation < scene.stop.translation
             && errors.rotation_deg < scene.stop.rotation_deg
         {
@@ -194,6 +198,7 @@ pub fn run(
             goal_px: &goal_px,
             weights: &diag.weights,
             source: &diag.source,
+            events: &diag.events,
         };
         metrics.record(&rec, stop.is_none());
         recorder.record(&rec)?;

@@ -9,7 +9,7 @@ pub mod subspace;
 
 pub use decomposition::{decompose, Motion, Rule, Solutions};
 use nalgebra::Point2;
-pub use pipeline::{Estimate, Pipeline, VisionError, VisionParams};
+pub use pipeline::{Estimate, Pipeline, Source, VisionError, VisionParams};
 
 /// The one-sided normal weight of section 3.1: 1 on the good side of `threshold`,
 /// `exp(-(x - threshold)^2 / (2 sigma^2))` beyond it. `large_is_bad` says which side is bad.

@@ -60,6 +60,15 @@ impl Default for VisionParams {
     }
 }
 
+/// Which homography [`Pipeline::estimate`] decomposes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// `H_res = sum lambda_i H_i` (and, with `[vision] estimator = "joint"`, all planes jointly).
+    Fused,
+    /// One plane's own homography.
+    Plane(usize),
+}
+
 /// Why no estimate could be made.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VisionError {
@@ -270,24 +279,47 @@ impl Pipeline {
         goal_px: &[Option<Point2<f64>>],
         dt: f64,
     ) -> Result<Estimate, VisionError> {
+        self.observe(frame, goal_px, dt);
+        self.estimate(Source::Fused)
+    }
+
+    /// The per-plane part of a step: every plane's homography, errors and weights, the bases.
+    pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
         self.estimate_planes(frame, goal_px, dt);
         self.select();
         self.weigh(dt);
-        let mut h = Matrix3::zeros();
-        for p in &self.planes {
-            if let (Some(hi), true) = (p.h, p.row.lambda > 0.0) {
-                h += hi * p.row.lambda;
+    }
+
+    /// The motion of this step (after [`Pipeline::observe`]) from the fused homography or from
+    /// one plane's alone (the single-homography baselines: no fusion, no joint estimate).
+    pub fn estimate(&mut self, source: Source) -> Result<Estimate, VisionError> {
+        let (h, joint) = match source {
+            Source::Fused => {
+                let mut h = Matrix3::zeros();
+                for p in &self.planes {
+                    if let (Some(hi), true) = (p.h, p.row.lambda > 0.0) {
+                        h += hi * p.row.lambda;
+                    }
+                }
+                (h, self.params.joint)
             }
-        }
+            Source::Plane(i) => (self.planes[i].h.unwrap_or_else(Matrix3::zeros), false),
+        };
         if h == Matrix3::zeros() {
             return Err(VisionError::NoPlane);
         }
-        // Visibility with the points of the planes that carry weight.
+        // Visibility with the points of the planes that make `h`.
         self.vis_cur.clear();
         self.vis_goal.clear();
-        for p in self.planes.iter().filter(|p| p.row.lambda > 0.05) {
-            self.vis_cur.extend_from_slice(&self.cur[p.range.clone()]);
-            self.vis_goal.extend_from_slice(&self.goal[p.range.clone()]);
+        for (i, p) in self.planes.iter().enumerate() {
+            let used = match source {
+                Source::Fused => p.row.lambda > 0.05,
+                Source::Plane(k) => i == k,
+            };
+            if used {
+                self.vis_cur.extend_from_slice(&self.cur[p.range.clone()]);
+                self.vis_goal.extend_from_slice(&self.goal[p.range.clone()]);
+            }
         }
         self.weighted.clear();
         self.weighted.extend(
@@ -296,7 +328,7 @@ impl Pipeline {
                 .filter_map(|p| p.h.map(|h| (h, p.row.lambda))),
         );
         self.joint_m.iter_mut().for_each(|m| *m = None);
-        let subspace = if self.params.joint {
+        let subspace = if joint {
             joint_motion(&self.weighted, &h, &self.vis_cur)
         } else {
             None
@@ -324,7 +356,7 @@ impl Pipeline {
         };
         // The chosen solution seeds the joint maximum-likelihood refinement over all planes
         // (a pure rotation has no translation direction to refine).
-        let estimate = if self.params.joint && init.t_over_d.norm() > 1e-12 {
+        let estimate = if joint && init.t_over_d.norm() > 1e-12 {
             self.refine_jointly(&init, rule)
         } else {
             Estimate {

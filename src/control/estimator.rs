@@ -1,0 +1,181 @@
+//! What the homography-based laws share: the vision pipeline run in one of two modes (the
+//! fused homography, or one plane at a time with switching), the reference point, and its
+//! depth.
+
+use super::{ControlError, Diagnostics, Observation, PlaneSwitcher};
+use crate::vision::{Estimate, Pipeline, Source, VisionParams};
+use nalgebra::{Point2, Vector3};
+
+/// Which homography a law uses.
+#[derive(Debug, Clone)]
+pub enum Mode {
+    /// The fused homography of the pipeline (the paper's method).
+    Fused,
+    /// One plane's homography at a time, switched when it degenerates.
+    Single(PlaneSwitcher),
+}
+
+/// One step's estimate.
+#[derive(Debug, Clone, Copy)]
+pub struct Step {
+    pub est: Estimate,
+    /// The plane in use (single-plane mode).
+    pub plane: Option<usize>,
+    /// `d_hat = d*_hat / det(H)` (eq. 7): the distance of the homography's plane, metres.
+    pub d_hat: f64,
+}
+
+/// The vision pipeline of a law, with its mode.
+#[derive(Debug, Clone)]
+pub struct HomographyEstimator {
+    pipeline: Pipeline,
+    mode: Mode,
+    dt: f64,
+    desired_depth: f64,
+    feature_plane: Vec<usize>,
+}
+
+impl HomographyEstimator {
+    pub fn new(scene: &crate::scene::Scene, params: VisionParams, mode: Mode) -> Self {
+        Self {
+            pipeline: Pipeline::new(params, scene.camera, &scene.planes),
+            mode,
+            dt: scene.control.dt,
+            desired_depth: scene.control.desired_depth,
+            feature_plane: scene.features.iter().map(|f| f.plane).collect(),
+        }
+    }
+
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pipeline
+    }
+
+    /// The plane of feature `f`.
+    pub fn plane_of(&self, f: usize) -> usize {
+        self.feature_plane[f]
+    }
+
+    /// Runs the pipeline on this step's frame and fills the weights, `source` and motion of
+    /// `diag`. In single-plane mode the weights rows show the plane in use (`selected`,
+    /// `lambda` = 1) instead of the fusion's.
+    pub fn step(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Step, ControlError> {
+        self.pipeline.observe(obs.frame, obs.goal_px, self.dt);
+        diag.weights.extend(self.pipeline.rows().cloned());
+        let (source, plane) = match &mut self.mode {
+            Mode::Fused => (Source::Fused, None),
+            Mode::Single(switcher) => {
+                let p = switcher
+                    .choose(&self.pipeline, obs.step, diag)
+                    .ok_or_else(|| ControlError::Lost("no plane has a homography".into()))?;
+                for row in &mut diag.weights {
+                    row.selected = row.plane == p;
+                    row.lambda = if row.plane == p { 1.0 } else { 0.0 };
+                }
+                (Source::Plane(p), Some(p))
+            }
+        };
+        let est = self
+            .pipeline
+            .estimate(source)
+            .map_err(|e| ControlError::Lost(e.to_string()))?;
+        match (&self.mode, plane) {
+            (Mode::Single(s), Some(p)) => {
+                diag.source.push_str("plane:");
+                diag.source.push_str(s.name(p));
+                diag.source.push('/');
+            }
+            _ => diag.source.push_str("fused/"),
+        }
+        diag.source.push_str(est.rule.name());
+        diag.motion = Some(est.motion);
+        if est.det.is_nan() || est.det <= 1e-6 {
+            return Err(ControlError::Lost(format!(
+                "det(H) = {:.3e}: the camera is at the homography's plane",
+                est.det
+            )));
+        }
+        Ok(Step {
+            est,
+            plane,
+            d_hat: self.desired_depth / est.det,
+        })
+    }
+
+    /// Depth of feature `f` at normalised `x`, from its own plane `i`: all planes share `t`,
+    /// so `d_i = d_hat |t/d| / |t/d_i|` and `Z = d_i / (n_i^T p)`, in the scale of `d_hat`
+    /// (the same as the translation's); eq. (8) on the homography's plane as the fallback.
+    pub fn depth(&self, f: usize, x: &Point2<f64>, step: &Step) -> f64 {
+        let p = Vector3::new(x.x, x.y, 1.0);
+        let motion = &step.est.motion;
+        if let Some((_, m_i)) = self.pipeline.plane_motion(self.feature_plane[f], motion) {
+            let (base, t_i, np_i) = (motion.t_over_d.norm(), m_i.t_over_d.norm(), m_i.n.dot(&p));
+            if base > 1e-12 && t_i > 1e-12 && np_i > 1e-9 {
+                return step.d_hat * base / (t_i * np_i);
+            }
+        }
+        // A pure rotation (n = 0, t = 0) needs no depth.
+        let np = motion.n.dot(&p);
+        if np > 1e-6 {
+            step.d_hat / np
+        } else {
+            step.d_hat
+        }
+    }
+
+    /// Reports the commanded angular velocity (for the single-plane temporal disambiguation).
+    pub fn commanded(&mut self, w: &Vector3<f64>) {
+        self.pipeline.commanded(w, self.dt);
+    }
+}
+
+/// The reference point of the laws that servo one image point (`proposed`, `single-plane`,
+/// `2.5d`): `[control] reference_feature` when given; otherwise, at the first step, the
+/// feature measured now and in the goal image whose goal pixel is nearest the principal point
+/// (among the plane in use, for single-plane laws). It is kept while it is measured (and on the
+/// plane in use), so it does not move when the fused planes change; otherwise the measured
+/// feature nearest to its last pixel takes over.
+#[derive(Debug, Clone)]
+pub struct ReferencePoint {
+    feature: Option<usize>,
+    pinned: bool,
+    last_px: Option<Point2<f64>>,
+}
+
+impl ReferencePoint {
+    pub fn new(pinned: Option<usize>) -> Self {
+        Self {
+            feature: pinned,
+            pinned: pinned.is_some(),
+            last_px: None,
+        }
+    }
+
+    /// The reference feature of this step: `on(f)` filters the candidates (a plane).
+    pub fn select(&mut self, obs: &Observation, on: impl Fn(usize) -> bool) -> Option<usize> {
+        let usable =
+            |f: usize| obs.frame.measured_px[f].is_some() && obs.goal_px[f].is_some() && on(f);
+        if let Some(r) = self.feature.filter(|&r| usable(r)) {
+            self.last_px = obs.frame.measured_px[r];
+            return Some(r);
+        }
+        if self.pinned && self.last_px.is_none() {
+            return None;
+        }
+        let key = |f: usize| match self.last_px {
+            Some(anchor) => (obs.frame.measured_px[f].expect("usable") - anchor).norm(),
+            None => {
+                (obs.goal_px[f].expect("usable") - Point2::new(obs.camera.cx, obs.camera.cy)).norm()
+            }
+        };
+        let best = (0..obs.frame.measured_px.len())
+            .filter(|&f| usable(f))
+            .min_by(|&a, &b| key(a).total_cmp(&key(b)));
+        self.feature = best;
+        self.last_px = best.and_then(|f| obs.frame.measured_px[f]);
+        best
+    }
+}
