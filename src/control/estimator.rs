@@ -21,7 +21,7 @@ pub struct Step {
     pub est: Estimate,
     /// The plane in use (single-plane mode).
     pub plane: Option<usize>,
-    /// `d_hat = d*_hat / det(H)` (eq. 7): the distance of the homography's plane, metres.
+    /// `d_hat = d*_hat / |det(H)|` (eq. 7): the distance of the homography's plane, metres.
     pub d_hat: f64,
 }
 
@@ -53,6 +53,13 @@ impl HomographyEstimator {
     /// The plane of feature `f`.
     pub fn plane_of(&self, f: usize) -> usize {
         self.feature_plane[f]
+    }
+
+    /// Runs only the per-plane part of the pipeline (homographies and weights), filling the
+    /// weights of `diag`: for laws that do not decompose a homography.
+    pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) {
+        self.pipeline.observe(obs.frame, obs.goal_px, self.dt);
+        diag.weights.extend(self.pipeline.rows().cloned());
     }
 
     /// Runs the pipeline on this step's frame and fills the weights, `source` and motion of
@@ -92,7 +99,10 @@ impl HomographyEstimator {
         }
         diag.source.push_str(est.rule.name());
         diag.motion = Some(est.motion);
-        if est.det.is_nan() || est.det <= 1e-6 {
+        // det(H) = d*/d: negative when the camera and the goal are on opposite sides of the
+        // plane (a two-sided plane); the decomposition's visible solution already has d > 0,
+        // so the distance is d*_hat / |det H|. Zero is the degeneracy.
+        if est.det.is_nan() || est.det.abs() <= 1e-6 {
             return Err(ControlError::Lost(format!(
                 "det(H) = {:.3e}: the camera is at the homography's plane",
                 est.det
@@ -101,7 +111,7 @@ impl HomographyEstimator {
         Ok(Step {
             est,
             plane,
-            d_hat: self.desired_depth / est.det,
+            d_hat: self.desired_depth / est.det.abs(),
         })
     }
 

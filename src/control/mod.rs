@@ -2,14 +2,18 @@
 //! twist (linear then angular velocity, in the current camera frame).
 
 mod estimator;
+mod ibvs;
 mod pbvs;
 mod proposed;
 mod switching;
+mod two_half_d;
 
 pub use estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
-pub use pbvs::{pbvs_twist, PbvsOracle};
+pub use ibvs::Ibvs;
+pub use pbvs::{pbvs_twist, Pbvs, PbvsOracle};
 pub use proposed::{point_rotation, Proposed, ProposedGains};
 pub use switching::{PlaneSwitcher, SWITCH_BELOW};
+pub use two_half_d::TwoHalfD;
 
 use crate::geometry::{Intrinsics, Pose, Twist};
 use crate::world::Frame;
@@ -24,16 +28,35 @@ pub enum LawKind {
     PbvsOracle,
     /// The paper's law on the fused homography (eqs. 3-9).
     Proposed,
+    /// The 3D law from an estimated homography (one plane at a time, or the fused one).
+    Pbvs,
+    /// 2 1/2 D visual servoing (Malis, Chaumette and Boudet 1999).
+    TwoHalfD,
+    /// The proposed law on one physical plane's homography at a time, with switching.
+    SinglePlane,
+    /// Image-based servoing on all features.
+    Ibvs,
 }
 
 impl LawKind {
-    pub const ALL: [LawKind; 2] = [LawKind::PbvsOracle, LawKind::Proposed];
+    pub const ALL: [LawKind; 6] = [
+        LawKind::PbvsOracle,
+        LawKind::Proposed,
+        LawKind::Pbvs,
+        LawKind::TwoHalfD,
+        LawKind::SinglePlane,
+        LawKind::Ibvs,
+    ];
 
     /// The name used in scene files, on the command line and in output folders.
     pub fn name(self) -> &'static str {
         match self {
             LawKind::PbvsOracle => "pbvs-oracle",
             LawKind::Proposed => "proposed",
+            LawKind::Pbvs => "pbvs",
+            LawKind::TwoHalfD => "2.5d",
+            LawKind::SinglePlane => "single-plane",
+            LawKind::Ibvs => "ibvs",
         }
     }
 }
@@ -147,6 +170,21 @@ pub struct Gains {
 /// The controller of a law, configured from the scene.
 pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Controller + Send> {
     let c = &scene.control;
+    let names: Vec<String> = scene.planes.iter().map(|p| p.name.clone()).collect();
+    let single = || Mode::Single(PlaneSwitcher::new(c.plane, names.clone(), c.switch_det));
+    let one_or_fused = || {
+        if c.fused_homography {
+            Mode::Fused
+        } else {
+            single()
+        }
+    };
+    let estimator = |mode| HomographyEstimator::new(scene, scene.vision, mode);
+    let proposed_gains = ProposedGains {
+        v: c.gain_v,
+        xy: c.gain_xy,
+        z: c.gain_z,
+    };
     match law {
         LawKind::PbvsOracle => Box::new(PbvsOracle::new(Gains {
             v: c.gain_v,
@@ -154,13 +192,26 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
         })),
         LawKind::Proposed => Box::new(Proposed::new(
             scene,
-            ProposedGains {
-                v: c.gain_v,
-                xy: c.gain_xy,
-                z: c.gain_z,
-            },
+            proposed_gains,
             scene.vision,
             Mode::Fused,
         )),
+        LawKind::SinglePlane => {
+            Box::new(Proposed::new(scene, proposed_gains, scene.vision, single()))
+        }
+        LawKind::Pbvs => Box::new(Pbvs::new(
+            estimator(one_or_fused()),
+            Gains {
+                v: c.gain_v,
+                w: c.gain,
+            },
+        )),
+        LawKind::TwoHalfD => Box::new(TwoHalfD::new(
+            estimator(one_or_fused()),
+            ReferencePoint::new(c.reference_feature),
+            c.gain_v,
+            c.gain,
+        )),
+        LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused), c.gain, c.desired_depth)),
     }
 }

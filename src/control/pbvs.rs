@@ -43,3 +43,33 @@ impl Controller for PbvsOracle {
         ))
     }
 }
+
+/// The 3D law from an estimated homography: the fused one (`[control] homography = "fused"`)
+/// or one plane's at a time (default, switched when it degenerates), decomposed as in the
+/// vision pipeline, `t = (t/d) d*/det(H)`.
+#[derive(Debug, Clone)]
+pub struct Pbvs {
+    estimator: super::HomographyEstimator,
+    gains: Gains,
+}
+
+impl Pbvs {
+    pub fn new(estimator: super::HomographyEstimator, gains: Gains) -> Self {
+        Self { estimator, gains }
+    }
+}
+
+impl Controller for Pbvs {
+    fn compute(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Twist, ControlError> {
+        let step = self.estimator.step(obs, diag)?;
+        let m = &step.est.motion;
+        let twist = pbvs_twist(&m.r, &(m.t_over_d * step.d_hat), self.gains);
+        self.estimator
+            .commanded(&Vector3::new(twist[3], twist[4], twist[5]));
+        Ok(twist)
+    }
+}

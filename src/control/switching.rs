@@ -4,8 +4,8 @@
 use super::Diagnostics;
 use crate::vision::Pipeline;
 
-/// Below this product of its three weights (section 3.1: reprojection error, scale-free
-/// determinant, area rate) the plane in use counts as degenerate and is switched.
+/// Below this weight for its reprojection error or its area rate (section 3.1) the plane in
+/// use counts as degenerate and is switched.
 pub const SWITCH_BELOW: f64 = 0.1;
 
 /// The plane a single-homography law uses, and when it switches.
@@ -15,26 +15,37 @@ pub struct PlaneSwitcher {
     /// `[control] plane`: the plane to start from.
     first: Option<usize>,
     names: Vec<String>,
+    /// `[control] switch_det`: the scale-free determinant below which the plane is degenerate.
+    switch_det: f64,
 }
 
 impl PlaneSwitcher {
-    pub fn new(first: Option<usize>, names: Vec<String>) -> Self {
+    pub fn new(first: Option<usize>, names: Vec<String>, switch_det: f64) -> Self {
         Self {
             current: None,
             first,
             names,
+            switch_det,
         }
     }
 
-    fn score(pipeline: &Pipeline, i: usize) -> Option<f64> {
-        pipeline.plane_homography(i)?;
+    fn score(&self, pipeline: &Pipeline, i: usize) -> Option<f64> {
+        if !self.sound(pipeline, i) {
+            return None;
+        }
         let r = pipeline.row(i);
         Some(r.w_reproj * r.w_det * r.w_area * r.points as f64)
     }
 
-    fn sound(pipeline: &Pipeline, i: usize) -> bool {
+    /// A plane stays in use while it has a homography (4+ points), its scale-free determinant
+    /// stays above `switch_det` (the camera centre nearing the plane or its extension) and its
+    /// reprojection and area weights above [`SWITCH_BELOW`].
+    fn sound(&self, pipeline: &Pipeline, i: usize) -> bool {
         let r = pipeline.row(i);
-        pipeline.plane_homography(i).is_some() && r.w_reproj * r.w_det * r.w_area >= SWITCH_BELOW
+        pipeline.plane_homography(i).is_some()
+            && r.det.abs() >= self.switch_det
+            && r.w_reproj >= SWITCH_BELOW
+            && r.w_area >= SWITCH_BELOW
     }
 
     /// The plane to use this step (after `pipeline.observe`). Starts from `[control] plane`, or
@@ -46,14 +57,14 @@ impl PlaneSwitcher {
         step: u32,
         diag: &mut Diagnostics,
     ) -> Option<usize> {
-        if let Some(c) = self.current.filter(|&c| Self::sound(pipeline, c)) {
+        if let Some(c) = self.current.filter(|&c| self.sound(pipeline, c)) {
             return Some(c);
         }
         let best = match (self.current, self.first) {
             (None, Some(f)) if pipeline.plane_homography(f).is_some() => Some(f),
             _ => (0..self.names.len())
                 .filter(|&i| Some(i) != self.current)
-                .filter_map(|i| Some((i, Self::score(pipeline, i)?)))
+                .filter_map(|i| Some((i, self.score(pipeline, i)?)))
                 .max_by(|a, b| a.1.total_cmp(&b.1))
                 .map(|(i, _)| i)
                 // Nothing better: keep a degenerate plane while it still has a homography.

@@ -67,6 +67,12 @@ pub struct Control {
     pub gain_xy: f64,
     pub gain_z: f64,
     pub reference_feature: Option<usize>,
+    /// Index of `[control] plane`.
+    pub plane: Option<usize>,
+    /// `[control] homography = "fused"`.
+    pub fused_homography: bool,
+    pub triplet: Option<[usize; 3]>,
+    pub switch_det: f64,
     pub dt: f64,
     pub max_steps: u32,
     pub desired_depth: f64,
@@ -283,6 +289,42 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         gain_xy: optional_gain("gain_xy", k.gain_xy)?,
         gain_z: optional_gain("gain_z", k.gain_z)?,
         reference_feature: k.reference_feature,
+        plane: match &k.plane {
+            None => None,
+            Some(name) => Some(planes.iter().position(|p| &p.name == name).ok_or_else(|| {
+                let names: Vec<&str> = planes.iter().map(|p| p.name.as_str()).collect();
+                (
+                    ctl.key("plane"),
+                    format!(
+                        "no plane is named {name:?}; the planes are: {}",
+                        names.join(", ")
+                    ),
+                )
+            })?),
+        },
+        fused_homography: k.homography == spec::HomographySpec::Fused,
+        switch_det: non_negative(ctl.key("switch_det"), k.switch_det)?,
+        triplet: match k.triplet {
+            None => None,
+            Some(t) => {
+                if let Some(&bad) = t.iter().find(|&&i| i >= features.len()) {
+                    return Err((
+                        ctl.key("triplet"),
+                        format!(
+                            "feature {bad} does not exist: the scene has {} (indices from 0)",
+                            features.len()
+                        ),
+                    ));
+                }
+                if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                    return Err((
+                        ctl.key("triplet"),
+                        "the triplet needs three different features".into(),
+                    ));
+                }
+                Some(t)
+            }
+        },
         dt: positive(ctl.key("dt"), k.dt)?,
         max_steps: k.max_steps,
         desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,

@@ -176,6 +176,22 @@ pub struct ControlSpec {
     pub gain_z: Option<f64>,
     /// Index (file order) of the feature the laws with one reference point use.
     pub reference_feature: Option<usize>,
+    /// The plane single-homography laws start from (default: the one they judge best).
+    pub plane: Option<String>,
+    /// `"plane"` (default: one plane at a time) or `"fused"`, for `pbvs` and `2.5d`.
+    pub homography: HomographySpec,
+    /// The three features (indices) defining the virtual plane of `virtual-parallax`.
+    pub triplet: Option<[usize; 3]>,
+    /// Scale-free determinant below which single-homography laws switch planes.
+    pub switch_det: f64,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum HomographySpec {
+    #[default]
+    Plane,
+    Fused,
 }
 
 impl Default for ControlSpec {
@@ -191,6 +207,10 @@ impl Default for ControlSpec {
             gain_xy: None,
             gain_z: None,
             reference_feature: None,
+            plane: None,
+            homography: HomographySpec::Plane,
+            triplet: None,
+            switch_det: 0.01,
         }
     }
 }

@@ -1,0 +1,93 @@
+//! 2 1/2 D visual servoing (Malis, Chaumette and Boudet, IEEE TRA 15(2), 1999;
+//! ALGORITHMS.md 1(b)), on one plane's homography at a time (or the fused one).
+//!
+//! Features `s = (x, y, log(Z/Z*), theta u)` of one reference point and the rotation
+//! `R = c*Rc`. With `e_v = (x - x*, y - y*, log(Z/Z*))`:
+//! `w = -lambda theta u`, `v = -Z L_v^-1 (lambda e_v + L_vw w)`, with
+//! `L_v^-1 = [[-1, 0, -x], [0, -1, -y], [0, 0, -1]]` and
+//! `L_vw = [[xy, -(1+x^2), y], [1+y^2, -xy, -x], [-y, x, 0]]`.
+//! `Z/Z* = 1 / (H_i p)_3` from the point's plane homography (current -> goal,
+//! `(Z*/Z) p* = H p`), `Z` its depth in the scale of `d*_hat` as for the proposed law.
+
+use super::{
+    ControlError, Controller, Diagnostics, HomographyEstimator, Observation, ReferencePoint,
+};
+use crate::geometry::{theta_u, Twist};
+use nalgebra::{Matrix3, Vector3};
+
+#[derive(Debug, Clone)]
+pub struct TwoHalfD {
+    estimator: HomographyEstimator,
+    reference: ReferencePoint,
+    gain_v: f64,
+    gain_w: f64,
+}
+
+impl TwoHalfD {
+    pub fn new(
+        estimator: HomographyEstimator,
+        reference: ReferencePoint,
+        gain_v: f64,
+        gain_w: f64,
+    ) -> Self {
+        Self {
+            estimator,
+            reference,
+            gain_v,
+            gain_w,
+        }
+    }
+}
+
+impl Controller for TwoHalfD {
+    fn compute(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Twist, ControlError> {
+        let step = self.estimator.step(obs, diag)?;
+        let estimator = &self.estimator;
+        let f = self
+            .reference
+            .select(obs, |f| {
+                step.plane.is_none_or(|p| estimator.plane_of(f) == p)
+            })
+            .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
+        let x = obs
+            .camera
+            .to_normalized(&obs.frame.measured_px[f].expect("measured"));
+        let x_goal = obs
+            .camera
+            .to_normalized(&obs.goal_px[f].expect("in the goal image"));
+        let p = Vector3::new(x.x, x.y, 1.0);
+        let h = self
+            .estimator
+            .pipeline()
+            .plane_motion(self.estimator.plane_of(f), &step.est.motion)
+            .map_or(step.est.h, |(h, _)| h);
+        let ratio = (h * p).z; // Z*/Z
+        if ratio.is_nan() || ratio <= 1e-9 {
+            return Err(ControlError::Lost(
+                "the reference point is behind the goal camera".into(),
+            ));
+        }
+        let z = self.estimator.depth(f, &x, &step);
+        let w = -theta_u(&step.est.motion.r) * self.gain_w;
+        let e_v = Vector3::new(x.x - x_goal.x, x.y - x_goal.y, -ratio.ln());
+        let l_v_inv = Matrix3::new(-1.0, 0.0, -x.x, 0.0, -1.0, -x.y, 0.0, 0.0, -1.0);
+        let l_vw = Matrix3::new(
+            x.x * x.y,
+            -(1.0 + x.x * x.x),
+            x.y,
+            1.0 + x.y * x.y,
+            -x.x * x.y,
+            -x.x,
+            -x.y,
+            x.x,
+            0.0,
+        );
+        let v = -(l_v_inv * (e_v * self.gain_v + l_vw * w)) * z;
+        self.estimator.commanded(&w);
+        Ok(Twist::new(v.x, v.y, v.z, w.x, w.y, w.z))
+    }
+}
