@@ -108,7 +108,9 @@ pub fn run(
         let level = match outcome.status {
             Status::Converged => foxglove::schemas::log::Level::Info,
             Status::MaxSteps | Status::Interrupted => foxglove::schemas::log::Level::Warning,
-            Status::Lost | Status::Diverged => foxglove::schemas::log::Level::Error,
+            Status::Lost | Status::Diverged | Status::Unsupported => {
+                foxglove::schemas::log::Level::Error
+            }
         };
         mcap.event(
             level,

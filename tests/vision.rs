@@ -527,3 +527,67 @@ fn joint_refinement_reaches_the_least_squares_optimum() {
         init_err / 200.0
     );
 }
+
+#[test]
+fn virtual_parallax_recovers_the_virtual_plane_and_the_epipole() {
+    use servo::vision::parallax::{virtual_plane, ParallaxError};
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut errors = Vec::new();
+    for _ in 0..500 {
+        let case = Case::random(&mut rng);
+        // 3 + k points in front of both cameras, anywhere in depth (a non-planar scene).
+        let k = rng.gen_range(5..12);
+        let (mut cur, mut goal, mut pts) = (vec![], vec![], vec![]);
+        while pts.len() < 3 + k {
+            let m = Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3), 1.0);
+            let p = m * rng.gen_range(1.0..3.0);
+            let q = case.r * p + case.t;
+            if q.z > 0.2 {
+                cur.push(Point2::new(m.x, m.y));
+                goal.push(Point2::new(q.x / q.z, q.y / q.z));
+                pts.push(p);
+            }
+        }
+        let tri_c = [cur[0], cur[1], cur[2]];
+        let tri_g = [goal[0], goal[1], goal[2]];
+        let n = (pts[1] - pts[0]).cross(&(pts[2] - pts[0])).normalize();
+        let (n, d) = if n.dot(&pts[0]) > 0.0 {
+            (n, n.dot(&pts[0]))
+        } else {
+            (-n, -n.dot(&pts[0]))
+        };
+        let truth = case.r + case.t * n.transpose() / d;
+        let truth = truth / servo::vision::homography::singular_values(&truth)[1];
+        match virtual_plane(&tri_c, &tri_g, &cur[3..], &goal[3..]) {
+            Ok(vp) => {
+                errors.push((vp.h - truth).norm() / truth.norm());
+                // The epipole in the current image is the goal centre seen from the current
+                // camera: -R^T t, up to sign.
+                let e_true = -(case.r.transpose() * case.t).normalize();
+                assert!(vp.epipole.dot(&e_true).abs() > 1.0 - 1e-9);
+            }
+            Err(ParallaxError::Collinear | ParallaxError::NoParallax) => {} // degenerate draws
+            Err(e) => panic!("{e}"),
+        }
+    }
+    // The null vector comes from the 6 x 6 normal matrix, which squares the condition number:
+    // exact to 1e-10 typically, 1e-4 in the worst of these random draws.
+    errors.sort_by(f64::total_cmp);
+    let (median, worst) = (errors[errors.len() / 2], errors[errors.len() - 1]);
+    assert!(
+        errors.len() > 400 && median < 1e-10 && worst < 1e-4,
+        "{} estimates, median {median:e}, worst {worst:e}",
+        errors.len()
+    );
+    // A planar scene has no parallax: the estimation says so.
+    let case = Case::random(&mut rng);
+    let (cur, goal) = case.points(&mut rng, 12);
+    let err = virtual_plane(
+        &[cur[0], cur[1], cur[2]],
+        &[goal[0], goal[1], goal[2]],
+        &cur[3..],
+        &goal[3..],
+    )
+    .unwrap_err();
+    assert_eq!(err, ParallaxError::NoParallax);
+}

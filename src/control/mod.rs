@@ -7,6 +7,7 @@ mod pbvs;
 mod proposed;
 mod switching;
 mod two_half_d;
+mod virtual_parallax;
 
 pub use estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
 pub use ibvs::Ibvs;
@@ -14,6 +15,7 @@ pub use pbvs::{pbvs_twist, Pbvs, PbvsOracle};
 pub use proposed::{point_rotation, Proposed, ProposedGains};
 pub use switching::{PlaneSwitcher, SWITCH_BELOW};
 pub use two_half_d::TwoHalfD;
+pub use virtual_parallax::VirtualParallax;
 
 use crate::geometry::{Intrinsics, Pose, Twist};
 use crate::world::Frame;
@@ -36,16 +38,19 @@ pub enum LawKind {
     SinglePlane,
     /// Image-based servoing on all features.
     Ibvs,
+    /// 2 1/2 D on a virtual plane through three points (Malis and Chaumette 2000).
+    VirtualParallax,
 }
 
 impl LawKind {
-    pub const ALL: [LawKind; 6] = [
+    pub const ALL: [LawKind; 7] = [
         LawKind::PbvsOracle,
         LawKind::Proposed,
         LawKind::Pbvs,
         LawKind::TwoHalfD,
         LawKind::SinglePlane,
         LawKind::Ibvs,
+        LawKind::VirtualParallax,
     ];
 
     /// The name used in scene files, on the command line and in output folders.
@@ -57,6 +62,7 @@ impl LawKind {
             LawKind::TwoHalfD => "2.5d",
             LawKind::SinglePlane => "single-plane",
             LawKind::Ibvs => "ibvs",
+            LawKind::VirtualParallax => "virtual-parallax",
         }
     }
 }
@@ -126,12 +132,15 @@ pub struct Diagnostics {
 pub enum ControlError {
     /// Too few features to estimate anything.
     Lost(String),
+    /// The law cannot run on this scene at all (e.g. virtual parallax on a planar scene).
+    Unsupported(String),
 }
 
 impl fmt::Display for ControlError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             ControlError::Lost(why) => write!(f, "features lost: {why}"),
+            ControlError::Unsupported(why) => write!(f, "the law cannot run on this scene: {why}"),
         }
     }
 }
@@ -213,5 +222,6 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
             c.gain,
         )),
         LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused), c.gain, c.desired_depth)),
+        LawKind::VirtualParallax => Box::new(VirtualParallax::new(scene)),
     }
 }

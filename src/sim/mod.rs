@@ -26,6 +26,8 @@ pub enum Status {
     Diverged,
     /// Stopped by the user (Ctrl-C).
     Interrupted,
+    /// The law cannot run on this scene (e.g. virtual parallax on a planar scene).
+    Unsupported,
 }
 
 impl Status {
@@ -36,6 +38,7 @@ impl Status {
             Status::Lost => "lost",
             Status::Diverged => "diverged",
             Status::Interrupted => "interrupted",
+            Status::Unsupported => "unsupported",
         }
     }
 }
@@ -165,6 +168,9 @@ pub fn run(
             match controller.compute(&obs, &mut diag) {
                 Err(ControlError::Lost(why)) => {
                     (Some((Status::Lost, format!("features lost: {why}"))), zero)
+                }
+                Err(e @ ControlError::Unsupported(_)) => {
+                    (Some((Status::Unsupported, e.to_string())), zero)
                 }
                 Ok(xi) if !xi.iter().all(|c| c.is_finite()) => (
                     Some((

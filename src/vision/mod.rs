@@ -4,6 +4,7 @@
 
 pub mod decomposition;
 pub mod homography;
+pub mod parallax;
 mod pipeline;
 pub mod subspace;
 
