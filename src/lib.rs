@@ -8,8 +8,10 @@
 //! - [`control`]: the control laws behind one [`control::Controller`] trait;
 //! - [`sim`]: the closed loop and its metrics;
 //! - [`log`]: CSV, MCAP and summary outputs;
-//! - [`experiment`]: one run end to end, as the CLI calls it.
+//! - [`experiment`]: one run end to end, as the CLI calls it;
+//! - [`compare`]: the table of a scene's runs, one row a law.
 
+pub mod compare;
 pub mod control;
 pub mod experiment;
 pub mod geometry;

@@ -44,6 +44,11 @@ enum Command {
         /// Scene file (TOML).
         scene: PathBuf,
     },
+    /// Compare the runs of a scene (runs/<name>/<law>/): print a table, write compare.csv and compare.md.
+    Compare {
+        /// Folder holding one folder per law.
+        dir: PathBuf,
+    },
 }
 
 static INTERRUPT: AtomicBool = AtomicBool::new(false);
@@ -72,6 +77,19 @@ fn main() -> ExitCode {
             Err(e) => {
                 eprintln!("error: {e}");
                 ExitCode::from(2)
+            }
+        },
+        Command::Compare { dir } => match servo::compare::collect(&dir).and_then(|rows| {
+            print!("{}", servo::compare::text_table(&rows));
+            servo::compare::write(&dir, &rows)
+        }) {
+            Ok(paths) => {
+                eprintln!("wrote {} and {}", paths[0].display(), paths[1].display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
             }
         },
         Command::Run {

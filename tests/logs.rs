@@ -190,3 +190,38 @@ fn an_existing_folder_is_kept_without_force_and_replaced_with_it() {
         .collect();
     assert_eq!(names, vec![std::ffi::OsString::from("run")]);
 }
+
+#[test]
+fn compare_tabulates_every_law_of_a_scene() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("planar.toml");
+    for law in [
+        LawKind::Proposed,
+        LawKind::PbvsOracle,
+        LawKind::VirtualParallax,
+    ] {
+        let opts = RunOptions {
+            out: Some(tmp.path().join(law.name())),
+            force: false,
+            progress: false,
+        };
+        experiment::run(&scene, law, &opts, None).unwrap();
+    }
+    let rows = servo::compare::collect(tmp.path()).unwrap();
+    let laws: Vec<&str> = rows.iter().map(|r| r.law.as_str()).collect();
+    assert_eq!(laws, ["pbvs-oracle", "proposed", "virtual-parallax"]);
+    assert_eq!(rows[2].status, "unsupported");
+    let [csv_path, md_path] = servo::compare::write(tmp.path(), &rows).unwrap();
+    let mut rd = csv::Reader::from_path(csv_path).unwrap();
+    assert_eq!(
+        rd.headers().unwrap().iter().collect::<Vec<_>>(),
+        servo::compare::HEADER
+    );
+    assert_eq!(rd.records().count(), 3);
+    let md = std::fs::read_to_string(md_path).unwrap();
+    assert_eq!(md.lines().count(), 5, "{md}");
+    assert!(
+        servo::compare::collect(&tmp.path().join("proposed")).is_err(),
+        "a folder without runs is an error"
+    );
+}

@@ -78,12 +78,28 @@ fn each_broken_scene_gives_its_error() {
             edit("[goal]\nposition = [0.0, 0.0, 0.0]", "[goal]\nposition = [0.0, 0.0, 0.0]\ntheta_u_deg = [0.0, 30.0, 0.0]"),
             "bad.toml:15:1: plane[0]: the goal camera sees 0 of the 16 features of plane \"A\"",
         ),
-        (edit("[[plane]]\nname = \"A\"", "[control]\nlaw = \"magic\"\n[[plane]]\nname = \"A\""), "bad.toml:15:7: control.law: unknown law \"magic\"; expected one of: pbvs-oracle"),
+        (edit("[[plane]]\nname = \"A\"", "[control]\nlaw = \"magic\"\n[[plane]]\nname = \"A\""), "bad.toml:15:7: control.law: unknown law \"magic\"; expected one of: pbvs-oracle, proposed, pbvs, 2.5d, single-plane, ibvs, virtual-parallax"),
         (edit("[[plane]]\nname = \"A\"", "[control]\ndt = -0.1\n[[plane]]\nname = \"A\""), "bad.toml:15:6: control.dt: must be positive, got -0.1"),
         (edit("[[plane]]\nname = \"A\"", "[noise]\npixel_sigma = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: noise.pixel_sigma: must be zero or positive, got -1"),
         (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be positive, got 0"),
         (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: invalid length 2, expected an array of length 3"),
         (edit("[camera]", "[camera"), "bad.toml:3:8: invalid table header"),
+        (
+            edit("[[plane]]\nname = \"A\"", "[control]\nplane = \"Z\"\n[[plane]]\nname = \"A\""),
+            "bad.toml:15:9: control.plane: no plane is named \"Z\"; the planes are: A, B",
+        ),
+        (
+            edit("[[plane]]\nname = \"A\"", "[control]\ntriplet = [0, 1, 99]\n[[plane]]\nname = \"A\""),
+            "bad.toml:15:11: control.triplet: feature 99 does not exist: the scene has 32",
+        ),
+        (
+            edit("[[plane]]\nname = \"A\"", "[control]\ntriplet = [0, 1, 1]\n[[plane]]\nname = \"A\""),
+            "bad.toml:15:11: control.triplet: the triplet needs three different features",
+        ),
+        (
+            edit("[[plane]]\nname = \"A\"", "[control]\nhomography = \"both\"\n[[plane]]\nname = \"A\""),
+            "bad.toml:15:14: unknown variant `both`, expected `plane` or `fused`",
+        ),
     ];
     let mut failures = Vec::new();
     for (text, expected) in &cases {

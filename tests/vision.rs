@@ -591,3 +591,27 @@ fn virtual_parallax_recovers_the_virtual_plane_and_the_epipole() {
     .unwrap_err();
     assert_eq!(err, ParallaxError::NoParallax);
 }
+
+#[test]
+fn the_decomposition_handles_views_on_opposite_sides_of_the_plane() {
+    // det H = d*/d < 0: the current camera and the goal see opposite sides (a two-sided plane).
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let mut tested = 0;
+    for _ in 0..5000 {
+        let mut case = Case::random(&mut rng);
+        case.t *= 4.0;
+        if case.h().determinant() >= -1e-3 {
+            continue;
+        }
+        tested += 1;
+        let best = decompose(&case.h())
+            .iter()
+            .map(|m| motion_distance(m, &case.motion()) + (m.n - case.n).norm())
+            .fold(f64::MAX, f64::min);
+        assert!(
+            best < 1e-9,
+            "the truth is not among the solutions: {best:e}"
+        );
+    }
+    assert!(tested > 100, "only {tested} cases with det H < 0");
+}

@@ -79,11 +79,14 @@ impl Solutions {
         self.items[..self.len].iter().flatten()
     }
 
-    /// Keeps the solutions that see every reference point in front of the plane in both views
-    /// (`n^T m > 0` and `(R n)^T m* > 0`); if none passes for all, those with fewest failures.
+    /// Keeps the solutions that see every reference point in front of the plane in both views:
+    /// `n^T m > 0` in the current view (`d > 0`), and in the goal view `(R n)^T m*` with the sign
+    /// of `d* = det(H) d`, i.e. of `det H` (negative when the goal sees the other side of a
+    /// two-sided plane); if none passes for all, those with fewest failures.
     pub fn visible(&self, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Solutions {
         let failures = |m: &Motion| {
-            let rn = m.r * m.n;
+            let side = (m.r + m.t_over_d * m.n.transpose()).determinant().signum();
+            let rn = m.r * m.n * side;
             cur.iter()
                 .filter(|p| m.n.dot(&Vector3::new(p.x, p.y, 1.0)) <= 0.0)
                 .count()
@@ -177,7 +180,12 @@ pub fn decompose(h: &Matrix3<f64>) -> Solutions {
     };
     let (na, nb) = (na.normalize(), nb.normalize());
     let tr = s.trace();
-    let nu = 2.0 * (1.0 + tr - m(0, 0) - m(1, 1) - m(2, 2)).max(0.0).sqrt();
+    // nu = 2 det(H) = 2 (1 + n^T t*): the square root gives its magnitude; its sign is that of
+    // det H, negative when the two views see opposite sides of the plane (a two-sided plane
+    // or a virtual one). Malis-Vargas state the positive case; rho = |t* + 2n| and
+    // |t_e| = |t*| hold with the signed nu.
+    let nu =
+        2.0 * h.determinant().signum() * (1.0 + tr - m(0, 0) - m(1, 1) - m(2, 2)).max(0.0).sqrt();
     let rho = (2.0 + tr + nu).max(0.0).sqrt();
     let te = (2.0 + tr - nu).max(0.0).sqrt();
     let e = sign(s[(k, k)]);

@@ -1,0 +1,184 @@
+//! `servo compare`: a table of the runs of one scene, one row a law.
+
+use serde::Deserialize;
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// The fields of `summary.json` the comparison reads.
+#[derive(Debug, Deserialize)]
+struct SummaryView {
+    law: String,
+    status: String,
+    steps: u64,
+    final_errors: FinalErrors,
+    metrics: MetricsView,
+}
+
+#[derive(Debug, Deserialize)]
+struct FinalErrors {
+    translation: Option<f64>,
+    rotation_deg: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+struct MetricsView {
+    path_length_ratio: Option<f64>,
+    mean_image_deviation_px: Option<f64>,
+    min_border_distance_px: Option<f64>,
+    view_exits: Option<u64>,
+    max_twist_jump: Option<f64>,
+}
+
+/// One row of the comparison.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    pub law: String,
+    pub status: String,
+    pub steps: u64,
+    pub err_t: Option<f64>,
+    pub err_r_deg: Option<f64>,
+    pub path_length_ratio: Option<f64>,
+    pub image_deviation_px: Option<f64>,
+    pub min_border_px: Option<f64>,
+    pub view_exits: Option<u64>,
+    pub max_twist_jump: Option<f64>,
+}
+
+pub const HEADER: [&str; 10] = [
+    "law",
+    "status",
+    "steps",
+    "err_t",
+    "err_r_deg",
+    "path_length_ratio",
+    "image_deviation_px",
+    "min_border_px",
+    "view_exits",
+    "max_twist_jump",
+];
+
+fn cell(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".into(), |x| format!("{x:.4}"))
+}
+
+impl Row {
+    fn cells(&self) -> [String; 10] {
+        [
+            self.law.clone(),
+            self.status.clone(),
+            self.steps.to_string(),
+            self.err_t
+                .map_or_else(|| "-".into(), |x| format!("{x:.3e}")),
+            cell(self.err_r_deg),
+            cell(self.path_length_ratio),
+            cell(self.image_deviation_px),
+            cell(self.min_border_px),
+            self.view_exits
+                .map_or_else(|| "-".into(), |x| x.to_string()),
+            cell(self.max_twist_jump),
+        ]
+    }
+}
+
+/// Reads `DIR/<law>/summary.json` for every law folder, sorted by law.
+pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    let entries = std::fs::read_dir(dir)
+        .map_err(|e| io::Error::new(e.kind(), format!("cannot read {}: {e}", dir.display())))?;
+    for entry in entries {
+        let path = entry?.path().join("summary.json");
+        if !path.is_file() {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path)?;
+        let s: SummaryView = serde_json::from_str(&text).map_err(|e| {
+            io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("{}: {e}", path.display()),
+            )
+        })?;
+        rows.push(Row {
+            law: s.law,
+            status: s.status,
+            steps: s.steps,
+            err_t: s.final_errors.translation,
+            err_r_deg: s.final_errors.rotation_deg,
+            path_length_ratio: s.metrics.path_length_ratio,
+            image_deviation_px: s.metrics.mean_image_deviation_px,
+            min_border_px: s.metrics.min_border_distance_px,
+            view_exits: s.metrics.view_exits,
+            max_twist_jump: s.metrics.max_twist_jump,
+        });
+    }
+    if rows.is_empty() {
+        return Err(io::Error::new(
+            io::ErrorKind::NotFound,
+            format!("{} holds no run folder (DIR/<law>/summary.json): run `servo run SCENE --law ...` first", dir.display()),
+        ));
+    }
+    rows.sort_by(|a, b| a.law.cmp(&b.law));
+    Ok(rows)
+}
+
+/// The table as aligned text (for the terminal).
+pub fn text_table(rows: &[Row]) -> String {
+    let cells: Vec<[String; 10]> = rows.iter().map(Row::cells).collect();
+    let widths: Vec<usize> = (0..10)
+        .map(|c| {
+            cells
+                .iter()
+                .map(|r| r[c].len())
+                .chain([HEADER[c].len()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let line = |r: &[String]| {
+        r.iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c:<w$}"))
+            .collect::<Vec<_>>()
+            .join("  ")
+            .trim_end()
+            .to_string()
+            + "\n"
+    };
+    let mut out = line(&HEADER.map(String::from));
+    for r in &cells {
+        out += &line(r);
+    }
+    out
+}
+
+/// The table in Markdown.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut out = format!("| {} |\n|{}\n", HEADER.join(" | "), "---|".repeat(10));
+    for r in rows {
+        out += &format!("| {} |\n", r.cells().join(" | "));
+    }
+    out
+}
+
+/// Writes `compare.csv` and `compare.md` into `dir` (each through a temporary file renamed
+/// into place) and returns their paths.
+pub fn write(dir: &Path, rows: &[Row]) -> io::Result<[PathBuf; 2]> {
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    csv.write_record(HEADER)?;
+    for r in rows {
+        csv.write_record(
+            r.cells()
+                .iter()
+                .map(|c| if c == "-" { "" } else { c.as_str() }),
+        )?;
+    }
+    let csv = csv
+        .into_inner()
+        .map_err(|e| io::Error::other(e.to_string()))?;
+    let paths = [dir.join("compare.csv"), dir.join("compare.md")];
+    for (path, bytes) in paths.iter().zip([csv, markdown(rows).into_bytes()]) {
+        let tmp = path.with_extension("partial");
+        std::fs::write(&tmp, bytes)?;
+        std::fs::rename(&tmp, path)?;
+    }
+    Ok(paths)
+}

@@ -1,0 +1,201 @@
+//! The paper's claims about the laws, as tests on the simulator's logs and ground truth.
+
+mod common;
+
+use servo::control::{make_controller, Diagnostics, LawKind, Observation};
+use servo::scene::Scene;
+use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
+use servo::world::{Frame, Sensor, World};
+
+/// Records the twists applied and one feature's true image path.
+#[derive(Default)]
+struct Log {
+    twists: Vec<nalgebra::Vector6<f64>>,
+    feature: usize,
+    path: Vec<(nalgebra::Point2<f64>, nalgebra::Point2<f64>)>,
+}
+
+impl Recorder for Log {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        if rec.twist.norm() > 0.0 {
+            self.twists.push(*rec.twist);
+        }
+        if let (Some(p), Some(g)) = (rec.frame.true_px[self.feature], rec.goal_px[self.feature]) {
+            self.path.push((p, g));
+        }
+        Ok(())
+    }
+}
+
+fn run(scene: &Scene, law: LawKind, feature: usize) -> (Outcome, Log) {
+    let mut c = make_controller(law, scene);
+    let mut log = Log {
+        feature,
+        ..Default::default()
+    };
+    let out = sim::run(scene, c.as_mut(), &mut log, None).unwrap();
+    (out, log)
+}
+
+/// Step-to-step changes of the twist.
+fn changes(log: &Log) -> Vec<f64> {
+    log.twists
+        .windows(2)
+        .map(|w| (w[1] - w[0]).norm())
+        .collect()
+}
+
+fn percentile(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * q) as usize]
+}
+
+#[test]
+fn single_homography_laws_jump_at_the_switch_and_the_proposed_law_does_not() {
+    let scene = common::shipped("paper-fig3.toml");
+    for law in [LawKind::SinglePlane, LawKind::VirtualParallax] {
+        let (out, log) = run(&scene, law, 0);
+        assert_eq!(out.status, Status::Converged, "{law}: {}", out.reason);
+        let d = changes(&log);
+        let (max, typical) = (d.iter().cloned().fold(0.0, f64::max), percentile(&d, 0.9));
+        eprintln!("{law}: largest twist change {max:.4}, 90th percentile {typical:.5}");
+        // The switch: far above the law's own typical step-to-step change.
+        assert!(
+            max > 20.0 * typical,
+            "{law}: largest change {max} vs typical {typical}"
+        );
+    }
+    let (out, log) = run(&scene, LawKind::Proposed, 0);
+    assert_eq!(out.status, Status::Converged, "{}", out.reason);
+    let d = changes(&log);
+    let (max, typical) = (d.iter().cloned().fold(0.0, f64::max), percentile(&d, 0.9));
+    eprintln!("proposed: largest twist change {max:.4}, 90th percentile {typical:.5}");
+    assert!(
+        max < 5.0 * typical,
+        "proposed: largest change {max} vs typical {typical}"
+    );
+}
+
+/// Normalised correlation of two series.
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let na: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let nb: f64 = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+    dot / (na * nb)
+}
+
+/// Largest distance of an image path from the segment between its ends.
+fn straightness(path: &[(nalgebra::Point2<f64>, nalgebra::Point2<f64>)]) -> f64 {
+    let (a, g) = (path[0].0, path[0].1);
+    let ab = g - a;
+    path.iter()
+        .map(|(p, _)| ab.perp(&(p - a)).abs() / ab.norm())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
+    let scene = common::shipped("paper-fig5.toml");
+    // The proposed law's reference point: seen at the start, goal pixel nearest the centre.
+    let world = World::new(&scene);
+    let centre = nalgebra::Point2::new(scene.camera.cx, scene.camera.cy);
+    let reference = (0..scene.features.len())
+        .filter(|&f| world.observe(&scene.start, f).is_some())
+        .min_by(|&a, &b| {
+            let d = |f| (world.observe(&scene.goal, f).unwrap() - centre).norm();
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap();
+    let (p_out, p) = run(&scene, LawKind::Proposed, reference);
+    let (b_out, b) = run(&scene, LawKind::Pbvs, reference);
+    assert_eq!(
+        (p_out.status, b_out.status),
+        (Status::Converged, Status::Converged)
+    );
+    let axis = |log: &Log, k: usize| log.twists.iter().map(|t| t[k]).collect::<Vec<_>>();
+    for k in 0..3 {
+        let c = correlation(&axis(&p, k), &axis(&b, k));
+        eprintln!(
+            "v{}: correlation proposed / pbvs {c:.4}",
+            ["x", "y", "z"][k]
+        );
+        assert!(c > 0.95, "axis {k}: correlation {c}");
+    }
+    let all = |log: &Log| {
+        log.twists
+            .iter()
+            .flat_map(|t| t.fixed_rows::<3>(0).iter().copied().collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    };
+    let c = correlation(&all(&p), &all(&b));
+    assert!(c > 0.98, "translational twist correlation {c}");
+    let (sp, sb) = (straightness(&p.path), straightness(&b.path));
+    eprintln!("translation correlation {c:.4}; reference point image path deviation: proposed {sp:.3} px, pbvs {sb:.3} px");
+    assert!(
+        sp < 5.0,
+        "the proposed law's reference point deviates {sp} px"
+    );
+    assert!(sp < 0.5 * sb, "proposed {sp} px vs pbvs {sb} px");
+}
+
+#[test]
+fn on_a_planar_scene_the_proposed_law_converges_and_virtual_parallax_says_it_cannot_run() {
+    let mut scene = common::shipped("planar.toml");
+    scene.noise.pixel_sigma = 0.0;
+    scene.noise.drift_sigma = 0.0;
+    let (out, _) = run(&scene, LawKind::Proposed, 0);
+    assert_eq!(out.status, Status::Converged, "{}", out.reason);
+    let (out, _) = run(&scene, LawKind::VirtualParallax, 0);
+    assert_eq!(out.status, Status::Unsupported);
+    assert!(out.reason.contains("planar scene"), "{}", out.reason);
+}
+
+#[test]
+fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
+    for file in ["paper-fig4.toml", "paper-fig3.toml"] {
+        let mut scene = common::shipped(file);
+        scene.noise.pixel_sigma = 0.0;
+        scene.noise.drift_sigma = 0.0;
+        let world = World::new(&scene);
+        let mut sensor = Sensor::new(scene.noise, world.features.len());
+        let goal_px = sensor.goal_image(&world, &scene.goal);
+        let mut frame = Frame::with_features(world.features.len());
+        sensor.measure(&world, &scene.start, &mut frame);
+        let truth = scene.goal.inverse() * scene.start;
+        let (r_true, t_true) = (
+            *truth.rotation.to_rotation_matrix().matrix(),
+            truth.translation.vector,
+        );
+        for law in [
+            LawKind::Proposed,
+            LawKind::Pbvs,
+            LawKind::TwoHalfD,
+            LawKind::SinglePlane,
+            LawKind::VirtualParallax,
+        ] {
+            let mut c = make_controller(law, &scene);
+            let mut diag = Diagnostics::default();
+            let obs = Observation {
+                step: 0,
+                camera: &scene.camera,
+                frame: &frame,
+                goal_px: &goal_px,
+                true_pose: &scene.start,
+                true_goal: &scene.goal,
+            };
+            c.compute(&obs, &mut diag)
+                .unwrap_or_else(|e| panic!("{file} {law}: {e}"));
+            let m = diag.motion.expect("the law reports its motion");
+            let rot = servo::geometry::rotation_angle(&(m.r.transpose() * r_true)).to_degrees();
+            let dir = m.t_over_d.normalize().dot(&t_true.normalize());
+            // 1e-4 deg: plane A of paper-fig3 is seen nearly edge-on (|D| = 0.05), which costs digits.
+            assert!(
+                rot < 1e-4 && dir > 1.0 - 1e-9,
+                "{file} {law}: rotation off {rot} deg, direction cos {dir}"
+            );
+        }
+    }
+}
