@@ -9,8 +9,10 @@
 //! - [`sim`]: the closed loop and its metrics;
 //! - [`log`]: CSV, MCAP and summary outputs;
 //! - [`experiment`]: one run end to end, as the CLI calls it;
-//! - [`compare`]: the table of a scene's runs, one row a law.
+//! - [`compare`]: the table of a scene's runs, one row a law;
+//! - [`batch`]: random-start batches, shards, aggregates and baseline checks.
 
+pub mod batch;
 pub mod compare;
 pub mod control;
 pub mod experiment;

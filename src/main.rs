@@ -1,6 +1,7 @@
 //! The `servo` command line: a thin layer over the `servo` library.
 
 use clap::{Parser, Subcommand};
+use servo::batch::{self, BatchOptions, Logs};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
 use servo::scene::Scene;
@@ -44,6 +45,58 @@ enum Command {
         /// Scene file (TOML).
         scene: PathBuf,
     },
+    /// Run many random starts of a scene (drawn from its [batch] table), for one or more laws.
+    Batch {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Number of runs (of the whole batch, before sharding).
+        #[arg(long, default_value_t = 100)]
+        runs: u64,
+        /// Batch seed: run i uses a seed derived from (seed, i) only.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Law(s), comma-separated (default: the scene's).
+        #[arg(long, value_delimiter = ',')]
+        law: Vec<String>,
+        /// K/M: run only the K-th of M disjoint slices (K from 1).
+        #[arg(long, default_value = "1/1")]
+        shard: String,
+        /// Parallel jobs (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output folder (default runs/<name>/batch).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// What to keep of each run: none, summary (its summary.json) or full (all its logs).
+        #[arg(long, default_value = "none")]
+        logs: String,
+        /// Replace an existing batch in the output folder.
+        #[arg(long)]
+        force: bool,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Combine shard folders into the tables of the whole batch.
+    Merge {
+        /// Shard folders (each with a runs.csv).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        force: bool,
+    },
+    /// Check a batch's (or one run's) metrics against a baseline: exit 0 if every bound holds,
+    /// 1 if some regressed, 2 on a malformed baseline.
+    Check {
+        /// A batch folder (runs.csv) or a run folder (summary.json).
+        dir: PathBuf,
+        /// Baseline TOML: one table per law, `metric = ">= value"`.
+        #[arg(long)]
+        baseline: PathBuf,
+    },
     /// Compare the runs of a scene (runs/<name>/<law>/): print a table, write compare.csv and compare.md.
     Compare {
         /// Folder holding one folder per law.
@@ -73,6 +126,120 @@ fn main() -> ExitCode {
             Ok(s) => {
                 print!("{}", describe(&s));
                 ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Batch {
+            scene,
+            runs,
+            seed,
+            law,
+            shard,
+            jobs,
+            out,
+            logs,
+            force,
+            quiet,
+        } => {
+            let scene = match Scene::load(&scene) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let laws: Result<Vec<LawKind>, String> = if law.is_empty() {
+                Ok(vec![scene.control.law])
+            } else {
+                law.iter().map(|l| l.trim().parse()).collect()
+            };
+            let parsed = (|| -> Result<BatchOptions, String> {
+                let laws = laws.map_err(|e| format!("--law: {e}"))?;
+                let (k, m) = shard
+                    .split_once('/')
+                    .and_then(|(k, m)| {
+                        Some((k.trim().parse::<u64>().ok()?, m.trim().parse::<u64>().ok()?))
+                    })
+                    .filter(|&(k, m)| m >= 1 && (1..=m).contains(&k))
+                    .ok_or_else(|| {
+                        format!("--shard {shard:?}: expected K/M with 1 <= K <= M, e.g. 2/8")
+                    })?;
+                let logs = match logs.as_str() {
+                    "none" => Logs::None,
+                    "summary" => Logs::Summary,
+                    "full" => Logs::Full,
+                    other => {
+                        return Err(format!("--logs {other:?}: expected none, summary or full"))
+                    }
+                };
+                let jobs = jobs
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+                let out =
+                    out.unwrap_or_else(|| PathBuf::from("runs").join(&scene.name).join("batch"));
+                Ok(BatchOptions {
+                    runs,
+                    seed,
+                    laws,
+                    shard: (k, m),
+                    jobs,
+                    out,
+                    logs,
+                    force,
+                    progress: !quiet,
+                })
+            })();
+            let opts = match parsed {
+                Ok(o) => o,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            install_interrupt_handler();
+            match batch::run_batch(&scene, &opts, Some(&INTERRUPT)) {
+                Ok(rows) => {
+                    if !quiet {
+                        print!(
+                            "{}",
+                            std::fs::read_to_string(opts.out.join("aggregate.md"))
+                                .unwrap_or_default()
+                        );
+                        eprintln!("{} runs -> {}", rows.len(), opts.out.display());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Merge { dirs, out, force } => match batch::merge(&dirs, &out, force) {
+            Ok(rows) => {
+                eprintln!(
+                    "merged {} rows from {} folders -> {}",
+                    rows.len(),
+                    dirs.len(),
+                    out.display()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::Check { dir, baseline } => match batch::check(&dir, &baseline) {
+            Ok(report) if report.passed() => {
+                println!("{} bounds hold", report.verdicts.len());
+                ExitCode::SUCCESS
+            }
+            Ok(report) => {
+                print!("{}", report.failures());
+                ExitCode::from(1)
             }
             Err(e) => {
                 eprintln!("error: {e}");

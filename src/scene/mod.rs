@@ -101,6 +101,8 @@ pub struct Scene {
     pub control: Control,
     pub stop: Stop,
     pub vision: VisionParams,
+    /// `[batch]`: how `servo batch` draws its random starts.
+    pub batch: crate::batch::BatchSpec,
 }
 
 impl Scene {
@@ -354,6 +356,29 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         robust: spec.vision.robust,
         joint: spec.vision.estimator == spec::Estimator::Joint,
     };
+    let b = &spec.batch;
+    let at = root("batch");
+    for (i, v) in b.position_box.iter().enumerate() {
+        if !v.is_finite() || *v < 0.0 {
+            return Err((
+                at.key("position_box").index(i),
+                format!("must be zero or positive, got {v}"),
+            ));
+        }
+    }
+    let max_rotation_deg = non_negative(at.key("max_rotation_deg"), b.max_rotation_deg)?;
+    if max_rotation_deg > 180.0 {
+        return Err((
+            at.key("max_rotation_deg"),
+            format!("at most 180 degrees, got {max_rotation_deg}"),
+        ));
+    }
+    let batch = crate::batch::BatchSpec {
+        position_box: b.position_box,
+        max_rotation_deg,
+        around_start: b.around == spec::Around::Start,
+        all_planes_visible: b.all_planes_visible,
+    };
     let scene = Scene {
         name,
         camera,
@@ -365,6 +390,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         control,
         stop,
         vision,
+        batch,
     };
     check_views(&scene)?;
     Ok(scene)

@@ -25,6 +25,41 @@ pub struct SceneSpec {
     pub weights: WeightsSpec,
     #[serde(default)]
     pub vision: VisionSpec,
+    #[serde(default)]
+    pub batch: BatchTable,
+}
+
+/// `[batch]`: how `servo batch` draws random starts.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BatchTable {
+    /// Half-widths of the box of position offsets, metres, in the frame of the centre pose.
+    pub position_box: [f64; 3],
+    /// Largest rotation from the centre pose, degrees.
+    pub max_rotation_deg: f64,
+    /// `"goal"` (default) or `"start"`: the pose the draws are around.
+    pub around: Around,
+    /// Require every plane (4+ features) in view at the start; default: one plane.
+    pub all_planes_visible: bool,
+}
+
+impl Default for BatchTable {
+    fn default() -> Self {
+        let d = crate::batch::BatchSpec::default();
+        Self {
+            position_box: d.position_box,
+            max_rotation_deg: d.max_rotation_deg,
+            around: Around::Goal,
+            all_planes_visible: d.all_planes_visible,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Around {
+    Goal,
+    Start,
 }
 
 /// Weights of the fused homography (paper section 3.1); defaults in [`VisionParams`].

@@ -1,0 +1,199 @@
+//! `servo check`: a batch's (or one run's) metrics against a baseline of per-law bounds.
+//!
+//! The baseline is TOML, one table per law, keys named as the columns of `aggregate.csv`,
+//! values a comparison as a string: `convergence_rate = ">= 0.98"`.
+
+use super::table::{aggregate, read_runs, AggregateRow, RunRow, AGGREGATE_HEADER};
+use crate::control::LawKind;
+use std::fmt;
+use std::path::Path;
+
+/// A malformed baseline or unreadable results (exit status 2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckError(pub String);
+
+impl fmt::Display for CheckError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Op {
+    Ge,
+    Le,
+    Gt,
+    Lt,
+    Eq,
+}
+
+impl Op {
+    fn holds(self, value: f64, bound: f64) -> bool {
+        match self {
+            Op::Ge => value >= bound,
+            Op::Le => value <= bound,
+            Op::Gt => value > bound,
+            Op::Lt => value < bound,
+            Op::Eq => value == bound,
+        }
+    }
+}
+
+/// One bound and its verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    pub law: String,
+    pub metric: String,
+    pub bound: String,
+    pub value: Option<f64>,
+    pub holds: bool,
+}
+
+/// Every bound's verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckReport {
+    pub verdicts: Vec<Verdict>,
+}
+
+impl CheckReport {
+    pub fn passed(&self) -> bool {
+        self.verdicts.iter().all(|v| v.holds)
+    }
+
+    /// The table of failed bounds: law, metric, bound, value, and by how much it misses.
+    pub fn failures(&self) -> String {
+        let mut out = String::from("law | metric | bound | value | off by\n");
+        for v in self.verdicts.iter().filter(|v| !v.holds) {
+            let (value, off) = match v.value {
+                None => ("missing".to_string(), "-".to_string()),
+                Some(x) => {
+                    let b: f64 = v
+                        .bound
+                        .trim_start_matches(['>', '<', '='])
+                        .trim()
+                        .parse()
+                        .unwrap_or(f64::NAN);
+                    (format!("{x}"), format!("{:+}", x - b))
+                }
+            };
+            out += &format!("{} | {} | {} | {value} | {off}\n", v.law, v.metric, v.bound);
+        }
+        out
+    }
+}
+
+fn parse_bound(s: &str) -> Option<(Op, f64)> {
+    let s = s.trim();
+    let (op, rest) = [
+        (">=", Op::Ge),
+        ("<=", Op::Le),
+        ("==", Op::Eq),
+        (">", Op::Gt),
+        ("<", Op::Lt),
+    ]
+    .into_iter()
+    .find_map(|(p, op)| s.strip_prefix(p).map(|r| (op, r)))?;
+    let v: f64 = rest.trim().parse().ok()?;
+    v.is_finite().then_some((op, v))
+}
+
+/// The aggregates of a batch folder (`runs.csv`) or of one run folder (`summary.json`).
+fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
+    let runs = dir.join("runs.csv");
+    if runs.is_file() {
+        return read_runs(&runs)
+            .map(|rows| aggregate(&rows))
+            .map_err(|e| CheckError(e.to_string()));
+    }
+    let summary = dir.join("summary.json");
+    let text = std::fs::read_to_string(&summary).map_err(|_| {
+        CheckError(format!(
+            "{} holds neither runs.csv (a batch) nor summary.json (a run)",
+            dir.display()
+        ))
+    })?;
+    let s: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| CheckError(format!("{}: {e}", summary.display())))?;
+    let num = |v: &serde_json::Value| v.as_f64();
+    let m = &s["metrics"];
+    let row = RunRow {
+        run: 0,
+        law: s["law"].as_str().unwrap_or_default().to_string(),
+        seed: s["seed"].as_u64().unwrap_or(0),
+        start: None,
+        status: s["status"].as_str().unwrap_or_default().to_string(),
+        steps: s["steps"].as_u64().unwrap_or(0),
+        metrics: [
+            num(&s["final_errors"]["translation"]),
+            num(&s["final_errors"]["rotation_deg"]),
+            num(&s["final_errors"]["image_px"]),
+            num(&m["path_length"]),
+            num(&m["straight_distance"]),
+            num(&m["path_length_ratio"]),
+            num(&m["max_path_deviation"]),
+            num(&m["mean_image_deviation_px"]),
+            num(&m["max_image_deviation_px"]),
+            num(&m["min_border_distance_px"]),
+            num(&m["lost_feature_steps"]),
+            num(&m["out_of_view_feature_steps"]),
+            num(&m["view_exits"]),
+            num(&m["max_twist_jump"]),
+            num(&m["max_twist_jump_v"]),
+            num(&m["max_twist_jump_w"]),
+        ],
+    };
+    Ok(aggregate(&[row]))
+}
+
+/// Checks the results in `dir` against the baseline file.
+pub fn check(dir: &Path, baseline: &Path) -> Result<CheckReport, CheckError> {
+    let text = std::fs::read_to_string(baseline)
+        .map_err(|e| CheckError(format!("{}: {e}", baseline.display())))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        CheckError(format!("{}: {}", baseline.display(), e.message().trim()))
+    })?;
+    let results = results(dir)?;
+    let mut verdicts = Vec::new();
+    for (law, bounds) in &table {
+        law.parse::<LawKind>()
+            .map_err(|e| CheckError(format!("{}: [{law}]: {e}", baseline.display())))?;
+        let bounds = bounds.as_table().ok_or_else(|| {
+            CheckError(format!(
+                "{}: {law} must be a table of bounds",
+                baseline.display()
+            ))
+        })?;
+        let row = results.iter().find(|r| &r.law == law);
+        for (metric, bound) in bounds {
+            if metric == "law" || !AGGREGATE_HEADER.contains(&metric.as_str()) {
+                return Err(CheckError(format!(
+                    "{}: [{law}] {metric}: unknown metric; expected one of: {}",
+                    baseline.display(),
+                    AGGREGATE_HEADER[1..].join(", ")
+                )));
+            }
+            let text = bound.as_str().ok_or_else(|| {
+                CheckError(format!(
+                    "{}: [{law}] {metric}: the bound must be a string like \">= 0.98\"",
+                    baseline.display()
+                ))
+            })?;
+            let (op, b) = parse_bound(text).ok_or_else(|| {
+                CheckError(format!(
+                    "{}: [{law}] {metric} = {text:?}: expected a comparison (>=, <=, >, <, ==) and a finite number",
+                    baseline.display()
+                ))
+            })?;
+            let value = row.and_then(|r| r.get(metric));
+            let holds = value.is_some_and(|v| op.holds(v, b));
+            verdicts.push(Verdict {
+                law: law.clone(),
+                metric: metric.clone(),
+                bound: text.trim().to_string(),
+                value,
+                holds,
+            });
+        }
+    }
+    Ok(CheckReport { verdicts })
+}

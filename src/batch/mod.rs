@@ -1,0 +1,360 @@
+//! Experiments at scale: many random starts of one scene, for one or several laws, in
+//! parallel, sharded across machines, summarised per law, and checked against baselines.
+//!
+//! Run `i` of a batch with seed `S` uses the seed `splitmix64(S, i)` for its start pose and its
+//! noise, so its result depends on `(S, i)` only: not on `--jobs`, nor on the sharding.
+
+mod check;
+mod table;
+
+pub use check::{check, CheckError, CheckReport};
+pub use table::{
+    aggregate, read_runs, write_tables, AggregateRow, RunRow, AGGREGATE_HEADER, RUNS_HEADER,
+};
+
+use crate::control::{make_controller, LawKind};
+use crate::geometry::{exp_se3, Pose, Twist};
+use crate::scene::Scene;
+use crate::sim::{self, Recorder, StepRecord};
+use crate::world::World;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The `[batch]` table: how random starts are drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchSpec {
+    /// Half-widths of the box of position offsets, metres (camera frame of the centre pose).
+    pub position_box: [f64; 3],
+    /// Largest rotation from the centre pose, degrees (uniform axis, uniform angle).
+    pub max_rotation_deg: f64,
+    /// Draw around `[start]` instead of `[goal]`.
+    pub around_start: bool,
+    /// Every plane must be seen (4+ features) from the start; otherwise one plane suffices.
+    pub all_planes_visible: bool,
+}
+
+impl Default for BatchSpec {
+    fn default() -> Self {
+        Self {
+            position_box: [0.2, 0.15, 0.2],
+            max_rotation_deg: 30.0,
+            around_start: false,
+            all_planes_visible: false,
+        }
+    }
+}
+
+/// What a batch keeps of each run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Logs {
+    /// Only the batch tables.
+    None,
+    /// Plus each run's `summary.json`.
+    Summary,
+    /// Plus each run's complete logs (CSV, MCAP).
+    Full,
+}
+
+/// A batch to run.
+#[derive(Debug, Clone)]
+pub struct BatchOptions {
+    pub runs: u64,
+    pub seed: u64,
+    pub laws: Vec<LawKind>,
+    /// `(k, m)`: the k-th (1-based) of m disjoint slices: runs with `i % m == k - 1`.
+    pub shard: (u64, u64),
+    pub jobs: usize,
+    pub out: PathBuf,
+    pub logs: Logs,
+    pub force: bool,
+    pub progress: bool,
+}
+
+/// The seed of run `i` of a batch seeded `seed` (SplitMix64 of the pair).
+pub fn run_seed(seed: u64, i: u64) -> u64 {
+    let mut z = seed
+        ^ i.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            .wrapping_add(0x6a09_e667_f3bc_c909);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A random start drawn from `[batch]` with the run's seed: `None` when 1000 draws all fail
+/// the visibility constraint.
+pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1);
+    let world = World::new(scene);
+    let centre = if spec.around_start {
+        scene.start
+    } else {
+        scene.goal
+    };
+    let need = if spec.all_planes_visible {
+        scene.planes.len()
+    } else {
+        1
+    };
+    for _ in 0..1000 {
+        let b = spec.position_box;
+        let offset = [
+            rng.gen_range(-b[0]..=b[0]),
+            rng.gen_range(-b[1]..=b[1]),
+            rng.gen_range(-b[2]..=b[2]),
+        ];
+        // A uniform axis (normalised Gaussian) and a uniform angle.
+        let axis: nalgebra::Vector3<f64> = loop {
+            let v = nalgebra::Vector3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
+            let n = v.norm();
+            if n > 1e-3 && n <= 1.0 {
+                break v / n;
+            }
+        };
+        let angle: f64 = rng.gen_range(0.0..=spec.max_rotation_deg.to_radians());
+        let w = axis * angle;
+        let step = exp_se3(&Twist::new(offset[0], offset[1], offset[2], 0.0, 0.0, 0.0))
+            * exp_se3(&Twist::new(0.0, 0.0, 0.0, w.x, w.y, w.z));
+        let start = centre * step;
+        let seen = scene
+            .planes
+            .iter()
+            .filter(|p| {
+                p.features
+                    .clone()
+                    .filter(|&f| world.observe(&start, f).is_some())
+                    .count()
+                    >= 4
+            })
+            .count();
+        if seen >= need {
+            return Some(start);
+        }
+    }
+    None
+}
+
+/// Records nothing: the metrics come with the outcome.
+struct NoLog;
+
+impl Recorder for NoLog {
+    fn record(&mut self, _: &StepRecord) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// One run of a batch, for one law; never panics (a panic inside is caught and recorded).
+pub fn run_one(
+    scene: &Scene,
+    law: LawKind,
+    run: u64,
+    opts: &BatchOptions,
+    interrupt: Option<&AtomicBool>,
+) -> RunRow {
+    let seed = opts.seed;
+    let start = draw_start(scene, &scene.batch, run_seed(seed, run));
+    let Some(start) = start else {
+        return RunRow::failed(run, law, run_seed(seed, run), None, "invalid_start");
+    };
+    let mut s = scene.clone();
+    s.start = start;
+    s.noise.seed = run_seed(seed, run);
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
+        || -> Result<crate::log::Summary, String> {
+            match opts.logs {
+                Logs::Full => {
+                    let dir = opts
+                        .out
+                        .join("runs")
+                        .join(format!("{run:06}"))
+                        .join(law.name());
+                    let o = crate::experiment::RunOptions {
+                        out: Some(dir),
+                        force: opts.force,
+                        progress: false,
+                    };
+                    crate::experiment::run(&s, law, &o, interrupt)
+                        .map(|r| r.summary)
+                        .map_err(|e| e.to_string())
+                }
+                Logs::None | Logs::Summary => {
+                    let mut c = make_controller(law, &s);
+                    let out = sim::run(&s, c.as_mut(), &mut NoLog, interrupt)
+                        .map_err(|e| e.to_string())?;
+                    let summary =
+                        crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
+                    if opts.logs == Logs::Summary {
+                        let dir = opts
+                            .out
+                            .join("runs")
+                            .join(format!("{run:06}"))
+                            .join(law.name());
+                        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+                        std::fs::write(dir.join("summary.json"), summary.to_json())
+                            .map_err(|e| e.to_string())?;
+                    }
+                    Ok(summary)
+                }
+            }
+        },
+    ));
+    match outcome {
+        Ok(Ok(summary)) => RunRow::from_summary(run, law, &start, &summary),
+        Ok(Err(_)) => RunRow::failed(run, law, s.noise.seed, Some(&start), "error"),
+        Err(_) => RunRow::failed(run, law, s.noise.seed, Some(&start), "panicked"),
+    }
+}
+
+/// Combines the `runs.csv` of shard folders into the tables an unsharded batch writes (the same
+/// bytes), in `out`.
+pub fn merge(dirs: &[PathBuf], out: &std::path::Path, force: bool) -> std::io::Result<Vec<RunRow>> {
+    if out.join("runs.csv").exists() && !force {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            format!(
+                "{} already holds a batch: pass --force to replace it",
+                out.display()
+            ),
+        ));
+    }
+    let mut rows = Vec::new();
+    for d in dirs {
+        rows.extend(read_runs(&d.join("runs.csv"))?);
+    }
+    rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
+    if let Some(w) = rows
+        .windows(2)
+        .find(|w| w[0].run == w[1].run && w[0].law == w[1].law)
+    {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "run {} of {} appears in two shards: were they cut from one batch?",
+                w[0].run, w[0].law
+            ),
+        ));
+    }
+    std::fs::create_dir_all(out)?;
+    write_tables(out, &rows)?;
+    Ok(rows)
+}
+
+/// Runs a batch (or its shard) and writes `runs.csv`, `aggregate.csv` and `aggregate.md` into
+/// `opts.out`. Returns the rows, sorted by run then law.
+pub fn run_batch(
+    scene: &Scene,
+    opts: &BatchOptions,
+    interrupt: Option<&AtomicBool>,
+) -> std::io::Result<Vec<RunRow>> {
+    use rayon::prelude::*;
+    if opts.out.join("runs.csv").exists() && !opts.force {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            format!(
+                "{} already holds a batch: pass --force to replace it, or --out another folder",
+                opts.out.display()
+            ),
+        ));
+    }
+    std::fs::create_dir_all(&opts.out)?;
+    let (k, m) = opts.shard;
+    let jobs: Vec<(u64, LawKind)> = (0..opts.runs)
+        .filter(|i| i % m == k - 1)
+        .flat_map(|i| opts.laws.iter().map(move |&l| (i, l)))
+        .collect();
+    let bar = progress_bar(opts, jobs.len() as u64);
+    let counts = Counts::new(&opts.laws);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs.max(1))
+        .build()
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+    let mut rows: Vec<RunRow> = pool.install(|| {
+        jobs.par_iter()
+            .filter_map(|&(i, law)| {
+                if interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
+                    return None;
+                }
+                let row = run_one(scene, law, i, opts, interrupt);
+                counts.add(law, row.status == "converged");
+                if let Some(b) = &bar {
+                    b.inc(1);
+                    b.set_message(counts.message());
+                }
+                Some(row)
+            })
+            .collect()
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
+    write_tables(&opts.out, &rows)?;
+    Ok(rows)
+}
+
+fn progress_bar(opts: &BatchOptions, total: u64) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if !opts.progress || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} runs  {per_sec}  eta {eta}  {msg}",
+        )
+        .expect("valid template"),
+    );
+    Some(bar)
+}
+
+/// Converged / failed counts per law so far, for the progress bar.
+struct Counts {
+    laws: Vec<LawKind>,
+    ok: Vec<std::sync::atomic::AtomicU64>,
+    failed: Vec<std::sync::atomic::AtomicU64>,
+}
+
+impl Counts {
+    fn new(laws: &[LawKind]) -> Self {
+        Self {
+            laws: laws.to_vec(),
+            ok: laws.iter().map(|_| 0.into()).collect(),
+            failed: laws.iter().map(|_| 0.into()).collect(),
+        }
+    }
+
+    fn add(&self, law: LawKind, converged: bool) {
+        let i = self
+            .laws
+            .iter()
+            .position(|&l| l == law)
+            .expect("law of the batch");
+        let c = if converged {
+            &self.ok[i]
+        } else {
+            &self.failed[i]
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn message(&self) -> String {
+        self.laws
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                format!(
+                    "{l}: {} ok {} failed",
+                    self.ok[i].load(Ordering::Relaxed),
+                    self.failed[i].load(Ordering::Relaxed)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(" | ")
+    }
+}

@@ -1,0 +1,377 @@
+//! The batch tables: `runs.csv` (one row per run and law) and `aggregate.csv` / `.md` (one
+//! row per law), written and read back so that shards merge byte for byte.
+
+use crate::control::LawKind;
+use crate::geometry::Pose;
+use crate::log::Summary;
+use std::io;
+use std::path::Path;
+
+/// The metric columns of `runs.csv`, after the start pose, status and steps.
+const METRICS: [&str; 16] = [
+    "err_t",
+    "err_r_deg",
+    "err_px",
+    "path_length",
+    "straight_distance",
+    "path_length_ratio",
+    "max_path_deviation",
+    "mean_image_deviation_px",
+    "max_image_deviation_px",
+    "min_border_distance_px",
+    "lost_feature_steps",
+    "out_of_view_feature_steps",
+    "view_exits",
+    "max_twist_jump",
+    "max_twist_jump_v",
+    "max_twist_jump_w",
+];
+
+pub const RUNS_HEADER: [&str; 28] = [
+    "run",
+    "law",
+    "seed",
+    "x",
+    "y",
+    "z",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+    "status",
+    "steps",
+    "err_t",
+    "err_r_deg",
+    "err_px",
+    "path_length",
+    "straight_distance",
+    "path_length_ratio",
+    "max_path_deviation",
+    "mean_image_deviation_px",
+    "max_image_deviation_px",
+    "min_border_distance_px",
+    "lost_feature_steps",
+    "out_of_view_feature_steps",
+    "view_exits",
+    "max_twist_jump",
+    "max_twist_jump_v",
+    "max_twist_jump_w",
+];
+
+/// One run of one law.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunRow {
+    pub run: u64,
+    pub law: String,
+    pub seed: u64,
+    /// Start pose `[x, y, z, qw, qx, qy, qz]` (absent when no valid start could be drawn).
+    pub start: Option<[f64; 7]>,
+    pub status: String,
+    pub steps: u64,
+    /// The [`METRICS`] columns, `None` when undefined.
+    pub metrics: [Option<f64>; 16],
+}
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+fn pose_cells(p: &Pose) -> [f64; 7] {
+    let (t, q) = (p.translation.vector, p.rotation);
+    [t.x, t.y, t.z, q.w, q.i, q.j, q.k]
+}
+
+impl RunRow {
+    pub fn from_summary(run: u64, law: LawKind, start: &Pose, s: &Summary) -> Self {
+        let m = &s.metrics;
+        let e = &s.final_errors;
+        Self {
+            run,
+            law: law.name().into(),
+            seed: s.seed,
+            start: Some(pose_cells(start)),
+            status: s.status.name().into(),
+            steps: s.steps as u64,
+            metrics: [
+                finite(e.translation),
+                finite(e.rotation_deg),
+                finite(e.image_px),
+                finite(m.path_length),
+                finite(m.straight_distance),
+                finite(m.path_length_ratio),
+                finite(m.max_path_deviation),
+                finite(m.mean_image_deviation_px),
+                finite(m.max_image_deviation_px),
+                finite(m.min_border_distance_px),
+                Some(m.lost_feature_steps as f64),
+                Some(m.out_of_view_feature_steps as f64),
+                Some(m.view_exits as f64),
+                finite(m.max_twist_jump),
+                finite(m.max_twist_jump_v),
+                finite(m.max_twist_jump_w),
+            ],
+        }
+    }
+
+    /// A run that produced no summary: `invalid_start`, `error` or `panicked`.
+    pub fn failed(run: u64, law: LawKind, seed: u64, start: Option<&Pose>, status: &str) -> Self {
+        Self {
+            run,
+            law: law.name().into(),
+            seed,
+            start: start.map(pose_cells),
+            status: status.into(),
+            steps: 0,
+            metrics: [None; 16],
+        }
+    }
+
+    fn cells(&self) -> Vec<String> {
+        let num = |x: Option<f64>| x.map_or_else(String::new, |v| v.to_string());
+        let mut c = vec![
+            self.run.to_string(),
+            self.law.clone(),
+            self.seed.to_string(),
+        ];
+        match self.start {
+            Some(p) => c.extend(p.iter().map(|v| v.to_string())),
+            None => c.extend(std::iter::repeat_n(String::new(), 7)),
+        }
+        c.push(self.status.clone());
+        c.push(self.steps.to_string());
+        c.extend(self.metrics.iter().map(|&m| num(m)));
+        c
+    }
+
+    fn metric(&self, name: &str) -> Option<f64> {
+        METRICS
+            .iter()
+            .position(|&m| m == name)
+            .and_then(|i| self.metrics[i])
+    }
+}
+
+pub const AGGREGATE_HEADER: [&str; 14] = [
+    "law",
+    "runs",
+    "converged",
+    "convergence_rate",
+    "median_steps",
+    "p95_steps",
+    "median_err_t",
+    "p95_err_t",
+    "median_err_r_deg",
+    "p95_err_r_deg",
+    "median_path_length_ratio",
+    "median_image_deviation_px",
+    "view_exits",
+    "max_twist_jump",
+];
+
+/// One law's aggregate: the [`AGGREGATE_HEADER`] columns after `law`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AggregateRow {
+    pub law: String,
+    pub values: [Option<f64>; 13],
+}
+
+impl AggregateRow {
+    /// The value of an aggregate column.
+    pub fn get(&self, column: &str) -> Option<f64> {
+        AGGREGATE_HEADER[1..]
+            .iter()
+            .position(|&c| c == column)
+            .and_then(|i| self.values[i])
+    }
+}
+
+/// Nearest-rank percentile of sorted values.
+fn percentile(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    Some(sorted[rank - 1])
+}
+
+/// Per-law aggregates of run rows, in the order the laws first appear. Steps statistics are
+/// over converged runs; error statistics over every run that has them.
+pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
+    let mut laws: Vec<&str> = Vec::new();
+    for r in rows {
+        if !laws.contains(&r.law.as_str()) {
+            laws.push(&r.law);
+        }
+    }
+    laws.sort();
+    laws.iter()
+        .map(|&law| {
+            let rs: Vec<&RunRow> = rows.iter().filter(|r| r.law == law).collect();
+            let sorted = |f: &dyn Fn(&RunRow) -> Option<f64>| {
+                let mut v: Vec<f64> = rs.iter().filter_map(|r| f(r)).collect();
+                v.sort_by(f64::total_cmp);
+                v
+            };
+            let converged = rs.iter().filter(|r| r.status == "converged").count();
+            let steps = sorted(&|r: &RunRow| (r.status == "converged").then_some(r.steps as f64));
+            let err_t = sorted(&|r: &RunRow| r.metric("err_t"));
+            let err_r = sorted(&|r: &RunRow| r.metric("err_r_deg"));
+            let ratio = sorted(&|r: &RunRow| r.metric("path_length_ratio"));
+            let image = sorted(&|r: &RunRow| r.metric("mean_image_deviation_px"));
+            let exits: f64 = rs.iter().filter_map(|r| r.metric("view_exits")).sum();
+            let jump = sorted(&|r: &RunRow| r.metric("max_twist_jump"))
+                .last()
+                .copied();
+            AggregateRow {
+                law: law.to_string(),
+                values: [
+                    Some(rs.len() as f64),
+                    Some(converged as f64),
+                    Some(converged as f64 / rs.len() as f64),
+                    percentile(&steps, 0.5),
+                    percentile(&steps, 0.95),
+                    percentile(&err_t, 0.5),
+                    percentile(&err_t, 0.95),
+                    percentile(&err_r, 0.5),
+                    percentile(&err_r, 0.95),
+                    percentile(&ratio, 0.5),
+                    percentile(&image, 0.5),
+                    Some(exits),
+                    jump,
+                ],
+            }
+        })
+        .collect()
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes)
+        .map_err(|e| io::Error::new(e.kind(), format!("cannot write {}: {e}", tmp.display())))?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`.
+pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(RUNS_HEADER)?;
+    for r in rows {
+        w.write_record(r.cells())?;
+    }
+    write_atomic(
+        &dir.join("runs.csv"),
+        &w.into_inner()
+            .map_err(|e| io::Error::other(e.to_string()))?,
+    )?;
+    let agg = aggregate(rows);
+    let cell = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(AGGREGATE_HEADER)?;
+    for a in &agg {
+        w.write_record(std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| cell(v))))?;
+    }
+    write_atomic(
+        &dir.join("aggregate.csv"),
+        &w.into_inner()
+            .map_err(|e| io::Error::other(e.to_string()))?,
+    )?;
+    let short = |v: Option<f64>| {
+        v.map_or_else(
+            || "-".to_string(),
+            |x| {
+                if x.fract() == 0.0 && x.abs() < 1e9 {
+                    format!("{x}")
+                } else {
+                    format!("{x:.4}")
+                }
+            },
+        )
+    };
+    let mut md = format!(
+        "| {} |\n|{}\n",
+        AGGREGATE_HEADER.join(" | "),
+        "---|".repeat(AGGREGATE_HEADER.len())
+    );
+    for a in &agg {
+        md += &format!(
+            "| {} | {} |\n",
+            a.law,
+            a.values
+                .iter()
+                .map(|&v| short(v))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+    }
+    write_atomic(&dir.join("aggregate.md"), md.as_bytes())
+}
+
+/// Reads the rows of a `runs.csv`.
+pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
+    let bad = |what: String| {
+        io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("{}: {what}", path.display()),
+        )
+    };
+    let mut rd = csv::Reader::from_path(path).map_err(|e| bad(e.to_string()))?;
+    let header: Vec<String> = rd
+        .headers()
+        .map_err(|e| bad(e.to_string()))?
+        .iter()
+        .map(String::from)
+        .collect();
+    if header != RUNS_HEADER {
+        return Err(bad(
+            "not a runs.csv of this version (its columns differ)".into()
+        ));
+    }
+    let mut rows = Vec::new();
+    for (line, rec) in rd.records().enumerate() {
+        let rec = rec.map_err(|e| bad(e.to_string()))?;
+        let num = |i: usize| -> io::Result<Option<f64>> {
+            let s = &rec[i];
+            if s.is_empty() {
+                Ok(None)
+            } else {
+                s.parse().map(Some).map_err(|_| {
+                    bad(format!(
+                        "row {}: column {} is not a number: {s:?}",
+                        line + 2,
+                        RUNS_HEADER[i]
+                    ))
+                })
+            }
+        };
+        let int = |i: usize| -> io::Result<u64> {
+            rec[i].parse().map_err(|_| {
+                bad(format!(
+                    "row {}: column {} is not an integer",
+                    line + 2,
+                    RUNS_HEADER[i]
+                ))
+            })
+        };
+        let start = (3..10).map(num).collect::<io::Result<Vec<_>>>()?;
+        let start = if start.iter().all(Option::is_some) {
+            let v: Vec<f64> = start.into_iter().flatten().collect();
+            Some([v[0], v[1], v[2], v[3], v[4], v[5], v[6]])
+        } else {
+            None
+        };
+        let mut metrics = [None; 16];
+        for (k, m) in metrics.iter_mut().enumerate() {
+            *m = num(12 + k)?;
+        }
+        rows.push(RunRow {
+            run: int(0)?,
+            law: rec[1].to_string(),
+            seed: int(2)?,
+            start,
+            status: rec[10].to_string(),
+            steps: int(11)?,
+            metrics,
+        });
+    }
+    Ok(rows)
+}

@@ -1,0 +1,137 @@
+//! Batches: results independent of jobs and shards, merges byte for byte, baseline checks.
+
+mod common;
+
+use servo::batch::{self, BatchOptions, Logs};
+use servo::control::LawKind;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn options(out: PathBuf, shard: (u64, u64), jobs: usize) -> BatchOptions {
+    BatchOptions {
+        runs: 12,
+        seed: 5,
+        laws: vec![LawKind::Proposed, LawKind::Pbvs],
+        shard,
+        jobs,
+        out,
+        logs: Logs::None,
+        force: false,
+        progress: false,
+    }
+}
+
+fn tables(dir: &Path) -> Vec<Vec<u8>> {
+    ["runs.csv", "aggregate.csv", "aggregate.md"]
+        .iter()
+        .map(|f| std::fs::read(dir.join(f)).unwrap())
+        .collect()
+}
+
+#[test]
+fn jobs_and_shards_do_not_change_the_results() {
+    let scene = common::shipped("paper-fig4.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    let rows = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None).unwrap();
+    assert_eq!(rows.len(), 24);
+    let serial = tmp.path().join("serial");
+    batch::run_batch(&scene, &options(serial.clone(), (1, 1), 1), None).unwrap();
+    assert_eq!(
+        tables(&whole),
+        tables(&serial),
+        "--jobs changed the results"
+    );
+    let shards: Vec<PathBuf> = (1..=3)
+        .map(|k| tmp.path().join(format!("shard{k}")))
+        .collect();
+    for (k, dir) in shards.iter().enumerate() {
+        batch::run_batch(&scene, &options(dir.clone(), (k as u64 + 1, 3), 2), None).unwrap();
+    }
+    let merged = tmp.path().join("merged");
+    batch::merge(&shards, &merged, false).unwrap();
+    assert_eq!(
+        tables(&whole),
+        tables(&merged),
+        "the merge of 3 shards differs from the whole batch"
+    );
+    // Merging a shard twice is refused.
+    let twice = [shards[0].clone(), shards[0].clone()];
+    assert!(batch::merge(&twice, &tmp.path().join("bad"), false).is_err());
+    // Each run's seed depends on (seed, run) only, and the aggregate counts every run.
+    let agg = batch::aggregate(&rows);
+    assert_eq!(
+        agg.iter().map(|a| a.get("runs").unwrap()).sum::<f64>(),
+        24.0
+    );
+    assert!(rows.iter().all(|r| r.seed == batch::run_seed(5, r.run)));
+}
+
+fn servo(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_servo"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+#[test]
+fn check_exits_0_1_2_for_holds_regressed_malformed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("b");
+    let scene = common::shipped("paper-fig4.toml");
+    batch::run_batch(&scene, &options(dir.clone(), (1, 1), 2), None).unwrap();
+    let d = dir.to_str().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let good = write("good.toml", "[proposed]\nconvergence_rate = \">= 0.5\"\nruns = \"== 12\"\n[pbvs]\nmedian_steps = \"> 10\"\n");
+    let (code, out) = servo(&["check", d, "--baseline", &good]);
+    assert_eq!(code, 0, "{out}");
+    let bad = write("bad.toml", "[proposed]\nconvergence_rate = \">= 1.5\"\n");
+    let (code, out) = servo(&["check", d, "--baseline", &bad]);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out.contains("proposed | convergence_rate | >= 1.5 |"),
+        "{out}"
+    );
+    for (name, text, says) in [
+        ("law.toml", "[magic]\nruns = \">= 1\"\n", "unknown law"),
+        (
+            "metric.toml",
+            "[proposed]\nspeed = \">= 1\"\n",
+            "unknown metric",
+        ),
+        (
+            "op.toml",
+            "[proposed]\nruns = \"about 12\"\n",
+            "expected a comparison",
+        ),
+        ("type.toml", "[proposed]\nruns = 12\n", "must be a string"),
+    ] {
+        let p = write(name, text);
+        let (code, out) = servo(&["check", d, "--baseline", &p]);
+        assert_eq!(code, 2, "{name}: {out}");
+        assert!(out.contains(says), "{name}: {out}");
+    }
+    // A single run's folder can be checked too.
+    let run = tmp.path().join("run");
+    let (code, out) = servo(&[
+        "run",
+        "configs/planar.toml",
+        "--law",
+        "proposed",
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let one = write("one.toml", "[proposed]\nconvergence_rate = \"== 1\"\n");
+    let (code, out) = servo(&["check", run.to_str().unwrap(), "--baseline", &one]);
+    assert_eq!(code, 0, "{out}");
+}
