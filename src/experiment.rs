@@ -119,6 +119,8 @@ pub fn run(
         mcap.finish()?;
     }
     std::fs::write(dir.file("summary.json"), summary.to_json())?;
+    // The scene as read (the run's start may differ: batches draw it; summary.json has it).
+    std::fs::write(dir.file("scene.toml"), &scene.source)?;
     let dir = dir.commit()?;
     Ok(RunReport { summary, dir })
 }

@@ -10,7 +10,8 @@
 //! - [`log`]: CSV, MCAP and summary outputs;
 //! - [`experiment`]: one run end to end, as the CLI calls it;
 //! - [`compare`]: the table of a scene's runs, one row a law;
-//! - [`batch`]: random-start batches, shards, aggregates and baseline checks.
+//! - [`batch`]: random-start batches, shards, aggregates and baseline checks;
+//! - [`plot`]: SVG and PNG figures of a run or a batch.
 
 pub mod batch;
 pub mod compare;
@@ -18,6 +19,7 @@ pub mod control;
 pub mod experiment;
 pub mod geometry;
 pub mod log;
+pub mod plot;
 pub mod scene;
 pub mod sim;
 pub mod vision;

@@ -97,6 +97,11 @@ enum Command {
         #[arg(long)]
         baseline: PathBuf,
     },
+    /// Figures of a run folder or a batch folder (SVG and PNG, beside the logs).
+    Plot {
+        /// A run folder (steps.csv ...) or a batch folder (runs.csv).
+        dir: PathBuf,
+    },
     /// Compare the runs of a scene (runs/<name>/<law>/): print a table, write compare.csv and compare.md.
     Compare {
         /// Folder holding one folder per law.
@@ -244,6 +249,18 @@ fn main() -> ExitCode {
             Err(e) => {
                 eprintln!("error: {e}");
                 ExitCode::from(2)
+            }
+        },
+        Command::Plot { dir } => match servo::plot::plot(&dir) {
+            Ok(files) => {
+                for f in files {
+                    println!("{}", f.display());
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
             }
         },
         Command::Compare { dir } => match servo::compare::collect(&dir).and_then(|rows| {

@@ -103,6 +103,8 @@ pub struct Scene {
     pub vision: VisionParams,
     /// `[batch]`: how `servo batch` draws its random starts.
     pub batch: crate::batch::BatchSpec,
+    /// The TOML text the scene was read from (copied into each run folder as `scene.toml`).
+    pub source: String,
 }
 
 impl Scene {
@@ -146,7 +148,10 @@ impl Scene {
         let default_name = path
             .file_stem()
             .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
-        build(spec, default_name).map_err(|(field, message)| fail(field, message))
+        let mut scene =
+            build(spec, default_name).map_err(|(field, message)| fail(field, message))?;
+        scene.source = text.to_string();
+        Ok(scene)
     }
 }
 
@@ -391,6 +396,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         stop,
         vision,
         batch,
+        source: String::new(),
     };
     check_views(&scene)?;
     Ok(scene)

@@ -1,0 +1,78 @@
+//! Figures: one SVG and one PNG per figure, named by content, for runs and batches.
+
+mod common;
+
+use servo::batch::{self, BatchOptions, Logs};
+use servo::control::LawKind;
+use servo::experiment::{self, RunOptions};
+
+fn check_files(files: &[std::path::PathBuf], expected: &[&str]) {
+    for name in expected {
+        for ext in ["svg", "png"] {
+            let path = files
+                .iter()
+                .find(|f| f.file_name().unwrap().to_str().unwrap() == format!("{name}.{ext}"));
+            let path = path.unwrap_or_else(|| panic!("{name}.{ext} not written: {files:?}"));
+            let bytes = std::fs::read(path).unwrap();
+            match ext {
+                "png" => assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}.png is not a PNG"),
+                _ => assert!(
+                    String::from_utf8_lossy(&bytes).contains("<svg"),
+                    "{name}.svg is not an SVG"
+                ),
+            }
+            assert!(bytes.len() > 2000, "{name}.{ext} is nearly empty");
+        }
+    }
+}
+
+#[test]
+fn a_run_and_a_batch_get_their_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig3.toml");
+    let run = tmp.path().join("run");
+    experiment::run(
+        &scene,
+        LawKind::Proposed,
+        &RunOptions {
+            out: Some(run.clone()),
+            force: false,
+            progress: false,
+        },
+        None,
+    )
+    .unwrap();
+    let files = servo::plot::plot(&run).unwrap();
+    check_files(
+        &files,
+        &[
+            "twist-linear",
+            "twist-angular",
+            "weights",
+            "camera-path",
+            "image-trajectories",
+        ],
+    );
+    let out = tmp.path().join("batch");
+    let opts = BatchOptions {
+        runs: 6,
+        seed: 1,
+        laws: vec![LawKind::Proposed, LawKind::Pbvs],
+        shard: (1, 1),
+        jobs: 2,
+        out: out.clone(),
+        logs: Logs::None,
+        force: false,
+        progress: false,
+    };
+    batch::run_batch(&common::shipped("paper-fig4.toml"), &opts, None).unwrap();
+    let files = servo::plot::plot(&out).unwrap();
+    check_files(
+        &files,
+        &[
+            "histogram-steps",
+            "histogram-final-translation-error",
+            "histogram-final-rotation-error",
+        ],
+    );
+}
