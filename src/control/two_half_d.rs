@@ -13,7 +13,7 @@ use super::{
     ControlError, Controller, Diagnostics, HomographyEstimator, Observation, ReferencePoint,
 };
 use crate::geometry::{theta_u, Twist};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Point2, Vector3};
 
 #[derive(Debug, Clone)]
 pub struct TwoHalfD {
@@ -72,22 +72,46 @@ impl Controller for TwoHalfD {
             ));
         }
         let z = self.estimator.depth(f, &x, &step);
-        let w = -theta_u(&step.est.motion.r) * self.gain_w;
-        let e_v = Vector3::new(x.x - x_goal.x, x.y - x_goal.y, -ratio.ln());
-        let l_v_inv = Matrix3::new(-1.0, 0.0, -x.x, 0.0, -1.0, -x.y, 0.0, 0.0, -1.0);
-        let l_vw = Matrix3::new(
-            x.x * x.y,
-            -(1.0 + x.x * x.x),
-            x.y,
-            1.0 + x.y * x.y,
-            -x.x * x.y,
-            -x.x,
-            -x.y,
-            x.x,
-            0.0,
+        let twist = two_half_d_twist(
+            &x,
+            &x_goal,
+            ratio,
+            z,
+            &step.est.motion.r,
+            self.gain_v,
+            self.gain_w,
         );
-        let v = -(l_v_inv * (e_v * self.gain_v + l_vw * w)) * z;
-        self.estimator.commanded(&w);
-        Ok(Twist::new(v.x, v.y, v.z, w.x, w.y, w.z))
+        self.estimator
+            .commanded(&Vector3::new(twist[3], twist[4], twist[5]));
+        Ok(twist)
     }
+}
+
+/// The 2 1/2 D twist (module doc) for the reference point at normalised `x` with goal
+/// `x_goal`, depth ratio `Z*/Z = ratio`, depth `z` and rotation `R = c*Rc`.
+pub fn two_half_d_twist(
+    x: &Point2<f64>,
+    x_goal: &Point2<f64>,
+    ratio: f64,
+    z: f64,
+    r: &Matrix3<f64>,
+    gain_v: f64,
+    gain_w: f64,
+) -> Twist {
+    let w = -theta_u(r) * gain_w;
+    let e_v = Vector3::new(x.x - x_goal.x, x.y - x_goal.y, -ratio.ln());
+    let l_v_inv = Matrix3::new(-1.0, 0.0, -x.x, 0.0, -1.0, -x.y, 0.0, 0.0, -1.0);
+    let l_vw = Matrix3::new(
+        x.x * x.y,
+        -(1.0 + x.x * x.x),
+        x.y,
+        1.0 + x.y * x.y,
+        -x.x * x.y,
+        -x.x,
+        -x.y,
+        x.x,
+        0.0,
+    );
+    let v = -(l_v_inv * (e_v * gain_v + l_vw * w)) * z;
+    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
 }

@@ -6,11 +6,12 @@
 //! largest image triangle among the measured features whose plane is sound. That switch is the
 //! jump of the paper's Fig. 3.
 
+use super::two_half_d::two_half_d_twist;
 use super::{ControlError, Controller, Diagnostics, Observation};
-use crate::geometry::{theta_u, Twist};
+use crate::geometry::Twist;
 use crate::vision::parallax::{virtual_plane, ParallaxError, VirtualPlane};
 use crate::vision::{decompose, homography};
-use nalgebra::{Matrix3, Point2, Vector3};
+use nalgebra::{Point2, Vector3};
 
 #[derive(Debug, Clone)]
 pub struct VirtualParallax {
@@ -181,21 +182,14 @@ impl Controller for VirtualParallax {
             ));
         }
         let z = self.desired_depth / det.abs() / np;
-        let w = -theta_u(&motion.r) * self.gain_w;
-        let e_v = Vector3::new(x.x - x_goal.x, x.y - x_goal.y, -ratio.ln());
-        let l_v_inv = Matrix3::new(-1.0, 0.0, -x.x, 0.0, -1.0, -x.y, 0.0, 0.0, -1.0);
-        let l_vw = Matrix3::new(
-            x.x * x.y,
-            -(1.0 + x.x * x.x),
-            x.y,
-            1.0 + x.y * x.y,
-            -x.x * x.y,
-            -x.x,
-            -x.y,
-            x.x,
-            0.0,
-        );
-        let v = -(l_v_inv * (e_v * self.gain_v + l_vw * w)) * z;
-        Ok(Twist::new(v.x, v.y, v.z, w.x, w.y, w.z))
+        Ok(two_half_d_twist(
+            &x,
+            &x_goal,
+            ratio,
+            z,
+            &motion.r,
+            self.gain_v,
+            self.gain_w,
+        ))
     }
 }
