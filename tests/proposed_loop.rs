@@ -132,7 +132,6 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
     let mut worst_path: f64 = 0.0;
     let mut worst_jump: f64 = 0.0;
     let (mut image_p, mut image_o) = (0.0, 0.0);
-    let (mut lost_p, mut lost_o, mut more_lost) = (0u64, 0u64, 0usize);
     let (mut ref_p, mut ref_o, mut straighter) = (0.0f64, 0.0f64, 0);
     for (i, s) in starts.iter().enumerate() {
         let f = reference_feature(s);
@@ -148,9 +147,6 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
         worst_jump = worst_jump.max(p.metrics.max_twist_jump);
         image_p += p.metrics.mean_image_deviation_px;
         image_o += o.metrics.mean_image_deviation_px;
-        lost_p += p.metrics.view_exits;
-        lost_o += o.metrics.view_exits;
-        more_lost += (p.metrics.view_exits > o.metrics.view_exits) as usize;
         let _ = i;
     }
     steps.sort();
@@ -163,12 +159,8 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
         image_p / starts.len() as f64,
         image_o / starts.len() as f64
     );
-    eprintln!("features leaving the view: proposed {lost_p}, oracle {lost_o}; the proposed law lost more in {more_lost} starts");
-    // The proposed law lets no more features leave the view than the 3D law.
-    assert!(
-        lost_p <= lost_o,
-        "{lost_p} features left the view under the proposed law, {lost_o} under the oracle"
-    );
+    // Features leaving the view: see keeps_features_in_view_where_the_3d_law_loses_them.
+
     assert!(
         worst_path < 0.02,
         "camera path deviates {worst_path} of its length"
