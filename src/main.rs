@@ -73,6 +73,9 @@ enum Command {
         /// Replace an existing batch in the output folder.
         #[arg(long)]
         force: bool,
+        /// Finish an interrupted batch in the output folder (same options), keeping its runs.
+        #[arg(long)]
+        resume: bool,
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
@@ -147,6 +150,7 @@ fn main() -> ExitCode {
             out,
             logs,
             force,
+            resume,
             quiet,
         } => {
             let scene = match Scene::load(&scene) {
@@ -193,6 +197,7 @@ fn main() -> ExitCode {
                     out,
                     logs,
                     force,
+                    resume,
                     progress: !quiet,
                 })
             })();
@@ -205,14 +210,23 @@ fn main() -> ExitCode {
             };
             install_interrupt_handler();
             match batch::run_batch(&scene, &opts, Some(&INTERRUPT)) {
-                Ok(rows) => {
+                Ok(done) if !done.state.complete => {
+                    eprintln!(
+                        "interrupted: {} of {} runs done, written to {}; finish with the same command and --resume",
+                        done.state.done,
+                        done.state.total,
+                        opts.out.display()
+                    );
+                    ExitCode::from(130)
+                }
+                Ok(done) => {
                     if !quiet {
                         print!(
                             "{}",
                             std::fs::read_to_string(opts.out.join("aggregate.md"))
                                 .unwrap_or_default()
                         );
-                        eprintln!("{} runs -> {}", rows.len(), opts.out.display());
+                        eprintln!("{} runs -> {}", done.rows.len(), opts.out.display());
                     }
                     ExitCode::SUCCESS
                 }

@@ -17,6 +17,7 @@ fn options(out: PathBuf, shard: (u64, u64), jobs: usize) -> BatchOptions {
         out,
         logs: Logs::None,
         force: false,
+        resume: false,
         progress: false,
     }
 }
@@ -33,7 +34,9 @@ fn jobs_and_shards_do_not_change_the_results() {
     let scene = common::shipped("paper-fig4.toml");
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
-    let rows = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None).unwrap();
+    let rows = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None)
+        .unwrap()
+        .rows;
     assert_eq!(rows.len(), 24);
     let serial = tmp.path().join("serial");
     batch::run_batch(&scene, &options(serial.clone(), (1, 1), 1), None).unwrap();

@@ -63,6 +63,7 @@ fn a_run_and_a_batch_get_their_figures() {
         out: out.clone(),
         logs: Logs::None,
         force: false,
+        resume: false,
         progress: false,
     };
     batch::run_batch(&common::shipped("paper-fig4.toml"), &opts, None).unwrap();

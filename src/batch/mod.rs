@@ -69,7 +69,30 @@ pub struct BatchOptions {
     pub out: PathBuf,
     pub logs: Logs,
     pub force: bool,
+    /// Continue an interrupted batch in `out`: keep its finished runs, run the others.
+    pub resume: bool,
     pub progress: bool,
+}
+
+/// `batch.json`: what a batch folder holds and whether it is complete.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BatchState {
+    pub runs: u64,
+    pub seed: u64,
+    pub laws: Vec<String>,
+    pub shard: String,
+    /// Rows in `runs.csv`, and rows the (shard of the) batch has in all.
+    pub done: u64,
+    pub total: u64,
+    /// False after an interrupt: `servo batch ... --resume` finishes it.
+    pub complete: bool,
+}
+
+/// How a batch call ended.
+#[derive(Debug, Clone)]
+pub struct BatchOutcome {
+    pub rows: Vec<RunRow>,
+    pub state: BatchState,
 }
 
 /// The seed of run `i` of a batch seeded `seed` (SplitMix64 of the pair).
@@ -251,22 +274,68 @@ pub fn run_batch(
     scene: &Scene,
     opts: &BatchOptions,
     interrupt: Option<&AtomicBool>,
-) -> std::io::Result<Vec<RunRow>> {
+) -> std::io::Result<BatchOutcome> {
     use rayon::prelude::*;
-    if opts.out.join("runs.csv").exists() && !opts.force {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::AlreadyExists,
-            format!(
-                "{} already holds a batch: pass --force to replace it, or --out another folder",
-                opts.out.display()
-            ),
-        ));
-    }
-    std::fs::create_dir_all(&opts.out)?;
     let (k, m) = opts.shard;
-    let jobs: Vec<(u64, LawKind)> = (0..opts.runs)
+    let mut state = BatchState {
+        runs: opts.runs,
+        seed: opts.seed,
+        laws: opts.laws.iter().map(|l| l.name().to_string()).collect(),
+        shard: format!("{k}/{m}"),
+        done: 0,
+        total: 0,
+        complete: false,
+    };
+    let mut done: Vec<RunRow> = Vec::new();
+    let state_path = opts.out.join("batch.json");
+    if opts.out.join("runs.csv").exists() {
+        if opts.resume {
+            let old: BatchState = std::fs::read_to_string(&state_path)
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .ok_or_else(|| {
+                    std::io::Error::other(format!(
+                        "{} has no readable batch.json to resume from",
+                        opts.out.display()
+                    ))
+                })?;
+            if (old.runs, old.seed, &old.laws, &old.shard)
+                != (state.runs, state.seed, &state.laws, &state.shard)
+            {
+                return Err(std::io::Error::other(format!(
+                    "{} holds another batch ({} runs, seed {}, laws {}, shard {}): resume with the same options",
+                    opts.out.display(),
+                    old.runs,
+                    old.seed,
+                    old.laws.join(","),
+                    old.shard
+                )));
+            }
+            done = read_runs(&opts.out.join("runs.csv"))?;
+        } else if !opts.force {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                format!(
+                    "{} already holds a batch: pass --resume to finish it, --force to replace it, or --out another folder",
+                    opts.out.display()
+                ),
+            ));
+        }
+    }
+    std::fs::create_dir_all(&opts.out).map_err(|e| {
+        std::io::Error::new(
+            e.kind(),
+            format!("cannot create {}: {e}", opts.out.display()),
+        )
+    })?;
+    let all: Vec<(u64, LawKind)> = (0..opts.runs)
         .filter(|i| i % m == k - 1)
         .flat_map(|i| opts.laws.iter().map(move |&l| (i, l)))
+        .collect();
+    state.total = all.len() as u64;
+    let jobs: Vec<(u64, LawKind)> = all
+        .into_iter()
+        .filter(|(i, l)| !done.iter().any(|r| r.run == *i && r.law == l.name()))
         .collect();
     let bar = progress_bar(opts, jobs.len() as u64);
     let counts = Counts::new(&opts.laws);
@@ -274,7 +343,7 @@ pub fn run_batch(
         .num_threads(opts.jobs.max(1))
         .build()
         .map_err(|e| std::io::Error::other(e.to_string()))?;
-    let mut rows: Vec<RunRow> = pool.install(|| {
+    let fresh: Vec<RunRow> = pool.install(|| {
         jobs.par_iter()
             .filter_map(|&(i, law)| {
                 if interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
@@ -286,16 +355,25 @@ pub fn run_batch(
                     b.inc(1);
                     b.set_message(counts.message());
                 }
-                Some(row)
+                // A run cut short by the interrupt is not finished: it is redone on resume.
+                (row.status != "interrupted").then_some(row)
             })
             .collect()
     });
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    let mut rows = done;
+    rows.extend(fresh);
     rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
+    state.done = rows.len() as u64;
+    state.complete = state.done == state.total;
     write_tables(&opts.out, &rows)?;
-    Ok(rows)
+    let json = serde_json::to_string_pretty(&state).expect("state serialises") + "\n";
+    let tmp = state_path.with_extension("partial");
+    std::fs::write(&tmp, json)?;
+    std::fs::rename(&tmp, &state_path)?;
+    Ok(BatchOutcome { rows, state })
 }
 
 fn progress_bar(opts: &BatchOptions, total: u64) -> Option<indicatif::ProgressBar> {

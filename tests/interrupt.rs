@@ -1,0 +1,167 @@
+//! Ctrl-C on real `servo` processes: the run or batch stops cleanly, its files are complete and
+//! say so, and an interrupted batch resumes to the same results.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn servo() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_servo"))
+}
+
+/// A long noise-free run of the shipped multi-plane scene (it never reaches its stop).
+fn long_scene(dir: &Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml"),
+    )
+    .unwrap();
+    let text = text
+        .replace("max_steps = 2000", "max_steps = 100000000")
+        .replace("translation = 0.02", "translation = 1e-12")
+        .replace("rotation_deg = 1.0", "rotation_deg = 1e-12");
+    let path = dir.join("long.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn sigint(pid: u32) {
+    let ok = Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill -INT failed");
+}
+
+/// Waits until `path` exists (the child is at work), at most 60 s.
+fn wait_for(path: &Path) {
+    let t = Instant::now();
+    while !path.exists() {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "{} never appeared",
+            path.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn an_interrupted_run_writes_complete_logs_that_say_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = long_scene(tmp.path());
+    let out = tmp.path().join("run");
+    let mut child = servo()
+        .args([
+            "run",
+            scene.to_str().unwrap(),
+            "--law",
+            "proposed",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(
+        &tmp.path()
+            .join(format!(".run.partial-{}", child.id()))
+            .join("steps.csv"),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    sigint(child.id());
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "the first Ctrl-C ends the run normally: {status}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "interrupted");
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!(steps > 0);
+    let rows = csv::Reader::from_path(out.join("steps.csv"))
+        .unwrap()
+        .records()
+        .count() as u64;
+    assert_eq!(rows, steps);
+    let bytes = std::fs::read(out.join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("the MCAP file has its summary");
+    assert!(!summary.chunk_indexes.is_empty());
+    let partials: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .contains("partial")
+        })
+        .collect();
+    assert!(partials.is_empty(), "no temporary folder is left");
+}
+
+#[test]
+fn an_interrupted_batch_resumes_to_the_same_results() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let scene = scene.to_str().unwrap();
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "batch",
+            scene,
+            "--runs",
+            "300",
+            "--seed",
+            "9",
+            "--law",
+            "proposed",
+            "--jobs",
+            "2",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let cut = tmp.path().join("cut");
+    let mut child = servo()
+        .args(args(&cut))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    sigint(child.id());
+    let status = child.wait().unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cut.join("batch.json")).unwrap()).unwrap();
+    if state["complete"] == false {
+        assert_eq!(
+            status.code(),
+            Some(130),
+            "an interrupted batch says so in its exit status"
+        );
+        assert!(state["done"].as_u64().unwrap() < 300);
+        // Without --resume (or --force) the folder is not touched.
+        assert!(!servo().args(args(&cut)).status().unwrap().success());
+        let mut resume = args(&cut);
+        resume.push("--resume".into());
+        assert!(servo().args(&resume).status().unwrap().success());
+    }
+    let whole = tmp.path().join("whole");
+    assert!(servo().args(args(&whole)).status().unwrap().success());
+    for f in ["runs.csv", "aggregate.csv", "aggregate.md", "batch.json"] {
+        assert_eq!(
+            std::fs::read(cut.join(f)).unwrap(),
+            std::fs::read(whole.join(f)).unwrap(),
+            "{f} differs after resuming"
+        );
+    }
+}
