@@ -199,6 +199,7 @@ fn main() -> ExitCode {
                     force,
                     resume,
                     progress: !quiet,
+                    panic_on_run: None,
                 })
             })();
             let opts = match parsed {

@@ -19,6 +19,7 @@ fn options(out: PathBuf, shard: (u64, u64), jobs: usize) -> BatchOptions {
         force: false,
         resume: false,
         progress: false,
+        panic_on_run: None,
     }
 }
 
@@ -137,4 +138,28 @@ fn check_exits_0_1_2_for_holds_regressed_malformed() {
     let one = write("one.toml", "[proposed]\nconvergence_rate = \"== 1\"\n");
     let (code, out) = servo(&["check", run.to_str().unwrap(), "--baseline", &one]);
     assert_eq!(code, 0, "{out}");
+}
+
+#[test]
+fn a_panicking_run_is_recorded_and_the_batch_completes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    let mut opts = options(tmp.path().join("b"), (1, 1), 2);
+    opts.runs = 4;
+    opts.panic_on_run = Some(2);
+    let done = batch::run_batch(&scene, &opts, None).unwrap();
+    assert!(done.state.complete);
+    assert_eq!(done.rows.len(), 8);
+    for r in &done.rows {
+        assert_eq!(
+            r.status == "panicked",
+            r.run == 2,
+            "run {} {}: {}",
+            r.run,
+            r.law,
+            r.status
+        );
+    }
+    let text = std::fs::read_to_string(tmp.path().join("b/runs.csv")).unwrap();
+    assert_eq!(text.matches(",panicked,").count(), 2);
 }

@@ -225,3 +225,33 @@ fn compare_tabulates_every_law_of_a_scene() {
         "a folder without runs is an error"
     );
 }
+
+#[test]
+fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A regular file where a folder must go: creating the run folder fails (even as root).
+    std::fs::write(tmp.path().join("blocker"), "not a folder").unwrap();
+    let out = tmp.path().join("blocker").join("run");
+    let scene = common::shipped("planar.toml");
+    let opts = RunOptions {
+        out: Some(out),
+        force: false,
+        progress: false,
+    };
+    let err = experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap_err();
+    assert!(err.to_string().contains("cannot create"), "{err}");
+    let names: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, vec![std::ffi::OsString::from("blocker")]);
+    // An output folder outside the working tree works.
+    let outside = tmp.path().join("elsewhere").join("run");
+    let opts = RunOptions {
+        out: Some(outside.clone()),
+        force: false,
+        progress: false,
+    };
+    experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
+    assert!(outside.join("summary.json").is_file());
+}

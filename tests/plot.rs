@@ -65,6 +65,7 @@ fn a_run_and_a_batch_get_their_figures() {
         force: false,
         resume: false,
         progress: false,
+        panic_on_run: None,
     };
     batch::run_batch(&common::shipped("paper-fig4.toml"), &opts, None).unwrap();
     let files = servo::plot::plot(&out).unwrap();

@@ -72,6 +72,8 @@ pub struct BatchOptions {
     /// Continue an interrupted batch in `out`: keep its finished runs, run the others.
     pub resume: bool,
     pub progress: bool,
+    /// Fault injection for tests of the batch's isolation: this run panics.
+    pub panic_on_run: Option<u64>,
 }
 
 /// `batch.json`: what a batch folder holds and whether it is complete.
@@ -190,6 +192,9 @@ pub fn run_one(
     s.noise.seed = run_seed(seed, run);
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
         || -> Result<crate::log::Summary, String> {
+            if opts.panic_on_run == Some(run) {
+                panic!("fault injected into run {run}");
+            }
             match opts.logs {
                 Logs::Full => {
                     let dir = opts

@@ -76,11 +76,12 @@ pub fn point_rotation(
 ) -> Vector2<f64> {
     let (u, w) = (x.x, x.y);
     let l_v = Matrix2x3::new(-1.0 / z, 0.0, u / z, 0.0, -1.0 / z, w / z);
-    let l_wxy = Matrix2::new(u * w, -(1.0 + u * u), 1.0 + w * w, -u * w);
     let l_wz = Vector2::new(w, -u);
     let rhs = -(x - x_goal) * gain_xy - l_v * v - l_wz * w_z;
-    // det = 1 + u^2 + w^2 >= 1: always invertible.
-    l_wxy.try_inverse().expect("det(L_wxy) = 1 + x^2 + y^2") * rhs
+    // det = 1 + u^2 + w^2 >= 1: always invertible; the closed-form inverse cannot fail (a
+    // non-finite input gives a non-finite twist, which the loop reports as a divergence).
+    let det = 1.0 + u * u + w * w;
+    Matrix2::new(-u * w, 1.0 + u * u, -(1.0 + w * w), u * w) * rhs / det
 }
 
 impl Proposed {

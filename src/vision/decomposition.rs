@@ -197,6 +197,15 @@ pub fn decompose(h: &Matrix3<f64>) -> Solutions {
             r = -r;
         }
         let t = r * t_star;
+        // A singular H (nu = 0) or degenerate minors leave no solution.
+        if !r
+            .iter()
+            .chain(t.iter())
+            .chain(n.iter())
+            .all(|v| v.is_finite())
+        {
+            continue;
+        }
         out.push(Motion { r, t_over_d: t, n });
         out.push(Motion {
             r,

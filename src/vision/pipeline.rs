@@ -72,14 +72,24 @@ pub enum Source {
 /// Why no estimate could be made.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VisionError {
-    /// No plane has 4 measured features with a goal image.
+    /// No plane has a homography: 4 measured features with a goal image, not all on a line.
     NoPlane,
+    /// The estimate is not finite (degenerate or absurd correspondences).
+    NonFinite,
 }
 
 impl fmt::Display for VisionError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            VisionError::NoPlane => write!(f, "no plane has 4 measured features"),
+            VisionError::NoPlane => {
+                write!(
+                    f,
+                    "no plane has a homography (4 measured features, not all on a line)"
+                )
+            }
+            VisionError::NonFinite => {
+                write!(f, "the estimate is not finite (degenerate correspondences)")
+            }
         }
     }
 }
@@ -367,6 +377,17 @@ impl Pipeline {
             }
         };
         self.tracks.chosen = Some(estimate.motion.r);
+        let m = &estimate.motion;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(estimate.h.as_slice())
+            && finite(m.r.as_slice())
+            && finite(m.t_over_d.as_slice())
+            && finite(m.n.as_slice())
+            && estimate.det.is_finite())
+        {
+            self.tracks = Tracks::default();
+            return Err(VisionError::NonFinite);
+        }
         Ok(estimate)
     }
 
