@@ -165,3 +165,45 @@ fn an_interrupted_batch_resumes_to_the_same_results() {
         );
     }
 }
+
+#[test]
+fn a_second_ctrl_c_exits_at_once_and_leaves_nothing_that_looks_complete() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = long_scene(tmp.path());
+    let out = tmp.path().join("run");
+    let mut child = servo()
+        .args([
+            "run",
+            scene.to_str().unwrap(),
+            "--law",
+            "proposed",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(
+        &tmp.path()
+            .join(format!(".run.partial-{}", child.id()))
+            .join("steps.csv"),
+    );
+    sigint(child.id());
+    sigint(child.id());
+    let status = child.wait().unwrap();
+    // Either the second signal came first (exit 130, only the .partial folder remains) or the
+    // run had already closed its files (exit 0, a complete folder that says `interrupted`).
+    match status.code() {
+        Some(130) => assert!(
+            !out.exists(),
+            "a folder with the final name after a hard exit"
+        ),
+        Some(0) => {
+            let s = std::fs::read_to_string(out.join("summary.json")).unwrap();
+            assert!(s.contains("\"interrupted\""));
+        }
+        other => panic!("unexpected exit {other:?}"),
+    }
+}

@@ -84,6 +84,45 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be positive, got 0"),
         (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: invalid length 2, expected an array of length 3"),
         (edit("[camera]", "[camera"), "bad.toml:3:8: invalid table header"),
+        (edit("name = \"test\"", "name = \"../up\""), "bad.toml:2:8: name: \"../up\" cannot name an output folder"),
+        (
+            edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\ntheta_u_deg = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, 1.0]"),
+            "bad.toml:15:11: start.look_at: give either theta_u_deg or look_at, not both",
+        ),
+        (
+            edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\nup = [0.0, -1.0, 0.0]"),
+            "bad.toml:14:6: start.up: up goes with look_at",
+        ),
+        (
+            edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\nlook_at = [0.1, 0.0, 1.0]\nup = [0.0, 0.0, 1.0]"),
+            "bad.toml:14:11: start.look_at: up is parallel to the viewing direction",
+        ),
+        (
+            edit("[goal]\nposition = [0.0, 0.0, 0.0]", "[goal]\nposition = [-0.15, 0.0, 1.05]"),
+            "bad.toml:16:12: plane[0].vertices: the goal camera lies in the plane of \"A\"",
+        ),
+        (
+            edit("features = { grid = [4, 4] }", "features = { grid = [0, 4] }"),
+            "bad.toml:17:21: plane[0].features.grid: grid needs at least one point along each side",
+        ),
+        (
+            edit("[[plane]]\nname = \"A\"", "[control]\nreference_feature = 40\n[[plane]]\nname = \"A\""),
+            "bad.toml:15:21: control.reference_feature: feature 40 does not exist: the scene has 32",
+        ),
+        (edit("[[plane]]\nname = \"A\"", "[control]\nmax_steps = 0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: control.max_steps: must be at least 1"),
+        (edit("[[plane]]\nname = \"A\"", "[control]\ngain_xy = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:11: control.gain_xy: must be positive, got -1"),
+        (edit("[[plane]]\nname = \"A\"", "[control]\nswitch_det = -0.5\n[[plane]]\nname = \"A\""), "bad.toml:15:14: control.switch_det: must be zero or positive, got -0.5"),
+        (edit("[[plane]]\nname = \"A\"", "[weights]\ndet_sigma = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: weights.det_sigma: must be positive, got 0"),
+        (edit("[[plane]]\nname = \"A\"", "[weights]\nmax_bases = 0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: weights.max_bases: must be at least 1"),
+        (edit("[[plane]]\nname = \"A\"", "[vision]\nestimator = \"best\"\n[[plane]]\nname = \"A\""), "bad.toml:15:13: unknown variant `best`, expected `joint` or `fused`"),
+        (
+            edit("[[plane]]\nname = \"A\"", "[batch]\nposition_box = [0.1, -0.1, 0.1]\n[[plane]]\nname = \"A\""),
+            "bad.toml:15:22: batch.position_box[1]: must be zero or positive, got -0.1",
+        ),
+        (edit("[[plane]]\nname = \"A\"", "[batch]\nmax_rotation_deg = 200.0\n[[plane]]\nname = \"A\""), "bad.toml:15:20: batch.max_rotation_deg: at most 180 degrees, got 200"),
+        (edit("[[plane]]\nname = \"A\"", "[noise]\ndrift_sigma = nan\n[[plane]]\nname = \"A\""), "bad.toml:15:15: noise.drift_sigma: expected a finite number, got NaN"),
+        (edit("name = \"B\"", "name = \"\""), "bad.toml:19:8: plane[1].name: a plane needs a non-empty name"),
+
         (
             edit("[[plane]]\nname = \"A\"", "[control]\nplane = \"Z\"\n[[plane]]\nname = \"A\""),
             "bad.toml:15:9: control.plane: no plane is named \"Z\"; the planes are: A, B",

@@ -431,6 +431,12 @@ fn pose(spec: &PoseSpec, at: FieldPath) -> Result<Pose, Invalid> {
             look_at(&position, &Vector3::from(target), &Vector3::from(up))
                 .map_err(|m| (at.key("look_at"), m))?
         }
+        (None, None) if spec.up.is_some() => {
+            return Err((
+                at.key("up"),
+                "up goes with look_at (give look_at, or remove up)".into(),
+            ))
+        }
         (None, None) => UnitQuaternion::identity(),
     };
     Ok(Pose::from_parts(position.into(), rotation))
