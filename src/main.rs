@@ -153,20 +153,11 @@ fn main() -> ExitCode {
             resume,
             quiet,
         } => {
-            let scene = match Scene::load(&scene) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let laws: Result<Vec<LawKind>, String> = if law.is_empty() {
-                Ok(vec![scene.control.law])
-            } else {
-                law.iter().map(|l| l.trim().parse()).collect()
+            let (scene, laws) = match load(&scene, &law) {
+                Ok(x) => x,
+                Err(code) => return code,
             };
             let parsed = (|| -> Result<BatchOptions, String> {
-                let laws = laws.map_err(|e| format!("--law: {e}"))?;
                 let (k, m) = shard
                     .split_once('/')
                     .and_then(|(k, m)| {
@@ -298,24 +289,9 @@ fn main() -> ExitCode {
             force,
             quiet,
         } => {
-            let scene = match Scene::load(&scene) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let laws: Result<Vec<LawKind>, String> = if law.is_empty() {
-                Ok(vec![scene.control.law])
-            } else {
-                law.iter().map(|l| l.trim().parse()).collect()
-            };
-            let laws = match laws {
-                Ok(l) => l,
-                Err(e) => {
-                    eprintln!("error: --law: {e}");
-                    return ExitCode::from(2);
-                }
+            let (scene, laws) = match load(&scene, &law) {
+                Ok(x) => x,
+                Err(code) => return code,
             };
             install_interrupt_handler();
             let mut code = ExitCode::SUCCESS;
@@ -361,6 +337,25 @@ fn main() -> ExitCode {
             code
         }
     }
+}
+
+/// The scene file and the laws to run (`--law`, or the scene's), or the exit code of the error
+/// (printed).
+fn load(path: &std::path::Path, laws: &[String]) -> Result<(Scene, Vec<LawKind>), ExitCode> {
+    let scene = Scene::load(path).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    let laws: Result<Vec<LawKind>, String> = if laws.is_empty() {
+        Ok(vec![scene.control.law])
+    } else {
+        laws.iter().map(|l| l.trim().parse()).collect()
+    };
+    let laws = laws.map_err(|e| {
+        eprintln!("error: --law: {e}");
+        ExitCode::from(2)
+    })?;
+    Ok((scene, laws))
 }
 
 /// A short human-readable description of a valid scene.

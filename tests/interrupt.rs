@@ -24,6 +24,31 @@ fn long_scene(dir: &Path) -> std::path::PathBuf {
     path
 }
 
+/// Starts `servo run` on the long scene into `out` and waits until it is at work.
+fn start_run(tmp: &Path, out: &Path) -> std::process::Child {
+    let scene = long_scene(tmp);
+    let child = servo()
+        .args([
+            "run",
+            scene.to_str().unwrap(),
+            "--law",
+            "proposed",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let name = out.file_name().unwrap().to_string_lossy();
+    wait_for(
+        &tmp.join(format!(".{name}.partial-{}", child.id()))
+            .join("steps.csv"),
+    );
+    child
+}
+
 fn sigint(pid: u32) {
     let ok = Command::new("kill")
         .args(["-INT", &pid.to_string()])
@@ -49,27 +74,8 @@ fn wait_for(path: &Path) {
 #[test]
 fn an_interrupted_run_writes_complete_logs_that_say_so() {
     let tmp = tempfile::tempdir().unwrap();
-    let scene = long_scene(tmp.path());
     let out = tmp.path().join("run");
-    let mut child = servo()
-        .args([
-            "run",
-            scene.to_str().unwrap(),
-            "--law",
-            "proposed",
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for(
-        &tmp.path()
-            .join(format!(".run.partial-{}", child.id()))
-            .join("steps.csv"),
-    );
+    let mut child = start_run(tmp.path(), &out);
     std::thread::sleep(Duration::from_millis(300));
     sigint(child.id());
     let status = child.wait().unwrap();
@@ -169,27 +175,8 @@ fn an_interrupted_batch_resumes_to_the_same_results() {
 #[test]
 fn a_second_ctrl_c_exits_at_once_and_leaves_nothing_that_looks_complete() {
     let tmp = tempfile::tempdir().unwrap();
-    let scene = long_scene(tmp.path());
     let out = tmp.path().join("run");
-    let mut child = servo()
-        .args([
-            "run",
-            scene.to_str().unwrap(),
-            "--law",
-            "proposed",
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    wait_for(
-        &tmp.path()
-            .join(format!(".run.partial-{}", child.id()))
-            .join("steps.csv"),
-    );
+    let mut child = start_run(tmp.path(), &out);
     sigint(child.id());
     sigint(child.id());
     let status = child.wait().unwrap();
