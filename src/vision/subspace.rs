@@ -80,15 +80,17 @@ pub fn joint_motion(
 
 /// Most planes refined jointly (the heaviest are kept).
 pub const MAX_JOINT_PLANES: usize = 8;
-const N: usize = 5 + 3 * MAX_JOINT_PLANES;
 
 /// Joint maximum-likelihood refinement of `(R, t^, m_1..m_k)` over the correspondences of all
 /// planes, `H_i = R + t^ m_i^T`, minimising `sum_i lambda_i sum_k |pi(H_i p_k) - p*_k|^2` by
-/// Gauss-Newton (three iterations, analytic Jacobian, stack-allocated normal equations). This is
-/// the estimate that uses every plane's evidence on the shared motion; decomposing `H_res`
-/// alone only averages the planes' noise. `planes` gives each plane's range in the
-/// correspondences `(cur, goal)` and its weight; `m` its `m_i = |t| n_i / d_i` (initial guess
-/// in, refined out). Returns the refined `(R, t^)`. At most [`MAX_JOINT_PLANES`] planes.
+/// Gauss-Newton (analytic Jacobian; at most five iterations, fewer once the cost stops
+/// falling). The normal equations are block-arrowhead: the 5 shared parameters (rotation,
+/// translation direction) against one independent 3 x 3 block per plane, so they are solved
+/// through the Schur complement on the shared block, in fixed-size stack matrices. This is the
+/// estimate that uses every plane's evidence on the shared motion; decomposing `H_res` alone
+/// only averages the planes' noise. `planes` gives each plane's range in the correspondences
+/// `(cur, goal)` and its weight; `m` its `m_i = |t| n_i / d_i` (initial guess in, refined
+/// out). Returns the refined `(R, t^)`. At most [`MAX_JOINT_PLANES`] planes.
 pub fn refine(
     r: &Matrix3<f64>,
     t_hat: &Vector3<f64>,
@@ -96,20 +98,13 @@ pub fn refine(
     (cur, goal): (&[Point2<f64>], &[Point2<f64>]),
     m: &mut [Vector3<f64>],
 ) -> (Matrix3<f64>, Vector3<f64>) {
-    use nalgebra::{SMatrix, SVector};
+    use nalgebra::{Matrix5, Matrix5x3, Vector5};
     let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
     let (mut r, mut t) = (*r, t_hat.normalize());
-    let cost = |r: &Matrix3<f64>,
-                t: &Vector3<f64>,
-                m: &[Vector3<f64>],
-                delta: Option<&SVector<f64, N>>|
-     -> f64 {
+    let cost = |r: &Matrix3<f64>, t: &Vector3<f64>, m: &[Vector3<f64>]| -> f64 {
         let mut c = 0.0;
         for (i, (range, weight)) in planes.iter().enumerate().take(k) {
-            let mi = delta.map_or(m[i], |d| {
-                m[i] + Vector3::new(d[5 + 3 * i], d[6 + 3 * i], d[7 + 3 * i])
-            });
-            let h = r + t * mi.transpose();
+            let h = r + t * m[i].transpose();
             for (a, b) in cur[range.clone()].iter().zip(&goal[range.clone()]) {
                 let y = h * Vector3::new(a.x, a.y, 1.0);
                 c += weight * ((y.x / y.z - b.x).powi(2) + (y.y / y.z - b.y).powi(2));
@@ -117,6 +112,7 @@ pub fn refine(
         }
         c
     };
+    let mut current = cost(&r, &t, m);
     for _ in 0..5 {
         // Tangent basis of the unit sphere at t.
         let seed = if t.x.abs() < 0.9 {
@@ -126,17 +122,20 @@ pub fn refine(
         };
         let b1 = t.cross(&seed).normalize();
         let b2 = t.cross(&b1);
-        let mut jtj = SMatrix::<f64, N, N>::zeros();
-        let mut jtr = SVector::<f64, N>::zeros();
+        let mut a = Matrix5::<f64>::zeros();
+        let mut g = Vector5::<f64>::zeros();
+        let mut bs = [Matrix5x3::<f64>::zeros(); MAX_JOINT_PLANES];
+        let mut cs = [Matrix3::<f64>::zeros(); MAX_JOINT_PLANES];
+        let mut gs = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
         for (i, (range, weight)) in planes.iter().enumerate().take(k) {
             let h = r + t * m[i].transpose();
-            for (a, b) in cur[range.clone()].iter().zip(&goal[range.clone()]) {
-                let pv = Vector3::new(a.x, a.y, 1.0);
+            for (p, q) in cur[range.clone()].iter().zip(&goal[range.clone()]) {
+                let pv = Vector3::new(p.x, p.y, 1.0);
                 let y = h * pv;
                 if y.z.abs() < 1e-12 {
                     continue;
                 }
-                let res = [y.x / y.z - b.x, y.y / y.z - b.y];
+                let res = nalgebra::Vector2::new(y.x / y.z - q.x, y.y / y.z - q.y);
                 let dpi = nalgebra::Matrix2x3::new(
                     1.0 / y.z,
                     0.0,
@@ -145,52 +144,57 @@ pub fn refine(
                     1.0 / y.z,
                     -y.y / (y.z * y.z),
                 );
-                let d_theta = -r * crate::geometry::skew(&pv);
                 let mp = m[i].dot(&pv);
-                let d_t = nalgebra::Matrix3x2::from_columns(&[b1 * mp, b2 * mp]);
-                let d_m = t * pv.transpose();
-                let j_theta = dpi * d_theta;
-                let j_t = dpi * d_t;
-                let j_m = dpi * d_m;
-                // Columns of this residual's Jacobian: [theta(3), t(2), m_i(3)].
-                let cols = [0, 1, 2, 3, 4, 5 + 3 * i, 6 + 3 * i, 7 + 3 * i];
-                for row in 0..2 {
-                    let mut jr = [0.0; 8];
-                    for c in 0..3 {
-                        jr[c] = j_theta[(row, c)];
-                        jr[5 + c] = j_m[(row, c)];
-                    }
-                    jr[3] = j_t[(row, 0)];
-                    jr[4] = j_t[(row, 1)];
-                    for x in 0..8 {
-                        jtr[cols[x]] += weight * jr[x] * res[row];
-                        for y in 0..8 {
-                            jtj[(cols[x], cols[y])] += weight * jr[x] * jr[y];
-                        }
-                    }
+                // Jacobian of the residual: shared [theta(3), t(2)] and this plane's m_i(3).
+                let j_theta = dpi * (-r * crate::geometry::skew(&pv));
+                let j_t = dpi * nalgebra::Matrix3x2::from_columns(&[b1 * mp, b2 * mp]);
+                let j_m = dpi * (t * pv.transpose());
+                let mut j_s = nalgebra::Matrix2x5::<f64>::zeros();
+                j_s.fixed_view_mut::<2, 3>(0, 0).copy_from(&j_theta);
+                j_s.fixed_view_mut::<2, 2>(0, 3).copy_from(&j_t);
+                a += j_s.transpose() * j_s * *weight;
+                g += j_s.transpose() * res * *weight;
+                bs[i] += j_s.transpose() * j_m * *weight;
+                cs[i] += j_m.transpose() * j_m * *weight;
+                gs[i] += j_m.transpose() * res * *weight;
+            }
+        }
+        let trace = a.trace() + cs[..k].iter().map(|c| c.trace()).sum::<f64>();
+        let damping = 1e-9 * trace / (5 + 3 * k) as f64;
+        a += Matrix5::identity() * damping;
+        // Schur complement: (A - sum B_i C_i^-1 B_i^T) ds = g - sum B_i C_i^-1 g_i.
+        let mut schur = a;
+        let mut rhs = g;
+        let mut inverses = [Matrix3::<f64>::zeros(); MAX_JOINT_PLANES];
+        let mut singular = false;
+        for i in 0..k {
+            match (cs[i] + Matrix3::identity() * damping).try_inverse() {
+                Some(ci) => {
+                    inverses[i] = ci;
+                    schur -= bs[i] * ci * bs[i].transpose();
+                    rhs -= bs[i] * (ci * gs[i]);
                 }
+                None => singular = true,
             }
         }
-        // Unused parameters (fewer planes than the maximum) are pinned.
-        for d in 5 + 3 * k..N {
-            jtj[(d, d)] = 1.0;
+        let Some(chol) = (!singular).then(|| schur.cholesky()).flatten() else {
+            break;
+        };
+        let ds = -chol.solve(&rhs);
+        let r_new = r * *nalgebra::Rotation3::new(Vector3::new(ds[0], ds[1], ds[2])).matrix();
+        let t_new = (t + b1 * ds[3] + b2 * ds[4]).normalize();
+        let mut m_new = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
+        for i in 0..k {
+            m_new[i] = m[i] - inverses[i] * (gs[i] + bs[i].transpose() * ds);
         }
-        let damping = 1e-9 * jtj.trace() / N as f64;
-        for d in 0..N {
-            jtj[(d, d)] += damping;
+        let next = cost(&r_new, &t_new, &m_new[..k]);
+        if next >= current {
+            break;
         }
-        let Some(chol) = jtj.cholesky() else { break };
-        let delta = -chol.solve(&jtr);
-        let r_new =
-            r * *nalgebra::Rotation3::new(Vector3::new(delta[0], delta[1], delta[2])).matrix();
-        let t_new = (t + b1 * delta[3] + b2 * delta[4]).normalize();
-        if cost(&r_new, &t_new, m, Some(&delta)) < cost(&r, &t, m, None) {
-            for (i, mi) in m.iter_mut().enumerate().take(k) {
-                *mi += Vector3::new(delta[5 + 3 * i], delta[6 + 3 * i], delta[7 + 3 * i]);
-            }
-            r = r_new;
-            t = t_new;
-        } else {
+        let falling = next < current * (1.0 - 1e-9);
+        m[..k].copy_from_slice(&m_new[..k]);
+        (r, t, current) = (r_new, t_new, next);
+        if !falling {
             break;
         }
     }
