@@ -9,7 +9,7 @@ mod table;
 
 pub use check::{check, CheckError, CheckReport};
 pub use table::{
-    aggregate, read_runs, write_tables, AggregateRow, RunRow, AGGREGATE_HEADER, RUNS_HEADER,
+    aggregate, read_runs, runs_header, write_tables, AggregateRow, RunRow, AGGREGATE_HEADER,
 };
 
 use crate::control::{make_controller, LawKind};

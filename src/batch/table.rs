@@ -27,36 +27,15 @@ const METRICS: [&str; 16] = [
     "max_twist_jump_w",
 ];
 
-pub const RUNS_HEADER: [&str; 28] = [
-    "run",
-    "law",
-    "seed",
-    "x",
-    "y",
-    "z",
-    "qw",
-    "qx",
-    "qy",
-    "qz",
-    "status",
-    "steps",
-    "err_t",
-    "err_r_deg",
-    "err_px",
-    "path_length",
-    "straight_distance",
-    "path_length_ratio",
-    "max_path_deviation",
-    "mean_image_deviation_px",
-    "max_image_deviation_px",
-    "min_border_distance_px",
-    "lost_feature_steps",
-    "out_of_view_feature_steps",
-    "view_exits",
-    "max_twist_jump",
-    "max_twist_jump_v",
-    "max_twist_jump_w",
+/// The columns of `runs.csv` before the metrics.
+const RUNS_PREFIX: [&str; 12] = [
+    "run", "law", "seed", "x", "y", "z", "qw", "qx", "qy", "qz", "status", "steps",
 ];
+
+/// The columns of `runs.csv`: [`RUNS_PREFIX`] then [`METRICS`].
+pub fn runs_header() -> Vec<&'static str> {
+    RUNS_PREFIX.iter().chain(METRICS.iter()).copied().collect()
+}
 
 /// One run of one law.
 #[derive(Debug, Clone, PartialEq)]
@@ -254,7 +233,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
 /// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`.
 pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(RUNS_HEADER)?;
+    w.write_record(runs_header())?;
     for r in rows {
         w.write_record(r.cells())?;
     }
@@ -321,7 +300,8 @@ pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
         .iter()
         .map(String::from)
         .collect();
-    if header != RUNS_HEADER {
+    let columns = runs_header();
+    if header != columns {
         return Err(bad(
             "not a runs.csv of this version (its columns differ)".into()
         ));
@@ -338,7 +318,7 @@ pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
                     bad(format!(
                         "row {}: column {} is not a number: {s:?}",
                         line + 2,
-                        RUNS_HEADER[i]
+                        columns[i]
                     ))
                 })
             }
@@ -348,11 +328,11 @@ pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
                 bad(format!(
                     "row {}: column {} is not an integer",
                     line + 2,
-                    RUNS_HEADER[i]
+                    columns[i]
                 ))
             })
         };
-        let start = (3..10).map(num).collect::<io::Result<Vec<_>>>()?;
+        let start = (3..10).map(&num).collect::<io::Result<Vec<_>>>()?;
         let start = if start.iter().all(Option::is_some) {
             let v: Vec<f64> = start.into_iter().flatten().collect();
             Some([v[0], v[1], v[2], v[3], v[4], v[5], v[6]])

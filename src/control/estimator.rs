@@ -136,6 +136,26 @@ impl HomographyEstimator {
         }
     }
 
+    /// The reference point of this step (on the plane in use, in single-plane mode): its
+    /// feature and its normalised current and goal coordinates.
+    pub fn reference(
+        &self,
+        reference: &mut ReferencePoint,
+        obs: &Observation,
+        step: &Step,
+    ) -> Result<(usize, Point2<f64>, Point2<f64>), ControlError> {
+        let f = reference
+            .select(obs, |f| step.plane.is_none_or(|p| self.plane_of(f) == p))
+            .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
+        let x = obs
+            .camera
+            .to_normalized(&obs.frame.measured_px[f].expect("the reference is measured"));
+        let x_goal = obs
+            .camera
+            .to_normalized(&obs.goal_px[f].expect("the reference is in the goal image"));
+        Ok((f, x, x_goal))
+    }
+
     /// Reports the commanded angular velocity (for the single-plane temporal disambiguation).
     pub fn commanded(&mut self, w: &Vector3<f64>) {
         self.pipeline.commanded(w, self.dt);

@@ -150,19 +150,7 @@ impl Controller for Proposed {
         let t = step.est.motion.t_over_d * step.d_hat;
         let v = -(r.transpose() * t) * self.gains.v;
         let w_z = -self.gains.z * theta_u(&r).z;
-        let estimator = &self.estimator;
-        let f = self
-            .reference
-            .select(obs, |f| {
-                step.plane.is_none_or(|p| estimator.plane_of(f) == p)
-            })
-            .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
-        let x = obs
-            .camera
-            .to_normalized(&obs.frame.measured_px[f].expect("reference is measured"));
-        let x_goal = obs
-            .camera
-            .to_normalized(&obs.goal_px[f].expect("reference is in the goal image"));
+        let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, &step)?;
         let z = self.estimator.depth(f, &x, &step);
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
         self.estimator.commanded(&Vector3::new(w_xy.x, w_xy.y, w_z));

@@ -46,19 +46,7 @@ impl Controller for TwoHalfD {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        let estimator = &self.estimator;
-        let f = self
-            .reference
-            .select(obs, |f| {
-                step.plane.is_none_or(|p| estimator.plane_of(f) == p)
-            })
-            .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
-        let x = obs
-            .camera
-            .to_normalized(&obs.frame.measured_px[f].expect("measured"));
-        let x_goal = obs
-            .camera
-            .to_normalized(&obs.goal_px[f].expect("in the goal image"));
+        let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, &step)?;
         let p = Vector3::new(x.x, x.y, 1.0);
         let h = self
             .estimator
