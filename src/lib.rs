@@ -11,9 +11,11 @@
 //! - [`experiment`]: one run end to end, as the CLI calls it;
 //! - [`compare`]: the table of a scene's runs, one row a law;
 //! - [`batch`]: random-start batches, shards, aggregates and baseline checks;
+//! - [`bench`]: per-stage timings of the servo step (`servo bench`);
 //! - [`plot`]: SVG and PNG figures of a run or a batch.
 
 pub mod batch;
+pub mod bench;
 pub mod compare;
 pub mod control;
 pub mod experiment;

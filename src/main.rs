@@ -105,6 +105,21 @@ enum Command {
         /// A run folder (steps.csv ...) or a batch folder (runs.csv).
         dir: PathBuf,
     },
+    /// Time the stages of a servo step on a scene (median, p90, mean) and the whole loop.
+    Bench {
+        /// Scene file (TOML).
+        #[arg(default_value = "configs/four-planes.toml")]
+        scene: PathBuf,
+        /// Law to time (default: the scene's).
+        #[arg(long)]
+        law: Option<String>,
+        /// Steps timed stage by stage (and steps of the whole loop).
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+        /// Print the report as JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Compare the runs of a scene (runs/<name>/<law>/): print a table, write compare.csv and compare.md.
     Compare {
         /// Folder holding one folder per law.
@@ -282,6 +297,36 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+        Command::Bench {
+            scene,
+            law,
+            steps,
+            json,
+        } => {
+            let law: Vec<String> = law.into_iter().collect();
+            let (scene, laws) = match load(&scene, &law) {
+                Ok(x) => x,
+                Err(code) => return code,
+            };
+            let options = servo::bench::BenchOptions {
+                steps: steps.max(1),
+                loop_steps: steps.max(1),
+                ..Default::default()
+            };
+            let report = servo::bench::bench(&scene, laws[0], &options);
+            if json {
+                match serde_json::to_string_pretty(&report) {
+                    Ok(text) => println!("{text}"),
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::FAILURE;
+                    }
+                }
+            } else {
+                print!("{}", report.table());
+            }
+            ExitCode::SUCCESS
+        }
         Command::Run {
             scene,
             law,

@@ -160,9 +160,9 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
         scene.noise.pixel_sigma = 0.0;
         scene.noise.drift_sigma = 0.0;
         let world = World::new(&scene);
-        let mut sensor = Sensor::new(scene.noise, world.features.len());
+        let mut sensor = Sensor::new(scene.noise, world.features().len());
         let goal_px = sensor.goal_image(&world, &scene.goal);
-        let mut frame = Frame::with_features(world.features.len());
+        let mut frame = Frame::with_features(world.features().len());
         sensor.measure(&world, &scene.start, &mut frame);
         let truth = scene.goal.inverse() * scene.start;
         let (r_true, t_true) = (

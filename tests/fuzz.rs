@@ -171,8 +171,8 @@ proptest! {
     fn arbitrary_frames_never_panic(pixels in prop::collection::vec(prop::option::of((-1e6..1e6f64, -1e6..1e6f64)), 79)) {
         let scene = common::shipped("paper-fig4.toml");
         let world = servo::world::World::new(&scene);
-        let goal: Vec<Option<Point2<f64>>> = (0..world.features.len()).map(|f| world.observe(&scene.goal, f)).collect();
-        let mut frame = Frame::with_features(world.features.len());
+        let goal: Vec<Option<Point2<f64>>> = (0..world.features().len()).map(|f| world.observe(&scene.goal, f)).collect();
+        let mut frame = Frame::with_features(world.features().len());
         for (f, p) in pixels.iter().enumerate() {
             frame.measured_px[f] = p.map(|(u, v)| Point2::new(u, v));
             frame.true_px[f] = frame.measured_px[f];
@@ -205,11 +205,11 @@ fn regression_point_rotation_with_a_non_finite_point() {
 fn regression_pipeline_with_absurd_pixels() {
     let scene = common::shipped("paper-fig4.toml");
     let world = servo::world::World::new(&scene);
-    let goal: Vec<Option<Point2<f64>>> = (0..world.features.len())
+    let goal: Vec<Option<Point2<f64>>> = (0..world.features().len())
         .map(|f| world.observe(&scene.goal, f))
         .collect();
-    let mut frame = Frame::with_features(world.features.len());
-    for f in 0..world.features.len() {
+    let mut frame = Frame::with_features(world.features().len());
+    for f in 0..world.features().len() {
         let p = Point2::new(
             -286813.93791627453 * (1.0 + f as f64 * 1e-3),
             812669.3806319108 - f as f64 * 7.0,

@@ -62,15 +62,12 @@ fn a_plane_seen_from_behind_is_not_measured_unless_two_sided() {
         })
         .count();
     assert!(in_view > 10);
-    let (s2, w2) = world("");
+    let (s2, _) = world("");
     let mut s2 = s2;
     for p in &mut s2.planes {
         p.two_sided = true;
     }
-    let w2 = World {
-        planes: s2.planes.clone(),
-        ..w2
-    };
+    let w2 = World::new(&s2);
     let seen = (0..s2.features.len())
         .filter(|&f| w2.observe(&back, f).is_some())
         .count();

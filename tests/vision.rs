@@ -97,10 +97,85 @@ fn dlt_recovers_the_true_homography_noise_free() {
         let truth = case.h();
         assert!(
             (h - truth).norm() < 1e-9 * truth.norm(),
-            "{count} points: |H - H_true| = {:e}",
-            (h - truth).norm()
+            "{count} points: |H - H_true| = {:e}, reference {:e}",
+            (h - truth).norm(),
+            (reference_dlt(&cur, &goal) - truth).norm()
         );
     }
+}
+
+/// The textbook DLT, written independently of the library: Hartley conditioning, the stacked
+/// 2n x 9 system, its right singular vector of the smallest singular value (dense SVD),
+/// then the same metric normalisation (middle singular value 1) and sign.
+fn reference_dlt(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Matrix3<f64> {
+    let cond = |pts: &[Point2<f64>]| {
+        let n = pts.len() as f64;
+        let c = pts.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
+        let mean = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
+        let s = 2f64.sqrt() / mean;
+        Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
+    };
+    let (t1, t2) = (cond(cur), cond(goal));
+    let mut a = nalgebra::DMatrix::<f64>::zeros(2 * cur.len(), 9);
+    for (k, (p, q)) in cur.iter().zip(goal).enumerate() {
+        let x = t1 * Vector3::new(p.x, p.y, 1.0);
+        let y = t2 * Vector3::new(q.x, q.y, 1.0);
+        for j in 0..3 {
+            a[(2 * k, 3 + j)] = -y.z * x[j];
+            a[(2 * k, 6 + j)] = y.y * x[j];
+            a[(2 * k + 1, j)] = y.z * x[j];
+            a[(2 * k + 1, 6 + j)] = -y.x * x[j];
+        }
+    }
+    // Pad to a square system so the SVD returns all nine right singular vectors.
+    let rows = a.nrows().max(9);
+    let a = a.resize(rows, 9, 0.0);
+    let svd = a.svd(false, true);
+    let v_t = svd.v_t.unwrap();
+    let k = svd.singular_values.imin();
+    let h = Matrix3::from_row_slice(v_t.row(k).transpose().as_slice());
+    let h = t2.try_inverse().unwrap() * h * t1;
+    let s = h.singular_values();
+    let mut s: Vec<f64> = s.iter().copied().collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    let h = h / s[1];
+    let side: f64 = cur
+        .iter()
+        .zip(goal)
+        .map(|(p, q)| Vector3::new(q.x, q.y, 1.0).dot(&(h * Vector3::new(p.x, p.y, 1.0))))
+        .sum();
+    if side < 0.0 {
+        -h
+    } else {
+        h
+    }
+}
+
+#[test]
+fn dlt_equals_the_svd_of_the_stacked_system_under_noise() {
+    // The library solves the normal equations in block form by inverse iteration; the
+    // reference takes the dense SVD of the stacked equations. Same minimiser: they agree to
+    // rounding (relative 1e-9) at every noise level and point count.
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut worst: f64 = 0.0;
+    for i in 0..3000 {
+        let case = Case::random(&mut rng);
+        let count = rng.gen_range(5..60);
+        let sigma = [0.0, 0.1, 0.5, 2.0, 10.0][i % 5] / 800.0;
+        let (cur, mut goal) = case.points(&mut rng, count);
+        for q in &mut goal {
+            let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+            *q += nalgebra::Vector2::new(a, b) * sigma;
+        }
+        let Some(h) = estimate(&cur, &goal) else {
+            continue;
+        };
+        let reference = reference_dlt(&cur, &goal);
+        let rel = (h - reference).norm() / reference.norm();
+        worst = worst.max(rel);
+        assert!(rel < 1e-9, "{count} points, sigma {sigma:e}: relative difference {rel:e}");
+    }
+    println!("DLT vs dense SVD: worst relative difference {worst:e}");
 }
 
 #[test]
@@ -400,12 +475,12 @@ fn fusion_beats_the_best_single_plane_under_noise() {
     let mut single_t = vec![0.0; planes];
     for seed in 0..draws {
         scene.noise.seed = seed;
-        let mut sensor = Sensor::new(scene.noise, world.features.len());
+        let mut sensor = Sensor::new(scene.noise, world.features().len());
         let goal_px = sensor.goal_image(&world, &scene.goal);
-        let mut frame = Frame::with_features(world.features.len());
+        let mut frame = Frame::with_features(world.features().len());
         sensor.measure(&world, &scene.start, &mut frame);
         assert!(
-            frame.visible == world.features.len(),
+            frame.visible == world.features().len(),
             "the start must see every feature"
         );
         let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
@@ -461,7 +536,7 @@ fn fusion_beats_the_best_single_plane_under_noise() {
 
 #[test]
 fn joint_refinement_reaches_the_least_squares_optimum() {
-    use servo::vision::subspace::{joint_motion, refine};
+    use servo::vision::subspace::{joint_motion, refine, PlaneModel};
     let mut rng = ChaCha8Rng::seed_from_u64(21);
     let sigma = 0.5 / 800.0;
     let (mut joint_err, mut init_err) = (0.0, 0.0);
@@ -499,7 +574,14 @@ fn joint_refinement_reaches_the_least_squares_optimum() {
             .iter()
             .map(|(h, _)| (h - init.r).transpose() * t_hat)
             .collect();
-        let (r, t) = refine(&init.r, &t_hat, &ranges, (&cur, &goal), &mut m);
+        let models: Vec<PlaneModel> = ranges
+            .iter()
+            .zip(&hs)
+            .map(|((range, w), (h, _))| {
+                PlaneModel::new(h, &cur[range.clone()], &goal[range.clone()], *w)
+            })
+            .collect();
+        let (r, t) = refine(&init.r, &t_hat, &models, &mut m);
         let cost = |r: &Matrix3<f64>, t: &Vector3<f64>, m: &[Vector3<f64>]| -> f64 {
             let mut c = 0.0;
             for ((range, _), mi) in ranges.iter().zip(m) {
@@ -614,4 +696,83 @@ fn the_decomposition_handles_views_on_opposite_sides_of_the_plane() {
         );
     }
     assert!(tested > 100, "only {tested} cases with det H < 0");
+}
+
+#[test]
+fn jacobi_eigen_3x3_matches_the_dense_solver() {
+    use servo::vision::sym3::eigen;
+    // Random symmetric matrices, including nearly repeated eigenvalues (near-rotation H^T H)
+    // and rank-one ones (the translation scatter): eigenvalues to 1e-14 |A| of nalgebra's
+    // solver, eigenvectors with residual |A v - l v| < 1e-13 |A| and orthonormal.
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    for i in 0..5000 {
+        let q = *Rotation3::new(Vector3::new(
+            rng.gen_range(-3.0..3.0),
+            rng.gen_range(-3.0..3.0),
+            rng.gen_range(-3.0..3.0),
+        ))
+        .matrix();
+        let spread = [1.0, 1e-4, 1e-9, 0.0][i % 4];
+        let l = match i % 3 {
+            0 => Vector3::new(1.0, 1.0 + spread, 1.0 - spread),
+            1 => Vector3::new(rng.gen_range(0.0..5.0), spread, 0.0),
+            _ => Vector3::new(
+                rng.gen_range(-5.0..5.0),
+                rng.gen_range(-5.0..5.0),
+                rng.gen_range(-5.0..5.0),
+            ),
+        } * 10f64.powi(rng.gen_range(-6..6));
+        let a = q * Matrix3::from_diagonal(&l) * q.transpose();
+        let a = (a + a.transpose()) / 2.0;
+        let (values, vectors) = eigen(&a);
+        let mut reference: Vec<f64> = a.symmetric_eigenvalues().iter().copied().collect();
+        reference.sort_by(|x, y| y.total_cmp(x));
+        let scale = a.norm().max(1e-300);
+        for k in 0..3 {
+            assert!(
+                (values[k] - reference[k]).abs() <= 1e-14 * scale,
+                "case {i}: eigenvalue {k}: {} vs {}",
+                values[k],
+                reference[k]
+            );
+            let v = vectors.column(k);
+            assert!((a * v - v * values[k]).norm() <= 1e-13 * scale, "case {i}: residual");
+        }
+        assert!((vectors.transpose() * vectors - Matrix3::identity()).norm() < 1e-14);
+        assert!(values[0] >= values[1] && values[1] >= values[2]);
+    }
+}
+
+#[test]
+fn singular_values_match_the_svd() {
+    use servo::vision::homography::singular_values;
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    for i in 0..3000 {
+        let case = Case::random(&mut rng);
+        // Homographies near a rotation (t -> 0), near the plane (det -> 0), and generic.
+        let h = match i % 3 {
+            0 => case.r + case.t * case.n.transpose() * 1e-6,
+            1 => Matrix3::from_fn(|_, _| rng.gen_range(-1.0..1.0)),
+            _ => case.h(),
+        };
+        let s = singular_values(&h);
+        let mut reference: Vec<f64> = h.singular_values().iter().copied().collect();
+        reference.sort_by(|x, y| y.total_cmp(x));
+        for k in 0..2 {
+            assert!(
+                (s[k] - reference[k]).abs() <= 1e-14 * reference[0],
+                "case {i}: sigma_{}: {} vs {}",
+                k + 1,
+                s[k],
+                reference[k]
+            );
+        }
+        // sigma_3 relative to itself: it comes from det H, not from a difference.
+        assert!(
+            (s[2] - reference[2]).abs() <= 1e-12 * reference[2] + 1e-15 * reference[0],
+            "case {i}: sigma_3: {} vs {}",
+            s[2],
+            reference[2]
+        );
+    }
 }

@@ -100,10 +100,10 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
             drift_sigma: 0.0,
             ..scene.noise
         },
-        world.features.len(),
+        world.features().len(),
     );
     let goal_px = sensor.goal_image(&world, &scene.goal);
-    let mut frame = Frame::with_features(world.features.len());
+    let mut frame = Frame::with_features(world.features().len());
     let start = scene.goal * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
     let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
     let b = 1;

@@ -15,7 +15,7 @@ pub use table::{
 use crate::control::{make_controller, LawKind};
 use crate::geometry::{exp_se3, Pose, Twist};
 use crate::scene::Scene;
-use crate::sim::{self, Recorder, StepRecord};
+use crate::sim;
 use crate::world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -165,15 +165,6 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
     None
 }
 
-/// Records nothing: the metrics come with the outcome.
-struct NoLog;
-
-impl Recorder for NoLog {
-    fn record(&mut self, _: &StepRecord) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
 /// One run of a batch, for one law; never panics (a panic inside is caught and recorded).
 pub fn run_one(
     scene: &Scene,
@@ -213,7 +204,7 @@ pub fn run_one(
                 }
                 Logs::None | Logs::Summary => {
                     let mut c = make_controller(law, &s);
-                    let out = sim::run(&s, c.as_mut(), &mut NoLog, interrupt)
+                    let out = sim::run(&s, c.as_mut(), &mut sim::NoRecorder, interrupt)
                         .map_err(|e| e.to_string())?;
                     let summary =
                         crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());

@@ -50,6 +50,11 @@ impl HomographyEstimator {
         &self.pipeline
     }
 
+    /// The pipeline, for running its stages one by one (`servo bench`).
+    pub fn pipeline_mut(&mut self) -> &mut Pipeline {
+        &mut self.pipeline
+    }
+
     /// The plane of feature `f`.
     pub fn plane_of(&self, f: usize) -> usize {
         self.feature_plane[f]
@@ -70,8 +75,18 @@ impl HomographyEstimator {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Step, ControlError> {
-        self.pipeline.observe(obs.frame, obs.goal_px, self.dt);
-        diag.weights.extend(self.pipeline.rows().cloned());
+        self.observe(obs, diag);
+        self.decide(obs, diag)
+    }
+
+    /// The second half of [`HomographyEstimator::step`], after [`HomographyEstimator::observe`]
+    /// in the same step: the homography in use (fused, or the switcher's plane), its motion
+    /// and the plane distance.
+    pub fn decide(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Step, ControlError> {
         let (source, plane) = match &mut self.mode {
             Mode::Fused => (Source::Fused, None),
             Mode::Single(switcher) => {

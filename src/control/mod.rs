@@ -176,6 +176,18 @@ pub struct Gains {
     pub w: f64,
 }
 
+/// The proposed law configured from the scene (the concrete type: `servo bench` runs its
+/// stages one by one).
+pub fn make_proposed(scene: &crate::scene::Scene) -> Proposed {
+    let c = &scene.control;
+    let gains = ProposedGains {
+        v: c.gain_v,
+        xy: c.gain_xy,
+        z: c.gain_z,
+    };
+    Proposed::new(scene, gains, scene.vision, Mode::Fused)
+}
+
 /// The controller of a law, configured from the scene.
 pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Controller + Send> {
     let c = &scene.control;
@@ -199,12 +211,7 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
             v: c.gain_v,
             w: c.gain,
         })),
-        LawKind::Proposed => Box::new(Proposed::new(
-            scene,
-            proposed_gains,
-            scene.vision,
-            Mode::Fused,
-        )),
+        LawKind::Proposed => Box::new(make_proposed(scene)),
         LawKind::SinglePlane => {
             Box::new(Proposed::new(scene, proposed_gains, scene.vision, single()))
         }

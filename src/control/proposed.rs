@@ -145,13 +145,26 @@ impl Controller for Proposed {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        self.reconstruct(&step);
+        self.control(obs, &step)
+    }
+}
+
+impl Proposed {
+    /// The vision half of the law, for running its stages one by one (`servo bench`).
+    pub fn estimator_mut(&mut self) -> &mut HomographyEstimator {
+        &mut self.estimator
+    }
+
+    /// The control half of the law (eqs. 4-9) on this step's estimate: accumulates the
+    /// reconstruction, then the twist from the motion and the reference point.
+    pub fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {
+        self.reconstruct(step);
         let r = step.est.motion.r;
         let t = step.est.motion.t_over_d * step.d_hat;
         let v = -(r.transpose() * t) * self.gains.v;
         let w_z = -self.gains.z * theta_u(&r).z;
-        let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, &step)?;
-        let z = self.estimator.depth(f, &x, &step);
+        let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, step)?;
+        let z = self.estimator.depth(f, &x, step);
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
         self.estimator.commanded(&Vector3::new(w_xy.x, w_xy.y, w_z));
         Ok(Twist::new(v.x, v.y, v.z, w_xy.x, w_xy.y, w_z))

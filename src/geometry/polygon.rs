@@ -1,6 +1,6 @@
 //! Convex planar polygons in 3D: the planar patches of a scene.
 
-use nalgebra::{Point2, Vector3};
+use nalgebra::{Point2, Vector2, Vector3};
 use std::fmt;
 
 /// Why a list of vertices is not a convex planar polygon.
@@ -52,6 +52,16 @@ pub struct Polygon {
     e2: Vector3<f64>,
     /// Vertices in the `(e1, e2)` basis, counter-clockwise about `normal`.
     flat: Vec<Point2<f64>>,
+    /// Per edge of `flat`, its start and unit direction (the inside is on the left).
+    edges: Vec<(Point2<f64>, Vector2<f64>)>,
+}
+
+/// The edges of a convex loop: start and unit direction.
+fn edges(flat: &[Point2<f64>]) -> Vec<(Point2<f64>, Vector2<f64>)> {
+    let n = flat.len();
+    (0..n)
+        .map(|i| (flat[i], (flat[(i + 1) % n] - flat[i]).normalize()))
+        .collect()
 }
 
 impl Polygon {
@@ -116,6 +126,7 @@ impl Polygon {
             offset,
             e1,
             e2,
+            edges: edges(&flat),
             flat,
         })
     }
@@ -142,6 +153,7 @@ impl Polygon {
             *p = Point2::new(p.y, p.x);
         }
         self.flat.reverse();
+        self.edges = edges(&self.flat);
     }
 
     /// Signed distance of a point to the plane, positive on the normal's side.
@@ -167,18 +179,19 @@ impl Polygon {
     /// Whether the projection of `p` onto the plane is inside the polygon, with a margin
     /// (positive margin shrinks the polygon).
     pub fn contains_flat(&self, q: &Point2<f64>, margin: f64) -> bool {
-        let n = self.flat.len();
-        (0..n).all(|i| {
-            let (a, b) = (self.flat[i], self.flat[(i + 1) % n]);
-            let edge = b - a;
-            edge.perp(&(q - a)) >= margin * edge.norm()
-        })
+        self.edges
+            .iter()
+            .all(|(a, dir)| dir.perp(&(q - a)) >= margin)
     }
 
     /// Whether the open segment `a -> b` crosses the polygon's interior strictly between its
     /// ends (the ends themselves, within `1e-9` of the segment length, do not count).
     pub fn blocks_segment(&self, a: &Vector3<f64>, b: &Vector3<f64>) -> bool {
-        let (da, db) = (self.signed_distance(a), self.signed_distance(b));
+        self.blocks_segment_from(a, b, self.signed_distance(a), self.signed_distance(b))
+    }
+
+    /// [`Polygon::blocks_segment`] with the ends' signed distances `da`, `db` already known.
+    pub fn blocks_segment_from(&self, a: &Vector3<f64>, b: &Vector3<f64>, da: f64, db: f64) -> bool {
         if da * db >= 0.0 {
             return false;
         }

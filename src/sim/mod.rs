@@ -78,6 +78,15 @@ pub trait Recorder {
     fn record(&mut self, rec: &StepRecord) -> std::io::Result<()>;
 }
 
+/// Records nothing (batches without logs, benchmarks): the metrics come with the outcome.
+pub struct NoRecorder;
+
+impl Recorder for NoRecorder {
+    fn record(&mut self, _: &StepRecord) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 /// The end of a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
@@ -120,9 +129,9 @@ pub fn run(
     interrupt: Option<&AtomicBool>,
 ) -> std::io::Result<Outcome> {
     let world = World::new(scene);
-    let mut sensor = Sensor::new(scene.noise, world.features.len());
+    let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
-    let mut frame = Frame::with_features(world.features.len());
+    let mut frame = Frame::with_features(world.features().len());
     let mut diag = Diagnostics::default();
     let mut metrics = MetricsAccumulator::new(scene, &goal_px);
     let dt = scene.control.dt;

@@ -4,93 +4,91 @@
 //! Direction: `H` maps the CURRENT view to the GOAL view, `(Z*/Z) p* = H p` (paper eq. 2),
 //! `H = R + t n^T / d` with `(R, t) = C*TC` and `n^T P = d` the plane in the current frame.
 
-use nalgebra::{Matrix3, Point2, SMatrix, SymmetricEigen, Vector3};
+use super::gram::Gram;
+use nalgebra::{Matrix3, Point2, SMatrix, SVector, SymmetricEigen, Vector2, Vector3};
 
-/// Hartley's conditioning: translate the centroid to the origin, scale the mean distance to
-/// sqrt(2). Returns `T` with `T p` conditioned.
-fn conditioning(points: &[Point2<f64>]) -> Option<Matrix3<f64>> {
-    let n = points.len() as f64;
-    let c = points
-        .iter()
-        .fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords)
-        / n;
-    let mean = points.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
-    if !(mean > 1e-12 && mean.is_finite()) {
-        return None;
+/// Hartley's conditioning: translate the centroid `c` to the origin, scale the mean distance
+/// to sqrt(2) by `s`, so that `T p = (s (p - c), 1)`.
+#[derive(Debug, Clone, Copy)]
+struct Conditioning {
+    c: Vector2<f64>,
+    s: f64,
+}
+
+impl Conditioning {
+    fn of(points: &[Point2<f64>]) -> Option<Self> {
+        let n = points.len() as f64;
+        let c = points.iter().fold(Vector2::zeros(), |a, p| a + p.coords) / n;
+        let mean = points.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
+        if !(mean > 1e-12 && mean.is_finite()) {
+            return None;
+        }
+        Some(Self {
+            c,
+            s: std::f64::consts::SQRT_2 / mean,
+        })
     }
-    let s = std::f64::consts::SQRT_2 / mean;
-    Some(Matrix3::new(
-        s,
-        0.0,
-        -s * c.x,
-        0.0,
-        s,
-        -s * c.y,
-        0.0,
-        0.0,
-        1.0,
-    ))
+
+    /// `(x, y)` of `T p` (its third coordinate is 1).
+    fn apply(&self, p: &Point2<f64>) -> Vector2<f64> {
+        (p.coords - self.c) * self.s
+    }
+
+    fn matrix(&self) -> Matrix3<f64> {
+        let (s, c) = (self.s, self.c);
+        Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
+    }
+
+    fn inverse(&self) -> Matrix3<f64> {
+        let (s, c) = (self.s, self.c);
+        Matrix3::new(1.0 / s, 0.0, c.x, 0.0, 1.0 / s, c.y, 0.0, 0.0, 1.0)
+    }
 }
 
 /// The DLT estimate of `H` with `goal_i ~ H cur_i` (normalised coordinates, 4+ points), scaled
-/// and signed by [`normalize`]. `None` for degenerate input (fewer than 4 points, coincident or
-/// collinear points, non-finite values).
+/// and signed by [`normalize`]: `h` minimises `|A h|` over unit vectors, the smallest
+/// eigenvector of `A^T A` (Hartley-conditioned), found by [`Gram::smallest_eigenvector`] and,
+/// when that does not converge, the dense eigen-solver. `None` for degenerate input (fewer than 4
+/// points, coincident or collinear points, non-finite values).
 pub fn estimate(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Matrix3<f64>> {
     if cur.len() < 4 || cur.len() != goal.len() {
         return None;
     }
-    let (t1, t2) = (conditioning(cur)?, conditioning(goal)?);
-    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    let (t1, t2) = (Conditioning::of(cur)?, Conditioning::of(goal)?);
+    // Each conditioned correspondence `a = T1 p`, `b = T2 q` gives the two rows of
+    // `b x (H a) = 0`, `[a^T, 0, -b_x a^T]` and `[0, a^T, -b_y a^T]` (up to sign).
+    let mut m = Gram::default();
     for (p, q) in cur.iter().zip(goal) {
-        let a = t1 * Vector3::new(p.x, p.y, 1.0);
-        let b = t2 * Vector3::new(q.x, q.y, 1.0);
-        // b x (H a) = 0: two independent rows of the cross product.
-        let r1 = [
-            0.0,
-            0.0,
-            0.0,
-            -a.x,
-            -a.y,
-            -a.z,
-            b.y * a.x,
-            b.y * a.y,
-            b.y * a.z,
-        ];
-        let r2 = [
-            a.x,
-            a.y,
-            a.z,
-            0.0,
-            0.0,
-            0.0,
-            -b.x * a.x,
-            -b.x * a.y,
-            -b.x * a.z,
-        ];
-        for r in [r1, r2] {
-            let v = SMatrix::<f64, 9, 1>::from_row_slice(&r);
-            ata += v * v.transpose();
-        }
+        let (a, b) = (t1.apply(p), t2.apply(q));
+        m.add(&Vector3::new(a.x, a.y, 1.0), b.x, b.y);
     }
-    if !ata.iter().all(|x| x.is_finite()) {
+    if !m.is_finite() {
         return None;
     }
-    let eig = SymmetricEigen::new(ata);
+    let h = match m.smallest_eigenvector() {
+        Some(h) => h,
+        None => dense_smallest_eigenvector(&m.full())?,
+    };
+    let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
+    let h = t2.inverse() * hn * t1.matrix();
+    normalize(&h, cur, goal)
+}
+
+/// The smallest eigenvector of `M` by the dense symmetric eigen-solver, `None` when the null
+/// space is not one-dimensional (the second smallest eigenvalue at rounding level).
+fn dense_smallest_eigenvector(m: &SMatrix<f64, 9, 9>) -> Option<SVector<f64, 9>> {
+    let eig = SymmetricEigen::new(*m);
     let (i_min, _) = eig
         .eigenvalues
         .iter()
         .enumerate()
         .fold((0, f64::MAX), |b, (i, &v)| if v < b.1 { (i, v) } else { b });
-    // The null space must be one-dimensional: the second smallest eigenvalue clearly above it.
     let mut sorted: [f64; 9] = eig.eigenvalues.as_slice().try_into().ok()?;
     sorted.sort_by(f64::total_cmp);
     if sorted[1] <= 1e-12 * sorted[8].max(1e-300) {
         return None;
     }
-    let h = eig.eigenvectors.column(i_min);
-    let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
-    let h = t2.try_inverse()? * hn * t1;
-    normalize(&h, cur, goal)
+    Some(eig.eigenvectors.column(i_min).into_owned())
 }
 
 /// Metric normalisation and sign (DESIGN.md): divide by the middle singular value (exactly 1
@@ -116,19 +114,29 @@ pub fn normalize(
     Some(h)
 }
 
-/// Sorted singular values `sigma_1 >= sigma_2 >= sigma_3`.
+/// Sorted singular values `sigma_1 >= sigma_2 >= sigma_3`: `sigma_1^2`, `sigma_2^2` are the
+/// two largest eigenvalues of `H^T H` (Jacobi), `sigma_3 = |det H| / (sigma_1 sigma_2)`
+/// (relative accuracy even when `sigma_3` is tiny).
 pub fn singular_values(h: &Matrix3<f64>) -> [f64; 3] {
-    let sv = h.singular_values();
-    let mut s = [sv[0], sv[1], sv[2]];
-    s.sort_by(|a, b| b.total_cmp(a));
-    s
+    if !h.iter().all(|x| x.is_finite()) {
+        return [f64::NAN; 3];
+    }
+    let ([l1, l2, _], _) = super::sym3::eigen(&(h.transpose() * h));
+    let (s1, s2) = (l1.max(0.0).sqrt(), l2.max(0.0).sqrt());
+    let s3 = if s1 * s2 > 0.0 {
+        (h.determinant().abs() / (s1 * s2)).min(s2)
+    } else {
+        0.0
+    };
+    [s1, s2, s3]
 }
 
-/// The scale-free determinant `sigma_1 sigma_2 sigma_3 / sigma_1^3` (DESIGN.md): 1 for a pure
-/// rotation, tending to 0 when the camera centre nears the plane or sees it edge-on.
+/// The scale-free determinant `sigma_1 sigma_2 sigma_3 / sigma_1^3 = det(H) / sigma_1^3`
+/// (DESIGN.md), signed: 1 for a pure rotation, tending to 0 when the camera centre nears the
+/// plane or sees it edge-on.
 pub fn scale_free_det(h: &Matrix3<f64>) -> f64 {
-    let [s1, s2, s3] = singular_values(h);
-    h.determinant().signum() * s2 * s3 / (s1 * s1)
+    let s1 = singular_values(h)[0];
+    h.determinant() / (s1 * s1 * s1)
 }
 
 /// The paper's reprojection error (section 3.1): `sum_k | p*_k/|p*_k| - H p_k/|H p_k| |`.

@@ -3,10 +3,12 @@
 //! `H_res = sum lambda_i H_i` (eq. 3), and its decomposition.
 
 pub mod decomposition;
+pub mod gram;
 pub mod homography;
 pub mod parallax;
 mod pipeline;
 pub mod subspace;
+pub mod sym3;
 
 pub use decomposition::{decompose, Motion, Rule, Solutions};
 use nalgebra::Point2;
@@ -36,7 +38,7 @@ pub fn hull_area(points: &mut [Point2<f64>], hull: &mut Vec<Point2<f64>>) -> f64
     if points.len() < 3 {
         return 0.0;
     }
-    points.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    points.sort_unstable_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
     let turn = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| (a - o).perp(&(b - o));
     hull.clear();
     for p in points.iter() {

@@ -5,7 +5,7 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::homography::{self, RobustScratch};
-use super::subspace::{joint_motion, refine, MAX_JOINT_PLANES};
+use super::subspace::{joint_motion, refine, PlaneModel, MAX_JOINT_PLANES};
 use super::{hull_area, one_sided};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -188,9 +188,10 @@ pub struct Pipeline {
     solutions: Vec<Option<Solutions>>,
     /// `(H_i, lambda_i)` of the planes with a homography (reused buffer).
     weighted: Vec<(Matrix3<f64>, f64)>,
-    /// Planes of the joint refinement: (plane, correspondence range, weight), and their m_i.
+    /// Planes of the joint refinement: (plane, correspondence range, weight), their cost
+    /// models and their m_i.
     joint_planes: Vec<(usize, std::ops::Range<usize>, f64)>,
-    joint_ranges: Vec<(std::ops::Range<usize>, f64)>,
+    joint_models: Vec<PlaneModel>,
     joint_buf: Vec<nalgebra::Vector3<f64>>,
     /// Per plane, its refined `m_i = |t| n_i / d_i` at this step (None: not refined).
     joint_m: Vec<Option<nalgebra::Vector3<f64>>>,
@@ -222,7 +223,7 @@ impl Pipeline {
             tracks: Tracks::default(),
             weighted: Vec::with_capacity(planes.len()),
             joint_planes: Vec::with_capacity(planes.len()),
-            joint_ranges: Vec::with_capacity(planes.len()),
+            joint_models: Vec::with_capacity(planes.len()),
             joint_buf: Vec::with_capacity(planes.len()),
             joint_m: vec![None; planes.len()],
             solutions: vec![None; planes.len()],
@@ -295,7 +296,13 @@ impl Pipeline {
 
     /// The per-plane part of a step: every plane's homography, errors and weights, the bases.
     pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
-        self.estimate_planes(frame, goal_px, dt);
+        self.homographies(frame, goal_px, dt);
+        self.weights(dt);
+    }
+
+    /// The weights stage of [`Pipeline::observe`], after [`Pipeline::homographies`]: basis
+    /// selection, then the weights.
+    pub fn weights(&mut self, dt: f64) {
         self.select();
         self.weigh(dt);
     }
@@ -407,20 +414,15 @@ impl Pipeline {
         }
         self.joint_planes.sort_by(|a, b| b.2.total_cmp(&a.2));
         self.joint_planes.truncate(MAX_JOINT_PLANES);
-        self.joint_ranges.clear();
+        self.joint_models.clear();
         self.joint_buf.clear();
         for (i, range, w) in &self.joint_planes {
-            self.joint_ranges.push((range.clone(), *w));
-            self.joint_buf
-                .push((self.planes[*i].h.expect("has H") - init.r).transpose() * t_hat);
+            let h = self.planes[*i].h.expect("has H");
+            let (cur, goal) = (&self.cur[range.clone()], &self.goal[range.clone()]);
+            self.joint_models.push(PlaneModel::new(&h, cur, goal, *w));
+            self.joint_buf.push((h - init.r).transpose() * t_hat);
         }
-        let (r, t_hat) = refine(
-            &init.r,
-            &t_hat,
-            &self.joint_ranges,
-            (&self.cur, &self.goal),
-            &mut self.joint_buf,
-        );
+        let (r, t_hat) = refine(&init.r, &t_hat, &self.joint_models, &mut self.joint_buf);
         let mut m_res = nalgebra::Vector3::zeros();
         let mut total = 0.0;
         for ((i, _, _), m) in self.joint_planes.iter().zip(&self.joint_buf) {
@@ -455,8 +457,9 @@ impl Pipeline {
         }
     }
 
-    /// Homography, errors, determinant and area of every plane with 4+ correspondences.
-    fn estimate_planes(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
+    /// The first stage of [`Pipeline::observe`]: homography, errors, determinant and area of
+    /// every plane with 4+ correspondences.
+    pub fn homographies(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
         self.cur.clear();
         self.goal.clear();
         let cam = self.camera;

@@ -16,7 +16,8 @@
 //! normals and a translation above the noise: `None` otherwise.
 
 use super::decomposition::Motion;
-use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
+use super::gram::Gram;
+use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
 /// The shared motion of weighted homographies `(H_i, lambda_i)` whose weighted sum is `h_res`;
 /// `points` (current view) fixes the sign of the normal. `None` when the planes do not
@@ -36,19 +37,14 @@ pub fn joint_motion(
     if count < 2 {
         return None;
     }
-    let eig = SymmetricEigen::new(scatter);
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-    let (e1, e2) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
+    let ([e1, e2, _], vectors) = super::sym3::eigen(&scatter);
     // Rank one, clearly above rounding: the spread of the normals shows the translation.
     if e1.is_nan() || e1 <= 1e-18 * h_res.norm_squared() || e2 > 0.05 * e1 {
         return None;
     }
-    let t_hat: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
+    let t_hat: Vector3<f64> = vectors.column(0).into_owned();
     let a = (Matrix3::identity() - t_hat * t_hat.transpose()) * h_res;
-    let ata = SymmetricEigen::new(a.transpose() * a);
-    let k = (0..3).min_by(|&x, &y| ata.eigenvalues[x].total_cmp(&ata.eigenvalues[y]))?;
-    let mut r_row: Vector3<f64> = ata.eigenvectors.column(k).into_owned();
+    let mut r_row = super::sym3::extreme_eigenvector(&(a.transpose() * a), false);
     let mut r = a + t_hat * r_row.transpose();
     if r.determinant() < 0.0 {
         r_row = -r_row;
@@ -81,36 +77,95 @@ pub fn joint_motion(
 /// Most planes refined jointly (the heaviest are kept).
 pub const MAX_JOINT_PLANES: usize = 8;
 
-/// Joint maximum-likelihood refinement of `(R, t^, m_1..m_k)` over the correspondences of all
-/// planes, `H_i = R + t^ m_i^T`, minimising `sum_i lambda_i sum_k |pi(H_i p_k) - p*_k|^2` by
-/// Gauss-Newton (analytic Jacobian; at most five iterations, fewer once the cost stops
-/// falling). The normal equations are block-arrowhead: the 5 shared parameters (rotation,
+/// `vec(H)`: the rows of `H` stacked, `h[3r + c] = H[(r, c)]`.
+fn vec9(h: &Matrix3<f64>) -> SVector<f64, 9> {
+    SVector::<f64, 9>::from_fn(|k, _| h[(k / 3, k % 3)])
+}
+
+/// One plane's reprojection cost `sum_k |pi(H p_k) - q_k|^2` as its Gauss-Newton model around
+/// the plane's own estimate `H0`: with `J_k = d pi(H p_k) / d vec(H)` at `H0` (2 x 9) and the
+/// residuals `e_k`, `cost(H) ~ |e + J d|^2 = c0 + 2 g^T d + d^T F d`, `d = vec(H) - vec(H0)`,
+/// `F = sum J_k^T J_k`, `g = sum J_k^T e_k`. With `y = H0 p_k`, `(u, v) = pi(y)`, the rows of
+/// `J_k` are `[a^T, 0, -u a^T]`, `[0, a^T, -v a^T]`, `a = p_k / y_z`: `F` is a [`Gram`]. One
+/// pass over the points per step, after which the joint refinement costs the same for 10 or
+/// 10,000 points. The scale of `H` is a gauge (`J_k vec(H0) = 0`), as in the exact cost.
+#[derive(Debug, Clone, Copy)]
+pub struct PlaneModel {
+    h0: SVector<f64, 9>,
+    c0: f64,
+    f: Gram,
+    g: SVector<f64, 9>,
+    weight: f64,
+}
+
+impl PlaneModel {
+    /// The model of the correspondences `(cur, goal)` (normalised, `goal ~ H cur`) around `h0`,
+    /// weighted by `weight`.
+    pub fn new(h0: &Matrix3<f64>, cur: &[Point2<f64>], goal: &[Point2<f64>], weight: f64) -> Self {
+        let mut f = Gram::default();
+        let (mut g0, mut g1, mut g2) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+        let mut c0 = 0.0;
+        for (p, q) in cur.iter().zip(goal) {
+            let pv = Vector3::new(p.x, p.y, 1.0);
+            let y = h0 * pv;
+            if y.z.abs() < 1e-12 {
+                continue;
+            }
+            let a = pv / y.z;
+            let (u, v) = (y.x / y.z, y.y / y.z);
+            let e = (u - q.x, v - q.y);
+            c0 += e.0 * e.0 + e.1 * e.1;
+            f.add(&a, u, v);
+            g0 += a * e.0;
+            g1 += a * e.1;
+            g2 -= a * (u * e.0 + v * e.1);
+        }
+        let mut g = SVector::<f64, 9>::zeros();
+        g.fixed_rows_mut::<3>(0).copy_from(&g0);
+        g.fixed_rows_mut::<3>(3).copy_from(&g1);
+        g.fixed_rows_mut::<3>(6).copy_from(&g2);
+        Self {
+            h0: vec9(h0),
+            c0,
+            f,
+            g,
+            weight,
+        }
+    }
+
+    /// The modelled cost of `H`, `|e + J d|^2` (weighted): never negative.
+    fn cost(&self, h: &Matrix3<f64>) -> f64 {
+        let d = vec9(h) - self.h0;
+        self.weight * (self.c0 + 2.0 * self.g.dot(&d) + d.dot(&self.f.mul(&d)))
+    }
+}
+
+/// Joint maximum-likelihood refinement of `(R, t^, m_1..m_k)` over all planes,
+/// `H_i = R + t^ m_i^T`, minimising `sum_i lambda_i cost_i(H_i)` with each plane's cost
+/// through its [`PlaneModel`] (the reprojection errors `sum_k |pi(H_i p_k) - p*_k|^2`
+/// linearised at the plane's own estimate: exact to second order in the correction, which is
+/// at the noise level). Gauss-Newton with at most five iterations, fewer once the cost stops
+/// falling. The normal equations are block-arrowhead: the 5 shared parameters (rotation,
 /// translation direction) against one independent 3 x 3 block per plane, so they are solved
 /// through the Schur complement on the shared block, in fixed-size stack matrices. This is the
 /// estimate that uses every plane's evidence on the shared motion; decomposing `H_res` alone
-/// only averages the planes' noise. `planes` gives each plane's range in the correspondences
-/// `(cur, goal)` and its weight; `m` its `m_i = |t| n_i / d_i` (initial guess in, refined
-/// out). Returns the refined `(R, t^)`. At most [`MAX_JOINT_PLANES`] planes.
+/// only averages the planes' noise. `m` holds each plane's `m_i = |t| n_i / d_i` (initial guess
+/// in, refined out). Returns the refined `(R, t^)`. At most [`MAX_JOINT_PLANES`] planes.
 pub fn refine(
     r: &Matrix3<f64>,
     t_hat: &Vector3<f64>,
-    planes: &[(std::ops::Range<usize>, f64)],
-    (cur, goal): (&[Point2<f64>], &[Point2<f64>]),
+    planes: &[PlaneModel],
     m: &mut [Vector3<f64>],
 ) -> (Matrix3<f64>, Vector3<f64>) {
     use nalgebra::{Matrix5, Matrix5x3, Vector5};
     let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
     let (mut r, mut t) = (*r, t_hat.normalize());
     let cost = |r: &Matrix3<f64>, t: &Vector3<f64>, m: &[Vector3<f64>]| -> f64 {
-        let mut c = 0.0;
-        for (i, (range, weight)) in planes.iter().enumerate().take(k) {
-            let h = r + t * m[i].transpose();
-            for (a, b) in cur[range.clone()].iter().zip(&goal[range.clone()]) {
-                let y = h * Vector3::new(a.x, a.y, 1.0);
-                c += weight * ((y.x / y.z - b.x).powi(2) + (y.y / y.z - b.y).powi(2));
-            }
-        }
-        c
+        planes[..k]
+            .iter()
+            .zip(m)
+            .map(|(p, mi)| p.cost(&(r + t * mi.transpose())))
+            .sum()
     };
     let mut current = cost(&r, &t, m);
     for _ in 0..5 {
@@ -122,42 +177,35 @@ pub fn refine(
         };
         let b1 = t.cross(&seed).normalize();
         let b2 = t.cross(&b1);
+        // d vec(H_i) / d(theta, t, m_i): rotation R exp([theta]x) ~ R (I + [theta]x), shared.
+        let mut j_theta = SMatrix::<f64, 9, 3>::zeros();
+        for j in 0..3 {
+            let dr = r * crate::geometry::skew(&Vector3::ith(j, 1.0));
+            j_theta.set_column(j, &vec9(&dr));
+        }
         let mut a = Matrix5::<f64>::zeros();
         let mut g = Vector5::<f64>::zeros();
         let mut bs = [Matrix5x3::<f64>::zeros(); MAX_JOINT_PLANES];
         let mut cs = [Matrix3::<f64>::zeros(); MAX_JOINT_PLANES];
         let mut gs = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
-        for (i, (range, weight)) in planes.iter().enumerate().take(k) {
+        for (i, plane) in planes.iter().enumerate().take(k) {
             let h = r + t * m[i].transpose();
-            for (p, q) in cur[range.clone()].iter().zip(&goal[range.clone()]) {
-                let pv = Vector3::new(p.x, p.y, 1.0);
-                let y = h * pv;
-                if y.z.abs() < 1e-12 {
-                    continue;
-                }
-                let res = nalgebra::Vector2::new(y.x / y.z - q.x, y.y / y.z - q.y);
-                let dpi = nalgebra::Matrix2x3::new(
-                    1.0 / y.z,
-                    0.0,
-                    -y.x / (y.z * y.z),
-                    0.0,
-                    1.0 / y.z,
-                    -y.y / (y.z * y.z),
-                );
-                let mp = m[i].dot(&pv);
-                // Jacobian of the residual: shared [theta(3), t(2)] and this plane's m_i(3).
-                let j_theta = dpi * (-r * crate::geometry::skew(&pv));
-                let j_t = dpi * nalgebra::Matrix3x2::from_columns(&[b1 * mp, b2 * mp]);
-                let j_m = dpi * (t * pv.transpose());
-                let mut j_s = nalgebra::Matrix2x5::<f64>::zeros();
-                j_s.fixed_view_mut::<2, 3>(0, 0).copy_from(&j_theta);
-                j_s.fixed_view_mut::<2, 2>(0, 3).copy_from(&j_t);
-                a += j_s.transpose() * j_s * *weight;
-                g += j_s.transpose() * res * *weight;
-                bs[i] += j_s.transpose() * j_m * *weight;
-                cs[i] += j_m.transpose() * j_m * *weight;
-                gs[i] += j_m.transpose() * res * *weight;
+            let mut j_s = SMatrix::<f64, 9, 5>::zeros();
+            j_s.fixed_columns_mut::<3>(0).copy_from(&j_theta);
+            j_s.set_column(3, &vec9(&(b1 * m[i].transpose())));
+            j_s.set_column(4, &vec9(&(b2 * m[i].transpose())));
+            let mut j_m = SMatrix::<f64, 9, 3>::zeros();
+            for c in 0..3 {
+                j_m.set_column(c, &vec9(&(t * Vector3::ith(c, 1.0).transpose())));
             }
+            let w = plane.weight;
+            let grad = plane.g + plane.f.mul(&(vec9(&h) - plane.h0));
+            let (f_js, f_jm) = (plane.f.mul(&j_s), plane.f.mul(&j_m));
+            a += j_s.transpose() * f_js * w;
+            g += j_s.transpose() * grad * w;
+            bs[i] = f_js.transpose() * j_m * w;
+            cs[i] = j_m.transpose() * f_jm * w;
+            gs[i] = j_m.transpose() * grad * w;
         }
         let trace = a.trace() + cs[..k].iter().map(|c| c.trace()).sum::<f64>();
         let damping = 1e-9 * trace / (5 + 3 * k) as f64;

@@ -62,7 +62,7 @@ impl Sensor {
 
     /// The goal image: exact projection at the goal pose, plus white noise when `goal_noise`.
     pub fn goal_image(&mut self, world: &World, goal: &Pose) -> Vec<Option<Point2<f64>>> {
-        (0..world.features.len())
+        (0..world.features().len())
             .map(|f| {
                 let px = world.observe(goal, f)?;
                 let sigma = if self.noise.goal_noise {
@@ -78,8 +78,9 @@ impl Sensor {
     /// Measures every feature from the camera pose `wTc` into `frame` (no allocation).
     pub fn measure(&mut self, world: &World, w_t_c: &Pose, frame: &mut Frame) {
         frame.visible = 0;
-        for f in 0..world.features.len() {
-            let sight = world.classify(w_t_c, f);
+        let view = super::Viewpoint::of(w_t_c);
+        for f in 0..world.features().len() {
+            let sight = world.classify_from(&view, f);
             frame.out_of_view[f] = sight == super::Sight::OutOfView;
             let truth = match sight {
                 super::Sight::Measured(px) => Some(px),

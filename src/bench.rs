@@ -1,0 +1,282 @@
+//! `servo bench`: what a servo step costs on a scene, stage by stage, so that users can size
+//! their sweeps.
+//!
+//! The closed loop of a law runs on the scene (restarting from the start pose whenever a run
+//! ends) and every stage of every step is timed with the monotonic clock. For the `proposed`
+//! law the stages are those of the paper's pipeline: tracking, the per-plane homographies,
+//! the weights, the motion (fusion, subspace, decomposition, joint refinement), the control
+//! law, the integration; for the other laws the law is one stage. The loop's throughput
+//! (`sim::run` without logs, metrics included) is measured separately.
+
+use crate::control::{make_controller, make_proposed, Diagnostics, LawKind, Observation};
+use crate::geometry::{exp_se3, Twist};
+use crate::scene::Scene;
+use crate::sim::{self, NoRecorder};
+use crate::world::{Frame, Sensor, World};
+use nalgebra::Point2;
+use serde::Serialize;
+use std::time::Instant;
+
+/// How much to measure.
+#[derive(Debug, Clone, Copy)]
+pub struct BenchOptions {
+    /// Steps timed stage by stage (after `warmup` untimed ones).
+    pub steps: usize,
+    pub warmup: usize,
+    /// Steps of the whole loop timed for the throughput.
+    pub loop_steps: usize,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self {
+            steps: 20_000,
+            warmup: 500,
+            loop_steps: 20_000,
+        }
+    }
+}
+
+/// Statistics of one stage over the timed steps, nanoseconds.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageTiming {
+    pub stage: &'static str,
+    pub what: &'static str,
+    pub median_ns: f64,
+    pub p90_ns: f64,
+    pub mean_ns: f64,
+}
+
+/// The report of `servo bench`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    pub scene: String,
+    pub law: &'static str,
+    pub planes: usize,
+    pub features: usize,
+    /// Steps timed stage by stage.
+    pub steps: usize,
+    pub stages: Vec<StageTiming>,
+    /// The sum of the stages, per step.
+    pub step: StageTiming,
+    /// The whole loop (`sim::run`, no logs, metrics included): mean time a step and rate.
+    pub loop_ns_per_step: f64,
+    pub loop_steps_per_s: f64,
+}
+
+/// The stages of the proposed law's step, in order.
+const PROPOSED_STAGES: [(&str, &str); 6] = [
+    ("measure", "project, visibility, occlusion, noise and drift of every feature"),
+    ("homographies", "per plane: DLT, reprojection error, determinant, area rate"),
+    ("weights", "basis selection, the three weights, low-pass"),
+    ("motion", "fusion H_res, subspace or decomposition, joint refinement"),
+    ("control", "reference point, depth, the twist (eqs. 4-9)"),
+    ("integrate", "wTc <- wTc exp(dt xi)"),
+];
+
+/// The stages of any other law's step.
+const LAW_STAGES: [(&str, &str); 3] = [
+    ("measure", "project, visibility, occlusion, noise and drift of every feature"),
+    ("law", "the law's whole computation, vision included"),
+    ("integrate", "wTc <- wTc exp(dt xi)"),
+];
+
+/// One episode of the loop: the tracker and the pose; restarted when a run ends.
+struct Episode {
+    sensor: Sensor,
+    frame: Frame,
+    goal_px: Vec<Option<Point2<f64>>>,
+    pose: crate::geometry::Pose,
+    step: u32,
+    diag: Diagnostics,
+}
+
+impl Episode {
+    fn new(scene: &Scene, world: &World, restart: u64) -> Self {
+        let mut noise = scene.noise;
+        noise.seed = noise.seed.wrapping_add(restart);
+        let mut sensor = Sensor::new(noise, world.features().len());
+        let goal_px = sensor.goal_image(world, &scene.goal);
+        Self {
+            sensor,
+            frame: Frame::with_features(world.features().len()),
+            goal_px,
+            pose: scene.start,
+            step: 0,
+            diag: Diagnostics::default(),
+        }
+    }
+
+    /// Whether the run would stop here (converged or last step).
+    fn done(&self, scene: &Scene) -> bool {
+        let rel = scene.goal.inverse() * self.pose;
+        self.step + 1 >= scene.control.max_steps
+            || (rel.translation.vector.norm() < scene.stop.translation
+                && rel.rotation.angle().to_degrees() < scene.stop.rotation_deg)
+    }
+}
+
+/// A stopwatch of one step: `lap(k)` adds the time since the previous lap to stage `k`.
+struct Laps<'a> {
+    last: Instant,
+    row: &'a mut [u64],
+}
+
+impl Laps<'_> {
+    fn lap(&mut self, k: usize) {
+        let now = Instant::now();
+        self.row[k] += (now - self.last).as_nanos() as u64;
+        self.last = now;
+    }
+}
+
+/// Times the stages of `law` on `scene`.
+pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
+    let stages: &[(&'static str, &'static str)] = if law == LawKind::Proposed {
+        &PROPOSED_STAGES
+    } else {
+        &LAW_STAGES
+    };
+    let world = World::new(scene);
+    let total = options.warmup + options.steps;
+    let mut samples = vec![0u64; total * stages.len()];
+    let dt = scene.control.dt;
+    let mut restarts = 0;
+    let mut episode = Episode::new(scene, &world, restarts);
+    let mut proposed = make_proposed(scene);
+    let mut other = make_controller(law, scene);
+    for k in 0..total {
+        let row = &mut samples[k * stages.len()..(k + 1) * stages.len()];
+        let e = &mut episode;
+        e.diag.weights.clear();
+        e.diag.source.clear();
+        e.diag.events.clear();
+        let mut laps = Laps {
+            last: Instant::now(),
+            row,
+        };
+        e.sensor.measure(&world, &e.pose, &mut e.frame);
+        laps.lap(0);
+        let obs = Observation {
+            step: e.step,
+            camera: &scene.camera,
+            frame: &e.frame,
+            goal_px: &e.goal_px,
+            true_pose: &e.pose,
+            true_goal: &scene.goal,
+        };
+        let twist = if law == LawKind::Proposed {
+            let estimator = proposed.estimator_mut();
+            estimator
+                .pipeline_mut()
+                .homographies(&e.frame, &e.goal_px, dt);
+            laps.lap(1);
+            estimator.pipeline_mut().weights(dt);
+            e.diag
+                .weights
+                .extend(estimator.pipeline().rows().cloned());
+            laps.lap(2);
+            let step = estimator.decide(&obs, &mut e.diag);
+            laps.lap(3);
+            let twist = step.and_then(|s| proposed.control(&obs, &s));
+            laps.lap(4);
+            twist
+        } else {
+            let twist = other.compute(&obs, &mut e.diag);
+            laps.lap(1);
+            twist
+        };
+        let failed = !twist.as_ref().is_ok_and(|t| t.iter().all(|c| c.is_finite()));
+        let xi = twist.unwrap_or_else(|_| Twist::zeros());
+        e.pose *= exp_se3(&(xi * dt));
+        e.pose.rotation.renormalize();
+        laps.lap(stages.len() - 1);
+        e.step += 1;
+        if failed || episode.done(scene) {
+            restarts += 1;
+            episode = Episode::new(scene, &world, restarts);
+            proposed = make_proposed(scene);
+            other = make_controller(law, scene);
+        }
+    }
+    let timed = &samples[options.warmup * stages.len()..];
+    let column = |k: usize| -> Vec<u64> { timed.iter().skip(k).step_by(stages.len()).copied().collect() };
+    let per_step: Vec<u64> = timed.chunks(stages.len()).map(|c| c.iter().sum()).collect();
+    let (loop_ns, loop_rate) = time_loop(scene, law, options.loop_steps);
+    BenchReport {
+        scene: scene.name.clone(),
+        law: law.name(),
+        planes: scene.planes.len(),
+        features: scene.features.len(),
+        steps: options.steps,
+        stages: stages
+            .iter()
+            .enumerate()
+            .map(|(k, (stage, what))| summarize(stage, what, column(k)))
+            .collect(),
+        step: summarize("step", "the sum of the stages", per_step),
+        loop_ns_per_step: loop_ns,
+        loop_steps_per_s: loop_rate,
+    }
+}
+
+/// Runs the whole loop (no logs) until `steps` steps have run; returns (ns a step, steps/s).
+fn time_loop(scene: &Scene, law: LawKind, steps: usize) -> (f64, f64) {
+    let (mut done, mut restart) = (0usize, 0u64);
+    let start = Instant::now();
+    while done < steps.max(1) {
+        let mut s = scene.clone();
+        s.noise.seed = s.noise.seed.wrapping_add(restart);
+        let mut c = make_controller(law, &s);
+        let outcome = sim::run(&s, c.as_mut(), &mut NoRecorder, None).expect("no recorder io");
+        done += outcome.steps as usize;
+        restart += 1;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    (secs * 1e9 / done as f64, done as f64 / secs)
+}
+
+fn summarize(stage: &'static str, what: &'static str, mut ns: Vec<u64>) -> StageTiming {
+    ns.sort_unstable();
+    let at = |q: f64| ns.get(((ns.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0) as f64;
+    StageTiming {
+        stage,
+        what,
+        median_ns: at(0.5),
+        p90_ns: at(0.9),
+        mean_ns: ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64,
+    }
+}
+
+impl BenchReport {
+    /// The table `servo bench` prints.
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "scene {} ({} planes, {} features), law {}, {} steps timed\n",
+            self.scene, self.planes, self.features, self.law, self.steps
+        );
+        let _ = writeln!(out, "| stage | median us | p90 us | mean us | what |");
+        let _ = writeln!(out, "|---|---:|---:|---:|---|");
+        for s in self.stages.iter().chain(std::iter::once(&self.step)) {
+            let _ = writeln!(
+                out,
+                "| {} | {:.2} | {:.2} | {:.2} | {} |",
+                s.stage,
+                s.median_ns / 1e3,
+                s.p90_ns / 1e3,
+                s.mean_ns / 1e3,
+                s.what
+            );
+        }
+        let _ = writeln!(
+            out,
+            "\nwhole loop (no logs, metrics included): {:.2} us a step, {:.0} steps/s on one core",
+            self.loop_ns_per_step / 1e3,
+            self.loop_steps_per_s
+        );
+        out
+    }
+}

@@ -1,0 +1,146 @@
+//! The 9 x 9 Gram matrices of homography estimation in block form.
+//!
+//! Both the DLT (algebraic rows of `b x (H a) = 0`) and the Gauss-Newton model of the
+//! reprojection error (rows of `d pi(H p) / d vec(H)`) stack, per correspondence, two rows of
+//! the form `[a^T, 0, -x a^T]` and `[0, a^T, -y a^T]` (`vec(H)` = the rows of `H` stacked), so
+//! their Gram matrix `M = sum r r^T` is
+//!
+//! `M = [[S, 0, -Sx], [0, S, -Sy], [-Sx, -Sy, Sr]]`,
+//! `S = sum a a^T`, `Sx = sum x a a^T`, `Sy = sum y a a^T`, `Sr = sum (x^2 + y^2) a a^T`:
+//!
+//! 36 multiply-adds a correspondence instead of two 9 x 9 outer products, and 45 for `M v`
+//! instead of 81.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+/// `M` by its four symmetric 3 x 3 moments.
+#[derive(Debug, Clone, Copy)]
+pub struct Gram {
+    s: Matrix3<f64>,
+    sx: Matrix3<f64>,
+    sy: Matrix3<f64>,
+    sr: Matrix3<f64>,
+}
+
+impl Default for Gram {
+    fn default() -> Self {
+        Self {
+            s: Matrix3::zeros(),
+            sx: Matrix3::zeros(),
+            sy: Matrix3::zeros(),
+            sr: Matrix3::zeros(),
+        }
+    }
+}
+
+/// Most inverse iterations of [`Gram::smallest_eigenvector`].
+const INVERSE_ITERATIONS: usize = 12;
+
+impl Gram {
+    /// Adds the two rows `[a^T, 0, -x a^T]`, `[0, a^T, -y a^T]`.
+    pub fn add(&mut self, a: &Vector3<f64>, x: f64, y: f64) {
+        let aa = a * a.transpose();
+        self.s += aa;
+        self.sx += aa * x;
+        self.sy += aa * y;
+        self.sr += aa * (x * x + y * y);
+    }
+
+    pub fn is_finite(&self) -> bool {
+        [&self.s, &self.sx, &self.sy, &self.sr]
+            .iter()
+            .all(|b| b.iter().all(|x| x.is_finite()))
+    }
+
+    /// The dense 9 x 9 matrix.
+    pub fn full(&self) -> SMatrix<f64, 9, 9> {
+        let mut m = SMatrix::<f64, 9, 9>::zeros();
+        let blocks = [
+            (0, 0, self.s),
+            (3, 3, self.s),
+            (0, 6, -self.sx),
+            (3, 6, -self.sy),
+            (6, 6, self.sr),
+        ];
+        for (r, c, b) in blocks {
+            m.fixed_view_mut::<3, 3>(r, c).copy_from(&b);
+            m.fixed_view_mut::<3, 3>(c, r).copy_from(&b.transpose());
+        }
+        m
+    }
+
+    /// `M X` through the blocks, for any number of columns.
+    pub fn mul<const C: usize>(&self, x: &SMatrix<f64, 9, C>) -> SMatrix<f64, 9, C> {
+        let (x0, x1, x2) = (
+            x.fixed_rows::<3>(0),
+            x.fixed_rows::<3>(3),
+            x.fixed_rows::<3>(6),
+        );
+        let mut y = SMatrix::<f64, 9, C>::zeros();
+        y.fixed_rows_mut::<3>(0)
+            .copy_from(&(self.s * x0 - self.sx * x2));
+        y.fixed_rows_mut::<3>(3)
+            .copy_from(&(self.s * x1 - self.sy * x2));
+        y.fixed_rows_mut::<3>(6)
+            .copy_from(&(self.sr * x2 - self.sx * x0 - self.sy * x1));
+        y
+    }
+
+    /// The unit eigenvector of the smallest eigenvalue, by inverse iteration on `M + eps I`
+    /// (same eigenvectors; `eps = 1e-10 tr(M) / 9` keeps it invertible when the points are
+    /// exact). Each solve goes through the block structure: with `P = (S + eps I)^-1`,
+    /// `x0 = P (y0 + Sx x2)`, `x1 = P (y1 + Sy x2)` and the 3 x 3 Schur complement
+    /// `Q = Sr + eps I - Sx P Sx - Sy P Sy` gives `Q x2 = y2 + Sx P y0 + Sy P y1`. The error
+    /// shrinks by `(l1 + eps) / (l2 + eps)` an iteration: a few for any well-posed fit. `None`
+    /// when it does not converge quickly (a second eigenvalue near the first: degenerate
+    /// points), for a dense eigen-solver to decide.
+    pub fn smallest_eigenvector(&self) -> Option<SVector<f64, 9>> {
+        let eps = 1e-10 * (2.0 * self.s.trace() + self.sr.trace()) / 9.0;
+        let id = Matrix3::identity() * eps;
+        let p = (self.s + id).try_inverse()?;
+        let (xp, yp) = (self.sx * p, self.sy * p);
+        let q_inv = (self.sr + id - xp * self.sx - yp * self.sy).try_inverse()?;
+        let solve = |y: &SVector<f64, 9>| -> SVector<f64, 9> {
+            let (y0, y1, y2) = (
+                y.fixed_rows::<3>(0),
+                y.fixed_rows::<3>(3),
+                y.fixed_rows::<3>(6),
+            );
+            let x2 = q_inv * (y2 + xp * y0 + yp * y1);
+            let mut x = SVector::<f64, 9>::zeros();
+            x.fixed_rows_mut::<3>(0).copy_from(&(p * (y0 + self.sx * x2)));
+            x.fixed_rows_mut::<3>(3).copy_from(&(p * (y1 + self.sy * x2)));
+            x.fixed_rows_mut::<3>(6).copy_from(&x2);
+            x
+        };
+        // Start from h = (0, 0, 0, 0, 0, 0, 0, 0, 1): H's last row along e3.
+        let mut x = SVector::<f64, 9>::zeros();
+        x[8] = 1.0;
+        let mut previous_change = f64::INFINITY;
+        for _ in 0..INVERSE_ITERATIONS {
+            // x - M_eps^-1 (M - rho) x = (eps + rho) M_eps^-1 x: the inverse-iteration step,
+            // written as a correction from the exact residual so that the rounding of the
+            // Schur complement scales the correction, not the eigenvector.
+            let mx = self.mul(&x);
+            let residual = mx - x * x.dot(&mx);
+            let mut y = (x - solve(&residual)).normalize();
+            if y.dot(&x) < 0.0 {
+                y = -y;
+            }
+            let change = (y - x).norm();
+            x = y;
+            if !change.is_finite() {
+                return None;
+            }
+            if change < 1e-13 {
+                return Some(x);
+            }
+            // Slow contraction: the two smallest eigenvalues are close.
+            if change > 0.5 * previous_change {
+                return None;
+            }
+            previous_change = change;
+        }
+        None
+    }
+}
