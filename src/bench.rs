@@ -66,17 +66,29 @@ pub struct BenchReport {
 
 /// The stages of the proposed law's step, in order.
 const PROPOSED_STAGES: [(&str, &str); 6] = [
-    ("measure", "project, visibility, occlusion, noise and drift of every feature"),
-    ("homographies", "per plane: DLT, reprojection error, determinant, area rate"),
+    (
+        "measure",
+        "project, visibility, occlusion, noise and drift of every feature",
+    ),
+    (
+        "homographies",
+        "per plane: DLT, reprojection error, determinant, area rate",
+    ),
     ("weights", "basis selection, the three weights, low-pass"),
-    ("motion", "fusion H_res, subspace or decomposition, joint refinement"),
+    (
+        "motion",
+        "fusion H_res, subspace or decomposition, joint refinement",
+    ),
     ("control", "reference point, depth, the twist (eqs. 4-9)"),
     ("integrate", "wTc <- wTc exp(dt xi)"),
 ];
 
 /// The stages of any other law's step.
 const LAW_STAGES: [(&str, &str); 3] = [
-    ("measure", "project, visibility, occlusion, noise and drift of every feature"),
+    (
+        "measure",
+        "project, visibility, occlusion, noise and drift of every feature",
+    ),
     ("law", "the law's whole computation, vision included"),
     ("integrate", "wTc <- wTc exp(dt xi)"),
 ];
@@ -172,9 +184,7 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
                 .homographies(&e.frame, &e.goal_px, dt);
             laps.lap(1);
             estimator.pipeline_mut().weights(dt);
-            e.diag
-                .weights
-                .extend(estimator.pipeline().rows().cloned());
+            e.diag.weights.extend(estimator.pipeline().rows().cloned());
             laps.lap(2);
             let step = estimator.decide(&obs, &mut e.diag);
             laps.lap(3);
@@ -186,7 +196,9 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
             laps.lap(1);
             twist
         };
-        let failed = !twist.as_ref().is_ok_and(|t| t.iter().all(|c| c.is_finite()));
+        let failed = !twist
+            .as_ref()
+            .is_ok_and(|t| t.iter().all(|c| c.is_finite()));
         let xi = twist.unwrap_or_else(|_| Twist::zeros());
         e.pose *= exp_se3(&(xi * dt));
         e.pose.rotation.renormalize();
@@ -200,7 +212,14 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         }
     }
     let timed = &samples[options.warmup * stages.len()..];
-    let column = |k: usize| -> Vec<u64> { timed.iter().skip(k).step_by(stages.len()).copied().collect() };
+    let column = |k: usize| -> Vec<u64> {
+        timed
+            .iter()
+            .skip(k)
+            .step_by(stages.len())
+            .copied()
+            .collect()
+    };
     let per_step: Vec<u64> = timed.chunks(stages.len()).map(|c| c.iter().sum()).collect();
     let (loop_ns, loop_rate) = time_loop(scene, law, options.loop_steps);
     BenchReport {
@@ -238,7 +257,11 @@ fn time_loop(scene: &Scene, law: LawKind, steps: usize) -> (f64, f64) {
 
 fn summarize(stage: &'static str, what: &'static str, mut ns: Vec<u64>) -> StageTiming {
     ns.sort_unstable();
-    let at = |q: f64| ns.get(((ns.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0) as f64;
+    let at = |q: f64| {
+        ns.get(((ns.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(0) as f64
+    };
     StageTiming {
         stage,
         what,

@@ -164,16 +164,27 @@ fn dlt_equals_the_svd_of_the_stacked_system_under_noise() {
         let sigma = [0.0, 0.1, 0.5, 2.0, 10.0][i % 5] / 800.0;
         let (cur, mut goal) = case.points(&mut rng, count);
         for q in &mut goal {
-            let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+            let (a, b): (f64, f64) = (
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
             *q += nalgebra::Vector2::new(a, b) * sigma;
         }
-        let Some(h) = estimate(&cur, &goal) else {
+        let Some(fit) = servo::vision::homography::estimate_fit(&cur, &goal) else {
             continue;
         };
+        let h = fit.h;
+        assert!(
+            (fit.det - scale_free_det(&h)).abs() < 1e-12,
+            "the fit's determinant is H's"
+        );
         let reference = reference_dlt(&cur, &goal);
         let rel = (h - reference).norm() / reference.norm();
         worst = worst.max(rel);
-        assert!(rel < 1e-9, "{count} points, sigma {sigma:e}: relative difference {rel:e}");
+        assert!(
+            rel < 1e-9,
+            "{count} points, sigma {sigma:e}: relative difference {rel:e}"
+        );
     }
     println!("DLT vs dense SVD: worst relative difference {worst:e}");
 }
@@ -736,7 +747,10 @@ fn jacobi_eigen_3x3_matches_the_dense_solver() {
                 reference[k]
             );
             let v = vectors.column(k);
-            assert!((a * v - v * values[k]).norm() <= 1e-13 * scale, "case {i}: residual");
+            assert!(
+                (a * v - v * values[k]).norm() <= 1e-13 * scale,
+                "case {i}: residual"
+            );
         }
         assert!((vectors.transpose() * vectors - Matrix3::identity()).norm() < 1e-14);
         assert!(values[0] >= values[1] && values[1] >= values[2]);
@@ -773,6 +787,59 @@ fn singular_values_match_the_svd() {
             "case {i}: sigma_3: {} vs {}",
             s[2],
             reference[2]
+        );
+    }
+}
+
+#[test]
+fn degenerate_correspondences_give_no_homography() {
+    // Collinear points leave a null space of dimension 2 or more: the fast solver must not
+    // return one vector of it as if it were the homography.
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    for i in 0..500 {
+        let case = Case::random(&mut rng);
+        let count = 4 + i % 20;
+        let (a, dir) = (
+            Vector3::new(rng.gen_range(-0.3..0.3), rng.gen_range(-0.2..0.2), 1.0),
+            Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), 0.0).normalize(),
+        );
+        let (mut cur, mut goal) = (vec![], vec![]);
+        for k in 0..count {
+            let m = a + dir * (0.05 * k as f64 - 0.1);
+            let p = m * (case.d / case.n.dot(&m));
+            let q = case.r * p + case.t;
+            cur.push(Point2::new(m.x, m.y));
+            goal.push(Point2::new(q.x / q.z, q.y / q.z));
+        }
+        assert!(
+            estimate(&cur, &goal).is_none(),
+            "{count} collinear points: a homography"
+        );
+        // Four on the line and one off it: still a one-parameter family.
+        if count == 4 {
+            let m = a + Vector3::new(-dir.y, dir.x, 0.0) * 0.1;
+            let p = m * (case.d / case.n.dot(&m));
+            let q = case.r * p + case.t;
+            cur.push(Point2::new(m.x, m.y));
+            goal.push(Point2::new(q.x / q.z, q.y / q.z));
+            assert!(
+                estimate(&cur, &goal).is_none(),
+                "4 collinear + 1: a homography"
+            );
+        }
+    }
+    // Exactly on the line y = 0 in both views (exact zeros in the normal matrix).
+    for count in 4..12 {
+        let cur: Vec<Point2<f64>> = (0..count)
+            .map(|k| Point2::new(-0.3 + 0.07 * k as f64, 0.0))
+            .collect();
+        let goal: Vec<Point2<f64>> = cur
+            .iter()
+            .map(|p| Point2::new((1.1 * p.x + 0.05) / (0.2 * p.x + 1.0), 0.0))
+            .collect();
+        assert!(
+            estimate(&cur, &goal).is_none(),
+            "{count} points on y = 0: a homography"
         );
     }
 }

@@ -191,7 +191,13 @@ impl Polygon {
     }
 
     /// [`Polygon::blocks_segment`] with the ends' signed distances `da`, `db` already known.
-    pub fn blocks_segment_from(&self, a: &Vector3<f64>, b: &Vector3<f64>, da: f64, db: f64) -> bool {
+    pub fn blocks_segment_from(
+        &self,
+        a: &Vector3<f64>,
+        b: &Vector3<f64>,
+        da: f64,
+        db: f64,
+    ) -> bool {
         if da * db >= 0.0 {
             return false;
         }

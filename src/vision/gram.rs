@@ -13,45 +13,62 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-/// `M` by its four symmetric 3 x 3 moments.
-#[derive(Debug, Clone, Copy)]
+/// `M` by its four symmetric 3 x 3 moments, each as its upper triangle
+/// `[m00, m01, m02, m11, m12, m22]` while accumulating.
+#[derive(Debug, Clone, Copy, Default)]
 pub struct Gram {
+    /// `S`, `Sx`, `Sy`, `Sr`.
+    upper: [[f64; 6]; 4],
+}
+
+/// Most inverse iterations of [`Gram::smallest_eigenvector`].
+const INVERSE_ITERATIONS: usize = 12;
+
+fn symmetric(u: &[f64; 6]) -> Matrix3<f64> {
+    Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5])
+}
+
+impl Gram {
+    /// Adds the two rows `[a^T, 0, -x a^T]`, `[0, a^T, -y a^T]`.
+    pub fn add(&mut self, a: &Vector3<f64>, x: f64, y: f64) {
+        let aa = [
+            a.x * a.x,
+            a.x * a.y,
+            a.x * a.z,
+            a.y * a.y,
+            a.y * a.z,
+            a.z * a.z,
+        ];
+        let factors = [1.0, x, y, x * x + y * y];
+        for (moment, f) in self.upper.iter_mut().zip(factors) {
+            for (m, v) in moment.iter_mut().zip(aa) {
+                *m += f * v;
+            }
+        }
+    }
+
+    /// The four moments as matrices `(S, Sx, Sy, Sr)`.
+    pub fn blocks(&self) -> Blocks {
+        let [s, sx, sy, sr] = self.upper.map(|u| symmetric(&u));
+        Blocks { s, sx, sy, sr }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.upper.iter().flatten().all(|x| x.is_finite())
+    }
+}
+
+/// `M` by its blocks as matrices: for repeated products (the joint refinement keeps one per
+/// plane).
+#[derive(Debug, Clone, Copy)]
+pub struct Blocks {
     s: Matrix3<f64>,
     sx: Matrix3<f64>,
     sy: Matrix3<f64>,
     sr: Matrix3<f64>,
 }
 
-impl Default for Gram {
-    fn default() -> Self {
-        Self {
-            s: Matrix3::zeros(),
-            sx: Matrix3::zeros(),
-            sy: Matrix3::zeros(),
-            sr: Matrix3::zeros(),
-        }
-    }
-}
-
-/// Most inverse iterations of [`Gram::smallest_eigenvector`].
-const INVERSE_ITERATIONS: usize = 12;
-
-impl Gram {
-    /// Adds the two rows `[a^T, 0, -x a^T]`, `[0, a^T, -y a^T]`.
-    pub fn add(&mut self, a: &Vector3<f64>, x: f64, y: f64) {
-        let aa = a * a.transpose();
-        self.s += aa;
-        self.sx += aa * x;
-        self.sy += aa * y;
-        self.sr += aa * (x * x + y * y);
-    }
-
-    pub fn is_finite(&self) -> bool {
-        [&self.s, &self.sx, &self.sy, &self.sr]
-            .iter()
-            .all(|b| b.iter().all(|x| x.is_finite()))
-    }
-
+impl Blocks {
     /// The dense 9 x 9 matrix.
     pub fn full(&self) -> SMatrix<f64, 9, 9> {
         let mut m = SMatrix::<f64, 9, 9>::zeros();
@@ -67,6 +84,28 @@ impl Gram {
             m.fixed_view_mut::<3, 3>(c, r).copy_from(&b.transpose());
         }
         m
+    }
+
+    /// Whether the smallest eigenvalue, of eigenvector `x`, is simple: inverse iteration
+    /// (`solve` applies `(M + eps I)^-1`) on the orthogonal complement of `x` converges to the
+    /// second smallest eigenvector, and the Rayleigh quotient of its iterate bounds the second
+    /// eigenvalue from above. Degenerate points (collinear ones: a null space of dimension 2
+    /// or more) bring it to rounding level.
+    fn simple(
+        &self,
+        x: &SVector<f64, 9>,
+        solve: impl Fn(&SVector<f64, 9>) -> SVector<f64, 9>,
+    ) -> bool {
+        let mut z =
+            SVector::<f64, 9>::from_column_slice(&[0.3, -0.5, 0.7, 0.2, 0.9, -0.4, 0.6, -0.8, 0.1]);
+        for _ in 0..2 {
+            z -= x * x.dot(&z);
+            z = solve(&z);
+            z -= x * x.dot(&z);
+            z = z.normalize();
+        }
+        let trace = 2.0 * self.s.trace() + self.sr.trace();
+        z.dot(&self.mul(&z)) > 1e-11 * trace
     }
 
     /// `M X` through the blocks, for any number of columns.
@@ -108,8 +147,10 @@ impl Gram {
             );
             let x2 = q_inv * (y2 + xp * y0 + yp * y1);
             let mut x = SVector::<f64, 9>::zeros();
-            x.fixed_rows_mut::<3>(0).copy_from(&(p * (y0 + self.sx * x2)));
-            x.fixed_rows_mut::<3>(3).copy_from(&(p * (y1 + self.sy * x2)));
+            x.fixed_rows_mut::<3>(0)
+                .copy_from(&(p * (y0 + self.sx * x2)));
+            x.fixed_rows_mut::<3>(3)
+                .copy_from(&(p * (y1 + self.sy * x2)));
             x.fixed_rows_mut::<3>(6).copy_from(&x2);
             x
         };
@@ -133,7 +174,7 @@ impl Gram {
                 return None;
             }
             if change < 1e-13 {
-                return Some(x);
+                return self.simple(&x, &solve).then_some(x);
             }
             // Slow contraction: the two smallest eigenvalues are close.
             if change > 0.5 * previous_change {

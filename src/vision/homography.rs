@@ -47,10 +47,24 @@ impl Conditioning {
 
 /// The DLT estimate of `H` with `goal_i ~ H cur_i` (normalised coordinates, 4+ points), scaled
 /// and signed by [`normalize`]: `h` minimises `|A h|` over unit vectors, the smallest
-/// eigenvector of `A^T A` (Hartley-conditioned), found by [`Gram::smallest_eigenvector`] and,
+/// eigenvector of `A^T A` (Hartley-conditioned), found by [`Blocks::smallest_eigenvector`](super::gram::Blocks::smallest_eigenvector) and,
 /// when that does not converge, the dense eigen-solver. `None` for degenerate input (fewer than 4
 /// points, coincident or collinear points, non-finite values).
 pub fn estimate(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Matrix3<f64>> {
+    estimate_fit(cur, goal).map(|f| f.h)
+}
+
+/// A plane's homography with its scale-free determinant (from the same singular values).
+#[derive(Debug, Clone, Copy)]
+pub struct Fit {
+    /// `H`, normalised and signed by [`normalize`].
+    pub h: Matrix3<f64>,
+    /// [`scale_free_det`] of `h`.
+    pub det: f64,
+}
+
+/// [`estimate`] with the scale-free determinant of the result.
+pub fn estimate_fit(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Fit> {
     if cur.len() < 4 || cur.len() != goal.len() {
         return None;
     }
@@ -65,13 +79,18 @@ pub fn estimate(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Matrix3<f64
     if !m.is_finite() {
         return None;
     }
+    let m = m.blocks();
     let h = match m.smallest_eigenvector() {
         Some(h) => h,
         None => dense_smallest_eigenvector(&m.full())?,
     };
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let h = t2.inverse() * hn * t1.matrix();
-    normalize(&h, cur, goal)
+    let (h, sigma1) = normalize_scaled(&h, cur, goal)?;
+    Some(Fit {
+        h,
+        det: h.determinant() / (sigma1 * sigma1 * sigma1),
+    })
 }
 
 /// The smallest eigenvector of `M` by the dense symmetric eigen-solver, `None` when the null
@@ -98,6 +117,15 @@ pub fn normalize(
     cur: &[Point2<f64>],
     goal: &[Point2<f64>],
 ) -> Option<Matrix3<f64>> {
+    normalize_scaled(h, cur, goal).map(|(h, _)| h)
+}
+
+/// [`normalize`], with the largest singular value of the result, `sigma_1 / sigma_2`.
+fn normalize_scaled(
+    h: &Matrix3<f64>,
+    cur: &[Point2<f64>],
+    goal: &[Point2<f64>],
+) -> Option<(Matrix3<f64>, f64)> {
     let s = singular_values(h);
     if !(s[1] > 0.0 && s[1].is_finite()) {
         return None;
@@ -111,7 +139,7 @@ pub fn normalize(
     if side < 0.0 {
         h = -h;
     }
-    Some(h)
+    Some((h, s[0] / s[1]))
 }
 
 /// Sorted singular values `sigma_1 >= sigma_2 >= sigma_3`: `sigma_1^2`, `sigma_2^2` are the
@@ -188,14 +216,14 @@ pub fn estimate_robust(
     fy: f64,
     threshold_px: f64,
     scratch: &mut RobustScratch,
-) -> Option<Matrix3<f64>> {
-    let mut h = estimate(cur, goal)?;
+) -> Option<Fit> {
+    let mut fit = estimate_fit(cur, goal)?;
     for _ in 0..3 {
         scratch.errors.clear();
         scratch.errors.extend(
             cur.iter()
                 .zip(goal)
-                .map(|(p, q)| transfer_px(&h, p, q, fx, fy)),
+                .map(|(p, q)| transfer_px(&fit.h, p, q, fx, fy)),
         );
         scratch.sorted.clear();
         scratch.sorted.extend_from_slice(&scratch.errors);
@@ -219,9 +247,9 @@ pub fn estimate_robust(
         if scratch.cur.len() == cur.len() || scratch.cur.len() < 4 {
             break;
         }
-        h = estimate(&scratch.cur, &scratch.goal)?;
+        fit = estimate_fit(&scratch.cur, &scratch.goal)?;
     }
-    Some(h)
+    Some(fit)
 }
 
 /// Reusable buffers of [`estimate_robust`].

@@ -5,7 +5,7 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::homography::{self, RobustScratch};
-use super::subspace::{joint_motion, refine, PlaneModel, MAX_JOINT_PLANES};
+use super::subspace::{joint_motion, refine, start_cost, PlaneModel, MAX_JOINT_PLANES};
 use super::{hull_area, one_sided};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -195,6 +195,8 @@ pub struct Pipeline {
     joint_buf: Vec<nalgebra::Vector3<f64>>,
     /// Per plane, its refined `m_i = |t| n_i / d_i` at this step (None: not refined).
     joint_m: Vec<Option<nalgebra::Vector3<f64>>>,
+    /// The translation direction of the last joint refinement (its next starting point).
+    previous_t_hat: Option<nalgebra::Vector3<f64>>,
 }
 
 impl Pipeline {
@@ -226,6 +228,7 @@ impl Pipeline {
             joint_models: Vec::with_capacity(planes.len()),
             joint_buf: Vec::with_capacity(planes.len()),
             joint_m: vec![None; planes.len()],
+            previous_t_hat: None,
             solutions: vec![None; planes.len()],
         }
     }
@@ -393,6 +396,7 @@ impl Pipeline {
             && estimate.det.is_finite())
         {
             self.tracks = Tracks::default();
+            self.previous_t_hat = None;
             return Err(VisionError::NonFinite);
         }
         Ok(estimate)
@@ -415,14 +419,31 @@ impl Pipeline {
         self.joint_planes.sort_by(|a, b| b.2.total_cmp(&a.2));
         self.joint_planes.truncate(MAX_JOINT_PLANES);
         self.joint_models.clear();
-        self.joint_buf.clear();
         for (i, range, w) in &self.joint_planes {
             let h = self.planes[*i].h.expect("has H");
             let (cur, goal) = (&self.cur[range.clone()], &self.goal[range.clone()]);
             self.joint_models.push(PlaneModel::new(&h, cur, goal, *w));
-            self.joint_buf.push((h - init.r).transpose() * t_hat);
         }
-        let (r, t_hat) = refine(&init.r, &t_hat, &self.joint_models, &mut self.joint_buf);
+        // Start from this step's initial motion, or from the previous estimate carried by the
+        // commanded rotation when its cost is lower (then Gauss-Newton needs fewer
+        // iterations; the optimum is the same). The previous direction takes this step's sign.
+        let mut start = (init.r, t_hat);
+        if let (Some(r), Some(t)) = (self.tracks.chosen, self.previous_t_hat) {
+            let t = if t.dot(&t_hat) < 0.0 { -t } else { t };
+            if start_cost(&self.joint_models, &r, &t)
+                < start_cost(&self.joint_models, &init.r, &t_hat)
+            {
+                start = (r, t);
+            }
+        }
+        self.joint_buf.clear();
+        self.joint_buf.extend(
+            self.joint_models
+                .iter()
+                .map(|m| m.plane_vector(&start.0, &start.1)),
+        );
+        let (r, t_hat) = refine(&start.0, &start.1, &self.joint_models, &mut self.joint_buf);
+        self.previous_t_hat = Some(t_hat);
         let mut m_res = nalgebra::Vector3::zeros();
         let mut total = 0.0;
         for ((i, _, _), m) in self.joint_planes.iter().zip(&self.joint_buf) {
@@ -481,22 +502,23 @@ impl Pipeline {
             );
             let n = cur.len();
             state.row.points = n;
-            state.h = if n < 4 {
+            let fit = if n < 4 {
                 None
             } else if self.params.robust {
                 homography::estimate_robust(cur, goal, cam.fx, cam.fy, 2.0, &mut self.robust)
             } else {
-                homography::estimate(cur, goal)
+                homography::estimate_fit(cur, goal)
             };
-            let Some(h) = state.h else {
+            state.h = fit.map(|f| f.h);
+            let Some(fit) = fit else {
                 state.prev_area = None;
                 state.row.reproj_err = f64::NAN;
                 state.row.det = f64::NAN;
                 state.row.area_rate = f64::NAN;
                 continue;
             };
-            state.row.reproj_err = homography::rms_transfer_px(&h, cur, goal, cam.fx, cam.fy);
-            state.row.det = homography::scale_free_det(&h);
+            state.row.reproj_err = homography::rms_transfer_px(&fit.h, cur, goal, cam.fx, cam.fy);
+            state.row.det = fit.det;
             let centroid = self
                 .px
                 .iter()

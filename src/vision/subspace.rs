@@ -16,7 +16,7 @@
 //! normals and a translation above the noise: `None` otherwise.
 
 use super::decomposition::Motion;
-use super::gram::Gram;
+use super::gram::{Blocks, Gram};
 use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
 
 /// The shared motion of weighted homographies `(H_i, lambda_i)` whose weighted sum is `h_res`;
@@ -74,6 +74,12 @@ pub fn joint_motion(
     Some(Motion { r, t_over_d: t, n })
 }
 
+/// [`refine`] stops when an iteration lowers the cost by less than this fraction. The cost is
+/// about `n sigma^2` for `n` residuals of standard deviation `sigma`, so a decrease `f c`
+/// means the parameters moved by about `sqrt(f n)` standard deviations: 0.014 for
+/// `f = 1e-6` and 200 residuals, far inside the estimate's own uncertainty.
+const STOP_DECREASE: f64 = 1e-6;
+
 /// Most planes refined jointly (the heaviest are kept).
 pub const MAX_JOINT_PLANES: usize = 8;
 
@@ -86,14 +92,14 @@ fn vec9(h: &Matrix3<f64>) -> SVector<f64, 9> {
 /// the plane's own estimate `H0`: with `J_k = d pi(H p_k) / d vec(H)` at `H0` (2 x 9) and the
 /// residuals `e_k`, `cost(H) ~ |e + J d|^2 = c0 + 2 g^T d + d^T F d`, `d = vec(H) - vec(H0)`,
 /// `F = sum J_k^T J_k`, `g = sum J_k^T e_k`. With `y = H0 p_k`, `(u, v) = pi(y)`, the rows of
-/// `J_k` are `[a^T, 0, -u a^T]`, `[0, a^T, -v a^T]`, `a = p_k / y_z`: `F` is a [`Gram`]. One
+/// `J_k` are `[a^T, 0, -u a^T]`, `[0, a^T, -v a^T]`, `a = p_k / y_z`: `F` is a [`Gram`] matrix. One
 /// pass over the points per step, after which the joint refinement costs the same for 10 or
 /// 10,000 points. The scale of `H` is a gauge (`J_k vec(H0) = 0`), as in the exact cost.
 #[derive(Debug, Clone, Copy)]
 pub struct PlaneModel {
     h0: SVector<f64, 9>,
     c0: f64,
-    f: Gram,
+    f: Blocks,
     g: SVector<f64, 9>,
     weight: f64,
 }
@@ -127,10 +133,17 @@ impl PlaneModel {
         Self {
             h0: vec9(h0),
             c0,
-            f,
+            f: f.blocks(),
             g,
             weight,
         }
+    }
+
+    /// The plane's `m = (H0 - R)^T t^` for a motion `(R, t^)`: the least-squares `m` of
+    /// `H0 = R + t^ m^T` (the initial guess of [`refine`]).
+    pub fn plane_vector(&self, r: &Matrix3<f64>, t_hat: &Vector3<f64>) -> Vector3<f64> {
+        let h0 = Matrix3::from_fn(|i, j| self.h0[3 * i + j]);
+        (h0 - r).transpose() * t_hat
     }
 
     /// The modelled cost of `H`, `|e + J d|^2` (weighted): never negative.
@@ -140,12 +153,21 @@ impl PlaneModel {
     }
 }
 
+/// The modelled cost of the motion `(R, t^)` with each plane's [`PlaneModel::plane_vector`]:
+/// how good a starting point of [`refine`] it is.
+pub fn start_cost(planes: &[PlaneModel], r: &Matrix3<f64>, t_hat: &Vector3<f64>) -> f64 {
+    planes
+        .iter()
+        .map(|p| p.cost(&(r + t_hat * p.plane_vector(r, t_hat).transpose())))
+        .sum()
+}
+
 /// Joint maximum-likelihood refinement of `(R, t^, m_1..m_k)` over all planes,
 /// `H_i = R + t^ m_i^T`, minimising `sum_i lambda_i cost_i(H_i)` with each plane's cost
 /// through its [`PlaneModel`] (the reprojection errors `sum_k |pi(H_i p_k) - p*_k|^2`
 /// linearised at the plane's own estimate: exact to second order in the correction, which is
 /// at the noise level). Gauss-Newton with at most five iterations, fewer once the cost stops
-/// falling. The normal equations are block-arrowhead: the 5 shared parameters (rotation,
+/// falling ([`STOP_DECREASE`]). The normal equations are block-arrowhead: the 5 shared parameters (rotation,
 /// translation direction) against one independent 3 x 3 block per plane, so they are solved
 /// through the Schur complement on the shared block, in fixed-size stack matrices. This is the
 /// estimate that uses every plane's evidence on the shared motion; decomposing `H_res` alone
@@ -239,7 +261,7 @@ pub fn refine(
         if next >= current {
             break;
         }
-        let falling = next < current * (1.0 - 1e-9);
+        let falling = next < current * (1.0 - STOP_DECREASE);
         m[..k].copy_from_slice(&m_new[..k]);
         (r, t, current) = (r_new, t_new, next);
         if !falling {

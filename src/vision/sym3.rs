@@ -1,63 +1,78 @@
-//! Eigen-decomposition of symmetric 3 x 3 matrices by cyclic Jacobi rotations: the per-step
-//! 3 x 3 problems (singular values of homographies, the translation direction, the rotation's
-//! missing row) at a fraction of the cost of a general iterative solver, with its accuracy
-//! (eigenvalues to about `1e-16 |A|` even when they are nearly equal, orthonormal vectors).
+//! Eigen-decomposition of symmetric 3 x 3 matrices in closed form: the per-step 3 x 3
+//! problems (singular values of homographies, the translation direction, the rotation's
+//! missing row) at a fraction of the cost of an iterative solver, with its accuracy.
+//!
+//! The trigonometric solution of the characteristic cubic (Smith 1961) is accurate for an
+//! isolated eigenvalue but loses half the digits of two nearly equal ones (`acos` near +-1).
+//! So only the most isolated eigenvalue is taken from it, its eigenvector from the cross
+//! products of the rows of `A - l I`, and the other two from the exact 2 x 2 problem on the
+//! orthogonal complement: every eigenvalue to about `1e-16 |A|`, vectors orthonormal.
 
 use nalgebra::{Matrix3, Vector3};
 
-/// Most Jacobi sweeps; convergence is quadratic, 4-5 sweeps reach rounding.
-const MAX_SWEEPS: usize = 12;
-
 /// Eigenvalues `l1 >= l2 >= l3` of the symmetric `a` and their unit eigenvectors (columns,
-/// same order). `a` must be finite.
+/// same order). Non-finite input gives non-finite output.
 pub fn eigen(a: &Matrix3<f64>) -> ([f64; 3], Matrix3<f64>) {
-    let mut a = *a;
-    let mut v = Matrix3::identity();
-    for _ in 0..MAX_SWEEPS {
-        let off = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
-        let diag = a[(0, 0)].powi(2) + a[(1, 1)].powi(2) + a[(2, 2)].powi(2);
-        if !(off > 1e-34 * diag) {
-            break;
-        }
-        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            let apq = a[(p, q)];
-            if apq == 0.0 {
-                continue;
-            }
-            // The rotation in the (p, q) plane that zeroes a_pq: tan of its angle is the
-            // smaller root of t^2 + 2 theta t - 1 = 0.
-            let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
-            let t = if theta.abs() > 1e150 {
-                0.5 / theta
-            } else {
-                theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
-            };
-            let c = 1.0 / (t * t + 1.0).sqrt();
-            let s = t * c;
-            let tau = s / (1.0 + c);
-            // A <- J^T A J and V <- V J, only the entries that change (r: the third index).
-            let r = 3 - p - q;
-            a[(p, p)] -= t * apq;
-            a[(q, q)] += t * apq;
-            a[(p, q)] = 0.0;
-            a[(q, p)] = 0.0;
-            let (g, h) = (a[(r, p)], a[(r, q)]);
-            a[(r, p)] = g - s * (h + g * tau);
-            a[(r, q)] = h + s * (g - h * tau);
-            a[(p, r)] = a[(r, p)];
-            a[(q, r)] = a[(r, q)];
-            for k in 0..3 {
-                let (g, h) = (v[(k, p)], v[(k, q)]);
-                v[(k, p)] = g - s * (h + g * tau);
-                v[(k, q)] = h + s * (g - h * tau);
-            }
-        }
+    let q = a.trace() / 3.0;
+    let off = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
+    let diag = (a[(0, 0)] - q).powi(2) + (a[(1, 1)] - q).powi(2) + (a[(2, 2)] - q).powi(2);
+    let p = ((diag + 2.0 * off) / 6.0).sqrt();
+    if p == 0.0 {
+        // A multiple of the identity.
+        return ([q; 3], Matrix3::identity());
     }
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&x, &y| a[(y, y)].total_cmp(&a[(x, x)]));
-    let values = order.map(|k| a[(k, k)]);
-    let vectors = Matrix3::from_columns(&order.map(|k| v.column(k).into_owned()));
-    (values, vectors)
+    // B = (A - q I) / p has eigenvalues 2 cos(phi + 2 pi k / 3), phi = acos(det B / 2) / 3
+    // in [0, pi/3]: below pi/6 the largest is the isolated one, above it the smallest.
+    let b = (a - Matrix3::identity() * q) / p;
+    let phi = (b.determinant() / 2.0).clamp(-1.0, 1.0).acos() / 3.0;
+    let isolated_is_largest = phi < std::f64::consts::PI / 6.0;
+    let shift = if isolated_is_largest {
+        0.0
+    } else {
+        2.0 * std::f64::consts::FRAC_PI_3
+    };
+    let l = q + 2.0 * p * (phi + shift).cos();
+    let v = isolated_vector(a, l);
+    // An orthonormal basis (u, w) of the plane orthogonal to v, and A on it.
+    let axis = if v.x.abs() < 0.6 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = v.cross(&axis).normalize();
+    let w = v.cross(&u);
+    let (au, aw) = (a * u, a * w);
+    let (b11, b12, b22) = (u.dot(&au), u.dot(&aw), w.dot(&aw));
+    let mean = 0.5 * (b11 + b22);
+    let radius = (0.5 * (b11 - b22)).hypot(b12);
+    let angle = 0.5 * (2.0 * b12).atan2(b11 - b22);
+    let (c, s) = (angle.cos(), angle.sin());
+    let hi = u * c + w * s;
+    let lo = w * c - u * s;
+    let l_iso = v.dot(&(a * v));
+    let mut pairs = [(l_iso, v), (mean + radius, hi), (mean - radius, lo)];
+    pairs.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
+    (
+        pairs.map(|(l, _)| l),
+        Matrix3::from_columns(&pairs.map(|(_, v)| v)),
+    )
+}
+
+/// The unit eigenvector of the isolated eigenvalue `l`: the rows of `a - l I` span the plane
+/// orthogonal to it, so it is their largest cross product (the best conditioned pair).
+fn isolated_vector(a: &Matrix3<f64>, l: f64) -> Vector3<f64> {
+    let m = a - Matrix3::identity() * l;
+    let (r0, r1, r2): (Vector3<f64>, Vector3<f64>, Vector3<f64>) = (
+        m.row(0).transpose(),
+        m.row(1).transpose(),
+        m.row(2).transpose(),
+    );
+    let crosses = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+    let best = crosses
+        .into_iter()
+        .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))
+        .expect("three crosses");
+    best.normalize()
 }
 
 /// The unit eigenvector of the largest (`largest = true`) or smallest eigenvalue.

@@ -107,15 +107,20 @@ impl World {
             return Sight::Hidden;
         }
         let sides = &self.side[f * self.planes.len()..(f + 1) * self.planes.len()];
-        let occluded = self.planes.iter().zip(sides).enumerate().any(|(j, (other, &db))| {
-            j != feature.plane
-                && other.polygon.blocks_segment_from(
-                    centre,
-                    &feature.position,
-                    other.polygon.signed_distance(centre),
-                    db,
-                )
-        });
+        let occluded = self
+            .planes
+            .iter()
+            .zip(sides)
+            .enumerate()
+            .any(|(j, (other, &db))| {
+                j != feature.plane
+                    && other.polygon.blocks_segment_from(
+                        centre,
+                        &feature.position,
+                        other.polygon.signed_distance(centre),
+                        db,
+                    )
+            });
         if occluded {
             Sight::Hidden
         } else {
