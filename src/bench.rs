@@ -115,7 +115,7 @@ impl Episode {
             goal_px,
             pose: scene.start,
             step: 0,
-            diag: Diagnostics::default(),
+            diag: Diagnostics::for_planes(scene.planes.len()),
         }
     }
 

@@ -127,6 +127,19 @@ pub struct Diagnostics {
     pub motion: Option<crate::vision::Motion>,
 }
 
+impl Diagnostics {
+    /// Buffers sized for a scene of `planes` planes, so that the steps do not allocate (an
+    /// event, a switch, still formats its message).
+    pub fn for_planes(planes: usize) -> Self {
+        Self {
+            weights: Vec::with_capacity(planes),
+            source: String::with_capacity(128),
+            events: Vec::with_capacity(4),
+            motion: None,
+        }
+    }
+}
+
 /// Why a controller cannot produce a twist.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlError {

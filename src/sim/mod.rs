@@ -132,7 +132,7 @@ pub fn run(
     let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
     let mut frame = Frame::with_features(world.features().len());
-    let mut diag = Diagnostics::default();
+    let mut diag = Diagnostics::for_planes(scene.planes.len());
     let mut metrics = MetricsAccumulator::new(scene, &goal_px);
     let dt = scene.control.dt;
     let mut pose = scene.start;

@@ -1,0 +1,95 @@
+//! The servo step allocates nothing after the first steps: a counting global allocator
+//! watches the closed loop of every law (no logs) on the shipped scenes.
+
+mod common;
+
+use servo::control::{make_controller, LawKind};
+use servo::sim::{self, Recorder, StepRecord};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Counts every allocation and reallocation of the process.
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.alloc(layout)
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        System.dealloc(ptr, layout)
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        System.realloc(ptr, layout, new_size)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// The allocation count after each recorded step, and its number of events.
+struct Snapshots(Vec<(u64, usize)>);
+
+impl Recorder for Snapshots {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        self.0
+            .push((ALLOCATIONS.load(Ordering::Relaxed), rec.events.len()));
+        Ok(())
+    }
+}
+
+/// Runs `law` on `scene` for 400 steps; returns the allocations of steps 1 to the last but one
+/// (the final row carries the stop reason, formatted once) that had no event, those of steps
+/// with events beyond one per event, and the steps run.
+fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
+    let mut s = common::shipped(scene);
+    s.stop.translation = 0.0; // run all max_steps
+    s.control.max_steps = 400;
+    let mut c = make_controller(law, &s);
+    let mut snaps = Snapshots(Vec::with_capacity(1000));
+    let out = sim::run(&s, c.as_mut(), &mut snaps, None).unwrap();
+    let n = snaps.0.len();
+    assert!(
+        n > 10,
+        "{law} on {scene}: only {n} steps ({:?})",
+        out.status
+    );
+    let (mut quiet, mut beyond_events) = (0, 0);
+    for k in 1..n - 1 {
+        let (added, events) = (snaps.0[k].0 - snaps.0[k - 1].0, snaps.0[k].1 as u64);
+        if events == 0 {
+            quiet += added;
+        } else {
+            beyond_events += added.saturating_sub(events);
+        }
+    }
+    (quiet, beyond_events, n)
+}
+
+// One test binary, one test: the counter is global, parallel tests would mix their counts.
+#[test]
+fn the_servo_step_allocates_nothing_after_the_first() {
+    let mut report = Vec::new();
+    for scene in [
+        "four-planes.toml",
+        "paper-fig3.toml",
+        "paper-fig4.toml",
+        "planar.toml",
+    ] {
+        for law in LawKind::ALL {
+            if law == LawKind::VirtualParallax {
+                continue; // a baseline that searches triplets with vectors each step
+            }
+            let (quiet, beyond, steps) = allocations_per_run(scene, law);
+            report.push(format!(
+                "{scene} {law}: {steps} steps, {quiet} allocations in steps without events, \
+                 {beyond} beyond one per event"
+            ));
+            assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
+        }
+    }
+    println!("{}", report.join("\n"));
+}
