@@ -120,6 +120,8 @@ fn mcap_reads_back_indexed_with_the_expected_channels() {
         ("/tf", "foxglove.FrameTransforms"),
         ("/camera/calibration", "foxglove.CameraCalibration"),
         ("/camera/annotations", "foxglove.ImageAnnotations"),
+        ("/camera/goal", "foxglove.ImageAnnotations"),
+        ("/camera/trails", "foxglove.ImageAnnotations"),
         ("/scene", "foxglove.SceneUpdate"),
         ("/camera_path", "foxglove.SceneUpdate"),
         ("/events", "foxglove.Log"),
@@ -160,6 +162,10 @@ fn mcap_reads_back_indexed_with_the_expected_channels() {
         );
     }
     assert_eq!(counts["/events"], 1);
+    // The slow topics: every 50 steps (goal points, static scene), every 5 (trails).
+    let steps = r.summary.steps as u64;
+    assert_eq!(counts["/camera/goal"], steps.div_ceil(50));
+    assert_eq!(counts["/camera/trails"], steps.div_ceil(5));
 }
 
 #[test]

@@ -32,20 +32,6 @@ struct StepRow<'a> {
 }
 
 #[derive(Serialize)]
-struct FeatureRow<'a> {
-    step: u32,
-    feature: usize,
-    plane: &'a str,
-    visible: u8,
-    u: Option<f64>,
-    v: Option<f64>,
-    u_true: Option<f64>,
-    v_true: Option<f64>,
-    u_goal: Option<f64>,
-    v_goal: Option<f64>,
-}
-
-#[derive(Serialize)]
 struct WeightCsvRow<'a> {
     step: u32,
     plane: &'a str,
@@ -168,24 +154,34 @@ impl CsvLog {
             visible: rec.frame.visible,
             source: rec.source,
         })?;
+        // The feature table is most of the log (one row a feature a step): its fields are
+        // written directly, the same bytes as serialising a row (ryu for floats, empty for
+        // none), without serde's per-field dispatch.
+        let (mut ints, mut floats) = (itoa::Buffer::new(), ryu::Buffer::new());
+        let w = &mut self.features;
         for (f, &plane) in self.feature_plane.iter().enumerate() {
             let (m, t, g) = (
                 rec.frame.measured_px[f],
                 rec.frame.true_px[f],
                 rec.goal_px[f],
             );
-            self.features.serialize(FeatureRow {
-                step: rec.step,
-                feature: f,
-                plane: &self.plane_names[plane],
-                visible: t.is_some() as u8,
-                u: m.map(|p| p.x),
-                v: m.map(|p| p.y),
-                u_true: t.map(|p| p.x),
-                v_true: t.map(|p| p.y),
-                u_goal: g.map(|p| p.x),
-                v_goal: g.map(|p| p.y),
-            })?;
+            w.write_field(ints.format(rec.step))?;
+            w.write_field(ints.format(f))?;
+            w.write_field(&self.plane_names[plane])?;
+            w.write_field(if t.is_some() { "1" } else { "0" })?;
+            for p in [m, t, g] {
+                match p {
+                    Some(p) => {
+                        w.write_field(floats.format(p.x))?;
+                        w.write_field(floats.format(p.y))?;
+                    }
+                    None => {
+                        w.write_field([])?;
+                        w.write_field([])?;
+                    }
+                }
+            }
+            w.write_record(None::<&[u8]>)?;
         }
         for w in rec.weights {
             self.weights.serialize(WeightCsvRow {

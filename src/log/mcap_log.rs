@@ -5,12 +5,14 @@
 //! |---|---|---|
 //! | `/tf` | `foxglove.FrameTransforms` (world -> camera, world -> goal_camera) | every step |
 //! | `/camera/calibration` | `foxglove.CameraCalibration` (frame `camera`) | every step |
-//! | `/camera/annotations` | `foxglove.ImageAnnotations` (measured, true, goal points, trails) | every step |
+//! | `/camera/annotations` | `foxglove.ImageAnnotations` (measured and true points) | every step |
+//! | `/camera/goal` | `foxglove.ImageAnnotations` (goal points) | first step, then every 50 |
+//! | `/camera/trails` | `foxglove.ImageAnnotations` (short trails of the measured points) | every 5 steps |
 //! | `/twist` | `servotwist.ServoTwist` | every step |
 //! | `/errors` | `servoerrors.ServoErrors` | every step |
 //! | `/weights` | `servoweights.ServoWeights` | every step |
 //! | `/scene` | `foxglove.SceneUpdate` (planes, features, both frusta) | first step, then every 50 |
-//! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far) | every 10 steps and the last |
+//! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 25 steps and the last |
 //! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
 
 use crate::geometry::{Intrinsics, Pose};
@@ -70,9 +72,9 @@ pub struct ServoWeights {
 }
 
 const SCENE_EVERY: u32 = 50;
-const PATH_EVERY: u32 = 10;
+const PATH_EVERY: u32 = 25;
 /// The stored path is halved (every other point kept) when it reaches this many points.
-const PATH_CAP: usize = 4096;
+const PATH_CAP: usize = 1024;
 const TRAIL_LEN: usize = 8;
 const TRAIL_EVERY: u32 = 5;
 
@@ -129,6 +131,8 @@ pub struct McapLog {
     tf: Channel<FrameTransforms>,
     calibration: Channel<CameraCalibration>,
     annotations: Channel<ImageAnnotations>,
+    goal_annotations: Channel<ImageAnnotations>,
+    trails_channel: Channel<ImageAnnotations>,
     twist: Channel<ServoTwist>,
     errors: Channel<ServoErrors>,
     weights: Channel<ServoWeights>,
@@ -150,6 +154,7 @@ impl McapLog {
         let context = Context::new();
         let options = McapWriteOptions::new()
             .compression(Some(McapCompression::Zstd))
+            .compression_level(1)
             .chunk_size(Some(1 << 20));
         let file = File::create(path).map_err(|e| {
             io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
@@ -162,6 +167,8 @@ impl McapLog {
             tf: context.channel_builder("/tf").build(),
             calibration: context.channel_builder("/camera/calibration").build(),
             annotations: context.channel_builder("/camera/annotations").build(),
+            goal_annotations: context.channel_builder("/camera/goal").build(),
+            trails_channel: context.channel_builder("/camera/trails").build(),
             twist: context.channel_builder("/twist").build(),
             errors: context.channel_builder("/errors").build(),
             weights: context.channel_builder("/weights").build(),
@@ -196,8 +203,7 @@ impl McapLog {
         );
         self.calibration
             .log_with_time(&calibration(&self.camera, t), ns);
-        let annotations = self.annotations_of(rec);
-        self.annotations.log_with_time(&annotations, ns);
+        self.log_annotations(rec, ns);
         let tw = rec.twist;
         self.twist.log_with_time(
             &ServoTwist {
@@ -289,7 +295,10 @@ impl McapLog {
         );
     }
 
-    fn annotations_of(&mut self, rec: &StepRecord) -> ImageAnnotations {
+    /// The image annotations: measured and true points every step; the goal points (which do
+    /// not move) with the static scene; the trails when they grow, as one line list. Splitting
+    /// them keeps the per-step message small: the trails were half the cost of the log.
+    fn log_annotations(&mut self, rec: &StepRecord, ns: u64) {
         let ts = Some(stamp(rec.t));
         let collect = |v: &[Option<nalgebra::Point2<f64>>]| -> Vec<Point2> {
             v.iter()
@@ -297,28 +306,58 @@ impl McapLog {
                 .map(|p| Point2 { x: p.x, y: p.y })
                 .collect()
         };
-        let points = |pts: Vec<Point2>, c: Option<Color>, size: f64| PointsAnnotation {
-            timestamp: ts,
-            r#type: points_annotation::Type::Points as i32,
-            points: pts,
-            outline_color: c,
-            fill_color: c,
-            thickness: size,
-            ..Default::default()
-        };
-        let mut list = vec![
-            points(collect(rec.goal_px), color(0.2, 0.5, 1.0, 1.0), 6.0),
-            points(collect(&rec.frame.true_px), color(0.2, 0.9, 0.2, 1.0), 4.0),
-            points(
-                collect(&rec.frame.measured_px),
-                color(1.0, 0.2, 0.2, 1.0),
-                4.0,
-            ),
-        ];
+        let points =
+            |pts: Vec<Point2>, c: Option<Color>, size: f64, kind: points_annotation::Type| {
+                PointsAnnotation {
+                    timestamp: ts,
+                    r#type: kind as i32,
+                    points: pts,
+                    outline_color: c,
+                    fill_color: c,
+                    thickness: size,
+                    ..Default::default()
+                }
+            };
+        let dots = points_annotation::Type::Points;
+        self.annotations.log_with_time(
+            &ImageAnnotations {
+                points: vec![
+                    points(
+                        collect(&rec.frame.true_px),
+                        color(0.2, 0.9, 0.2, 1.0),
+                        4.0,
+                        dots,
+                    ),
+                    points(
+                        collect(&rec.frame.measured_px),
+                        color(1.0, 0.2, 0.2, 1.0),
+                        4.0,
+                        dots,
+                    ),
+                ],
+                ..Default::default()
+            },
+            ns,
+        );
+        if rec.step.is_multiple_of(SCENE_EVERY) {
+            self.goal_annotations.log_with_time(
+                &ImageAnnotations {
+                    points: vec![points(
+                        collect(rec.goal_px),
+                        color(0.2, 0.5, 1.0, 1.0),
+                        6.0,
+                        dots,
+                    )],
+                    ..Default::default()
+                },
+                ns,
+            );
+        }
+        let grows = rec.step.is_multiple_of(TRAIL_EVERY);
         for (f, trail) in self.trails.iter_mut().enumerate() {
             match rec.frame.measured_px[f] {
                 None => trail.clear(),
-                Some(p) if rec.step.is_multiple_of(TRAIL_EVERY) => {
+                Some(p) if grows => {
                     if trail.len() == TRAIL_LEN {
                         trail.remove(0);
                     }
@@ -326,20 +365,27 @@ impl McapLog {
                 }
                 Some(_) => {}
             }
-            if trail.len() >= 2 {
-                list.push(PointsAnnotation {
-                    timestamp: ts,
-                    r#type: points_annotation::Type::LineStrip as i32,
-                    points: trail.clone(),
-                    outline_color: color(1.0, 0.5, 0.5, 0.8),
-                    thickness: 1.0,
-                    ..Default::default()
-                });
-            }
         }
-        ImageAnnotations {
-            points: list,
-            ..Default::default()
+        if grows {
+            let segments: Vec<Point2> = self
+                .trails
+                .iter()
+                .flat_map(|t| t.windows(2).flat_map(|w| [w[0].clone(), w[1].clone()]))
+                .collect();
+            let mut list = points(
+                segments,
+                color(1.0, 0.5, 0.5, 0.8),
+                1.0,
+                points_annotation::Type::LineList,
+            );
+            list.fill_color = None;
+            self.trails_channel.log_with_time(
+                &ImageAnnotations {
+                    points: vec![list],
+                    ..Default::default()
+                },
+                ns,
+            );
         }
     }
 
