@@ -6,7 +6,8 @@
 //! law the stages are those of the paper's pipeline: tracking, the per-plane homographies,
 //! the weights, the motion (fusion, subspace, decomposition, joint refinement), the control
 //! law, the integration; for the other laws the law is one stage. The loop's throughput
-//! (`sim::run` without logs, metrics included) is measured separately.
+//! (`sim::run` without logs, metrics included) is measured separately, and with `logs` the
+//! same loop writing its full logs.
 
 use crate::control::{make_controller, make_proposed, Diagnostics, LawKind, Observation};
 use crate::geometry::{exp_se3, Twist};
@@ -25,6 +26,8 @@ pub struct BenchOptions {
     pub warmup: usize,
     /// Steps of the whole loop timed for the throughput.
     pub loop_steps: usize,
+    /// Also time the loop with full logs (CSV + MCAP written to a temporary folder).
+    pub logs: bool,
 }
 
 impl Default for BenchOptions {
@@ -33,6 +36,7 @@ impl Default for BenchOptions {
             steps: 20_000,
             warmup: 500,
             loop_steps: 20_000,
+            logs: false,
         }
     }
 }
@@ -62,6 +66,10 @@ pub struct BenchReport {
     /// The whole loop (`sim::run`, no logs, metrics included): mean time a step and rate.
     pub loop_ns_per_step: f64,
     pub loop_steps_per_s: f64,
+    /// With `--logs`: the same loop writing every log (ns a step), and its cost over the
+    /// bare loop (fraction).
+    pub full_logs_ns_per_step: Option<f64>,
+    pub full_logs_overhead: Option<f64>,
 }
 
 /// The stages of the proposed law's step, in order.
@@ -221,7 +229,10 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
             .collect()
     };
     let per_step: Vec<u64> = timed.chunks(stages.len()).map(|c| c.iter().sum()).collect();
-    let (loop_ns, loop_rate) = time_loop(scene, law, options.loop_steps);
+    let (loop_ns, loop_rate) = time_loop(scene, law, options.loop_steps, false);
+    let full_logs = options
+        .logs
+        .then(|| time_loop(scene, law, options.loop_steps, true).0);
     BenchReport {
         scene: scene.name.clone(),
         law: law.name(),
@@ -236,22 +247,41 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         step: summarize("step", "the sum of the stages", per_step),
         loop_ns_per_step: loop_ns,
         loop_steps_per_s: loop_rate,
+        full_logs_ns_per_step: full_logs,
+        full_logs_overhead: full_logs.map(|ns| ns / loop_ns - 1.0),
     }
 }
 
-/// Runs the whole loop (no logs) until `steps` steps have run; returns (ns a step, steps/s).
-fn time_loop(scene: &Scene, law: LawKind, steps: usize) -> (f64, f64) {
+/// Runs the whole loop until `steps` steps have run (runs of at most `steps` steps that stop
+/// only at `max_steps` or on a failure, restarted with the next seed); returns (ns a step,
+/// steps/s). With `logs`, every run writes its full logs (CSV + MCAP) into a temporary folder.
+fn time_loop(scene: &Scene, law: LawKind, steps: usize, logs: bool) -> (f64, f64) {
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let scratch = std::env::temp_dir().join(format!("servo-bench-{}-{call}", std::process::id()));
     let (mut done, mut restart) = (0usize, 0u64);
     let start = Instant::now();
     while done < steps.max(1) {
         let mut s = scene.clone();
         s.noise.seed = s.noise.seed.wrapping_add(restart);
-        let mut c = make_controller(law, &s);
-        let outcome = sim::run(&s, c.as_mut(), &mut NoRecorder, None).expect("no recorder io");
-        done += outcome.steps as usize;
+        s.control.max_steps = (steps - done).max(2) as u32;
+        s.stop.translation = 0.0;
+        let ran = if logs {
+            let opts = crate::experiment::RunOptions {
+                out: Some(scratch.clone()),
+                force: true,
+                progress: false,
+            };
+            crate::experiment::run(&s, law, &opts, None).map(|r| r.summary.steps)
+        } else {
+            let mut c = make_controller(law, &s);
+            sim::run(&s, c.as_mut(), &mut NoRecorder, None).map(|o| o.steps)
+        };
+        done += ran.map(|n| n as usize).unwrap_or(steps);
         restart += 1;
     }
     let secs = start.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&scratch);
     (secs * 1e9 / done as f64, done as f64 / secs)
 }
 
@@ -300,6 +330,14 @@ impl BenchReport {
             self.loop_ns_per_step / 1e3,
             self.loop_steps_per_s
         );
+        if let (Some(ns), Some(over)) = (self.full_logs_ns_per_step, self.full_logs_overhead) {
+            let _ = writeln!(
+                out,
+                "with full logs (CSV + MCAP): {:.2} us a step, {:+.0}% over the bare loop",
+                ns / 1e3,
+                over * 100.0
+            );
+        }
         out
     }
 }

@@ -116,6 +116,9 @@ enum Command {
         /// Steps timed stage by stage (and steps of the whole loop).
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
+        /// Also time the loop writing its full logs (CSV + MCAP, to a temporary folder).
+        #[arg(long)]
+        logs: bool,
         /// Print the report as JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -301,6 +304,7 @@ fn main() -> ExitCode {
             scene,
             law,
             steps,
+            logs,
             json,
         } => {
             let law: Vec<String> = law.into_iter().collect();
@@ -311,6 +315,7 @@ fn main() -> ExitCode {
             let options = servo::bench::BenchOptions {
                 steps: steps.max(1),
                 loop_steps: steps.max(1),
+                logs,
                 ..Default::default()
             };
             let report = servo::bench::bench(&scene, laws[0], &options);

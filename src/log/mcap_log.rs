@@ -370,7 +370,7 @@ impl McapLog {
             let segments: Vec<Point2> = self
                 .trails
                 .iter()
-                .flat_map(|t| t.windows(2).flat_map(|w| [w[0].clone(), w[1].clone()]))
+                .flat_map(|t| t.windows(2).flat_map(|w| [w[0], w[1]]))
                 .collect();
             let mut list = points(
                 segments,

@@ -174,13 +174,13 @@ impl Blocks {
                 return None;
             }
             if change < 1e-13 {
-                return self.simple(&x, &solve).then_some(x);
+                return self.simple(&x, solve).then_some(x);
             }
             // Slow contraction: the two smallest eigenvalues are close (or rounding).
             if change > 0.5 * previous_change {
                 if change < 1e-9 {
                     // Stalled at the rounding level of an ill-conditioned M: converged.
-                    return self.simple(&x, &solve).then_some(x);
+                    return self.simple(&x, solve).then_some(x);
                 }
                 return None;
             }

@@ -1,0 +1,87 @@
+//! `servo bench`: the stage table and its JSON, through the binary and the library.
+
+mod common;
+
+use servo::bench::{bench, BenchOptions};
+use servo::control::LawKind;
+use std::process::Command;
+
+#[test]
+fn bench_json_lists_every_stage_of_the_proposed_step() {
+    let out = Command::new(env!("CARGO_BIN_EXE_servo"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["bench", "--steps", "300", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["scene"], "four-planes");
+    assert_eq!(report["law"], "proposed");
+    assert_eq!(report["features"], 100);
+    let stages: Vec<&str> = report["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["stage"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        stages,
+        [
+            "measure",
+            "homographies",
+            "weights",
+            "motion",
+            "control",
+            "integrate"
+        ]
+    );
+    let sum: f64 = report["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["mean_ns"].as_f64().unwrap())
+        .sum();
+    let step = report["step"]["mean_ns"].as_f64().unwrap();
+    assert!(
+        step > 0.0 && (sum - step).abs() <= 1e-6 * step,
+        "{sum} vs {step}"
+    );
+    for s in report["stages"].as_array().unwrap() {
+        assert!(s["p90_ns"].as_f64().unwrap() >= s["median_ns"].as_f64().unwrap());
+    }
+    assert!(report["loop_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(report["full_logs_ns_per_step"].is_null());
+}
+
+#[test]
+fn bench_times_any_law_and_the_loop_with_logs() {
+    let scene = common::shipped("paper-fig3.toml");
+    let options = BenchOptions {
+        steps: 200,
+        warmup: 10,
+        loop_steps: 200,
+        logs: true,
+    };
+    let r = bench(&scene, LawKind::Pbvs, &options);
+    let stages: Vec<&str> = r.stages.iter().map(|s| s.stage).collect();
+    assert_eq!(stages, ["measure", "law", "integrate"]);
+    assert_eq!(r.steps, 200);
+    let logs = r.full_logs_ns_per_step.unwrap();
+    assert!(logs > 0.0 && r.full_logs_overhead.unwrap() > -1.0);
+    assert!(r.table().contains("| law |"));
+    assert!(r.table().contains("with full logs"));
+}
+
+#[test]
+fn bench_reports_a_bad_scene_like_run() {
+    let out = Command::new(env!("CARGO_BIN_EXE_servo"))
+        .args(["bench", "no-such-scene.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such-scene.toml"));
+}
