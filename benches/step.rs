@@ -14,6 +14,7 @@ use servo::vision::homography;
 use servo::world::{Frame, Sensor, World};
 use std::hint::black_box;
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 fn shipped(name: &str) -> Scene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -65,6 +66,50 @@ impl Loop {
         l
     }
 
+    /// One whole step, stage by stage (the stages of `servo bench`); returns the time of
+    /// stage `timed` (0 measure, 1 homographies, 2 weights, 3 motion, 4 control, 5 integrate).
+    /// Restarts from the start pose after 300 steps.
+    fn advance_timed(&mut self, timed: usize) -> Duration {
+        let dt = self.scene.control.dt;
+        let mut clock = Clock::new(timed);
+        self.sensor
+            .measure(&self.world, &self.pose, &mut self.frame);
+        clock.lap();
+        self.diag.weights.clear();
+        self.diag.source.clear();
+        self.diag.events.clear();
+        let obs = Observation {
+            step: self.step,
+            camera: &self.scene.camera,
+            frame: &self.frame,
+            goal_px: &self.goal_px,
+            true_pose: &self.pose,
+            true_goal: &self.scene.goal,
+        };
+        let estimator = self.law.estimator_mut();
+        estimator
+            .pipeline_mut()
+            .homographies(&self.frame, &self.goal_px, dt);
+        clock.lap();
+        estimator.pipeline_mut().weights(dt);
+        self.diag
+            .weights
+            .extend(estimator.pipeline().rows().cloned());
+        clock.lap();
+        let step = estimator.decide(&obs, &mut self.diag).expect("an estimate");
+        clock.lap();
+        let xi = self.law.control(&obs, &step).expect("a twist");
+        clock.lap();
+        self.pose *= exp_se3(&(xi * dt));
+        self.pose.rotation.renormalize();
+        clock.lap();
+        self.step += 1;
+        if self.step > 300 {
+            *self = Loop::new(self.scene.clone(), 0);
+        }
+        clock.total
+    }
+
     /// One whole step: measure, the law, integrate.
     fn advance(&mut self) {
         self.sensor
@@ -90,54 +135,52 @@ impl Loop {
     }
 }
 
+/// Accumulates the time of one lap (stage) of a step.
+struct Clock {
+    timed: usize,
+    lap: usize,
+    last: Instant,
+    total: Duration,
+}
+
+impl Clock {
+    fn new(timed: usize) -> Self {
+        Self {
+            timed,
+            lap: 0,
+            last: Instant::now(),
+            total: Duration::ZERO,
+        }
+    }
+
+    fn lap(&mut self) {
+        let now = Instant::now();
+        if self.lap == self.timed {
+            self.total += now - self.last;
+        }
+        self.lap += 1;
+        self.last = now;
+    }
+}
+
+/// Each stage of the proposed step, timed alone inside the running loop (every iteration is a
+/// new step, so the stages see the frames of real runs, not one frame over and over).
 fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("stage");
-    let mut l = Loop::new(shipped("four-planes.toml"), 40);
-    let dt = l.scene.control.dt;
-    g.bench_function("measure", |b| {
-        b.iter(|| l.sensor.measure(&l.world, black_box(&l.pose), &mut l.frame))
-    });
-    g.bench_function("homographies", |b| {
-        b.iter(|| {
-            l.law
-                .estimator_mut()
-                .pipeline_mut()
-                .homographies(black_box(&l.frame), &l.goal_px, dt)
-        })
-    });
-    g.bench_function("weights", |b| {
-        b.iter(|| l.law.estimator_mut().pipeline_mut().weights(black_box(dt)))
-    });
-    let obs = Observation {
-        step: l.step,
-        camera: &l.scene.camera,
-        frame: &l.frame,
-        goal_px: &l.goal_px,
-        true_pose: &l.pose,
-        true_goal: &l.scene.goal,
-    };
-    g.bench_function("motion", |b| {
-        b.iter(|| {
-            l.diag.source.clear();
-            l.law
-                .estimator_mut()
-                .decide(black_box(&obs), &mut l.diag)
-                .unwrap()
-        })
-    });
-    let step = l.law.estimator_mut().decide(&obs, &mut l.diag).unwrap();
-    g.bench_function("control", |b| {
-        b.iter(|| l.law.control(black_box(&obs), &step).unwrap())
-    });
-    let xi = l.law.control(&obs, &step).unwrap() * dt;
-    g.bench_function("integrate", |b| {
-        b.iter(|| {
-            let mut p = l.pose;
-            p *= exp_se3(black_box(&xi));
-            p.rotation.renormalize();
-            p
-        })
-    });
+    let mut l = Loop::new(shipped("four-planes.toml"), 0);
+    let names = [
+        "measure",
+        "homographies",
+        "weights",
+        "motion",
+        "control",
+        "integrate",
+    ];
+    for (k, name) in names.into_iter().enumerate() {
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| (0..iters).map(|_| l.advance_timed(k)).sum())
+        });
+    }
     g.finish();
 }
 

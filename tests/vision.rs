@@ -761,29 +761,43 @@ fn jacobi_eigen_3x3_matches_the_dense_solver() {
 fn singular_values_match_the_svd() {
     use servo::vision::homography::singular_values;
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    for i in 0..3000 {
+    for i in 0..4000 {
         let case = Case::random(&mut rng);
         // Homographies near a rotation (t -> 0), near the plane (det -> 0), and generic.
-        let h = match i % 3 {
+        let h = match i % 4 {
             0 => case.r + case.t * case.n.transpose() * 1e-6,
             1 => Matrix3::from_fn(|_, _| rng.gen_range(-1.0..1.0)),
+            // Badly conditioned (a garbage fit): singular values over up to 8 decades.
+            2 => {
+                let u = *Rotation3::new(Vector3::from_fn(|_, _| rng.gen_range(-3.0..3.0))).matrix();
+                let v = *Rotation3::new(Vector3::from_fn(|_, _| rng.gen_range(-3.0..3.0))).matrix();
+                let d = Vector3::new(
+                    10f64.powf(rng.gen_range(0.0..4.0)),
+                    1.0,
+                    10f64.powf(-rng.gen_range(0.0..4.0)),
+                );
+                u * Matrix3::from_diagonal(&d) * v
+            }
             _ => case.h(),
         };
         let s = singular_values(&h);
         let mut reference: Vec<f64> = h.singular_values().iter().copied().collect();
         reference.sort_by(|x, y| y.total_cmp(x));
+        // From the eigenvalues of H^T H: absolute error ~ eps sigma_1^2 on sigma_k^2.
         for k in 0..2 {
             assert!(
-                (s[k] - reference[k]).abs() <= 1e-14 * reference[0],
+                (s[k] - reference[k]).abs() <= 1e-14 * reference[0] * reference[0] / reference[k],
                 "case {i}: sigma_{}: {} vs {}",
                 k + 1,
                 s[k],
                 reference[k]
             );
         }
-        // sigma_3 relative to itself: it comes from det H, not from a difference.
+        // sigma_3 = |det H| / (sigma_1 sigma_2): relative to itself, with sigma_2's error.
+        // (det H loses eps sigma_1^2 / (sigma_2 sigma_3) of itself when H is ill-conditioned.)
+        let rel = 1e-14 * reference[0] * reference[0] / (reference[1] * reference[2]);
         assert!(
-            (s[2] - reference[2]).abs() <= 1e-12 * reference[2] + 1e-15 * reference[0],
+            (s[2] - reference[2]).abs() <= (1e-12 + rel) * reference[2] + 1e-15 * reference[0],
             "case {i}: sigma_3: {} vs {}",
             s[2],
             reference[2]

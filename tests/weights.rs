@@ -151,3 +151,54 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
         );
     }
 }
+
+/// The largest share of plane `plane` in `H_res` over a run, and the run's largest twist jump.
+struct Share {
+    plane: usize,
+    max_lambda: f64,
+    max_det: f64,
+}
+
+impl Recorder for Share {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        if let Some(w) = rec.weights.iter().find(|w| w.plane == self.plane) {
+            self.max_lambda = self.max_lambda.max(w.lambda);
+            if w.det.is_finite() {
+                self.max_det = self.max_det.max(w.det.abs());
+            }
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
+    // A third plane whose five features lie on one line: with noise its DLT is a garbage
+    // matrix of huge norm (|D| ~ 0), which even a tiny weight would carry into H_res. The
+    // weights reject it completely, and the run behaves as with two planes.
+    let line = "[[plane]]\nname = \"L\"\nvertices = [[-0.1, 0.25, 1.0], [0.1, 0.25, 1.0], [0.1, 0.3, 1.0], [-0.1, 0.3, 1.0]]\nfeatures = { points = [[-0.08, 0.27, 1.0], [-0.04, 0.27, 1.0], [0.0, 0.27, 1.0], [0.04, 0.27, 1.0], [0.08, 0.27, 1.0]] }\n[noise]\npixel_sigma = 0.5\nseed = 3\n[stop]\ntranslation = 0.005\nrotation_deg = 0.5\n";
+    let text = common::scene_text(
+        "position = [0.05, -0.03, -0.15]\ntheta_u_deg = [3.0, -4.0, 8.0]",
+        line,
+    );
+    let scene = common::parse(&text);
+    let mut share = Share {
+        plane: 2,
+        max_lambda: 0.0,
+        max_det: 0.0,
+    };
+    let mut c = make_controller(LawKind::Proposed, &scene);
+    let out = sim::run(&scene, c.as_mut(), &mut share, None).unwrap();
+    assert_eq!(out.status, Status::Converged, "{}", out.reason);
+    assert!(
+        share.max_det < 0.05,
+        "the line's |D| reached {}",
+        share.max_det
+    );
+    assert_eq!(share.max_lambda, 0.0, "the degenerate plane entered H_res");
+    assert!(
+        out.metrics.max_twist_jump < 0.1,
+        "twist jump {}",
+        out.metrics.max_twist_jump
+    );
+}

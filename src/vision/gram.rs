@@ -176,12 +176,9 @@ impl Blocks {
             if change < 1e-13 {
                 return self.simple(&x, solve).then_some(x);
             }
-            // Slow contraction: the two smallest eigenvalues are close (or rounding).
+            // Slow contraction: the two smallest eigenvalues are close, or the iterates stall
+            // at the rounding level of an ill-conditioned M; the dense solver decides both.
             if change > 0.5 * previous_change {
-                if change < 1e-9 {
-                    // Stalled at the rounding level of an ill-conditioned M: converged.
-                    return self.simple(&x, solve).then_some(x);
-                }
                 return None;
             }
             previous_change = change;

@@ -5,7 +5,9 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::homography::{self, RobustScratch};
-use super::subspace::{joint_motion, refine, start_cost, PlaneModel, MAX_JOINT_PLANES};
+use super::subspace::{
+    joint_motion, refine, start_cost, PlaneModel, MAX_JOINT_PLANES, MIN_JOINT_WEIGHT,
+};
 use super::{hull_area, one_sided};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -13,6 +15,9 @@ use crate::scene::Plane;
 use crate::world::Frame;
 use nalgebra::{Matrix3, Point2};
 use std::fmt;
+
+/// A plane's target share of `H_res` below this is cut to 0 (see [`Pipeline::weights`]).
+const MIN_SHARE: f64 = 0.01;
 
 /// Parameters of the pipeline (`[weights]` and `[vision]` in the scene file).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -412,7 +417,7 @@ impl Pipeline {
         // its three constraints (bases or not); the bases' lambdas make the virtual plane.
         for (i, p) in self.planes.iter().enumerate() {
             let w = p.row.w_reproj * p.row.w_det * p.row.w_area;
-            if let (Some(_), true) = (p.h, w > 1e-6) {
+            if let (Some(_), true) = (p.h, w >= MIN_JOINT_WEIGHT) {
                 self.joint_planes.push((i, p.range.clone(), w));
             }
         }
@@ -627,7 +632,18 @@ impl Pipeline {
             let r = &mut s.row;
             let target = match (r.selected, total > 1e-12) {
                 (false, _) => 0.0,
-                (true, true) => r.w_reproj * r.w_det * r.w_area / total,
+                // A share the weights all but reject (a degenerate fit: its determinant
+                // weight bottoms out at exp(-thres^2 / 2 sigma^2)) is cut to 0, so that a
+                // garbage homography of huge norm cannot enter H_res through a tiny weight; the
+                // low-pass still takes lambda to 0 smoothly.
+                (true, true) => {
+                    let share = r.w_reproj * r.w_det * r.w_area / total;
+                    if share < MIN_SHARE {
+                        0.0
+                    } else {
+                        share
+                    }
+                }
                 (true, false) => 1.0 / selected,
             };
             r.lambda = if s.h.is_none() {
