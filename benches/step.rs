@@ -5,9 +5,7 @@
 //! `cargo bench --bench step` (see BENCHMARKS.md).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use servo::control::{
-    make_controller, make_proposed, Controller, Diagnostics, LawKind, Observation, Proposed,
-};
+use servo::control::{make_controller, make_proposed, Diagnostics, LawKind, Observation, Proposed};
 use servo::geometry::{exp_se3, Pose};
 use servo::scene::Scene;
 use servo::vision::homography;
@@ -110,28 +108,9 @@ impl Loop {
         clock.total
     }
 
-    /// One whole step: measure, the law, integrate.
+    /// One whole step (no stage timed; the laps cost about 0.1 us).
     fn advance(&mut self) {
-        self.sensor
-            .measure(&self.world, &self.pose, &mut self.frame);
-        self.diag.weights.clear();
-        self.diag.source.clear();
-        self.diag.events.clear();
-        let obs = Observation {
-            step: self.step,
-            camera: &self.scene.camera,
-            frame: &self.frame,
-            goal_px: &self.goal_px,
-            true_pose: &self.pose,
-            true_goal: &self.scene.goal,
-        };
-        let xi = self
-            .law
-            .compute(&obs, &mut self.diag)
-            .expect("the law runs");
-        self.pose *= exp_se3(&(xi * self.scene.control.dt));
-        self.pose.rotation.renormalize();
-        self.step += 1;
+        self.advance_timed(usize::MAX);
     }
 }
 
@@ -188,14 +167,7 @@ fn full_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("step");
     let scene = shipped("four-planes.toml");
     let mut l = Loop::new(scene.clone(), 40);
-    g.bench_function("proposed", |b| {
-        b.iter(|| {
-            l.advance();
-            if l.step > 300 {
-                l = Loop::new(scene.clone(), 40);
-            }
-        })
-    });
+    g.bench_function("proposed", |b| b.iter(|| l.advance()));
     // Every law through the loop itself (sim::run without logs, metrics included), per step.
     for law in LawKind::ALL {
         let mut s = scene.clone();
@@ -241,20 +213,12 @@ fn scaling(c: &mut Criterion) {
     }
     // The proposed step against the features per plane (4 planes).
     for grid in [3usize, 5, 10, 20] {
-        let scene = with_grid(grid);
-        let mut l = Loop::new(scene.clone(), 40);
+        let mut l = Loop::new(with_grid(grid), 40);
         g.throughput(Throughput::Elements((4 * grid * grid) as u64));
         g.bench_with_input(
             BenchmarkId::new("step-features", 4 * grid * grid),
             &grid,
-            |b, _| {
-                b.iter(|| {
-                    l.advance();
-                    if l.step > 300 {
-                        l = Loop::new(scene.clone(), 40);
-                    }
-                })
-            },
+            |b, _| b.iter(|| l.advance()),
         );
     }
     g.finish();
