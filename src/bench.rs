@@ -127,12 +127,12 @@ impl Episode {
         }
     }
 
-    /// Whether the run would stop here (converged or last step).
+    /// Whether the run would stop here (both `[stop]` thresholds met, or the last step), by
+    /// the loop's own errors.
     fn done(&self, scene: &Scene) -> bool {
-        let rel = scene.goal.inverse() * self.pose;
+        let e = sim::errors(&self.pose, &scene.goal, &self.frame, &self.goal_px);
         self.step + 1 >= scene.control.max_steps
-            || (rel.translation.vector.norm() < scene.stop.translation
-                && rel.rotation.angle().to_degrees() < scene.stop.rotation_deg)
+            || (e.translation < scene.stop.translation && e.rotation_deg < scene.stop.rotation_deg)
     }
 }
 

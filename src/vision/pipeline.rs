@@ -421,6 +421,17 @@ impl Pipeline {
                 self.joint_planes.push((i, p.range.clone(), w));
             }
         }
+        if self.joint_planes.is_empty() {
+            // Every plane's weights reject it: nothing to refine with; the initial motion is
+            // the decomposition of H_res, H = R + t n^T.
+            let h = init.r + init.t_over_d * init.n.transpose();
+            return Estimate {
+                h,
+                motion: *init,
+                rule,
+                det: h.determinant(),
+            };
+        }
         self.joint_planes.sort_by(|a, b| b.2.total_cmp(&a.2));
         self.joint_planes.truncate(MAX_JOINT_PLANES);
         self.joint_models.clear();
