@@ -168,7 +168,8 @@ fn full_step(c: &mut Criterion) {
     let scene = shipped("four-planes.toml");
     let mut l = Loop::new(scene.clone(), 40);
     g.bench_function("proposed", |b| b.iter(|| l.advance()));
-    // Every law through the loop itself (sim::run without logs, metrics included), per step.
+    // Every law through the loop itself (sim::run without logs, metrics included): 200 steps
+    // (virtual-parallax stops `unsupported` after 5 on this scene).
     for law in LawKind::ALL {
         let mut s = scene.clone();
         s.control.max_steps = 200;

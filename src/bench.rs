@@ -60,6 +60,9 @@ pub struct BenchReport {
     pub features: usize,
     /// Steps timed stage by stage.
     pub steps: usize,
+    /// Runs those steps came from (a run restarts from the start pose when it ends: converged,
+    /// last step, or failed; many runs per few steps means a law that stops early).
+    pub runs: u64,
     pub stages: Vec<StageTiming>,
     /// The sum of the stages, per step.
     pub step: StageTiming,
@@ -239,6 +242,7 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         planes: scene.planes.len(),
         features: scene.features.len(),
         steps: options.steps,
+        runs: restarts + 1,
         stages: stages
             .iter()
             .enumerate()
@@ -308,8 +312,8 @@ impl BenchReport {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "scene {} ({} planes, {} features), law {}, {} steps timed\n",
-            self.scene, self.planes, self.features, self.law, self.steps
+            "scene {} ({} planes, {} features), law {}, {} steps timed (and warm-up) from {} runs\n",
+            self.scene, self.planes, self.features, self.law, self.steps, self.runs
         );
         let _ = writeln!(out, "| stage | median us | p90 us | mean us | what |");
         let _ = writeln!(out, "|---|---:|---:|---:|---|");
