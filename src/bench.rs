@@ -9,7 +9,9 @@
 //! (`sim::run` without logs, metrics included) is measured separately, and with `logs` the
 //! same loop writing its full logs.
 
-use crate::control::{make_controller, make_proposed, Diagnostics, LawKind, Observation};
+use crate::control::{
+    make_controller, make_proposed, Controller, Diagnostics, LawKind, Observation, Proposed,
+};
 use crate::geometry::{exp_se3, Twist};
 use crate::scene::Scene;
 use crate::sim::{self, NoRecorder};
@@ -153,24 +155,52 @@ impl Laps<'_> {
     }
 }
 
-/// Times the stages of `law` on `scene`.
-pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
-    let stages: &[(&'static str, &'static str)] = if law == LawKind::Proposed {
-        &PROPOSED_STAGES
-    } else {
-        &LAW_STAGES
-    };
-    let world = World::new(scene);
-    let total = options.warmup + options.steps;
-    let mut samples = vec![0u64; total * stages.len()];
-    let dt = scene.control.dt;
-    let mut restarts = 0;
-    let mut episode = Episode::new(scene, &world, restarts);
-    let mut proposed = make_proposed(scene);
-    let mut other = make_controller(law, scene);
-    for k in 0..total {
-        let row = &mut samples[k * stages.len()..(k + 1) * stages.len()];
-        let e = &mut episode;
+/// The closed loop of a law run stage by stage, each stage timed: what `servo bench` and the
+/// criterion benchmarks measure. A run that ends (converged, last step, failed) restarts from
+/// the start pose with the next noise seed.
+pub struct StagedLoop {
+    scene: Scene,
+    law: LawKind,
+    world: World,
+    episode: Episode,
+    proposed: Proposed,
+    other: Box<dyn Controller + Send>,
+    runs: u64,
+}
+
+impl StagedLoop {
+    pub fn new(scene: &Scene, law: LawKind) -> Self {
+        let world = World::new(scene);
+        Self {
+            episode: Episode::new(scene, &world, 0),
+            proposed: make_proposed(scene),
+            other: make_controller(law, scene),
+            scene: scene.clone(),
+            law,
+            world,
+            runs: 1,
+        }
+    }
+
+    /// The stages of a step, `(name, what)`, in the order of [`StagedLoop::step`]'s `row`.
+    pub fn stages(&self) -> &'static [(&'static str, &'static str)] {
+        if self.law == LawKind::Proposed {
+            &PROPOSED_STAGES
+        } else {
+            &LAW_STAGES
+        }
+    }
+
+    /// Runs started so far.
+    pub fn runs(&self) -> u64 {
+        self.runs
+    }
+
+    /// One step; adds each stage's nanoseconds to `row` (one entry a stage).
+    pub fn step(&mut self, row: &mut [u64]) {
+        let (scene, dt) = (&self.scene, self.scene.control.dt);
+        let last = self.stages().len() - 1;
+        let e = &mut self.episode;
         e.diag.weights.clear();
         e.diag.source.clear();
         e.diag.events.clear();
@@ -178,7 +208,7 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
             last: Instant::now(),
             row,
         };
-        e.sensor.measure(&world, &e.pose, &mut e.frame);
+        e.sensor.measure(&self.world, &e.pose, &mut e.frame);
         laps.lap(0);
         let obs = Observation {
             step: e.step,
@@ -188,8 +218,8 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
             true_pose: &e.pose,
             true_goal: &scene.goal,
         };
-        let twist = if law == LawKind::Proposed {
-            let estimator = proposed.estimator_mut();
+        let twist = if self.law == LawKind::Proposed {
+            let estimator = self.proposed.estimator_mut();
             estimator
                 .pipeline_mut()
                 .homographies(&e.frame, &e.goal_px, dt);
@@ -199,11 +229,11 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
             laps.lap(2);
             let step = estimator.decide(&obs, &mut e.diag);
             laps.lap(3);
-            let twist = step.and_then(|s| proposed.control(&obs, &s));
+            let twist = step.and_then(|s| self.proposed.control(&obs, &s));
             laps.lap(4);
             twist
         } else {
-            let twist = other.compute(&obs, &mut e.diag);
+            let twist = self.other.compute(&obs, &mut e.diag);
             laps.lap(1);
             twist
         };
@@ -213,14 +243,25 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         let xi = twist.unwrap_or_else(|_| Twist::zeros());
         e.pose *= exp_se3(&(xi * dt));
         e.pose.rotation.renormalize();
-        laps.lap(stages.len() - 1);
+        laps.lap(last);
         e.step += 1;
-        if failed || episode.done(scene) {
-            restarts += 1;
-            episode = Episode::new(scene, &world, restarts);
-            proposed = make_proposed(scene);
-            other = make_controller(law, scene);
+        if failed || e.done(scene) {
+            self.episode = Episode::new(scene, &self.world, self.runs);
+            self.proposed = make_proposed(scene);
+            self.other = make_controller(self.law, scene);
+            self.runs += 1;
         }
+    }
+}
+
+/// Times the stages of `law` on `scene`.
+pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
+    let mut staged = StagedLoop::new(scene, law);
+    let stages = staged.stages();
+    let total = options.warmup + options.steps;
+    let mut samples = vec![0u64; total * stages.len()];
+    for row in samples.chunks_mut(stages.len()) {
+        staged.step(row);
     }
     let timed = &samples[options.warmup * stages.len()..];
     let column = |k: usize| -> Vec<u64> {
@@ -242,7 +283,7 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         planes: scene.planes.len(),
         features: scene.features.len(),
         steps: options.steps,
-        runs: restarts + 1,
+        runs: staged.runs(),
         stages: stages
             .iter()
             .enumerate()

@@ -6,23 +6,36 @@ mod common;
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, StepRecord};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
-/// Counts every allocation and reallocation of the process.
+/// Counts the allocations and reallocations of each thread (the test harness's own threads
+/// allocate while a test runs; only the thread running the loop is of interest).
 struct Counting;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    // `try_with`: no panic while the thread's locals are being destroyed.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+/// This thread's allocations so far.
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         System.alloc(layout)
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         System.dealloc(ptr, layout)
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         System.realloc(ptr, layout, new_size)
     }
 }
@@ -35,8 +48,7 @@ struct Snapshots(Vec<(u64, usize)>);
 
 impl Recorder for Snapshots {
     fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
-        self.0
-            .push((ALLOCATIONS.load(Ordering::Relaxed), rec.events.len()));
+        self.0.push((allocations(), rec.events.len()));
         Ok(())
     }
 }
@@ -69,7 +81,6 @@ fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
     (quiet, beyond_events, n)
 }
 
-// One test binary, one test: the counter is global, parallel tests would mix their counts.
 #[test]
 fn the_servo_step_allocates_nothing_after_the_first() {
     let mut report = Vec::new();

@@ -45,7 +45,7 @@ pub fn joint_motion(
     }
     let t_hat: Vector3<f64> = vectors.column(0).into_owned();
     let a = (Matrix3::identity() - t_hat * t_hat.transpose()) * h_res;
-    let mut r_row = super::sym3::extreme_eigenvector(&(a.transpose() * a), false);
+    let mut r_row = super::sym3::smallest_eigenvector(&(a.transpose() * a));
     let mut r = a + t_hat * r_row.transpose();
     if r.determinant() < 0.0 {
         r_row = -r_row;

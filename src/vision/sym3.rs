@@ -75,8 +75,7 @@ fn isolated_vector(a: &Matrix3<f64>, l: f64) -> Vector3<f64> {
     best.normalize()
 }
 
-/// The unit eigenvector of the largest (`largest = true`) or smallest eigenvalue.
-pub fn extreme_eigenvector(a: &Matrix3<f64>, largest: bool) -> Vector3<f64> {
-    let (_, v) = eigen(a);
-    v.column(if largest { 0 } else { 2 }).into_owned()
+/// The unit eigenvector of the smallest eigenvalue.
+pub fn smallest_eigenvector(a: &Matrix3<f64>) -> Vector3<f64> {
+    eigen(a).1.column(2).into_owned()
 }
