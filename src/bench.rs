@@ -315,7 +315,7 @@ fn time_loop(scene: &Scene, law: LawKind, steps: usize, logs: bool) -> (f64, f64
             let opts = crate::experiment::RunOptions {
                 out: Some(scratch.clone()),
                 force: true,
-                progress: false,
+                ..Default::default()
             };
             crate::experiment::run(&s, law, &opts, None).map(|r| r.summary.steps)
         } else {

@@ -1,7 +1,7 @@
 //! One run of a scene with one law, end to end: controller, loop, logs in an atomic folder.
 
 use crate::control::{make_controller, LawKind};
-use crate::log::{CsvLog, McapLog, OutputDir, RunLog, Summary};
+use crate::log::{Compression, OutputDir, RunLog, Summary};
 use crate::scene::Scene;
 use crate::sim::{self, Recorder, Status, StepRecord};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -11,7 +11,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 /// How to run and where to write.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct RunOptions {
     /// Output folder; default `runs/<scene>/<law>`.
     pub out: Option<PathBuf>,
@@ -19,6 +19,8 @@ pub struct RunOptions {
     pub force: bool,
     /// Show a progress bar (only drawn on a terminal, for runs longer than a second).
     pub progress: bool,
+    /// Chunk compression of `run.mcap`.
+    pub compression: Compression,
 }
 
 /// A finished run: its summary and where its logs are.
@@ -76,10 +78,7 @@ pub fn run(
 ) -> std::io::Result<RunReport> {
     let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
     let dir = OutputDir::create(&target, opts.force)?;
-    let mut log = RunLog {
-        csv: CsvLog::create(&dir.file(""), scene)?,
-        mcap: Some(McapLog::create(&dir.file("run.mcap"), scene)?),
-    };
+    let mut log = RunLog::create(&dir.file(""), scene, opts.compression)?;
     let mut controller = make_controller(law, scene);
     let show = opts.progress && std::io::stderr().is_terminal();
     let outcome = {
@@ -102,22 +101,15 @@ pub fn run(
     };
     let reconstruction = controller.reconstruction();
     let summary = Summary::new(scene, law.name(), &outcome, &reconstruction);
-    let RunLog { csv, mcap } = log;
-    csv.finish()?;
-    if let Some(mcap) = mcap {
-        let level = match outcome.status {
-            Status::Converged => foxglove::schemas::log::Level::Info,
-            Status::MaxSteps | Status::Interrupted => foxglove::schemas::log::Level::Warning,
-            Status::Lost | Status::Diverged | Status::Unsupported => {
-                foxglove::schemas::log::Level::Error
-            }
-        };
-        mcap.event(
-            level,
-            &format!("{}: {}", outcome.status.name(), outcome.reason),
-        );
-        mcap.finish()?;
-    }
+    let level = match outcome.status {
+        Status::Converged => foxglove::schemas::log::Level::Info,
+        Status::MaxSteps | Status::Interrupted => foxglove::schemas::log::Level::Warning,
+        Status::Lost | Status::Diverged | Status::Unsupported => {
+            foxglove::schemas::log::Level::Error
+        }
+    };
+    let ending = format!("{}: {}", outcome.status.name(), outcome.reason);
+    log.finish(scene, reconstruction, level, ending)?;
     std::fs::write(dir.file("summary.json"), summary.to_json())?;
     // The scene as read (the run's start may differ: batches draw it; summary.json has it).
     std::fs::write(dir.file("scene.toml"), &scene.source)?;

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use servo::batch::{self, BatchOptions, Logs};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
+use servo::log::Compression;
 use servo::scene::Scene;
 use servo::world::World;
 use std::path::PathBuf;
@@ -39,6 +40,9 @@ enum Command {
         /// No progress bar and no summary line.
         #[arg(long, short)]
         quiet: bool,
+        /// Chunk compression of run.mcap: none (fastest), lz4, or zstd (2.6x smaller).
+        #[arg(long, default_value = "none")]
+        mcap_compression: String,
     },
     /// Check a scene file and print a summary of it.
     Validate {
@@ -70,6 +74,9 @@ enum Command {
         /// What to keep of each run: none, summary (its summary.json) or full (all its logs).
         #[arg(long, default_value = "none")]
         logs: String,
+        /// Chunk compression of each run.mcap (with --logs full): none (fastest), lz4, or zstd (2.6x smaller).
+        #[arg(long, default_value = "none")]
+        mcap_compression: String,
         /// Replace an existing batch in the output folder.
         #[arg(long)]
         force: bool,
@@ -167,6 +174,7 @@ fn main() -> ExitCode {
             jobs,
             out,
             logs,
+            mcap_compression,
             force,
             resume,
             quiet,
@@ -193,6 +201,7 @@ fn main() -> ExitCode {
                         return Err(format!("--logs {other:?}: expected none, summary or full"))
                     }
                 };
+                let compression = parse_compression(&mcap_compression)?;
                 let jobs = jobs
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
                 let out =
@@ -205,6 +214,7 @@ fn main() -> ExitCode {
                     jobs,
                     out,
                     logs,
+                    compression,
                     force,
                     resume,
                     progress: !quiet,
@@ -338,7 +348,15 @@ fn main() -> ExitCode {
             out,
             force,
             quiet,
+            mcap_compression,
         } => {
+            let compression = match parse_compression(&mcap_compression) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
             let (scene, laws) = match load(&scene, &law) {
                 Ok(x) => x,
                 Err(code) => return code,
@@ -357,6 +375,7 @@ fn main() -> ExitCode {
                     out,
                     force,
                     progress: !quiet,
+                    compression,
                 };
                 match experiment::run(&scene, *l, &opts, Some(&INTERRUPT)) {
                     Ok(r) => {
@@ -445,4 +464,13 @@ fn describe(s: &Scene) -> String {
         );
     }
     out
+}
+
+fn parse_compression(name: &str) -> Result<Compression, String> {
+    Compression::parse(name).ok_or_else(|| {
+        format!(
+            "--mcap-compression {name:?}: expected {}",
+            Compression::CHOICES
+        )
+    })
 }

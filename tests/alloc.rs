@@ -104,3 +104,68 @@ fn the_servo_step_allocates_nothing_after_the_first() {
     }
     println!("{}", report.join("\n"));
 }
+
+/// Counts this thread's allocations in `record` of the wrapped recorder.
+struct Watched<R> {
+    inner: R,
+    /// Per step: allocations during `record`, and the step's events.
+    steps: Vec<(u64, usize)>,
+}
+
+impl<R: Recorder> Recorder for Watched<R> {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        let before = allocations();
+        self.inner.record(rec)?;
+        self.steps.push((allocations() - before, rec.events.len()));
+        Ok(())
+    }
+}
+
+/// With full logs the loop's thread only copies each step into buffers made at the start, which
+/// come back from the writer thread: it allocates nothing (but a copy of each event's text),
+/// except once: the first time a thread waits on a channel, the standard library makes its
+/// wait context (two allocations, kept for the thread's life).
+#[test]
+fn handing_steps_to_the_log_writer_allocates_nothing() {
+    let mut s = common::shipped("four-planes.toml");
+    s.stop.translation = 0.0;
+    s.control.max_steps = 1200;
+    let tmp = tempfile::tempdir().unwrap();
+    let before = allocations();
+    let log = servo::log::RunLog::create(tmp.path(), &s, Default::default()).unwrap();
+    assert!(
+        allocations() > before,
+        "the buffers are made here: the count works"
+    );
+    let mut watched = Watched {
+        inner: log,
+        steps: Vec::with_capacity(2000),
+    };
+    let mut c = make_controller(LawKind::Proposed, &s);
+    let out = sim::run(&s, c.as_mut(), &mut watched, None).unwrap();
+    let n = watched.steps.len();
+    assert_eq!(n, 1200, "{:?}", out.status);
+    let allocating: Vec<_> = watched
+        .steps
+        .iter()
+        .enumerate()
+        .filter(|(_, &(added, events))| added > events as u64)
+        .map(|(k, &(added, events))| (k, added - events as u64))
+        .collect();
+    let first_wait = allocating.len() == 1 && allocating[0].1 <= 2;
+    assert!(
+        allocating.is_empty() || first_wait,
+        "steps that allocated (step, allocations beyond one per event): {allocating:?}"
+    );
+    let reconstruction = c.reconstruction();
+    watched
+        .inner
+        .finish(
+            &s,
+            reconstruction,
+            foxglove::schemas::log::Level::Info,
+            "done".into(),
+        )
+        .unwrap();
+    assert!(tmp.path().join("features.csv").metadata().unwrap().len() > 1_000_000);
+}

@@ -16,6 +16,7 @@ fn options(out: PathBuf, shard: (u64, u64), jobs: usize) -> BatchOptions {
         jobs,
         out,
         logs: Logs::None,
+        compression: Default::default(),
         force: false,
         resume: false,
         progress: false,

@@ -6,6 +6,7 @@ mod common;
 use mcap::MessageStream;
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
+use servo::log::Compression;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -16,6 +17,7 @@ fn run_into(dir: &Path, seed: u64) -> experiment::RunReport {
         out: Some(dir.to_path_buf()),
         force: false,
         progress: false,
+        compression: Default::default(),
     };
     experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap()
 }
@@ -179,6 +181,7 @@ fn an_existing_folder_is_kept_without_force_and_replaced_with_it() {
         out: Some(dir.clone()),
         force: false,
         progress: false,
+        compression: Default::default(),
     };
     let err = experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap_err();
     assert!(err.to_string().contains("--force"), "{err}");
@@ -210,6 +213,7 @@ fn compare_tabulates_every_law_of_a_scene() {
             out: Some(tmp.path().join(law.name())),
             force: false,
             progress: false,
+            compression: Default::default(),
         };
         experiment::run(&scene, law, &opts, None).unwrap();
     }
@@ -243,6 +247,7 @@ fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
         out: Some(out),
         force: false,
         progress: false,
+        compression: Default::default(),
     };
     let err = experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap_err();
     assert!(err.to_string().contains("cannot create"), "{err}");
@@ -257,7 +262,132 @@ fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
         out: Some(outside.clone()),
         force: false,
         progress: false,
+        compression: Default::default(),
     };
     experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
     assert!(outside.join("summary.json").is_file());
+}
+
+/// The messages of an MCAP file: (topic, log time, data), in file order.
+fn messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.channel.topic.clone(), m.log_time, m.data.into_owned())
+        })
+        .collect()
+}
+
+#[test]
+fn every_mcap_compression_holds_the_same_messages() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    let run = |name: &str, compression: Compression| {
+        let opts = RunOptions {
+            out: Some(tmp.path().join(name)),
+            compression,
+            ..Default::default()
+        };
+        experiment::run(&scene, LawKind::Proposed, &opts, None)
+            .unwrap()
+            .dir
+            .join("run.mcap")
+    };
+    let plain = run("none", Compression::None);
+    let expected = messages(&plain);
+    assert!(expected.len() > 1000);
+    let plain_size = std::fs::metadata(&plain).unwrap().len();
+    for (name, compression, tag) in [
+        ("lz4", Compression::Lz4, "lz4"),
+        ("zstd", Compression::Zstd, "zstd"),
+        ("zstd-again", Compression::Zstd, "zstd"),
+    ] {
+        let path = run(name, compression);
+        assert!(messages(&path) == expected, "{name}: other messages");
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(summary.chunk_indexes.iter().all(|c| c.compression == tag));
+        let size = bytes.len() as u64;
+        assert!(
+            size < plain_size * 3 / 4,
+            "{name}: {size} bytes against {plain_size}"
+        );
+    }
+    let zstd = |n: &str| std::fs::read(tmp.path().join(n).join("run.mcap")).unwrap();
+    assert!(
+        zstd("zstd") == zstd("zstd-again"),
+        "zstd output is reproducible"
+    );
+    let bytes = std::fs::read(&plain).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(summary
+        .chunk_indexes
+        .iter()
+        .all(|c| c.compression.is_empty()));
+}
+
+#[test]
+fn the_reconstructed_planes_are_drawn_on_the_scene_topic() {
+    use foxglove::Decode;
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    let opts = RunOptions {
+        out: Some(tmp.path().join("run")),
+        ..Default::default()
+    };
+    let r = experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
+    let last = messages(&r.dir.join("run.mcap"))
+        .into_iter()
+        .rfind(|m| m.0 == "/scene")
+        .unwrap();
+    let update = foxglove::schemas::SceneUpdate::decode(&last.2[..]).unwrap();
+    let ids: Vec<&str> = update.entities.iter().map(|e| e.id.as_str()).collect();
+    let planes: Vec<String> = scene
+        .planes
+        .iter()
+        .map(|p| format!("reconstruction/{}", p.name))
+        .collect();
+    assert_eq!(ids, planes);
+    // Each drawn point lies on its plane as estimated in summary.json (goal camera frame).
+    assert_eq!(r.summary.reconstruction.len(), scene.planes.len());
+    for (entity, plane) in update.entities.iter().zip(&r.summary.reconstruction) {
+        assert_eq!(entity.frame_id, "goal_camera");
+        assert!(!entity.spheres.is_empty());
+        for s in &entity.spheres {
+            let p = s.pose.as_ref().unwrap().position.as_ref().unwrap();
+            let n = plane.normal;
+            let along = n[0] * p.x + n[1] * p.y + n[2] * p.z;
+            assert!((along - plane.distance).abs() < 1e-9 * plane.distance.abs().max(1.0));
+        }
+    }
+}
+
+#[test]
+fn plane_names_that_need_quoting_read_back_from_the_tables() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut scene = common::shipped("paper-fig4.toml");
+    let odd = "left, \"upper\"\nwall";
+    scene.planes[0].name = odd.into();
+    let opts = RunOptions {
+        out: Some(tmp.path().join("run")),
+        ..Default::default()
+    };
+    let r = experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
+    for (table, columns) in [("features.csv", 10), ("weights.csv", 11)] {
+        let mut rd = csv::Reader::from_path(r.dir.join(table)).unwrap();
+        let mut named = 0;
+        for row in rd.records() {
+            let row = row.unwrap();
+            assert_eq!(row.len(), columns, "{table}: {row:?}");
+            let plane = &row[if table == "features.csv" { 2 } else { 1 }];
+            named += (plane == odd) as usize;
+            assert!(
+                scene.planes.iter().any(|p| p.name == plane),
+                "{table}: {plane:?}"
+            );
+        }
+        assert!(named > 0, "{table} names the plane");
+    }
 }

@@ -38,6 +38,7 @@ fn a_run_and_a_batch_get_their_figures() {
             out: Some(run.clone()),
             force: false,
             progress: false,
+            compression: Default::default(),
         },
         None,
     )
@@ -62,6 +63,7 @@ fn a_run_and_a_batch_get_their_figures() {
         jobs: 2,
         out: out.clone(),
         logs: Logs::None,
+        compression: Default::default(),
         force: false,
         resume: false,
         progress: false,

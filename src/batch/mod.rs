@@ -68,6 +68,8 @@ pub struct BatchOptions {
     pub jobs: usize,
     pub out: PathBuf,
     pub logs: Logs,
+    /// Chunk compression of each `run.mcap` (with full logs).
+    pub compression: crate::log::Compression,
     pub force: bool,
     /// Continue an interrupted batch in `out`: keep its finished runs, run the others.
     pub resume: bool,
@@ -197,6 +199,7 @@ pub fn run_one(
                         out: Some(dir),
                         force: opts.force,
                         progress: false,
+                        compression: opts.compression,
                     };
                     crate::experiment::run(&s, law, &o, interrupt)
                         .map(|r| r.summary)

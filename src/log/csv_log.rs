@@ -1,202 +1,224 @@
 //! The CSV tables of a run: `steps.csv` (one row a step), `features.csv` and `weights.csv`
 //! (long format). Column names are a contract (README, "Output reference").
+//!
+//! The rows are written as bytes: integers with `itoa`, floats with `zmij` (the shortest form
+//! that reads back to the same `f64`, as `ryu` gives but twice as fast; `NaN`, `inf`), text
+//! quoted by the `csv` crate's rules once per distinct value, and the fields of
+//! `features.csv` that do not change during a run (feature, plane, goal pixel) formatted once.
+//! `features.csv` is most of the log: a row a feature a step.
 
 use crate::sim::StepRecord;
-use serde::Serialize;
+use nalgebra::Point2;
 use std::fs::File;
-use std::io::{self, BufWriter};
+use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
-#[derive(Serialize)]
-struct StepRow<'a> {
-    step: u32,
-    t: f64,
-    x: f64,
-    y: f64,
-    z: f64,
-    qw: f64,
-    qx: f64,
-    qy: f64,
-    qz: f64,
-    vx: f64,
-    vy: f64,
-    vz: f64,
-    wx: f64,
-    wy: f64,
-    wz: f64,
-    err_t: f64,
-    err_r_deg: f64,
-    err_px: f64,
-    visible: usize,
-    source: &'a str,
-}
-
-#[derive(Serialize)]
-struct WeightCsvRow<'a> {
-    step: u32,
-    plane: &'a str,
-    lambda: f64,
-    w_reproj: f64,
-    w_det: f64,
-    w_area: f64,
-    reproj_err: f64,
-    det: f64,
-    area_rate: f64,
-    points: usize,
-    selected: u8,
-}
+const STEPS_HEADER: &str = "step,t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,err_t,err_r_deg,err_px,\
+                            visible,source\n";
+const FEATURES_HEADER: &str = "step,feature,plane,visible,u,v,u_true,v_true,u_goal,v_goal\n";
+const WEIGHTS_HEADER: &str =
+    "step,plane,lambda,w_reproj,w_det,w_area,reproj_err,det,area_rate,points,selected\n";
 
 /// Writers of the three CSV tables.
 pub struct CsvLog {
-    steps: csv::Writer<BufWriter<File>>,
-    features: csv::Writer<BufWriter<File>>,
-    weights: csv::Writer<BufWriter<File>>,
-    /// Plane name of each feature, and plane names.
-    feature_plane: Vec<usize>,
-    plane_names: Vec<String>,
+    steps: BufWriter<File>,
+    features: BufWriter<File>,
+    weights: BufWriter<File>,
+    /// Each plane's name as a CSV field.
+    plane_fields: Vec<Vec<u8>>,
+    /// Per feature: `,FEATURE,PLANE,` (what follows the step).
+    feature_prefix: Vec<Vec<u8>>,
+    /// Per feature: the goal pixel last formatted and its `,U_GOAL,V_GOAL\n`.
+    goal_suffix: Vec<(Option<Point2<f64>>, Vec<u8>)>,
+    /// The `source` values met so far, as CSV fields.
+    sources: Vec<(String, Vec<u8>)>,
+    floats: zmij::Buffer,
+    ints: itoa::Buffer,
 }
 
-fn writer(dir: &Path, name: &str, header: &[&str]) -> io::Result<csv::Writer<BufWriter<File>>> {
+/// Creates `dir/name` for writing, buffered, and writes its header (so that even an empty table
+/// has its columns).
+fn create(dir: &Path, name: &str, header: &str) -> io::Result<BufWriter<File>> {
     let path = dir.join(name);
     let file = File::create(&path)
         .map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display())))?;
+    let mut out = BufWriter::with_capacity(1 << 16, file);
+    out.write_all(header.as_bytes())?;
+    Ok(out)
+}
+
+/// Writes `,VALUE` for each of `values`.
+fn write_floats(out: &mut impl Write, floats: &mut zmij::Buffer, values: &[f64]) -> io::Result<()> {
+    for &v in values {
+        out.write_all(b",")?;
+        out.write_all(floats.format(v).as_bytes())?;
+    }
+    Ok(())
+}
+
+/// `text` as a CSV field after the first, quoted when the `csv` crate would quote it (an empty
+/// field stays empty: only a record of one empty field needs `""`).
+fn text_field(text: &str) -> io::Result<Vec<u8>> {
+    if text.is_empty() {
+        return Ok(Vec::new());
+    }
     let mut w = csv::WriterBuilder::new()
-        .has_headers(false)
-        .from_writer(BufWriter::with_capacity(1 << 16, file));
-    w.write_record(header)?;
-    Ok(w)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    w.write_record([text])?;
+    let mut field = w.into_inner().map_err(|e| e.into_error())?;
+    field.pop();
+    Ok(field)
 }
 
 impl CsvLog {
-    /// Creates the three files in `dir` and writes their headers (so that even an empty table
-    /// has its columns).
+    /// Creates the three files in `dir` and writes their headers.
     pub fn create(dir: &Path, scene: &crate::scene::Scene) -> io::Result<Self> {
+        let plane_fields: Vec<Vec<u8>> = scene
+            .planes
+            .iter()
+            .map(|p| text_field(&p.name))
+            .collect::<io::Result<_>>()?;
+        let feature_prefix = scene
+            .features
+            .iter()
+            .enumerate()
+            .map(|(f, feature)| {
+                let mut p = Vec::with_capacity(32);
+                p.push(b',');
+                p.extend_from_slice(itoa::Buffer::new().format(f).as_bytes());
+                p.push(b',');
+                p.extend_from_slice(&plane_fields[feature.plane]);
+                p.push(b',');
+                p
+            })
+            .collect();
         Ok(Self {
-            steps: writer(
-                dir,
-                "steps.csv",
-                &[
-                    "step",
-                    "t",
-                    "x",
-                    "y",
-                    "z",
-                    "qw",
-                    "qx",
-                    "qy",
-                    "qz",
-                    "vx",
-                    "vy",
-                    "vz",
-                    "wx",
-                    "wy",
-                    "wz",
-                    "err_t",
-                    "err_r_deg",
-                    "err_px",
-                    "visible",
-                    "source",
-                ],
-            )?,
-            features: writer(
-                dir,
-                "features.csv",
-                &[
-                    "step", "feature", "plane", "visible", "u", "v", "u_true", "v_true", "u_goal",
-                    "v_goal",
-                ],
-            )?,
-            weights: writer(
-                dir,
-                "weights.csv",
-                &[
-                    "step",
-                    "plane",
-                    "lambda",
-                    "w_reproj",
-                    "w_det",
-                    "w_area",
-                    "reproj_err",
-                    "det",
-                    "area_rate",
-                    "points",
-                    "selected",
-                ],
-            )?,
-            feature_plane: scene.features.iter().map(|f| f.plane).collect(),
-            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
+            steps: create(dir, "steps.csv", STEPS_HEADER)?,
+            features: create(dir, "features.csv", FEATURES_HEADER)?,
+            weights: create(dir, "weights.csv", WEIGHTS_HEADER)?,
+            plane_fields,
+            feature_prefix,
+            goal_suffix: vec![(None, b",,\n".to_vec()); scene.features.len()],
+            sources: Vec::new(),
+            floats: zmij::Buffer::new(),
+            ints: itoa::Buffer::new(),
         })
     }
 
     pub fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
-        let p = rec.pose.translation.vector;
-        let q = rec.pose.rotation;
-        let tw = rec.twist;
-        self.steps.serialize(StepRow {
-            step: rec.step,
-            t: rec.t,
-            x: p.x,
-            y: p.y,
-            z: p.z,
-            qw: q.w,
-            qx: q.i,
-            qy: q.j,
-            qz: q.k,
-            vx: tw[0],
-            vy: tw[1],
-            vz: tw[2],
-            wx: tw[3],
-            wy: tw[4],
-            wz: tw[5],
-            err_t: rec.errors.translation,
-            err_r_deg: rec.errors.rotation_deg,
-            err_px: rec.errors.image_px,
-            visible: rec.frame.visible,
-            source: rec.source,
-        })?;
-        // The feature table is most of the log (one row a feature a step): its fields are
-        // written directly, the same bytes as serialising a row (ryu for floats, empty for
-        // none), without serde's per-field dispatch.
-        let (mut ints, mut floats) = (itoa::Buffer::new(), ryu::Buffer::new());
-        let w = &mut self.features;
-        for (f, &plane) in self.feature_plane.iter().enumerate() {
-            let (m, t, g) = (
-                rec.frame.measured_px[f],
-                rec.frame.true_px[f],
-                rec.goal_px[f],
-            );
-            w.write_field(ints.format(rec.step))?;
-            w.write_field(ints.format(f))?;
-            w.write_field(&self.plane_names[plane])?;
-            w.write_field(if t.is_some() { "1" } else { "0" })?;
-            for p in [m, t, g] {
+        self.step_row(rec)?;
+        self.feature_rows(rec)?;
+        self.weight_rows(rec)
+    }
+
+    fn step_row(&mut self, rec: &StepRecord) -> io::Result<()> {
+        let (p, q, tw, e) = (
+            rec.pose.translation.vector,
+            rec.pose.rotation,
+            rec.twist,
+            rec.errors,
+        );
+        let out = &mut self.steps;
+        out.write_all(self.ints.format(rec.step).as_bytes())?;
+        let values = [
+            rec.t,
+            p.x,
+            p.y,
+            p.z,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+            tw[0],
+            tw[1],
+            tw[2],
+            tw[3],
+            tw[4],
+            tw[5],
+            e.translation,
+            e.rotation_deg,
+            e.image_px,
+        ];
+        write_floats(out, &mut self.floats, &values)?;
+        out.write_all(b",")?;
+        out.write_all(self.ints.format(rec.frame.visible).as_bytes())?;
+        out.write_all(b",")?;
+        let known = self.sources.iter().position(|(s, _)| s == rec.source);
+        let at = match known {
+            Some(at) => at,
+            None => {
+                self.sources
+                    .push((rec.source.to_owned(), text_field(rec.source)?));
+                self.sources.len() - 1
+            }
+        };
+        out.write_all(&self.sources[at].1)?;
+        out.write_all(b"\n")
+    }
+
+    fn feature_rows(&mut self, rec: &StepRecord) -> io::Result<()> {
+        let step = self.ints.format(rec.step).as_bytes();
+        let floats = &mut self.floats;
+        let frame = rec.frame;
+        let out = &mut self.features;
+        for (f, prefix) in self.feature_prefix.iter().enumerate() {
+            out.write_all(step)?;
+            out.write_all(prefix)?;
+            out.write_all(if frame.true_px[f].is_some() {
+                b"1"
+            } else {
+                b"0"
+            })?;
+            for p in [frame.measured_px[f], frame.true_px[f]] {
                 match p {
                     Some(p) => {
-                        w.write_field(floats.format(p.x))?;
-                        w.write_field(floats.format(p.y))?;
+                        out.write_all(b",")?;
+                        out.write_all(floats.format(p.x).as_bytes())?;
+                        out.write_all(b",")?;
+                        out.write_all(floats.format(p.y).as_bytes())?;
                     }
-                    None => {
-                        w.write_field([])?;
-                        w.write_field([])?;
-                    }
+                    None => out.write_all(b",,")?,
                 }
             }
-            w.write_record(None::<&[u8]>)?;
+            let (at, suffix) = &mut self.goal_suffix[f];
+            if *at != rec.goal_px[f] {
+                *at = rec.goal_px[f];
+                suffix.clear();
+                if let Some(g) = at {
+                    suffix.push(b',');
+                    suffix.extend_from_slice(floats.format(g.x).as_bytes());
+                    suffix.push(b',');
+                    suffix.extend_from_slice(floats.format(g.y).as_bytes());
+                } else {
+                    suffix.extend_from_slice(b",,");
+                }
+                suffix.push(b'\n');
+            }
+            out.write_all(suffix)?;
         }
+        Ok(())
+    }
+
+    fn weight_rows(&mut self, rec: &StepRecord) -> io::Result<()> {
+        let out = &mut self.weights;
         for w in rec.weights {
-            self.weights.serialize(WeightCsvRow {
-                step: rec.step,
-                plane: &self.plane_names[w.plane],
-                lambda: w.lambda,
-                w_reproj: w.w_reproj,
-                w_det: w.w_det,
-                w_area: w.w_area,
-                reproj_err: w.reproj_err,
-                det: w.det,
-                area_rate: w.area_rate,
-                points: w.points,
-                selected: w.selected as u8,
-            })?;
+            out.write_all(self.ints.format(rec.step).as_bytes())?;
+            out.write_all(b",")?;
+            out.write_all(&self.plane_fields[w.plane])?;
+            let values = [
+                w.lambda,
+                w.w_reproj,
+                w.w_det,
+                w.w_area,
+                w.reproj_err,
+                w.det,
+                w.area_rate,
+            ];
+            write_floats(out, &mut self.floats, &values)?;
+            out.write_all(b",")?;
+            out.write_all(self.ints.format(w.points).as_bytes())?;
+            out.write_all(if w.selected { b",1\n" } else { b",0\n" })?;
         }
         Ok(())
     }

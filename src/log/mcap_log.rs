@@ -11,10 +11,11 @@
 //! | `/twist` | `servotwist.ServoTwist` | every step |
 //! | `/errors` | `servoerrors.ServoErrors` | every step |
 //! | `/weights` | `servoweights.ServoWeights` | every step |
-//! | `/scene` | `foxglove.SceneUpdate` (planes, features, both frusta) | first step, then every 50 |
+//! | `/scene` | `foxglove.SceneUpdate` (planes, features, both frusta; at the end the reconstructed planes) | first step, then every 50, and the last |
 //! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 25 steps and the last |
 //! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
 
+use super::{annotations, Compression};
 use crate::geometry::{Intrinsics, Pose};
 use crate::scene::Scene;
 use crate::sim::StepRecord;
@@ -24,9 +25,13 @@ use foxglove::schemas::{
     Pose as FxPose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive,
     Timestamp, TriangleListPrimitive, Vector3,
 };
-use foxglove::{Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle};
+use foxglove::{
+    Context, Encode, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata,
+    RawChannel,
+};
 use std::fs::File;
 use std::io::{self, BufWriter};
+use std::marker::PhantomData;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -123,37 +128,88 @@ fn transform(t: f64, child: &str, p: &Pose) -> FrameTransform {
     }
 }
 
+/// A channel whose messages are encoded into the log's one reusable buffer and handed to the
+/// writer as bytes. (Logging through a typed `Channel` encodes into a fresh small-vector buffer
+/// byte by byte: that was more than half of the MCAP cost.)
+struct Topic<T> {
+    raw: Arc<RawChannel>,
+    _message: PhantomData<fn(&T)>,
+}
+
+impl<T: Encode> Topic<T> {
+    fn new(context: &Arc<Context>, topic: &str) -> Self {
+        Self {
+            raw: context.channel_builder(topic).build::<T>().into_inner(),
+            _message: PhantomData,
+        }
+    }
+
+    fn log(&self, buf: &mut Vec<u8>, msg: &T, ns: u64) -> io::Result<()> {
+        self.log_encoded(buf, ns, |b| msg.encode(b))
+    }
+
+    /// Logs the message `encode` writes into `buf`.
+    fn log_encoded<E: std::fmt::Display>(
+        &self,
+        buf: &mut Vec<u8>,
+        ns: u64,
+        encode: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
+    ) -> io::Result<()> {
+        buf.clear();
+        encode(buf).map_err(|e| {
+            io::Error::other(format!("cannot encode a {} message: {e}", self.raw.topic()))
+        })?;
+        self.raw
+            .log_with_meta(buf, PartialMetadata::with_log_time(ns));
+        Ok(())
+    }
+}
+
 /// The MCAP writer of a run, with one Foxglove context of its own (so that runs in parallel
-/// threads never share channels).
+/// threads never share channels). The per-step messages are kept and refilled, so that a step
+/// allocates nothing.
 pub struct McapLog {
     _context: Arc<Context>,
     handle: Option<McapWriterHandle<BufWriter<File>>>,
-    tf: Channel<FrameTransforms>,
-    calibration: Channel<CameraCalibration>,
-    annotations: Channel<ImageAnnotations>,
-    goal_annotations: Channel<ImageAnnotations>,
-    trails_channel: Channel<ImageAnnotations>,
-    twist: Channel<ServoTwist>,
-    errors: Channel<ServoErrors>,
-    weights: Channel<ServoWeights>,
-    scene_channel: Channel<SceneUpdate>,
-    path_channel: Channel<SceneUpdate>,
-    events: Channel<Log>,
-    camera: Intrinsics,
-    goal: Pose,
-    plane_names: Vec<String>,
+    buf: Vec<u8>,
+    tf: Topic<FrameTransforms>,
+    calibration: Topic<CameraCalibration>,
+    annotations: Topic<ImageAnnotations>,
+    goal_annotations: Topic<ImageAnnotations>,
+    trails_channel: Topic<ImageAnnotations>,
+    twist: Topic<ServoTwist>,
+    errors: Topic<ServoErrors>,
+    weights: Topic<ServoWeights>,
+    scene_channel: Topic<SceneUpdate>,
+    path_channel: Topic<SceneUpdate>,
+    events: Topic<Log>,
+    tf_message: FrameTransforms,
+    calibration_message: CameraCalibration,
+    /// Measured and true points (`/camera/annotations`), goal points, trails.
+    points_message: ImageAnnotations,
+    goal_message: ImageAnnotations,
+    trails_message: ImageAnnotations,
+    weights_message: ServoWeights,
+    /// Per plane, its `/weights` row while the plane is not in the message; the planes in it.
+    spare: Vec<Option<PlaneWeight>>,
+    shown: Vec<usize>,
     scene_update: SceneUpdate,
-    path: Vec<Point3>,
+    path_message: SceneUpdate,
     path_stride: u32,
     trails: Vec<Vec<Point2>>,
     last_t: f64,
 }
 
 impl McapLog {
-    pub fn create(path: &Path, scene: &Scene) -> io::Result<Self> {
+    pub fn create(path: &Path, scene: &Scene, compression: Compression) -> io::Result<Self> {
         let context = Context::new();
         let options = McapWriteOptions::new()
-            .compression(Some(McapCompression::Zstd))
+            .compression(match compression {
+                Compression::None => None,
+                Compression::Lz4 => Some(McapCompression::Lz4),
+                Compression::Zstd => Some(McapCompression::Zstd),
+            })
+            // The fastest levels; zstd on its own worker threads.
             .compression_level(1)
             .chunk_size(Some(1 << 20));
         let file = File::create(path).map_err(|e| {
@@ -163,49 +219,105 @@ impl McapLog {
             .mcap_writer_with_options(options)
             .create(BufWriter::new(file))
             .map_err(|e| io::Error::other(format!("cannot start {}: {e}", path.display())))?;
+        let n = scene.features.len();
+        let dots = |c: Option<Color>, size: f64, n: usize| PointsAnnotation {
+            r#type: points_annotation::Type::Points as i32,
+            points: Vec::with_capacity(n),
+            outline_color: c,
+            fill_color: c,
+            thickness: size,
+            ..Default::default()
+        };
+        let trails = PointsAnnotation {
+            r#type: points_annotation::Type::LineList as i32,
+            points: Vec::with_capacity(2 * (TRAIL_LEN - 1) * n),
+            outline_color: color(1.0, 0.5, 0.5, 0.8),
+            thickness: 1.0,
+            ..Default::default()
+        };
+        let annotations = |points: Vec<PointsAnnotation>| ImageAnnotations {
+            points,
+            ..Default::default()
+        };
         Ok(Self {
-            tf: context.channel_builder("/tf").build(),
-            calibration: context.channel_builder("/camera/calibration").build(),
-            annotations: context.channel_builder("/camera/annotations").build(),
-            goal_annotations: context.channel_builder("/camera/goal").build(),
-            trails_channel: context.channel_builder("/camera/trails").build(),
-            twist: context.channel_builder("/twist").build(),
-            errors: context.channel_builder("/errors").build(),
-            weights: context.channel_builder("/weights").build(),
-            scene_channel: context.channel_builder("/scene").build(),
-            path_channel: context.channel_builder("/camera_path").build(),
-            events: context.channel_builder("/events").build(),
+            tf: Topic::new(&context, "/tf"),
+            calibration: Topic::new(&context, "/camera/calibration"),
+            annotations: Topic::new(&context, "/camera/annotations"),
+            goal_annotations: Topic::new(&context, "/camera/goal"),
+            trails_channel: Topic::new(&context, "/camera/trails"),
+            twist: Topic::new(&context, "/twist"),
+            errors: Topic::new(&context, "/errors"),
+            weights: Topic::new(&context, "/weights"),
+            scene_channel: Topic::new(&context, "/scene"),
+            path_channel: Topic::new(&context, "/camera_path"),
+            events: Topic::new(&context, "/events"),
             _context: context,
             handle: Some(handle),
-            camera: scene.camera,
-            goal: scene.goal,
-            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
+            buf: Vec::with_capacity(1 << 16),
+            tf_message: FrameTransforms {
+                transforms: vec![
+                    transform(0.0, "camera", &Pose::identity()),
+                    transform(0.0, "goal_camera", &scene.goal),
+                ],
+            },
+            calibration_message: calibration(&scene.camera),
+            points_message: annotations(vec![
+                dots(color(0.2, 0.9, 0.2, 1.0), 4.0, n),
+                dots(color(1.0, 0.2, 0.2, 1.0), 4.0, n),
+            ]),
+            goal_message: annotations(vec![dots(color(0.2, 0.5, 1.0, 1.0), 6.0, n)]),
+            trails_message: annotations(vec![trails]),
+            weights_message: ServoWeights {
+                planes: Vec::with_capacity(scene.planes.len()),
+            },
+            shown: Vec::with_capacity(scene.planes.len()),
+            spare: scene
+                .planes
+                .iter()
+                .map(|p| {
+                    Some(PlaneWeight {
+                        plane: p.name.clone(),
+                        lambda: 0.0,
+                        w_reproj: 0.0,
+                        w_det: 0.0,
+                        w_area: 0.0,
+                        reproj_err: 0.0,
+                        det: 0.0,
+                        area_rate: 0.0,
+                        points: 0,
+                        selected: false,
+                    })
+                })
+                .collect(),
             scene_update: static_scene(scene),
-            path: Vec::new(),
+            path_message: path_update(),
             path_stride: 1,
-            trails: vec![Vec::with_capacity(TRAIL_LEN); scene.features.len()],
+            trails: vec![Vec::with_capacity(TRAIL_LEN); n],
             last_t: 0.0,
         })
     }
 
     pub fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
         let t = rec.t;
+        let ts = Some(stamp(t));
         let ns = stamp(t).total_nanos();
         self.last_t = t;
-        self.tf.log_with_time(
-            &FrameTransforms {
-                transforms: vec![
-                    transform(t, "camera", rec.pose),
-                    transform(t, "goal_camera", &self.goal),
-                ],
-            },
-            ns,
-        );
+        let camera = fx_pose(rec.pose);
+        for (i, tf) in self.tf_message.transforms.iter_mut().enumerate() {
+            tf.timestamp = ts;
+            if i == 0 {
+                tf.translation = camera.position;
+                tf.rotation = camera.orientation;
+            }
+        }
+        self.tf.log(&mut self.buf, &self.tf_message, ns)?;
+        self.calibration_message.timestamp = ts;
         self.calibration
-            .log_with_time(&calibration(&self.camera, t), ns);
-        self.log_annotations(rec, ns);
+            .log(&mut self.buf, &self.calibration_message, ns)?;
+        self.log_annotations(rec, ns)?;
         let tw = rec.twist;
-        self.twist.log_with_time(
+        self.twist.log(
+            &mut self.buf,
             &ServoTwist {
                 vx: tw[0],
                 vy: tw[1],
@@ -215,8 +327,9 @@ impl McapLog {
                 wz: tw[5],
             },
             ns,
-        );
-        self.errors.log_with_time(
+        )?;
+        self.errors.log(
+            &mut self.buf,
             &ServoErrors {
                 translation_m: rec.errors.translation,
                 rotation_deg: rec.errors.rotation_deg,
@@ -224,134 +337,94 @@ impl McapLog {
                 visible: rec.frame.visible as u32,
             },
             ns,
-        );
-        let planes = rec
-            .weights
-            .iter()
-            .map(|w| PlaneWeight {
-                plane: self.plane_names[w.plane].clone(),
-                lambda: w.lambda,
-                w_reproj: w.w_reproj,
-                w_det: w.w_det,
-                w_area: w.w_area,
-                reproj_err: w.reproj_err,
-                det: w.det,
-                area_rate: w.area_rate,
-                points: w.points as u32,
-                selected: w.selected,
-            })
-            .collect();
-        self.weights.log_with_time(&ServoWeights { planes }, ns);
+        )?;
+        self.log_weights(rec, ns)?;
         for e in rec.events {
-            self.events.log_with_time(
-                &Log {
-                    timestamp: Some(stamp(t)),
-                    level: log::Level::Info as i32,
-                    message: e.clone(),
-                    name: "servo".into(),
-                    ..Default::default()
-                },
-                ns,
-            );
+            self.log_event(log::Level::Info, e)?;
         }
         if rec.step.is_multiple_of(SCENE_EVERY) {
-            self.scene_channel.log_with_time(&self.scene_update, ns);
+            self.scene_channel
+                .log(&mut self.buf, &self.scene_update, ns)?;
         }
         if rec.step.is_multiple_of(self.path_stride) {
-            self.path.push(point3(&rec.pose.translation.vector));
-            if self.path.len() >= PATH_CAP {
-                let kept: Vec<Point3> = self.path.iter().step_by(2).cloned().collect();
-                self.path = kept;
+            let at = point3(&rec.pose.translation.vector);
+            let path = self.path();
+            path.push(at);
+            if path.len() >= PATH_CAP {
+                let mut k = 0;
+                path.retain(|_| {
+                    k += 1;
+                    k % 2 == 1
+                });
                 self.path_stride *= 2;
             }
         }
         if rec.step.is_multiple_of(PATH_EVERY) {
-            self.log_path(ns);
+            self.log_path(ns)?;
         }
         Ok(())
     }
 
-    fn log_path(&self, ns: u64) {
-        let entity = SceneEntity {
-            frame_id: "world".into(),
-            id: "camera_path".into(),
-            lines: vec![LinePrimitive {
-                r#type: line_primitive::Type::LineStrip as i32,
-                pose: Some(fx_pose(&Pose::identity())),
-                thickness: 2.0,
-                scale_invariant: true,
-                points: self.path.clone(),
-                color: color(1.0, 0.6, 0.0, 1.0),
-                ..Default::default()
-            }],
-            ..Default::default()
-        };
-        self.path_channel.log_with_time(
-            &SceneUpdate {
-                deletions: vec![],
-                entities: vec![entity],
-            },
-            ns,
-        );
+    /// `/weights`: a row for each plane weighed at this step, in their order. The rows move
+    /// between the message and one spare slot per plane, so nothing is allocated.
+    fn log_weights(&mut self, rec: &StepRecord, ns: u64) -> io::Result<()> {
+        let planes = &mut self.weights_message.planes;
+        while let (Some(row), Some(i)) = (planes.pop(), self.shown.pop()) {
+            self.spare[i] = Some(row);
+        }
+        for w in rec.weights {
+            let Some(mut row) = self.spare[w.plane].take() else {
+                continue;
+            };
+            row.lambda = w.lambda;
+            row.w_reproj = w.w_reproj;
+            row.w_det = w.w_det;
+            row.w_area = w.w_area;
+            row.reproj_err = w.reproj_err;
+            row.det = w.det;
+            row.area_rate = w.area_rate;
+            row.points = w.points as u32;
+            row.selected = w.selected;
+            planes.push(row);
+            self.shown.push(w.plane);
+        }
+        self.weights.log(&mut self.buf, &self.weights_message, ns)
+    }
+
+    /// `/camera_path`: the path so far as one line strip.
+    fn log_path(&mut self, ns: u64) -> io::Result<()> {
+        self.path_channel.log(&mut self.buf, &self.path_message, ns)
+    }
+
+    /// The stored path (the line strip of `/camera_path`).
+    fn path(&mut self) -> &mut Vec<Point3> {
+        &mut self.path_message.entities[0].lines[0].points
     }
 
     /// The image annotations: measured and true points every step; the goal points (which do
     /// not move) with the static scene; the trails when they grow, as one line list. Splitting
     /// them keeps the per-step message small: the trails were half the cost of the log.
-    fn log_annotations(&mut self, rec: &StepRecord, ns: u64) {
+    fn log_annotations(&mut self, rec: &StepRecord, ns: u64) -> io::Result<()> {
         let ts = Some(stamp(rec.t));
-        let collect = |v: &[Option<nalgebra::Point2<f64>>]| -> Vec<Point2> {
-            v.iter()
-                .flatten()
-                .map(|p| Point2 { x: p.x, y: p.y })
-                .collect()
+        let fill = |a: &mut PointsAnnotation, v: &[Option<nalgebra::Point2<f64>>]| {
+            a.timestamp = ts;
+            a.points.clear();
+            a.points
+                .extend(v.iter().flatten().map(|p| Point2 { x: p.x, y: p.y }));
         };
-        let points =
-            |pts: Vec<Point2>, c: Option<Color>, size: f64, kind: points_annotation::Type| {
-                PointsAnnotation {
-                    timestamp: ts,
-                    r#type: kind as i32,
-                    points: pts,
-                    outline_color: c,
-                    fill_color: c,
-                    thickness: size,
-                    ..Default::default()
-                }
-            };
-        let dots = points_annotation::Type::Points;
-        self.annotations.log_with_time(
-            &ImageAnnotations {
-                points: vec![
-                    points(
-                        collect(&rec.frame.true_px),
-                        color(0.2, 0.9, 0.2, 1.0),
-                        4.0,
-                        dots,
-                    ),
-                    points(
-                        collect(&rec.frame.measured_px),
-                        color(1.0, 0.2, 0.2, 1.0),
-                        4.0,
-                        dots,
-                    ),
-                ],
-                ..Default::default()
-            },
-            ns,
-        );
+        let [truth, measured] = &mut self.points_message.points[..] else {
+            unreachable!("two point sets")
+        };
+        fill(truth, &rec.frame.true_px);
+        fill(measured, &rec.frame.measured_px);
+        self.annotations.log_encoded(&mut self.buf, ns, |b| {
+            annotations::encode(&mut self.points_message, b)
+        })?;
         if rec.step.is_multiple_of(SCENE_EVERY) {
-            self.goal_annotations.log_with_time(
-                &ImageAnnotations {
-                    points: vec![points(
-                        collect(rec.goal_px),
-                        color(0.2, 0.5, 1.0, 1.0),
-                        6.0,
-                        dots,
-                    )],
-                    ..Default::default()
-                },
-                ns,
-            );
+            fill(&mut self.goal_message.points[0], rec.goal_px);
+            self.goal_annotations.log_encoded(&mut self.buf, ns, |b| {
+                annotations::encode(&mut self.goal_message, b)
+            })?;
         }
         let grows = rec.step.is_multiple_of(TRAIL_EVERY);
         for (f, trail) in self.trails.iter_mut().enumerate() {
@@ -367,30 +440,27 @@ impl McapLog {
             }
         }
         if grows {
-            let segments: Vec<Point2> = self
-                .trails
-                .iter()
-                .flat_map(|t| t.windows(2).flat_map(|w| [w[0], w[1]]))
-                .collect();
-            let mut list = points(
-                segments,
-                color(1.0, 0.5, 0.5, 0.8),
-                1.0,
-                points_annotation::Type::LineList,
+            let list = &mut self.trails_message.points[0];
+            list.timestamp = ts;
+            list.points.clear();
+            list.points.extend(
+                self.trails
+                    .iter()
+                    .flat_map(|t| t.windows(2).flat_map(|w| [w[0], w[1]])),
             );
-            list.fill_color = None;
-            self.trails_channel.log_with_time(
-                &ImageAnnotations {
-                    points: vec![list],
-                    ..Default::default()
-                },
-                ns,
-            );
+            self.trails_channel.log_encoded(&mut self.buf, ns, |b| {
+                annotations::encode(&mut self.trails_message, b)
+            })?;
         }
+        Ok(())
     }
 
     /// Logs how the run ended (or any other event) on `/events`.
-    pub fn event(&self, level: log::Level, message: &str) {
+    pub fn event(&mut self, level: log::Level, message: &str) -> io::Result<()> {
+        self.log_event(level, message)
+    }
+
+    fn log_event(&mut self, level: log::Level, message: &str) -> io::Result<()> {
         let msg = Log {
             timestamp: Some(stamp(self.last_t)),
             level: level as i32,
@@ -399,15 +469,19 @@ impl McapLog {
             ..Default::default()
         };
         self.events
-            .log_with_time(&msg, stamp(self.last_t).total_nanos());
+            .log(&mut self.buf, &msg, stamp(self.last_t).total_nanos())
     }
 
     /// Draws the reconstructed planes (section 5) on `/scene` in the goal camera frame: each
     /// plane's goal-image features back-projected onto its estimated plane (white), beside the
     /// true feature points. They coincide up to the one unknown scale of `desired_depth`.
-    pub fn reconstruction(&self, scene: &Scene, planes: &[crate::control::PlaneReconstruction]) {
+    pub fn reconstruction(
+        &mut self,
+        scene: &Scene,
+        planes: &[crate::control::PlaneReconstruction],
+    ) -> io::Result<()> {
         if planes.is_empty() {
-            return;
+            return Ok(());
         }
         let world = crate::world::World::new(scene);
         let entities = planes
@@ -448,18 +522,19 @@ impl McapLog {
             })
             .collect();
         let ns = stamp(self.last_t).total_nanos();
-        self.scene_channel.log_with_time(
+        self.scene_channel.log(
+            &mut self.buf,
             &SceneUpdate {
                 deletions: vec![],
                 entities,
             },
             ns,
-        );
+        )
     }
 
     /// Writes the final path and closes the file (summary and indexes).
     pub fn finish(mut self) -> io::Result<()> {
-        self.log_path(stamp(self.last_t).total_nanos());
+        self.log_path(stamp(self.last_t).total_nanos())?;
         if let Some(h) = self.handle.take() {
             let w = h
                 .close()
@@ -470,9 +545,31 @@ impl McapLog {
     }
 }
 
-fn calibration(c: &Intrinsics, t: f64) -> CameraCalibration {
+/// The path entity of `/camera_path`, empty.
+fn path_update() -> SceneUpdate {
+    SceneUpdate {
+        deletions: vec![],
+        entities: vec![SceneEntity {
+            frame_id: "world".into(),
+            id: "camera_path".into(),
+            lines: vec![LinePrimitive {
+                r#type: line_primitive::Type::LineStrip as i32,
+                pose: Some(fx_pose(&Pose::identity())),
+                thickness: 2.0,
+                scale_invariant: true,
+                points: Vec::with_capacity(PATH_CAP),
+                color: color(1.0, 0.6, 0.0, 1.0),
+                ..Default::default()
+            }],
+            ..Default::default()
+        }],
+    }
+}
+
+/// The camera's calibration (its timestamp set at each step).
+fn calibration(c: &Intrinsics) -> CameraCalibration {
     CameraCalibration {
-        timestamp: Some(stamp(t)),
+        timestamp: None,
         frame_id: "camera".into(),
         width: c.width,
         height: c.height,

@@ -1,30 +1,40 @@
 //! Run logs: `steps.csv`, `features.csv`, `weights.csv`, `run.mcap` and `summary.json`,
-//! written into a folder that appears only once it is complete.
+//! written into a folder that appears only once it is complete, by a thread of their own.
 
+mod annotations;
 mod csv_log;
 mod mcap_log;
 mod output;
 mod summary;
+mod writer;
 
-pub use csv_log::CsvLog;
-pub use mcap_log::McapLog;
+use csv_log::CsvLog;
+use mcap_log::McapLog;
 pub use output::OutputDir;
 pub use summary::{ReconstructedPlane, Summary};
+pub use writer::RunLog;
 
-use crate::sim::{Recorder, StepRecord};
-
-/// Every log of a run: the CSV tables and, optionally, the MCAP file.
-pub struct RunLog {
-    pub csv: CsvLog,
-    pub mcap: Option<McapLog>,
+/// Chunk compression of `run.mcap`. None by default: compressing costs more than the rest of
+/// the log (zstd about 25 and lz4 about 17 instructions a byte on this data, against the loop's
+/// 250,000 a step for 12 KB of MCAP); `zstd` makes the file 2.6 times smaller, `lz4` 1.5 times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Compression {
+    #[default]
+    None,
+    Lz4,
+    Zstd,
 }
 
-impl Recorder for RunLog {
-    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
-        self.csv.record(rec)?;
-        if let Some(m) = &mut self.mcap {
-            m.record(rec)?;
+impl Compression {
+    /// The values of `--mcap-compression`, in words.
+    pub const CHOICES: &str = "none, lz4 or zstd";
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "none" => Some(Self::None),
+            "lz4" => Some(Self::Lz4),
+            "zstd" => Some(Self::Zstd),
+            _ => None,
         }
-        Ok(())
     }
 }

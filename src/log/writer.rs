@@ -1,0 +1,286 @@
+//! The writer thread of a run's logs. The loop copies each step into a batch of buffers and goes
+//! on; full batches go to the writer, which formats and writes the CSV tables and the MCAP file
+//! in step order (so the bytes are those of writing in the loop) and hands them back. The
+//! batches are a fixed pool made at the start: a loop faster than its writer waits for one to
+//! come back rather than buffering the run.
+
+use super::{Compression, CsvLog, McapLog};
+use crate::control::{PlaneReconstruction, WeightRow};
+use crate::geometry::{Pose, Twist};
+use crate::scene::Scene;
+use crate::sim::{Errors, Recorder, StepRecord};
+use crate::world::Frame;
+use foxglove::schemas::log::Level;
+use nalgebra::Point2;
+use std::io;
+use std::sync::mpsc::{self, Receiver, Sender, SyncSender};
+use std::thread::JoinHandle;
+
+/// Steps handed over at once (one wake-up of the writer for that many steps, not one a step),
+/// and the batches made at the start. They go back and forth: the loop fills one while the
+/// writer writes the others, and waits for one to come back when it is `POOL - 1` batches
+/// ahead. So the loop never allocates, and memory stays flat (about 1 MB for 100 features).
+const BATCH: usize = 16;
+const POOL: usize = 8;
+
+/// Every log of a run (`steps.csv`, `features.csv`, `weights.csv`, `run.mcap`), written by a
+/// thread of its own. Dropped without [`RunLog::finish`], it stops the writer and waits for it
+/// (the folder, never committed, is then removed).
+pub struct RunLog {
+    to_writer: Option<SyncSender<Message>>,
+    recycled: Receiver<Box<Batch>>,
+    writer: Option<JoinHandle<io::Result<()>>>,
+    /// The steps not handed over yet.
+    batch: Box<Batch>,
+}
+
+enum Message {
+    Steps(Box<Batch>),
+    Finish(Box<End>),
+}
+
+/// The end of the run: the reconstructed planes (drawn from the scene's goal view) and how it
+/// ended, for `/scene` and `/events`.
+struct End {
+    scene: Scene,
+    reconstruction: Vec<PlaneReconstruction>,
+    level: Level,
+    message: String,
+}
+
+/// Consecutive steps: the first `len` of `steps`.
+struct Batch {
+    steps: Vec<Snapshot>,
+    len: usize,
+}
+
+impl Batch {
+    fn new(scene: &Scene) -> Self {
+        Self {
+            steps: (0..BATCH).map(|_| Snapshot::new(scene)).collect(),
+            len: 0,
+        }
+    }
+
+    fn is_full(&self) -> bool {
+        self.len == self.steps.len()
+    }
+
+    fn push(&mut self, rec: &StepRecord) {
+        self.steps[self.len].fill(rec);
+        self.len += 1;
+    }
+}
+
+/// An owned copy of a [`StepRecord`].
+struct Snapshot {
+    step: u32,
+    t: f64,
+    pose: Pose,
+    twist: Twist,
+    errors: Errors,
+    frame: Frame,
+    goal_px: Vec<Option<Point2<f64>>>,
+    weights: Vec<WeightRow>,
+    source: String,
+    events: Vec<String>,
+}
+
+impl Snapshot {
+    /// Buffers large enough for a step of `scene` (a `source` of up to 64 bytes).
+    fn new(scene: &Scene) -> Self {
+        let n = scene.features.len();
+        Self {
+            step: 0,
+            t: 0.0,
+            pose: Pose::identity(),
+            twist: Twist::zeros(),
+            errors: Errors {
+                translation: f64::NAN,
+                rotation_deg: f64::NAN,
+                image_px: f64::NAN,
+            },
+            frame: Frame::with_features(n),
+            goal_px: Vec::with_capacity(n),
+            weights: Vec::with_capacity(scene.planes.len()),
+            source: String::with_capacity(64),
+            events: Vec::new(),
+        }
+    }
+
+    /// Copies `rec` into these buffers (no allocation when they are large enough, which they
+    /// are but for an event's text or a longer `source`).
+    fn fill(&mut self, rec: &StepRecord) {
+        self.step = rec.step;
+        self.t = rec.t;
+        self.pose = *rec.pose;
+        self.twist = *rec.twist;
+        self.errors = rec.errors;
+        copy_into(&mut self.frame.true_px, &rec.frame.true_px);
+        copy_into(&mut self.frame.measured_px, &rec.frame.measured_px);
+        copy_into(&mut self.frame.out_of_view, &rec.frame.out_of_view);
+        self.frame.visible = rec.frame.visible;
+        copy_into(&mut self.goal_px, rec.goal_px);
+        copy_into(&mut self.weights, rec.weights);
+        self.source.clear();
+        self.source.push_str(rec.source);
+        copy_into(&mut self.events, rec.events);
+    }
+
+    fn record(&self) -> StepRecord<'_> {
+        StepRecord {
+            step: self.step,
+            t: self.t,
+            pose: &self.pose,
+            twist: &self.twist,
+            errors: self.errors,
+            frame: &self.frame,
+            goal_px: &self.goal_px,
+            weights: &self.weights,
+            source: &self.source,
+            events: &self.events,
+        }
+    }
+}
+
+/// `dst = src`, reusing `dst`'s buffer (and its elements' buffers: `clone_from`).
+fn copy_into<T: Clone>(dst: &mut Vec<T>, src: &[T]) {
+    dst.truncate(src.len());
+    let kept = dst.len();
+    dst.clone_from_slice(&src[..kept]);
+    dst.extend_from_slice(&src[kept..]);
+}
+
+impl RunLog {
+    /// Creates the CSV tables and `run.mcap` in `dir` (errors come back here) and starts the
+    /// writer thread.
+    pub fn create(
+        dir: &std::path::Path,
+        scene: &Scene,
+        compression: Compression,
+    ) -> io::Result<Self> {
+        let csv = CsvLog::create(dir, scene)?;
+        let mcap = McapLog::create(&dir.join("run.mcap"), scene, compression)?;
+        let (to_writer, input) = mpsc::sync_channel(POOL);
+        let (recycle, recycled) = mpsc::channel();
+        for _ in 1..POOL {
+            let _ = recycle.send(Box::new(Batch::new(scene)));
+        }
+        let writer = std::thread::Builder::new()
+            .name("servo-log".into())
+            .spawn(move || write(csv, mcap, input, recycle))?;
+        Ok(Self {
+            to_writer: Some(to_writer),
+            recycled,
+            writer: Some(writer),
+            batch: Box::new(Batch::new(scene)),
+        })
+    }
+
+    /// Writes the end of the run (the reconstructed planes on `/scene`, how it ended on
+    /// `/events`), waits for the writer to close every file, and returns its first error.
+    pub fn finish(
+        mut self,
+        scene: &Scene,
+        reconstruction: Vec<PlaneReconstruction>,
+        level: Level,
+        message: String,
+    ) -> io::Result<()> {
+        let sent = self.hand_over().and_then(|()| {
+            self.send(Message::Finish(Box::new(End {
+                scene: scene.clone(),
+                reconstruction,
+                level,
+                message,
+            })))
+        });
+        self.stop()?;
+        sent
+    }
+
+    /// Sends the steps not handed over yet, and takes back a batch to fill (waiting for the
+    /// writer to finish one when all are in its hands).
+    fn hand_over(&mut self) -> io::Result<()> {
+        if self.batch.len == 0 {
+            return Ok(());
+        }
+        let Ok(mut next) = self.recycled.recv() else {
+            // The writer stopped on an error: that error is the one to report.
+            self.stop()?;
+            return Err(io::Error::other("the log writer stopped early"));
+        };
+        next.len = 0;
+        let full = std::mem::replace(&mut self.batch, next);
+        self.send(Message::Steps(full))
+    }
+
+    fn send(&mut self, msg: Message) -> io::Result<()> {
+        let Some(to_writer) = &self.to_writer else {
+            return Err(io::Error::other("the log writer has stopped"));
+        };
+        if to_writer.send(msg).is_ok() {
+            return Ok(());
+        }
+        // The writer stopped on an error: that error is the one to report.
+        self.stop()?;
+        Err(io::Error::other("the log writer stopped early"))
+    }
+
+    /// Closes the queue and waits for the writer: its result.
+    fn stop(&mut self) -> io::Result<()> {
+        self.to_writer = None;
+        match self.writer.take().map(JoinHandle::join) {
+            None | Some(Ok(Ok(()))) => Ok(()),
+            Some(Ok(Err(e))) => Err(e),
+            Some(Err(_)) => Err(io::Error::other("the log writer panicked")),
+        }
+    }
+}
+
+impl Recorder for RunLog {
+    fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
+        self.batch.push(rec);
+        if self.batch.is_full() {
+            self.hand_over()?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for RunLog {
+    fn drop(&mut self) {
+        let _ = self.stop();
+    }
+}
+
+/// The writer thread: every step in order, then the end of the run. Each batch goes back to
+/// the loop once written. A queue closed without [`Message::Finish`] is a run given up (its
+/// folder is removed): nothing more is written. (One thread for both files: a thread each was
+/// slower on 2 cores, as three busy threads then share them.)
+fn write(
+    mut csv: CsvLog,
+    mut mcap: McapLog,
+    input: Receiver<Message>,
+    recycle: Sender<Box<Batch>>,
+) -> io::Result<()> {
+    for msg in input {
+        match msg {
+            Message::Steps(batch) => {
+                for snapshot in &batch.steps[..batch.len] {
+                    let rec = snapshot.record();
+                    csv.record(&rec)?;
+                    mcap.record(&rec)?;
+                }
+                // The loop may have finished already; then the buffers are simply dropped.
+                let _ = recycle.send(batch);
+            }
+            Message::Finish(end) => {
+                csv.finish()?;
+                mcap.reconstruction(&end.scene, &end.reconstruction)?;
+                mcap.event(end.level, &end.message)?;
+                return mcap.finish();
+            }
+        }
+    }
+    Ok(())
+}
