@@ -1,12 +1,12 @@
-//! Protobuf encoding of `foxglove.ImageAnnotations`, the largest message of `run.mcap` (a few
-//! hundred points a step). Its point lists are written here directly: prost spends about 170
-//! instructions on a `foxglove.Point2` (length pass and encoding pass at three levels of
-//! nesting), this loop about 20. Every other field is encoded by prost, and the `points`
-//! fields follow them: protobuf readers accept fields in any order, so the message decodes to
-//! the same value (tested against prost's decoder below, and by `mcap-check` against the
-//! official schemas).
+//! Protobuf encoding of `foxglove.ImageAnnotations`, the largest messages of `run.mcap` (a few
+//! hundred points a step). Its point lists are written here directly, from wherever the points
+//! are (no list is collected first): prost spends about 170 instructions on a
+//! `foxglove.Point2` (length pass and encoding pass at three levels of nesting), this loop
+//! about 20. Every other field is encoded by prost, and the `points` fields follow them:
+//! protobuf readers accept fields in any order, so the message decodes to the same value
+//! (tested against prost's decoder below, and by `mcap-check` against the official schemas).
 
-use foxglove::schemas::{ImageAnnotations, Point2};
+use foxglove::schemas::{ImageAnnotations, Point2, PointsAnnotation};
 use foxglove::Encode;
 
 /// Wire tags (field number << 3 | wire type): `ImageAnnotations.points` (2, length-delimited),
@@ -16,48 +16,42 @@ const POINTS: u8 = 3 << 3 | 2;
 const X: u8 = 1 << 3 | 1;
 const Y: u8 = 2 << 3 | 1;
 
-/// Encodes `msg` into `buf` (appending). The point lists are moved out of `msg` and back, so
-/// it is borrowed mutably but left as it was.
-pub fn encode(
-    msg: &mut ImageAnnotations,
+type Error = <ImageAnnotations as Encode>::Error;
+
+/// Appends one entry of `ImageAnnotations.points`: the fields of `list` (whose own `points`
+/// must be empty) and then `points`, so that a message can be encoded straight from where its
+/// points are, without collecting them first. An `ImageAnnotations` of point lists only is
+/// the concatenation of its entries.
+pub fn encode_list(
     buf: &mut Vec<u8>,
-) -> Result<(), <ImageAnnotations as Encode>::Error> {
-    let mut lists = std::mem::take(&mut msg.points);
-    let rest = msg.encode(buf);
-    for list in &mut lists {
-        let points = std::mem::take(&mut list.points);
-        let head = Encode::encoded_len(list).unwrap_or(0);
-        let body = head + points.iter().map(|p| 2 + point_len(p)).sum::<usize>();
-        buf.push(ANNOTATION_POINTS);
-        varint(buf, body as u64);
-        let start = buf.len();
-        let encoded = list.encode(buf);
-        debug_assert_eq!(buf.len() - start, head);
-        buf.reserve(body - head);
-        for p in &points {
-            // One copy a point; proto3 leaves out fields at their default value, as prost
-            // does.
-            let mut wire = [0u8; 20];
-            let mut n = 2;
-            for (tag, v) in [(X, p.x), (Y, p.y)] {
-                if v != 0.0 {
-                    wire[n] = tag;
-                    wire[n + 1..n + 9].copy_from_slice(&v.to_le_bytes());
-                    n += 9;
-                }
+    list: &PointsAnnotation,
+    points: impl Iterator<Item = Point2> + Clone,
+) -> Result<(), Error> {
+    debug_assert!(list.points.is_empty(), "the points come separately");
+    let head = Encode::encoded_len(list).unwrap_or(0);
+    let body = head + points.clone().map(|p| 2 + point_len(&p)).sum::<usize>();
+    buf.push(ANNOTATION_POINTS);
+    varint(buf, body as u64);
+    let start = buf.len();
+    list.encode(buf)?;
+    debug_assert_eq!(buf.len() - start, head);
+    buf.reserve(body - head);
+    for p in points {
+        // One copy a point; proto3 leaves out fields at their default value, as prost does.
+        let mut wire = [0u8; 20];
+        let mut n = 2;
+        for (tag, v) in [(X, p.x), (Y, p.y)] {
+            if v != 0.0 {
+                wire[n] = tag;
+                wire[n + 1..n + 9].copy_from_slice(&v.to_le_bytes());
+                n += 9;
             }
-            wire[0] = POINTS;
-            wire[1] = (n - 2) as u8;
-            buf.extend_from_slice(&wire[..n]);
         }
-        list.points = points;
-        if let Err(e) = encoded {
-            msg.points = lists;
-            return Err(e);
-        }
+        wire[0] = POINTS;
+        wire[1] = (n - 2) as u8;
+        buf.extend_from_slice(&wire[..n]);
     }
-    msg.points = lists;
-    rest
+    Ok(())
 }
 
 /// Encoded length of a `Point2` (at most 18 bytes, so its length prefix is one byte).
@@ -76,7 +70,7 @@ fn varint(buf: &mut Vec<u8>, mut v: u64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use foxglove::schemas::{points_annotation, Color, PointsAnnotation, Timestamp};
+    use foxglove::schemas::{points_annotation, Color, Timestamp};
     use foxglove::Decode;
 
     fn list(points: Vec<Point2>, kind: points_annotation::Type) -> PointsAnnotation {
@@ -97,7 +91,7 @@ mod tests {
 
     /// Decodes to the message encoded, for point lists of every length (the length prefixes
     /// grow past one byte at 7 points), with zero coordinates (left out of the wire), negative
-    /// zero, large and tiny values, and no list at all.
+    /// zero, large and tiny values, and an empty list.
     #[test]
     fn decodes_to_the_message_encoded() {
         let values = [0.0, -0.0, 1.0, -3.5, 319.123456789, 1e300, 5e-324, f64::MAX];
@@ -127,8 +121,10 @@ mod tests {
             };
             let before = msg.clone();
             let mut buf = vec![7u8];
-            encode(&mut msg, &mut buf).unwrap();
-            assert_eq!(msg, before, "the message is left as it was");
+            for list in &mut msg.points {
+                let points = std::mem::take(&mut list.points);
+                encode_list(&mut buf, list, points.iter().copied()).unwrap();
+            }
             let decoded = ImageAnnotations::decode(&buf[1..]).unwrap();
             assert_eq!(decoded, before, "{n} points");
             // Compare the bit patterns too (0.0 == -0.0): a negative zero is not left out.
@@ -147,9 +143,11 @@ mod tests {
                 .collect();
             assert_eq!(bits(&decoded), expected);
         }
-        let mut empty = ImageAnnotations::default();
+        // An empty list still has its fields.
         let mut buf = Vec::new();
-        encode(&mut empty, &mut buf).unwrap();
-        assert!(buf.is_empty());
+        let head = list(Vec::new(), points_annotation::Type::Points);
+        encode_list(&mut buf, &head, std::iter::empty()).unwrap();
+        let decoded = ImageAnnotations::decode(&buf[..]).unwrap();
+        assert_eq!(decoded.points, vec![head]);
     }
 }

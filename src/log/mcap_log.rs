@@ -185,10 +185,11 @@ pub struct McapLog {
     events: Topic<Log>,
     tf_message: FrameTransforms,
     calibration_message: CameraCalibration,
-    /// Measured and true points (`/camera/annotations`), goal points, trails.
-    points_message: ImageAnnotations,
-    goal_message: ImageAnnotations,
-    trails_message: ImageAnnotations,
+    /// The fields but the points of the true and measured points (`/camera/annotations`), of
+    /// the goal points and of the trails.
+    point_heads: [PointsAnnotation; 2],
+    goal_head: PointsAnnotation,
+    trails_head: PointsAnnotation,
     weights_message: ServoWeights,
     /// Per plane, its `/weights` row while the plane is not in the message; the planes in it.
     spare: Vec<Option<PlaneWeight>>,
@@ -220,9 +221,8 @@ impl McapLog {
             .create(BufWriter::new(file))
             .map_err(|e| io::Error::other(format!("cannot start {}: {e}", path.display())))?;
         let n = scene.features.len();
-        let dots = |c: Option<Color>, size: f64, n: usize| PointsAnnotation {
+        let dots = |c: Option<Color>, size: f64| PointsAnnotation {
             r#type: points_annotation::Type::Points as i32,
-            points: Vec::with_capacity(n),
             outline_color: c,
             fill_color: c,
             thickness: size,
@@ -230,13 +230,8 @@ impl McapLog {
         };
         let trails = PointsAnnotation {
             r#type: points_annotation::Type::LineList as i32,
-            points: Vec::with_capacity(2 * (TRAIL_LEN - 1) * n),
             outline_color: color(1.0, 0.5, 0.5, 0.8),
             thickness: 1.0,
-            ..Default::default()
-        };
-        let annotations = |points: Vec<PointsAnnotation>| ImageAnnotations {
-            points,
             ..Default::default()
         };
         Ok(Self {
@@ -261,12 +256,12 @@ impl McapLog {
                 ],
             },
             calibration_message: calibration(&scene.camera),
-            points_message: annotations(vec![
-                dots(color(0.2, 0.9, 0.2, 1.0), 4.0, n),
-                dots(color(1.0, 0.2, 0.2, 1.0), 4.0, n),
-            ]),
-            goal_message: annotations(vec![dots(color(0.2, 0.5, 1.0, 1.0), 6.0, n)]),
-            trails_message: annotations(vec![trails]),
+            point_heads: [
+                dots(color(0.2, 0.9, 0.2, 1.0), 4.0),
+                dots(color(1.0, 0.2, 0.2, 1.0), 4.0),
+            ],
+            goal_head: dots(color(0.2, 0.5, 1.0, 1.0), 6.0),
+            trails_head: trails,
             weights_message: ServoWeights {
                 planes: Vec::with_capacity(scene.planes.len()),
             },
@@ -406,24 +401,18 @@ impl McapLog {
     /// them keeps the per-step message small: the trails were half the cost of the log.
     fn log_annotations(&mut self, rec: &StepRecord, ns: u64) -> io::Result<()> {
         let ts = Some(stamp(rec.t));
-        let fill = |a: &mut PointsAnnotation, v: &[Option<nalgebra::Point2<f64>>]| {
-            a.timestamp = ts;
-            a.points.clear();
-            a.points
-                .extend(v.iter().flatten().map(|p| Point2 { x: p.x, y: p.y }));
-        };
-        let [truth, measured] = &mut self.points_message.points[..] else {
-            unreachable!("two point sets")
-        };
-        fill(truth, &rec.frame.true_px);
-        fill(measured, &rec.frame.measured_px);
+        // Encoded straight from the frame's pixels.
+        let [truth, measured] = &mut self.point_heads;
+        (truth.timestamp, measured.timestamp) = (ts, ts);
         self.annotations.log_encoded(&mut self.buf, ns, |b| {
-            annotations::encode(&mut self.points_message, b)
+            annotations::encode_list(b, truth, pixels(&rec.frame.true_px))?;
+            annotations::encode_list(b, measured, pixels(&rec.frame.measured_px))
         })?;
         if rec.step.is_multiple_of(SCENE_EVERY) {
-            fill(&mut self.goal_message.points[0], rec.goal_px);
+            let goal = &mut self.goal_head;
+            goal.timestamp = ts;
             self.goal_annotations.log_encoded(&mut self.buf, ns, |b| {
-                annotations::encode(&mut self.goal_message, b)
+                annotations::encode_list(b, goal, pixels(rec.goal_px))
             })?;
         }
         let grows = rec.step.is_multiple_of(TRAIL_EVERY);
@@ -440,16 +429,14 @@ impl McapLog {
             }
         }
         if grows {
-            let list = &mut self.trails_message.points[0];
-            list.timestamp = ts;
-            list.points.clear();
-            list.points.extend(
-                self.trails
-                    .iter()
-                    .flat_map(|t| t.windows(2).flat_map(|w| [w[0], w[1]])),
-            );
+            let head = &mut self.trails_head;
+            head.timestamp = ts;
+            let segments = self
+                .trails
+                .iter()
+                .flat_map(|t| t.windows(2).flat_map(|w| [w[0], w[1]]));
             self.trails_channel.log_encoded(&mut self.buf, ns, |b| {
-                annotations::encode(&mut self.trails_message, b)
+                annotations::encode_list(b, head, segments)
             })?;
         }
         Ok(())
@@ -543,6 +530,11 @@ impl McapLog {
         }
         Ok(())
     }
+}
+
+/// The measured pixels of `v`, as Foxglove points.
+fn pixels(v: &[Option<nalgebra::Point2<f64>>]) -> impl Iterator<Item = Point2> + Clone + '_ {
+    v.iter().flatten().map(|p| Point2 { x: p.x, y: p.y })
 }
 
 /// The path entity of `/camera_path`, empty.
