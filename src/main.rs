@@ -40,7 +40,7 @@ enum Command {
         /// No progress bar and no summary line.
         #[arg(long, short)]
         quiet: bool,
-        /// Chunk compression of run.mcap: none (fastest), lz4, or zstd (2.6x smaller).
+        /// Chunk compression of run.mcap: none (fastest), lz4, or zstd (2.5x smaller).
         #[arg(long, default_value = "none")]
         mcap_compression: String,
     },
@@ -74,7 +74,7 @@ enum Command {
         /// What to keep of each run: none, summary (its summary.json) or full (all its logs).
         #[arg(long, default_value = "none")]
         logs: String,
-        /// Chunk compression of each run.mcap (with --logs full): none (fastest), lz4, or zstd (2.6x smaller).
+        /// Chunk compression of each run.mcap (with --logs full): none (fastest), lz4, or zstd (2.5x smaller).
         #[arg(long, default_value = "none")]
         mcap_compression: String,
         /// Replace an existing batch in the output folder.

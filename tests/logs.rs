@@ -391,3 +391,37 @@ fn plane_names_that_need_quoting_read_back_from_the_tables() {
         assert!(named > 0, "{table} names the plane");
     }
 }
+
+#[test]
+fn the_cli_takes_a_compression_and_refuses_an_unknown_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let servo = |compression: &str, out: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_servo"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["run", "configs/planar.toml", "--quiet", "--out"])
+            .arg(tmp.path().join(out))
+            .args(["--mcap-compression", compression])
+            .output()
+            .unwrap()
+    };
+    let bad = servo("gzip", "bad");
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("--mcap-compression \"gzip\": expected none, lz4 or zstd"),
+        "{err}"
+    );
+    assert!(!tmp.path().join("bad").exists());
+    let good = servo("zstd", "good");
+    assert!(
+        good.status.success(),
+        "{}",
+        String::from_utf8_lossy(&good.stderr)
+    );
+    let bytes = std::fs::read(tmp.path().join("good").join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(summary
+        .chunk_indexes
+        .iter()
+        .all(|c| c.compression == "zstd"));
+}

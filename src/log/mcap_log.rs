@@ -298,13 +298,11 @@ impl McapLog {
         let ns = stamp(t).total_nanos();
         self.last_t = t;
         let camera = fx_pose(rec.pose);
-        for (i, tf) in self.tf_message.transforms.iter_mut().enumerate() {
-            tf.timestamp = ts;
-            if i == 0 {
-                tf.translation = camera.position;
-                tf.rotation = camera.orientation;
-            }
-        }
+        let [moving, goal] = &mut self.tf_message.transforms[..] else {
+            unreachable!("world -> camera and world -> goal_camera")
+        };
+        (moving.translation, moving.rotation) = (camera.position, camera.orientation);
+        (moving.timestamp, goal.timestamp) = (ts, ts);
         self.tf.log(&mut self.buf, &self.tf_message, ns)?;
         self.calibration_message.timestamp = ts;
         self.calibration
@@ -335,7 +333,7 @@ impl McapLog {
         )?;
         self.log_weights(rec, ns)?;
         for e in rec.events {
-            self.log_event(log::Level::Info, e)?;
+            self.event(log::Level::Info, e)?;
         }
         if rec.step.is_multiple_of(SCENE_EVERY) {
             self.scene_channel
@@ -444,10 +442,6 @@ impl McapLog {
 
     /// Logs how the run ended (or any other event) on `/events`.
     pub fn event(&mut self, level: log::Level, message: &str) -> io::Result<()> {
-        self.log_event(level, message)
-    }
-
-    fn log_event(&mut self, level: log::Level, message: &str) -> io::Result<()> {
         let msg = Log {
             timestamp: Some(stamp(self.last_t)),
             level: level as i32,

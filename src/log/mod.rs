@@ -16,7 +16,7 @@ pub use writer::RunLog;
 
 /// Chunk compression of `run.mcap`. None by default: compressing costs more than the rest of
 /// the log (zstd about 25 and lz4 about 17 instructions a byte on this data, against the loop's
-/// 250,000 a step for 12 KB of MCAP); `zstd` makes the file 2.6 times smaller, `lz4` 1.5 times.
+/// 250,000 a step for 12 KB of MCAP); `zstd` makes the file 2.5 times smaller, `lz4` 1.4 times.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
     #[default]
