@@ -55,17 +55,23 @@ impl Case {
         }
     }
 
+    /// The point of the plane on the current ray `m` (`m.z = 1`): its depths in the current
+    /// and goal views, and its normalised goal pixel.
+    fn view(&self, m: &Vector3<f64>) -> (f64, f64, Point2<f64>) {
+        let z = self.d / self.n.dot(m);
+        let q = self.r * (m * z) + self.t;
+        (z, q.z, Point2::new(q.x / q.z, q.y / q.z))
+    }
+
     /// `count` points on the plane, in front of both cameras: normalised (current, goal) pairs.
     fn points(&self, rng: &mut ChaCha8Rng, count: usize) -> (Vec<Point2<f64>>, Vec<Point2<f64>>) {
         let (mut cur, mut goal) = (Vec::new(), Vec::new());
         while cur.len() < count {
             let m = Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3), 1.0);
-            let z = self.d / self.n.dot(&m);
-            let p = m * z;
-            let q = self.r * p + self.t;
-            if z > 0.1 && q.z > 0.1 {
+            let (z, z_goal, g) = self.view(&m);
+            if z > 0.1 && z_goal > 0.1 {
                 cur.push(Point2::new(m.x, m.y));
-                goal.push(Point2::new(q.x / q.z, q.y / q.z));
+                goal.push(g);
             }
         }
         (cur, goal)
@@ -820,10 +826,8 @@ fn degenerate_correspondences_give_no_homography() {
         let (mut cur, mut goal) = (vec![], vec![]);
         for k in 0..count {
             let m = a + dir * (0.05 * k as f64 - 0.1);
-            let p = m * (case.d / case.n.dot(&m));
-            let q = case.r * p + case.t;
             cur.push(Point2::new(m.x, m.y));
-            goal.push(Point2::new(q.x / q.z, q.y / q.z));
+            goal.push(case.view(&m).2);
         }
         assert!(
             estimate(&cur, &goal).is_none(),
@@ -832,10 +836,8 @@ fn degenerate_correspondences_give_no_homography() {
         // Four on the line and one off it: still a one-parameter family.
         if count == 4 {
             let m = a + Vector3::new(-dir.y, dir.x, 0.0) * 0.1;
-            let p = m * (case.d / case.n.dot(&m));
-            let q = case.r * p + case.t;
             cur.push(Point2::new(m.x, m.y));
-            goal.push(Point2::new(q.x / q.z, q.y / q.z));
+            goal.push(case.view(&m).2);
             assert!(
                 estimate(&cur, &goal).is_none(),
                 "4 collinear + 1: a homography"
