@@ -95,10 +95,18 @@ impl Solutions {
                     .filter(|q| rn.dot(&Vector3::new(q.x, q.y, 1.0)) <= 0.0)
                     .count()
         };
-        let best = self.iter().map(failures).min().unwrap_or(0);
+        // Counted once a solution (the points are the cost).
+        let mut counts = [0; 4];
+        for (count, m) in counts.iter_mut().zip(self.iter()) {
+            *count = failures(m);
+        }
+        let counts = &counts[..self.iter().count()];
+        let best = counts.iter().copied().min().unwrap_or(0);
         let mut out = Solutions::default();
-        for m in self.iter().filter(|m| failures(m) == best) {
-            out.push(*m);
+        for (m, &count) in self.iter().zip(counts) {
+            if count == best {
+                out.push(*m);
+            }
         }
         out
     }
