@@ -30,6 +30,7 @@ fn symmetric(u: &[f64; 6]) -> Matrix3<f64> {
 
 impl Gram {
     /// Adds the two rows `[a^T, 0, -x a^T]`, `[0, a^T, -y a^T]`.
+    #[inline]
     pub fn add(&mut self, a: &Vector3<f64>, x: f64, y: f64) {
         let aa = [
             a.x * a.x,
@@ -56,6 +57,15 @@ impl Gram {
     pub fn is_finite(&self) -> bool {
         self.upper.iter().flatten().all(|x| x.is_finite())
     }
+}
+
+/// `(t (x) I)^T X = sum_r t_r X_r` (`X_r` the 3-row blocks of `X`): the product of any 9-row
+/// matrix with the transpose of the Jacobian `d vec(t m^T) / d m` (`vec` stacking rows).
+pub fn contract_kron<const C: usize>(
+    t: &Vector3<f64>,
+    x: &SMatrix<f64, 9, C>,
+) -> SMatrix<f64, 3, C> {
+    x.fixed_rows::<3>(0) * t.x + x.fixed_rows::<3>(3) * t.y + x.fixed_rows::<3>(6) * t.z
 }
 
 /// `M` by its blocks as matrices: for repeated products (the joint refinement keeps one per
@@ -125,6 +135,38 @@ impl Blocks {
         y
     }
 
+    /// `M X` for the columns `vec(p_c q^T)` of rank one (`p_c` the columns of `p`): with `vec`
+    /// stacking rows, block row `r` of `vec(p q^T)` is `p_r q`, so
+    /// `M vec(p q^T) = [S q p_0 - Sx q p_2; S q p_1 - Sy q p_2; Sr q p_2 - Sx q p_0 - Sy q p_1]`:
+    /// four 3 x 3 products shared by all columns.
+    pub fn mul_outer<const C: usize>(
+        &self,
+        p: &SMatrix<f64, 3, C>,
+        q: &Vector3<f64>,
+    ) -> SMatrix<f64, 9, C> {
+        let (sq, xq, yq, rq) = (self.s * q, self.sx * q, self.sy * q, self.sr * q);
+        let (p0, p1, p2) = (p.row(0), p.row(1), p.row(2));
+        let mut y = SMatrix::<f64, 9, C>::zeros();
+        y.fixed_rows_mut::<3>(0).copy_from(&(sq * p0 - xq * p2));
+        y.fixed_rows_mut::<3>(3).copy_from(&(sq * p1 - yq * p2));
+        y.fixed_rows_mut::<3>(6)
+            .copy_from(&(rq * p2 - xq * p0 - yq * p1));
+        y
+    }
+
+    /// `M (t (x) I)`, the product with the 9 x 3 matrix of columns `vec(t e_c^T)`: block rows
+    /// `[t_0 S - t_2 Sx; t_1 S - t_2 Sy; t_2 Sr - t_0 Sx - t_1 Sy]`.
+    pub fn mul_kron(&self, t: &Vector3<f64>) -> SMatrix<f64, 9, 3> {
+        let mut y = SMatrix::<f64, 9, 3>::zeros();
+        y.fixed_rows_mut::<3>(0)
+            .copy_from(&(self.s * t.x - self.sx * t.z));
+        y.fixed_rows_mut::<3>(3)
+            .copy_from(&(self.s * t.y - self.sy * t.z));
+        y.fixed_rows_mut::<3>(6)
+            .copy_from(&(self.sr * t.z - self.sx * t.x - self.sy * t.y));
+        y
+    }
+
     /// The unit eigenvector of the smallest eigenvalue, by inverse iteration on `M + eps I`
     /// (same eigenvectors; `eps = 1e-10 tr(M) / 9` keeps it invertible when the points are
     /// exact). Each solve goes through the block structure: with `P = (S + eps I)^-1`,
@@ -184,5 +226,55 @@ impl Blocks {
             previous_change = change;
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The Gram matrix of random rows, its blocks, and random vectors `p` (3 x 2), `q`, `t`.
+    fn case(values: &[f64]) -> (Blocks, SMatrix<f64, 3, 2>, Vector3<f64>, Vector3<f64>) {
+        let mut m = Gram::default();
+        for v in values[..40].chunks(4) {
+            m.add(&Vector3::new(v[0], v[1], 1.0), v[2], v[3]);
+        }
+        let p = SMatrix::<f64, 3, 2>::from_column_slice(&values[40..46]);
+        let q = Vector3::from_column_slice(&values[46..49]);
+        let t = Vector3::from_column_slice(&values[49..52]);
+        (m.blocks(), p, q, t)
+    }
+
+    /// `vec(X)` with rows stacked.
+    fn vec_rows(x: &Matrix3<f64>) -> SVector<f64, 9> {
+        SVector::<f64, 9>::from_fn(|k, _| x[(k / 3, k % 3)])
+    }
+
+    proptest! {
+        /// Every structured product equals the dense product with the explicit Jacobian
+        /// columns, to rounding (1e-12 of the operands' size).
+        #[test]
+        fn structured_products_equal_the_dense_ones(
+            values in proptest::collection::vec(-2.0f64..2.0, 52),
+        ) {
+            let (m, p, q, t) = case(&values);
+            let full = m.full();
+            let scale = full.norm() * (1.0 + p.norm() + q.norm() + t.norm()).powi(2);
+            let outer = SMatrix::<f64, 9, 2>::from_columns(&[
+                vec_rows(&(p.column(0) * q.transpose())),
+                vec_rows(&(p.column(1) * q.transpose())),
+            ]);
+            let kron = SMatrix::<f64, 9, 3>::from_columns(&[
+                vec_rows(&(t * Vector3::x().transpose())),
+                vec_rows(&(t * Vector3::y().transpose())),
+                vec_rows(&(t * Vector3::z().transpose())),
+            ]);
+            prop_assert!((m.mul(&outer) - full * outer).norm() <= 1e-12 * scale);
+            prop_assert!((m.mul_outer(&p, &q) - full * outer).norm() <= 1e-12 * scale);
+            prop_assert!((m.mul_kron(&t) - full * kron).norm() <= 1e-12 * scale);
+            let y = full * outer;
+            prop_assert!((contract_kron(&t, &y) - kron.transpose() * y).norm() <= 1e-12 * scale);
+        }
     }
 }

@@ -32,23 +32,46 @@ pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 
     }
 }
 
-/// Area of the convex hull of pixel points (Andrew's monotone chain). Sorts `points` in place;
+/// Area of the convex hull of pixel points (Andrew's monotone chain over the points sorted by
+/// `x`, then `y`). `order` holds the sorted order of the previous call on the same plane and
+/// is re-sorted by insertion: the image points barely move between steps, so this is a pass
+/// over the points rather than a sort (reset to `0..n` when the number of points changes).
 /// `hull` is a reusable buffer.
-pub fn hull_area(points: &mut [Point2<f64>], hull: &mut Vec<Point2<f64>>) -> f64 {
+pub fn hull_area(
+    points: &[Point2<f64>],
+    order: &mut Vec<usize>,
+    hull: &mut Vec<Point2<f64>>,
+) -> f64 {
     if points.len() < 3 {
         return 0.0;
     }
-    points.sort_unstable_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    if order.len() != points.len() {
+        order.clear();
+        order.extend(0..points.len());
+    }
+    let before = |i: usize, j: usize| {
+        let (a, b) = (&points[i], &points[j]);
+        a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).is_lt()
+    };
+    for k in 1..order.len() {
+        let key = order[k];
+        let mut j = k;
+        while j > 0 && before(key, order[j - 1]) {
+            order[j] = order[j - 1];
+            j -= 1;
+        }
+        order[j] = key;
+    }
     let turn = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| (a - o).perp(&(b - o));
     hull.clear();
-    for p in points.iter() {
+    for p in order.iter().map(|&i| &points[i]) {
         while hull.len() >= 2 && turn(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0 {
             hull.pop();
         }
         hull.push(*p);
     }
     let lower = hull.len() + 1;
-    for p in points.iter().rev().skip(1) {
+    for p in order.iter().rev().skip(1).map(|&i| &points[i]) {
         while hull.len() >= lower && turn(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0 {
             hull.pop();
         }
@@ -60,4 +83,56 @@ pub fn hull_area(points: &mut [Point2<f64>], hull: &mut Vec<Point2<f64>>) -> f64
         .map(|i| hull[i].coords.perp(&hull[(i + 1) % n].coords))
         .sum();
     0.5 * twice.abs()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The hull of a convex polygon's vertices and points inside it, shuffled, has the
+        /// polygon's area (shoelace over the vertices in angle order), whatever order is left
+        /// from an earlier call.
+        #[test]
+        fn hull_area_is_the_area_of_the_enclosing_convex_polygon(
+            mut angles in proptest::collection::vec(0.0f64..std::f64::consts::TAU, 3..12),
+            inside in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0), 0..30),
+            radius in 1.0f64..300.0,
+            shuffle in any::<u64>(),
+            stale in proptest::collection::vec(0usize..50, 0..50),
+        ) {
+            angles.sort_by(f64::total_cmp);
+            let vertices: Vec<Point2<f64>> = angles
+                .iter()
+                .map(|a| Point2::new(320.0 + radius * a.cos(), 240.0 + radius * a.sin()))
+                .collect();
+            let n = vertices.len();
+            let area = 0.5 * (0..n)
+                .map(|i| vertices[i].coords.perp(&vertices[(i + 1) % n].coords))
+                .sum::<f64>()
+                .abs();
+            // Points inside: on the triangle fan from vertex 0.
+            let mut points = vertices.clone();
+            for (k, (u, v)) in inside.iter().enumerate() {
+                let (a, b, c) = (vertices[0], vertices[1 + k % (n - 2)], vertices[2 + k % (n - 2)]);
+                let (u, v) = if u + v > 1.0 { (1.0 - u, 1.0 - v) } else { (*u, *v) };
+                points.push(a + (b - a) * u + (c - a) * v);
+            }
+            let len = points.len();
+            for i in (1..len).rev() {
+                points.swap(i, (shuffle.rotate_left(i as u32) as usize) % (i + 1));
+            }
+            let mut order: Vec<usize> = stale.into_iter().filter(|&i| i < len).collect();
+            if order.len() == len {
+                // A stale permutation of the right length (any permutation must do).
+                order = (0..len).rev().collect();
+            }
+            let mut hull = Vec::new();
+            let got = hull_area(&points, &mut order, &mut hull);
+            prop_assert!((got - area).abs() <= 1e-9 * area.max(1.0), "{got} vs {area}");
+            // A second call reuses the order and gives the same bits.
+            prop_assert_eq!(hull_area(&points, &mut order, &mut hull).to_bits(), got.to_bits());
+        }
+    }
 }

@@ -117,6 +117,8 @@ struct PlaneState {
     row: WeightRow,
     prev_area: Option<f64>,
     border: f64,
+    /// The sorted order of the plane's image points at the last step ([`hull_area`]).
+    hull_order: Vec<usize>,
     /// Range of this plane's correspondences in the pipeline's buffers.
     range: std::ops::Range<usize>,
 }
@@ -216,6 +218,7 @@ impl Pipeline {
                         plane: i,
                         ..Default::default()
                     },
+                    hull_order: Vec::with_capacity(planes[i].features.len()),
                     ..Default::default()
                 })
                 .collect(),
@@ -541,7 +544,7 @@ impl Pipeline {
                 .fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords)
                 / n as f64;
             state.border = cam.border_distance(&centroid.into());
-            let area = hull_area(&mut self.px, &mut self.hull);
+            let area = hull_area(&self.px, &mut state.hull_order, &mut self.hull);
             // Relative rate (A_k - A_k-1) / (A_k-1 dt), low-passed over `area_smoothing_s` so
             // that a persistent decrease (occlusion or exit coming) counts, not one lost point.
             let instant = match state.prev_area {

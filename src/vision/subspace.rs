@@ -16,8 +16,8 @@
 //! normals and a translation above the noise: `None` otherwise.
 
 use super::decomposition::Motion;
-use super::gram::{Blocks, Gram};
-use nalgebra::{Matrix3, Point2, SMatrix, SVector, Vector3};
+use super::gram::{contract_kron, Blocks, Gram};
+use nalgebra::{Matrix3, Matrix3x2, Point2, SMatrix, SVector, Vector3};
 
 /// The shared motion of weighted homographies `(H_i, lambda_i)` whose weighted sum is `h_res`
 /// (planes with `lambda_i` below [`MIN_JOINT_WEIGHT`] ignored);
@@ -216,24 +216,28 @@ pub fn refine(
         let mut bs = [Matrix5x3::<f64>::zeros(); MAX_JOINT_PLANES];
         let mut cs = [Matrix3::<f64>::zeros(); MAX_JOINT_PLANES];
         let mut gs = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
+        let tangent = Matrix3x2::from_columns(&[b1, b2]);
         for (i, plane) in planes.iter().enumerate().take(k) {
             let h = r + t * m[i].transpose();
             let mut j_s = SMatrix::<f64, 9, 5>::zeros();
             j_s.fixed_columns_mut::<3>(0).copy_from(&j_theta);
             j_s.set_column(3, &vec9(&(b1 * m[i].transpose())));
             j_s.set_column(4, &vec9(&(b2 * m[i].transpose())));
-            let mut j_m = SMatrix::<f64, 9, 3>::zeros();
-            for c in 0..3 {
-                j_m.set_column(c, &vec9(&(t * Vector3::ith(c, 1.0).transpose())));
-            }
+            // F J through the structure of the columns: the tangent ones are rank one
+            // (vec(b m^T)) and d vec(H) / d m = t (x) I.
+            let mut f_js = SMatrix::<f64, 9, 5>::zeros();
+            f_js.fixed_columns_mut::<3>(0)
+                .copy_from(&plane.f.mul(&j_theta));
+            f_js.fixed_columns_mut::<2>(3)
+                .copy_from(&plane.f.mul_outer(&tangent, &m[i]));
+            let f_jm = plane.f.mul_kron(&t);
             let w = plane.weight;
             let grad = plane.g + plane.f.mul(&(vec9(&h) - plane.h0));
-            let (f_js, f_jm) = (plane.f.mul(&j_s), plane.f.mul(&j_m));
             a += j_s.transpose() * f_js * w;
             g += j_s.transpose() * grad * w;
-            bs[i] = f_js.transpose() * j_m * w;
-            cs[i] = j_m.transpose() * f_jm * w;
-            gs[i] = j_m.transpose() * grad * w;
+            bs[i] = contract_kron(&t, &f_js).transpose() * w;
+            cs[i] = contract_kron(&t, &f_jm) * w;
+            gs[i] = contract_kron(&t, &grad) * w;
         }
         let trace = a.trace() + cs[..k].iter().map(|c| c.trace()).sum::<f64>();
         let damping = 1e-9 * trace / (5 + 3 * k) as f64;
