@@ -4,7 +4,7 @@ mod common;
 
 use nalgebra::Vector3;
 use servo::geometry::Pose;
-use servo::world::World;
+use servo::world::{Sight, World};
 
 fn world(extra: &str) -> (servo::scene::Scene, World) {
     let s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", extra));
@@ -87,4 +87,92 @@ fn features_outside_the_image_or_behind_the_camera_are_not_measured() {
         nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2),
     );
     assert!((0..s.features.len()).all(|f| w.observe(&sideways, f).is_none()));
+}
+
+/// The classification of `f` from `pose` by testing every other polygon on the line of sight
+/// (what [`World::classify`] must agree with: its per-step pruning of pairs is only a
+/// shortcut), or `None` when the feature is within rounding of the image border or of the
+/// camera's plane (where two ways of projecting may disagree in the last bit).
+fn every_pair(s: &servo::scene::Scene, pose: &Pose, f: usize) -> Option<Sight> {
+    let feature = &s.features[f];
+    let p = pose.inverse_transform_point(&feature.position.into());
+    if p.z.abs() < 1e-6 {
+        return None;
+    }
+    let Some(px) = s.camera.project(&p.coords) else {
+        return Some(Sight::OutOfView);
+    };
+    if s.camera.border_distance(&px).abs() < 1e-6 {
+        return None;
+    }
+    if !s.camera.contains(&px) {
+        return Some(Sight::OutOfView);
+    }
+    let centre = pose.translation.vector;
+    let plane = &s.planes[feature.plane];
+    let hidden = (!plane.two_sided && plane.polygon.signed_distance(&centre) <= 0.0)
+        || s.planes.iter().enumerate().any(|(j, other)| {
+            j != feature.plane && other.polygon.blocks_segment(&centre, &feature.position)
+        });
+    Some(if hidden {
+        Sight::Hidden
+    } else {
+        Sight::Measured(px)
+    })
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+    /// Random rectangles in front of the camera, tilted every way, some two-sided, seen from
+    /// random poses: every feature is classified as testing every polygon says (over the 300
+    /// cases, about 30% of the features are hidden, in 93% of the cases).
+    #[test]
+    fn occlusion_agrees_with_testing_every_polygon(
+        rects in proptest::collection::vec(
+            ((-0.3f64..0.3, -0.3f64..0.3, 0.4f64..1.5), (-1.0f64..1.0, -1.0f64..1.0, -0.5f64..0.5),
+             (0.05f64..0.5, 0.05f64..0.5), proptest::bool::ANY),
+            2..6,
+        ),
+        eye in (-0.3f64..0.3, -0.3f64..0.3, -0.4f64..0.2),
+        turn in (-0.4f64..0.4, -0.4f64..0.4, -0.4f64..0.4),
+    ) {
+        // The two planes of the common scene, and the rectangles with a 4 x 3 grid of features
+        // each (built directly: the scene's own checks would reject many of these layouts).
+        let mut s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", ""));
+        for ((x, y, z), (a, b, c), (w, h), two_sided) in &rects {
+            let r = nalgebra::Rotation3::new(Vector3::new(*a, *b, *c));
+            let at = |u: f64, v: f64| Vector3::new(*x, *y, *z) + r * Vector3::new(u * w, v * h, 0.0);
+            let corners = vec![at(-1.0, -1.0), at(1.0, -1.0), at(1.0, 1.0), at(-1.0, 1.0)];
+            let plane = s.planes.len();
+            let first = s.features.len();
+            for i in 0..4 {
+                for j in 0..3 {
+                    let (u, v) = (-0.9 + 0.6 * i as f64, -0.8 + 0.8 * j as f64);
+                    s.features.push(servo::scene::Feature { position: at(u, v), plane });
+                }
+            }
+            s.planes.push(servo::scene::Plane {
+                name: format!("R{plane}"),
+                polygon: servo::geometry::Polygon::new(corners).expect("a rectangle"),
+                two_sided: *two_sided,
+                features: first..s.features.len(),
+            });
+        }
+        let w = World::new(&s);
+        let pose = Pose::from_parts(
+            Vector3::new(eye.0, eye.1, eye.2).into(),
+            nalgebra::UnitQuaternion::new(Vector3::new(turn.0, turn.1, turn.2)),
+        );
+        let view = w.viewpoint(&pose);
+        for f in 0..s.features.len() {
+            let Some(expected) = every_pair(&s, &pose, f) else { continue };
+            let got = w.classify_from(&view, f);
+            match (got, expected) {
+                (Sight::Measured(a), Sight::Measured(b)) => {
+                    proptest::prop_assert!((a - b).norm() < 1e-9, "feature {f}: {a} vs {b}")
+                }
+                (a, b) => proptest::prop_assert_eq!(a, b, "feature {}", f),
+            }
+        }
+    }
 }

@@ -28,32 +28,49 @@ pub struct World {
     /// `side[f * planes + j]`: signed distance of feature `f` to plane `j` (constant: the
     /// scene does not move), for the occlusion test.
     side: Vec<f64>,
+    /// `side_range[i * planes + j]`: the least and greatest `side` of plane `i`'s features to
+    /// plane `j` (whether any of them lies on a given side of `j`).
+    side_range: Vec<(f64, f64)>,
+    /// Per plane, where its features are: the corners of their bounding rectangle in the
+    /// plane's own coordinates, and their largest distance to the plane (`None`: no features).
+    reach: Vec<Option<Reach>>,
+    /// Where each polygon's cone faces start in [`Viewpoint`]'s list (one face an edge).
+    face_start: Vec<usize>,
 }
 
-/// A camera pose prepared for classifying many features: `cRw`, `ctw` and the centre.
-#[derive(Debug, Clone, Copy)]
+/// The corners of a bounding rectangle of a plane's features, and their largest distance to
+/// the plane.
+type Reach = ([Vector3<f64>; 4], f64);
+
+/// A camera pose prepared for classifying many features: `cRw`, `ctw`, the centre, the centre's
+/// signed distance to every plane, and which polygons can hide features of which plane.
+/// [`World::update_viewpoint`] refills it without allocating.
+#[derive(Debug, Clone, Default)]
 pub struct Viewpoint {
     c_r_w: Matrix3<f64>,
     c_t_w: Vector3<f64>,
     centre: Vector3<f64>,
+    /// `centre_side[j]`: signed distance of the centre to plane `j`.
+    centre_side: Vec<f64>,
+    /// `may_hide[i * planes + j]`: whether polygon `j` can cross a line of sight to a feature
+    /// of plane `i` (false for `i = j`). A pair that cannot is not tested feature by feature.
+    may_hide: Vec<bool>,
+    /// `hideable[i]`: whether any polygon may hide a feature of plane `i`.
+    hideable: Vec<bool>,
+    /// The faces of the cone of rays from the centre through each polygon, as unit normals
+    /// pointing into the cone (zero for a degenerate face), polygon `j`'s from
+    /// `World::face_start[j]`.
+    faces: Vec<Vector3<f64>>,
 }
 
-impl Viewpoint {
-    /// From the camera pose `wTc`.
-    pub fn of(w_t_c: &Pose) -> Self {
-        let c_r_w = w_t_c.rotation.to_rotation_matrix().matrix().transpose();
-        let centre = w_t_c.translation.vector;
-        Self {
-            c_r_w,
-            c_t_w: -(c_r_w * centre),
-            centre,
-        }
-    }
-}
+/// Relative margin of the cone test of [`World::update_viewpoint`]: a pair is ruled out only
+/// when the features are outside the cone by far more than rounding (and than the scene's
+/// tolerance for features on their polygon).
+const CONE_MARGIN: f64 = 1e-6;
 
 impl World {
     pub fn new(scene: &Scene) -> Self {
-        let side = scene
+        let side: Vec<f64> = scene
             .features
             .iter()
             .flat_map(|f| {
@@ -63,11 +80,93 @@ impl World {
                     .map(|p| p.polygon.signed_distance(&f.position))
             })
             .collect();
+        let n = scene.planes.len();
+        let mut side_range = Vec::with_capacity(n * n);
+        for plane in &scene.planes {
+            for j in 0..n {
+                let range = plane.features.clone().map(|f| side[f * n + j]);
+                side_range.push(range.fold((f64::INFINITY, f64::NEG_INFINITY), |r, d| {
+                    (r.0.min(d), r.1.max(d))
+                }));
+            }
+        }
+        let reach = scene
+            .planes
+            .iter()
+            .map(|plane| reach(&plane.polygon, &scene.features[plane.features.clone()]))
+            .collect();
+        let face_start = scene
+            .planes
+            .iter()
+            .scan(0, |start, p| {
+                let first = *start;
+                *start += p.polygon.vertices().len();
+                Some(first)
+            })
+            .collect();
         Self {
             camera: scene.camera,
             planes: scene.planes.clone(),
             features: scene.features.clone(),
             side,
+            side_range,
+            reach,
+            face_start,
+        }
+    }
+
+    /// The viewpoint of the camera pose `wTc` (see [`World::update_viewpoint`]).
+    pub fn viewpoint(&self, w_t_c: &Pose) -> Viewpoint {
+        let mut view = Viewpoint::default();
+        self.update_viewpoint(w_t_c, &mut view);
+        view
+    }
+
+    /// Prepares `view` for the camera pose `wTc`, once a step, so that the per-feature
+    /// occlusion test runs only for the pairs of planes where it can succeed. Polygon `j` can
+    /// hide a feature of plane `i` only if (1) the centre and some of those features are
+    /// strictly on opposite sides of `j`'s plane (the per-feature test's first condition, from
+    /// the scene's constant sides), and (2) those features can be inside the cone of rays from
+    /// the centre through `j`: not when the corners of their bounding rectangle are all
+    /// clearly outside one face of the cone ([`CONE_MARGIN`]). Both rule a pair out only when
+    /// the per-feature test fails for every feature of the plane, so the classification is the
+    /// same as testing every pair.
+    pub fn update_viewpoint(&self, w_t_c: &Pose, view: &mut Viewpoint) {
+        let c_r_w = w_t_c.rotation.to_rotation_matrix().matrix().transpose();
+        let centre = w_t_c.translation.vector;
+        view.c_r_w = c_r_w;
+        view.c_t_w = -(c_r_w * centre);
+        view.centre = centre;
+        let n = self.planes.len();
+        view.centre_side.clear();
+        view.centre_side.extend(
+            self.planes
+                .iter()
+                .map(|p| p.polygon.signed_distance(&centre)),
+        );
+        view.faces.clear();
+        for plane in &self.planes {
+            cone_faces(&centre, plane.polygon.vertices(), &mut view.faces);
+        }
+        view.may_hide.clear();
+        view.hideable.clear();
+        for i in 0..n {
+            let reach = self.reach[i]
+                .as_ref()
+                .map(|reach| (reach.0, cone_margin(&centre, reach)));
+            for j in 0..n {
+                let (da, (lo, hi)) = (view.centre_side[j], self.side_range[i * n + j]);
+                let faces =
+                    &view.faces[self.face_start[j]..][..self.planes[j].polygon.vertices().len()];
+                let may = i != j
+                    && ((da > 0.0 && lo < 0.0) || (da < 0.0 && hi > 0.0))
+                    && reach.is_some_and(|(corners, margin)| {
+                        !outside_cone(faces, &centre, &corners, margin)
+                    });
+                view.may_hide.push(may);
+            }
+            let row = &view.may_hide[i * n..];
+            view.hideable.push(row.iter().any(|&may| may));
         }
     }
 
@@ -87,7 +186,7 @@ impl World {
 
     /// Why feature `f` is or is not measured from `wTc` (see [`World::observe`]).
     pub fn classify(&self, w_t_c: &Pose, f: usize) -> Sight {
-        self.classify_from(&Viewpoint::of(w_t_c), f)
+        self.classify_from(&self.viewpoint(w_t_c), f)
     }
 
     /// [`World::classify`] from a prepared viewpoint (the tracker's loop over features).
@@ -102,23 +201,20 @@ impl World {
         let Some(px) = in_view else {
             return Sight::OutOfView;
         };
-        let centre = &view.centre;
-        if !plane.two_sided && plane.polygon.signed_distance(centre) <= 0.0 {
+        let n = self.planes.len();
+        if !plane.two_sided && view.centre_side[feature.plane] <= 0.0 {
             return Sight::Hidden;
         }
-        let sides = &self.side[f * self.planes.len()..(f + 1) * self.planes.len()];
-        let occluded = self
-            .planes
-            .iter()
-            .zip(sides)
-            .enumerate()
-            .any(|(j, (other, &db))| {
-                j != feature.plane
-                    && other.polygon.blocks_segment_from(
-                        centre,
+        let sides = &self.side[f * n..(f + 1) * n];
+        let may_hide = &view.may_hide[feature.plane * n..(feature.plane + 1) * n];
+        let occluded = view.hideable[feature.plane]
+            && (0..n).any(|j| {
+                may_hide[j]
+                    && self.planes[j].polygon.blocks_segment_from(
+                        &view.centre,
                         &feature.position,
-                        other.polygon.signed_distance(centre),
-                        db,
+                        view.centre_side[j],
+                        sides[j],
                     )
             });
         if occluded {
@@ -127,4 +223,65 @@ impl World {
             Sight::Measured(px)
         }
     }
+}
+
+/// Where the `features` of `polygon` are: the corners of their bounding rectangle in the
+/// polygon's coordinates and their largest distance to its plane (`None` without features).
+fn reach(polygon: &crate::geometry::Polygon, features: &[Feature]) -> Option<Reach> {
+    let first = polygon.to_flat(&features.first()?.position);
+    let (lo, hi, off) = features.iter().fold((first, first, 0.0f64), |r, f| {
+        let q = polygon.to_flat(&f.position);
+        (
+            Point2::new(r.0.x.min(q.x), r.0.y.min(q.y)),
+            Point2::new(r.1.x.max(q.x), r.1.y.max(q.y)),
+            r.2.max(polygon.signed_distance(&f.position).abs()),
+        )
+    });
+    let corners = [(lo.x, lo.y), (hi.x, lo.y), (hi.x, hi.y), (lo.x, hi.y)]
+        .map(|(x, y)| polygon.from_flat(&Point2::new(x, y)));
+    Some((corners, off))
+}
+
+/// Appends the faces of the cone of rays from `apex` through the convex polygon `vertices`:
+/// per edge, the unit normal of the plane through `apex` and the edge, oriented towards the
+/// polygon's centroid (into the cone), or zero when the face is degenerate (the apex on the
+/// edge's line, or in the polygon's plane). A point outside one face is not on any segment
+/// from `apex` through the polygon.
+fn cone_faces(apex: &Vector3<f64>, vertices: &[Vector3<f64>], faces: &mut Vec<Vector3<f64>>) {
+    let centroid = vertices.iter().sum::<Vector3<f64>>() / vertices.len() as f64;
+    for (k, a) in vertices.iter().enumerate() {
+        let b = vertices[(k + 1) % vertices.len()];
+        let normal = (a - apex).cross(&(b - apex));
+        let inward = normal.dot(&(centroid - apex));
+        let len = normal.norm();
+        faces.push(if inward != 0.0 && len > 0.0 && inward.is_finite() {
+            normal * (inward.signum() / len)
+        } else {
+            Vector3::zeros()
+        });
+    }
+}
+
+/// Whether the points `corners` are all more than `margin` outside one of the cone `faces`
+/// (from [`cone_faces`] at `apex`).
+fn outside_cone(
+    faces: &[Vector3<f64>],
+    apex: &Vector3<f64>,
+    corners: &[Vector3<f64>; 4],
+    margin: f64,
+) -> bool {
+    faces.iter().any(|face| {
+        *face != Vector3::zeros() && corners.iter().all(|c| face.dot(&(c - apex)) < -margin)
+    })
+}
+
+/// How far outside a cone face the corners of a plane's feature rectangle must be for the
+/// plane's features to be outside it: their slack off the plane, plus [`CONE_MARGIN`] of the
+/// rectangle's size and distance.
+fn cone_margin(apex: &Vector3<f64>, (corners, slack): &Reach) -> f64 {
+    let far = corners
+        .iter()
+        .map(|c| (c - apex).norm())
+        .fold(0.0, f64::max);
+    slack + CONE_MARGIN * (far + (corners[2] - corners[0]).norm())
 }

@@ -1,6 +1,6 @@
 //! The feature tracker: true projection + white pixel noise + per-feature random-walk drift.
 
-use super::World;
+use super::{Viewpoint, World};
 use crate::geometry::Pose;
 use crate::scene::Noise;
 use nalgebra::{Point2, Vector2};
@@ -40,6 +40,8 @@ pub struct Sensor {
     noise: Noise,
     rng: ChaCha8Rng,
     drift: Vec<Vector2<f64>>,
+    /// The camera pose of the current step, prepared for classifying ([`World::update_viewpoint`]).
+    view: Viewpoint,
 }
 
 impl Sensor {
@@ -48,6 +50,7 @@ impl Sensor {
             noise,
             rng: ChaCha8Rng::seed_from_u64(noise.seed),
             drift: vec![Vector2::zeros(); features],
+            view: Viewpoint::default(),
         }
     }
 
@@ -78,9 +81,9 @@ impl Sensor {
     /// Measures every feature from the camera pose `wTc` into `frame` (no allocation).
     pub fn measure(&mut self, world: &World, w_t_c: &Pose, frame: &mut Frame) {
         frame.visible = 0;
-        let view = super::Viewpoint::of(w_t_c);
+        world.update_viewpoint(w_t_c, &mut self.view);
         for f in 0..world.features().len() {
-            let sight = world.classify_from(&view, f);
+            let sight = world.classify_from(&self.view, f);
             frame.out_of_view[f] = sight == super::Sight::OutOfView;
             let truth = match sight {
                 super::Sight::Measured(px) => Some(px),
