@@ -859,3 +859,62 @@ fn degenerate_correspondences_give_no_homography() {
         );
     }
 }
+
+#[test]
+fn visible_keeps_the_solutions_with_fewest_points_behind_counted_one_by_one() {
+    // Independent count: each solution's points behind the plane in either view, by its own
+    // dot products (no pairing of twins), on noisy estimates and points of which some fail.
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut partial = 0;
+    for _ in 0..500 {
+        let case = Case::random(&mut rng);
+        let (mut cur, mut goal) = case.points(&mut rng, 20);
+        for q in &mut goal {
+            let (a, b): (f64, f64) = (
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
+            *q += nalgebra::Vector2::new(a, b) * (3.0 / 800.0);
+        }
+        let Some(h) = estimate(&cur, &goal) else {
+            continue;
+        };
+        // Points over a wide field, some beyond the planes' horizons: the counts differ.
+        for _ in 0..4 {
+            cur.push(Point2::new(
+                rng.gen_range(-4.0..4.0),
+                rng.gen_range(-4.0..4.0),
+            ));
+            goal.push(Point2::new(
+                rng.gen_range(-4.0..4.0),
+                rng.gen_range(-4.0..4.0),
+            ));
+        }
+        let all = decompose(&h);
+        let failures = |m: &Motion| {
+            let side = (m.r + m.t_over_d * m.n.transpose()).determinant().signum();
+            let behind =
+                |n: Vector3<f64>, p: &Point2<f64>| n.dot(&Vector3::new(p.x, p.y, 1.0)) <= 0.0;
+            cur.iter().filter(|p| behind(m.n, p)).count()
+                + goal.iter().filter(|q| behind(m.r * m.n * side, q)).count()
+        };
+        let counts: Vec<usize> = all.iter().map(failures).collect();
+        let best = counts.iter().copied().min().unwrap();
+        partial += (best > 0) as usize;
+        let expected: Vec<&Motion> = all
+            .iter()
+            .zip(&counts)
+            .filter(|(_, &c)| c == best)
+            .map(|(m, _)| m)
+            .collect();
+        let got = all.visible(&cur, &goal);
+        assert_eq!(got.len(), expected.len());
+        for (g, e) in got.iter().zip(expected) {
+            assert!(g.r == e.r && g.t_over_d == e.t_over_d && g.n == e.n);
+        }
+    }
+    assert!(
+        partial > 0,
+        "some cases must have no solution that sees every point in front"
+    );
+}

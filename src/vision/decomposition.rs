@@ -84,21 +84,37 @@ impl Solutions {
     /// of `d* = det(H) d`, i.e. of `det H` (negative when the goal sees the other side of a
     /// two-sided plane); if none passes for all, those with fewest failures.
     pub fn visible(&self, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Solutions {
+        // Failures of `m` and of its twin `(R, -t, -n)` in one pass: the twin's products are
+        // the exact negatives (so is `det H`'s sign the same), and `-x <= 0` is `x >= 0`.
         let failures = |m: &Motion| {
             let side = (m.r + m.t_over_d * m.n.transpose()).determinant().signum();
             let rn = m.r * m.n * side;
-            cur.iter()
-                .filter(|p| m.n.dot(&Vector3::new(p.x, p.y, 1.0)) <= 0.0)
-                .count()
-                + goal
-                    .iter()
-                    .filter(|q| rn.dot(&Vector3::new(q.x, q.y, 1.0)) <= 0.0)
-                    .count()
+            let mut count = [0, 0];
+            for (v, points) in [(&m.n, cur), (&rn, goal)] {
+                for p in points {
+                    let d = v.dot(&Vector3::new(p.x, p.y, 1.0));
+                    count[0] += (d <= 0.0) as usize;
+                    count[1] += (d >= 0.0) as usize;
+                }
+            }
+            count
         };
-        // Counted once a solution (the points are the cost).
+        let twins = |a: &Motion, b: &Motion| a.r == b.r && a.t_over_d == -b.t_over_d && a.n == -b.n;
+        // Counted once a solution (the points are the cost); decompose gives the solutions in
+        // twin pairs.
+        let items = &self.items[..self.len];
         let mut counts = [0; 4];
-        for (count, m) in counts.iter_mut().zip(self.iter()) {
-            *count = failures(m);
+        let mut k = 0;
+        while let Some(Some(a)) = items.get(k) {
+            let [own, twin] = failures(a);
+            counts[k] = own;
+            match items.get(k + 1) {
+                Some(Some(b)) if twins(a, b) => {
+                    counts[k + 1] = twin;
+                    k += 2;
+                }
+                _ => k += 1,
+            }
         }
         let counts = &counts[..self.iter().count()];
         let best = counts.iter().copied().min().unwrap_or(0);
