@@ -100,7 +100,7 @@ mod tests {
             inside in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0), 0..30),
             radius in 1.0f64..300.0,
             shuffle in any::<u64>(),
-            stale in proptest::collection::vec(0usize..50, 0..50),
+            stale in any::<bool>(),
         ) {
             angles.sort_by(f64::total_cmp);
             let vertices: Vec<Point2<f64>> = angles
@@ -123,11 +123,9 @@ mod tests {
             for i in (1..len).rev() {
                 points.swap(i, (shuffle.rotate_left(i as u32) as usize) % (i + 1));
             }
-            let mut order: Vec<usize> = stale.into_iter().filter(|&i| i < len).collect();
-            if order.len() == len {
-                // A stale permutation of the right length (any permutation must do).
-                order = (0..len).rev().collect();
-            }
+            // Left from an earlier call: a permutation of the right length (reversed: the most
+            // work for the insertion), or of another length (reset).
+            let mut order: Vec<usize> = if stale { (0..len).rev().collect() } else { vec![0, 1] };
             let mut hull = Vec::new();
             let got = hull_area(&points, &mut order, &mut hull);
             prop_assert!((got - area).abs() <= 1e-9 * area.max(1.0), "{got} vs {area}");
