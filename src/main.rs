@@ -431,7 +431,10 @@ fn load(path: &std::path::Path, laws: &[String]) -> Result<(Scene, Vec<LawKind>)
 fn describe(s: &Scene) -> String {
     let world = World::new(s);
     let seen = |pose, range: std::ops::Range<usize>| {
-        range.filter(|&f| world.observe(pose, f).is_some()).count()
+        let view = world.viewpoint(pose);
+        range
+            .filter(|&f| world.observe_from(&view, f).is_some())
+            .count()
     };
     let rel = s.goal.inverse() * s.start;
     let mut out = format!(

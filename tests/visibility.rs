@@ -90,7 +90,7 @@ fn features_outside_the_image_or_behind_the_camera_are_not_measured() {
 }
 
 /// The classification of `f` from `pose` by testing every other polygon on the line of sight
-/// (what [`World::classify`] must agree with: its per-step pruning of pairs is only a
+/// (what [`World::classify_from`] must agree with: its per-step pruning of pairs is only a
 /// shortcut), or `None` when the feature is within rounding of the image border or of the
 /// camera's plane (where two ways of projecting may disagree in the last bit).
 fn every_pair(s: &servo::scene::Scene, pose: &Pose, f: usize) -> Option<Sight> {

@@ -149,13 +149,14 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
         let step = exp_se3(&Twist::new(offset[0], offset[1], offset[2], 0.0, 0.0, 0.0))
             * exp_se3(&Twist::new(0.0, 0.0, 0.0, w.x, w.y, w.z));
         let start = centre * step;
+        let view = world.viewpoint(&start);
         let seen = scene
             .planes
             .iter()
             .filter(|p| {
                 p.features
                     .clone()
-                    .filter(|&f| world.observe(&start, f).is_some())
+                    .filter(|&f| world.observe_from(&view, f).is_some())
                     .count()
                     >= 4
             })

@@ -465,6 +465,7 @@ impl McapLog {
             return Ok(());
         }
         let world = crate::world::World::new(scene);
+        let goal = world.viewpoint(&scene.goal);
         let entities = planes
             .iter()
             .map(|r| {
@@ -472,7 +473,7 @@ impl McapLog {
                 let spheres = plane
                     .features
                     .clone()
-                    .filter_map(|f| world.observe(&scene.goal, f))
+                    .filter_map(|f| world.observe_from(&goal, f))
                     .filter_map(|px| {
                         let m = scene.camera.to_normalized(&px);
                         let ray = nalgebra::Vector3::new(m.x, m.y, 1.0);

@@ -587,11 +587,12 @@ fn plane_features(
 /// the start camera at least 4 features of some plane.
 fn check_views(scene: &Scene) -> Result<(), Invalid> {
     let world = World::new(scene);
+    let (goal, start) = (world.viewpoint(&scene.goal), world.viewpoint(&scene.start));
     for (i, plane) in scene.planes.iter().enumerate() {
         let seen = plane
             .features
             .clone()
-            .filter(|&f| world.observe(&scene.goal, f).is_some())
+            .filter(|&f| world.observe_from(&goal, f).is_some())
             .count();
         if seen < MIN_PLANE_FEATURES {
             return Err((
@@ -611,7 +612,7 @@ fn check_views(scene: &Scene) -> Result<(), Invalid> {
         .map(|p| {
             p.features
                 .clone()
-                .filter(|&f| world.observe(&scene.start, f).is_some())
+                .filter(|&f| world.observe_from(&start, f).is_some())
                 .count()
         })
         .max()

@@ -177,19 +177,21 @@ impl World {
     /// The exact pixel of feature `f` seen from the camera pose `wTc`, or `None` when it is not
     /// measured: behind the camera, outside the image, on the hidden side of its plane (unless
     /// the plane is two-sided), or hidden by another polygon on the line of sight.
+    /// For a single feature: to observe many from one pose, prepare the [`Viewpoint`] once
+    /// ([`World::viewpoint`]) and call [`World::observe_from`].
     pub fn observe(&self, w_t_c: &Pose, f: usize) -> Option<Point2<f64>> {
-        match self.classify(w_t_c, f) {
+        self.observe_from(&self.viewpoint(w_t_c), f)
+    }
+
+    /// [`World::observe`] from a prepared viewpoint.
+    pub fn observe_from(&self, view: &Viewpoint, f: usize) -> Option<Point2<f64>> {
+        match self.classify_from(view, f) {
             Sight::Measured(px) => Some(px),
             Sight::OutOfView | Sight::Hidden => None,
         }
     }
 
-    /// Why feature `f` is or is not measured from `wTc` (see [`World::observe`]).
-    pub fn classify(&self, w_t_c: &Pose, f: usize) -> Sight {
-        self.classify_from(&self.viewpoint(w_t_c), f)
-    }
-
-    /// [`World::classify`] from a prepared viewpoint (the tracker's loop over features).
+    /// Why feature `f` is or is not measured from `view` (see [`World::observe`]).
     pub fn classify_from(&self, view: &Viewpoint, f: usize) -> Sight {
         let feature = &self.features[f];
         let plane = &self.planes[feature.plane];

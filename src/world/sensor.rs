@@ -65,9 +65,10 @@ impl Sensor {
 
     /// The goal image: exact projection at the goal pose, plus white noise when `goal_noise`.
     pub fn goal_image(&mut self, world: &World, goal: &Pose) -> Vec<Option<Point2<f64>>> {
+        let view = world.viewpoint(goal);
         (0..world.features().len())
             .map(|f| {
-                let px = world.observe(goal, f)?;
+                let px = world.observe_from(&view, f)?;
                 let sigma = if self.noise.goal_noise {
                     self.noise.pixel_sigma
                 } else {
