@@ -115,6 +115,22 @@ pub struct WeightRow {
     pub selected: bool,
 }
 
+impl WeightRow {
+    /// The seven numbers of the row, in the order of `weights.csv` and of `/weights`
+    /// (`lambda` to `area_rate`).
+    pub fn numbers(&self) -> [f64; 7] {
+        [
+            self.lambda,
+            self.w_reproj,
+            self.w_det,
+            self.w_area,
+            self.reproj_err,
+            self.det,
+            self.area_rate,
+        ]
+    }
+}
+
 /// What a controller reports besides its twist, reused from step to step.
 #[derive(Debug, Clone, Default)]
 pub struct Diagnostics {

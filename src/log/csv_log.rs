@@ -206,15 +206,7 @@ impl CsvLog {
             out.write_all(self.ints.format(rec.step).as_bytes())?;
             out.write_all(b",")?;
             out.write_all(&self.plane_fields[w.plane])?;
-            let values = [
-                w.lambda,
-                w.w_reproj,
-                w.w_det,
-                w.w_area,
-                w.reproj_err,
-                w.det,
-                w.area_rate,
-            ];
+            let values = w.numbers();
             write_floats(out, &mut self.floats, &values)?;
             out.write_all(b",")?;
             out.write_all(self.ints.format(w.points).as_bytes())?;

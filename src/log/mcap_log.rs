@@ -15,7 +15,7 @@
 //! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 25 steps and the last |
 //! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
 
-use super::{annotations, Compression};
+use super::{protobuf, Compression};
 use crate::geometry::{Intrinsics, Pose};
 use crate::scene::Scene;
 use crate::sim::StepRecord;
@@ -70,7 +70,8 @@ pub struct PlaneWeight {
     pub selected: bool,
 }
 
-/// Per-plane weights at a step.
+/// Per-plane weights at a step: the schema of `/weights`, whose messages are encoded from the
+/// step's rows by [`protobuf::encode_weights`] (the same bytes as this type's encoder).
 #[derive(Debug, Clone, foxglove::Encode)]
 pub struct ServoWeights {
     pub planes: Vec<PlaneWeight>,
@@ -148,6 +149,12 @@ impl<T: Encode> Topic<T> {
         self.log_encoded(buf, ns, |b| msg.encode(b))
     }
 
+    /// Logs a message encoded beforehand.
+    fn log_bytes(&self, bytes: &[u8], ns: u64) {
+        self.raw
+            .log_with_meta(bytes, PartialMetadata::with_log_time(ns));
+    }
+
     /// Logs the message `encode` writes into `buf`.
     fn log_encoded<E: std::fmt::Display>(
         &self,
@@ -190,11 +197,10 @@ pub struct McapLog {
     point_heads: [PointsAnnotation; 2],
     goal_head: PointsAnnotation,
     trails_head: PointsAnnotation,
-    weights_message: ServoWeights,
-    /// Per plane, its `/weights` row while the plane is not in the message; the planes in it.
-    spare: Vec<Option<PlaneWeight>>,
-    shown: Vec<usize>,
-    scene_update: SceneUpdate,
+    /// The planes' names, for `/weights`.
+    plane_names: Vec<String>,
+    /// The static scene (`/scene`), encoded once: it never changes.
+    scene_update: Vec<u8>,
     path_message: SceneUpdate,
     path_stride: u32,
     trails: Vec<Vec<Point2>>,
@@ -218,7 +224,9 @@ impl McapLog {
         })?;
         let handle = context
             .mcap_writer_with_options(options)
-            .create(BufWriter::new(file))
+            // Chunks go straight to the file: a buffer of a chunk's size makes that a few large
+            // writes a chunk instead of one every 8 KB.
+            .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|e| io::Error::other(format!("cannot start {}: {e}", path.display())))?;
         let n = scene.features.len();
         let dots = |c: Option<Color>, size: f64| PointsAnnotation {
@@ -262,29 +270,8 @@ impl McapLog {
             ],
             goal_head: dots(color(0.2, 0.5, 1.0, 1.0), 6.0),
             trails_head: trails,
-            weights_message: ServoWeights {
-                planes: Vec::with_capacity(scene.planes.len()),
-            },
-            shown: Vec::with_capacity(scene.planes.len()),
-            spare: scene
-                .planes
-                .iter()
-                .map(|p| {
-                    Some(PlaneWeight {
-                        plane: p.name.clone(),
-                        lambda: 0.0,
-                        w_reproj: 0.0,
-                        w_det: 0.0,
-                        w_area: 0.0,
-                        reproj_err: 0.0,
-                        det: 0.0,
-                        area_rate: 0.0,
-                        points: 0,
-                        selected: false,
-                    })
-                })
-                .collect(),
-            scene_update: static_scene(scene),
+            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
+            scene_update: encoded_scene(scene)?,
             path_message: path_update(),
             path_stride: 1,
             trails: vec![Vec::with_capacity(TRAIL_LEN); n],
@@ -336,8 +323,7 @@ impl McapLog {
             self.event(log::Level::Info, e)?;
         }
         if rec.step.is_multiple_of(SCENE_EVERY) {
-            self.scene_channel
-                .log(&mut self.buf, &self.scene_update, ns)?;
+            self.scene_channel.log_bytes(&self.scene_update, ns);
         }
         if rec.step.is_multiple_of(self.path_stride) {
             let at = point3(&rec.pose.translation.vector);
@@ -358,30 +344,13 @@ impl McapLog {
         Ok(())
     }
 
-    /// `/weights`: a row for each plane weighed at this step, in their order. The rows move
-    /// between the message and one spare slot per plane, so nothing is allocated.
+    /// `/weights`: a row for each plane weighed at this step, in their order.
     fn log_weights(&mut self, rec: &StepRecord, ns: u64) -> io::Result<()> {
-        let planes = &mut self.weights_message.planes;
-        while let (Some(row), Some(i)) = (planes.pop(), self.shown.pop()) {
-            self.spare[i] = Some(row);
-        }
-        for w in rec.weights {
-            let Some(mut row) = self.spare[w.plane].take() else {
-                continue;
-            };
-            row.lambda = w.lambda;
-            row.w_reproj = w.w_reproj;
-            row.w_det = w.w_det;
-            row.w_area = w.w_area;
-            row.reproj_err = w.reproj_err;
-            row.det = w.det;
-            row.area_rate = w.area_rate;
-            row.points = w.points as u32;
-            row.selected = w.selected;
-            planes.push(row);
-            self.shown.push(w.plane);
-        }
-        self.weights.log(&mut self.buf, &self.weights_message, ns)
+        let names = &self.plane_names;
+        self.weights.log_encoded(&mut self.buf, ns, |b| {
+            protobuf::encode_weights(b, rec.weights, names);
+            Ok::<_, std::convert::Infallible>(())
+        })
     }
 
     /// `/camera_path`: the path so far as one line strip.
@@ -403,14 +372,14 @@ impl McapLog {
         let [truth, measured] = &mut self.point_heads;
         (truth.timestamp, measured.timestamp) = (ts, ts);
         self.annotations.log_encoded(&mut self.buf, ns, |b| {
-            annotations::encode_list(b, truth, pixels(&rec.frame.true_px))?;
-            annotations::encode_list(b, measured, pixels(&rec.frame.measured_px))
+            protobuf::encode_list(b, truth, pixels(&rec.frame.true_px))?;
+            protobuf::encode_list(b, measured, pixels(&rec.frame.measured_px))
         })?;
         if rec.step.is_multiple_of(SCENE_EVERY) {
             let goal = &mut self.goal_head;
             goal.timestamp = ts;
             self.goal_annotations.log_encoded(&mut self.buf, ns, |b| {
-                annotations::encode_list(b, goal, pixels(rec.goal_px))
+                protobuf::encode_list(b, goal, pixels(rec.goal_px))
             })?;
         }
         let grows = rec.step.is_multiple_of(TRAIL_EVERY);
@@ -429,12 +398,14 @@ impl McapLog {
         if grows {
             let head = &mut self.trails_head;
             head.timestamp = ts;
-            let segments = self
-                .trails
-                .iter()
-                .flat_map(|t| t.windows(2).flat_map(|w| [w[0], w[1]]));
+            let trails = &self.trails;
             self.trails_channel.log_encoded(&mut self.buf, ns, |b| {
-                annotations::encode_list(b, head, segments)
+                protobuf::encode_list(b, head, |out| {
+                    for segment in trails.iter().flat_map(|t| t.windows(2)) {
+                        out.push(segment[0].x, segment[0].y);
+                        out.push(segment[1].x, segment[1].y);
+                    }
+                })
             })?;
         }
         Ok(())
@@ -527,9 +498,22 @@ impl McapLog {
     }
 }
 
+/// The bytes of the static scene's message.
+fn encoded_scene(scene: &Scene) -> io::Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    static_scene(scene)
+        .encode(&mut bytes)
+        .map_err(|e| io::Error::other(format!("cannot encode the static scene: {e}")))?;
+    Ok(bytes)
+}
+
 /// The measured pixels of `v`, as Foxglove points.
-fn pixels(v: &[Option<nalgebra::Point2<f64>>]) -> impl Iterator<Item = Point2> + Clone + '_ {
-    v.iter().flatten().map(|p| Point2 { x: p.x, y: p.y })
+fn pixels(v: &[Option<nalgebra::Point2<f64>>]) -> impl FnOnce(&mut protobuf::Points) + '_ {
+    move |out| {
+        for p in v.iter().flatten() {
+            out.push(p.x, p.y);
+        }
+    }
 }
 
 /// The path entity of `/camera_path`, empty.

@@ -1,10 +1,10 @@
 //! Run logs: `steps.csv`, `features.csv`, `weights.csv`, `run.mcap` and `summary.json`,
 //! written into a folder that appears only once it is complete, by a thread of their own.
 
-mod annotations;
 mod csv_log;
 mod mcap_log;
 mod output;
+mod protobuf;
 mod summary;
 mod writer;
 
