@@ -69,10 +69,12 @@ pub struct BenchReport {
     /// The sum of the stages, per step.
     pub step: StageTiming,
     /// The whole loop (`sim::run`, no logs, metrics included): mean time a step and rate.
+    /// With `--logs`, the median of three runs.
     pub loop_ns_per_step: f64,
     pub loop_steps_per_s: f64,
-    /// With `--logs`: the same loop writing every log (ns a step), and its cost over the
-    /// bare loop (fraction).
+    /// With `--logs`: the same loop writing every log (ns a step, the median of three runs,
+    /// each after a bare one), and its cost over the bare loop (fraction, the median of the
+    /// three pairs').
     pub full_logs_ns_per_step: Option<f64>,
     pub full_logs_overhead: Option<f64>,
 }
@@ -273,10 +275,23 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
             .collect()
     };
     let per_step: Vec<u64> = timed.chunks(stages.len()).map(|c| c.iter().sum()).collect();
-    let (loop_ns, loop_rate) = time_loop(scene, law, options.loop_steps, false);
-    let full_logs = options
-        .logs
-        .then(|| time_loop(scene, law, options.loop_steps, true).0);
+    let (loop_ns, loop_rate, full_logs, full_logs_overhead) = if options.logs {
+        // The machine's pace drifts between one run and the next: bare and logged loops run
+        // in turns, and the overhead is the median of each pair's.
+        let pairs: Vec<(f64, f64)> = (0..LOG_ROUNDS)
+            .map(|_| {
+                let bare = time_loop(scene, law, options.loop_steps, false).0;
+                (bare, time_loop(scene, law, options.loop_steps, true).0)
+            })
+            .collect();
+        let bare = median(pairs.iter().map(|p| p.0).collect());
+        let logged = median(pairs.iter().map(|p| p.1).collect());
+        let overhead = median(pairs.iter().map(|p| p.1 / p.0 - 1.0).collect());
+        (bare, 1e9 / bare, Some(logged), Some(overhead))
+    } else {
+        let (ns, rate) = time_loop(scene, law, options.loop_steps, false);
+        (ns, rate, None, None)
+    };
     BenchReport {
         scene: scene.name.clone(),
         law: law.name(),
@@ -293,8 +308,18 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         loop_ns_per_step: loop_ns,
         loop_steps_per_s: loop_rate,
         full_logs_ns_per_step: full_logs,
-        full_logs_overhead: full_logs.map(|ns| ns / loop_ns - 1.0),
+        full_logs_overhead,
     }
+}
+
+/// Pairs of runs (bare loop, then with logs) timed by `--logs`: an odd number, so that a
+/// median is one of them.
+const LOG_ROUNDS: usize = 3;
+
+/// The middle one of `LOG_ROUNDS` values.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 /// Runs the whole loop until `steps` steps have run (runs of at most `steps` steps that stop
@@ -378,7 +403,8 @@ impl BenchReport {
         if let (Some(ns), Some(over)) = (self.full_logs_ns_per_step, self.full_logs_overhead) {
             let _ = writeln!(
                 out,
-                "with full logs (CSV + MCAP): {:.2} us a step, {:+.0}% over the bare loop",
+                "with full logs (CSV + MCAP): {:.2} us a step, {:+.0}% over the bare loop \
+                 (medians of {LOG_ROUNDS} runs of each, in turns)",
                 ns / 1e3,
                 over * 100.0
             );

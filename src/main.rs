@@ -123,7 +123,8 @@ enum Command {
         /// Steps timed stage by stage (and steps of the whole loop).
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
-        /// Also time the loop writing its full logs (CSV + MCAP, to a temporary folder).
+        /// Also time the loop writing its full logs (CSV + MCAP, to a temporary folder), in
+        /// turns with the bare loop (three pairs, medians).
         #[arg(long)]
         logs: bool,
         /// Print the report as JSON instead of a table.
