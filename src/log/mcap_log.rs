@@ -200,7 +200,7 @@ pub struct McapLog {
     /// The planes' names, for `/weights`.
     plane_names: Vec<String>,
     /// The static scene (`/scene`), encoded once: it never changes.
-    scene_update: Vec<u8>,
+    scene_bytes: Vec<u8>,
     path_message: SceneUpdate,
     path_stride: u32,
     trails: Vec<Vec<Point2>>,
@@ -271,7 +271,7 @@ impl McapLog {
             goal_head: dots(color(0.2, 0.5, 1.0, 1.0), 6.0),
             trails_head: trails,
             plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
-            scene_update: encoded_scene(scene)?,
+            scene_bytes: encoded_scene(scene)?,
             path_message: path_update(),
             path_stride: 1,
             trails: vec![Vec::with_capacity(TRAIL_LEN); n],
@@ -323,7 +323,7 @@ impl McapLog {
             self.event(log::Level::Info, e)?;
         }
         if rec.step.is_multiple_of(SCENE_EVERY) {
-            self.scene_channel.log_bytes(&self.scene_update, ns);
+            self.scene_channel.log_bytes(&self.scene_bytes, ns);
         }
         if rec.step.is_multiple_of(self.path_stride) {
             let at = point3(&rec.pose.translation.vector);

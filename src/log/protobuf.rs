@@ -106,13 +106,14 @@ fn varint(buf: &mut Vec<u8>, v: u64) {
     buf.extend_from_slice(&bytes[..n]);
 }
 
-/// Appends the [`ServoWeights`](super::mcap_log::ServoWeights) message of `rows` (a row's plane named by `names`): the bytes
-/// of its derived encoder, which writes every field, in field order (`plane` 1, the seven
-/// numbers 2-8 as 64-bit floats, `points` 9 and `selected` 10 as varints).
+/// Appends the [`ServoWeights`](super::mcap_log::ServoWeights) message of `rows` (a row's
+/// plane named by `names`): the bytes of its derived encoder, which writes every field, in
+/// field order (`plane` 1, the seven numbers 2-8 as 64-bit floats, `points` 9 and `selected`
+/// 10 as varints).
 pub fn encode_weights(buf: &mut Vec<u8>, rows: &[WeightRow], names: &[String]) {
     const ROW: u8 = 1 << 3 | 2;
     const NAME: u8 = 1 << 3 | 2;
-    const POINTS: u8 = 9 << 3;
+    const POINT_COUNT: u8 = 9 << 3;
     const SELECTED: u8 = 10 << 3;
     for w in rows {
         let name = names[w.plane].as_bytes();
@@ -128,7 +129,7 @@ pub fn encode_weights(buf: &mut Vec<u8>, rows: &[WeightRow], names: &[String]) {
             wire[1..].copy_from_slice(&v.to_le_bytes());
             buf.extend_from_slice(&wire);
         }
-        buf.push(POINTS);
+        buf.push(POINT_COUNT);
         varint(buf, w.points as u32 as u64);
         buf.extend_from_slice(&[SELECTED, w.selected as u8]);
         insert_length(buf, start);
