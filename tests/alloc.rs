@@ -84,16 +84,21 @@ fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
 #[test]
 fn the_servo_step_allocates_nothing_after_the_first() {
     let mut report = Vec::new();
-    for scene in [
+    let scenes = [
         "four-planes.toml",
         "paper-fig3.toml",
         "paper-fig4.toml",
         "planar.toml",
-    ] {
-        for law in LawKind::ALL {
-            if law == LawKind::VirtualParallax {
-                continue; // a baseline that searches triplets with vectors each step
-            }
+    ];
+    // Virtual parallax needs parallax off its virtual plane, with features that stay in view:
+    // the other scenes end it within a few steps. Fig. 3 switches triplets on the way.
+    let parallax_scenes = ["paper-fig3.toml", "paper-fig5.toml"];
+    for law in LawKind::ALL {
+        let scenes = match law {
+            LawKind::VirtualParallax => &parallax_scenes[..],
+            _ => &scenes[..],
+        };
+        for &scene in scenes {
             let (quiet, beyond, steps) = allocations_per_run(scene, law);
             report.push(format!(
                 "{scene} {law}: {steps} steps, {quiet} allocations in steps without events, \

@@ -12,6 +12,10 @@ use crate::geometry::Twist;
 use crate::vision::parallax::{virtual_plane, ParallaxError, VirtualPlane};
 use crate::vision::{decompose, homography};
 use nalgebra::{Point2, Vector3};
+use std::fmt::Write;
+
+/// Triangles tried, largest first, when a new triplet is needed.
+const TRIPLETS_TRIED: usize = 50;
 
 #[derive(Debug, Clone)]
 pub struct VirtualParallax {
@@ -20,9 +24,49 @@ pub struct VirtualParallax {
     gain_w: f64,
     desired_depth: f64,
     switch_det: f64,
+    seen: Correspondences,
+    /// The largest image triangles of the step (area, triplet), largest first: the
+    /// candidates of a new triplet.
+    largest: Vec<(f64, [usize; 3])>,
+}
+
+/// This step's correspondences (normalised coordinates) and the buffers of a virtual plane's
+/// other points, kept from step to step so that a step allocates nothing.
+#[derive(Debug, Clone)]
+struct Correspondences {
     cur: Vec<Point2<f64>>,
     goal: Vec<Point2<f64>>,
     ids: Vec<usize>,
+    other_cur: Vec<Point2<f64>>,
+    other_goal: Vec<Point2<f64>>,
+}
+
+impl Correspondences {
+    /// Where feature `f` is among this step's correspondences.
+    fn index(&self, f: usize) -> Option<usize> {
+        self.ids.iter().position(|&i| i == f)
+    }
+
+    /// The virtual plane of `tri` from this step's correspondences.
+    fn plane_of(&mut self, tri: [usize; 3]) -> Result<VirtualPlane, ParallaxError> {
+        let (Some(a), Some(b), Some(c)) =
+            (self.index(tri[0]), self.index(tri[1]), self.index(tri[2]))
+        else {
+            return Err(ParallaxError::Collinear);
+        };
+        let tc = [self.cur[a], self.cur[b], self.cur[c]];
+        let tg = [self.goal[a], self.goal[b], self.goal[c]];
+        // The parallax of every other point (those of the triplet would give zero rows).
+        self.other_cur.clear();
+        self.other_goal.clear();
+        for (k, f) in self.ids.iter().enumerate() {
+            if !tri.contains(f) {
+                self.other_cur.push(self.cur[k]);
+                self.other_goal.push(self.goal[k]);
+            }
+        }
+        virtual_plane(&tc, &tg, &self.other_cur, &self.other_goal)
+    }
 }
 
 impl VirtualParallax {
@@ -35,58 +79,47 @@ impl VirtualParallax {
             gain_w: c.gain,
             desired_depth: c.desired_depth,
             switch_det: c.switch_det,
-            cur: Vec::with_capacity(n),
-            goal: Vec::with_capacity(n),
-            ids: Vec::with_capacity(n),
+            seen: Correspondences {
+                cur: Vec::with_capacity(n),
+                goal: Vec::with_capacity(n),
+                ids: Vec::with_capacity(n),
+                other_cur: Vec::with_capacity(n),
+                other_goal: Vec::with_capacity(n),
+            },
+            largest: Vec::with_capacity(TRIPLETS_TRIED + 1),
         }
-    }
-
-    /// The virtual plane of `tri` from this step's correspondences (`ids`, `cur`, `goal`).
-    fn plane_of(&self, tri: [usize; 3]) -> Result<VirtualPlane, ParallaxError> {
-        let at = |f: usize| self.ids.iter().position(|&i| i == f);
-        let (Some(a), Some(b), Some(c)) = (at(tri[0]), at(tri[1]), at(tri[2])) else {
-            return Err(ParallaxError::Collinear);
-        };
-        let tc = [self.cur[a], self.cur[b], self.cur[c]];
-        let tg = [self.goal[a], self.goal[b], self.goal[c]];
-        // The parallax of every other point (those of the triplet would give zero rows).
-        let (mut oc, mut og) = (
-            Vec::with_capacity(self.ids.len()),
-            Vec::with_capacity(self.ids.len()),
-        );
-        for (k, f) in self.ids.iter().enumerate() {
-            if !tri.contains(f) {
-                oc.push(self.cur[k]);
-                og.push(self.goal[k]);
-            }
-        }
-        virtual_plane(&tc, &tg, &oc, &og)
     }
 
     fn sound(&self, vp: &VirtualPlane) -> bool {
         homography::scale_free_det(&vp.h).abs() >= self.switch_det
     }
 
-    /// The largest image triangles first; the first whose virtual plane is sound.
+    /// The largest image triangles first ([`TRIPLETS_TRIED`] of them, ties in the order of
+    /// their points); the first whose virtual plane is sound.
     fn best_triplet(
-        &self,
+        &mut self,
         camera: &crate::geometry::Intrinsics,
     ) -> Result<([usize; 3], VirtualPlane), ParallaxError> {
-        let n = self.ids.len();
-        let px = |k: usize| camera.to_pixel(&self.cur[k]);
-        let mut tris: Vec<(f64, [usize; 3])> = Vec::new();
+        let seen = &self.seen;
+        let n = seen.ids.len();
+        let px = |k: usize| camera.to_pixel(&seen.cur[k]);
+        self.largest.clear();
         for a in 0..n {
             for b in a + 1..n {
                 for c in b + 1..n {
                     let area = 0.5 * (px(b) - px(a)).perp(&(px(c) - px(a))).abs();
-                    tris.push((area, [self.ids[a], self.ids[b], self.ids[c]]));
+                    keep_largest(
+                        &mut self.largest,
+                        area,
+                        [seen.ids[a], seen.ids[b], seen.ids[c]],
+                    );
                 }
             }
         }
-        tris.sort_by(|x, y| y.0.total_cmp(&x.0));
         let mut last = ParallaxError::TooFewPoints(n.saturating_sub(3));
-        for (_, tri) in tris.into_iter().take(50) {
-            match self.plane_of(tri) {
+        for k in 0..self.largest.len() {
+            let tri = self.largest[k].1;
+            match self.seen.plane_of(tri) {
                 Ok(vp) if self.sound(&vp) => return Ok((tri, vp)),
                 Ok(_) => {}
                 Err(e) => last = e,
@@ -96,23 +129,35 @@ impl VirtualParallax {
     }
 }
 
+/// Inserts `(area, tri)` into `largest` (largest first, at most [`TRIPLETS_TRIED`] entries)
+/// after every entry at least as large: the list stays the start of a stable sort of every
+/// triangle offered so far by decreasing area, without holding them all.
+fn keep_largest(largest: &mut Vec<(f64, [usize; 3])>, area: f64, tri: [usize; 3]) {
+    let at = largest.partition_point(|(larger, _)| larger.total_cmp(&area).is_ge());
+    if at < TRIPLETS_TRIED {
+        largest.insert(at, (area, tri));
+        largest.truncate(TRIPLETS_TRIED);
+    }
+}
+
 impl Controller for VirtualParallax {
     fn compute(
         &mut self,
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
-        self.cur.clear();
-        self.goal.clear();
-        self.ids.clear();
+        let seen = &mut self.seen;
+        seen.cur.clear();
+        seen.goal.clear();
+        seen.ids.clear();
         for f in 0..obs.frame.measured_px.len() {
             if let (Some(m), Some(g)) = (obs.frame.measured_px[f], obs.goal_px[f]) {
-                self.cur.push(obs.camera.to_normalized(&m));
-                self.goal.push(obs.camera.to_normalized(&g));
-                self.ids.push(f);
+                seen.cur.push(obs.camera.to_normalized(&m));
+                seen.goal.push(obs.camera.to_normalized(&g));
+                seen.ids.push(f);
             }
         }
-        let current = self.triplet.map(|t| (t, self.plane_of(t)));
+        let current = self.triplet.map(|t| (t, self.seen.plane_of(t)));
         let (tri, vp) = match current {
             Some((t, Ok(vp))) if self.sound(&vp) => (t, vp),
             _ => {
@@ -130,19 +175,13 @@ impl Controller for VirtualParallax {
                 (t, vp)
             }
         };
-        diag.source
-            .push_str(&format!("triplet:{}-{}-{}", tri[0], tri[1], tri[2]));
+        let _ = write!(diag.source, "triplet:{}-{}-{}", tri[0], tri[1], tri[2]);
         // Decomposition, and the solution whose translation the epipole shows
         // (e ~ -R^T t in the current image).
-        let k = self
-            .ids
-            .iter()
-            .position(|&i| i == tri[0])
-            .expect("triplet measured");
-        let tri_cur: Vec<Point2<f64>> = tri
-            .iter()
-            .map(|f| self.cur[self.ids.iter().position(|i| i == f).unwrap()])
-            .collect();
+        let seen = &self.seen;
+        let at = tri.map(|f| seen.index(f).expect("triplet measured"));
+        let k = at[0];
+        let tri_cur = at.map(|i| seen.cur[i]);
         let candidates = decompose(&vp.h);
         let along = |m: &crate::vision::Motion| {
             let t = m.r.transpose() * m.t_over_d;
@@ -172,7 +211,7 @@ impl Controller for VirtualParallax {
             ));
         }
         // 2 1/2 D on the first triplet point, which lies on the virtual plane.
-        let (x, x_goal) = (self.cur[k], self.goal[k]);
+        let (x, x_goal) = (seen.cur[k], seen.goal[k]);
         let p = Vector3::new(x.x, x.y, 1.0);
         let ratio = (vp.h * p).z;
         let np = motion.n.dot(&p);
@@ -191,5 +230,35 @@ impl Controller for VirtualParallax {
             self.gain_v,
             self.gain_w,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The list is the first [`TRIPLETS_TRIED`] of a stable sort by decreasing area, with
+    /// many ties (areas from a few values) and fewer triangles than the list holds.
+    #[test]
+    fn the_largest_triangles_in_a_stable_sort_order() {
+        let mut state = 0x853C_49E6_748F_EA9B_u64;
+        for count in [0usize, 1, 7, 49, 50, 51, 300, 3000] {
+            let offered: Vec<(f64, [usize; 3])> = (0..count)
+                .map(|k| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    ((state % 20) as f64 * 0.5, [k, k + 1, k + 2])
+                })
+                .collect();
+            let mut largest = Vec::with_capacity(TRIPLETS_TRIED + 1);
+            for &(area, tri) in &offered {
+                keep_largest(&mut largest, area, tri);
+            }
+            let mut sorted = offered.clone();
+            sorted.sort_by(|x, y| y.0.total_cmp(&x.0));
+            sorted.truncate(TRIPLETS_TRIED);
+            assert_eq!(largest, sorted, "{count} triangles");
+        }
     }
 }
