@@ -25,8 +25,8 @@ pub struct VirtualParallax {
     desired_depth: f64,
     switch_det: f64,
     seen: Correspondences,
-    /// The largest image triangles of the step (area, triplet), largest first: the
-    /// candidates of a new triplet.
+    /// The largest image triangles of the last triplet search (area, triplet), largest
+    /// first: the candidates of a new triplet.
     largest: Vec<(f64, [usize; 3])>,
 }
 
