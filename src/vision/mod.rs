@@ -36,24 +36,29 @@ pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 
 /// `x`, then `y`). `order` holds the sorted order of the previous call on the same plane and
 /// is re-sorted by insertion: the image points barely move between steps, so this is a pass
 /// over the points rather than a sort (reset to `0..n` when the number of points changes).
-/// `hull` is a reusable buffer.
+/// The line from the first point `L` to the last `R` of that order splits the rest: the lower
+/// chain only needs the points below it, the upper chain those above (a point on the other
+/// side, or on the line, cannot be a vertex of that chain), so each chain walks about half
+/// the points. `hull` is a reusable buffer; its vertices end in the chain's order, `L` first,
+/// counter-clockwise.
 pub fn hull_area(
     points: &[Point2<f64>],
     order: &mut Vec<usize>,
     hull: &mut Vec<Point2<f64>>,
 ) -> f64 {
-    if points.len() < 3 {
+    let n = points.len();
+    if n < 3 {
         return 0.0;
     }
-    if order.len() != points.len() {
+    if order.len() != n {
         order.clear();
-        order.extend(0..points.len());
+        order.extend(0..n);
     }
     let before = |i: usize, j: usize| {
         let (a, b) = (&points[i], &points[j]);
         a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).is_lt()
     };
-    for k in 1..order.len() {
+    for k in 1..n {
         let key = order[k];
         let mut j = k;
         while j > 0 && before(key, order[j - 1]) {
@@ -63,24 +68,36 @@ pub fn hull_area(
         order[j] = key;
     }
     let turn = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| (a - o).perp(&(b - o));
+    let (left, right) = (points[order[0]], points[order[n - 1]]);
+    // Lower chain, left to right, then the upper one back from the right.
     hull.clear();
-    for p in order.iter().map(|&i| &points[i]) {
+    hull.push(left);
+    let below = order[1..n - 1]
+        .iter()
+        .map(|&i| &points[i])
+        .filter(|p| turn(&left, &right, p) < 0.0);
+    for p in below.chain(std::iter::once(&right)) {
         while hull.len() >= 2 && turn(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0 {
             hull.pop();
         }
         hull.push(*p);
     }
     let lower = hull.len() + 1;
-    for p in order.iter().rev().skip(1).map(|&i| &points[i]) {
+    let above = order[1..n - 1]
+        .iter()
+        .rev()
+        .map(|&i| &points[i])
+        .filter(|p| turn(&left, &right, p) > 0.0);
+    for p in above.chain(std::iter::once(&left)) {
         while hull.len() >= lower && turn(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0 {
             hull.pop();
         }
         hull.push(*p);
     }
     hull.pop();
-    let n = hull.len();
-    let twice: f64 = (0..n)
-        .map(|i| hull[i].coords.perp(&hull[(i + 1) % n].coords))
+    let m = hull.len();
+    let twice: f64 = (0..m)
+        .map(|i| hull[i].coords.perp(&hull[(i + 1) % m].coords))
         .sum();
     0.5 * twice.abs()
 }
@@ -89,6 +106,32 @@ pub fn hull_area(
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// Points on the hull's edges, on the line from the first to the last sorted point and
+    /// repeated ones (an integer grid, where every turn is exact) leave the area of the
+    /// corners, and an order left from another set of points does not change it.
+    #[test]
+    fn hull_area_of_a_grid_is_the_area_of_its_corners() {
+        let mut points: Vec<Point2<f64>> = (0..25)
+            .map(|k| Point2::new(10.0 * (k % 5) as f64, 7.0 * (k / 5) as f64))
+            .collect();
+        points.push(points[12]);
+        points.push(points[0]);
+        let (mut order, mut hull) = (Vec::new(), Vec::new());
+        assert_eq!(hull_area(&points, &mut order, &mut hull), 40.0 * 28.0);
+        assert_eq!(hull.len(), 4, "{hull:?}");
+        points.reverse();
+        assert_eq!(hull_area(&points, &mut order, &mut hull), 40.0 * 28.0);
+        // Collinear or coincident points have no area.
+        let line: Vec<Point2<f64>> = (0..6)
+            .map(|k| Point2::new(k as f64, 2.0 * k as f64))
+            .collect();
+        assert_eq!(hull_area(&line, &mut order, &mut hull), 0.0);
+        assert_eq!(
+            hull_area(&[Point2::new(1.0, 1.0); 4], &mut order, &mut hull),
+            0.0
+        );
+    }
 
     proptest! {
         /// The hull of a convex polygon's vertices and points inside it, shuffled, has the
