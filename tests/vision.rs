@@ -551,6 +551,57 @@ fn fusion_beats_the_best_single_plane_under_noise() {
     );
 }
 
+/// Near the goal the translation is a few centimetres and the planes' `m_i` are close to the
+/// noise, but the joint estimate's translation must still point the true way: the sign of
+/// `(t^, m_i)` comes from the points being in front of their planes, not from the start of the
+/// refinement (which near the goal can be a decomposition of either sign). The camera moves
+/// slowly on a circle of 2 cm around the goal, the pipeline warm-started step to step as in the
+/// loop; the translation direction is checked against the truth at every step.
+#[test]
+fn near_the_goal_the_joint_translation_points_the_true_way() {
+    use servo::vision::Pipeline;
+    use servo::world::{Frame, Sensor, World};
+    let mut scene = common::shipped("paper-fig4.toml");
+    scene.noise.drift_sigma = 0.0;
+    scene.noise.pixel_sigma = 0.5;
+    let world = World::new(&scene);
+    let dt = scene.control.dt;
+    let (mut wrong, mut total) = (0, 0);
+    for seed in 0..8 {
+        scene.noise.seed = seed;
+        let mut sensor = Sensor::new(scene.noise, world.features().len());
+        let goal_px = sensor.goal_image(&world, &scene.goal);
+        let mut frame = Frame::with_features(world.features().len());
+        let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+        let tilt = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.004, -0.006, 0.002));
+        let mut previous: Option<nalgebra::Isometry3<f64>> = None;
+        for k in 0..150 {
+            let a = 0.03 * k as f64 + seed as f64;
+            let offset = Vector3::new(a.cos(), a.sin(), 0.5 * (2.0 * a).sin()) * 0.02;
+            let pose = scene.goal
+                * nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(offset), tilt);
+            if let Some(p) = previous {
+                // The rotation the loop would have commanded to get here.
+                let step = (p.inverse() * pose).rotation.scaled_axis() / dt;
+                pipeline.commanded(&step, dt);
+            }
+            previous = Some(pose);
+            sensor.measure(&world, &pose, &mut frame);
+            let est = pipeline.update(&frame, &goal_px, dt).unwrap();
+            let t_true = (scene.goal.inverse() * pose).translation.vector;
+            total += 1;
+            if est.motion.t_over_d.dot(&t_true) < 0.0 {
+                wrong += 1;
+            }
+        }
+    }
+    eprintln!("near the goal: translation the wrong way at {wrong} of {total} steps");
+    assert!(
+        wrong * 20 <= total,
+        "the translation points away from the truth at {wrong} of {total} steps"
+    );
+}
+
 #[test]
 fn joint_refinement_reaches_the_least_squares_optimum() {
     use servo::vision::subspace::{joint_motion, refine, PlaneModel};

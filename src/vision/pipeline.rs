@@ -461,7 +461,25 @@ impl Pipeline {
                 .iter()
                 .map(|m| m.plane_vector(&start.0, &start.1)),
         );
-        let (r, t_hat) = refine(&start.0, &start.1, &self.joint_models, &mut self.joint_buf);
+        let (r, mut t_hat) = refine(&start.0, &start.1, &self.joint_models, &mut self.joint_buf);
+        // `(t^, m_i)` and `(-t^, -m_i)` give the same homographies: the sign is the one that
+        // puts the points in front of their planes, `m_i^T p > 0` (n_i^T p = d_i > 0, DESIGN.md),
+        // summed over the planes' points in the current view.
+        let front: f64 = self
+            .joint_planes
+            .iter()
+            .zip(&self.joint_buf)
+            .map(|((_, range, _), m)| {
+                let sum = self.cur[range.clone()]
+                    .iter()
+                    .fold(nalgebra::Vector3::zeros(), |a, p| a + p.to_homogeneous());
+                m.dot(&sum)
+            })
+            .sum();
+        if front < 0.0 {
+            t_hat = -t_hat;
+            self.joint_buf.iter_mut().for_each(|m| *m = -*m);
+        }
         self.previous_t_hat = Some(t_hat);
         let mut m_res = nalgebra::Vector3::zeros();
         let mut total = 0.0;
