@@ -68,9 +68,22 @@ pub fn contract_kron<const C: usize>(
     x.fixed_rows::<3>(0) * t.x + x.fixed_rows::<3>(3) * t.y + x.fixed_rows::<3>(6) * t.z
 }
 
+/// `(I (x) m)^T X`: row `r` is `m^T X_r` (`X_r` the 3-row blocks of `X`), so that
+/// `vec(b m^T)^T X = b^T (I (x) m)^T X` for any `b` (`vec` stacking rows: `vec(b m^T) = b (x) m`).
+pub fn contract_inner<const C: usize>(
+    m: &Vector3<f64>,
+    x: &SMatrix<f64, 9, C>,
+) -> SMatrix<f64, 3, C> {
+    let mut y = SMatrix::<f64, 3, C>::zeros();
+    for r in 0..3 {
+        y.set_row(r, &(m.transpose() * x.fixed_rows::<3>(3 * r)));
+    }
+    y
+}
+
 /// `M` by its blocks as matrices: for repeated products (the joint refinement keeps one per
 /// plane).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct Blocks {
     s: Matrix3<f64>,
     sx: Matrix3<f64>,
@@ -79,6 +92,14 @@ pub struct Blocks {
 }
 
 impl Blocks {
+    /// `self += w other`: weighted sums of Gram matrices keep the block form.
+    pub fn add_scaled(&mut self, other: &Blocks, w: f64) {
+        self.s += other.s * w;
+        self.sx += other.sx * w;
+        self.sy += other.sy * w;
+        self.sr += other.sr * w;
+    }
+
     /// The dense 9 x 9 matrix.
     pub fn full(&self) -> SMatrix<f64, 9, 9> {
         let mut m = SMatrix::<f64, 9, 9>::zeros();
@@ -275,6 +296,16 @@ mod tests {
             prop_assert!((m.mul_kron(&t) - full * kron).norm() <= 1e-12 * scale);
             let y = full * outer;
             prop_assert!((contract_kron(&t, &y) - kron.transpose() * y).norm() <= 1e-12 * scale);
+            // (I (x) q): the columns vec(e_c q^T).
+            let inner = SMatrix::<f64, 9, 3>::from_columns(&[
+                vec_rows(&(Vector3::x() * q.transpose())),
+                vec_rows(&(Vector3::y() * q.transpose())),
+                vec_rows(&(Vector3::z() * q.transpose())),
+            ]);
+            prop_assert!((contract_inner(&q, &y) - inner.transpose() * y).norm() <= 1e-12 * scale);
+            let mut sum = m;
+            sum.add_scaled(&m, t.x);
+            prop_assert!((sum.full() - full * (1.0 + t.x)).norm() <= 1e-12 * scale);
         }
     }
 }

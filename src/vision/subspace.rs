@@ -16,8 +16,8 @@
 //! normals and a translation above the noise: `None` otherwise.
 
 use super::decomposition::Motion;
-use super::gram::{contract_kron, Blocks, Gram};
-use nalgebra::{Matrix3, Matrix3x2, Point2, SMatrix, SVector, Vector3};
+use super::gram::{contract_inner, contract_kron, Blocks, Gram};
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, Point2, SMatrix, SVector, Vector2, Vector3};
 
 /// The shared motion of weighted homographies `(H_i, lambda_i)` whose weighted sum is `h_res`
 /// (planes with `lambda_i` below [`MIN_JOINT_WEIGHT`] ignored);
@@ -211,34 +211,53 @@ pub fn refine(
             let dr = r * crate::geometry::skew(&Vector3::ith(j, 1.0));
             j_theta.set_column(j, &vec9(&dr));
         }
-        let mut a = Matrix5::<f64>::zeros();
-        let mut g = Vector5::<f64>::zeros();
+        // The normal equations in blocks, with J_s = [J_theta | J_tau_i] the shared columns and
+        // J_m = t (x) I the plane's own: J_theta is the same for every plane, so its blocks
+        // come from the weighted sums of the planes' F, gradients and F J_tau_i, once.
+        let tangent = Matrix3x2::from_columns(&[b1, b2]);
+        let mut f_sum = Blocks::default();
+        let mut grad_sum = SVector::<f64, 9>::zeros();
+        let mut f_tau_sum = SMatrix::<f64, 9, 2>::zeros();
+        let mut a_tau = Matrix2::<f64>::zeros();
+        let mut g_tau = Vector2::<f64>::zeros();
         let mut bs = [Matrix5x3::<f64>::zeros(); MAX_JOINT_PLANES];
         let mut cs = [Matrix3::<f64>::zeros(); MAX_JOINT_PLANES];
         let mut gs = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
-        let tangent = Matrix3x2::from_columns(&[b1, b2]);
         for (i, plane) in planes.iter().enumerate().take(k) {
+            let w = plane.weight;
             let h = r + t * m[i].transpose();
-            let mut j_s = SMatrix::<f64, 9, 5>::zeros();
-            j_s.fixed_columns_mut::<3>(0).copy_from(&j_theta);
-            j_s.set_column(3, &vec9(&(b1 * m[i].transpose())));
-            j_s.set_column(4, &vec9(&(b2 * m[i].transpose())));
+            let grad = plane.g + plane.f.mul(&(vec9(&h) - plane.h0));
             // F J through the structure of the columns: the tangent ones are rank one
             // (vec(b m^T)) and d vec(H) / d m = t (x) I.
-            let mut f_js = SMatrix::<f64, 9, 5>::zeros();
-            f_js.fixed_columns_mut::<3>(0)
-                .copy_from(&plane.f.mul(&j_theta));
-            f_js.fixed_columns_mut::<2>(3)
-                .copy_from(&plane.f.mul_outer(&tangent, &m[i]));
-            let f_jm = plane.f.mul_kron(&t);
-            let w = plane.weight;
-            let grad = plane.g + plane.f.mul(&(vec9(&h) - plane.h0));
-            a += j_s.transpose() * f_js * w;
-            g += j_s.transpose() * grad * w;
-            bs[i] = contract_kron(&t, &f_js).transpose() * w;
-            cs[i] = contract_kron(&t, &f_jm) * w;
+            let f_tau = plane.f.mul_outer(&tangent, &m[i]);
+            let f_m = plane.f.mul_kron(&t);
+            f_sum.add_scaled(&plane.f, w);
+            grad_sum += grad * w;
+            f_tau_sum += f_tau * w;
+            // The tangent rows: vec(b m^T)^T X = b^T (I (x) m)^T X.
+            a_tau += tangent.transpose() * contract_inner(&m[i], &f_tau) * w;
+            g_tau += tangent.transpose() * contract_inner(&m[i], &grad) * w;
+            let mut b = Matrix5x3::<f64>::zeros();
+            b.fixed_rows_mut::<3>(0)
+                .copy_from(&(j_theta.transpose() * f_m));
+            b.fixed_rows_mut::<2>(3)
+                .copy_from(&(tangent.transpose() * contract_inner(&m[i], &f_m)));
+            bs[i] = b * w;
+            cs[i] = contract_kron(&t, &f_m) * w;
             gs[i] = contract_kron(&t, &grad) * w;
         }
+        let mut a = Matrix5::<f64>::zeros();
+        a.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(j_theta.transpose() * f_sum.mul(&j_theta)));
+        let a_cross = j_theta.transpose() * f_tau_sum;
+        a.fixed_view_mut::<3, 2>(0, 3).copy_from(&a_cross);
+        a.fixed_view_mut::<2, 3>(3, 0)
+            .copy_from(&a_cross.transpose());
+        a.fixed_view_mut::<2, 2>(3, 3).copy_from(&a_tau);
+        let mut g = Vector5::<f64>::zeros();
+        g.fixed_rows_mut::<3>(0)
+            .copy_from(&(j_theta.transpose() * grad_sum));
+        g.fixed_rows_mut::<2>(3).copy_from(&g_tau);
         let trace = a.trace() + cs[..k].iter().map(|c| c.trace()).sum::<f64>();
         let damping = 1e-9 * trace / (5 + 3 * k) as f64;
         a += Matrix5::identity() * damping;
