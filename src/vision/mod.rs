@@ -56,7 +56,7 @@ pub fn hull_area(
     }
     let before = |i: usize, j: usize| {
         let (a, b) = (&points[i], &points[j]);
-        a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).is_lt()
+        a.x < b.x || (a.x == b.x && a.y < b.y)
     };
     for k in 1..n {
         let key = order[k];
