@@ -768,7 +768,7 @@ fn the_decomposition_handles_views_on_opposite_sides_of_the_plane() {
 
 #[test]
 fn jacobi_eigen_3x3_matches_the_dense_solver() {
-    use servo::vision::sym3::eigen;
+    use servo::vision::sym3::{eigen, eigenvalues};
     // Random symmetric matrices, including nearly repeated eigenvalues (near-rotation H^T H)
     // and rank-one ones (the translation scatter): eigenvalues to 1e-14 |A| of nalgebra's
     // solver, eigenvectors with residual |A v - l v| < 1e-13 |A| and orthonormal.
@@ -793,6 +793,12 @@ fn jacobi_eigen_3x3_matches_the_dense_solver() {
         let a = q * Matrix3::from_diagonal(&l) * q.transpose();
         let a = (a + a.transpose()) / 2.0;
         let (values, vectors) = eigen(&a);
+        // The values alone are the same bits.
+        assert_eq!(
+            eigenvalues(&a).map(f64::to_bits),
+            values.map(f64::to_bits),
+            "case {i}"
+        );
         let mut reference: Vec<f64> = a.symmetric_eigenvalues().iter().copied().collect();
         reference.sort_by(|x, y| y.total_cmp(x));
         let scale = a.norm().max(1e-300);

@@ -149,7 +149,7 @@ pub fn singular_values(h: &Matrix3<f64>) -> [f64; 3] {
     if !h.iter().all(|x| x.is_finite()) {
         return [f64::NAN; 3];
     }
-    let ([l1, l2, _], _) = super::sym3::eigen(&(h.transpose() * h));
+    let [l1, l2, _] = super::sym3::eigenvalues(&(h.transpose() * h));
     let (s1, s2) = (l1.max(0.0).sqrt(), l2.max(0.0).sqrt());
     let s3 = if s1 * s2 > 0.0 {
         (h.determinant().abs() / (s1 * s2)).min(s2)
