@@ -32,15 +32,21 @@ pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 
     }
 }
 
-/// Area of the convex hull of pixel points (Andrew's monotone chain over the points sorted by
-/// `x`, then `y`). `order` holds the sorted order of the previous call on the same plane and
-/// is re-sorted by insertion: the image points barely move between steps, so this is a pass
-/// over the points rather than a sort (reset to `0..n` when the number of points changes).
-/// The line from the first point `L` to the last `R` of that order splits the rest: the lower
-/// chain only needs the points below it, the upper chain those above (a point on the other
-/// side, or on the line, cannot be a vertex of that chain), so each chain walks about half
-/// the points. `hull` is a reusable buffer; its vertices end in the chain's order, `L` first,
-/// counter-clockwise.
+/// Area of the convex hull of pixel points, by Andrew's monotone chain.
+///
+/// The points are sorted along `u = x + HULL_SHEAR y` (then `y`), a direction no grid of
+/// features is likely to be aligned with: sorted by `x`, the features of a column that the
+/// camera sees upright have the same `x` but for the noise, and their order changes at every
+/// step. The chain is the same in these sheared coordinates (a shear keeps the turns' signs).
+/// `order` holds the sorted order of the previous call on the same plane and is re-sorted by
+/// insertion: the image points barely move between steps, so this is a pass over the points
+/// rather than a sort (reset to `0..n` when the number of points changes). The line from the
+/// first point `L` to the last `R` of that order splits the rest: the lower chain only needs
+/// the points below it, the upper chain those above (a point on the other side, or on the
+/// line, cannot be a vertex of that chain), so each chain walks about half the points. The
+/// area is summed from the vertex smallest in `(x, y)`, counter-clockwise, so that it does not
+/// depend on the sort direction. `hull` is a reusable buffer; its vertices end
+/// counter-clockwise from `L`.
 pub fn hull_area(
     points: &[Point2<f64>],
     order: &mut Vec<usize>,
@@ -56,7 +62,8 @@ pub fn hull_area(
     }
     let before = |i: usize, j: usize| {
         let (a, b) = (&points[i], &points[j]);
-        a.x < b.x || (a.x == b.x && a.y < b.y)
+        let (ua, ub) = (a.x + HULL_SHEAR * a.y, b.x + HULL_SHEAR * b.y);
+        ua < ub || (ua == ub && a.y < b.y)
     };
     for k in 1..n {
         let key = order[k];
@@ -96,11 +103,26 @@ pub fn hull_area(
     }
     hull.pop();
     let m = hull.len();
-    let twice: f64 = (0..m)
-        .map(|i| hull[i].coords.perp(&hull[(i + 1) % m].coords))
+    let first = (1..m).fold(0, |k, i| {
+        let (a, b) = (&hull[i], &hull[k]);
+        if a.x < b.x || (a.x == b.x && a.y < b.y) {
+            i
+        } else {
+            k
+        }
+    });
+    let twice: f64 = (first..m)
+        .chain(0..first)
+        .map(|i| {
+            let next = if i + 1 == m { 0 } else { i + 1 };
+            hull[i].coords.perp(&hull[next].coords)
+        })
         .sum();
     0.5 * twice.abs()
 }
+
+/// The slope of [`hull_area`]'s sort direction: `u = x + HULL_SHEAR y`.
+const HULL_SHEAR: f64 = 0.2360679774997897;
 
 #[cfg(test)]
 mod tests {
@@ -122,6 +144,13 @@ mod tests {
         assert_eq!(hull.len(), 4, "{hull:?}");
         points.reverse();
         assert_eq!(hull_area(&points, &mut order, &mut hull), 40.0 * 28.0);
+        // A grid whose columns run along the sort direction (equal `u` but for rounding).
+        let sheared: Vec<Point2<f64>> = points
+            .iter()
+            .map(|p| Point2::new(p.x - HULL_SHEAR * p.y, p.y))
+            .collect();
+        let area = hull_area(&sheared, &mut order, &mut hull);
+        assert!((area - 40.0 * 28.0).abs() < 1e-9, "{area}");
         // Collinear or coincident points have no area.
         let line: Vec<Point2<f64>> = (0..6)
             .map(|k| Point2::new(k as f64, 2.0 * k as f64))
