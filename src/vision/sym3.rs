@@ -13,25 +13,21 @@ use nalgebra::{Matrix3, Vector3};
 /// Eigenvalues `l1 >= l2 >= l3` of the symmetric `a` and their unit eigenvectors (columns,
 /// same order). Non-finite input gives non-finite output.
 pub fn eigen(a: &Matrix3<f64>) -> ([f64; 3], Matrix3<f64>) {
-    let Reduced::Split {
-        l_iso,
-        v,
-        u,
-        w,
-        b11,
-        b12,
-        b22,
-    } = reduce(a)
-    else {
+    let Some(split) = reduce(a) else {
         // A multiple of the identity.
         return ([a.trace() / 3.0; 3], Matrix3::identity());
     };
-    let (mean, radius) = pair(b11, b12, b22);
-    let angle = 0.5 * (2.0 * b12).atan2(b11 - b22);
+    let (mean, radius) = split.pair();
+    let angle = 0.5 * (2.0 * split.b12).atan2(split.b11 - split.b22);
     let (c, s) = (angle.cos(), angle.sin());
+    let (u, w) = (split.u, split.w);
     let hi = u * c + w * s;
     let lo = w * c - u * s;
-    let mut pairs = [(l_iso, v), (mean + radius, hi), (mean - radius, lo)];
+    let mut pairs = [
+        (split.l_iso, split.v),
+        (mean + radius, hi),
+        (mean - radius, lo),
+    ];
     pairs.sort_unstable_by(|x, y| y.0.total_cmp(&x.0));
     (
         pairs.map(|(l, _)| l),
@@ -42,44 +38,45 @@ pub fn eigen(a: &Matrix3<f64>) -> ([f64; 3], Matrix3<f64>) {
 /// The eigenvalues of [`eigen`] alone, the same bits, without the rotation that gives the
 /// vectors of the 2 x 2 problem.
 pub fn eigenvalues(a: &Matrix3<f64>) -> [f64; 3] {
-    let Reduced::Split {
-        l_iso,
-        b11,
-        b12,
-        b22,
-        ..
-    } = reduce(a)
-    else {
+    let Some(split) = reduce(a) else {
         return [a.trace() / 3.0; 3];
     };
-    let (mean, radius) = pair(b11, b12, b22);
-    let mut values = [l_iso, mean + radius, mean - radius];
+    let (mean, radius) = split.pair();
+    let mut values = [split.l_iso, mean + radius, mean - radius];
     values.sort_unstable_by(|x, y| y.total_cmp(x));
     values
 }
 
-/// `a` split into its most isolated eigenpair `(l_iso, v)` and, on the plane `(u, w)`
-/// orthogonal to `v`, the 2 x 2 problem `[[b11, b12], [b12, b22]]`.
-enum Reduced {
-    Identity,
-    Split {
-        l_iso: f64,
-        v: Vector3<f64>,
-        u: Vector3<f64>,
-        w: Vector3<f64>,
-        b11: f64,
-        b12: f64,
-        b22: f64,
-    },
+/// A symmetric matrix split into its most isolated eigenpair `(l_iso, v)` and, on the plane
+/// `(u, w)` orthogonal to `v`, the 2 x 2 problem `[[b11, b12], [b12, b22]]`.
+struct Split {
+    l_iso: f64,
+    v: Vector3<f64>,
+    u: Vector3<f64>,
+    w: Vector3<f64>,
+    b11: f64,
+    b12: f64,
+    b22: f64,
 }
 
-fn reduce(a: &Matrix3<f64>) -> Reduced {
+impl Split {
+    /// The eigenvalues of the 2 x 2 problem as `mean +- radius`.
+    fn pair(&self) -> (f64, f64) {
+        (
+            0.5 * (self.b11 + self.b22),
+            (0.5 * (self.b11 - self.b22)).hypot(self.b12),
+        )
+    }
+}
+
+/// The split of `a`, `None` for a multiple of the identity.
+fn reduce(a: &Matrix3<f64>) -> Option<Split> {
     let q = a.trace() / 3.0;
     let off = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
     let diag = (a[(0, 0)] - q).powi(2) + (a[(1, 1)] - q).powi(2) + (a[(2, 2)] - q).powi(2);
     let p = ((diag + 2.0 * off) / 6.0).sqrt();
     if p == 0.0 {
-        return Reduced::Identity;
+        return None;
     }
     // B = (A - q I) / p has eigenvalues 2 cos(phi + 2 pi k / 3), phi = acos(det B / 2) / 3
     // in [0, pi/3]: below pi/6 the largest is the isolated one, above it the smallest.
@@ -102,7 +99,7 @@ fn reduce(a: &Matrix3<f64>) -> Reduced {
     let u = v.cross(&axis).normalize();
     let w = v.cross(&u);
     let (au, aw) = (a * u, a * w);
-    Reduced::Split {
+    Some(Split {
         l_iso: v.dot(&(a * v)),
         v,
         u,
@@ -110,12 +107,7 @@ fn reduce(a: &Matrix3<f64>) -> Reduced {
         b11: u.dot(&au),
         b12: u.dot(&aw),
         b22: w.dot(&aw),
-    }
-}
-
-/// The eigenvalues of the 2 x 2 problem as `mean +- radius`.
-fn pair(b11: f64, b12: f64, b22: f64) -> (f64, f64) {
-    (0.5 * (b11 + b22), (0.5 * (b11 - b22)).hypot(b12))
+    })
 }
 
 /// The unit eigenvector of the isolated eigenvalue `l`: the rows of `a - l I` span the plane
