@@ -445,10 +445,9 @@ impl Pipeline {
         }
         // Start from this step's initial motion, or from the previous estimate carried by the
         // commanded rotation when its cost is lower (then Gauss-Newton needs fewer
-        // iterations; the optimum is the same). The previous direction takes this step's sign.
+        // iterations; the optimum is the same). The sign of `t^` is left to visibility below.
         let mut start = (init.r, t_hat);
         if let (Some(r), Some(t)) = (self.tracks.chosen, self.previous_t_hat) {
-            let t = if t.dot(&t_hat) < 0.0 { -t } else { t };
             if start_cost(&self.joint_models, &r, &t)
                 < start_cost(&self.joint_models, &init.r, &t_hat)
             {
