@@ -154,8 +154,16 @@ impl PlaneModel {
 
     /// The modelled cost of `H`, `|e + J d|^2` (weighted): never negative.
     fn cost(&self, h: &Matrix3<f64>) -> f64 {
+        self.cost_and_product(h).0
+    }
+
+    /// [`PlaneModel::cost`] and the product `F d` it is made of, `d = vec(H) - vec(H0)`
+    /// (the model's gradient at `H` is `g + F d`).
+    fn cost_and_product(&self, h: &Matrix3<f64>) -> (f64, SVector<f64, 9>) {
         let d = vec9(h) - self.h0;
-        self.weight * (self.c0 + 2.0 * self.g.dot(&d) + d.dot(&self.f.mul(&d)))
+        let fd = self.f.mul(&d);
+        let cost = self.weight * (self.c0 + 2.0 * self.g.dot(&d) + d.dot(&fd));
+        (cost, fd)
     }
 }
 
@@ -188,14 +196,23 @@ pub fn refine(
     use nalgebra::{Matrix5, Matrix5x3, Vector5};
     let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
     let (mut r, mut t) = (*r, t_hat.normalize());
-    let cost = |r: &Matrix3<f64>, t: &Vector3<f64>, m: &[Vector3<f64>]| -> f64 {
-        planes[..k]
-            .iter()
-            .zip(m)
-            .map(|(p, mi)| p.cost(&(r + t * mi.transpose())))
-            .sum()
+    // The cost of `(R, t^, m_i)` and each plane's `F d`, from which the next iteration's
+    // gradients follow.
+    let cost = |r: &Matrix3<f64>,
+                t: &Vector3<f64>,
+                m: &[Vector3<f64>],
+                fd: &mut [SVector<f64, 9>; MAX_JOINT_PLANES]|
+     -> f64 {
+        let mut sum = 0.0;
+        for ((p, mi), fd) in planes[..k].iter().zip(m).zip(fd.iter_mut()) {
+            let (c, product) = p.cost_and_product(&(r + t * mi.transpose()));
+            sum += c;
+            *fd = product;
+        }
+        sum
     };
-    let mut current = cost(&r, &t, m);
+    let mut fd = [SVector::<f64, 9>::zeros(); MAX_JOINT_PLANES];
+    let mut current = cost(&r, &t, m, &mut fd);
     for _ in 0..5 {
         // Tangent basis of the unit sphere at t.
         let seed = if t.x.abs() < 0.9 {
@@ -225,8 +242,7 @@ pub fn refine(
         let mut gs = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
         for (i, plane) in planes.iter().enumerate().take(k) {
             let w = plane.weight;
-            let h = r + t * m[i].transpose();
-            let grad = plane.g + plane.f.mul(&(vec9(&h) - plane.h0));
+            let grad = plane.g + fd[i];
             // F J through the structure of the columns: the tangent ones are rank one
             // (vec(b m^T)) and d vec(H) / d m = t (x) I.
             let f_tau = plane.f.mul_outer(&tangent, &m[i]);
@@ -286,12 +302,14 @@ pub fn refine(
         for i in 0..k {
             m_new[i] = m[i] - inverses[i] * (gs[i] + bs[i].transpose() * ds);
         }
-        let next = cost(&r_new, &t_new, &m_new[..k]);
+        let mut fd_new = [SVector::<f64, 9>::zeros(); MAX_JOINT_PLANES];
+        let next = cost(&r_new, &t_new, &m_new[..k], &mut fd_new);
         if next >= current {
             break;
         }
         let falling = next < current * (1.0 - STOP_DECREASE);
         m[..k].copy_from_slice(&m_new[..k]);
+        fd = fd_new;
         (r, t, current) = (r_new, t_new, next);
         if !falling {
             break;
