@@ -191,19 +191,30 @@ pub fn rms_transfer_px(
     let sum: f64 = cur
         .iter()
         .zip(goal)
-        .map(|(p, q)| transfer_px(h, p, q, fx, fy).powi(2))
+        .map(|(p, q)| squared_transfer_px(h, p, q, fx, fy))
         .sum();
     (sum / cur.len().max(1) as f64).sqrt()
 }
 
 /// Transfer error of one correspondence in goal-image pixels.
 pub fn transfer_px(h: &Matrix3<f64>, p: &Point2<f64>, q: &Point2<f64>, fx: f64, fy: f64) -> f64 {
+    squared_transfer_px(h, p, q, fx, fy).sqrt()
+}
+
+/// The square of [`transfer_px`].
+fn squared_transfer_px(
+    h: &Matrix3<f64>,
+    p: &Point2<f64>,
+    q: &Point2<f64>,
+    fx: f64,
+    fy: f64,
+) -> f64 {
     let m = h * Vector3::new(p.x, p.y, 1.0);
     if m.z.abs() < 1e-300 {
         return f64::INFINITY;
     }
     let (dx, dy) = (m.x / m.z - q.x, m.y / m.z - q.y);
-    ((dx * fx).powi(2) + (dy * fy).powi(2)).sqrt()
+    (dx * fx).powi(2) + (dy * fy).powi(2)
 }
 
 /// Robust estimate: fit, then refit up to three times on the correspondences whose transfer
