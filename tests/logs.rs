@@ -95,6 +95,70 @@ fn csv_tables_have_the_contract_columns_and_one_row_a_step() {
     }
 }
 
+/// `features.csv`'s pixel columns have six decimals and are the simulated pixels to half a
+/// micro-pixel: `u_true, v_true` against the projection of each feature from the pose in the
+/// same step's row of `steps.csv` (exact floats), `u_goal, v_goal` from the goal pose, and the
+/// measured `u, v` within the noise of the exact ones.
+#[test]
+fn feature_pixels_have_six_decimals_and_are_the_projections() {
+    use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+    let tmp = tempfile::tempdir().unwrap();
+    let r = run_into(&tmp.path().join("run"), 7);
+    let scene = common::shipped("paper-fig4.toml");
+    let k = scene.camera;
+    let project = |q: &UnitQuaternion<f64>, c: &Vector3<f64>, f: usize| {
+        let p = q.inverse() * (scene.features[f].position - c);
+        (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy)
+    };
+    let mut steps = csv::Reader::from_path(r.dir.join("steps.csv")).unwrap();
+    let poses: Vec<(UnitQuaternion<f64>, Vector3<f64>)> = steps
+        .records()
+        .map(|row| {
+            let x: Vec<f64> = (2..9)
+                .map(|i| row.as_ref().unwrap()[i].parse().unwrap())
+                .collect();
+            let q = Quaternion::new(x[3], x[4], x[5], x[6]);
+            (
+                UnitQuaternion::from_quaternion(q),
+                Vector3::new(x[0], x[1], x[2]),
+            )
+        })
+        .collect();
+    let goal = (scene.goal.rotation, scene.goal.translation.vector);
+    let mut features = csv::Reader::from_path(r.dir.join("features.csv")).unwrap();
+    let (mut checked, mut worst) = (0, 0.0f64);
+    for row in features.records() {
+        let row = row.unwrap();
+        let (step, f): (usize, usize) = (row[0].parse().unwrap(), row[1].parse().unwrap());
+        if row[3] == *"0" {
+            assert!(row[4].is_empty() && row[6].is_empty());
+            continue;
+        }
+        for (column, (q, c), noise) in
+            [(4, poses[step], 5.0), (6, poses[step], 0.0), (8, goal, 0.0)]
+        {
+            let (u, v) = project(&q, &c, f);
+            for (text, exact) in [(&row[column], u), (&row[column + 1], v)] {
+                assert_eq!(text.split('.').nth(1).map(str::len), Some(6), "{text}");
+                let error = (text.parse::<f64>().unwrap() - exact).abs();
+                if noise == 0.0 {
+                    // Half a micro-pixel, and the rounding of two projections of 640 px.
+                    assert!(
+                        error <= 0.5e-6 + 1e-9,
+                        "step {step} feature {f}: {text} vs {exact}"
+                    );
+                    worst = worst.max(error);
+                } else {
+                    assert!(error <= noise, "step {step} feature {f}: {text} vs {exact}");
+                }
+            }
+        }
+        checked += 1;
+    }
+    assert!(checked > 1000, "{checked} rows");
+    assert!(worst > 1e-7, "the decimals are rounded: {worst}");
+}
+
 #[test]
 fn mcap_reads_back_indexed_with_the_expected_channels() {
     let tmp = tempfile::tempdir().unwrap();

@@ -5,8 +5,12 @@
 //! that reads back to the same `f64`, as `ryu` gives but twice as fast; `NaN`, `inf`), text
 //! quoted by the `csv` crate's rules once per distinct value, and the fields of
 //! `features.csv` that do not change during a run (feature, plane, goal pixel) formatted once.
-//! `features.csv` is most of the log: a row a feature a step.
+//! `features.csv` is most of the log, a row a feature a step: its rows are assembled in place
+//! ([`RowBlock`]) and its pixel columns have six decimals. A micro-pixel is far below any
+//! image noise, and the shortest exact form of a pixel coordinate has 17 digits, whose
+//! formatting made the writer slower than the loop it logs (the MCAP keeps the exact values).
 
+use super::row_block::{micro_text, Piece, RowBlock, PIECE};
 use crate::sim::StepRecord;
 use nalgebra::Point2;
 use std::fs::File;
@@ -22,29 +26,37 @@ const WEIGHTS_HEADER: &str =
 /// Writers of the three CSV tables.
 pub struct CsvLog {
     steps: BufWriter<File>,
-    features: BufWriter<File>,
+    features: RowBlock<File>,
     weights: BufWriter<File>,
     /// Each plane's name as a CSV field.
     plane_fields: Vec<Vec<u8>>,
     /// Per feature: `,FEATURE,PLANE,` (what follows the step).
-    feature_prefix: Vec<Vec<u8>>,
+    feature_prefix: Vec<Piece>,
     /// Per feature: the goal pixel last formatted and its `,U_GOAL,V_GOAL\n`.
-    goal_suffix: Vec<(Option<Point2<f64>>, Vec<u8>)>,
+    goal_suffix: Vec<(Option<Point2<f64>>, Piece)>,
+
     /// The `source` values met so far, as CSV fields.
     sources: Vec<(String, Vec<u8>)>,
     floats: zmij::Buffer,
     ints: itoa::Buffer,
 }
 
-/// Creates `dir/name` for writing, buffered, and writes its header (so that even an empty table
-/// has its columns).
-fn create(dir: &Path, name: &str, header: &str) -> io::Result<BufWriter<File>> {
+/// Creates `dir/name` for writing and writes its header (so that even an empty table has its
+/// columns).
+fn create_file(dir: &Path, name: &str, header: &str) -> io::Result<File> {
     let path = dir.join(name);
-    let file = File::create(&path)
+    let mut file = File::create(&path)
         .map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display())))?;
-    let mut out = BufWriter::with_capacity(1 << 16, file);
-    out.write_all(header.as_bytes())?;
-    Ok(out)
+    file.write_all(header.as_bytes())?;
+    Ok(file)
+}
+
+/// [`create_file`], buffered.
+fn create(dir: &Path, name: &str, header: &str) -> io::Result<BufWriter<File>> {
+    Ok(BufWriter::with_capacity(
+        1 << 16,
+        create_file(dir, name, header)?,
+    ))
 }
 
 /// Writes `,VALUE` for each of `values`.
@@ -90,16 +102,16 @@ impl CsvLog {
                 p.push(b',');
                 p.extend_from_slice(&plane_fields[feature.plane]);
                 p.push(b',');
-                p
+                Piece::new(&p)
             })
             .collect();
         Ok(Self {
             steps: create(dir, "steps.csv", STEPS_HEADER)?,
-            features: create(dir, "features.csv", FEATURES_HEADER)?,
+            features: RowBlock::new(create_file(dir, "features.csv", FEATURES_HEADER)?),
             weights: create(dir, "weights.csv", WEIGHTS_HEADER)?,
             plane_fields,
             feature_prefix,
-            goal_suffix: vec![(None, b",,\n".to_vec()); scene.features.len()],
+            goal_suffix: vec![(None, Piece::new(b",,\n")); scene.features.len()],
             sources: Vec::new(),
             floats: zmij::Buffer::new(),
             ints: itoa::Buffer::new(),
@@ -158,44 +170,44 @@ impl CsvLog {
     }
 
     fn feature_rows(&mut self, rec: &StepRecord) -> io::Result<()> {
-        let step = self.ints.format(rec.step).as_bytes();
-        let floats = &mut self.floats;
+        let step = Piece::new(self.ints.format(rec.step).as_bytes());
         let frame = rec.frame;
         let out = &mut self.features;
         for (f, prefix) in self.feature_prefix.iter().enumerate() {
-            out.write_all(step)?;
-            out.write_all(prefix)?;
-            out.write_all(if frame.true_px[f].is_some() {
-                b"1"
+            out.start_row()?;
+            out.piece(&step)?;
+            out.piece(prefix)?;
+            out.byte(if frame.true_px[f].is_some() {
+                b'1'
             } else {
-                b"0"
-            })?;
+                b'0'
+            });
             for p in [frame.measured_px[f], frame.true_px[f]] {
-                match p {
-                    Some(p) => {
-                        out.write_all(b",")?;
-                        out.write_all(floats.format(p.x).as_bytes())?;
-                        out.write_all(b",")?;
-                        out.write_all(floats.format(p.y).as_bytes())?;
-                    }
-                    None => out.write_all(b",,")?,
+                out.byte(b',');
+                if let Some(p) = p {
+                    out.micro(p.x)?;
+                    out.byte(b',');
+                    out.micro(p.y)?;
+                } else {
+                    out.byte(b',');
                 }
             }
             let (at, suffix) = &mut self.goal_suffix[f];
             if *at != rec.goal_px[f] {
                 *at = rec.goal_px[f];
-                suffix.clear();
+                let mut text = Vec::with_capacity(PIECE);
                 if let Some(g) = at {
-                    suffix.push(b',');
-                    suffix.extend_from_slice(floats.format(g.x).as_bytes());
-                    suffix.push(b',');
-                    suffix.extend_from_slice(floats.format(g.y).as_bytes());
+                    text.push(b',');
+                    text.extend_from_slice(&micro_text(g.x));
+                    text.push(b',');
+                    text.extend_from_slice(&micro_text(g.y));
                 } else {
-                    suffix.extend_from_slice(b",,");
+                    text.extend_from_slice(b",,");
                 }
-                suffix.push(b'\n');
+                text.push(b'\n');
+                *suffix = Piece::new(&text);
             }
-            out.write_all(suffix)?;
+            out.piece(suffix)?;
         }
         Ok(())
     }

@@ -5,6 +5,7 @@ mod csv_log;
 mod mcap_log;
 mod output;
 mod protobuf;
+mod row_block;
 mod summary;
 mod writer;
 
