@@ -10,7 +10,7 @@
 //! image noise, and the shortest exact form of a pixel coordinate has 17 digits, whose
 //! formatting made the writer slower than the loop it logs (the MCAP keeps the exact values).
 
-use super::row_block::{micro_text, Piece, RowBlock, PIECE};
+use super::row_block::{micro_text, Piece, RowBlock};
 use crate::sim::StepRecord;
 use nalgebra::Point2;
 use std::fs::File;
@@ -34,7 +34,6 @@ pub struct CsvLog {
     feature_prefix: Vec<Piece>,
     /// Per feature: the goal pixel last formatted and its `,U_GOAL,V_GOAL\n`.
     goal_suffix: Vec<(Option<Point2<f64>>, Piece)>,
-
     /// The `source` values met so far, as CSV fields.
     sources: Vec<(String, Vec<u8>)>,
     floats: zmij::Buffer,
@@ -195,7 +194,7 @@ impl CsvLog {
             let (at, suffix) = &mut self.goal_suffix[f];
             if *at != rec.goal_px[f] {
                 *at = rec.goal_px[f];
-                let mut text = Vec::with_capacity(PIECE);
+                let mut text = Vec::new();
                 if let Some(g) = at {
                     text.push(b',');
                     text.extend_from_slice(&micro_text(g.x));

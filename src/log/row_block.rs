@@ -18,7 +18,7 @@ const BLOCK: usize = 1 << 16;
 const SLACK: usize = 512;
 
 /// Longest piece copied as a fixed-size block; longer ones are copied by length.
-pub const PIECE: usize = 32;
+const PIECE: usize = 32;
 
 /// A short byte string padded to [`PIECE`] bytes, or a longer one.
 #[derive(Debug, Clone)]
