@@ -85,13 +85,8 @@ impl<W: Write> RowBlock<W> {
                 self.len += n;
                 Ok(())
             }
-            Piece::Long(bytes) => self.long(bytes),
+            Piece::Long(bytes) => append(&mut self.bytes, &mut self.len, &mut self.out, bytes),
         }
-    }
-
-    /// Appends bytes of any length.
-    fn long(&mut self, bytes: &[u8]) -> io::Result<()> {
-        append(&mut self.bytes, &mut self.len, &mut self.out, bytes)
     }
 
     /// Appends `v` as [`micro_text`] writes it.
