@@ -602,6 +602,128 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
     );
 }
 
+/// A plane whose weights reject its homography takes no part in the joint estimate, and then
+/// has no motion of its own: `plane_motion` must not answer with its decomposition from an
+/// earlier step. The first step, at the goal, has no translation, so the pipeline decomposes
+/// every plane's homography; at the second, translated, the joint estimate runs on the other
+/// planes. The rejected plane's features are moved by 10-30 px at both steps.
+#[test]
+fn a_plane_left_out_of_the_joint_estimate_has_no_motion_of_its_old_decomposition() {
+    use servo::vision::{Pipeline, Rule};
+    use servo::world::{Frame, Sensor, World};
+    let mut scene = common::shipped("paper-fig4.toml");
+    scene.noise.pixel_sigma = 0.0;
+    scene.noise.drift_sigma = 0.0;
+    let world = World::new(&scene);
+    let dt = scene.control.dt;
+    let mut sensor = Sensor::new(scene.noise, world.features().len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features().len());
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let offsets: Vec<Vector3<f64>> = scene.planes[0]
+        .features
+        .clone()
+        .map(|_| {
+            let (r, a) = (
+                rng.gen_range(10.0..30.0),
+                rng.gen_range(0.0..std::f64::consts::TAU),
+            );
+            Vector3::new(r * a.cos(), r * a.sin(), 0.0)
+        })
+        .collect();
+    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let moved = scene.goal
+        * nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.06, -0.04, 0.05),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.03, -0.01)),
+        );
+    let mut motions = Vec::new();
+    for pose in [scene.goal, moved] {
+        sensor.measure(&world, &pose, &mut frame);
+        for (f, o) in scene.planes[0].features.clone().zip(&offsets) {
+            if let Some(px) = &mut frame.measured_px[f] {
+                *px += o.xy();
+            }
+        }
+        let est = pipeline.update(&frame, &goal_px, dt).unwrap();
+        assert!(pipeline.row(0).w_reproj < 0.05, "{:?}", pipeline.row(0));
+        motions.push((est.rule, pipeline.plane_motion(0, &est.motion).is_some()));
+        for i in 1..scene.planes.len() {
+            assert!(pipeline.plane_motion(i, &est.motion).is_some(), "plane {i}");
+        }
+    }
+    assert!(motions[0].1, "at the goal: the plane's own decomposition");
+    assert_eq!(
+        motions[1],
+        (Rule::Subspace, false),
+        "translated: the joint estimate, without the rejected plane"
+    );
+}
+
+/// A plane beyond the joint estimate's [`MAX_JOINT_PLANES`] heaviest keeps a motion of its
+/// own, from this step's decomposition of its homography: nine good planes (3 x 3 features
+/// each, every one tilted its own way), noise-free, one step from a translated pose. The
+/// motion of the plane left out must map its current features onto their goal image.
+///
+/// [`MAX_JOINT_PLANES`]: servo::vision::subspace::MAX_JOINT_PLANES
+#[test]
+fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
+    use servo::vision::subspace::MAX_JOINT_PLANES;
+    use servo::vision::{Pipeline, Rule};
+    use servo::world::{Frame, Sensor, World};
+    let mut planes = String::new();
+    for k in 0..9 {
+        let (x0, y0) = (-0.33 + 0.23 * (k % 3) as f64, -0.25 + 0.17 * (k / 3) as f64);
+        let (x1, y1) = (x0 + 0.2, y0 + 0.15);
+        let (a, b) = (
+            0.4 * ((k % 3) as f64 - 1.0),
+            0.3 * ((k / 3) as f64 - 1.0) + 0.05 * k as f64,
+        );
+        let z = |x: f64, y: f64| 1.0 + a * x + b * y;
+        planes += &format!(
+            "[[plane]]\nname = \"P{k}\"\nvertices = [[{x0}, {y0}, {}], [{x1}, {y0}, {}], [{x1}, {y1}, {}], [{x0}, {y1}, {}]]\nfeatures = {{ grid = [3, 3] }}\n",
+            z(x0, y0), z(x1, y0), z(x1, y1), z(x0, y1)
+        );
+    }
+    let text = common::scene_text("position = [0.0, 0.0, 0.0]", "")
+        .split("[[plane]]")
+        .next()
+        .unwrap()
+        .to_string()
+        + &planes
+        + "[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n";
+    let scene = common::parse(&text);
+    assert_eq!(scene.planes.len(), MAX_JOINT_PLANES + 1);
+    let world = World::new(&scene);
+    let mut sensor = Sensor::new(scene.noise, world.features().len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features().len());
+    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let pose = scene.goal
+        * nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.03, -0.02, 0.04),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015)),
+        );
+    sensor.measure(&world, &pose, &mut frame);
+    assert_eq!(frame.visible, world.features().len());
+    let est = pipeline.update(&frame, &goal_px, scene.control.dt).unwrap();
+    assert_eq!(est.rule, Rule::Subspace);
+    let last = scene.planes.len() - 1;
+    let (_, m) = pipeline
+        .plane_motion(last, &est.motion)
+        .expect("the plane beyond the cap has a motion");
+    let h = m.r + m.t_over_d * m.n.transpose();
+    for f in scene.planes[last].features.clone() {
+        let (p, q) = (
+            scene.camera.to_normalized(&frame.measured_px[f].unwrap()),
+            scene.camera.to_normalized(&goal_px[f].unwrap()),
+        );
+        let y = h * Vector3::new(p.x, p.y, 1.0);
+        let err = (Point2::new(y.x / y.z, y.y / y.z) - q).norm();
+        assert!(err < 1e-9, "feature {f}: transfer error {err:e}");
+    }
+}
+
 #[test]
 fn joint_refinement_reaches_the_least_squares_optimum() {
     use servo::vision::subspace::{joint_motion, refine, PlaneModel};

@@ -116,6 +116,12 @@ pub struct WeightRow {
 }
 
 impl WeightRow {
+    /// The plane's weight before normalisation, `w_reproj w_det w_area`: 1 when all three
+    /// constraints of section 3.1 accept its homography.
+    pub fn product(&self) -> f64 {
+        self.w_reproj * self.w_det * self.w_area
+    }
+
     /// The seven numbers of the row, in the order of `weights.csv` and of `/weights`
     /// (`lambda` to `area_rate`).
     pub fn numbers(&self) -> [f64; 7] {

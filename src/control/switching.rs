@@ -34,7 +34,7 @@ impl PlaneSwitcher {
             return None;
         }
         let r = pipeline.row(i);
-        Some(r.w_reproj * r.w_det * r.w_area * r.points as f64)
+        Some(r.product() * r.points as f64)
     }
 
     /// A plane stays in use while it has a homography (4+ points), its scale-free determinant

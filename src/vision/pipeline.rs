@@ -191,7 +191,8 @@ pub struct Pipeline {
     vis_cur: Vec<Point2<f64>>,
     vis_goal: Vec<Point2<f64>>,
     tracks: Tracks,
-    /// Visible decomposition solutions of each plane's homography (reused buffer).
+    /// Per plane, the visible solutions of its own homography's decomposition at this step,
+    /// for [`Pipeline::plane_motion`] (None for the planes the joint estimate answers for).
     solutions: Vec<Option<Solutions>>,
     /// `(H_i, lambda_i)` of the planes with a homography (reused buffer).
     weighted: Vec<(Matrix3<f64>, f64)>,
@@ -257,9 +258,11 @@ impl Pipeline {
     }
 
     /// Plane `i`'s homography and its motion `(R, t/d_i, n_i)` consistent with `chosen`: from
-    /// the joint refinement when the plane took part, else the visible solution of its own
-    /// decomposition closest to `chosen` (all planes share `R` and the direction of `t`).
-    /// Valid after [`Pipeline::update`] in the same step.
+    /// the joint refinement when the plane took part; at a step without a joint estimate, the
+    /// visible solution of its own decomposition closest to `chosen` (all planes share `R` and
+    /// the direction of `t`), as for a plane beyond the joint estimate's
+    /// [`MAX_JOINT_PLANES`]; `None` for a plane the joint estimate left out because its weights
+    /// reject its homography. Valid after [`Pipeline::update`] in the same step.
     pub fn plane_motion(&self, i: usize, chosen: &Motion) -> Option<(Matrix3<f64>, Motion)> {
         let h = self.planes[i].h?;
         if let Some(m) = self.joint_m[i].filter(|m| m.norm() > 0.0) {
@@ -361,6 +364,8 @@ impl Pipeline {
         } else {
             None
         };
+        // Whether every plane's own decomposition is this step's (the fallback makes them).
+        let mut decomposed = false;
         let (init, rule) = match subspace {
             Some(m) => {
                 self.tracks.hypotheses = None;
@@ -369,6 +374,7 @@ impl Pipeline {
             None => {
                 let candidates = decompose(&h).visible(&self.vis_cur, &self.vis_goal);
                 let reference = self.reference_motion();
+                decomposed = true;
                 let epipolar = Some((&self.cur[..], &self.goal[..]));
                 match choose(&candidates, reference.as_ref(), epipolar) {
                     Some(decided) => {
@@ -394,6 +400,17 @@ impl Pipeline {
                 det: h.determinant(),
             }
         };
+        if !decomposed {
+            // The joint estimate answers for its planes. Of the others, those whose weights
+            // reject their homography have no motion of their own at this step (not the one
+            // of the last step that decomposed them); those beyond the `MAX_JOINT_PLANES`
+            // heaviest have their own decomposition's.
+            for k in 0..self.planes.len() {
+                let cut =
+                    self.joint_m[k].is_none() && self.planes[k].row.product() >= MIN_JOINT_WEIGHT;
+                self.solutions[k] = if cut { self.own_solutions(k) } else { None };
+            }
+        }
         self.tracks.chosen = Some(estimate.motion.r);
         let m = &estimate.motion;
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
@@ -419,7 +436,7 @@ impl Pipeline {
         // Every plane with a homography adds its evidence on the shared motion, weighted by
         // its three constraints (bases or not); the bases' lambdas make the virtual plane.
         for (i, p) in self.planes.iter().enumerate() {
-            let w = p.row.w_reproj * p.row.w_det * p.row.w_area;
+            let w = p.row.product();
             if let (Some(_), true) = (p.h, w >= MIN_JOINT_WEIGHT) {
                 self.joint_planes.push((i, p.range.clone(), w));
             }
@@ -648,7 +665,7 @@ impl Pipeline {
             r.w_det = one_sided(r.det.abs(), p.det_thres, p.det_sigma, false);
             r.w_area = one_sided(r.area_rate, p.area_rate_thres, p.area_rate_sigma, false);
             if r.selected {
-                total += r.w_reproj * r.w_det * r.w_area;
+                total += r.product();
             }
         }
         let alpha = if p.smoothing_s > 0.0 {
@@ -668,7 +685,7 @@ impl Pipeline {
                 // garbage homography of huge norm cannot enter H_res through a tiny weight; the
                 // low-pass still takes lambda to 0 smoothly.
                 (true, true) => {
-                    let share = r.w_reproj * r.w_det * r.w_area / total;
+                    let share = r.product() / total;
                     if share < MIN_SHARE {
                         0.0
                     } else {
@@ -694,15 +711,20 @@ impl Pipeline {
         }
     }
 
+    /// The visible solutions of the decomposition of plane `k`'s own homography.
+    fn own_solutions(&self, k: usize) -> Option<Solutions> {
+        let p = &self.planes[k];
+        let (cur, goal) = (&self.cur[p.range.clone()], &self.goal[p.range.clone()]);
+        p.h.map(|h| decompose(&h).visible(cur, goal))
+    }
+
     /// The motion the planes agree on: over every pair of planes with a homography, the
     /// compatible pair of visible solutions whose margin over the next-best pair is largest.
     /// It is used when the margin is clear (> 2 x its own mismatch + 1e-3), and at the first
     /// step whatever the margin (there is no previous rotation to fall back on).
     fn reference_motion(&mut self) -> Option<Motion> {
-        for (k, p) in self.planes.iter().enumerate() {
-            self.solutions[k] = p.h.map(|h| {
-                decompose(&h).visible(&self.cur[p.range.clone()], &self.goal[p.range.clone()])
-            });
+        for k in 0..self.planes.len() {
+            self.solutions[k] = self.own_solutions(k);
         }
         let mut best: Option<(Motion, f64, f64)> = None;
         for a in 0..self.solutions.len() {
