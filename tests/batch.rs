@@ -164,3 +164,57 @@ fn a_panicking_run_is_recorded_and_the_batch_completes() {
     let text = std::fs::read_to_string(tmp.path().join("b/runs.csv")).unwrap();
     assert_eq!(text.matches(",panicked,").count(), 2);
 }
+
+/// Whether some 4 of the pixel pairs are in general position in both images: every triangle
+/// of the 4 at least 1 px^2 (no three on a line), so that they determine a homography.
+fn general_position(pairs: &[(nalgebra::Point2<f64>, nalgebra::Point2<f64>)]) -> bool {
+    let area = |a: &nalgebra::Point2<f64>, b: &nalgebra::Point2<f64>, c: &nalgebra::Point2<f64>| {
+        0.5 * (b - a).perp(&(c - a)).abs()
+    };
+    let n = pairs.len();
+    let triangle = |i: usize, j: usize, k: usize| {
+        area(&pairs[i].0, &pairs[j].0, &pairs[k].0) >= 1.0
+            && area(&pairs[i].1, &pairs[j].1, &pairs[k].1) >= 1.0
+    };
+    (0..n).any(|a| {
+        (a + 1..n).any(|b| {
+            (b + 1..n).any(|c| {
+                triangle(a, b, c)
+                    && (c + 1..n)
+                        .any(|d| triangle(a, b, d) && triangle(a, c, d) && triangle(b, c, d))
+            })
+        })
+    })
+}
+
+/// Every drawn start has a plane in view: 4 of its features seen from the start and in the
+/// goal image, no three on a line. Runs 30 and 31 of the CI batch (`paper-fig4`, seed 2026)
+/// drew starts that saw only rows of grids (and one feature off a row) before the draw asked
+/// for a homography of the plane: no law had anything to start from, and they ended `lost` at
+/// the first step.
+#[test]
+fn every_drawn_start_has_a_plane_in_general_position() {
+    use servo::world::World;
+    let scene = common::shipped("paper-fig4.toml");
+    let world = World::new(&scene);
+    let goal_view = world.viewpoint(&scene.goal);
+    for i in 0..64 {
+        let start = batch::draw_start(&scene, &scene.batch, batch::run_seed(2026, i))
+            .unwrap_or_else(|| panic!("run {i}: no start"));
+        let view = world.viewpoint(&start);
+        let in_view = scene.planes.iter().any(|p| {
+            let pairs: Vec<_> = p
+                .features
+                .clone()
+                .filter_map(|f| {
+                    Some((
+                        world.observe_from(&view, f)?,
+                        world.observe_from(&goal_view, f)?,
+                    ))
+                })
+                .collect();
+            general_position(&pairs)
+        });
+        assert!(in_view, "run {i}: no plane in view from {start:?}");
+    }
+}

@@ -31,7 +31,7 @@ pub struct BatchSpec {
     pub max_rotation_deg: f64,
     /// Draw around `[start]` instead of `[goal]`.
     pub around_start: bool,
-    /// Every plane must be seen (4+ features) from the start; otherwise one plane suffices.
+    /// Every plane must be in view at the start ([`draw_start`]); otherwise one suffices.
     pub all_planes_visible: bool,
 }
 
@@ -110,11 +110,30 @@ pub fn run_seed(seed: u64, i: u64) -> u64 {
 }
 
 /// A random start drawn from `[batch]` with the run's seed: `None` when 1000 draws all fail
-/// the visibility constraint.
+/// the visibility constraint. A plane is in view at a start when a homography can be estimated
+/// from its exact pixels: 4 or more of its features seen both from the start and in the goal
+/// image, not all on a line (a start that sees one row of a grid gives no law anything to
+/// start from).
 pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(1);
     let world = World::new(scene);
+    let goal_view = world.viewpoint(&scene.goal);
+    let (mut cur, mut goal) = (Vec::new(), Vec::new());
+    let mut in_view = |view: &crate::world::Viewpoint, features: std::ops::Range<usize>| {
+        cur.clear();
+        goal.clear();
+        for f in features {
+            if let (Some(p), Some(q)) = (
+                world.observe_from(view, f),
+                world.observe_from(&goal_view, f),
+            ) {
+                cur.push(scene.camera.to_normalized(&p));
+                goal.push(scene.camera.to_normalized(&q));
+            }
+        }
+        cur.len() >= 4 && crate::vision::homography::estimate(&cur, &goal).is_some()
+    };
     let centre = if spec.around_start {
         scene.start
     } else {
@@ -153,13 +172,7 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
         let seen = scene
             .planes
             .iter()
-            .filter(|p| {
-                p.features
-                    .clone()
-                    .filter(|&f| world.observe_from(&view, f).is_some())
-                    .count()
-                    >= 4
-            })
+            .filter(|p| in_view(&view, p.features.clone()))
             .count();
         if seen >= need {
             return Some(start);
