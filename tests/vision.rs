@@ -603,12 +603,14 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
 }
 
 /// A plane whose weights reject its homography takes no part in the joint estimate, and then
-/// has no motion of its own: `plane_motion` must not answer with its decomposition from an
-/// earlier step. The first step, at the goal, has no translation, so the pipeline decomposes
-/// every plane's homography; at the second, translated, the joint estimate runs on the other
-/// planes. The rejected plane's features are moved by 10-30 px at both steps.
+/// has no motion of its own: `plane_motion` must not answer with its decomposition, neither
+/// from an earlier step nor from this one. Its features are moved by 10-30 px. With the
+/// default pipeline, the first step, at the goal, has no translation and so no joint estimate:
+/// every plane's own decomposition answers; at the second, translated, the joint estimate
+/// comes from the subspace of the other planes. With one basis, the subspace needs two: the
+/// joint estimate starts from the decomposition of every plane, the rejected one included.
 #[test]
-fn a_plane_left_out_of_the_joint_estimate_has_no_motion_of_its_old_decomposition() {
+fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
     use servo::vision::{Pipeline, Rule};
     use servo::world::{Frame, Sensor, World};
     let mut scene = common::shipped("paper-fig4.toml");
@@ -631,33 +633,50 @@ fn a_plane_left_out_of_the_joint_estimate_has_no_motion_of_its_old_decomposition
             Vector3::new(r * a.cos(), r * a.sin(), 0.0)
         })
         .collect();
-    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
     let moved = scene.goal
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.06, -0.04, 0.05),
             nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.03, -0.01)),
         );
-    let mut motions = Vec::new();
-    for pose in [scene.goal, moved] {
-        sensor.measure(&world, &pose, &mut frame);
-        for (f, o) in scene.planes[0].features.clone().zip(&offsets) {
-            if let Some(px) = &mut frame.measured_px[f] {
-                *px += o.xy();
+    let one_basis = servo::vision::VisionParams {
+        max_bases: 1,
+        ..scene.vision
+    };
+    for (params, poses) in [
+        (scene.vision, vec![scene.goal, moved]),
+        (one_basis, vec![moved]),
+    ] {
+        let mut pipeline = Pipeline::new(params, scene.camera, &scene.planes);
+        let mut motions = Vec::new();
+        for pose in poses {
+            sensor.measure(&world, &pose, &mut frame);
+            for (f, o) in scene.planes[0].features.clone().zip(&offsets) {
+                if let Some(px) = &mut frame.measured_px[f] {
+                    *px += o.xy();
+                }
+            }
+            let est = pipeline.update(&frame, &goal_px, dt).unwrap();
+            assert!(pipeline.row(0).w_reproj < 0.05, "{:?}", pipeline.row(0));
+            motions.push((est.rule, pipeline.plane_motion(0, &est.motion).is_some()));
+            for i in 1..scene.planes.len() {
+                assert!(pipeline.plane_motion(i, &est.motion).is_some(), "plane {i}");
             }
         }
-        let est = pipeline.update(&frame, &goal_px, dt).unwrap();
-        assert!(pipeline.row(0).w_reproj < 0.05, "{:?}", pipeline.row(0));
-        motions.push((est.rule, pipeline.plane_motion(0, &est.motion).is_some()));
-        for i in 1..scene.planes.len() {
-            assert!(pipeline.plane_motion(i, &est.motion).is_some(), "plane {i}");
+        if params.max_bases == 1 {
+            assert_ne!(motions[0].0, Rule::Subspace);
+            assert!(
+                !motions[0].1,
+                "one basis: the joint estimate, without the rejected plane"
+            );
+        } else {
+            assert!(motions[0].1, "at the goal: the plane's own decomposition");
+            assert_eq!(
+                motions[1],
+                (Rule::Subspace, false),
+                "translated: the joint estimate, without the rejected plane"
+            );
         }
     }
-    assert!(motions[0].1, "at the goal: the plane's own decomposition");
-    assert_eq!(
-        motions[1],
-        (Rule::Subspace, false),
-        "translated: the joint estimate, without the rejected plane"
-    );
 }
 
 /// A plane beyond the joint estimate's [`MAX_JOINT_PLANES`] heaviest keeps a motion of its

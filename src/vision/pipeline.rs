@@ -258,11 +258,11 @@ impl Pipeline {
     }
 
     /// Plane `i`'s homography and its motion `(R, t/d_i, n_i)` consistent with `chosen`: from
-    /// the joint refinement when the plane took part; at a step without a joint estimate, the
-    /// visible solution of its own decomposition closest to `chosen` (all planes share `R` and
-    /// the direction of `t`), as for a plane beyond the joint estimate's
-    /// [`MAX_JOINT_PLANES`]; `None` for a plane the joint estimate left out because its weights
-    /// reject its homography. Valid after [`Pipeline::update`] in the same step.
+    /// the joint refinement when the plane took part; `None` for a plane it left out because
+    /// its weights reject its homography; otherwise (no joint estimate at this step, or a plane
+    /// beyond its [`MAX_JOINT_PLANES`] heaviest) the visible solution of the plane's own
+    /// decomposition closest to `chosen` (all planes share `R` and the direction of `t`).
+    /// Valid after [`Pipeline::update`] in the same step.
     pub fn plane_motion(&self, i: usize, chosen: &Motion) -> Option<(Matrix3<f64>, Motion)> {
         let h = self.planes[i].h?;
         if let Some(m) = self.joint_m[i].filter(|m| m.norm() > 0.0) {
@@ -364,7 +364,7 @@ impl Pipeline {
         } else {
             None
         };
-        // Whether every plane's own decomposition is this step's (the fallback makes them).
+        // Whether every plane's own decomposition is this step's.
         let mut decomposed = false;
         let (init, rule) = match subspace {
             Some(m) => {
@@ -390,7 +390,8 @@ impl Pipeline {
         };
         // The chosen solution seeds the joint maximum-likelihood refinement over all planes
         // (a pure rotation has no translation direction to refine).
-        let estimate = if joint && init.t_over_d.norm() > 1e-12 {
+        let refined = joint && init.t_over_d.norm() > 1e-12;
+        let estimate = if refined {
             self.refine_jointly(&init, rule)
         } else {
             Estimate {
@@ -400,15 +401,18 @@ impl Pipeline {
                 det: h.determinant(),
             }
         };
-        if !decomposed {
-            // The joint estimate answers for its planes. Of the others, those whose weights
-            // reject their homography have no motion of their own at this step (not the one
-            // of the last step that decomposed them); those beyond the `MAX_JOINT_PLANES`
-            // heaviest have their own decomposition's.
-            for k in 0..self.planes.len() {
-                let cut =
-                    self.joint_m[k].is_none() && self.planes[k].row.product() >= MIN_JOINT_WEIGHT;
-                self.solutions[k] = if cut { self.own_solutions(k) } else { None };
+        // The planes `plane_motion` answers for from their own decomposition, which must be
+        // this step's (only the fallback above makes every plane's): without a joint estimate,
+        // every plane; with one, the planes beyond its `MAX_JOINT_PLANES` heaviest. The joint
+        // estimate answers for its own planes, and the planes it left out because their weights
+        // reject their homography have no motion of their own.
+        for k in 0..self.planes.len() {
+            let own = !refined
+                || (self.joint_m[k].is_none() && self.planes[k].row.product() >= MIN_JOINT_WEIGHT);
+            if !own {
+                self.solutions[k] = None;
+            } else if !decomposed {
+                self.solutions[k] = self.own_solutions(k);
             }
         }
         self.tracks.chosen = Some(estimate.motion.r);
