@@ -153,6 +153,23 @@ fn on_a_planar_scene_the_proposed_law_converges_and_virtual_parallax_says_it_can
     assert!(out.reason.contains("planar scene"), "{}", out.reason);
 }
 
+/// On the piecewise-planar scenes virtual parallax has parallax to start from, so however its
+/// run ends it must not report a scene it cannot run on: where its parallax test fails later
+/// (on `paper-fig4` at about 10 cm from the goal, under the scene's noise), the run is lost,
+/// and says why.
+#[test]
+fn on_piecewise_planar_scenes_virtual_parallax_never_calls_the_scene_planar() {
+    for file in ["paper-fig4.toml", "four-planes.toml", "paper-fig3.toml"] {
+        let scene = common::shipped(file);
+        let (out, log) = run(&scene, LawKind::VirtualParallax, 0);
+        assert!(!log.twists.is_empty(), "{file}: no step");
+        assert_ne!(out.status, Status::Unsupported, "{file}: {}", out.reason);
+        if out.status == Status::Lost {
+            assert!(out.reason.contains("parallax"), "{file}: {}", out.reason);
+        }
+    }
+}
+
 #[test]
 fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
     for file in ["paper-fig4.toml", "paper-fig3.toml"] {

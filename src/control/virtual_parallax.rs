@@ -28,6 +28,10 @@ pub struct VirtualParallax {
     /// The largest image triangles of the last triplet search (area, triplet), largest
     /// first: the candidates of a new triplet.
     largest: Vec<(f64, [usize; 3])>,
+    /// Whether a virtual plane has been estimated in this run: the scene has shown parallax,
+    /// so a later step without any above the noise is a loss, not a scene the law cannot run
+    /// on.
+    parallax_seen: bool,
 }
 
 /// This step's correspondences (normalised coordinates) and the buffers of a virtual plane's
@@ -87,6 +91,7 @@ impl VirtualParallax {
                 other_goal: Vec::with_capacity(n),
             },
             largest: Vec::with_capacity(TRIPLETS_TRIED + 1),
+            parallax_seen: false,
         }
     }
 
@@ -161,8 +166,16 @@ impl Controller for VirtualParallax {
         let (tri, vp) = match current {
             Some((t, Ok(vp))) if self.sound(&vp) => (t, vp),
             _ => {
+                let seen = self.parallax_seen;
                 let (t, vp) = self.best_triplet(obs.camera).map_err(|e| match e {
-                    ParallaxError::NoParallax => ControlError::Unsupported(e.to_string()),
+                    ParallaxError::NoParallax if !seen => {
+                        ControlError::Unsupported(format!("{e} (a planar scene)"))
+                    }
+                    ParallaxError::NoParallax => ControlError::Lost(format!(
+                        "the parallax of the points, seen until now, is below the noise at step \
+                         {}: virtual parallax cannot estimate its virtual plane",
+                        obs.step
+                    )),
                     e => ControlError::Lost(e.to_string()),
                 })?;
                 if let Some(old) = self.triplet.filter(|&o| o != t) {
@@ -175,6 +188,7 @@ impl Controller for VirtualParallax {
                 (t, vp)
             }
         };
+        self.parallax_seen = true;
         let _ = write!(diag.source, "triplet:{}-{}-{}", tri[0], tri[1], tri[2]);
         // Decomposition, and the solution whose translation the epipole shows
         // (e ~ -R^T t in the current image).

@@ -33,7 +33,7 @@ impl fmt::Display for ParallaxError {
             Self::TooFewPoints(n) => write!(f, "{n} points off the virtual plane; virtual parallax needs 5"),
             Self::NoParallax => write!(
                 f,
-                "the points show no parallax (a planar scene): virtual parallax needs points off the virtual plane"
+                "the points show no parallax above the noise: virtual parallax needs points off the virtual plane"
             ),
         }
     }
