@@ -185,6 +185,14 @@ fn main() -> ExitCode {
                 Err(code) => return code,
             };
             let parsed = (|| -> Result<BatchOptions, String> {
+                if runs == 0 {
+                    return Err("--runs 0: a batch needs at least one run".into());
+                }
+                if jobs == Some(0) {
+                    return Err(
+                        "--jobs 0: expected at least 1 (leave it out for one job a core)".into(),
+                    );
+                }
                 let (k, m) = shard
                     .split_once('/')
                     .and_then(|(k, m)| {
@@ -425,6 +433,17 @@ fn load(path: &std::path::Path, laws: &[String]) -> Result<(Scene, Vec<LawKind>)
         eprintln!("error: --law: {e}");
         ExitCode::from(2)
     })?;
+    if let Some(twice) = laws
+        .iter()
+        .enumerate()
+        .find_map(|(i, l)| laws[..i].contains(l).then_some(l))
+    {
+        eprintln!(
+            "error: --law: {} is listed twice: name each law once",
+            twice.name()
+        );
+        return Err(ExitCode::from(2));
+    }
     Ok((scene, laws))
 }
 

@@ -218,3 +218,42 @@ fn every_drawn_start_has_a_plane_in_general_position() {
         assert!(in_view, "run {i}: no plane in view from {start:?}");
     }
 }
+
+/// Arguments that would make a batch of nothing, or count a law twice, are refused before any
+/// run, with exit code 2 and what to do; `servo run` refuses a law named twice the same way.
+#[test]
+fn empty_batches_zero_jobs_and_laws_named_twice_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("b");
+    let o = out.to_str().unwrap();
+    let scene = "configs/four-planes.toml";
+    for (args, says) in [
+        (vec!["batch", scene, "--runs", "0", "--out", o], "--runs 0"),
+        (
+            vec!["batch", scene, "--runs", "2", "--jobs", "0", "--out", o],
+            "--jobs 0",
+        ),
+        (
+            vec![
+                "batch",
+                scene,
+                "--runs",
+                "2",
+                "--law",
+                "pbvs,2.5d,pbvs",
+                "--out",
+                o,
+            ],
+            "pbvs is listed twice",
+        ),
+        (
+            vec!["run", scene, "--law", "proposed,proposed", "--out", o],
+            "proposed is listed twice",
+        ),
+    ] {
+        let (code, text) = servo(&args);
+        assert_eq!(code, 2, "{args:?}: {text}");
+        assert!(text.contains(says), "{args:?}: {text}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
