@@ -168,9 +168,9 @@ impl Controller for VirtualParallax {
             _ => {
                 let seen = self.parallax_seen;
                 let (t, vp) = self.best_triplet(obs.camera).map_err(|e| match e {
-                    ParallaxError::NoParallax if !seen => {
-                        ControlError::Unsupported(format!("{e} (a planar scene)"))
-                    }
+                    ParallaxError::NoParallax if !seen => ControlError::Unsupported(format!(
+                        "{e} (a planar scene, or a start too close to the goal)"
+                    )),
                     ParallaxError::NoParallax => ControlError::Lost(format!(
                         "the parallax of the points, seen until now, is below the noise at step \
                          {}: virtual parallax cannot estimate its virtual plane",
