@@ -192,7 +192,7 @@ pub struct Pipeline {
     vis_goal: Vec<Point2<f64>>,
     tracks: Tracks,
     /// Per plane, the visible solutions of its own homography's decomposition at this step,
-    /// for [`Pipeline::plane_motion`] (None for the planes the joint estimate answers for).
+    /// where [`Pipeline::plane_motion`] answers from them (None elsewhere).
     solutions: Vec<Option<Solutions>>,
     /// `(H_i, lambda_i)` of the planes with a homography (reused buffer).
     weighted: Vec<(Matrix3<f64>, f64)>,
