@@ -326,14 +326,18 @@ fn main() -> ExitCode {
             logs,
             json,
         } => {
+            if steps == 0 {
+                eprintln!("error: --steps 0: expected at least 1 step to time");
+                return ExitCode::from(2);
+            }
             let law: Vec<String> = law.into_iter().collect();
             let (scene, laws) = match load(&scene, &law) {
                 Ok(x) => x,
                 Err(code) => return code,
             };
             let options = servo::bench::BenchOptions {
-                steps: steps.max(1),
-                loop_steps: steps.max(1),
+                steps,
+                loop_steps: steps,
                 logs,
                 ..Default::default()
             };

@@ -220,9 +220,10 @@ fn every_drawn_start_has_a_plane_in_general_position() {
 }
 
 /// Arguments that would make a batch of nothing, or count a law twice, are refused before any
-/// run, with exit code 2 and what to do; `servo run` refuses a law named twice the same way.
+/// run, with exit code 2 and what to do; `servo run` refuses a law named twice the same way,
+/// and `servo bench` a benchmark of no step.
 #[test]
-fn empty_batches_zero_jobs_and_laws_named_twice_are_refused() {
+fn empty_batches_zero_jobs_laws_named_twice_and_empty_benchmarks_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("b");
     let o = out.to_str().unwrap();
@@ -250,6 +251,7 @@ fn empty_batches_zero_jobs_and_laws_named_twice_are_refused() {
             vec!["run", scene, "--law", "proposed,proposed", "--out", o],
             "proposed is listed twice",
         ),
+        (vec!["bench", scene, "--steps", "0"], "--steps 0"),
     ] {
         let (code, text) = servo(&args);
         assert_eq!(code, 2, "{args:?}: {text}");
