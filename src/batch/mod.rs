@@ -132,7 +132,7 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
                 goal.push(scene.camera.to_normalized(&q));
             }
         }
-        cur.len() >= 4 && crate::vision::homography::estimate(&cur, &goal).is_some()
+        crate::vision::homography::estimate(&cur, &goal).is_some()
     };
     let centre = if spec.around_start {
         scene.start
