@@ -87,7 +87,7 @@ fn scaling(c: &mut Criterion) {
     let mut g = c.benchmark_group("scaling");
     // One DLT against its number of points (a plane seen from a moved camera, 0.5 px noise).
     let h = nalgebra::Matrix3::new(1.0, 0.05, 0.02, -0.03, 0.98, 0.01, 0.1, -0.05, 1.02);
-    for n in [16usize, 64, 256, 1024] {
+    for n in [16usize, 25, 64, 256, 1024] {
         let side = (n as f64).sqrt() as usize;
         let (mut cur, mut goal) = (Vec::new(), Vec::new());
         for i in 0..side {
