@@ -41,8 +41,9 @@ fn staged(scene: &Scene, warmup: usize) -> StagedLoop {
 
 /// One step of `l`: the time of stage `k`, or of the whole step (`k = None`).
 fn step_time(l: &mut StagedLoop, k: Option<usize>) -> Duration {
-    let mut row = [0u64; 6];
-    l.step(&mut row);
+    let mut row = [0u64; 8];
+    let row = &mut row[..l.stages().len()];
+    l.step(row);
     Duration::from_nanos(k.map_or(row.iter().sum(), |k| row[k]))
 }
 

@@ -3,9 +3,10 @@
 //!
 //! The closed loop of a law runs on the scene (restarting from the start pose whenever a run
 //! ends) and every stage of every step is timed with the monotonic clock. For the `proposed`
-//! law the stages are those of the paper's pipeline: tracking, the per-plane homographies,
-//! the weights, the motion (fusion, subspace, decomposition, joint refinement), the control
-//! law, the integration; for the other laws the law is one stage. The loop's throughput
+//! law the stages are those of the paper's pipeline: tracking, the per-plane DLTs, the
+//! per-plane errors and areas, the weights, the motion (fusion, subspace, decomposition,
+//! joint refinement), the control law, the integration; for the other laws the law is one
+//! stage. The loop's throughput
 //! (`sim::run` without logs, metrics included) is measured separately, and with `logs` the
 //! same loop writing its full logs.
 
@@ -80,14 +81,18 @@ pub struct BenchReport {
 }
 
 /// The stages of the proposed law's step, in order.
-const PROPOSED_STAGES: [(&str, &str); 6] = [
+const PROPOSED_STAGES: [(&str, &str); 7] = [
     (
         "measure",
         "project, visibility, occlusion, noise and drift of every feature",
     ),
     (
-        "homographies",
-        "per plane: DLT, reprojection error, determinant, area rate",
+        "dlts",
+        "per plane: correspondences, DLT, scale, sign and determinant of H_i",
+    ),
+    (
+        "plane-measures",
+        "per plane: reprojection error, border distance, hull area and its rate",
     ),
     ("weights", "basis selection, the three weights, low-pass"),
     (
@@ -222,17 +227,18 @@ impl StagedLoop {
         };
         let twist = if self.law == LawKind::Proposed {
             let estimator = self.proposed.estimator_mut();
-            estimator
-                .pipeline_mut()
-                .homographies(&e.frame, &e.goal_px, dt);
+            let pipeline = estimator.pipeline_mut();
+            pipeline.fit_planes(&e.frame, &e.goal_px);
             laps.lap(1);
-            estimator.pipeline_mut().weights(dt);
-            e.diag.weights.extend(estimator.pipeline().rows().cloned());
+            pipeline.plane_measures(dt);
             laps.lap(2);
-            let step = estimator.decide(&obs, &mut e.diag);
+            pipeline.weights(dt);
+            e.diag.weights.extend(estimator.pipeline().rows().cloned());
             laps.lap(3);
-            let twist = step.and_then(|s| self.proposed.control(&obs, &s));
+            let step = estimator.decide(&obs, &mut e.diag);
             laps.lap(4);
+            let twist = step.and_then(|s| self.proposed.control(&obs, &s));
+            laps.lap(5);
             twist
         } else {
             let twist = self.other.compute(&obs, &mut e.diag);

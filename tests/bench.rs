@@ -32,7 +32,8 @@ fn bench_json_lists_every_stage_of_the_proposed_step() {
         stages,
         [
             "measure",
-            "homographies",
+            "dlts",
+            "plane-measures",
             "weights",
             "motion",
             "control",

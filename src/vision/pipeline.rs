@@ -536,14 +536,23 @@ impl Pipeline {
     }
 
     /// The first stage of [`Pipeline::observe`]: homography, errors, determinant and area of
-    /// every plane with 4+ correspondences.
+    /// every plane with 4+ correspondences ([`Pipeline::fit_planes`], then
+    /// [`Pipeline::plane_measures`]).
     pub fn homographies(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
+        self.fit_planes(frame, goal_px);
+        self.plane_measures(dt);
+    }
+
+    /// The estimation half of [`Pipeline::homographies`]: every plane's correspondences
+    /// (normalised coordinates, measured now and in the goal image) and, from 4 of them, its
+    /// homography by the DLT, scaled, signed and with its scale-free determinant.
+    pub fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>]) {
         self.cur.clear();
         self.goal.clear();
+        self.px.clear();
         let cam = self.camera;
         for (i, features) in self.feature_ranges.iter().enumerate() {
             let start = self.cur.len();
-            self.px.clear();
             for f in features.clone() {
                 if let (Some(m), Some(g)) = (frame.measured_px[f], goal_px[f]) {
                     self.cur.push(cam.to_normalized(&m));
@@ -557,9 +566,8 @@ impl Pipeline {
                 &self.cur[state.range.clone()],
                 &self.goal[state.range.clone()],
             );
-            let n = cur.len();
-            state.row.points = n;
-            let fit = if n < 4 {
+            state.row.points = cur.len();
+            let fit = if cur.len() < 4 {
                 None
             } else if self.params.robust {
                 homography::estimate_robust(cur, goal, cam.fx, cam.fy, 2.0, &mut self.robust)
@@ -567,22 +575,35 @@ impl Pipeline {
                 homography::estimate_fit(cur, goal)
             };
             state.h = fit.map(|f| f.h);
-            let Some(fit) = fit else {
+            state.row.det = fit.map_or(f64::NAN, |f| f.det);
+        }
+    }
+
+    /// The measuring half of [`Pipeline::homographies`], after [`Pipeline::fit_planes`]: per
+    /// plane with a homography, its RMS transfer error, the border distance of its feature
+    /// centroid, the area of its features' hull and the low-passed rate of that area.
+    pub fn plane_measures(&mut self, dt: f64) {
+        let cam = self.camera;
+        for state in &mut self.planes {
+            let Some(h) = state.h else {
                 state.prev_area = None;
                 state.row.reproj_err = f64::NAN;
-                state.row.det = f64::NAN;
                 state.row.area_rate = f64::NAN;
                 continue;
             };
-            state.row.reproj_err = homography::rms_transfer_px(&fit.h, cur, goal, cam.fx, cam.fy);
-            state.row.det = fit.det;
-            let centroid = self
-                .px
+            let range = state.range.clone();
+            let (cur, goal, px) = (
+                &self.cur[range.clone()],
+                &self.goal[range.clone()],
+                &self.px[range],
+            );
+            state.row.reproj_err = homography::rms_transfer_px(&h, cur, goal, cam.fx, cam.fy);
+            let centroid = px
                 .iter()
                 .fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords)
-                / n as f64;
+                / px.len() as f64;
             state.border = cam.border_distance(&centroid.into());
-            let area = hull_area(&self.px, &mut state.hull_order, &mut self.hull);
+            let area = hull_area(px, &mut state.hull_order, &mut self.hull);
             // Relative rate (A_k - A_k-1) / (A_k-1 dt), low-passed over `area_smoothing_s` so
             // that a persistent decrease (occlusion or exit coming) counts, not one lost point.
             let instant = match state.prev_area {
