@@ -43,6 +43,11 @@ enum Command {
         /// Chunk compression of run.mcap: none (fastest), lz4, or zstd (2.5x smaller).
         #[arg(long, default_value = "none")]
         mcap_compression: String,
+        /// Replay run RUN of `servo batch --seed SEED` on this scene (the same start pose and
+        /// noise) with every log; default output where `servo batch --logs full` writes it,
+        /// `runs/<scene>/batch/runs/<RUN>/<law>`.
+        #[arg(long, value_name = "SEED:RUN")]
+        batch_run: Option<String>,
     },
     /// Check a scene file and print a summary of it.
     Validate {
@@ -213,8 +218,7 @@ fn main() -> ExitCode {
                 let compression = parse_compression(&mcap_compression)?;
                 let jobs = jobs
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-                let out =
-                    out.unwrap_or_else(|| PathBuf::from("runs").join(&scene.name).join("batch"));
+                let out = out.unwrap_or_else(|| batch::default_out(&scene));
                 Ok(BatchOptions {
                     runs,
                     seed,
@@ -362,6 +366,7 @@ fn main() -> ExitCode {
             force,
             quiet,
             mcap_compression,
+            batch_run,
         } => {
             let compression = match parse_compression(&mcap_compression) {
                 Ok(c) => c,
@@ -370,20 +375,39 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let (scene, laws) = match load(&scene, &law) {
+            let replay = match batch_run.as_deref().map(parse_batch_run).transpose() {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let (mut scene, laws) = match load(&scene, &law) {
                 Ok(x) => x,
                 Err(code) => return code,
             };
+            if let Some((seed, run)) = replay {
+                let Some(s) = batch::run_scene(&scene, seed, run) else {
+                    eprintln!(
+                        "error: --batch-run {seed}:{run}: no start of this run sees a plane \
+                         (its status in runs.csv is invalid_start)"
+                    );
+                    return ExitCode::from(2);
+                };
+                scene = s;
+            }
             install_interrupt_handler();
             let mut code = ExitCode::SUCCESS;
             for l in &laws {
-                let out = out.as_ref().map(|o| {
-                    if laws.len() > 1 {
-                        o.join(l.name())
-                    } else {
-                        o.clone()
+                // A replayed batch run writes where its batch's full logs go, unless told.
+                let out = match (&out, replay) {
+                    (Some(o), _) if laws.len() > 1 => Some(o.join(l.name())),
+                    (Some(o), _) => Some(o.clone()),
+                    (None, Some((_, run))) => {
+                        Some(batch::run_dir(&batch::default_out(&scene), run, *l))
                     }
-                });
+                    (None, None) => None,
+                };
                 let opts = RunOptions {
                     out,
                     force,
@@ -491,6 +515,19 @@ fn describe(s: &Scene) -> String {
         );
     }
     out
+}
+
+/// `SEED:RUN` of `--batch-run`.
+fn parse_batch_run(text: &str) -> Result<(u64, u64), String> {
+    let parsed = text
+        .split_once(':')
+        .and_then(|(s, r)| Some((s.trim().parse().ok()?, r.trim().parse().ok()?)));
+    parsed.ok_or_else(|| {
+        format!(
+            "--batch-run {text:?}: expected SEED:RUN, the batch's --seed and a run number of its \
+             runs.csv (e.g. 7:355)"
+        )
+    })
 }
 
 fn parse_compression(name: &str) -> Result<Compression, String> {

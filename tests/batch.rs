@@ -259,3 +259,54 @@ fn empty_batches_zero_jobs_laws_named_twice_and_empty_benchmarks_are_refused() {
         assert!(!out.exists(), "{args:?} wrote {}", out.display());
     }
 }
+
+/// `servo run --batch-run S:I` replays run `I` of the batch seeded `S`: every log byte for byte
+/// as the batch's own full logs of that run, not another run's; a malformed `SEED:RUN` is
+/// refused before anything is written.
+#[test]
+fn servo_run_replays_one_run_of_a_batch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (batch_dir, replay) = (tmp.path().join("b"), tmp.path().join("r"));
+    let (b, r) = (batch_dir.to_str().unwrap(), replay.to_str().unwrap());
+    let scene = "configs/four-planes.toml";
+    let (code, text) = servo(&[
+        "batch", scene, "--runs", "3", "--seed", "11", "--law", "2.5d", "--logs", "full", "--out",
+        b, "-q",
+    ]);
+    assert_eq!(code, 0, "{text}");
+    let (code, text) = servo(&[
+        "run",
+        scene,
+        "--law",
+        "2.5d",
+        "--batch-run",
+        "11:2",
+        "--out",
+        r,
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{text}");
+    let logged = |run: &str, file: &str| {
+        std::fs::read(batch_dir.join("runs").join(run).join("2.5d").join(file)).unwrap()
+    };
+    for file in [
+        "steps.csv",
+        "features.csv",
+        "weights.csv",
+        "summary.json",
+        "scene.toml",
+        "run.mcap",
+    ] {
+        let replayed = std::fs::read(replay.join(file)).unwrap();
+        assert!(logged("000002", file) == replayed, "{file} differs");
+    }
+    assert!(logged("000001", "steps.csv") != std::fs::read(replay.join("steps.csv")).unwrap());
+    let refused = tmp.path().join("refused");
+    for bad in ["11", "11:x", "-1:2", "11:2:3", ":2"] {
+        let arg = format!("--batch-run={bad}");
+        let (code, text) = servo(&["run", scene, &arg, "--out", refused.to_str().unwrap()]);
+        assert_eq!(code, 2, "{bad}: {text}");
+        assert!(text.contains("expected SEED:RUN"), "{bad}: {text}");
+        assert!(!refused.exists(), "{bad} wrote {}", refused.display());
+    }
+}

@@ -181,6 +181,28 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
     None
 }
 
+/// The scene of run `run` of a batch seeded `seed`, as [`run_one`] runs it: the start drawn
+/// from `[batch]` with the run's seed, and that seed for the noise (`servo run --batch-run`
+/// replays a run of a batch with it). `None` when no start can be drawn (the run's status is
+/// `invalid_start`).
+pub fn run_scene(scene: &Scene, seed: u64, run: u64) -> Option<Scene> {
+    let seed = run_seed(seed, run);
+    let mut s = scene.clone();
+    s.start = draw_start(scene, &scene.batch, seed)?;
+    s.noise.seed = seed;
+    Some(s)
+}
+
+/// The default folder of a batch of `scene`, `runs/<scene>/batch`.
+pub fn default_out(scene: &Scene) -> PathBuf {
+    PathBuf::from("runs").join(&scene.name).join("batch")
+}
+
+/// The folder of run `run`'s logs for `law` in the batch folder `out` (`--logs summary|full`).
+pub fn run_dir(out: &std::path::Path, run: u64, law: LawKind) -> PathBuf {
+    out.join("runs").join(format!("{run:06}")).join(law.name())
+}
+
 /// One run of a batch, for one law; never panics (a panic inside is caught and recorded).
 pub fn run_one(
     scene: &Scene,
@@ -189,14 +211,10 @@ pub fn run_one(
     opts: &BatchOptions,
     interrupt: Option<&AtomicBool>,
 ) -> RunRow {
-    let seed = opts.seed;
-    let start = draw_start(scene, &scene.batch, run_seed(seed, run));
-    let Some(start) = start else {
-        return RunRow::failed(run, law, run_seed(seed, run), None, "invalid_start");
+    let Some(s) = run_scene(scene, opts.seed, run) else {
+        return RunRow::failed(run, law, run_seed(opts.seed, run), None, "invalid_start");
     };
-    let mut s = scene.clone();
-    s.start = start;
-    s.noise.seed = run_seed(seed, run);
+    let start = s.start;
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
         || -> Result<crate::log::Summary, String> {
             if opts.panic_on_run == Some(run) {
@@ -204,11 +222,7 @@ pub fn run_one(
             }
             match opts.logs {
                 Logs::Full => {
-                    let dir = opts
-                        .out
-                        .join("runs")
-                        .join(format!("{run:06}"))
-                        .join(law.name());
+                    let dir = run_dir(&opts.out, run, law);
                     let o = crate::experiment::RunOptions {
                         out: Some(dir),
                         force: opts.force,
@@ -226,11 +240,7 @@ pub fn run_one(
                     let summary =
                         crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
                     if opts.logs == Logs::Summary {
-                        let dir = opts
-                            .out
-                            .join("runs")
-                            .join(format!("{run:06}"))
-                            .join(law.name());
+                        let dir = run_dir(&opts.out, run, law);
                         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
                         std::fs::write(dir.join("summary.json"), summary.to_json())
                             .map_err(|e| e.to_string())?;
