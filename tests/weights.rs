@@ -202,3 +202,69 @@ fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
         out.metrics.max_twist_jump
     );
 }
+
+/// A plane whose weights reject its homography at one step (its features, scrambled by 10-30
+/// px, give a reprojection error far above the threshold) leaves `H_res` at that step instead
+/// of fading with the low-pass: its lambda is 0, the other planes' shares sum to 1, and the
+/// paper's decomposition of `H_res` (`estimator = "fused"`, noise-free) gives the true
+/// rotation and translation direction. With every plane rejected there is no estimate, and
+/// the error says why.
+#[test]
+fn a_plane_whose_weights_reject_its_homography_leaves_the_fused_homography_at_once() {
+    use nalgebra::Vector3;
+    use servo::vision::VisionError;
+    let mut scene = common::shipped("four-planes.toml");
+    scene.noise.pixel_sigma = 0.0;
+    scene.noise.drift_sigma = 0.0;
+    scene.vision.joint = false;
+    let world = World::new(&scene);
+    let dt = scene.control.dt;
+    let mut sensor = Sensor::new(scene.noise, world.features().len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features().len());
+    let pose = scene.goal
+        * nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.05, -0.03, -0.08),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.03, -0.04, 0.06)),
+        );
+    let truth = scene.goal.inverse() * pose;
+    let (r_true, t_true) = (
+        *truth.rotation.to_rotation_matrix().matrix(),
+        truth.translation.vector,
+    );
+    // Offsets of 10-30 px in directions that turn with the feature index.
+    let scramble = |frame: &mut Frame, plane: usize| {
+        for (k, f) in scene.planes[plane].features.clone().enumerate() {
+            let (r, a) = (10.0 + (k * 7 % 21) as f64, 2.4 * k as f64);
+            if let Some(px) = &mut frame.measured_px[f] {
+                *px += nalgebra::Vector2::new(r * a.cos(), r * a.sin());
+            }
+        }
+    };
+    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    sensor.measure(&world, &pose, &mut frame);
+    pipeline.update(&frame, &goal_px, dt).unwrap();
+    let before = pipeline.row(0).lambda;
+    assert!(before > 0.2, "plane A's share before: {before}");
+    scramble(&mut frame, 0);
+    let est = pipeline.update(&frame, &goal_px, dt).unwrap();
+    assert!(pipeline.row(0).product() < 0.05, "{:?}", pipeline.row(0));
+    assert_eq!(pipeline.row(0).lambda, 0.0, "A faded instead of leaving");
+    let shares: f64 = (1..4).map(|i| pipeline.row(i).lambda).sum();
+    assert!(
+        (shares - 1.0).abs() < 1e-12,
+        "the other shares sum to {shares}"
+    );
+    let angle = servo::geometry::rotation_angle(&(r_true.transpose() * est.motion.r));
+    let cos = est.motion.t_over_d.normalize().dot(&t_true.normalize());
+    assert!(
+        angle < 1e-6 && cos > 1.0 - 1e-9,
+        "rotation off by {angle} rad, translation direction cosine {cos}"
+    );
+    for plane in 1..4 {
+        scramble(&mut frame, plane);
+    }
+    let err = pipeline.update(&frame, &goal_px, dt).unwrap_err();
+    assert_eq!(err, VisionError::Rejected);
+    assert!(err.to_string().contains("reject every plane"), "{err}");
+}

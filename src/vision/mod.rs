@@ -32,6 +32,12 @@ pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 
     }
 }
 
+/// Below this weight product the weights reject a plane's homography (a degenerate or garbage
+/// fit can be far from the others, and even a small weight times a large difference would
+/// steer the motion): it takes no part in `H_res` ([`Pipeline::weights`]), in the joint
+/// estimate, or in the depths of [`Pipeline::plane_motion`].
+pub const MIN_WEIGHT: f64 = 0.05;
+
 /// Area of the convex hull of pixel points, by Andrew's monotone chain.
 ///
 /// The points are sorted along `u = x + HULL_SHEAR y` (then `y`), a direction no grid of

@@ -5,10 +5,8 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::homography::{self, RobustScratch};
-use super::subspace::{
-    joint_motion, refine, start_cost, PlaneModel, MAX_JOINT_PLANES, MIN_JOINT_WEIGHT,
-};
-use super::{hull_area, one_sided};
+use super::subspace::{joint_motion, refine, start_cost, PlaneModel, MAX_JOINT_PLANES};
+use super::{hull_area, one_sided, MIN_WEIGHT};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
 use crate::scene::Plane;
@@ -79,6 +77,8 @@ pub enum Source {
 pub enum VisionError {
     /// No plane has a homography: 4 measured features with a goal image, not all on a line.
     NoPlane,
+    /// Planes have homographies, but the weights reject every one of them.
+    Rejected,
     /// The estimate is not finite (degenerate or absurd correspondences).
     NonFinite,
 }
@@ -90,6 +90,13 @@ impl fmt::Display for VisionError {
                 write!(
                     f,
                     "no plane has a homography (4 measured features, not all on a line)"
+                )
+            }
+            VisionError::Rejected => {
+                write!(
+                    f,
+                    "the weights reject every plane's homography (reprojection error, \
+                     determinant or area rate)"
                 )
             }
             VisionError::NonFinite => {
@@ -337,7 +344,15 @@ impl Pipeline {
             Source::Plane(i) => (self.planes[i].h.unwrap_or_else(Matrix3::zeros), false),
         };
         if h == Matrix3::zeros() {
-            return Err(VisionError::NoPlane);
+            let fitted = match source {
+                Source::Fused => self.planes.iter().any(|p| p.h.is_some()),
+                Source::Plane(_) => false,
+            };
+            return Err(if fitted {
+                VisionError::Rejected
+            } else {
+                VisionError::NoPlane
+            });
         }
         // Visibility with the points of the planes that make `h`.
         self.vis_cur.clear();
@@ -408,7 +423,7 @@ impl Pipeline {
         // reject their homography have no motion of their own.
         for k in 0..self.planes.len() {
             let own = !refined
-                || (self.joint_m[k].is_none() && self.planes[k].row.product() >= MIN_JOINT_WEIGHT);
+                || (self.joint_m[k].is_none() && self.planes[k].row.product() >= MIN_WEIGHT);
             if !own {
                 self.solutions[k] = None;
             } else if !decomposed {
@@ -441,20 +456,9 @@ impl Pipeline {
         // its three constraints (bases or not); the bases' lambdas make the virtual plane.
         for (i, p) in self.planes.iter().enumerate() {
             let w = p.row.product();
-            if let (Some(_), true) = (p.h, w >= MIN_JOINT_WEIGHT) {
+            if let (Some(_), true) = (p.h, w >= MIN_WEIGHT) {
                 self.joint_planes.push((i, p.range.clone(), w));
             }
-        }
-        if self.joint_planes.is_empty() {
-            // Every plane's weights reject it: nothing to refine with; the initial motion is
-            // the decomposition of H_res, H = R + t n^T.
-            let h = init.r + init.t_over_d * init.n.transpose();
-            return Estimate {
-                h,
-                motion: *init,
-                rule,
-                det: h.determinant(),
-            };
         }
         self.joint_planes.sort_by(|a, b| b.2.total_cmp(&a.2));
         self.joint_planes.truncate(MAX_JOINT_PLANES);
@@ -675,6 +679,13 @@ impl Pipeline {
     /// of a share for a plane whose determinant weight is 0, so `H_res` would still contain
     /// the degenerate homography. The product makes a plane count only when all three
     /// constraints accept it, which is what the weights are for.
+    ///
+    /// A plane whose product falls below [`MIN_WEIGHT`] (the weights reject its homography)
+    /// leaves `H_res` at once, as a plane that has lost its homography does, instead of fading
+    /// with the low-pass: its homography is then a degenerate fit (features lost down to a line
+    /// and one more, say: a determinant of 1e-17), and even a fading share of it steers
+    /// `H_res`. The fade that DESIGN.md asks for is the weights' own, as a degeneracy comes:
+    /// the product falls through (0.05, 1) over the steps before it.
     fn weigh(&mut self, dt: f64) {
         let p = self.params;
         let mut total = 0.0;
@@ -699,27 +710,18 @@ impl Pipeline {
             1.0
         };
         let first = self.planes.iter().all(|s| s.row.lambda == 0.0);
-        let selected = self.planes.iter().filter(|s| s.row.selected).count().max(1) as f64;
         let mut sum = 0.0;
         for s in &mut self.planes {
             let r = &mut s.row;
-            let target = match (r.selected, total > 1e-12) {
-                (false, _) => 0.0,
-                // A share the weights all but reject (a degenerate fit: its determinant
-                // weight bottoms out at exp(-thres^2 / 2 sigma^2)) is cut to 0, so that a
-                // garbage homography of huge norm cannot enter H_res through a tiny weight; the
-                // low-pass still takes lambda to 0 smoothly.
-                (true, true) => {
-                    let share = r.product() / total;
-                    if share < MIN_SHARE {
-                        0.0
-                    } else {
-                        share
-                    }
-                }
-                (true, false) => 1.0 / selected,
+            // A share too small to matter (with many bases) is cut to 0; the low-pass then
+            // takes lambda there smoothly.
+            let share = if r.selected && total > 0.0 {
+                r.product() / total
+            } else {
+                0.0
             };
-            r.lambda = if s.h.is_none() {
+            let target = if share < MIN_SHARE { 0.0 } else { share };
+            r.lambda = if r.product() < MIN_WEIGHT {
                 0.0
             } else if first {
                 target

@@ -17,10 +17,11 @@
 
 use super::decomposition::Motion;
 use super::gram::{contract_inner, contract_kron, Blocks, Gram};
+use super::MIN_WEIGHT;
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Point2, SMatrix, SVector, Vector2, Vector3};
 
 /// The shared motion of weighted homographies `(H_i, lambda_i)` whose weighted sum is `h_res`
-/// (planes with `lambda_i` below [`MIN_JOINT_WEIGHT`] ignored);
+/// (planes with `lambda_i` below [`MIN_WEIGHT`] ignored);
 /// `points` (current view) fixes the sign of the normal. `None` when the planes do not
 /// determine the translation direction (one plane, parallel planes, no translation).
 pub fn joint_motion(
@@ -30,7 +31,7 @@ pub fn joint_motion(
 ) -> Option<Motion> {
     let mut scatter = Matrix3::zeros();
     let mut count = 0;
-    for (h, l) in planes.iter().filter(|(_, l)| *l >= MIN_JOINT_WEIGHT) {
+    for (h, l) in planes.iter().filter(|(_, l)| *l >= MIN_WEIGHT) {
         let d = h - h_res;
         scatter += d * d.transpose() * *l;
         count += 1;
@@ -80,11 +81,6 @@ pub fn joint_motion(
 /// means the parameters moved by about `sqrt(f n)` standard deviations: 0.014 for
 /// `f = 1e-6` and 200 residuals, far inside the estimate's own uncertainty.
 const STOP_DECREASE: f64 = 1e-6;
-
-/// Planes whose weight is below this take no part in the joint estimate: the weights have
-/// rejected their homography (a degenerate or garbage fit can be far from the others, and
-/// even a small weight times a large difference would steer the shared motion).
-pub const MIN_JOINT_WEIGHT: f64 = 0.05;
 
 /// Most planes refined jointly (the heaviest are kept).
 pub const MAX_JOINT_PLANES: usize = 8;
