@@ -6,9 +6,8 @@
 //! law the stages are those of the paper's pipeline: tracking, the per-plane DLTs, the
 //! per-plane errors and areas, the weights, the motion (fusion, subspace, decomposition,
 //! joint refinement), the control law, the integration; for the other laws the law is one
-//! stage. The loop's throughput
-//! (`sim::run` without logs, metrics included) is measured separately, and with `logs` the
-//! same loop writing its full logs.
+//! stage. The loop's throughput (`sim::run` without logs, metrics included) is measured
+//! separately, and with `logs` the same loop writing its full logs.
 
 use crate::control::{
     make_controller, make_proposed, Controller, Diagnostics, LawKind, Observation, Proposed,
