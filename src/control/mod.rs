@@ -165,7 +165,8 @@ impl Diagnostics {
 /// Why a controller cannot produce a twist.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlError {
-    /// Too few features to estimate anything.
+    /// Nothing to compute a twist from at this step: too few features, a degenerate geometry,
+    /// every homography rejected by its weights (the text says which).
     Lost(String),
     /// The law cannot run on this scene at all (e.g. virtual parallax on a planar scene).
     Unsupported(String),
@@ -174,7 +175,7 @@ pub enum ControlError {
 impl fmt::Display for ControlError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ControlError::Lost(why) => write!(f, "features lost: {why}"),
+            ControlError::Lost(why) => write!(f, "lost: {why}"),
             ControlError::Unsupported(why) => write!(f, "the law cannot run on this scene: {why}"),
         }
     }

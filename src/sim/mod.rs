@@ -175,9 +175,7 @@ pub fn run(
                 true_goal: &scene.goal,
             };
             match controller.compute(&obs, &mut diag) {
-                Err(ControlError::Lost(why)) => {
-                    (Some((Status::Lost, format!("features lost: {why}"))), zero)
-                }
+                Err(e @ ControlError::Lost(_)) => (Some((Status::Lost, e.to_string())), zero),
                 Err(e @ ControlError::Unsupported(_)) => {
                     (Some((Status::Unsupported, e.to_string())), zero)
                 }
