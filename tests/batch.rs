@@ -310,3 +310,37 @@ fn servo_run_replays_one_run_of_a_batch() {
         assert!(!refused.exists(), "{bad} wrote {}", refused.display());
     }
 }
+
+/// A run whose start cannot be drawn (`invalid_start` in `runs.csv`: every plane must be in
+/// view, and the starts, within 0.5 deg of a camera turned away from plane B, never see it)
+/// cannot be replayed either: `servo run --batch-run` says so and writes nothing.
+#[test]
+fn a_batch_run_without_a_start_is_not_replayed() {
+    let text = common::scene_text(
+        "position = [0.0, 0.0, 0.0]\ntheta_u_deg = [0.0, -20.0, 0.0]",
+        "[batch]\naround = \"start\"\nposition_box = [0.01, 0.01, 0.01]\nmax_rotation_deg = 0.5\nall_planes_visible = true\n",
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = tmp.path().join("scene.toml");
+    std::fs::write(&scene, text).unwrap();
+    let (b, r) = (tmp.path().join("b"), tmp.path().join("r"));
+    let s = scene.to_str().unwrap();
+    let (code, text) = servo(&[
+        "batch",
+        s,
+        "--runs",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        b.to_str().unwrap(),
+        "-q",
+    ]);
+    assert_eq!(code, 0, "{text}");
+    let rows = std::fs::read_to_string(b.join("runs.csv")).unwrap();
+    assert_eq!(rows.matches(",invalid_start,").count(), 2, "{rows}");
+    let (code, text) = servo(&["run", s, "--batch-run", "3:1", "--out", r.to_str().unwrap()]);
+    assert_eq!(code, 2, "{text}");
+    assert!(text.contains("invalid_start"), "{text}");
+    assert!(!r.exists(), "wrote {}", r.display());
+}
