@@ -176,9 +176,7 @@ pub fn write(dir: &Path, rows: &[Row]) -> io::Result<[PathBuf; 2]> {
         .map_err(|e| io::Error::other(e.to_string()))?;
     let paths = [dir.join("compare.csv"), dir.join("compare.md")];
     for (path, bytes) in paths.iter().zip([csv, markdown(rows).into_bytes()]) {
-        let tmp = path.with_extension("partial");
-        std::fs::write(&tmp, bytes)?;
-        std::fs::rename(&tmp, path)?;
+        crate::log::write_atomic(path, &bytes)?;
     }
     Ok(paths)
 }

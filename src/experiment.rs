@@ -1,11 +1,11 @@
 //! One run of a scene with one law, end to end: controller, loop, logs in an atomic folder.
 
 use crate::control::{make_controller, LawKind};
-use crate::log::{Compression, OutputDir, RunLog, Summary};
+use crate::log::{Compression, Kind, OutputDir, RunLog, Summary};
 use crate::scene::Scene;
 use crate::sim::{self, Recorder, Status, StepRecord};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -77,7 +77,7 @@ pub fn run(
     interrupt: Option<&AtomicBool>,
 ) -> std::io::Result<RunReport> {
     let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
-    let dir = OutputDir::create(&target, opts.force)?;
+    let dir = OutputDir::create(&target, opts.force, Kind::Run)?;
     let mut log = RunLog::create(&dir.file(""), scene, opts.compression)?;
     let mut controller = make_controller(law, scene);
     let show = opts.progress && std::io::stderr().is_terminal();
@@ -110,9 +110,9 @@ pub fn run(
     };
     let ending = format!("{}: {}", outcome.status.name(), outcome.reason);
     log.finish(scene, reconstruction, level, ending)?;
-    std::fs::write(dir.file("summary.json"), summary.to_json())?;
+    crate::log::create_new(&dir.file("summary.json"))?.write_all(summary.to_json().as_bytes())?;
     // The scene as read (the run's start may differ: batches draw it; summary.json has it).
-    std::fs::write(dir.file("scene.toml"), &scene.source)?;
+    crate::log::create_new(&dir.file("scene.toml"))?.write_all(scene.source.as_bytes())?;
     let dir = dir.commit()?;
     Ok(RunReport { summary, dir })
 }

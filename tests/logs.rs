@@ -235,7 +235,7 @@ fn mcap_reads_back_indexed_with_the_expected_channels() {
 }
 
 #[test]
-fn an_existing_folder_is_kept_without_force_and_replaced_with_it() {
+fn an_existing_folder_is_kept_without_force_and_only_a_run_folder_is_replaced_with_it() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("run");
     std::fs::create_dir(&dir).unwrap();
@@ -250,12 +250,20 @@ fn an_existing_folder_is_kept_without_force_and_replaced_with_it() {
     let err = experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap_err();
     assert!(err.to_string().contains("--force"), "{err}");
     assert!(dir.join("keep.txt").exists());
+    // --force replaces only a folder servo wrote: this one holds a user's file.
     let opts = RunOptions {
         force: true,
         ..opts
     };
+    let err = experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap_err();
+    assert!(err.to_string().contains("keep.txt"), "{err}");
+    assert!(dir.join("keep.txt").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
     experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap();
-    assert!(!dir.join("keep.txt").exists() && dir.join("summary.json").exists());
+    let first = std::fs::read(dir.join("steps.csv")).unwrap();
+    experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
+    assert_ne!(std::fs::read(dir.join("steps.csv")).unwrap(), first);
+    assert!(dir.join("summary.json").exists());
     // No temporary folder is left beside it.
     let names: Vec<_> = std::fs::read_dir(tmp.path())
         .unwrap()

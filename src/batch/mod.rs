@@ -14,12 +14,13 @@ pub use table::{
 
 use crate::control::{make_controller, LawKind};
 use crate::geometry::{exp_se3, Pose, Twist};
+use crate::log::{Kind, OutputDir};
 use crate::scene::Scene;
 use crate::sim;
 use crate::world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The `[batch]` table: how random starts are drawn.
@@ -203,12 +204,16 @@ pub fn run_dir(out: &std::path::Path, run: u64, law: LawKind) -> PathBuf {
     out.join("runs").join(format!("{run:06}")).join(law.name())
 }
 
-/// One run of a batch, for one law; never panics (a panic inside is caught and recorded).
-pub fn run_one(
+/// One run of a batch, for one law, its logs (with `--logs summary|full`) written into the
+/// batch folder being written, `work`; never panics (a panic inside is caught and recorded).
+/// The run's folders are created only as real folders below `work` (never through a link),
+/// and a run folder left by an interrupted run of a resumed batch is replaced.
+fn run_one(
     scene: &Scene,
     law: LawKind,
     run: u64,
     opts: &BatchOptions,
+    work: &Path,
     interrupt: Option<&AtomicBool>,
 ) -> RunRow {
     let Some(s) = run_scene(scene, opts.seed, run) else {
@@ -220,12 +225,22 @@ pub fn run_one(
             if opts.panic_on_run == Some(run) {
                 panic!("fault injected into run {run}");
             }
+            // The run's folder below `work`; `whole`: created too (else only its parents).
+            let folder = |whole: bool| -> Result<PathBuf, String> {
+                let rel = run_dir(Path::new(""), run, law);
+                let make = if whole {
+                    rel.as_path()
+                } else {
+                    rel.parent().expect("runs/NNNNNN")
+                };
+                crate::log::create_dirs_within(work, make).map_err(|e| e.to_string())?;
+                Ok(work.join(rel))
+            };
             match opts.logs {
                 Logs::Full => {
-                    let dir = run_dir(&opts.out, run, law);
                     let o = crate::experiment::RunOptions {
-                        out: Some(dir),
-                        force: opts.force,
+                        out: Some(folder(false)?),
+                        force: opts.resume,
                         progress: false,
                         compression: opts.compression,
                     };
@@ -240,10 +255,12 @@ pub fn run_one(
                     let summary =
                         crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
                     if opts.logs == Logs::Summary {
-                        let dir = run_dir(&opts.out, run, law);
-                        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-                        std::fs::write(dir.join("summary.json"), summary.to_json())
-                            .map_err(|e| e.to_string())?;
+                        let dir = folder(true)?;
+                        crate::log::write_atomic(
+                            &dir.join("summary.json"),
+                            summary.to_json().as_bytes(),
+                        )
+                        .map_err(|e| e.to_string())?;
                     }
                     Ok(summary)
                 }
@@ -258,17 +275,9 @@ pub fn run_one(
 }
 
 /// Combines the `runs.csv` of shard folders into the tables an unsharded batch writes (the same
-/// bytes), in `out`.
-pub fn merge(dirs: &[PathBuf], out: &std::path::Path, force: bool) -> std::io::Result<Vec<RunRow>> {
-    if out.join("runs.csv").exists() && !force {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::AlreadyExists,
-            format!(
-                "{} already holds a batch: pass --force to replace it",
-                out.display()
-            ),
-        ));
-    }
+/// bytes), in `out` (a new folder, or with `force` a batch folder servo wrote, replaced whole).
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> std::io::Result<Vec<RunRow>> {
+    let dir = OutputDir::create(out, force, Kind::Batch)?;
     let mut rows = Vec::new();
     for d in dirs {
         rows.extend(read_runs(&d.join("runs.csv"))?);
@@ -286,8 +295,8 @@ pub fn merge(dirs: &[PathBuf], out: &std::path::Path, force: bool) -> std::io::R
             ),
         ));
     }
-    std::fs::create_dir_all(out)?;
-    write_tables(out, &rows)?;
+    write_tables(dir.path(), &rows)?;
+    dir.commit()?;
     Ok(rows)
 }
 
@@ -310,47 +319,40 @@ pub fn run_batch(
         complete: false,
     };
     let mut done: Vec<RunRow> = Vec::new();
-    let state_path = opts.out.join("batch.json");
-    if opts.out.join("runs.csv").exists() {
-        if opts.resume {
-            let old: BatchState = std::fs::read_to_string(&state_path)
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-                .ok_or_else(|| {
-                    std::io::Error::other(format!(
-                        "{} has no readable batch.json to resume from",
-                        opts.out.display()
-                    ))
-                })?;
-            if (old.runs, old.seed, &old.laws, &old.shard)
-                != (state.runs, state.seed, &state.laws, &state.shard)
-            {
-                return Err(std::io::Error::other(format!(
-                    "{} holds another batch ({} runs, seed {}, laws {}, shard {}): resume with the same options",
-                    opts.out.display(),
-                    old.runs,
-                    old.seed,
-                    old.laws.join(","),
-                    old.shard
-                )));
-            }
-            done = read_runs(&opts.out.join("runs.csv"))?;
-        } else if !opts.force {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::AlreadyExists,
-                format!(
-                    "{} already holds a batch: pass --resume to finish it, --force to replace it, or --out another folder",
+    // A new batch is written under a temporary name and renamed when its tables are written
+    // (`--force` replaces a batch folder servo wrote, whole); a resumed one in place.
+    let resuming = opts.resume && std::fs::symlink_metadata(&opts.out).is_ok();
+    let dir = if resuming {
+        OutputDir::in_place(&opts.out, Kind::Batch)?
+    } else {
+        OutputDir::create(&opts.out, opts.force, Kind::Batch)?
+    };
+    let work = dir.path().to_path_buf();
+    let state_path = work.join("batch.json");
+    if resuming {
+        let old: BatchState = std::fs::read_to_string(&state_path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .ok_or_else(|| {
+                std::io::Error::other(format!(
+                    "{} has no readable batch.json to resume from",
                     opts.out.display()
-                ),
-            ));
+                ))
+            })?;
+        if (old.runs, old.seed, &old.laws, &old.shard)
+            != (state.runs, state.seed, &state.laws, &state.shard)
+        {
+            return Err(std::io::Error::other(format!(
+                "{} holds another batch ({} runs, seed {}, laws {}, shard {}): resume with the same options",
+                opts.out.display(),
+                old.runs,
+                old.seed,
+                old.laws.join(","),
+                old.shard
+            )));
         }
+        done = read_runs(&work.join("runs.csv"))?;
     }
-    std::fs::create_dir_all(&opts.out).map_err(|e| {
-        std::io::Error::new(
-            e.kind(),
-            format!("cannot create {}: {e}", opts.out.display()),
-        )
-    })?;
     let all: Vec<(u64, LawKind)> = (0..opts.runs)
         .filter(|i| i % m == k - 1)
         .flat_map(|i| opts.laws.iter().map(move |&l| (i, l)))
@@ -372,7 +374,7 @@ pub fn run_batch(
                 if interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
                     return None;
                 }
-                let row = run_one(scene, law, i, opts, interrupt);
+                let row = run_one(scene, law, i, opts, &work, interrupt);
                 counts.add(law, row.status == "converged");
                 if let Some(b) = &bar {
                     b.inc(1);
@@ -391,11 +393,10 @@ pub fn run_batch(
     rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
     state.done = rows.len() as u64;
     state.complete = state.done == state.total;
-    write_tables(&opts.out, &rows)?;
+    write_tables(&work, &rows)?;
     let json = serde_json::to_string_pretty(&state).expect("state serialises") + "\n";
-    let tmp = state_path.with_extension("partial");
-    std::fs::write(&tmp, json)?;
-    std::fs::rename(&tmp, &state_path)?;
+    crate::log::write_atomic(&state_path, json.as_bytes())?;
+    dir.commit()?;
     Ok(BatchOutcome { rows, state })
 }
 

@@ -3,7 +3,7 @@
 
 use crate::control::LawKind;
 use crate::geometry::Pose;
-use crate::log::Summary;
+use crate::log::{write_atomic, Summary};
 use std::io;
 use std::path::Path;
 
@@ -221,13 +221,6 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
             }
         })
         .collect()
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes)
-        .map_err(|e| io::Error::new(e.kind(), format!("cannot write {}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path)
 }
 
 /// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`.

@@ -44,8 +44,7 @@ pub struct CsvLog {
 /// columns).
 fn create_file(dir: &Path, name: &str, header: &str) -> io::Result<File> {
     let path = dir.join(name);
-    let mut file = File::create(&path)
-        .map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display())))?;
+    let mut file = super::create_new(&path)?;
     file.write_all(header.as_bytes())?;
     Ok(file)
 }

@@ -219,9 +219,7 @@ impl McapLog {
             // The fastest levels; zstd on its own worker threads.
             .compression_level(1)
             .chunk_size(Some(1 << 20));
-        let file = File::create(path).map_err(|e| {
-            io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
-        })?;
+        let file = super::create_new(path)?;
         let handle = context
             .mcap_writer_with_options(options)
             // Chunks go straight to the file: a buffer of a chunk's size makes that a few large

@@ -11,7 +11,7 @@ mod writer;
 
 use csv_log::CsvLog;
 use mcap_log::McapLog;
-pub use output::OutputDir;
+pub use output::{create_dirs_within, create_new, write_atomic, Kind, OutputDir};
 pub use summary::{ReconstructedPlane, Summary};
 pub use writer::RunLog;
 

@@ -1,66 +1,363 @@
-//! An output folder written under a temporary name and renamed into place when complete, so
-//! that a folder with the final name is always a complete run.
+//! Output folders and files that appear only when complete, replace only what servo wrote, and
+//! never write through a link.
+//!
+//! - A folder is written under a temporary sibling `.NAME.partial-PID[-K]`, created exclusively
+//!   (an existing entry of that name, a planted link included, is never reused), and renamed to
+//!   its final name when complete: a folder with the final name is always complete.
+//! - `--force` replaces an existing folder only when servo wrote it ([`Kind`]: a run folder holds
+//!   a servo `summary.json`, a batch folder its `batch.json` or `runs.csv`, and nothing but the
+//!   files servo writes there); anything else is refused before any work is done. The old
+//!   folder is moved aside, the new one renamed into place, then the old one removed: the final
+//!   name never holds a mix of old and new files.
+//! - Files are created with `create_new` (never following or truncating an existing entry), and
+//!   single files are replaced by renaming a fresh temporary file over them ([`write_atomic`]),
+//!   which replaces a link rather than writing through it.
 
-use std::io;
-use std::path::{Path, PathBuf};
+use std::ffi::OsString;
+use std::fs::{File, OpenOptions};
+use std::io::{self, Write};
+use std::path::{Component, Path, PathBuf};
 
-/// A run's output folder in the making.
+/// What kind of folder servo writes, to recognise one it may replace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// One run's logs (`servo run`, a batch's `--logs full` run).
+    Run,
+    /// A batch or merged batch (`servo batch`, `servo merge`).
+    Batch,
+}
+
+/// Files `servo run` writes into a run folder.
+pub const RUN_FILES: [&str; 6] = [
+    "steps.csv",
+    "features.csv",
+    "weights.csv",
+    "run.mcap",
+    "summary.json",
+    "scene.toml",
+];
+
+/// Figures `servo plot` writes into a run folder (each as `.svg` and `.png`).
+pub const RUN_FIGURES: [&str; 5] = [
+    "twist-linear",
+    "twist-angular",
+    "weights",
+    "camera-path",
+    "image-trajectories",
+];
+
+/// Files `servo batch` and `servo merge` write into a batch folder, besides the `runs` folder.
+pub const BATCH_FILES: [&str; 4] = ["runs.csv", "aggregate.csv", "aggregate.md", "batch.json"];
+
+/// Figures `servo plot` writes into a batch folder.
+pub const BATCH_FIGURES: [&str; 3] = [
+    "histogram-steps",
+    "histogram-final-translation-error",
+    "histogram-final-rotation-error",
+];
+
+fn error(kind: io::ErrorKind, message: String) -> io::Error {
+    io::Error::new(kind, message)
+}
+
+/// `(parent, name)` of an output path: the last component must name a folder (`dir/.` is
+/// `dir`; `..`, `/` and the empty path are refused).
+fn split(target: &Path) -> io::Result<(PathBuf, OsString)> {
+    let Some(Component::Normal(name)) = target.components().next_back() else {
+        return Err(error(
+            io::ErrorKind::InvalidInput,
+            format!(
+                "{} names no folder: give a folder name, e.g. runs/mine",
+                target.display()
+            ),
+        ));
+    };
+    let parent = target
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    Ok((parent.to_path_buf(), name.to_os_string()))
+}
+
+/// `target` as [`split`] reads it: `dir/.` is `dir`, a bare name stays bare.
+fn normalized(target: &Path) -> io::Result<PathBuf> {
+    let (parent, name) = split(target)?;
+    Ok(
+        match target.parent().filter(|p| !p.as_os_str().is_empty()) {
+            Some(_) => parent.join(name),
+            None => PathBuf::from(name),
+        },
+    )
+}
+
+/// Why `dir` is not a folder servo wrote of `kind`, or `None` when it is.
+fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) => return Some(format!("it cannot be read ({e})")),
+    };
+    let (files, figures, marker): (&[&str], &[&str], &[&str]) = match kind {
+        Kind::Run => (&RUN_FILES, &RUN_FIGURES, &["summary.json"]),
+        Kind::Batch => (&BATCH_FILES, &BATCH_FIGURES, &["batch.json", "runs.csv"]),
+    };
+    let mut marked = false;
+    for entry in entries {
+        let Ok(entry) = entry else {
+            return Some("it cannot be read".into());
+        };
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let Ok(meta) = std::fs::symlink_metadata(entry.path()) else {
+            return Some(format!("{name} cannot be read"));
+        };
+        let figure = name
+            .strip_suffix(".svg")
+            .or_else(|| name.strip_suffix(".png"))
+            .is_some_and(|stem| figures.contains(&stem));
+        let known = if kind == Kind::Batch && name == "runs" {
+            meta.is_dir() && runs_folder_is_servos(&entry.path())
+        } else {
+            meta.is_file() && (files.contains(&name.as_ref()) || figure)
+        };
+        if !known {
+            return Some(format!("it holds {name}, which servo does not write there"));
+        }
+        marked |= marker.contains(&name.as_ref());
+    }
+    if !marked {
+        return Some(format!("it has no {}", marker.join(" or ")));
+    }
+    if kind == Kind::Run {
+        let text = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default();
+        let json: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+        if !["scene", "law", "status"]
+            .iter()
+            .all(|k| json.get(k).is_some())
+        {
+            return Some("its summary.json is not a servo summary".into());
+        }
+    }
+    None
+}
+
+/// A batch's `runs` folder holds only run-number folders (`000042`).
+fn runs_folder_is_servos(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries.into_iter().all(|e| {
+            e.is_ok_and(|e| {
+                let name = e.file_name();
+                let name = name.to_string_lossy();
+                name.len() >= 6
+                    && name.bytes().all(|b| b.is_ascii_digit())
+                    && std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_dir())
+            })
+        })
+    })
+}
+
+/// Checks that `target` may be written: absent, or (with `force`) a real folder servo wrote.
+fn check_replaceable(target: &Path, force: bool, kind: Kind) -> io::Result<bool> {
+    let meta = match std::fs::symlink_metadata(target) {
+        Ok(m) => m,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => {
+            return Err(error(
+                e.kind(),
+                format!("cannot create {}: {e}", target.display()),
+            ))
+        }
+    };
+    if !force {
+        return Err(error(
+            io::ErrorKind::AlreadyExists,
+            format!(
+                "{} already exists: pass --force to replace it, or --out another folder",
+                target.display()
+            ),
+        ));
+    }
+    let why = if meta.file_type().is_symlink() {
+        Some("it is a symbolic link".to_string())
+    } else if !meta.is_dir() {
+        Some("it is not a folder".to_string())
+    } else {
+        not_written_by_servo(target, kind)
+    };
+    match why {
+        None => Ok(true),
+        Some(why) => Err(error(
+            io::ErrorKind::AlreadyExists,
+            format!(
+                "{} is not a {} folder servo wrote ({why}): --force replaces only servo's own \
+                 folders; remove it yourself or --out another folder",
+                target.display(),
+                match kind {
+                    Kind::Run => "run",
+                    Kind::Batch => "batch",
+                }
+            ),
+        )),
+    }
+}
+
+/// A fresh sibling `.NAME.TAG-PID` (then `-1`, `-2`, ...) of `parent/name` that did not exist,
+/// made by `make` (which must fail when the path exists).
+fn fresh_sibling<T>(
+    parent: &Path,
+    name: &OsString,
+    tag: &str,
+    mut make: impl FnMut(&Path) -> io::Result<T>,
+) -> io::Result<(PathBuf, T)> {
+    let stem = format!(".{}.{tag}-{}", name.to_string_lossy(), std::process::id());
+    for k in 0..100 {
+        let path = if k == 0 {
+            parent.join(&stem)
+        } else {
+            parent.join(format!("{stem}-{k}"))
+        };
+        match make(&path) {
+            Ok(t) => return Ok((path, t)),
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
+            Err(e) => {
+                return Err(error(
+                    e.kind(),
+                    format!("cannot create {}: {e}", path.display()),
+                ))
+            }
+        }
+    }
+    Err(error(
+        io::ErrorKind::AlreadyExists,
+        format!(
+            "cannot create a temporary {} in {}: 100 names taken",
+            tag,
+            parent.display()
+        ),
+    ))
+}
+
+/// Creates `path` for writing; fails when anything (a link included) is there already.
+pub fn create_new(path: &Path) -> io::Result<File> {
+    OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
+        .map_err(|e| error(e.kind(), format!("cannot create {}: {e}", path.display())))
+}
+
+/// Replaces the file `path` with `bytes`: written to a fresh temporary sibling, then renamed
+/// over `path` (a link at `path` is replaced, never followed). A failed write leaves `path` as
+/// it was and removes the temporary file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let (parent, name) = split(path)?;
+    let (tmp, mut file) = fresh_sibling(&parent, &name, "partial", create_new)?;
+    let written = file
+        .write_all(bytes)
+        .and_then(|()| file.sync_data())
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(error(
+            e.kind(),
+            format!("cannot write {}: {e}", path.display()),
+        ));
+    }
+    Ok(())
+}
+
+/// Creates the folders of `rel` below `base` (a folder servo writes into), refusing a link or a
+/// file anywhere on the way: per-run files are written only inside real folders.
+pub fn create_dirs_within(base: &Path, rel: &Path) -> io::Result<PathBuf> {
+    let mut dir = base.to_path_buf();
+    for c in rel.components() {
+        let Component::Normal(c) = c else {
+            return Err(error(
+                io::ErrorKind::InvalidInput,
+                format!("{} is not a plain relative path", rel.display()),
+            ));
+        };
+        dir.push(c);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
+                let real = std::fs::symlink_metadata(&dir).is_ok_and(|m| m.is_dir());
+                if !real {
+                    return Err(error(
+                        io::ErrorKind::AlreadyExists,
+                        format!(
+                            "{} is not a folder servo made (a link or a file): remove it",
+                            dir.display()
+                        ),
+                    ));
+                }
+            }
+            Err(e) => {
+                return Err(error(
+                    e.kind(),
+                    format!("cannot create {}: {e}", dir.display()),
+                ))
+            }
+        }
+    }
+    Ok(dir)
+}
+
+/// An output folder in the making.
 #[derive(Debug)]
 pub struct OutputDir {
-    tmp: PathBuf,
+    /// Where the files go: the temporary sibling, or the folder itself when resumed in place.
+    work: PathBuf,
     target: PathBuf,
-    force: bool,
+    kind: Kind,
+    /// The target exists and is replaced on commit.
+    replace: bool,
+    /// Written in place (a resumed batch): nothing to rename, nothing to remove.
+    in_place: bool,
     committed: bool,
 }
 
 impl OutputDir {
-    /// Prepares `target`: fails when it exists and `force` is false; otherwise creates a fresh
-    /// temporary sibling `.NAME.partial-PID` to write into.
-    pub fn create(target: &Path, force: bool) -> io::Result<Self> {
-        if target.exists() && !force {
-            return Err(io::Error::new(
-                io::ErrorKind::AlreadyExists,
-                format!(
-                    "{} already exists: pass --force to replace it, or --out another folder",
-                    target.display()
-                ),
-            ));
-        }
-        let name = target.file_name().ok_or_else(|| {
-            io::Error::new(
-                io::ErrorKind::InvalidInput,
-                format!("{} names no folder", target.display()),
-            )
-        })?;
-        let parent = target
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| {
-            io::Error::new(e.kind(), format!("cannot create {}: {e}", parent.display()))
-        })?;
-        let tmp = parent.join(format!(
-            ".{}.partial-{}",
-            name.to_string_lossy(),
-            std::process::id()
-        ));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp)?;
-        }
-        std::fs::create_dir(&tmp).map_err(|e| {
-            io::Error::new(e.kind(), format!("cannot create {}: {e}", tmp.display()))
-        })?;
+    /// Prepares `target`: fails when it exists, unless `force` is given and it is a folder
+    /// servo wrote of `kind`; then creates a fresh temporary sibling to write into.
+    pub fn create(target: &Path, force: bool, kind: Kind) -> io::Result<Self> {
+        let (parent, name) = split(target)?;
+        let target = normalized(target)?;
+        let replace = check_replaceable(&target, force, kind)?;
+        std::fs::create_dir_all(&parent)
+            .map_err(|e| error(e.kind(), format!("cannot create {}: {e}", parent.display())))?;
+        let (work, ()) = fresh_sibling(&parent, &name, "partial", |p| std::fs::create_dir(p))?;
         Ok(Self {
-            tmp,
-            target: target.to_path_buf(),
-            force,
+            work,
+            target,
+            kind,
+            replace,
+            in_place: false,
             committed: false,
         })
     }
 
+    /// An existing folder servo wrote of `kind`, written into where it is (a batch resumed).
+    pub fn in_place(target: &Path, kind: Kind) -> io::Result<Self> {
+        let target = normalized(target)?;
+        check_replaceable(&target, true, kind)?;
+        Ok(Self {
+            work: target.clone(),
+            target,
+            kind,
+            replace: false,
+            in_place: true,
+            committed: false,
+        })
+    }
+
+    /// The folder being written (temporary until [`commit`](Self::commit)).
+    pub fn path(&self) -> &Path {
+        &self.work
+    }
+
     /// Path of a file inside the folder being written.
     pub fn file(&self, name: &str) -> PathBuf {
-        self.tmp.join(name)
+        self.work.join(name)
     }
 
     /// The final folder.
@@ -68,13 +365,52 @@ impl OutputDir {
         &self.target
     }
 
-    /// Moves the complete folder into place (replacing an old one when forced).
+    /// Moves the complete folder into place. An old folder is checked again, moved aside,
+    /// replaced, then removed; when that removal fails the new folder is in place and the
+    /// error names where the old one was left.
     pub fn commit(mut self) -> io::Result<PathBuf> {
-        if self.target.exists() && self.force {
-            std::fs::remove_dir_all(&self.target)?;
+        if self.in_place {
+            self.committed = true;
+            return Ok(self.target.clone());
         }
-        std::fs::rename(&self.tmp, &self.target)?;
+        let (parent, name) = split(&self.target)?;
+        let old = if self.replace && check_replaceable(&self.target, true, self.kind)? {
+            let (old, ()) = fresh_sibling(&parent, &name, "old", |p| {
+                // Claim the name, then move the old folder onto it (rename replaces an empty
+                // folder).
+                std::fs::create_dir(p)?;
+                std::fs::rename(&self.target, p).inspect_err(|_| {
+                    let _ = std::fs::remove_dir(p);
+                })
+            })?;
+            Some(old)
+        } else {
+            None
+        };
+        std::fs::rename(&self.work, &self.target).map_err(|e| {
+            error(
+                e.kind(),
+                format!(
+                    "cannot move {} to {}: {e}",
+                    self.work.display(),
+                    self.target.display()
+                ),
+            )
+        })?;
         self.committed = true;
+        if let Some(old) = old {
+            std::fs::remove_dir_all(&old).map_err(|e| {
+                error(
+                    e.kind(),
+                    format!(
+                        "{} is complete, but the folder it replaced could not be removed and is \
+                         left in {}: {e}",
+                        self.target.display(),
+                        old.display()
+                    ),
+                )
+            })?;
+        }
         Ok(self.target.clone())
     }
 }
@@ -82,8 +418,8 @@ impl OutputDir {
 impl Drop for OutputDir {
     /// An output folder that was never committed is removed: nothing half-written is left.
     fn drop(&mut self) {
-        if !self.committed {
-            let _ = std::fs::remove_dir_all(&self.tmp);
+        if !self.committed && !self.in_place {
+            let _ = std::fs::remove_dir_all(&self.work);
         }
     }
 }

@@ -1,0 +1,257 @@
+//! Output folders on real `servo` processes: `--force` replaces only what servo wrote, whole,
+//! and nothing is ever written through a planted link.
+
+use std::os::unix::fs::symlink;
+use std::path::Path;
+use std::process::Command;
+
+/// Runs `servo ARGS` in `cwd`: (exit code, stderr).
+fn servo(cwd: &Path, args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_servo"))
+        .current_dir(cwd)
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn scene() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs/planar.toml")
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// No temporary folder or file of servo's is left beside `dir`'s entries.
+fn no_leftovers(dir: &Path) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(
+            !name.contains(".partial") && !name.contains(".old-"),
+            "left behind: {}",
+            dir.join(name).display()
+        );
+    }
+}
+
+#[test]
+fn force_refuses_a_folder_servo_did_not_write() {
+    let tmp = tempfile::tempdir().unwrap();
+    let project = tmp.path().join("project");
+    std::fs::create_dir_all(project.join("src")).unwrap();
+    std::fs::write(project.join("NOTES.md"), "mine").unwrap();
+    std::fs::write(project.join("src/lib.rs"), "// mine").unwrap();
+    let s = scene();
+    // The folder itself, the same with a trailing `/.`, and run from inside it.
+    for (cwd, out) in [
+        (tmp.path(), "project"),
+        (tmp.path(), "project/."),
+        (project.as_path(), "."),
+    ] {
+        let (code, err) = servo(cwd, &["run", &s, "--out", out, "--force", "--quiet"]);
+        assert_ne!(code, 0, "{out}: {err}");
+        assert!(
+            err.contains("servo wrote") || err.contains("names no folder"),
+            "{out}: {err}"
+        );
+        assert_eq!(read(&project.join("NOTES.md")), "mine");
+        assert_eq!(read(&project.join("src/lib.rs")), "// mine");
+    }
+    no_leftovers(tmp.path());
+    // A run folder a user added a file to is no longer only servo's.
+    let run = tmp.path().join("run");
+    let out = run.to_str().unwrap();
+    assert_eq!(
+        servo(tmp.path(), &["run", &s, "--out", out, "--quiet"]).0,
+        0
+    );
+    std::fs::write(run.join("notes.txt"), "mine").unwrap();
+    let (code, err) = servo(tmp.path(), &["run", &s, "--out", out, "--force", "--quiet"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("notes.txt"), "{err}");
+    assert_eq!(read(&run.join("notes.txt")), "mine");
+    // A file, and a link to a run folder, are not replaced either.
+    std::fs::write(tmp.path().join("file"), "mine").unwrap();
+    let (code, _) = servo(
+        tmp.path(),
+        &["run", &s, "--out", "file", "--force", "--quiet"],
+    );
+    assert_ne!(code, 0);
+    assert_eq!(read(&tmp.path().join("file")), "mine");
+    std::fs::remove_file(run.join("notes.txt")).unwrap();
+    symlink(&run, tmp.path().join("link")).unwrap();
+    let (code, err) = servo(
+        tmp.path(),
+        &["run", &s, "--out", "link", "--force", "--quiet"],
+    );
+    assert_ne!(code, 0);
+    assert!(err.contains("symbolic link"), "{err}");
+    assert!(run.join("summary.json").is_file());
+}
+
+#[test]
+fn force_replaces_a_run_folder_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let out = run.to_str().unwrap();
+    let s = scene();
+    assert_eq!(
+        servo(tmp.path(), &["run", &s, "--out", out, "--quiet"]).0,
+        0
+    );
+    let first = read(&run.join("steps.csv"));
+    // Figures are servo's too: the folder stays replaceable after `servo plot`.
+    if std::path::Path::new("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf").is_file() {
+        assert_eq!(servo(tmp.path(), &["plot", out]).0, 0);
+    }
+    // Without --force: refused, untouched.
+    let (code, err) = servo(tmp.path(), &["run", &s, "--out", out, "--quiet"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("already exists"), "{err}");
+    // With --force, every file is the new run's (the same scene and seed: the same bytes).
+    let (code, err) = servo(tmp.path(), &["run", &s, "--out", out, "--force", "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(read(&run.join("steps.csv")), first);
+    assert!(!run.join("weights.png").exists(), "old figures survived");
+    no_leftovers(tmp.path());
+}
+
+#[test]
+fn batch_force_replaces_the_whole_batch_and_refuses_other_folders() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let out = tmp.path().join("b");
+    let o = out.to_str().unwrap();
+    let batch = |seed: &str, runs: &str, extra: &[&str]| {
+        let mut args = vec![
+            "batch", &s, "--runs", runs, "--seed", seed, "--out", o, "--quiet", "--logs", "summary",
+        ];
+        args.extend_from_slice(extra);
+        servo(tmp.path(), &args)
+    };
+    assert_eq!(batch("1", "3", &[]).0, 0);
+    let (code, err) = batch("99", "2", &["--force"]);
+    assert_eq!(code, 0, "{err}");
+    // Only the new batch's runs: no run 2 left from the old one, every summary of seed 99.
+    let mut runs: Vec<String> = std::fs::read_dir(out.join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    runs.sort();
+    assert_eq!(runs, ["000000", "000001"]);
+    let seeds = read(&out.join("runs.csv"));
+    for r in 0..2u64 {
+        let summary = read(&out.join(format!("runs/{r:06}/proposed/summary.json")));
+        let seed = servo::batch::run_seed(99, r).to_string();
+        assert!(summary.contains(&seed) && seeds.contains(&seed), "run {r}");
+    }
+    no_leftovers(tmp.path());
+    // A folder holding a user's files (no runs.csv) is never written into.
+    let user = tmp.path().join("user");
+    std::fs::create_dir(&user).unwrap();
+    std::fs::write(user.join("aggregate.md"), "mine").unwrap();
+    for extra in [&[][..], &["--force"][..]] {
+        let mut args = vec![
+            "batch", &s, "--runs", "2", "--seed", "1", "--out", "user", "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let (code, err) = servo(tmp.path(), &args);
+        assert_ne!(code, 0, "{extra:?}");
+        assert!(err.contains("user"), "{err}");
+        assert_eq!(read(&user.join("aggregate.md")), "mine");
+        assert_eq!(std::fs::read_dir(&user).unwrap().count(), 1);
+    }
+    // merge --force replaces only a batch folder too.
+    let (code, _) = servo(tmp.path(), &["merge", o, "--out", "user", "--force"]);
+    assert_ne!(code, 0);
+    assert_eq!(read(&user.join("aggregate.md")), "mine");
+    let (code, err) = servo(tmp.path(), &["merge", o, "--out", "merged"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(read(&tmp.path().join("merged/runs.csv")), seeds);
+}
+
+#[test]
+fn planted_links_are_never_written_through() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let victim = tmp.path().join("victim.txt");
+    std::fs::write(&victim, "victim").unwrap();
+    // A resumable batch folder with links planted where servo writes its tables and runs.
+    let out = tmp.path().join("b");
+    let o = out.to_str().unwrap();
+    let args = |extra: &[&'static str]| {
+        let mut a = vec![
+            "batch", &s, "--runs", "2", "--seed", "1", "--out", o, "--quiet", "--logs", "summary",
+        ];
+        a.extend_from_slice(extra);
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let run = |a: Vec<String>| {
+        servo(
+            tmp.path(),
+            &a.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+        )
+    };
+    assert_eq!(run(args(&[])).0, 0);
+    let tables = read(&out.join("runs.csv"));
+    // Links at the temporary names of the tables (the pid is not known in advance: plant the
+    // links that an earlier servo used, `NAME.partial`), and over the tables themselves.
+    for name in [
+        "batch.partial",
+        "runs.partial",
+        "aggregate.partial",
+        ".runs.csv.partial",
+    ] {
+        symlink(&victim, out.join(name)).unwrap();
+    }
+    std::fs::remove_file(out.join("runs.csv")).unwrap();
+    symlink(&victim, out.join("runs.csv")).unwrap();
+    // A resume refuses a folder with entries servo did not write.
+    let (code, err) = run(args(&["--resume"]));
+    assert_ne!(code, 0);
+    assert!(err.contains("servo"), "{err}");
+    assert_eq!(read(&victim), "victim");
+    // A run's summary.json replaced by a link, inside an otherwise genuine batch: --force
+    // builds a fresh folder and never opens the link.
+    for name in [
+        "batch.partial",
+        "runs.partial",
+        "aggregate.partial",
+        ".runs.csv.partial",
+    ] {
+        std::fs::remove_file(out.join(name)).unwrap();
+    }
+    std::fs::remove_file(out.join("runs.csv")).unwrap();
+    std::fs::write(out.join("runs.csv"), &tables).unwrap();
+    let summary = out.join("runs/000000/proposed/summary.json");
+    std::fs::remove_file(&summary).unwrap();
+    symlink(&victim, &summary).unwrap();
+    let (code, err) = run(args(&["--force"]));
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(read(&victim), "victim");
+    assert!(!std::fs::symlink_metadata(&summary).unwrap().is_symlink());
+    // A link as the runs folder of a batch being resumed: refused, nothing written through it.
+    let elsewhere = tmp.path().join("elsewhere");
+    std::fs::create_dir(&elsewhere).unwrap();
+    std::fs::remove_dir_all(out.join("runs")).unwrap();
+    symlink(&elsewhere, out.join("runs")).unwrap();
+    let state = read(&out.join("batch.json")).replace("\"complete\": true", "\"complete\": false");
+    std::fs::write(out.join("batch.json"), state).unwrap();
+    let (code, _) = run(args(&["--resume"]));
+    assert_ne!(code, 0);
+    assert_eq!(std::fs::read_dir(&elsewhere).unwrap().count(), 0);
+    // A link at a run folder's final name: `servo run` refuses to replace it.
+    let (code, _) = servo(
+        tmp.path(),
+        &["run", &s, "--out", "victim.txt", "--quiet", "--force"],
+    );
+    assert_ne!(code, 0);
+    assert_eq!(read(&victim), "victim");
+}
