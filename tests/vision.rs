@@ -1116,3 +1116,208 @@ fn visible_keeps_the_solutions_with_fewest_points_behind_counted_one_by_one() {
         "some cases must have no solution that sees every point in front"
     );
 }
+
+/// The DLT's conditioned design matrix, written independently of the library (Hartley
+/// conditioning, the rows `[a^T, 0, -x a^T]`, `[0, a^T, -y a^T]` of `b x (H a) = 0`), with the
+/// conditionings `(T1, T2)`.
+fn design_matrix(
+    cur: &[Point2<f64>],
+    goal: &[Point2<f64>],
+) -> (nalgebra::DMatrix<f64>, Matrix3<f64>, Matrix3<f64>) {
+    let cond = |pts: &[Point2<f64>]| {
+        let n = pts.len() as f64;
+        let c = pts.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
+        let mean = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
+        let s = 2f64.sqrt() / mean;
+        Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
+    };
+    let (t1, t2) = (cond(cur), cond(goal));
+    let mut a = nalgebra::DMatrix::<f64>::zeros(2 * cur.len().max(5), 9);
+    for (k, (p, q)) in cur.iter().zip(goal).enumerate() {
+        let x = t1 * Vector3::new(p.x, p.y, 1.0);
+        let y = t2 * Vector3::new(q.x, q.y, 1.0);
+        for j in 0..3 {
+            a[(2 * k, j)] = x[j];
+            a[(2 * k, 6 + j)] = -y.x * x[j];
+            a[(2 * k + 1, 3 + j)] = x[j];
+            a[(2 * k + 1, 6 + j)] = -y.y * x[j];
+        }
+    }
+    (a, t1, t2)
+}
+
+/// Thin strips (1-40 px tall, the layouts where a Gram-matrix solver loses the null vector),
+/// well-spread 4-point sets and near-collinear sets, noise-free and at 0.3 px: wherever the
+/// data determine the homography (the reference's second smallest singular value above 1e-6 of
+/// its largest) the DLT returns it, it is the reference's null vector to rounding (angle at
+/// most 2e-10 plus 1e-12 times the reference's condition `sigma_1 / (sigma_8 - sigma_9)`), and
+/// on exact data it maps every point onto its goal to 1e-6 px; where they do not (below 1e-10)
+/// it returns `None`. The reference: the dense SVD of the design matrix, its right singular
+/// vector of least `|A v|` (chosen by that residual, not by the index of a singular value).
+#[test]
+fn dlt_matches_an_svd_reference_on_thin_strips_four_points_and_near_collinear_sets() {
+    let f = 800.0;
+    let to_normalized = |u: f64, v: f64| Vector3::new((u - 320.0) / f, (v - 240.0) / f, 1.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(1909);
+    let (mut checked, mut undetermined, mut worst_px) = (0, 0, 0.0f64);
+    for i in 0..2400 {
+        let case = Case::random(&mut rng);
+        let family = i % 3;
+        let pixels: Vec<(f64, f64)> = match family {
+            // A strip of 25 points (a 5 x 5 grid or random), rotated in the image.
+            0 => {
+                let height = [1.0, 2.0, 4.0, 8.0, 16.0, 40.0][(i / 3) % 6];
+                let length = rng.gen_range(100.0..500.0);
+                let angle: f64 = rng.gen_range(0.0..std::f64::consts::PI);
+                let (c, s) = (angle.cos(), angle.sin());
+                let centre = (rng.gen_range(200.0..440.0), rng.gen_range(150.0..330.0));
+                let grid = rng.gen_bool(0.5);
+                (0..25)
+                    .map(|k| {
+                        let (a, b) = if grid {
+                            ((k % 5) as f64 / 4.0 - 0.5, (k / 5) as f64 / 4.0 - 0.5)
+                        } else {
+                            (rng.gen_range(-0.5..0.5), rng.gen_range(-0.5..0.5))
+                        };
+                        let (x, y) = (a * length, b * height);
+                        (centre.0 + c * x - s * y, centre.1 + s * x + c * y)
+                    })
+                    .collect()
+            }
+            // Four points spread over the image.
+            1 => (0..4)
+                .map(|_| (rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0)))
+                .collect(),
+            // Points on a line, one or two of them off it by 1e-4 .. 1 px.
+            _ => {
+                let count = rng.gen_range(5..20);
+                let off = 10f64.powf(rng.gen_range(-4.0..0.0));
+                let angle: f64 = rng.gen_range(0.0..std::f64::consts::PI);
+                let (c, s) = (angle.cos(), angle.sin());
+                let extra = rng.gen_range(1..3);
+                (0..count)
+                    .map(|k| {
+                        let x = (k as f64 / (count - 1) as f64 - 0.5) * 400.0;
+                        let y = if k < extra { off } else { 0.0 };
+                        (320.0 + c * x - s * y, 240.0 + s * x + c * y)
+                    })
+                    .collect()
+            }
+        };
+        let noise = if i % 2 == 0 { 0.0 } else { 0.3 };
+        let (mut cur, mut goal) = (vec![], vec![]);
+        let mut in_front = true;
+        for &(u, v) in &pixels {
+            let m = to_normalized(u, v);
+            let (z, z_goal, g) = case.view(&m);
+            in_front &= z > 0.1 && z_goal > 0.1;
+            let (a, b): (f64, f64) = (
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
+            cur.push(Point2::new(m.x, m.y));
+            goal.push(g + nalgebra::Vector2::new(a, b) * (noise / f));
+        }
+        if !in_front {
+            continue;
+        }
+        let (a, t1, t2) = design_matrix(&cur, &goal);
+        let svd = a.clone().svd(true, true);
+        let v_t = svd.v_t.unwrap();
+        let mut sv: Vec<f64> = svd.singular_values.iter().copied().collect();
+        sv.sort_by(f64::total_cmp);
+        let mut v_ref = (0..9)
+            .map(|k| v_t.row(k).transpose().normalize())
+            .min_by(|x, y| (&a * x).norm().total_cmp(&(&a * y).norm()))
+            .unwrap();
+        // Polished by inverse iteration on A^T A, shifted just below its Rayleigh quotient
+        // (the dense SVD's vectors are only as accurate as its convergence test).
+        let gram = a.transpose() * &a;
+        for _ in 0..3 {
+            let rho = (&a * &v_ref).norm_squared();
+            let shifted = &gram - nalgebra::DMatrix::<f64>::identity(9, 9) * (rho * (1.0 - 1e-6));
+            match shifted.lu().solve(&v_ref) {
+                Some(x) if x.iter().all(|x| x.is_finite()) => {
+                    let x = x.normalize();
+                    if (&a * &x).norm() <= (&a * &v_ref).norm() {
+                        v_ref = x;
+                    }
+                }
+                _ => break,
+            }
+        }
+        let ratio = sv[1] / sv[8];
+        let got = servo::vision::homography::estimate(&cur, &goal);
+        let label =
+            format!("case {i} (family {family}, noise {noise} px): sigma_8 / sigma_1 = {ratio:e}");
+        if ratio < 1e-10 {
+            assert!(
+                got.is_none(),
+                "{label}: a homography from undetermined data"
+            );
+            undetermined += 1;
+            continue;
+        }
+        let Some(h) = got else {
+            // Determined, but of rank one or less (noise on nearly collinear points): no
+            // homography that can be normalised.
+            let hv = v_ref.as_slice();
+            let h_ref = t2.try_inverse().unwrap() * Matrix3::from_row_slice(hv) * t1;
+            let s = h_ref.singular_values();
+            assert!(
+                ratio < 1e-6
+                    || s.min() <= 1e-6 * s.max()
+                    || s.sum() - s.min() - s.max() <= 1e-6 * s.max(),
+                "{label}: no homography from determined data (singular values {s:?})"
+            );
+            continue;
+        };
+        // Our H in the reference's conditioned coordinates, as a unit 9-vector.
+        let hc = t2 * h * t1.try_inverse().unwrap();
+        let hv = nalgebra::DVector::from_row_slice(&[
+            hc[(0, 0)],
+            hc[(0, 1)],
+            hc[(0, 2)],
+            hc[(1, 0)],
+            hc[(1, 1)],
+            hc[(1, 2)],
+            hc[(2, 0)],
+            hc[(2, 1)],
+            hc[(2, 2)],
+        ])
+        .normalize();
+        // At least as good a minimiser as the reference's: within rounding of its residual.
+        let (ours, theirs) = ((&a * &hv).norm(), (&a * &v_ref).norm());
+        assert!(
+            ours <= theirs * (1.0 + 1e-9) + 1e-14 * sv[8],
+            "{label}: |A h| = {ours:e} above the reference's {theirs:e}"
+        );
+        // The same vector: the angle (from the chord: acos loses half the digits near 0) within
+        // the rounding bound of an eigenvector of A^T A, eps |A|^2 / (sigma_8^2 - sigma_9^2).
+        let sign = hv.dot(&v_ref).signum();
+        let angle = 2.0 * (0.5 * (&hv - &v_ref * sign).norm()).asin();
+        let tolerance = 2e-10 + 1e-13 * sv[8].powi(2) / (sv[1].powi(2) - sv[0].powi(2));
+        assert!(
+            angle <= tolerance,
+            "{label}: angle to the reference {angle:e} > {tolerance:e}"
+        );
+        if noise == 0.0 {
+            let px = cur
+                .iter()
+                .zip(&goal)
+                .map(|(p, q)| servo::vision::homography::transfer_px(&h, p, q, f, f))
+                .fold(0.0, f64::max);
+            worst_px = worst_px.max(px);
+            assert!(
+                px <= 1e-6,
+                "{label}: transfer error {px:e} px on exact data"
+            );
+        }
+        checked += 1;
+    }
+    assert!(
+        checked > 1800 && undetermined > 0,
+        "{checked} checked, {undetermined} undetermined"
+    );
+    assert!(worst_px <= 1e-6);
+}

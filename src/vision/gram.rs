@@ -117,16 +117,16 @@ impl Blocks {
         m
     }
 
-    /// Whether the smallest eigenvalue, of eigenvector `x`, is simple: inverse iteration
-    /// (`solve` applies `(M + eps I)^-1`) on the orthogonal complement of `x` converges to the
-    /// second smallest eigenvector, and the Rayleigh quotient of its iterate bounds the second
-    /// eigenvalue from above. Degenerate points (collinear ones: a null space of dimension 2
-    /// or more) bring it to rounding level.
-    fn simple(
+    /// An estimate of the second smallest eigenvalue, given the smallest one's eigenvector `x`:
+    /// inverse iteration (`solve` applies `(M + eps I)^-1`) on the orthogonal complement of `x`
+    /// converges to the second smallest eigenvector, and the Rayleigh quotient of its iterate
+    /// approaches the second eigenvalue from above. Degenerate points (collinear ones: a null
+    /// space of dimension 2 or more) bring it to rounding level.
+    fn second_eigenvalue(
         &self,
         x: &SVector<f64, 9>,
         solve: impl Fn(&SVector<f64, 9>) -> SVector<f64, 9>,
-    ) -> bool {
+    ) -> f64 {
         let mut z =
             SVector::<f64, 9>::from_column_slice(&[0.3, -0.5, 0.7, 0.2, 0.9, -0.4, 0.6, -0.8, 0.1]);
         for _ in 0..2 {
@@ -135,8 +135,7 @@ impl Blocks {
             z -= x * x.dot(&z);
             z = z.normalize();
         }
-        let trace = 2.0 * self.s.trace() + self.sr.trace();
-        z.dot(&self.mul(&z)) > 1e-11 * trace
+        z.dot(&self.mul(&z))
     }
 
     /// `M X` through the blocks, for any number of columns.
@@ -193,11 +192,17 @@ impl Blocks {
     /// exact). Each solve goes through the block structure: with `P = (S + eps I)^-1`,
     /// `x0 = P (y0 + Sx x2)`, `x1 = P (y1 + Sy x2)` and the 3 x 3 Schur complement
     /// `Q = Sr + eps I - Sx P Sx - Sy P Sy` gives `Q x2 = y2 + Sx P y0 + Sy P y1`. The error
-    /// shrinks by `(l1 + eps) / (l2 + eps)` an iteration: a few for any well-posed fit. `None`
-    /// when it does not converge quickly (a second eigenvalue near the first: degenerate
-    /// points), for a dense eigen-solver to decide.
+    /// shrinks by `(l1 + eps) / (l2 + eps)` an iteration: a few for any well-posed fit.
+    ///
+    /// The answer is returned only when it vouches for itself: its error (the angle to the
+    /// exact eigenvector of `M`) is at most `(|M x - rho x| + 1e-15 tr M) / (l2 - rho)` (the
+    /// residual, plus the rounding of forming `M`, over the gap to the second eigenvalue), and
+    /// that must be below 1e-10. `None` otherwise (close eigenvalues: thin or near-collinear
+    /// layouts, where the Gram matrix squares an already large condition number), for the
+    /// SVD of the design matrix to decide.
     pub fn smallest_eigenvector(&self) -> Option<SVector<f64, 9>> {
-        let eps = 1e-10 * (2.0 * self.s.trace() + self.sr.trace()) / 9.0;
+        let trace = 2.0 * self.s.trace() + self.sr.trace();
+        let eps = 1e-10 * trace / 9.0;
         let id = Matrix3::identity() * eps;
         let p = (self.s + id).try_inverse()?;
         let (xp, yp) = (self.sx * p, self.sy * p);
@@ -236,17 +241,18 @@ impl Blocks {
             if !change.is_finite() {
                 return None;
             }
-            if change < 1e-13 {
-                return self.simple(&x, solve).then_some(x);
-            }
-            // Slow contraction: the two smallest eigenvalues are close, or the iterates stall
-            // at the rounding level of an ill-conditioned M; the dense solver decides both.
-            if change > 0.5 * previous_change {
-                return None;
+            // Converged, or stalled: at the rounding level of an ill-conditioned M, or slowly
+            // contracting (two close eigenvalues). The error bound below decides.
+            if change < 1e-13 || change > 0.5 * previous_change {
+                break;
             }
             previous_change = change;
         }
-        None
+        let mx = self.mul(&x);
+        let rho = x.dot(&mx);
+        let residual = (mx - x * rho).norm();
+        let gap = self.second_eigenvalue(&x, solve) - rho;
+        (gap > 0.0 && residual + 1e-15 * trace <= 1e-10 * gap).then_some(x)
     }
 }
 

@@ -5,7 +5,8 @@
 //! `H = R + t n^T / d` with `(R, t) = C*TC` and `n^T P = d` the plane in the current frame.
 
 use super::gram::Gram;
-use nalgebra::{Matrix3, Point2, SMatrix, SVector, SymmetricEigen, Vector2, Vector3};
+use super::nullspace::Triangle;
+use nalgebra::{Matrix3, Point2, SVector, Vector2, Vector3};
 
 /// Hartley's conditioning: translate the centroid `c` to the origin, scale the mean distance
 /// to sqrt(2) by `s`, so that `T p = (s (p - c), 1)`.
@@ -46,10 +47,14 @@ impl Conditioning {
 }
 
 /// The DLT estimate of `H` with `goal_i ~ H cur_i` (normalised coordinates, 4+ points), scaled
-/// and signed by [`normalize`]: `h` minimises `|A h|` over unit vectors, the smallest
-/// eigenvector of `A^T A` (Hartley-conditioned), found by [`Blocks::smallest_eigenvector`](super::gram::Blocks::smallest_eigenvector) and,
-/// when that does not converge, the dense eigen-solver. `None` for degenerate input (fewer than 4
-/// points, coincident or collinear points, non-finite values).
+/// and signed by [`normalize`]: `h` minimises `|A h|` over unit vectors (`A` the
+/// Hartley-conditioned design matrix), the smallest eigenvector of `A^T A`. The fast path is
+/// inverse iteration on the Gram matrix ([`Blocks::smallest_eigenvector`](super::gram::Blocks::smallest_eigenvector)),
+/// taken only when its own error bound vouches for 1e-10; otherwise (thin strips, near-collinear
+/// points: an ill-conditioned Gram matrix) the SVD of `A` itself ([`nullspace`](super::nullspace)).
+/// `None` when the data do not determine `H`: fewer than 4 points, non-finite values, or a
+/// second smallest singular value of `A` below [`DETERMINED`] of the largest (coincident or
+/// collinear points).
 pub fn estimate(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Matrix3<f64>> {
     estimate_fit(cur, goal).map(|f| f.h)
 }
@@ -79,10 +84,9 @@ pub fn estimate_fit(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Fit> {
     if !m.is_finite() {
         return None;
     }
-    let m = m.blocks();
-    let h = match m.smallest_eigenvector() {
+    let h = match m.blocks().smallest_eigenvector() {
         Some(h) => h,
-        None => dense_smallest_eigenvector(&m.full())?,
+        None => svd_null_vector(cur, goal, &t1, &t2)?,
     };
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let h = t2.inverse() * hn * t1.matrix();
@@ -93,21 +97,26 @@ pub fn estimate_fit(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Fit> {
     })
 }
 
-/// The smallest eigenvector of `M` by the dense symmetric eigen-solver, `None` when the null
-/// space is not one-dimensional (the second smallest eigenvalue at rounding level).
-fn dense_smallest_eigenvector(m: &SMatrix<f64, 9, 9>) -> Option<SVector<f64, 9>> {
-    let eig = SymmetricEigen::new(*m);
-    let (i_min, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold((0, f64::MAX), |b, (i, &v)| if v < b.1 { (i, v) } else { b });
-    let mut sorted: [f64; 9] = eig.eigenvalues.as_slice().try_into().ok()?;
-    sorted.sort_by(f64::total_cmp);
-    if sorted[1] <= 1e-12 * sorted[8].max(1e-300) {
-        return None;
+/// Below this ratio of `A`'s second smallest to largest singular value the DLT's null vector is
+/// not determined (its rounding error alone would exceed 1e-8): [`estimate`] answers `None`.
+pub const DETERMINED: f64 = 1e-8;
+
+/// The DLT's null vector from the SVD of the conditioned design matrix (rows of
+/// `b x (H a) = 0`), `None` when it is not determined ([`DETERMINED`]).
+fn svd_null_vector(
+    cur: &[Point2<f64>],
+    goal: &[Point2<f64>],
+    t1: &Conditioning,
+    t2: &Conditioning,
+) -> Option<SVector<f64, 9>> {
+    let mut tri = Triangle::<9>::default();
+    for (p, q) in cur.iter().zip(goal) {
+        let (a, b) = (t1.apply(p), t2.apply(q));
+        tri.add_row(&[a.x, a.y, 1.0, 0.0, 0.0, 0.0, -b.x * a.x, -b.x * a.y, -b.x]);
+        tri.add_row(&[0.0, 0.0, 0.0, a.x, a.y, 1.0, -b.y * a.x, -b.y * a.y, -b.y]);
     }
-    Some(eig.eigenvectors.column(i_min).into_owned())
+    let n = tri.null_vector()?;
+    (n.second > DETERMINED * n.largest).then_some(n.v)
 }
 
 /// Metric normalisation and sign (DESIGN.md): divide by the middle singular value (exactly 1

@@ -5,6 +5,7 @@
 pub mod decomposition;
 pub mod gram;
 pub mod homography;
+pub mod nullspace;
 pub mod parallax;
 mod pipeline;
 pub mod subspace;

@@ -11,7 +11,8 @@
 //! Needs 5 points off the virtual plane (8 in all); all points on one plane leave the
 //! epipole undetermined.
 
-use nalgebra::{Matrix3, Matrix6, Point2, SymmetricEigen, Vector3, Vector6};
+use super::nullspace::Triangle;
+use nalgebra::{Matrix3, Point2, Vector3};
 use std::fmt;
 
 /// Why the virtual-plane homography cannot be estimated.
@@ -75,33 +76,28 @@ pub fn virtual_plane(
         c.try_inverse().ok_or(ParallaxError::Collinear)?,
         cg.try_inverse().ok_or(ParallaxError::Collinear)?,
     );
-    let mut mtm = Matrix6::zeros();
+    let mut rows = Triangle::<6>::default();
     for (p, q) in cur.iter().zip(goal) {
         let q1 = a * Vector3::new(p.x, p.y, 1.0);
         let q2 = a_star * Vector3::new(q.x, q.y, 1.0);
         let (q1, q2) = (q1 / q1.norm(), q2 / q2.norm());
-        let row = Vector6::new(
+        rows.add_row(&[
             q1.z * q2.x,
             -q1.y * q2.x,
             -q1.z * q2.y,
             q1.x * q2.y,
             q1.y * q2.z,
             -q1.x * q2.z,
-        );
-        mtm += row * row.transpose();
+        ]);
     }
-    let eig = SymmetricEigen::new(mtm);
-    let mut order = [0usize, 1, 2, 3, 4, 5];
-    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
-    let (l1, l2, lmax) = (
-        eig.eigenvalues[order[0]],
-        eig.eigenvalues[order[1]],
-        eig.eigenvalues[order[5]],
-    );
-    if l2 <= 1e-10 * lmax || l1 > 0.1 * l2 {
+    // The null vector by the SVD of the stacked rows; a second singular value at the noise
+    // level of the first (no parallax), or at rounding level (coplanar points), leaves it
+    // undetermined.
+    let null = rows.null_vector().ok_or(ParallaxError::NoParallax)?;
+    if null.second <= 1e-5 * null.largest || null.smallest > 0.1f64.sqrt() * null.second {
         return Err(ParallaxError::NoParallax);
     }
-    let u = eig.eigenvectors.column(order[0]);
+    let u = null.v;
     if u[0].abs() < 1e-12 || u[1].abs() < 1e-12 {
         return Err(ParallaxError::NoParallax);
     }
