@@ -790,7 +790,7 @@ fn joint_refinement_reaches_the_least_squares_optimum() {
                 PlaneModel::new(h, &cur[range.clone()], &goal[range.clone()], *w)
             })
             .collect();
-        let (r, t) = refine(&init.r, &t_hat, &models, &mut m);
+        let (r, t, _) = refine(&init.r, &t_hat, &models, &mut m);
         let cost = |r: &Matrix3<f64>, t: &Vector3<f64>, m: &[Vector3<f64>]| -> f64 {
             let mut c = 0.0;
             for ((range, _), mi) in ranges.iter().zip(m) {
@@ -1320,4 +1320,102 @@ fn dlt_matches_an_svd_reference_on_thin_strips_four_points_and_near_collinear_se
         "{checked} checked, {undetermined} undetermined"
     );
     assert!(worst_px <= 1e-6);
+}
+
+/// The joint estimate reaches the maximum-likelihood optimum: over random scenes of 2 to 5
+/// planes at 0.5 px, seeded as the pipeline seeds it at its first step (the rank-one subspace
+/// motion when the planes give one, otherwise every visible decomposition of `H_res` and of
+/// each plane), [`refine_best`](servo::vision::subspace::refine_best) ends within 1% of the
+/// optimum's cost (refined from the true motion, and polished from there) in at least 95% of
+/// the draws.
+#[test]
+fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
+    use servo::vision::subspace::{joint_motion, refine, refine_best, PlaneModel};
+    let mut rng = ChaCha8Rng::seed_from_u64(1919);
+    let sigma = 0.5 / 800.0;
+    let draws = 400;
+    let (mut within, mut seed_only) = (0, 0);
+    for draw in 0..draws {
+        let base = Case::random(&mut rng);
+        let planes = 2 + draw % 4;
+        let (mut hs, mut models, mut all_cur, mut all_goal) = (vec![], vec![], vec![], vec![]);
+        let mut m_true = vec![];
+        for _ in 0..planes {
+            let p = Case::random(&mut rng);
+            let c = Case {
+                r: base.r,
+                t: base.t,
+                n: p.n,
+                d: p.d,
+            };
+            // A patch of the image (a plane of a piecewise planar scene covers a part of it).
+            let (cx, cy, half) = (
+                rng.gen_range(-0.25..0.25),
+                rng.gen_range(-0.18..0.18),
+                rng.gen_range(0.06..0.15),
+            );
+            let (mut a, mut b) = (vec![], vec![]);
+            while a.len() < 16 {
+                let m = Vector3::new(
+                    cx + rng.gen_range(-half..half),
+                    cy + rng.gen_range(-half..half),
+                    1.0,
+                );
+                let (z, z_goal, g) = c.view(&m);
+                if z > 0.1 && z_goal > 0.1 {
+                    let (x, y): (f64, f64) = (
+                        StandardNormal.sample(&mut rng),
+                        StandardNormal.sample(&mut rng),
+                    );
+                    a.push(Point2::new(m.x, m.y));
+                    b.push(g + nalgebra::Vector2::new(x, y) * sigma);
+                }
+            }
+            let Some(h) = estimate(&a, &b) else { continue };
+            hs.push((h, 1.0 / planes as f64));
+            models.push(PlaneModel::new(&h, &a, &b, 1.0));
+            m_true.push(c.n / c.d * base.t.norm());
+            all_cur.extend(a);
+            all_goal.extend(b);
+        }
+        if hs.len() < 2 {
+            continue;
+        }
+        let planes = hs.len();
+        hs.iter_mut().for_each(|h| h.1 = 1.0 / planes as f64);
+        let h_res: Matrix3<f64> = hs.iter().map(|(h, l)| h * *l).sum();
+        let mut seeds = vec![];
+        match joint_motion(&hs, &h_res, &all_cur) {
+            Some(init) => seeds.push((init.r, init.t_over_d.normalize())),
+            None => {
+                for h in std::iter::once(&h_res).chain(hs.iter().map(|(h, _)| h)) {
+                    for s in decompose(h).visible(&all_cur, &all_goal).iter() {
+                        if s.t_over_d.norm() > 1e-12 {
+                            seeds.push((s.r, s.t_over_d.normalize()));
+                        }
+                    }
+                }
+            }
+        }
+        let mut m = vec![Vector3::zeros(); planes];
+        let (_, _, cost) = refine_best(&seeds, &models, &mut m).unwrap();
+        // The optimum: from the truth, polished until it stops moving.
+        let (mut r, mut t) = (base.r, base.t.normalize());
+        let mut mo = m_true.clone();
+        let mut optimum = f64::INFINITY;
+        for _ in 0..4 {
+            let (r2, t2, c) = refine(&r, &t, &models, &mut mo);
+            (r, t, optimum) = (r2, t2, c.min(optimum));
+        }
+        let optimum = optimum.min(cost);
+        if cost <= 1.01 * optimum {
+            within += 1;
+        }
+        if seeds.len() == 1 {
+            seed_only += 1;
+        }
+    }
+    let share = within as f64 / draws as f64;
+    eprintln!("joint estimate within 1% of the optimum's cost: {share:.3} of {draws} draws ({seed_only} with the rank-one seed alone)");
+    assert!(share >= 0.95, "{share}");
 }

@@ -50,10 +50,10 @@ impl<const N: usize> Triangle<N> {
             let (c, s) = (a / h, b / h);
             self.r[(j, j)] = h;
             x[j] = 0.0;
-            for k in j + 1..N {
-                let (rk, xk) = (self.r[(j, k)], x[k]);
-                self.r[(j, k)] = c * rk + s * xk;
-                x[k] = c * xk - s * rk;
+            for (k, xk) in x.iter_mut().enumerate().skip(j + 1) {
+                let rk = self.r[(j, k)];
+                self.r[(j, k)] = c * rk + s * *xk;
+                *xk = c * *xk - s * rk;
             }
         }
     }

@@ -5,7 +5,7 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::homography::{self, RobustScratch};
-use super::subspace::{joint_motion, refine, start_cost, PlaneModel, MAX_JOINT_PLANES};
+use super::subspace::{joint_motion, refine_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS};
 use super::{hull_area, one_sided, MIN_WEIGHT};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -407,7 +407,7 @@ impl Pipeline {
         // (a pure rotation has no translation direction to refine).
         let refined = joint && init.t_over_d.norm() > 1e-12;
         let estimate = if refined {
-            self.refine_jointly(&init, rule)
+            self.refine_jointly(&init, rule, decomposed)
         } else {
             Estimate {
                 h,
@@ -449,7 +449,7 @@ impl Pipeline {
     /// The joint refinement of `(R, t^, m_i)` over the weighted planes (heaviest
     /// [`MAX_JOINT_PLANES`]), and the fused homography rebuilt from it,
     /// `H_res = R + t^ (sum lambda_i m_i)^T`, decomposed uniquely.
-    fn refine_jointly(&mut self, init: &Motion, rule: Rule) -> Estimate {
+    fn refine_jointly(&mut self, init: &Motion, rule: Rule, decomposed: bool) -> Estimate {
         let t_hat = init.t_over_d.normalize();
         self.joint_planes.clear();
         // Every plane with a homography adds its evidence on the shared motion, weighted by
@@ -468,24 +468,38 @@ impl Pipeline {
             let (cur, goal) = (&self.cur[range.clone()], &self.goal[range.clone()]);
             self.joint_models.push(PlaneModel::new(&h, cur, goal, *w));
         }
-        // Start from this step's initial motion, or from the previous estimate carried by the
-        // commanded rotation when its cost is lower (then Gauss-Newton needs fewer
-        // iterations; the optimum is the same). The sign of `t^` is left to visibility below.
-        let mut start = (init.r, t_hat);
-        if let (Some(r), Some(t)) = (self.tracks.chosen, self.previous_t_hat) {
-            if start_cost(&self.joint_models, &r, &t)
-                < start_cost(&self.joint_models, &init.r, &t_hat)
-            {
-                start = (r, t);
+        // Seeds: this step's initial motion; with two planes or more, the previous estimate
+        // carried by the commanded rotation (40 ms earlier the motion was nearly the same) and,
+        // when the initial motion came from decomposing H_res (no rank-one seed), every plane's
+        // visible solutions, which that fallback has just computed. The best refined is kept. The sign of `t^` is
+        // left to visibility below.
+        let mut seeds = [(Matrix3::identity(), nalgebra::Vector3::z()); MAX_SEEDS];
+        let mut n = 0;
+        let mut seed = |r: Matrix3<f64>, t: nalgebra::Vector3<f64>| {
+            if n < MAX_SEEDS && t.norm() > 1e-12 {
+                seeds[n] = (r, t.normalize());
+                n += 1;
+            }
+        };
+        // One plane's cost cannot tell its two visible decompositions apart (both explain its
+        // homography): there the decomposition rules' choice alone is refined.
+        let several = self.joint_models.len() >= 2;
+        seed(init.r, t_hat);
+        if let (Some(r), Some(t), true) = (self.tracks.chosen, self.previous_t_hat, several) {
+            seed(r, t);
+        }
+        if decomposed && several {
+            for (i, _, _) in &self.joint_planes {
+                for s in self.solutions[*i].iter().flat_map(|s| s.iter()) {
+                    seed(s.r, s.t_over_d);
+                }
             }
         }
         self.joint_buf.clear();
-        self.joint_buf.extend(
-            self.joint_models
-                .iter()
-                .map(|m| m.plane_vector(&start.0, &start.1)),
-        );
-        let (r, mut t_hat) = refine(&start.0, &start.1, &self.joint_models, &mut self.joint_buf);
+        self.joint_buf
+            .resize(self.joint_models.len(), nalgebra::Vector3::zeros());
+        let (r, mut t_hat, _) = refine_best(&seeds[..n], &self.joint_models, &mut self.joint_buf)
+            .expect("the initial motion is a seed");
         // `(t^, m_i)` and `(-t^, -m_i)` give the same homographies: the sign is the one that
         // puts the points in front of their planes, `m_i^T p > 0` (n_i^T p = d_i > 0, DESIGN.md),
         // summed over the planes' points in the current view.

@@ -78,9 +78,12 @@ pub fn joint_motion(
 
 /// [`refine`] stops when an iteration lowers the cost by less than this fraction. The cost is
 /// about `n sigma^2` for `n` residuals of standard deviation `sigma`, so a decrease `f c`
-/// means the parameters moved by about `sqrt(f n)` standard deviations: 0.014 for
-/// `f = 1e-6` and 200 residuals, far inside the estimate's own uncertainty.
-const STOP_DECREASE: f64 = 1e-6;
+/// means the parameters moved by about `sqrt(f n)` standard deviations: 0.14 for
+/// `f = 1e-4` and 200 residuals, inside the estimate's own uncertainty.
+const STOP_DECREASE: f64 = 1e-4;
+
+/// Most linear solves of one [`refine`] (accepted steps and retries with more damping).
+pub const MAX_SOLVES: usize = 20;
 
 /// Most planes refined jointly (the heaviest are kept).
 pub const MAX_JOINT_PLANES: usize = 8;
@@ -148,6 +151,21 @@ impl PlaneModel {
         (h0 - r).transpose() * t_hat
     }
 
+    /// The `m` of least modelled cost for a motion `(R, t^)`: with `d0 = vec(R) - vec(H0)` and
+    /// `K = d vec(t^ m^T) / d m = t^ (x) I`, the cost is quadratic in `m` and least at
+    /// `m = -(K^T F K)^-1 K^T (g + F d0)` (a 3 x 3 solve; the algebraic
+    /// [`PlaneModel::plane_vector`] when that system is singular).
+    pub fn best_plane_vector(&self, r: &Matrix3<f64>, t_hat: &Vector3<f64>) -> Vector3<f64> {
+        let d0 = vec9(r) - self.h0;
+        let fk = self.f.mul_kron(t_hat);
+        let c = contract_kron(t_hat, &fk);
+        let rhs = contract_kron(t_hat, &(self.g + self.f.mul(&d0)));
+        match c.try_inverse() {
+            Some(ci) => -(ci * rhs),
+            None => self.plane_vector(r, t_hat),
+        }
+    }
+
     /// The modelled cost of `H`, `|e + J d|^2` (weighted): never negative.
     fn cost(&self, h: &Matrix3<f64>) -> f64 {
         self.cost_and_product(h).0
@@ -163,12 +181,12 @@ impl PlaneModel {
     }
 }
 
-/// The modelled cost of the motion `(R, t^)` with each plane's [`PlaneModel::plane_vector`]:
-/// how good a starting point of [`refine`] it is.
+/// The modelled cost of the motion `(R, t^)` with each plane's
+/// [`PlaneModel::best_plane_vector`]: how good a starting point of [`refine`] it is.
 pub fn start_cost(planes: &[PlaneModel], r: &Matrix3<f64>, t_hat: &Vector3<f64>) -> f64 {
     planes
         .iter()
-        .map(|p| p.cost(&(r + t_hat * p.plane_vector(r, t_hat).transpose())))
+        .map(|p| p.cost(&(r + t_hat * p.best_plane_vector(r, t_hat).transpose())))
         .sum()
 }
 
@@ -176,19 +194,24 @@ pub fn start_cost(planes: &[PlaneModel], r: &Matrix3<f64>, t_hat: &Vector3<f64>)
 /// `H_i = R + t^ m_i^T`, minimising `sum_i lambda_i cost_i(H_i)` with each plane's cost
 /// through its [`PlaneModel`] (the reprojection errors `sum_k |pi(H_i p_k) - p*_k|^2`
 /// linearised at the plane's own estimate: exact to second order in the correction, which is
-/// at the noise level). Gauss-Newton with at most five iterations, fewer once the cost stops
-/// falling ([`STOP_DECREASE`]). The normal equations are block-arrowhead: the 5 shared parameters (rotation,
-/// translation direction) against one independent 3 x 3 block per plane, so they are solved
-/// through the Schur complement on the shared block, in fixed-size stack matrices. This is the
-/// estimate that uses every plane's evidence on the shared motion; decomposing `H_res` alone
-/// only averages the planes' noise. `m` holds each plane's `m_i = |t| n_i / d_i` (initial guess
-/// in, refined out). Returns the refined `(R, t^)`. At most [`MAX_JOINT_PLANES`] planes.
+/// at the noise level). Levenberg-Marquardt: Gauss-Newton steps, and a step that would raise
+/// the cost is retried with ten times the damping (`mu tr / n` added to the diagonal) until it
+/// lowers it; the damping falls tenfold after each accepted step. It stops once a step changes
+/// the cost by less than [`STOP_DECREASE`] (up or down: a minimum to rounding), after
+/// [`MAX_SOLVES`] solves, or when no damping below `1e4` lowers the cost. The
+/// normal equations are block-arrowhead: the 5 shared parameters (rotation, translation
+/// direction) against one independent 3 x 3 block per plane, so they are solved through the
+/// Schur complement on the shared block, in fixed-size stack matrices. This is the estimate
+/// that uses every plane's evidence on the shared motion; decomposing `H_res` alone only
+/// averages the planes' noise. `m` holds each plane's `m_i = |t| n_i / d_i` (initial guess in,
+/// refined out). Returns the refined `(R, t^)` and its modelled cost. At most
+/// [`MAX_JOINT_PLANES`] planes.
 pub fn refine(
     r: &Matrix3<f64>,
     t_hat: &Vector3<f64>,
     planes: &[PlaneModel],
     m: &mut [Vector3<f64>],
-) -> (Matrix3<f64>, Vector3<f64>) {
+) -> (Matrix3<f64>, Vector3<f64>, f64) {
     use nalgebra::{Matrix5, Matrix5x3, Vector5};
     let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
     let (mut r, mut t) = (*r, t_hat.normalize());
@@ -209,7 +232,9 @@ pub fn refine(
     };
     let mut fd = [SVector::<f64, 9>::zeros(); MAX_JOINT_PLANES];
     let mut current = cost(&r, &t, m, &mut fd);
-    for _ in 0..5 {
+    let mut mu = 0.0;
+    let mut solves = 0;
+    'steps: while solves < MAX_SOLVES {
         // Tangent basis of the unit sphere at t.
         let seed = if t.x.abs() < 0.9 {
             Vector3::x()
@@ -271,45 +296,147 @@ pub fn refine(
             .copy_from(&(j_theta.transpose() * grad_sum));
         g.fixed_rows_mut::<2>(3).copy_from(&g_tau);
         let trace = a.trace() + cs[..k].iter().map(|c| c.trace()).sum::<f64>();
-        let damping = 1e-9 * trace / (5 + 3 * k) as f64;
-        a += Matrix5::identity() * damping;
-        // Schur complement: (A - sum B_i C_i^-1 B_i^T) ds = g - sum B_i C_i^-1 g_i.
-        let mut schur = a;
-        let mut rhs = g;
-        let mut inverses = [Matrix3::<f64>::zeros(); MAX_JOINT_PLANES];
-        let mut singular = false;
-        for i in 0..k {
-            match (cs[i] + Matrix3::identity() * damping).try_inverse() {
-                Some(ci) => {
-                    inverses[i] = ci;
-                    schur -= bs[i] * ci * bs[i].transpose();
-                    rhs -= bs[i] * (ci * gs[i]);
+        let scale = trace / (5 + 3 * k) as f64;
+        // Damped solves at this point until one lowers the cost.
+        loop {
+            solves += 1;
+            let damping = scale * (1e-9 + mu);
+            let step = solve_arrowhead(&a, &g, &bs[..k], &cs[..k], &gs[..k], damping);
+            let lowered = step.map(|ds| {
+                let r_new =
+                    r * *nalgebra::Rotation3::new(Vector3::new(ds[0], ds[1], ds[2])).matrix();
+                let t_new = (t + b1 * ds[3] + b2 * ds[4]).normalize();
+                // Variable projection: each m_i, linear in the model, is solved exactly for the
+                // new (R, t^) (no worse than the linearised step's own m_i + dm_i).
+                let mut m_new = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
+                for (mi, p) in m_new.iter_mut().zip(&planes[..k]) {
+                    *mi = p.best_plane_vector(&r_new, &t_new);
                 }
-                None => singular = true,
+                let mut fd_new = [SVector::<f64, 9>::zeros(); MAX_JOINT_PLANES];
+                let next = cost(&r_new, &t_new, &m_new[..k], &mut fd_new);
+                (r_new, t_new, m_new, fd_new, next)
+            });
+            let lowered = match lowered {
+                Some(x) if x.4 < current => Some(x),
+                // At the minimum: the step is at rounding level and the cost does not move.
+                Some(x) if x.4 <= current * (1.0 + STOP_DECREASE) => break 'steps,
+                _ => None,
+            };
+            match lowered {
+                Some((r_new, t_new, m_new, fd_new, next)) => {
+                    let falling = next < current * (1.0 - STOP_DECREASE);
+                    m[..k].copy_from_slice(&m_new[..k]);
+                    fd = fd_new;
+                    (r, t, current) = (r_new, t_new, next);
+                    mu = if mu <= 1e-6 { 0.0 } else { mu / 10.0 };
+                    if !falling {
+                        break 'steps;
+                    }
+                    continue 'steps;
+                }
+                None => {
+                    mu = if mu == 0.0 { 1e-4 } else { mu * 10.0 };
+                    if mu > 1e4 || solves >= MAX_SOLVES {
+                        break 'steps;
+                    }
+                }
             }
         }
-        let Some(chol) = (!singular).then(|| schur.cholesky()).flatten() else {
-            break;
-        };
-        let ds = -chol.solve(&rhs);
-        let r_new = r * *nalgebra::Rotation3::new(Vector3::new(ds[0], ds[1], ds[2])).matrix();
-        let t_new = (t + b1 * ds[3] + b2 * ds[4]).normalize();
-        let mut m_new = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
-        for i in 0..k {
-            m_new[i] = m[i] - inverses[i] * (gs[i] + bs[i].transpose() * ds);
-        }
-        let mut fd_new = [SVector::<f64, 9>::zeros(); MAX_JOINT_PLANES];
-        let next = cost(&r_new, &t_new, &m_new[..k], &mut fd_new);
-        if next >= current {
-            break;
-        }
-        let falling = next < current * (1.0 - STOP_DECREASE);
-        m[..k].copy_from_slice(&m_new[..k]);
-        fd = fd_new;
-        (r, t, current) = (r_new, t_new, next);
-        if !falling {
-            break;
+    }
+    (r, t, current)
+}
+
+/// Most seeds of [`refine_best`]: the step's initial motion, the previous step's estimate,
+/// and up to two visible solutions of each plane.
+pub const MAX_SEEDS: usize = 2 + 2 * MAX_JOINT_PLANES;
+
+/// How many seeds [`refine_best`] refines.
+pub const REFINED_SEEDS: usize = 2;
+
+/// Two seeds closer than this (rotation angle in radians plus translation-direction chord,
+/// either sign of `t^`: about 3 degrees) lie in one basin of the cost: only the better one is
+/// refined. The basins that matter are those of the other decompositions, tens of degrees
+/// away.
+const SAME_SEED: f64 = 0.05;
+
+/// The refinement that reaches the lowest cost from several seeds `(R, t^)`: the
+/// [`REFINED_SEEDS`] distinct seeds of lowest [`start_cost`] are refined by [`refine`] and the
+/// lowest final cost is kept (a single Gauss-Newton descent can end in the basin of a wrong
+/// decomposition or at a saddle of the seed it was given). `m` receives the winner's `m_i`.
+/// Returns `(R, t^, cost)`, `None` without a seed.
+pub fn refine_best(
+    seeds: &[(Matrix3<f64>, Vector3<f64>)],
+    planes: &[PlaneModel],
+    m: &mut [Vector3<f64>],
+) -> Option<(Matrix3<f64>, Vector3<f64>, f64)> {
+    let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
+    let n = seeds.len().min(MAX_SEEDS);
+    let mut costs = [f64::INFINITY; MAX_SEEDS];
+    for (c, (r, t)) in costs.iter_mut().zip(&seeds[..n]) {
+        *c = start_cost(&planes[..k], r, t);
+        if !c.is_finite() {
+            *c = f64::INFINITY;
         }
     }
-    (r, t)
+    let mut order: [usize; MAX_SEEDS] = std::array::from_fn(|i| i);
+    order[..n].sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
+    let distance = |a: usize, b: usize| {
+        let ((ra, ta), (rb, tb)) = (&seeds[a], &seeds[b]);
+        let angle = crate::geometry::rotation_angle(&(ra.transpose() * rb));
+        angle + (ta - tb).norm().min((ta + tb).norm())
+    };
+    let mut chosen = [0usize; REFINED_SEEDS];
+    let mut count = 0;
+    for &i in &order[..n] {
+        if count == REFINED_SEEDS {
+            break;
+        }
+        if costs[i].is_finite() && chosen[..count].iter().all(|&j| distance(i, j) > SAME_SEED) {
+            chosen[count] = i;
+            count += 1;
+        }
+    }
+    if count == 0 && n > 0 {
+        // No finite starting cost: the first seed is refined all the same.
+        count = 1;
+    }
+    let mut best: Option<(Matrix3<f64>, Vector3<f64>, f64)> = None;
+    let mut best_m = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
+    for &i in &chosen[..count] {
+        let (r, t) = &seeds[i];
+        let mut mi = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
+        for (x, p) in mi.iter_mut().zip(&planes[..k]) {
+            *x = p.best_plane_vector(r, t);
+        }
+        let refined = refine(r, t, &planes[..k], &mut mi[..k]);
+        if best.is_none_or(|b| refined.2 < b.2) {
+            best = Some(refined);
+            best_m = mi;
+        }
+    }
+    m[..k].copy_from_slice(&best_m[..k]);
+    best
+}
+
+/// The shared part `ds` of the damped block-arrowhead solve of [`refine`],
+/// `[[A, B_i], [B_i^T, C_i]] [ds; dm_i] = -[g; g_i]` with `damping` on every diagonal entry,
+/// through the Schur complement `(A - sum B_i C_i^-1 B_i^T) ds = -(g - sum B_i C_i^-1 g_i)`
+/// (the planes' own `dm_i` are not needed: [`refine`] solves each `m_i` exactly afterwards).
+/// `None` when a block is singular.
+fn solve_arrowhead(
+    a: &nalgebra::Matrix5<f64>,
+    g: &nalgebra::Vector5<f64>,
+    bs: &[nalgebra::Matrix5x3<f64>],
+    cs: &[Matrix3<f64>],
+    gs: &[Vector3<f64>],
+    damping: f64,
+) -> Option<nalgebra::Vector5<f64>> {
+    let mut schur = a + nalgebra::Matrix5::identity() * damping;
+    let mut rhs = *g;
+    for ((b, c), gi) in bs.iter().zip(cs).zip(gs) {
+        let ci = (c + Matrix3::identity() * damping).try_inverse()?;
+        schur -= b * ci * b.transpose();
+        rhs -= b * (ci * gi);
+    }
+    Some(-schur.cholesky()?.solve(&rhs))
 }
