@@ -110,18 +110,21 @@ fn dlt_recovers_the_true_homography_noise_free() {
     }
 }
 
+/// Hartley's conditioning of points, written independently of the library: the centroid to the
+/// origin, the mean distance to sqrt(2).
+fn hartley(pts: &[Point2<f64>]) -> Matrix3<f64> {
+    let n = pts.len() as f64;
+    let c = pts.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
+    let mean = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
+    let s = 2f64.sqrt() / mean;
+    Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
+}
+
 /// The textbook DLT, written independently of the library: Hartley conditioning, the stacked
 /// 2n x 9 system, its right singular vector of the smallest singular value (dense SVD),
 /// then the same metric normalisation (middle singular value 1) and sign.
 fn reference_dlt(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Matrix3<f64> {
-    let cond = |pts: &[Point2<f64>]| {
-        let n = pts.len() as f64;
-        let c = pts.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
-        let mean = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
-        let s = 2f64.sqrt() / mean;
-        Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
-    };
-    let (t1, t2) = (cond(cur), cond(goal));
+    let (t1, t2) = (hartley(cur), hartley(goal));
     let mut a = nalgebra::DMatrix::<f64>::zeros(2 * cur.len(), 9);
     for (k, (p, q)) in cur.iter().zip(goal).enumerate() {
         let x = t1 * Vector3::new(p.x, p.y, 1.0);
@@ -1124,14 +1127,7 @@ fn design_matrix(
     cur: &[Point2<f64>],
     goal: &[Point2<f64>],
 ) -> (nalgebra::DMatrix<f64>, Matrix3<f64>, Matrix3<f64>) {
-    let cond = |pts: &[Point2<f64>]| {
-        let n = pts.len() as f64;
-        let c = pts.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
-        let mean = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
-        let s = 2f64.sqrt() / mean;
-        Matrix3::new(s, 0.0, -s * c.x, 0.0, s, -s * c.y, 0.0, 0.0, 1.0)
-    };
-    let (t1, t2) = (cond(cur), cond(goal));
+    let (t1, t2) = (hartley(cur), hartley(goal));
     let mut a = nalgebra::DMatrix::<f64>::zeros(2 * cur.len().max(5), 9);
     for (k, (p, q)) in cur.iter().zip(goal).enumerate() {
         let x = t1 * Vector3::new(p.x, p.y, 1.0);
