@@ -114,10 +114,15 @@ fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
             .strip_suffix(".svg")
             .or_else(|| name.strip_suffix(".png"))
             .is_some_and(|stem| figures.contains(&stem));
+        // A temporary file of servo's own, left by a killed write (`.runs.csv.partial-PID`).
+        let temporary = name
+            .strip_prefix('.')
+            .and_then(|n| n.split_once(".partial-"))
+            .is_some_and(|(file, _)| files.contains(&file));
         let known = if kind == Kind::Batch && name == "runs" {
             meta.is_dir() && runs_folder_is_servos(&entry.path())
         } else {
-            meta.is_file() && (files.contains(&name.as_ref()) || figure)
+            meta.is_file() && (files.contains(&name.as_ref()) || figure || temporary)
         };
         if !known {
             return Some(format!("it holds {name}, which servo does not write there"));
