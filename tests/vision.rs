@@ -43,6 +43,17 @@ impl Case {
         }
     }
 
+    /// A random plane seen by the same view pair.
+    fn other_plane(&self, rng: &mut ChaCha8Rng) -> Self {
+        let p = Self::random(rng);
+        Self {
+            r: self.r,
+            t: self.t,
+            n: p.n,
+            d: p.d,
+        }
+    }
+
     fn h(&self) -> Matrix3<f64> {
         self.r + self.t * self.n.transpose() / self.d
     }
@@ -235,13 +246,7 @@ fn homographies_of_one_view_pair_have_rank_four() {
         let case = Case::random(&mut rng);
         let mut hs = Vec::new();
         for _ in 0..6 {
-            let plane = Case::random(&mut rng);
-            let other = Case {
-                r: case.r,
-                t: case.t,
-                n: plane.n,
-                d: plane.d,
-            };
+            let other = case.other_plane(&mut rng);
             let (cur, goal) = other.points(&mut rng, 12);
             hs.push(estimate(&cur, &goal).unwrap() * rng.gen_range(-3.0..3.0));
         }
@@ -757,13 +762,7 @@ fn joint_refinement_reaches_the_least_squares_optimum() {
         let (mut cur, mut goal, mut ranges, mut hs) = (vec![], vec![], vec![], vec![]);
         let mut planes = vec![];
         for _ in 0..4 {
-            let p = Case::random(&mut rng);
-            let c = Case {
-                r: base.r,
-                t: base.t,
-                n: p.n,
-                d: p.d,
-            };
+            let c = base.other_plane(&mut rng);
             let (a, mut b) = c.points(&mut rng, 16);
             for q in &mut b {
                 let (x, y): (f64, f64) = (
@@ -1337,13 +1336,7 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
         let (mut hs, mut models, mut all_cur, mut all_goal) = (vec![], vec![], vec![], vec![]);
         let mut m_true = vec![];
         for _ in 0..planes {
-            let p = Case::random(&mut rng);
-            let c = Case {
-                r: base.r,
-                t: base.t,
-                n: p.n,
-                d: p.d,
-            };
+            let c = base.other_plane(&mut rng);
             // A patch of the image (a plane of a piecewise planar scene covers a part of it).
             let (cx, cy, half) = (
                 rng.gen_range(-0.25..0.25),

@@ -193,8 +193,8 @@ fn check_replaceable(target: &Path, force: bool, kind: Kind) -> io::Result<bool>
         Some(why) => Err(error(
             io::ErrorKind::AlreadyExists,
             format!(
-                "{} is not a {} folder servo wrote ({why}): --force replaces only servo's own \
-                 folders; remove it yourself or --out another folder",
+                "{} is not a {} folder servo wrote ({why}): servo replaces or resumes only its \
+                 own folders; remove it yourself or --out another folder",
                 target.display(),
                 match kind {
                     Kind::Run => "run",
