@@ -11,6 +11,7 @@
 //! - [`experiment`]: one run end to end, as the CLI calls it;
 //! - [`compare`]: the table of a scene's runs, one row a law;
 //! - [`batch`]: random-start batches, shards, aggregates and baseline checks;
+//! - [`estimate`]: the motion estimators' accuracy at fixed poses (`servo estimate`);
 //! - [`bench`]: per-stage timings of the servo step (`servo bench`);
 //! - [`plot`]: SVG and PNG figures of a run or a batch.
 
@@ -18,6 +19,7 @@ pub mod batch;
 pub mod bench;
 pub mod compare;
 pub mod control;
+pub mod estimate;
 pub mod experiment;
 pub mod geometry;
 pub mod log;

@@ -92,6 +92,30 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Accuracy of every motion estimator at N poses drawn like batch starts, on the same
+    /// measurements: joint, fused, plane:<name>, best-plane, optimum.
+    Estimate {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Number of poses (draw i is the first frame of run i of `servo batch --seed S`).
+        #[arg(long, default_value_t = 100)]
+        draws: u64,
+        /// Seed: draw i uses a seed derived from (seed, i) only.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Parallel jobs (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output folder (default runs/<name>/estimate).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace an estimate folder servo wrote.
+        #[arg(long)]
+        force: bool,
+        /// Print no table.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Combine shard folders into the tables of the whole batch.
     Merge {
         /// Shard folders (each with a runs.csv).
@@ -260,6 +284,51 @@ fn main() -> ExitCode {
                                 .unwrap_or_default()
                         );
                         eprintln!("{} runs -> {}", done.rows.len(), opts.out.display());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Estimate {
+            scene,
+            draws,
+            seed,
+            jobs,
+            out,
+            force,
+            quiet,
+        } => {
+            let scene = match Scene::load(&scene) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            if draws == 0 || jobs == Some(0) {
+                eprintln!("error: --draws and --jobs must be at least 1");
+                return ExitCode::from(2);
+            }
+            let opts = servo::estimate::EstimateOptions {
+                draws,
+                seed,
+                jobs: jobs
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                out: out.unwrap_or_else(|| servo::estimate::default_out(&scene)),
+                force,
+            };
+            match servo::estimate::run(&scene, &opts) {
+                Ok((rows, dir)) => {
+                    if !quiet {
+                        print!(
+                            "{}",
+                            servo::estimate::markdown(&servo::estimate::summarize(&rows))
+                        );
+                        eprintln!("{draws} draws -> {}", dir.display());
                     }
                     ExitCode::SUCCESS
                 }

@@ -25,6 +25,8 @@ pub enum Kind {
     Run,
     /// A batch or merged batch (`servo batch`, `servo merge`).
     Batch,
+    /// The estimator table of `servo estimate`.
+    Estimate,
 }
 
 /// Files `servo run` writes into a run folder.
@@ -48,6 +50,9 @@ pub const RUN_FIGURES: [&str; 5] = [
 
 /// Files `servo batch` and `servo merge` write into a batch folder, besides the `runs` folder.
 pub const BATCH_FILES: [&str; 4] = ["runs.csv", "aggregate.csv", "aggregate.md", "batch.json"];
+
+/// Files `servo estimate` writes.
+pub const ESTIMATE_FILES: [&str; 3] = ["estimates.csv", "estimate.csv", "estimate.md"];
 
 /// Figures `servo plot` writes into a batch folder.
 pub const BATCH_FIGURES: [&str; 3] = [
@@ -99,6 +104,7 @@ fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
     let (files, figures, marker): (&[&str], &[&str], &[&str]) = match kind {
         Kind::Run => (&RUN_FILES, &RUN_FIGURES, &["summary.json"]),
         Kind::Batch => (&BATCH_FILES, &BATCH_FIGURES, &["batch.json", "runs.csv"]),
+        Kind::Estimate => (&ESTIMATE_FILES, &[], &["estimates.csv"]),
     };
     let mut marked = false;
     for entry in entries {
@@ -199,6 +205,7 @@ fn check_replaceable(target: &Path, force: bool, kind: Kind) -> io::Result<bool>
                 match kind {
                     Kind::Run => "run",
                     Kind::Batch => "batch",
+                    Kind::Estimate => "estimate",
                 }
             ),
         )),

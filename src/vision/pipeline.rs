@@ -14,6 +14,12 @@ use crate::world::Frame;
 use nalgebra::{Matrix3, Point2};
 use std::fmt;
 
+/// The joint estimate's cost above this multiple of the planes' own fits ([`PlaneModel::fit_cost`])
+/// marks a wrong basin: a correct joint fit of `k` planes of `n` points costs about
+/// `1 + (5k - 5) / ((2n - 8) k)` times their own fits (1.1 for 25 points a plane), a wrong
+/// decomposition several times more.
+const WRONG_BASIN: f64 = 2.0;
+
 /// A plane's target share of `H_res` below this is cut to 0 (see [`Pipeline::weights`]).
 const MIN_SHARE: f64 = 0.01;
 
@@ -292,6 +298,13 @@ impl Pipeline {
         Some((h, best))
     }
 
+    /// The cost models of the planes of the last joint refinement (empty when the last
+    /// estimate made none): [`subspace::start_cost`](super::subspace::start_cost) of them is
+    /// the maximum-likelihood cost of any motion on this step's measurements.
+    pub fn joint_models(&self) -> &[PlaneModel] {
+        &self.joint_models
+    }
+
     /// Tells the pipeline the angular velocity commanded for the next `dt` (camera frame), so
     /// that it can predict the rotation `R <- R exp([w]x dt)` of each hypothesis it tracks.
     pub fn commanded(&mut self, w: &nalgebra::Vector3<f64>, dt: f64) {
@@ -471,8 +484,8 @@ impl Pipeline {
         // Seeds: this step's initial motion; with two planes or more, the previous estimate
         // carried by the commanded rotation (40 ms earlier the motion was nearly the same) and,
         // when the initial motion came from decomposing H_res (no rank-one seed), every plane's
-        // visible solutions, which that fallback has just computed. The best refined is kept. The sign of `t^` is
-        // left to visibility below.
+        // visible solutions, which that fallback has just computed. The best refined is kept.
+        // The sign of `t^` is left to visibility below.
         let mut seeds = [(Matrix3::identity(), nalgebra::Vector3::z()); MAX_SEEDS];
         let mut n = 0;
         let mut seed = |r: Matrix3<f64>, t: nalgebra::Vector3<f64>| {
@@ -498,8 +511,34 @@ impl Pipeline {
         self.joint_buf.clear();
         self.joint_buf
             .resize(self.joint_models.len(), nalgebra::Vector3::zeros());
-        let (r, mut t_hat, _) = refine_best(&seeds[..n], &self.joint_models, &mut self.joint_buf)
-            .expect("the initial motion is a seed");
+        let (mut r, mut t_hat, cost) =
+            refine_best(&seeds[..n], &self.joint_models, &mut self.joint_buf)
+                .expect("the initial motion is a seed");
+        // A cost far above the planes' own fits means a wrong basin (a rank-one seed thrown
+        // off by the noise): every plane's visible solutions are tried as seeds too.
+        let floor: f64 = self.joint_models.iter().map(PlaneModel::fit_cost).sum();
+        if several && !decomposed && cost > WRONG_BASIN * floor {
+            let mut n = 0;
+            for (i, _, _) in &self.joint_planes {
+                let p = &self.planes[*i];
+                let (cur, goal) = (&self.cur[p.range.clone()], &self.goal[p.range.clone()]);
+                let Some(h) = p.h else { continue };
+                for s in decompose(&h).visible(cur, goal).iter() {
+                    if n < MAX_SEEDS && s.t_over_d.norm() > 1e-12 {
+                        seeds[n] = (s.r, s.t_over_d.normalize());
+                        n += 1;
+                    }
+                }
+            }
+            let mut m = [nalgebra::Vector3::zeros(); MAX_JOINT_PLANES];
+            let k = self.joint_models.len();
+            if let Some((r2, t2, c2)) = refine_best(&seeds[..n], &self.joint_models, &mut m[..k]) {
+                if c2 < cost {
+                    (r, t_hat) = (r2, t2);
+                    self.joint_buf.copy_from_slice(&m[..k]);
+                }
+            }
+        }
         // `(t^, m_i)` and `(-t^, -m_i)` give the same homographies: the sign is the one that
         // puts the points in front of their planes, `m_i^T p > 0` (n_i^T p = d_i > 0, DESIGN.md),
         // summed over the planes' points in the current view.

@@ -166,6 +166,12 @@ impl PlaneModel {
         }
     }
 
+    /// The cost of the plane's own estimate `H0` (weighted): about the least any motion can
+    /// give this plane, as its own homography fits it best.
+    pub fn fit_cost(&self) -> f64 {
+        self.weight * self.c0
+    }
+
     /// The modelled cost of `H`, `|e + J d|^2` (weighted): never negative.
     fn cost(&self, h: &Matrix3<f64>) -> f64 {
         self.cost_and_product(h).0
