@@ -187,6 +187,15 @@ impl Blocks {
         y
     }
 
+    /// `(t (x) I)^T M (t (x) I) = sum_rs t_r t_s M_rs` over the 3 x 3 blocks `M_rs`:
+    /// `(t0^2 + t1^2) S + t2^2 Sr - 2 t0 t2 Sx - 2 t1 t2 Sy` (the blocks are symmetric), the
+    /// Hessian of a cost `vec(t m^T)^T M vec(t m^T)` in `m`.
+    pub fn kron_quadratic(&self, t: &Vector3<f64>) -> Matrix3<f64> {
+        self.s * (t.x * t.x + t.y * t.y) + self.sr * (t.z * t.z)
+            - self.sx * (2.0 * t.x * t.z)
+            - self.sy * (2.0 * t.y * t.z)
+    }
+
     /// The unit eigenvector of the smallest eigenvalue, by inverse iteration on `M + eps I`
     /// (same eigenvectors; `eps = 1e-10 tr(M) / 9` keeps it invertible when the points are
     /// exact). Each solve goes through the block structure: with `P = (S + eps I)^-1`,
@@ -300,6 +309,9 @@ mod tests {
             prop_assert!((m.mul(&outer) - full * outer).norm() <= 1e-12 * scale);
             prop_assert!((m.mul_outer(&p, &q) - full * outer).norm() <= 1e-12 * scale);
             prop_assert!((m.mul_kron(&t) - full * kron).norm() <= 1e-12 * scale);
+            prop_assert!(
+                (m.kron_quadratic(&t) - kron.transpose() * full * kron).norm() <= 1e-12 * scale
+            );
             let y = full * outer;
             prop_assert!((contract_kron(&t, &y) - kron.transpose() * y).norm() <= 1e-12 * scale);
             // (I (x) q): the columns vec(e_c q^T).

@@ -5,7 +5,7 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::homography::{self, RobustScratch};
-use super::subspace::{joint_motion, refine_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS};
+use super::subspace::{joint_motion, refine_keep_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS};
 use super::{hull_area, one_sided, MIN_WEIGHT};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -481,43 +481,59 @@ impl Pipeline {
             let (cur, goal) = (&self.cur[range.clone()], &self.goal[range.clone()]);
             self.joint_models.push(PlaneModel::new(&h, cur, goal, *w));
         }
-        // Seeds: this step's initial motion; with two planes or more, the previous estimate
-        // carried by the commanded rotation (40 ms earlier the motion was nearly the same) and,
-        // when the initial motion came from decomposing H_res (no rank-one seed), every plane's
-        // visible solutions, which that fallback has just computed. The best refined is kept.
+        // Seeds, in a cascade that stops once the cost is that of a correct fit (at most
+        // WRONG_BASIN times the planes' own fits):
+        // 1. warm: the previous estimate carried by the commanded rotation (40 ms earlier the
+        //    motion was nearly the same);
+        // 2. cold: this step's initial motion and, when it came from decomposing H_res (no
+        //    rank-one seed), every plane's visible solutions, which that fallback has computed;
+        // 3. every plane's visible solutions (a rank-one seed thrown off by the noise).
+        // With one plane only the decomposition rules' choice is refined: one plane's cost
+        // cannot tell its two visible decompositions apart (both explain its homography).
         // The sign of `t^` is left to visibility below.
-        let mut seeds = [(Matrix3::identity(), nalgebra::Vector3::z()); MAX_SEEDS];
-        let mut n = 0;
-        let mut seed = |r: Matrix3<f64>, t: nalgebra::Vector3<f64>| {
-            if n < MAX_SEEDS && t.norm() > 1e-12 {
-                seeds[n] = (r, t.normalize());
-                n += 1;
-            }
-        };
-        // One plane's cost cannot tell its two visible decompositions apart (both explain its
-        // homography): there the decomposition rules' choice alone is refined.
         let several = self.joint_models.len() >= 2;
-        seed(init.r, t_hat);
+        let k = self.joint_models.len();
+        let floor: f64 = self.joint_models.iter().map(PlaneModel::fit_cost).sum();
+        let fits = |best: &Option<(Matrix3<f64>, nalgebra::Vector3<f64>, f64)>| {
+            best.is_some_and(|b| b.2 <= WRONG_BASIN * floor)
+        };
+        self.joint_buf.clear();
+        self.joint_buf.resize(k, nalgebra::Vector3::zeros());
+        let mut best = None;
+        let mut seeds = [(Matrix3::identity(), nalgebra::Vector3::z()); MAX_SEEDS];
         if let (Some(r), Some(t), true) = (self.tracks.chosen, self.previous_t_hat, several) {
-            seed(r, t);
+            seeds[0] = (r, t);
+            refine_keep_best(
+                &seeds[..1],
+                &self.joint_models,
+                &mut best,
+                &mut self.joint_buf,
+            );
         }
-        if decomposed && several {
-            for (i, _, _) in &self.joint_planes {
-                for s in self.solutions[*i].iter().flat_map(|s| s.iter()) {
-                    seed(s.r, s.t_over_d);
+        if !fits(&best) {
+            let mut n = 0;
+            let mut seed = |r: Matrix3<f64>, t: nalgebra::Vector3<f64>| {
+                if n < MAX_SEEDS && t.norm() > 1e-12 {
+                    seeds[n] = (r, t.normalize());
+                    n += 1;
+                }
+            };
+            seed(init.r, t_hat);
+            if decomposed && several {
+                for (i, _, _) in &self.joint_planes {
+                    for s in self.solutions[*i].iter().flat_map(|s| s.iter()) {
+                        seed(s.r, s.t_over_d);
+                    }
                 }
             }
+            refine_keep_best(
+                &seeds[..n],
+                &self.joint_models,
+                &mut best,
+                &mut self.joint_buf,
+            );
         }
-        self.joint_buf.clear();
-        self.joint_buf
-            .resize(self.joint_models.len(), nalgebra::Vector3::zeros());
-        let (mut r, mut t_hat, cost) =
-            refine_best(&seeds[..n], &self.joint_models, &mut self.joint_buf)
-                .expect("the initial motion is a seed");
-        // A cost far above the planes' own fits means a wrong basin (a rank-one seed thrown
-        // off by the noise): every plane's visible solutions are tried as seeds too.
-        let floor: f64 = self.joint_models.iter().map(PlaneModel::fit_cost).sum();
-        if several && !decomposed && cost > WRONG_BASIN * floor {
+        if several && !decomposed && !fits(&best) {
             let mut n = 0;
             for (i, _, _) in &self.joint_planes {
                 let p = &self.planes[*i];
@@ -530,15 +546,14 @@ impl Pipeline {
                     }
                 }
             }
-            let mut m = [nalgebra::Vector3::zeros(); MAX_JOINT_PLANES];
-            let k = self.joint_models.len();
-            if let Some((r2, t2, c2)) = refine_best(&seeds[..n], &self.joint_models, &mut m[..k]) {
-                if c2 < cost {
-                    (r, t_hat) = (r2, t2);
-                    self.joint_buf.copy_from_slice(&m[..k]);
-                }
-            }
+            refine_keep_best(
+                &seeds[..n],
+                &self.joint_models,
+                &mut best,
+                &mut self.joint_buf,
+            );
         }
+        let (r, mut t_hat, _) = best.expect("the initial motion is a seed");
         // `(t^, m_i)` and `(-t^, -m_i)` give the same homographies: the sign is the one that
         // puts the points in front of their planes, `m_i^T p > 0` (n_i^T p = d_i > 0, DESIGN.md),
         // summed over the planes' points in the current view.

@@ -157,8 +157,7 @@ impl PlaneModel {
     /// [`PlaneModel::plane_vector`] when that system is singular).
     pub fn best_plane_vector(&self, r: &Matrix3<f64>, t_hat: &Vector3<f64>) -> Vector3<f64> {
         let d0 = vec9(r) - self.h0;
-        let fk = self.f.mul_kron(t_hat);
-        let c = contract_kron(t_hat, &fk);
+        let c = self.f.kron_quadratic(t_hat);
         let rhs = contract_kron(t_hat, &(self.g + self.f.mul(&d0)));
         match c.try_inverse() {
             Some(ci) => -(ci * rhs),
@@ -422,6 +421,25 @@ pub fn refine_best(
     }
     m[..k].copy_from_slice(&best_m[..k]);
     best
+}
+
+/// [`refine_best`] of `seeds`, kept in `best` (with its `m_i` in `m`) when its cost is lower
+/// than the one `best` holds.
+#[allow(clippy::type_complexity)]
+pub fn refine_keep_best(
+    seeds: &[(Matrix3<f64>, Vector3<f64>)],
+    planes: &[PlaneModel],
+    best: &mut Option<(Matrix3<f64>, Vector3<f64>, f64)>,
+    m: &mut [Vector3<f64>],
+) {
+    let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
+    let mut mi = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
+    if let Some(found) = refine_best(seeds, planes, &mut mi[..k]) {
+        if best.is_none_or(|b| found.2 < b.2) {
+            *best = Some(found);
+            m[..k].copy_from_slice(&mi[..k]);
+        }
+    }
 }
 
 /// The shared part `ds` of the damped block-arrowhead solve of [`refine`],
