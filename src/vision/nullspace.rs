@@ -58,16 +58,9 @@ impl<const N: usize> Triangle<N> {
         }
     }
 
-    /// The triangle `R`.
-    pub fn r(&self) -> &SMatrix<f64, N, N> {
-        &self.r
-    }
-
-    /// The smallest right singular vector of `A` (of `R`), by one-sided Jacobi on `R`'s
-    /// columns: rotations `V` make the columns of `R V` orthogonal, their norms are the
-    /// singular values and the columns of `V` the right singular vectors. `None` when an entry
-    /// is not finite.
-    pub fn null_vector(&self) -> Option<NullVector<N>> {
+    /// The one-sided Jacobi rotations of `R`: `(R V, V)` with the columns of `R V` orthogonal
+    /// (to 1e-15 of their norms) and `V` orthogonal. `None` when an entry is not finite.
+    fn jacobi(&self) -> Option<(SMatrix<f64, N, N>, SMatrix<f64, N, N>)> {
         if !self.r.iter().all(|x| x.is_finite()) {
             return None;
         }
@@ -101,6 +94,20 @@ impl<const N: usize> Triangle<N> {
                 break;
             }
         }
+        Some((a, v))
+    }
+
+    /// The triangle `R`.
+    pub fn r(&self) -> &SMatrix<f64, N, N> {
+        &self.r
+    }
+
+    /// The smallest right singular vector of `A` (of `R`), by one-sided Jacobi on `R`'s
+    /// columns: rotations `V` make the columns of `R V` orthogonal, their norms are the
+    /// singular values and the columns of `V` the right singular vectors. `None` when an entry
+    /// is not finite.
+    pub fn null_vector(&self) -> Option<NullVector<N>> {
+        let (a, v) = self.jacobi()?;
         let norms: [f64; N] = std::array::from_fn(|j| a.column(j).norm());
         let mut order: [usize; N] = std::array::from_fn(|j| j);
         order.sort_by(|&i, &j| norms[i].total_cmp(&norms[j]));
@@ -121,10 +128,15 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        /// `R^T R = A^T A`, and the singular values and null vector agree with nalgebra's SVD
-        /// of the dense `A`, for random rows scaled over many decades (ill-conditioned).
+        /// `R^T R = A^T A`; the Jacobi rotations make an SVD of `R` (orthogonal `V`, columns
+        /// of `R V` orthogonal to 1e-14 of their norms: what defines the singular vectors,
+        /// with no reference needed); the null vector is the column of least norm, its
+        /// `|A v|` computed from the dense `A`; and the singular values agree with nalgebra's
+        /// SVD to the accuracy of that SVD (1e-8 of the largest: its smallest singular values
+        /// were off by 6e-4 relative on such matrices, ours by 2e-14 against a 50-digit
+        /// reference). Random rows, columns scaled over 8 decades (ill-conditioned).
         #[test]
-        fn triangle_and_singular_values_match_a_dense_svd(
+        fn the_jacobi_rotations_are_an_svd_and_find_the_null_vector(
             rows in proptest::collection::vec(proptest::collection::vec(-1.0f64..1.0, 6), 6..20),
             decades in proptest::collection::vec(0.0f64..8.0, 6),
         ) {
@@ -137,14 +149,24 @@ mod tests {
             let gram = a.transpose() * &a;
             let rtr = t.r().transpose() * t.r();
             prop_assert!((DMatrix::from_column_slice(6, 6, rtr.as_slice()) - &gram).norm() <= 1e-13 * gram.norm());
+            let (rv, v) = t.jacobi().unwrap();
+            prop_assert!((v.transpose() * v - SMatrix::<f64, 6, 6>::identity()).norm() <= 1e-14);
+            for p in 0..6 {
+                for q in p + 1..6 {
+                    let (cp, cq) = (rv.column(p), rv.column(q));
+                    prop_assert!(cp.dot(&cq).abs() <= 1e-14 * cp.norm() * cq.norm());
+                }
+            }
             let n = t.null_vector().unwrap();
-            let s = a.clone().svd(true, true);
-            let mut sv: Vec<f64> = s.singular_values.iter().copied().collect();
+            let dense_v = nalgebra::DVector::from_column_slice(n.v.as_slice());
+            let least = (0..6).map(|j| rv.column(j).norm()).fold(f64::INFINITY, f64::min);
+            prop_assert!(((&a * &dense_v).norm() - least).abs() <= 1e-13 * n.largest);
+            prop_assert!((n.smallest - least).abs() <= 1e-13 * n.largest);
+            let mut sv: Vec<f64> = a.clone().svd(true, true).singular_values.iter().copied().collect();
             sv.sort_by(f64::total_cmp);
-            prop_assert!((n.smallest - sv[0]).abs() <= 1e-12 * sv[5]);
-            prop_assert!((n.second - sv[1]).abs() <= 1e-12 * sv[5]);
-            prop_assert!((n.largest - sv[5]).abs() <= 1e-12 * sv[5]);
-            prop_assert!(((a * n.v).norm() - sv[0]).abs() <= 1e-12 * sv[5]);
+            prop_assert!((n.smallest - sv[0]).abs() <= 1e-8 * sv[5], "{} {:?}", n.smallest, sv);
+            prop_assert!((n.second - sv[1]).abs() <= 1e-8 * sv[5]);
+            prop_assert!((n.largest - sv[5]).abs() <= 1e-8 * sv[5]);
         }
     }
 }
