@@ -216,3 +216,108 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
         }
     }
 }
+
+/// A two-sided plane seen from its other side at the goal, with a full share of `H_res` from
+/// the first step (`configs/wall-crossing.toml`, 0.3 px), over 150 random starts: the proposed
+/// law converges in at least 97% of runs, and while the camera is more than 1 cm from the goal
+/// (the crossing and the approach) no run changes its twist by more than 4 times its own 90th
+/// percentile of step-to-step changes (86 times before the translation scale was fixed: the
+/// fused homography's vanishing determinant set it). Nearer the goal the estimate's noise makes
+/// larger changes (up to 14 times; the "near the goal" item), and the per-step noise of
+/// the scale (about 1%) keeps the far-phase bound above the 3.
+#[test]
+fn a_crossed_two_sided_plane_with_a_real_share_does_not_make_the_fused_law_jump() {
+    let base = common::shipped("wall-crossing.toml");
+    let (mut converged, runs) = (0, 150);
+    let mut worst: (f64, u64) = (0.0, 0);
+    for i in 0..runs {
+        let scene = servo::batch::run_scene(&base, 1, i).expect("a start");
+        let mut c = make_controller(LawKind::Proposed, &scene);
+        let mut log = Share::default();
+        let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
+        converged += (out.status == Status::Converged) as usize;
+        if i == 0 {
+            assert!(
+                log.first_share > 0.2,
+                "the wall's first share is {}",
+                log.first_share
+            );
+        }
+        let d: Vec<f64> = log
+            .twists
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm())
+            .collect();
+        let far = d
+            .iter()
+            .zip(&log.errors)
+            .filter(|(_, e)| **e > 0.01)
+            .map(|(d, _)| *d)
+            .fold(0.0, f64::max);
+        let ratio = far / percentile(&d, 0.9);
+        if ratio > worst.0 {
+            worst = (ratio, i);
+        }
+    }
+    eprintln!(
+        "wall-crossing, {runs} starts: {converged} converged; largest twist change farther than 1 cm: {:.2} times its run's p90 (run {})",
+        worst.0, worst.1
+    );
+    assert!(
+        converged as f64 >= 0.97 * runs as f64,
+        "{converged} of {runs}"
+    );
+    assert!(worst.0 <= 4.0, "run {}: {:.2} x p90", worst.1, worst.0);
+}
+
+/// Records the twists and the first share of plane 0.
+#[derive(Default)]
+struct Share {
+    twists: Vec<nalgebra::Vector6<f64>>,
+    errors: Vec<f64>,
+    first_share: f64,
+}
+
+impl Recorder for Share {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        if rec.step == 0 {
+            self.first_share = rec.weights.first().map_or(0.0, |w| w.lambda);
+        }
+        if rec.twist.norm() > 0.0 {
+            self.twists.push(*rec.twist);
+            self.errors.push(rec.errors.translation);
+        }
+        Ok(())
+    }
+}
+
+/// Section 5 noise-free on the crossing scene: every plane's reconstructed normal within
+/// 1 degree of the truth, the crossed two-sided wall included (oriented from the goal camera,
+/// its distance positive), and one scale for all: every distance ratio within 1% of the
+/// others'.
+#[test]
+fn the_crossed_plane_is_reconstructed_in_the_one_scale_of_the_others() {
+    let mut scene = common::shipped("wall-crossing.toml");
+    scene.noise.pixel_sigma = 0.0;
+    let mut c = make_controller(LawKind::Proposed, &scene);
+    let out = sim::run(&scene, c.as_mut(), &mut sim::NoRecorder, None).unwrap();
+    assert_eq!(out.status, Status::Converged, "{}", out.reason);
+    let summary = servo::log::Summary::new(&scene, "proposed", &out, &c.reconstruction());
+    let planes = &summary.reconstruction;
+    assert_eq!(planes.len(), scene.planes.len());
+    let first = planes[0].distance_ratio;
+    for p in planes {
+        assert!(
+            p.normal_error_deg < 1.0,
+            "{}: {} deg",
+            p.plane,
+            p.normal_error_deg
+        );
+        assert!(
+            (p.distance_ratio / first - 1.0).abs() < 0.01,
+            "{}: ratio {} against {first}",
+            p.plane,
+            p.distance_ratio
+        );
+    }
+}

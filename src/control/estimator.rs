@@ -2,8 +2,9 @@
 //! fused homography, or one plane at a time with switching), the reference point, and its
 //! depth.
 
+use super::scale::{GoalPlanes, PlaneSample};
 use super::{ControlError, Diagnostics, Observation, PlaneSwitcher};
-use crate::vision::{Estimate, Pipeline, Source, VisionParams};
+use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
 
 /// Which homography a law uses.
@@ -21,7 +22,10 @@ pub struct Step {
     pub est: Estimate,
     /// The plane in use (single-plane mode).
     pub plane: Option<usize>,
-    /// `d_hat = d*_hat / |det(H)|` (eq. 7): the distance of the homography's plane, metres.
+    /// The current distance of the homography's plane in the run's scale, metres, so that
+    /// `t = (t/d) d_hat`: with the fused homography, `|t|` from the planes' goal planes in the
+    /// scale fixed at the first step ([`GoalPlanes`]); with one plane's, `d*_hat / |det H|`
+    /// (eq. 7, the user's `d*` for the plane in use).
     pub d_hat: f64,
 }
 
@@ -33,6 +37,10 @@ pub struct HomographyEstimator {
     dt: f64,
     desired_depth: f64,
     feature_plane: Vec<usize>,
+    /// Every plane's goal plane in the run's scale (section 5).
+    goal_planes: GoalPlanes,
+    /// This step's plane samples (reused).
+    samples: Vec<PlaneSample>,
 }
 
 impl HomographyEstimator {
@@ -43,6 +51,8 @@ impl HomographyEstimator {
             dt: scene.control.dt,
             desired_depth: scene.control.desired_depth,
             feature_plane: scene.features.iter().map(|f| f.plane).collect(),
+            goal_planes: GoalPlanes::new(scene.planes.len()),
+            samples: Vec::with_capacity(scene.planes.len()),
         }
     }
 
@@ -114,20 +124,100 @@ impl HomographyEstimator {
         }
         diag.source.push_str(est.rule.name());
         diag.motion = Some(est.motion);
-        // det(H) = d*/d: negative when the camera and the goal are on opposite sides of the
-        // plane (a two-sided plane); the decomposition's visible solution already has d > 0,
-        // so the distance is d*_hat / |det H|. Zero is the degeneracy.
-        if est.det.is_nan() || est.det.abs() <= 1e-6 {
-            return Err(ControlError::Lost(format!(
-                "det(H) = {:.3e}: the camera is at the homography's plane",
-                est.det
-            )));
+        let d_hat = self.distance(obs, &est, plane.is_none())?;
+        Ok(Step { est, plane, d_hat })
+    }
+
+    /// [`Step::d_hat`], and this step's samples of every plane's goal plane. `fixed`: the
+    /// fused homography's scale, fixed at the first step with a translation so that the mean
+    /// goal depth of the features measured then is `desired_depth` ("a coarse distance to the
+    /// scene in the goal view"; the depth of goal point `p*` on plane `i` is
+    /// `1 / (pi*_i^T p*)`), then carried by the planes ([`GoalPlanes`]); otherwise the paper's
+    /// eq. 7 on the homography in use at every step, `d*_hat / |det H|`.
+    fn distance(
+        &mut self,
+        obs: &Observation,
+        est: &Estimate,
+        fixed: bool,
+    ) -> Result<f64, ControlError> {
+        let motion = &est.motion;
+        let base = motion.t_over_d.norm();
+        let t_hat = motion.t_over_d / base;
+        self.samples.clear();
+        if base > 1e-12 {
+            for i in 0..self.goal_planes.planes() {
+                let row = self.pipeline.row(i);
+                let Some((_, m)) = self.pipeline.plane_motion(i, motion) else {
+                    continue;
+                };
+                if row.product() < MIN_WEIGHT {
+                    continue;
+                }
+                self.samples.push(PlaneSample {
+                    plane: i,
+                    q: motion.r * m.n * m.t_over_d.norm(),
+                    weight: row.product() * row.points as f64,
+                });
+            }
         }
-        Ok(Step {
-            est,
-            plane,
-            d_hat: self.desired_depth / est.det.abs(),
-        })
+        let scale = (fixed && base > 1e-12)
+            .then(|| self.goal_planes.scale(&self.samples, &t_hat))
+            .flatten();
+        let d_hat = match scale {
+            Some(s) => s / base,
+            None if fixed && base > 1e-12 && !self.samples.is_empty() => {
+                // The first step: the planes at the unit scale, then the scale that puts the
+                // features' mean goal depth at `desired_depth` (depths scale with `s`).
+                let (mut sum, mut count) = (0.0, 0usize);
+                for (f, goal) in obs.goal_px.iter().enumerate() {
+                    let (Some(goal), Some(_)) = (goal, obs.frame.measured_px[f]) else {
+                        continue;
+                    };
+                    let plane = self.feature_plane[f];
+                    let Some(pi) = self
+                        .samples
+                        .iter()
+                        .find(|s| s.plane == plane)
+                        .and_then(|s| s.plane_at_unit_scale(&t_hat))
+                    else {
+                        continue;
+                    };
+                    let p = obs.camera.to_normalized(goal);
+                    let depth = 1.0 / pi.dot(&Vector3::new(p.x, p.y, 1.0));
+                    if depth.is_finite() && depth > 0.0 {
+                        sum += depth;
+                        count += 1;
+                    }
+                }
+                if count == 0 {
+                    return Err(ControlError::Lost(
+                        "no measured feature has a goal depth to fix the scale".into(),
+                    ));
+                }
+                self.desired_depth * count as f64 / sum / base
+            }
+            // det(H) = d*/d: negative when the camera and the goal are on opposite sides of
+            // the plane (a two-sided plane); the decomposition's visible solution already has
+            // d > 0, so the distance is d*_hat / |det H|. Zero is the degeneracy.
+            None => {
+                if est.det.is_nan() || est.det.abs() <= 1e-6 {
+                    return Err(ControlError::Lost(format!(
+                        "det(H) = {:.3e}: the camera is at the homography's plane",
+                        est.det
+                    )));
+                }
+                self.desired_depth / est.det.abs()
+            }
+        };
+        if base > 1e-12 {
+            self.goal_planes.update(&self.samples, &t_hat, base * d_hat);
+        }
+        Ok(d_hat)
+    }
+
+    /// Every plane's goal plane in the run's scale (section 5).
+    pub fn goal_planes(&self) -> &GoalPlanes {
+        &self.goal_planes
     }
 
     /// Depth of feature `f` at normalised `x`, from its own plane `i`: all planes share `t`,

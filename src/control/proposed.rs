@@ -1,8 +1,11 @@
 //! The paper's law (section 4, eqs. 4-9) on the fused homography `H_res`.
 //!
-//! - translation as in the 3D law: `v = -lambda_v R^T t`, `t = (t/d) d_hat`,
-//!   `d_hat = d*_hat / det(H_res)` (eq. 7), so the camera centre heads straight for the goal
-//!   (the paper's `-lambda_v (t/d) d` lacks `R^T`; DESIGN.md);
+//! - translation as in the 3D law: `v = -lambda_v R^T t`, `t = (t/d) d_hat`, so the camera
+//!   centre heads straight for the goal (the paper's `-lambda_v (t/d) d` lacks `R^T`;
+//!   DESIGN.md). The paper's `d_hat = d*_hat / det(H_res)` (eq. 7) sets the scale at the first
+//!   step only; then `|t|` comes from the planes' own motions in that fixed scale (module
+//!   `scale`): the fused virtual plane's distance changes with the weights and collapses when a
+//!   plane seen from its other side is fused;
 //! - rotation about z from the rotation matrix: `w_z = -lambda_z (theta u)_z`;
 //! - rotation about x and y from one image point `x` so that it moves on the straight image
 //!   line to `x*`: with `x_dot = L_v v + L_wxy w_xy + L_wz w_z` (eq. 4),
@@ -44,8 +47,6 @@ pub struct Proposed {
     estimator: HomographyEstimator,
     reference: ReferencePoint,
     gains: ProposedGains,
-    /// Per plane, the weighted sums of its reconstruction.
-    planes: Vec<ReconstructionSum>,
 }
 
 impl Proposed {
@@ -59,7 +60,6 @@ impl Proposed {
             estimator: HomographyEstimator::new(scene, params, mode),
             reference: ReferencePoint::new(scene.control.reference_feature),
             gains,
-            planes: vec![ReconstructionSum::default(); scene.planes.len()],
         }
     }
 }
@@ -84,57 +84,23 @@ pub fn point_rotation(
     Matrix2::new(-u * w, 1.0 + u * u, -(1.0 + w * w), u * w) * rhs / det
 }
 
-impl Proposed {
-    /// Section 5: every plane's `(t/d_i, n_i)` with the shared `t = (t/d) d_hat` gives
-    /// `d_i = |t| / |t/d_i|` (eq. 10 without a common point: all planes share `t`), and in the
-    /// goal frame `n*_i = R n_i`, `d*_i = d_i + n*_i^T t`, constants of the scene. Each step's
-    /// estimate is averaged with weight `(|t|/d)^2 x points` (baseline and support).
-    fn reconstruct(&mut self, step: &Step) {
-        let (est, d_hat) = (&step.est, step.d_hat);
-        let baseline = est.motion.t_over_d.norm();
-        if baseline < 1e-9 {
-            return;
-        }
-        let t = est.motion.t_over_d * d_hat;
-        for (i, acc) in self.planes.iter_mut().enumerate() {
-            let Some((_, m)) = self.estimator.pipeline().plane_motion(i, &est.motion) else {
-                continue;
-            };
-            let t_i = m.t_over_d.norm();
-            if t_i < 1e-12 {
-                continue;
-            }
-            let normal = est.motion.r * m.n;
-            let distance = t.norm() / t_i + normal.dot(&t);
-            let w = baseline * baseline * self.estimator.pipeline().row(i).points as f64;
-            acc.weight += w;
-            acc.normal += normal * w;
-            acc.distance += distance * w;
-            acc.baseline = acc.baseline.max(baseline);
-        }
-    }
-}
-
-/// Weighted sums of one plane's reconstruction.
-#[derive(Debug, Clone, Copy, Default)]
-struct ReconstructionSum {
-    weight: f64,
-    normal: Vector3<f64>,
-    distance: f64,
-    baseline: f64,
-}
-
 impl Controller for Proposed {
+    /// Section 5: every plane's goal plane `(n*_i, d*_i)` in the run's scale, from the
+    /// estimator's [`GoalPlanes`](super::GoalPlanes): each step's `(t, m_i)` gives
+    /// `pi*_i = n*_i / d*_i`, averaged with the weight `(|t|/d_i)^2` x weight product x points,
+    /// whatever the side the plane is seen from (`pi*` does not change when a two-sided plane's
+    /// current normal flips).
     fn reconstruction(&self) -> Vec<PlaneReconstruction> {
-        self.planes
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| s.weight > 0.0)
-            .map(|(plane, s)| PlaneReconstruction {
-                plane,
-                normal: s.normal.normalize(),
-                distance: s.distance / s.weight,
-                baseline: s.baseline,
+        let planes = self.estimator.goal_planes();
+        (0..planes.planes())
+            .filter_map(|plane| {
+                let (normal, distance, baseline) = planes.goal_plane(plane)?;
+                Some(PlaneReconstruction {
+                    plane,
+                    normal,
+                    distance,
+                    baseline,
+                })
             })
             .collect()
     }
@@ -155,10 +121,9 @@ impl Proposed {
         &mut self.estimator
     }
 
-    /// The control half of the law (eqs. 4-9) on this step's estimate: accumulates the
-    /// reconstruction, then the twist from the motion and the reference point.
+    /// The control half of the law (eqs. 4-9) on this step's estimate: the twist from the
+    /// motion and the reference point.
     pub fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {
-        self.reconstruct(step);
         let r = step.est.motion.r;
         let t = step.est.motion.t_over_d * step.d_hat;
         let v = -(r.transpose() * t) * self.gains.v;

@@ -1,0 +1,228 @@
+//! The translation scale of the fused law, fixed once for the run (DESIGN.md, "The translation
+//! scale is a constant of the run"), and the reconstruction of section 5 in that scale.
+//!
+//! The paper takes `|t| = |t/d| d*/det(H_res)` from the fused virtual plane at every step. That
+//! plane's goal distance changes whenever the weights change, and collapses when a plane seen
+//! from its other side (`det H_i < 0`) is fused: `det(H_res)` heads to 0 while every plane looks
+//! healthy, and the commanded speed grows by the same factor. Here the scale is set once, at
+//! the first step with a translation, by the paper's rule (the user's `desired_depth` is the
+//! goal distance of that step's virtual plane); from then on every plane carries its goal
+//! plane in that scale, and `|t|` comes from the planes' own motions.
+//!
+//! A plane `n*^T X* = d*` of the goal frame is kept as `pi* = n* / d*`: the same vector for
+//! either orientation of its normal, so a two-sided plane whose current normal flips when the
+//! camera crosses its extension keeps one value. With the shared motion `(R, t = s t^)` and the
+//! plane's `m = s n / d` (current frame; [`Pipeline::plane_motion`](crate::vision::Pipeline::plane_motion)),
+//! `q = R m = s pi* / (1 - s pi*^T t^)`, hence
+//! - the scale from a known plane: `alpha = q^T pi* / |pi*|^2`, `s = alpha / (1 + alpha pi*^T t^)`;
+//! - the plane from a known scale: `pi* = q / (s (1 + q^T t^))` (`1 + q^T t^ = det H = d*/d`).
+//!
+//! Each plane's `pi*` is the weighted mean of its samples, weighted by `|q|^2` (the baseline
+//! `|t|/d`: the samples of a small translation carry little) times its weight product and its
+//! points; `s` is the weighted mean over the planes whose `pi*` is known, weighted by their
+//! weight product and points.
+
+use nalgebra::Vector3;
+
+/// One plane's evidence at one step: `q = R m` (goal frame) and its weight (weight product x
+/// points).
+#[derive(Debug, Clone, Copy)]
+pub struct PlaneSample {
+    pub plane: usize,
+    pub q: Vector3<f64>,
+    pub weight: f64,
+}
+
+impl PlaneSample {
+    /// The plane's `pi*` at the scale `s = 1`: `q / (1 + q^T t^)`; `None` without a baseline
+    /// or at `det H = 0`.
+    pub fn plane_at_unit_scale(&self, t_hat: &Vector3<f64>) -> Option<Vector3<f64>> {
+        let det = 1.0 + self.q.dot(t_hat);
+        let pi = self.q / det;
+        (self.q.norm() >= MIN_BASELINE && det.abs() >= 1e-6 && pi.iter().all(|x| x.is_finite()))
+            .then_some(pi)
+    }
+}
+
+/// The planes of the goal frame in the run's fixed scale.
+#[derive(Debug, Clone)]
+pub struct GoalPlanes {
+    /// Per plane: the weighted sum of `pi*` samples, the sum of their weights, the largest
+    /// baseline `|q|` met.
+    sums: Vec<(Vector3<f64>, f64, f64)>,
+}
+
+/// The least `|t|` [`GoalPlanes::scale`] answers, metres: a translation at the noise level
+/// may give a median at or below 0, and the laws divide by the depths that scale with it
+/// (`v / Z` does not depend on the scale, so any positive floor gives the same twist).
+pub const MIN_SCALE: f64 = 1e-12;
+
+/// Most planes [`GoalPlanes::scale`] takes (the heaviest are the first the pipeline lists).
+const MAX_SCALE_SAMPLES: usize = 64;
+
+/// Below this baseline `|t|/d` a sample says nothing about a plane (and `t^` is noise).
+const MIN_BASELINE: f64 = 1e-6;
+
+impl GoalPlanes {
+    pub fn new(planes: usize) -> Self {
+        Self {
+            sums: vec![(Vector3::zeros(), 0.0, 0.0); planes],
+        }
+    }
+
+    /// The number of planes.
+    pub fn planes(&self) -> usize {
+        self.sums.len()
+    }
+
+    /// Whether the scale is fixed: some plane's goal plane is known.
+    pub fn is_fixed(&self) -> bool {
+        self.sums.iter().any(|s| s.1 > 0.0)
+    }
+
+    /// `pi* = n*/d*` of plane `i` in the run's scale, once it has a sample.
+    pub fn plane(&self, i: usize) -> Option<Vector3<f64>> {
+        let (sum, w, _) = self.sums[i];
+        (w > 0.0).then(|| sum / w)
+    }
+
+    /// `(n*, d*, baseline)` of plane `i` (goal frame, `d* > 0`, `n*` from the goal camera
+    /// toward the plane), once known.
+    pub fn goal_plane(&self, i: usize) -> Option<(Vector3<f64>, f64, f64)> {
+        let pi = self.plane(i)?;
+        let len = pi.norm();
+        (len > 0.0 && len.is_finite()).then(|| (pi / len, 1.0 / len, self.sums[i].2))
+    }
+
+    /// `s = |t|` from the planes whose goal plane is known (`t_hat` the unit translation
+    /// direction, goal frame): the weighted median of the planes' `s_i`, weighted by their
+    /// weight times `|pi*_i|^2` (the precision of `alpha_i`), negative ones included, then
+    /// clamped at 0. Near the goal each plane's `m_i` is noise: the median keeps one wild
+    /// plane from setting the scale, and keeping the negative `s_i` keeps a sign selection
+    /// from inflating it. At least [`MIN_SCALE`]; `None` when no known plane has a usable
+    /// sample.
+    pub fn scale(&self, samples: &[PlaneSample], t_hat: &Vector3<f64>) -> Option<f64> {
+        let mut values = [(0.0, 0.0); MAX_SCALE_SAMPLES];
+        let mut n = 0;
+        for s in samples {
+            let Some(pi) = self.plane(s.plane) else {
+                continue;
+            };
+            let alpha = s.q.dot(&pi) / pi.norm_squared();
+            let den = 1.0 + alpha * pi.dot(t_hat);
+            let scale = alpha / den;
+            let weight = s.weight * pi.norm_squared();
+            if scale.is_finite() && den.abs() > 1e-6 && weight > 0.0 && n < MAX_SCALE_SAMPLES {
+                values[n] = (scale, weight);
+                n += 1;
+            }
+        }
+        if n == 0 {
+            return None;
+        }
+        let values = &mut values[..n];
+        values.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let half = 0.5 * values.iter().map(|v| v.1).sum::<f64>();
+        let mut below = 0.0;
+        let median = values
+            .iter()
+            .find(|v| {
+                below += v.1;
+                below >= half
+            })
+            .map_or(values[n - 1].0, |v| v.0);
+        // The weighted mean of the samples near the median (within half of it): as efficient
+        // as the mean where the planes agree, as robust as the median where they do not.
+        let band = 0.5 * median.abs();
+        let (mut sum, mut total) = (0.0, 0.0);
+        for &(s, w) in values.iter().filter(|v| (v.0 - median).abs() <= band) {
+            sum += s * w;
+            total += w;
+        }
+        let mean = if total > 0.0 { sum / total } else { median };
+        Some(mean.max(MIN_SCALE))
+    }
+
+    /// Adds this step's samples at the scale `s` (none at the floor [`MIN_SCALE`]: a sample's
+    /// `pi*` is inversely proportional to `s`, so a scale at the noise floor would outweigh
+    /// every earlier sample).
+    pub fn update(&mut self, samples: &[PlaneSample], t_hat: &Vector3<f64>, s: f64) {
+        if !(s > MIN_SCALE && s.is_finite()) {
+            return;
+        }
+        for sample in samples {
+            let Some(pi) = sample.plane_at_unit_scale(t_hat) else {
+                continue;
+            };
+            let pi = pi / s;
+            let baseline = sample.q.norm();
+            let w = s * s * sample.weight;
+            let entry = &mut self.sums[sample.plane];
+            entry.0 += pi * w;
+            entry.1 += w;
+            entry.2 = entry.2.max(baseline);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    /// Exact samples of random planes at random motions give back every plane's `pi*` and the
+    /// scale, whichever orientation each plane's current normal has.
+    #[test]
+    fn exact_samples_give_back_the_planes_and_the_scale() {
+        let r = *Rotation3::new(Vector3::new(0.1, -0.2, 0.3)).matrix();
+        let planes = [
+            (Vector3::new(0.1, 0.2, 1.0).normalize(), 1.2),
+            (Vector3::new(-0.6, 0.1, 0.8).normalize(), 0.9),
+            // Seen from its other side now: `d < 0` with this normal, flipped below.
+            (Vector3::new(1.0, 0.0, 0.1).normalize(), 0.2),
+        ];
+        let sample = |t: &Vector3<f64>| -> Vec<PlaneSample> {
+            planes
+                .iter()
+                .enumerate()
+                .map(|(i, (n_star, d_star))| {
+                    // Current frame: n = R^T n*, d = d* - n*^T t; oriented so that d > 0.
+                    let (mut n, mut d) = (r.transpose() * n_star, d_star - n_star.dot(t));
+                    if d < 0.0 {
+                        (n, d) = (-n, -d);
+                    }
+                    let m = n * (t.norm() / d);
+                    PlaneSample {
+                        plane: i,
+                        q: r * m,
+                        weight: 1.0,
+                    }
+                })
+                .collect()
+        };
+        let t = Vector3::new(0.3, -0.1, -0.2);
+        let mut g = GoalPlanes::new(3);
+        assert!(!g.is_fixed());
+        g.update(&sample(&t), &t.normalize(), t.norm());
+        for (i, (n_star, d_star)) in planes.iter().enumerate() {
+            let (n, d, _) = g.goal_plane(i).unwrap();
+            let (n_true, d_true) = if *d_star > 0.0 {
+                (*n_star, *d_star)
+            } else {
+                (-n_star, -d_star)
+            };
+            assert!(
+                (n - n_true).norm() < 1e-12 && (d - d_true).abs() < 1e-12,
+                "{i}"
+            );
+        }
+        // Another motion: the scale comes back from the known planes.
+        let t2 = Vector3::new(-0.05, 0.12, 0.07);
+        let s = g.scale(&sample(&t2), &t2.normalize()).unwrap();
+        assert!(
+            (s - t2.norm()).abs() < 1e-12 * t2.norm(),
+            "{s} vs {}",
+            t2.norm()
+        );
+    }
+}
