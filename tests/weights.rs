@@ -204,19 +204,17 @@ fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
 }
 
 /// A plane whose weights reject its homography at one step (its features, scrambled by 10-30
-/// px, give a reprojection error far above the threshold) leaves `H_res` at that step instead
-/// of fading with the low-pass: its lambda is 0, the other planes' shares sum to 1, and the
-/// paper's decomposition of `H_res` (`estimator = "fused"`, noise-free) gives the true
-/// rotation and translation direction. With every plane rejected there is no estimate, and
-/// the error says why.
+/// px, give a reprojection error far above the threshold, but its fit is valid) fades out of
+/// `H_res`: its share falls by 0.05 a step, the shares sum to 1; the joint estimate leaves it
+/// out at once and gives the true rotation and translation direction (noise-free). With every
+/// plane rejected there is no estimate, and the error says why.
 #[test]
-fn a_plane_whose_weights_reject_its_homography_leaves_the_fused_homography_at_once() {
+fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_estimate() {
     use nalgebra::Vector3;
     use servo::vision::VisionError;
     let mut scene = common::shipped("four-planes.toml");
     scene.noise.pixel_sigma = 0.0;
     scene.noise.drift_sigma = 0.0;
-    scene.vision.joint = false;
     let world = World::new(&scene);
     let dt = scene.control.dt;
     let mut sensor = Sensor::new(scene.noise, world.features().len());
@@ -247,24 +245,133 @@ fn a_plane_whose_weights_reject_its_homography_leaves_the_fused_homography_at_on
     let before = pipeline.row(0).lambda;
     assert!(before > 0.2, "plane A's share before: {before}");
     scramble(&mut frame, 0);
-    let est = pipeline.update(&frame, &goal_px, dt).unwrap();
-    assert!(pipeline.row(0).product() < 0.05, "{:?}", pipeline.row(0));
-    assert_eq!(pipeline.row(0).lambda, 0.0, "A faded instead of leaving");
-    let shares: f64 = (1..4).map(|i| pipeline.row(i).lambda).sum();
-    assert!(
-        (shares - 1.0).abs() < 1e-12,
-        "the other shares sum to {shares}"
-    );
-    let angle = servo::geometry::rotation_angle(&(r_true.transpose() * est.motion.r));
-    let cos = est.motion.t_over_d.normalize().dot(&t_true.normalize());
-    assert!(
-        angle < 1e-6 && cos > 1.0 - 1e-9,
-        "rotation off by {angle} rad, translation direction cosine {cos}"
-    );
+    let mut previous = before;
+    // 0.25 x 0.8^n falls below the 1% cut in 15 steps (the low-pass: 0.2 s at 40 ms).
+    for step in 0..15 {
+        let est = pipeline.update(&frame, &goal_px, dt).unwrap();
+        let lambda = pipeline.row(0).lambda;
+        assert!(pipeline.row(0).product() < 0.05, "{:?}", pipeline.row(0));
+        assert!(!pipeline.left_at_once(0), "a valid fit left at once");
+        assert!(
+            (lambda < previous || previous == 0.0) && previous - lambda <= 0.05 + 1e-12,
+            "step {step}: A's share {previous} -> {lambda}"
+        );
+        let shares: f64 = (0..4).map(|i| pipeline.row(i).lambda).sum();
+        assert!((shares - 1.0).abs() < 1e-12, "the shares sum to {shares}");
+        let angle = servo::geometry::rotation_angle(&(r_true.transpose() * est.motion.r));
+        let cos = est.motion.t_over_d.normalize().dot(&t_true.normalize());
+        assert!(
+            angle < 1e-6 && cos > 1.0 - 1e-9,
+            "step {step}: rotation off by {angle} rad, translation direction cosine {cos}"
+        );
+        previous = lambda;
+    }
+    assert_eq!(previous, 0.0, "A's share has not faded out in 15 steps");
     for plane in 1..4 {
         scramble(&mut frame, plane);
     }
     let err = pipeline.update(&frame, &goal_px, dt).unwrap_err();
     assert_eq!(err, VisionError::Rejected);
     assert!(err.to_string().contains("reject every plane"), "{err}");
+}
+
+/// Every share, step by step, and the steps with an invalid-fit event.
+#[derive(Default)]
+struct Shares {
+    lambda: Vec<Vec<f64>>,
+    left: Vec<bool>,
+}
+
+impl Recorder for Shares {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        if rec.weights.is_empty() {
+            return Ok(());
+        }
+        self.lambda
+            .push(rec.weights.iter().map(|w| w.lambda).collect());
+        self.left.push(
+            rec.events
+                .iter()
+                .any(|e| e.contains("leaves H_res at once")),
+        );
+        Ok(())
+    }
+}
+
+/// On the crossing scene with a real initial share (`configs/wall-crossing.toml`, the wall
+/// holding a quarter of `H_res` at the start), noise-free and at 0.3 px over 20 random
+/// starts: no plane's share changes by more than 0.05 in a step, except at a step whose
+/// event says a fit became invalid; and the wall's share fades out before the camera reaches
+/// its plane.
+#[test]
+fn on_a_crossing_scene_shares_move_by_at_most_0_05_a_step() {
+    let base = common::shipped("wall-crossing.toml");
+    for (i, noise) in (0..20).map(|i| (i, if i % 2 == 0 { 0.0 } else { 0.3 })) {
+        let mut scene = servo::batch::run_scene(&base, 5, i).expect("a start");
+        scene.noise.pixel_sigma = noise;
+        let mut c = make_controller(LawKind::Proposed, &scene);
+        let mut log = Shares::default();
+        let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
+        assert_eq!(out.status, Status::Converged, "start {i}: {}", out.reason);
+        assert!(
+            log.lambda[0][0] > 0.2,
+            "start {i}: the wall's share {}",
+            log.lambda[0][0]
+        );
+        for k in 1..log.lambda.len() {
+            if log.left[k] {
+                continue;
+            }
+            for (p, (a, b)) in log.lambda[k - 1].iter().zip(&log.lambda[k]).enumerate() {
+                assert!(
+                    (b - a).abs() <= 0.05 + 1e-12,
+                    "start {i}, step {k}: plane {p}'s share {a} -> {b}"
+                );
+            }
+        }
+        assert!(
+            log.lambda.iter().any(|l| l[0] == 0.0),
+            "start {i}: the wall never faded out"
+        );
+    }
+}
+
+/// A plane whose features collapse onto a line (an invalid fit: no homography) leaves
+/// `H_res` at once, and the pipeline says so for the step's event; the other shares take its
+/// place at that step.
+#[test]
+fn an_invalid_fit_leaves_the_fused_homography_at_once() {
+    let mut scene = common::shipped("four-planes.toml");
+    scene.noise.pixel_sigma = 0.0;
+    scene.noise.drift_sigma = 0.0;
+    let world = World::new(&scene);
+    let dt = scene.control.dt;
+    let mut sensor = Sensor::new(scene.noise, world.features().len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features().len());
+    let pose = scene.goal
+        * nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.05, -0.03, -0.08),
+            nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.04, 0.06)),
+        );
+    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    sensor.measure(&world, &pose, &mut frame);
+    pipeline.update(&frame, &goal_px, dt).unwrap();
+    assert!(pipeline.row(0).lambda > 0.2 && !pipeline.left_at_once(0));
+    for (k, f) in scene.planes[0].features.clone().enumerate() {
+        if let Some(px) = &mut frame.measured_px[f] {
+            *px = nalgebra::Point2::new(100.0 + 10.0 * k as f64, 200.0 + 3.0 * k as f64);
+        }
+    }
+    pipeline.update(&frame, &goal_px, dt).unwrap();
+    assert!(pipeline.plane_homography(0).is_none());
+    assert_eq!(pipeline.row(0).lambda, 0.0);
+    assert!(pipeline.left_at_once(0));
+    let shares: f64 = (1..4).map(|i| pipeline.row(i).lambda).sum();
+    assert!((shares - 1.0).abs() < 1e-12, "{shares}");
+    pipeline.update(&frame, &goal_px, dt).unwrap();
+    assert!(
+        !pipeline.left_at_once(0),
+        "it left at the previous step, not again"
+    );
 }

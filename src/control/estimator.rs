@@ -39,6 +39,8 @@ pub struct HomographyEstimator {
     feature_plane: Vec<usize>,
     /// Every plane's goal plane in the run's scale (section 5).
     goal_planes: GoalPlanes,
+    /// The planes' names, for events.
+    plane_names: Vec<String>,
     /// This step's plane samples (reused).
     samples: Vec<PlaneSample>,
 }
@@ -52,6 +54,7 @@ impl HomographyEstimator {
             desired_depth: scene.control.desired_depth,
             feature_plane: scene.features.iter().map(|f| f.plane).collect(),
             goal_planes: GoalPlanes::new(scene.planes.len()),
+            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
             samples: Vec::with_capacity(scene.planes.len()),
         }
     }
@@ -75,6 +78,14 @@ impl HomographyEstimator {
     pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) {
         self.pipeline.observe(obs.frame, obs.goal_px, self.dt);
         diag.weights.extend(self.pipeline.rows().cloned());
+        for (i, name) in self.plane_names.iter().enumerate() {
+            if self.pipeline.left_at_once(i) {
+                diag.events.push(format!(
+                    "plane {name} leaves H_res at once: its fit is invalid (no homography, or \
+                     its features on a line)"
+                ));
+            }
+        }
     }
 
     /// Runs the pipeline on this step's frame and fills the weights, `source` and motion of

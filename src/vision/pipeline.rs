@@ -20,6 +20,15 @@ use std::fmt;
 /// decomposition several times more.
 const WRONG_BASIN: f64 = 2.0;
 
+/// A fit whose scale-free determinant is below this (in magnitude) is invalid: its features
+/// have collapsed to a line (or a line and one point: 1e-17), a degenerate DLT whose matrix can
+/// have a norm in the thousands. It leaves `H_res` at once.
+pub const INVALID_DET: f64 = 1e-6;
+
+/// Most a plane's share of `H_res` changes in a step while its fit stays valid: a share whose
+/// weights fall fades out (the low-pass alone moves a share of 0.25 by 0.05 at its first step).
+pub const MAX_SHARE_STEP: f64 = 0.05;
+
 /// A plane's target share of `H_res` below this is cut to 0 (see [`Pipeline::weights`]).
 const MIN_SHARE: f64 = 0.01;
 
@@ -134,6 +143,8 @@ struct PlaneState {
     hull_order: Vec<usize>,
     /// Range of this plane's correspondences in the pipeline's buffers.
     range: std::ops::Range<usize>,
+    /// Its share left `H_res` at once at this step: its fit became invalid ([`INVALID_DET`]).
+    left: bool,
 }
 
 /// Rotations carried from step to step to resolve what one step's geometry cannot (a single
@@ -298,6 +309,12 @@ impl Pipeline {
         Some((h, best))
     }
 
+    /// Whether plane `i`'s share left `H_res` at once at this step, its fit invalid
+    /// ([`INVALID_DET`]).
+    pub fn left_at_once(&self, i: usize) -> bool {
+        self.planes[i].left
+    }
+
     /// The cost models of the planes of the last joint refinement (empty when the last
     /// estimate made none): [`subspace::start_cost`](super::subspace::start_cost) of them is
     /// the maximum-likelihood cost of any motion on this step's measurements.
@@ -356,7 +373,16 @@ impl Pipeline {
             }
             Source::Plane(i) => (self.planes[i].h.unwrap_or_else(Matrix3::zeros), false),
         };
-        if h == Matrix3::zeros() {
+        // Fused: at least one plane the weights accept (a fading share of rejected planes
+        // alone is no estimate).
+        let accepted = match source {
+            Source::Fused => self
+                .planes
+                .iter()
+                .any(|p| p.h.is_some() && p.row.lambda > 0.0 && p.row.product() >= MIN_WEIGHT),
+            Source::Plane(_) => true,
+        };
+        if h == Matrix3::zeros() || !accepted {
             let fitted = match source {
                 Source::Fused => self.planes.iter().any(|p| p.h.is_some()),
                 Source::Plane(_) => false,
@@ -748,12 +774,12 @@ impl Pipeline {
     /// the degenerate homography. The product makes a plane count only when all three
     /// constraints accept it, which is what the weights are for.
     ///
-    /// A plane whose product falls below [`MIN_WEIGHT`] (the weights reject its homography)
-    /// leaves `H_res` at once, as a plane that has lost its homography does, instead of fading
-    /// with the low-pass: its homography is then a degenerate fit (features lost down to a line
-    /// and one more, say: a determinant of 1e-17), and even a fading share of it steers
-    /// `H_res`. The fade that DESIGN.md asks for is the weights' own, as a degeneracy comes:
-    /// the product falls through (0.05, 1) over the steps before it.
+    /// A plane whose weights fall fades out with the low-pass, its share moving by at most
+    /// [`MAX_SHARE_STEP`] a step (DESIGN.md: never a jump of its share; below [`MIN_WEIGHT`] its
+    /// target share is 0). A plane whose fit is invalid (no homography, a non-finite error, a
+    /// scale-free determinant below [`INVALID_DET`]: features lost down to a line and one more)
+    /// leaves at once, and [`Pipeline::left_at_once`] says so for the step's events: even a
+    /// fading share of a degenerate fit steers `H_res`.
     fn weigh(&mut self, dt: f64) {
         let p = self.params;
         let mut total = 0.0;
@@ -780,6 +806,9 @@ impl Pipeline {
         let first = self.planes.iter().all(|s| s.row.lambda == 0.0);
         let mut sum = 0.0;
         for s in &mut self.planes {
+            let invalid =
+                s.h.is_none() || !s.row.reproj_err.is_finite() || s.row.det.abs() < INVALID_DET;
+            s.left = invalid && s.row.lambda > 0.0;
             let r = &mut s.row;
             // A share too small to matter (with many bases) is cut to 0; the low-pass then
             // takes lambda there smoothly.
@@ -788,15 +817,20 @@ impl Pipeline {
             } else {
                 0.0
             };
-            let target = if share < MIN_SHARE { 0.0 } else { share };
-            r.lambda = if r.product() < MIN_WEIGHT {
+            let target = if share < MIN_SHARE || r.product() < MIN_WEIGHT {
+                0.0
+            } else {
+                share
+            };
+            r.lambda = if invalid {
                 0.0
             } else if first {
                 target
             } else {
-                r.lambda + alpha * (target - r.lambda)
+                r.lambda + (alpha * (target - r.lambda)).clamp(-MAX_SHARE_STEP, MAX_SHARE_STEP)
             };
-            if r.lambda < 1e-9 {
+            // A fading share is cut once below MIN_SHARE (a change of at most 0.01).
+            if r.lambda < 1e-9 || (target == 0.0 && r.lambda < MIN_SHARE) {
                 r.lambda = 0.0;
             }
             sum += r.lambda;
