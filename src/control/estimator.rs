@@ -41,8 +41,12 @@ pub struct HomographyEstimator {
     goal_planes: GoalPlanes,
     /// The planes' names, for events.
     plane_names: Vec<String>,
+    /// `[control] scale = "fixed"`.
+    fixed_scale: bool,
     /// This step's plane samples (reused).
     samples: Vec<PlaneSample>,
+    /// The features' goal depths at the unit scale, when the scale is fixed (reused).
+    depths: Vec<f64>,
 }
 
 impl HomographyEstimator {
@@ -55,7 +59,9 @@ impl HomographyEstimator {
             feature_plane: scene.features.iter().map(|f| f.plane).collect(),
             goal_planes: GoalPlanes::new(scene.planes.len()),
             plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
+            fixed_scale: scene.control.fixed_scale,
             samples: Vec::with_capacity(scene.planes.len()),
+            depths: Vec::with_capacity(scene.features.len()),
         }
     }
 
@@ -135,30 +141,32 @@ impl HomographyEstimator {
         }
         diag.source.push_str(est.rule.name());
         diag.motion = Some(est.motion);
-        let d_hat = self.distance(obs, &est, plane.is_none())?;
+        let mut est = est;
+        let d_hat = self.distance(obs, &mut est, plane.is_none() && self.fixed_scale)?;
         Ok(Step { est, plane, d_hat })
     }
 
-    /// [`Step::d_hat`], and this step's samples of every plane's goal plane. `fixed`: the
-    /// fused homography's scale, fixed at the first step with a translation so that the mean
-    /// goal depth of the features measured then is `desired_depth` ("a coarse distance to the
-    /// scene in the goal view"; the depth of goal point `p*` on plane `i` is
-    /// `1 / (pi*_i^T p*)`), then carried by the planes ([`GoalPlanes`]); otherwise the paper's
-    /// eq. 7 on the homography in use at every step, `d*_hat / |det H|`.
+    /// [`Step::d_hat`], and this step's samples of every plane's goal plane. `fixed`
+    /// (`[control] scale = "fixed"`, fused homography): the
+    /// fused homography's scale, fixed at the first step with a translation estimated from two
+    /// planes or more so that the median goal depth of the features measured then is
+    /// `desired_depth` ("a coarse distance to the scene in the goal view"), then carried by
+    /// the planes ([`GoalPlanes`]); otherwise (and before that step) the paper's eq. 7 on the
+    /// homography in use, `d*_hat / |det H|`.
     fn distance(
         &mut self,
         obs: &Observation,
-        est: &Estimate,
+        est: &mut Estimate,
         fixed: bool,
     ) -> Result<f64, ControlError> {
-        let motion = &est.motion;
+        let motion = est.motion;
         let base = motion.t_over_d.norm();
-        let t_hat = motion.t_over_d / base;
+        let mut t_hat = motion.t_over_d / base;
         self.samples.clear();
         if base > 1e-12 {
             for i in 0..self.goal_planes.planes() {
                 let row = self.pipeline.row(i);
-                let Some((_, m)) = self.pipeline.plane_motion(i, motion) else {
+                let Some((_, m)) = self.pipeline.plane_motion(i, &motion) else {
                     continue;
                 };
                 if row.product() < MIN_WEIGHT {
@@ -171,15 +179,30 @@ impl HomographyEstimator {
                 });
             }
         }
-        let scale = (fixed && base > 1e-12)
+        // The planes carry the scale only from estimates that two planes or more make (one
+        // plane's two visible decompositions are equally likely: a wrong first choice kept in
+        // memory would steer the whole run); before that, the paper's per-step scale.
+        let several = base > 1e-12 && self.samples.len() >= 2;
+        let paper = !fixed;
+        let fixed = fixed && several;
+        let scale = fixed
             .then(|| self.goal_planes.scale(&self.samples, &t_hat))
             .flatten();
+        // The sign of `(t^, m_i)`, a gauge of the homographies, from the known planes.
+        if let Some((_, true)) = scale {
+            t_hat = -t_hat;
+            est.motion.t_over_d = -est.motion.t_over_d;
+            est.motion.n = -est.motion.n;
+            self.samples.iter_mut().for_each(|p| p.q = -p.q);
+        }
+        let scale = scale.map(|(s, _)| s);
         let d_hat = match scale {
             Some(s) => s / base,
-            None if fixed && base > 1e-12 && !self.samples.is_empty() => {
+            None if fixed => {
                 // The first step: the planes at the unit scale, then the scale that puts the
-                // features' mean goal depth at `desired_depth` (depths scale with `s`).
-                let (mut sum, mut count) = (0.0, 0usize);
+                // median goal depth of the measured features at `desired_depth` (depths scale
+                // with `s`; the depth of goal point `p*` on plane `i` is `1 / (pi*_i^T p*)`).
+                self.depths.clear();
                 for (f, goal) in obs.goal_px.iter().enumerate() {
                     let (Some(goal), Some(_)) = (goal, obs.frame.measured_px[f]) else {
                         continue;
@@ -196,16 +219,16 @@ impl HomographyEstimator {
                     let p = obs.camera.to_normalized(goal);
                     let depth = 1.0 / pi.dot(&Vector3::new(p.x, p.y, 1.0));
                     if depth.is_finite() && depth > 0.0 {
-                        sum += depth;
-                        count += 1;
+                        self.depths.push(depth);
                     }
                 }
-                if count == 0 {
+                if self.depths.is_empty() {
                     return Err(ControlError::Lost(
                         "no measured feature has a goal depth to fix the scale".into(),
                     ));
                 }
-                self.desired_depth * count as f64 / sum / base
+                self.depths.sort_by(f64::total_cmp);
+                self.desired_depth / self.depths[self.depths.len() / 2] / base
             }
             // det(H) = d*/d: negative when the camera and the goal are on opposite sides of
             // the plane (a two-sided plane); the decomposition's visible solution already has
@@ -220,7 +243,9 @@ impl HomographyEstimator {
                 self.desired_depth / est.det.abs()
             }
         };
-        if base > 1e-12 {
+        // The reconstruction of section 5 (in the paper's scale, which changes with the
+        // weights, or in the fixed one).
+        if fixed || (paper && base > 1e-12) {
             self.goal_planes.update(&self.samples, &t_hat, base * d_hat);
         }
         Ok(d_hat)

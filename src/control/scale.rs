@@ -50,7 +50,15 @@ pub struct GoalPlanes {
     /// Per plane: the weighted sum of `pi*` samples, the sum of their weights, the largest
     /// baseline `|q|` met.
     sums: Vec<(Vector3<f64>, f64, f64)>,
+    /// The largest scale `s` of the samples so far.
+    largest: f64,
 }
+
+/// A known plane takes samples only at a scale of at least this fraction of the largest seen:
+/// a plane's normal needs a baseline, and as the camera nears the goal the estimated `m_i`
+/// turn with the noise (tens of degrees at a few centimetres), which the `s^2` weights alone
+/// let accumulate into a drift of `pi*`. A plane's first samples are taken at any scale.
+const FREEZE_BELOW: f64 = 0.5;
 
 /// The least `|t|` [`GoalPlanes::scale`] answers, metres: a translation at the noise level
 /// may give a median at or below 0, and the laws divide by the depths that scale with it
@@ -67,6 +75,7 @@ impl GoalPlanes {
     pub fn new(planes: usize) -> Self {
         Self {
             sums: vec![(Vector3::zeros(), 0.0, 0.0); planes],
+            largest: 0.0,
         }
     }
 
@@ -95,24 +104,46 @@ impl GoalPlanes {
     }
 
     /// `s = |t|` from the planes whose goal plane is known (`t_hat` the unit translation
-    /// direction, goal frame): the weighted median of the planes' `s_i`, weighted by their
-    /// weight times `|pi*_i|^2` (the precision of `alpha_i`), negative ones included, then
-    /// clamped at 0. Near the goal each plane's `m_i` is noise: the median keeps one wild
-    /// plane from setting the scale, and keeping the negative `s_i` keeps a sign selection
-    /// from inflating it. At least [`MIN_SCALE`]; `None` when no known plane has a usable
-    /// sample.
-    pub fn scale(&self, samples: &[PlaneSample], t_hat: &Vector3<f64>) -> Option<f64> {
+    /// direction, goal frame), and whether `(t^, m_i)` must be flipped: `(t^, m_i)` and
+    /// `(-t^, -m_i)` give the same homographies, and the known planes decide (the sign of
+    /// `sum w_i sign(det H_i) alpha_i`; near the goal the estimate's own rule, the points in front of their
+    /// planes, fails with the noise). Plane `i` gives, from `|q| = s |pi*| / |1 - s c|`
+    /// (`c = pi*^T t^`, `sigma` the sign of `1 - s c`, that of `det H_i = 1 + q^T t^`),
+    /// `s_i = |q| / (sigma |pi*| + |q| c)`: from the norm of `q`, not its projection on `pi*`,
+    /// since near the goal the estimate's `m_i` turn with the noise (a projection would shrink
+    /// the scale, and the law would stop translating short of the goal). `s` is the weighted
+    /// median of the `s_i` (weights: weight product x points x `|pi*_i|^2`, the precision of
+    /// `alpha_i`), then the weighted mean of those within half of it: as efficient as the mean
+    /// where the planes agree, as robust as the median where one is wild. At least
+    /// [`MIN_SCALE`]. `None` when no known plane has a usable sample.
+    pub fn scale(&self, samples: &[PlaneSample], t_hat: &Vector3<f64>) -> Option<(f64, bool)> {
+        let evidence: f64 = samples
+            .iter()
+            .filter_map(|s| {
+                let pi = self.plane(s.plane)?;
+                // `q = s pi* det H_i`: along `pi*` times the sign of `det H_i` (negative for a
+                // plane seen from its other side) when the sign is right.
+                Some(s.weight * (1.0 + s.q.dot(t_hat)).signum() * s.q.dot(&pi))
+            })
+            .sum();
+        let flip = evidence < 0.0;
+        let t_hat = if flip { -t_hat } else { *t_hat };
         let mut values = [(0.0, 0.0); MAX_SCALE_SAMPLES];
         let mut n = 0;
         for s in samples {
             let Some(pi) = self.plane(s.plane) else {
                 continue;
             };
-            let alpha = s.q.dot(&pi) / pi.norm_squared();
-            let den = 1.0 + alpha * pi.dot(t_hat);
-            let scale = alpha / den;
+            let q = if flip { -s.q } else { s.q };
+            let sigma = (1.0 + q.dot(&t_hat)).signum();
+            let den = sigma * pi.norm() + q.norm() * pi.dot(&t_hat);
+            let scale = q.norm() / den;
             let weight = s.weight * pi.norm_squared();
-            if scale.is_finite() && den.abs() > 1e-6 && weight > 0.0 && n < MAX_SCALE_SAMPLES {
+            // `den = |pi*| d*/d`: below a quarter of `|pi*|` the camera would be four times
+            // farther from the plane than the goal is, outside any servoing range: an estimate
+            // whose `(t^, m_i)` disagree with the known plane, not a scale.
+            if scale.is_finite() && den > 0.25 * pi.norm() && weight > 0.0 && n < MAX_SCALE_SAMPLES
+            {
                 values[n] = (scale, weight);
                 n += 1;
             }
@@ -131,16 +162,14 @@ impl GoalPlanes {
                 below >= half
             })
             .map_or(values[n - 1].0, |v| v.0);
-        // The weighted mean of the samples near the median (within half of it): as efficient
-        // as the mean where the planes agree, as robust as the median where they do not.
-        let band = 0.5 * median.abs();
+        let band = 0.5 * median;
         let (mut sum, mut total) = (0.0, 0.0);
         for &(s, w) in values.iter().filter(|v| (v.0 - median).abs() <= band) {
             sum += s * w;
             total += w;
         }
-        let mean = if total > 0.0 { sum / total } else { median };
-        Some(mean.max(MIN_SCALE))
+        let s = if total > 0.0 { sum / total } else { median };
+        Some((s.max(MIN_SCALE), flip))
     }
 
     /// Adds this step's samples at the scale `s` (none at the floor [`MIN_SCALE`]: a sample's
@@ -150,7 +179,12 @@ impl GoalPlanes {
         if !(s > MIN_SCALE && s.is_finite()) {
             return;
         }
+        self.largest = self.largest.max(s);
+        let frozen = s < FREEZE_BELOW * self.largest;
         for sample in samples {
+            if frozen && self.sums[sample.plane].1 > 0.0 {
+                continue;
+            }
             let Some(pi) = sample.plane_at_unit_scale(t_hat) else {
                 continue;
             };
@@ -218,11 +252,18 @@ mod tests {
         }
         // Another motion: the scale comes back from the known planes.
         let t2 = Vector3::new(-0.05, 0.12, 0.07);
-        let s = g.scale(&sample(&t2), &t2.normalize()).unwrap();
+        let (s, flip) = g.scale(&sample(&t2), &t2.normalize()).unwrap();
         assert!(
-            (s - t2.norm()).abs() < 1e-12 * t2.norm(),
+            (s - t2.norm()).abs() < 1e-12 * t2.norm() && !flip,
             "{s} vs {}",
             t2.norm()
         );
+        // The same homographies with (-t^, -m_i): flipped, the same scale.
+        let flipped: Vec<PlaneSample> = sample(&t2)
+            .into_iter()
+            .map(|p| PlaneSample { q: -p.q, ..p })
+            .collect();
+        let (s, flip) = g.scale(&flipped, &-t2.normalize()).unwrap();
+        assert!((s - t2.norm()).abs() < 1e-12 * t2.norm() && flip, "{s}");
     }
 }

@@ -71,6 +71,8 @@ pub struct Control {
     pub plane: Option<usize>,
     /// `[control] homography = "fused"`.
     pub fused_homography: bool,
+    /// `[control] scale = "fixed"`: the fused laws' translation scale is a constant of the run.
+    pub fixed_scale: bool,
     pub triplet: Option<[usize; 3]>,
     pub switch_det: f64,
     pub dt: f64,
@@ -310,6 +312,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
             })?),
         },
         fused_homography: k.homography == spec::HomographySpec::Fused,
+        fixed_scale: k.scale == spec::ScaleSpec::Fixed,
         switch_det: non_negative(ctl.key("switch_det"), k.switch_det)?,
         triplet: match k.triplet {
             None => None,

@@ -219,6 +219,17 @@ pub struct ControlSpec {
     pub triplet: Option<[usize; 3]>,
     /// Scale-free determinant below which single-homography laws switch planes.
     pub switch_det: f64,
+    /// The fused laws' translation scale: `"paper"` (default: eq. 7 on `H_res` at every step)
+    /// or `"fixed"` (set at the first step, carried by the planes' goal planes).
+    pub scale: ScaleSpec,
+}
+
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ScaleSpec {
+    #[default]
+    Paper,
+    Fixed,
 }
 
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -246,6 +257,7 @@ impl Default for ControlSpec {
             homography: HomographySpec::Plane,
             triplet: None,
             switch_det: 0.01,
+            scale: ScaleSpec::Paper,
         }
     }
 }
