@@ -203,6 +203,37 @@ fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
     );
 }
 
+/// The benchmark scene noise-free, seen from a pose that sees all four planes: its goal image
+/// and that pose's frame.
+struct View {
+    scene: servo::scene::Scene,
+    goal_px: Vec<Option<nalgebra::Point2<f64>>>,
+    frame: Frame,
+    pose: servo::geometry::Pose,
+}
+
+fn view() -> View {
+    let mut scene = common::shipped("four-planes.toml");
+    scene.noise.pixel_sigma = 0.0;
+    scene.noise.drift_sigma = 0.0;
+    let world = World::new(&scene);
+    let mut sensor = Sensor::new(scene.noise, world.features().len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = Frame::with_features(world.features().len());
+    let pose = scene.goal
+        * nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.05, -0.03, -0.08),
+            nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.04, 0.06)),
+        );
+    sensor.measure(&world, &pose, &mut frame);
+    View {
+        scene,
+        goal_px,
+        frame,
+        pose,
+    }
+}
+
 /// A plane whose weights reject its homography at one step (its features, scrambled by 10-30
 /// px, give a reprojection error far above the threshold, but its fit is valid) fades out of
 /// `H_res`: its share falls by 0.05 a step, the shares sum to 1; the joint estimate leaves it
@@ -210,21 +241,14 @@ fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
 /// plane rejected there is no estimate, and the error says why.
 #[test]
 fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_estimate() {
-    use nalgebra::Vector3;
     use servo::vision::VisionError;
-    let mut scene = common::shipped("four-planes.toml");
-    scene.noise.pixel_sigma = 0.0;
-    scene.noise.drift_sigma = 0.0;
-    let world = World::new(&scene);
+    let View {
+        scene,
+        goal_px,
+        mut frame,
+        pose,
+    } = view();
     let dt = scene.control.dt;
-    let mut sensor = Sensor::new(scene.noise, world.features().len());
-    let goal_px = sensor.goal_image(&world, &scene.goal);
-    let mut frame = Frame::with_features(world.features().len());
-    let pose = scene.goal
-        * nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(0.05, -0.03, -0.08),
-            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.03, -0.04, 0.06)),
-        );
     let truth = scene.goal.inverse() * pose;
     let (r_true, t_true) = (
         *truth.rotation.to_rotation_matrix().matrix(),
@@ -240,7 +264,6 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
         }
     };
     let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
-    sensor.measure(&world, &pose, &mut frame);
     pipeline.update(&frame, &goal_px, dt).unwrap();
     let before = pipeline.row(0).lambda;
     assert!(before > 0.2, "plane A's share before: {before}");
@@ -341,21 +364,14 @@ fn on_a_crossing_scene_shares_move_by_at_most_0_05_a_step() {
 /// place at that step.
 #[test]
 fn an_invalid_fit_leaves_the_fused_homography_at_once() {
-    let mut scene = common::shipped("four-planes.toml");
-    scene.noise.pixel_sigma = 0.0;
-    scene.noise.drift_sigma = 0.0;
-    let world = World::new(&scene);
+    let View {
+        scene,
+        goal_px,
+        mut frame,
+        ..
+    } = view();
     let dt = scene.control.dt;
-    let mut sensor = Sensor::new(scene.noise, world.features().len());
-    let goal_px = sensor.goal_image(&world, &scene.goal);
-    let mut frame = Frame::with_features(world.features().len());
-    let pose = scene.goal
-        * nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(0.05, -0.03, -0.08),
-            nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.04, 0.06)),
-        );
     let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
-    sensor.measure(&world, &pose, &mut frame);
     pipeline.update(&frame, &goal_px, dt).unwrap();
     assert!(pipeline.row(0).lambda > 0.2 && !pipeline.left_at_once(0));
     for (k, f) in scene.planes[0].features.clone().enumerate() {
