@@ -167,6 +167,23 @@ enum Command {
     },
 }
 
+/// `print!` that treats a closed stdout (`servo ... | head`) as the end of the output instead
+/// of a panic: the work goes on, and what it writes to files is complete.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write;
+        let _ = write!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+/// `println!`, with [`out!`]'s treatment of a closed stdout.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 static INTERRUPT: AtomicBool = AtomicBool::new(false);
 static INTERRUPTS: AtomicUsize = AtomicUsize::new(0);
 
@@ -187,7 +204,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Validate { scene } => match Scene::load(&scene) {
             Ok(s) => {
-                print!("{}", describe(&s));
+                out!("{}", describe(&s));
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -278,7 +295,7 @@ fn main() -> ExitCode {
                 }
                 Ok(done) => {
                     if !quiet {
-                        print!(
+                        out!(
                             "{}",
                             std::fs::read_to_string(opts.out.join("aggregate.md"))
                                 .unwrap_or_default()
@@ -324,7 +341,7 @@ fn main() -> ExitCode {
             match servo::estimate::run(&scene, &opts) {
                 Ok((rows, dir)) => {
                     if !quiet {
-                        print!(
+                        out!(
                             "{}",
                             servo::estimate::markdown(&servo::estimate::summarize(&rows))
                         );
@@ -355,11 +372,11 @@ fn main() -> ExitCode {
         },
         Command::Check { dir, baseline } => match batch::check(&dir, &baseline) {
             Ok(report) if report.passed() => {
-                println!("{} bounds hold", report.verdicts.len());
+                outln!("{} bounds hold", report.verdicts.len());
                 ExitCode::SUCCESS
             }
             Ok(report) => {
-                print!("{}", report.failures());
+                out!("{}", report.failures());
                 ExitCode::from(1)
             }
             Err(e) => {
@@ -370,7 +387,7 @@ fn main() -> ExitCode {
         Command::Plot { dir } => match servo::plot::plot(&dir) {
             Ok(files) => {
                 for f in files {
-                    println!("{}", f.display());
+                    outln!("{}", f.display());
                 }
                 ExitCode::SUCCESS
             }
@@ -380,7 +397,7 @@ fn main() -> ExitCode {
             }
         },
         Command::Compare { dir } => match servo::compare::collect(&dir).and_then(|rows| {
-            print!("{}", servo::compare::text_table(&rows));
+            out!("{}", servo::compare::text_table(&rows));
             servo::compare::write(&dir, &rows)
         }) {
             Ok(paths) => {
@@ -417,14 +434,14 @@ fn main() -> ExitCode {
             let report = servo::bench::bench(&scene, laws[0], &options);
             if json {
                 match serde_json::to_string_pretty(&report) {
-                    Ok(text) => println!("{text}"),
+                    Ok(text) => outln!("{text}"),
                     Err(e) => {
                         eprintln!("error: {e}");
                         return ExitCode::FAILURE;
                     }
                 }
             } else {
-                print!("{}", report.table());
+                out!("{}", report.table());
             }
             ExitCode::SUCCESS
         }
@@ -487,7 +504,7 @@ fn main() -> ExitCode {
                     Ok(r) => {
                         if !quiet {
                             let s = &r.summary;
-                            println!(
+                            outln!(
                                 "{} {}: {} after {} steps (t = {:.2} s): error {:.2e} m, {:.3} deg -> {}",
                                 s.scene,
                                 s.law,

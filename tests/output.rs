@@ -255,3 +255,53 @@ fn planted_links_are_never_written_through() {
     assert_ne!(code, 0);
     assert_eq!(read(&victim), "victim");
 }
+
+/// A closed stdout (`servo ... | head`) ends the output, not the work: every law of a run is
+/// written and the exit code is 0, as for `check` and `bench --json`.
+#[test]
+fn a_closed_stdout_is_the_end_of_the_output_not_a_panic() {
+    use std::process::Stdio;
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let out = tmp.path().join("run");
+    let baseline = tmp.path().join("baseline.toml");
+    std::fs::write(&baseline, "[proposed]\nconvergence_rate = \">= 0.0\"\n").unwrap();
+    let run_args: Vec<String> = vec![
+        "run".into(),
+        s.clone(),
+        "--law".into(),
+        "proposed,pbvs-oracle".into(),
+        "--out".into(),
+        out.to_string_lossy().into_owned(),
+    ];
+    let batch = tmp.path().join("b");
+    let batch_args: Vec<String> = ["batch", &s, "--runs", "2", "--seed", "1", "--out"]
+        .iter()
+        .map(|a| a.to_string())
+        .chain([batch.to_string_lossy().into_owned()])
+        .collect();
+    let check_args: Vec<String> = vec![
+        "check".into(),
+        batch.to_string_lossy().into_owned(),
+        "--baseline".into(),
+        baseline.to_string_lossy().into_owned(),
+    ];
+    for args in [run_args, batch_args, check_args] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_servo"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let done = child.wait_with_output().unwrap();
+        assert_eq!(
+            done.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&done.stderr)
+        );
+    }
+    assert!(out.join("proposed/summary.json").is_file());
+    assert!(out.join("pbvs-oracle/summary.json").is_file());
+}
