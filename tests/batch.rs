@@ -118,6 +118,10 @@ fn check_exits_0_1_2_for_holds_regressed_malformed() {
             "expected a comparison",
         ),
         ("type.toml", "[proposed]\nruns = 12\n", "must be a string"),
+        // A truncated baseline fails instead of passing with 0 bounds.
+        ("empty.toml", "", "no bounds"),
+        ("comment.toml", "# nothing\n", "no bounds"),
+        ("bare.toml", "[proposed]\n", "[proposed] has no bounds"),
     ] {
         let p = write(name, text);
         let (code, out) = servo(&["check", d, "--baseline", &p]);

@@ -152,6 +152,23 @@ pub fn check(dir: &Path, baseline: &Path) -> Result<CheckReport, CheckError> {
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
         CheckError(format!("{}: {}", baseline.display(), e.message().trim()))
     })?;
+    // A truncated baseline must not pass: no law, or a law without a bound, is malformed.
+    if table.is_empty() {
+        return Err(CheckError(format!(
+            "{}: no bounds: a baseline names at least one law and one bound, e.g. [proposed] \
+             convergence_rate = \">= 0.95\"",
+            baseline.display()
+        )));
+    }
+    if let Some((law, _)) = table
+        .iter()
+        .find(|(_, b)| b.as_table().is_some_and(|t| t.is_empty()))
+    {
+        return Err(CheckError(format!(
+            "{}: [{law}] has no bounds: give at least one, e.g. convergence_rate = \">= 0.95\"",
+            baseline.display()
+        )));
+    }
     let results = results(dir)?;
     let mut verdicts = Vec::new();
     for (law, bounds) in &table {
