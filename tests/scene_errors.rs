@@ -84,7 +84,11 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be positive, got 0"),
         (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: invalid length 2, expected an array of length 3"),
         (edit("[camera]", "[camera"), "bad.toml:3:8: invalid table header"),
-        (edit("name = \"test\"", "name = \"../up\""), "bad.toml:2:8: name: \"../up\" cannot name an output folder"),
+        (edit("name = \"test\"", "name = \"../up\""), "bad.toml:2:8: name: \"../up\" has '/': use ASCII letters, digits, '-', '_' or '.'"),
+        (edit("name = \"test\"", "name = \"my scene, v2\""), "bad.toml:2:8: name: \"my scene, v2\" has ' ': use ASCII letters, digits, '-', '_' or '.'"),
+        (edit("name = \"test\"", "name = \"a\\u0000b\""), "bad.toml:2:8: name: \"a\\0b\" has '\\0': use ASCII letters, digits, '-', '_' or '.'"),
+        (edit("name = \"test\"", "name = \"-rf\""), "bad.toml:2:8: name: \"-rf\" must not begin with '-' or '.'"),
+        (edit("name = \"test\"", &format!("name = \"{}\"", "x".repeat(300))), "bad.toml:2:8: name: must have 1 to 64 characters, got 300"),
         (
             edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\ntheta_u_deg = [0.0, 0.0, 0.0]\nlook_at = [0.0, 0.0, 1.0]"),
             "bad.toml:15:11: start.look_at: give either theta_u_deg or look_at, not both",
@@ -121,7 +125,9 @@ fn each_broken_scene_gives_its_error() {
         ),
         (edit("[[plane]]\nname = \"A\"", "[batch]\nmax_rotation_deg = 200.0\n[[plane]]\nname = \"A\""), "bad.toml:15:20: batch.max_rotation_deg: at most 180 degrees, got 200"),
         (edit("[[plane]]\nname = \"A\"", "[noise]\ndrift_sigma = nan\n[[plane]]\nname = \"A\""), "bad.toml:15:15: noise.drift_sigma: expected a finite number, got NaN"),
-        (edit("name = \"B\"", "name = \"\""), "bad.toml:19:8: plane[1].name: a plane needs a non-empty name"),
+        (edit("name = \"B\"", "name = \"\""), "bad.toml:19:8: plane[1].name: must have 1 to 64 characters, got 0"),
+        (edit("name = \"B\"", "name = \"=1+2\""), "bad.toml:19:8: plane[1].name: \"=1+2\" has '=': use ASCII letters, digits, '-', '_' or '.'"),
+        (edit("name = \"B\"", "name = \"-B\""), "bad.toml:19:8: plane[1].name: \"-B\" must not begin with '-' or '.'"),
 
         (
             edit("[[plane]]\nname = \"A\"", "[control]\nplane = \"Z\"\n[[plane]]\nname = \"A\""),

@@ -197,13 +197,41 @@ fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> {
     }
 }
 
+/// Longest scene or plane name.
+pub const MAX_NAME: usize = 64;
+
+/// Why `name` breaks the name rule, or `None`: 1 to [`MAX_NAME`] ASCII letters, digits, `-`,
+/// `_` or `.`, not beginning with `-` or `.`. The scene's name is a folder name; a plane's goes
+/// raw into CSV cells and MCAP strings (a leading `=`, `+`, `-` or `@` would make a spreadsheet
+/// read a formula).
+fn name_rule(name: &str) -> Option<String> {
+    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    if name.is_empty() || name.len() > MAX_NAME {
+        Some(format!(
+            "must have 1 to {MAX_NAME} characters, got {}",
+            name.len()
+        ))
+    } else if let Some(c) = name.chars().find(|&c| !allowed(c)) {
+        Some(format!(
+            "{name:?} has {c:?}: use ASCII letters, digits, '-', '_' or '.'"
+        ))
+    } else if name.starts_with(['-', '.']) {
+        Some(format!("{name:?} must not begin with '-' or '.'"))
+    } else {
+        None
+    }
+}
+
 fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
+    let named = spec.name.is_some();
     let name = spec.name.unwrap_or(default_name);
-    if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
-        return Err((
-            root("name"),
-            format!("{name:?} cannot name an output folder: use letters, digits, '-' or '_'"),
-        ));
+    if let Some(why) = name_rule(&name) {
+        let hint = if named {
+            String::new()
+        } else {
+            " (the file's name; set `name = ...` in the scene)".to_string()
+        };
+        return Err((root("name"), format!("{why}{hint}")));
     }
     let c = &spec.camera;
     let cam = root("camera");
@@ -238,8 +266,8 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
     let mut features = Vec::new();
     for (i, p) in spec.planes.iter().enumerate() {
         let at = root("plane").index(i);
-        if p.name.is_empty() {
-            return Err((at.key("name"), "a plane needs a non-empty name".into()));
+        if let Some(why) = name_rule(&p.name) {
+            return Err((at.key("name"), why));
         }
         if let Some(j) = spec.planes[..i].iter().position(|q| q.name == p.name) {
             return Err((
