@@ -84,3 +84,16 @@ fn a_camera_in_a_plane_or_nearly_touching_one_ends_with_a_status() {
         }
     }
 }
+
+/// A finite twist whose integration over the control period is not (a period validation
+/// refuses, set through the API here) ends the run `diverged` with the reason, instead of a
+/// pose of NaN that the laws would call lost.
+#[test]
+fn a_pose_that_overflows_is_a_divergence() {
+    let mut scene = common::shipped("planar.toml");
+    scene.control.dt = 1e308;
+    let mut c = make_controller(LawKind::PbvsOracle, &scene);
+    let out = sim::run(&scene, c.as_mut(), &mut Finite, None).unwrap();
+    assert_eq!(out.status, Status::Diverged, "{}", out.reason);
+    assert!(out.reason.contains("not finite"), "{}", out.reason);
+}

@@ -197,6 +197,9 @@ fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> {
     }
 }
 
+/// Longest control period, seconds: a servo loop runs at a few Hz or faster.
+pub const MAX_DT: f64 = 1.0;
+
 /// Longest scene or plane name.
 pub const MAX_NAME: usize = 64;
 
@@ -363,7 +366,16 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
                 Some(t)
             }
         },
-        dt: positive(ctl.key("dt"), k.dt)?,
+        dt: {
+            let dt = positive(ctl.key("dt"), k.dt)?;
+            if dt > MAX_DT {
+                return Err((
+                    ctl.key("dt"),
+                    format!("a control period of at most {MAX_DT} s, got {dt:e} s"),
+                ));
+            }
+            dt
+        },
         max_steps: k.max_steps,
         desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,
         max_speed: positive(ctl.key("max_speed"), k.max_speed)?,

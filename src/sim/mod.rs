@@ -201,6 +201,21 @@ pub fn run(
                 Ok(xi) => (None, xi),
             }
         };
+        // A finite twist whose integration over dt is not (dt x twist overflows): a
+        // divergence, named, instead of a pose of NaN that every law would call lost.
+        let next = pose * exp_se3(&(twist * dt));
+        let finite_pose = next.translation.vector.iter().all(|c| c.is_finite())
+            && next.rotation.coords.iter().all(|c| c.is_finite());
+        let (stop, twist) = match stop {
+            None if !finite_pose => (
+                Some((
+                    Status::Diverged,
+                    format!("the pose after dt = {dt} s of this twist is not finite"),
+                )),
+                zero,
+            ),
+            other => (other, twist),
+        };
         let rec = StepRecord {
             step,
             t: step as f64 * dt,
@@ -225,7 +240,7 @@ pub fn run(
                 metrics: metrics.finish(),
             });
         }
-        pose *= exp_se3(&(twist * dt));
+        pose = next;
         pose.rotation.renormalize();
     }
 }
