@@ -33,6 +33,8 @@ fn each_broken_scene_gives_its_error() {
         (edit("fx = 800.0", "fx = \"800\""), "bad.toml:6:6: invalid type: string \"800\", expected f64"),
         (edit("fx = 800.0", "fx = -800.0"), "bad.toml:6:6: camera.fx: must be positive, got -800"),
         (edit("fy = 800.0", "fy = 0.0"), "bad.toml:7:6: camera.fy: must be positive, got 0"),
+        (edit("features = { grid = [4, 4] }", "features = { grid = [100000, 100000] }"), "bad.toml:17:21: plane[0].features.grid: 10000000000 features on one plane; at most 10000 (a servo loop tracks tens to hundreds a plane)"),
+        (edit("features = { grid = [4, 4] }", "features = { random = 200000 }"), "bad.toml:17:23: plane[0].features.random: 200000 features on one plane; at most 10000 (a servo loop tracks tens to hundreds a plane)"),
         (format!("{}\n[control]\ndt = 1e308\n", edit("fx = 800.0", "fx = 800.0")), "bad.toml:25:6: control.dt: a control period of at most 1 s, got 1e308 s"),
         (edit("fx = 800.0", "fx = nan"), "bad.toml:6:6: camera.fx: expected a finite number, got NaN"),
         (edit("cx = 320.0", "cx = inf"), "bad.toml:8:6: camera.cx: expected a finite number, got inf"),

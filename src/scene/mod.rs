@@ -197,6 +197,12 @@ fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> {
     }
 }
 
+/// Most features a plane may ask for (`grid` nx x ny, `random`, `points`).
+pub const MAX_PLANE_FEATURES: usize = 10_000;
+
+/// Most features a scene may have.
+pub const MAX_FEATURES: usize = 100_000;
+
 /// Longest control period, seconds: a servo loop runs at a few Hz or faster.
 pub const MAX_DT: f64 = 1.0;
 
@@ -540,6 +546,31 @@ fn plane_features(
     out: &mut Vec<Feature>,
 ) -> Result<(), Invalid> {
     let at = at.key("features");
+    // Sizes are checked before anything is allocated: a grid of 100000 x 100000 is a typo,
+    // not 1e10 features.
+    let (asked, key) = match &p.features {
+        FeatureSpec::Grid([nx, ny]) => (*nx as u64 * *ny as u64, "grid"),
+        FeatureSpec::Random(count) => (*count as u64, "random"),
+        FeatureSpec::Points(points) => (points.len() as u64, "points"),
+    };
+    if asked > MAX_PLANE_FEATURES as u64 {
+        return Err((
+            at.key(key),
+            format!(
+                "{asked} features on one plane; at most {MAX_PLANE_FEATURES} (a servo loop \
+                 tracks tens to hundreds a plane)"
+            ),
+        ));
+    }
+    if out.len() as u64 + asked > MAX_FEATURES as u64 {
+        return Err((
+            at.key(key),
+            format!(
+                "{} features in the scene with this plane's; at most {MAX_FEATURES}",
+                out.len() as u64 + asked
+            ),
+        ));
+    }
     let flat = polygon.flat_vertices();
     let (lo, hi) = flat.iter().fold(
         (
