@@ -191,7 +191,7 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
 pub fn run_draws(scene: &Scene, opts: &EstimateOptions) -> io::Result<Vec<EstimateRow>> {
     use rayon::prelude::*;
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs.max(1))
+        .num_threads(opts.jobs.clamp(1, crate::batch::MAX_JOBS))
         .build()
         .map_err(|e| io::Error::other(e.to_string()))?;
     let rows: Vec<Vec<EstimateRow>> = pool.install(|| {

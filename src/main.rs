@@ -248,6 +248,14 @@ fn main() -> ExitCode {
                     .ok_or_else(|| {
                         format!("--shard {shard:?}: expected K/M with 1 <= K <= M, e.g. 2/8")
                     })?;
+                let shard_runs = runs.saturating_sub(k - 1).div_ceil(m);
+                if shard_runs > batch::MAX_SHARD_RUNS {
+                    return Err(format!(
+                        "--runs {runs} --shard {k}/{m}: {shard_runs} runs in one process, at most \
+                         {}; cut the batch into more shards (--shard K/M) and merge them",
+                        batch::MAX_SHARD_RUNS
+                    ));
+                }
                 let logs = match logs.as_str() {
                     "none" => Logs::None,
                     "summary" => Logs::Summary,

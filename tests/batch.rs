@@ -348,3 +348,59 @@ fn a_batch_run_without_a_start_is_not_replayed() {
     assert!(text.contains("invalid_start"), "{text}");
     assert!(!r.exists(), "wrote {}", r.display());
 }
+
+/// Sizes that once hung or exhausted memory: the last of 2^64 - 1 shards of 2^64 - 1 runs is
+/// one run (the shard's runs are stepped through, not filtered from all); a billion runs in one
+/// process is refused (exit 2) with the way out; 100,000 jobs are clamped to a sane pool.
+#[test]
+fn huge_batch_options_are_bounded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("b");
+    let o = out.to_str().unwrap();
+    let max = u64::MAX.to_string();
+    let shard = format!("{max}/{max}");
+    let (code, err) = servo(&[
+        "batch",
+        "configs/planar.toml",
+        "--runs",
+        &max,
+        "--shard",
+        &shard,
+        "--seed",
+        "1",
+        "--out",
+        o,
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let rows = batch::read_runs(&out.join("runs.csv")).unwrap();
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0].run, u64::MAX - 1);
+    let (code, err) = servo(&[
+        "batch",
+        "configs/planar.toml",
+        "--runs",
+        "1000000000",
+        "--seed",
+        "1",
+        "--out",
+        &format!("{o}2"),
+        "--quiet",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("cut the batch into more shards"), "{err}");
+    let (code, err) = servo(&[
+        "batch",
+        "configs/planar.toml",
+        "--runs",
+        "4",
+        "--jobs",
+        "100000",
+        "--seed",
+        "1",
+        "--out",
+        &format!("{o}3"),
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{err}");
+}

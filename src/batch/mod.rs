@@ -47,6 +47,14 @@ impl Default for BatchSpec {
     }
 }
 
+/// Most runs one `servo batch` process takes (its rows are held until the tables are
+/// written): more is cut into shards.
+pub const MAX_SHARD_RUNS: u64 = 10_000_000;
+
+/// Most worker threads of a batch (`--jobs` above is clamped): one run a core is the point, and
+/// a pool of 100,000 threads only costs their start.
+pub const MAX_JOBS: usize = 256;
+
 /// What a batch keeps of each run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Logs {
@@ -353,19 +361,23 @@ pub fn run_batch(
         }
         done = read_runs(&work.join("runs.csv"))?;
     }
-    let all: Vec<(u64, LawKind)> = (0..opts.runs)
-        .filter(|i| i % m == k - 1)
+    // The shard's runs k-1, k-1+m, ... (stepping, not filtering all of 0..runs: a shard of
+    // 2^64 - 1 runs in 2^64 - 1 slices is one run); finished ones found through a set.
+    let shard_runs = (k - 1..opts.runs).step_by(usize::try_from(m).unwrap_or(usize::MAX));
+    let finished: std::collections::HashSet<(u64, &str)> =
+        done.iter().map(|r| (r.run, r.law.as_str())).collect();
+    let mut total = 0u64;
+    let jobs: Vec<(u64, LawKind)> = shard_runs
         .flat_map(|i| opts.laws.iter().map(move |&l| (i, l)))
+        .inspect(|_| total += 1)
+        .filter(|(i, l)| !finished.contains(&(*i, l.name())))
         .collect();
-    state.total = all.len() as u64;
-    let jobs: Vec<(u64, LawKind)> = all
-        .into_iter()
-        .filter(|(i, l)| !done.iter().any(|r| r.run == *i && r.law == l.name()))
-        .collect();
+    drop(finished);
+    state.total = total;
     let bar = progress_bar(opts, jobs.len() as u64);
     let counts = Counts::new(&opts.laws);
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs.max(1))
+        .num_threads(opts.jobs.clamp(1, MAX_JOBS))
         .build()
         .map_err(|e| std::io::Error::other(e.to_string()))?;
     let fresh: Vec<RunRow> = pool.install(|| {
