@@ -1,26 +1,27 @@
-//! The translation scale of the fused law, fixed once for the run (DESIGN.md, "The translation
-//! scale is a constant of the run"), and the reconstruction of section 5 in that scale.
+//! The fused laws' translation scale as a constant of the run (`[control] scale = "fixed"`;
+//! DESIGN.md, "The translation scale is a constant of the run"), and the reconstruction of
+//! section 5 (in either scale).
 //!
 //! The paper takes `|t| = |t/d| d*/det(H_res)` from the fused virtual plane at every step. That
 //! plane's goal distance changes whenever the weights change, and collapses when a plane seen
 //! from its other side (`det H_i < 0`) is fused: `det(H_res)` heads to 0 while every plane looks
-//! healthy, and the commanded speed grows by the same factor. Here the scale is set once, at
-//! the first step with a translation, by the paper's rule (the user's `desired_depth` is the
-//! goal distance of that step's virtual plane); from then on every plane carries its goal
-//! plane in that scale, and `|t|` comes from the planes' own motions.
+//! healthy, and the commanded speed grows by the same factor. With the fixed scale, the scale is
+//! set once (the estimator's `distance`: the median goal depth of the measured features is the
+//! user's `desired_depth`); from then on every plane carries its goal plane in that scale, and
+//! `|t|` comes from the planes' own motions ([`GoalPlanes::scale`]).
 //!
 //! A plane `n*^T X* = d*` of the goal frame is kept as `pi* = n* / d*`: the same vector for
 //! either orientation of its normal, so a two-sided plane whose current normal flips when the
 //! camera crosses its extension keeps one value. With the shared motion `(R, t = s t^)` and the
 //! plane's `m = s n / d` (current frame; [`Pipeline::plane_motion`](crate::vision::Pipeline::plane_motion)),
 //! `q = R m = s pi* / (1 - s pi*^T t^)`, hence
-//! - the scale from a known plane: `alpha = q^T pi* / |pi*|^2`, `s = alpha / (1 + alpha pi*^T t^)`;
-//! - the plane from a known scale: `pi* = q / (s (1 + q^T t^))` (`1 + q^T t^ = det H = d*/d`).
+//! - the scale from a known plane, from the norms: `s = |q| / (sigma |pi*| + |q| pi*^T t^)`,
+//!   `sigma` the sign of `1 - s pi*^T t^` (that of `det H = 1 + q^T t^ = d*/d`);
+//! - the plane from a known scale: `pi* = q / (s (1 + q^T t^))`.
 //!
-//! Each plane's `pi*` is the weighted mean of its samples, weighted by `|q|^2` (the baseline
-//! `|t|/d`: the samples of a small translation carry little) times its weight product and its
-//! points; `s` is the weighted mean over the planes whose `pi*` is known, weighted by their
-//! weight product and points.
+//! Each plane's `pi*` is the weighted mean of its samples, weighted by `s^2` (a sample's `pi*`
+//! scales as `1/s`: those of a small translation carry little) times its weight product and
+//! points, over the steps whose `s` is at least half the largest of the run.
 
 use nalgebra::Vector3;
 
