@@ -143,9 +143,9 @@ enum Command {
     },
     /// Time the stages of a servo step on a scene (median, p90, mean) and the whole loop.
     Bench {
-        /// Scene file (TOML).
-        #[arg(default_value = "configs/four-planes.toml")]
-        scene: PathBuf,
+        /// Scene file (TOML); default: the benchmark scene `configs/four-planes.toml`, built
+        /// into the binary (so that `servo bench` runs from any folder).
+        scene: Option<PathBuf>,
         /// Law to time (default: the scene's).
         #[arg(long)]
         law: Option<String>,
@@ -429,7 +429,19 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             let law: Vec<String> = law.into_iter().collect();
-            let (scene, laws) = match load(&scene, &law) {
+            let loaded = match &scene {
+                Some(path) => load(path, &law),
+                None => Scene::parse(
+                    std::path::Path::new("configs/four-planes.toml"),
+                    include_str!("../configs/four-planes.toml"),
+                )
+                .map_err(|e| {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                })
+                .and_then(|s| laws_of(s, &law)),
+            };
+            let (scene, laws) = match loaded {
                 Ok(x) => x,
                 Err(code) => return code,
             };
@@ -546,6 +558,11 @@ fn load(path: &std::path::Path, laws: &[String]) -> Result<(Scene, Vec<LawKind>)
         eprintln!("error: {e}");
         ExitCode::from(2)
     })?;
+    laws_of(scene, laws)
+}
+
+/// The scene with the laws of `--law` (default: the scene's), each named once.
+fn laws_of(scene: Scene, laws: &[String]) -> Result<(Scene, Vec<LawKind>), ExitCode> {
     let laws: Result<Vec<LawKind>, String> = if laws.is_empty() {
         Ok(vec![scene.control.law])
     } else {

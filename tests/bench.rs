@@ -6,10 +6,12 @@ use servo::bench::{bench, BenchOptions};
 use servo::control::LawKind;
 use std::process::Command;
 
+/// The default scene is built in: `servo bench` runs from any folder (here an empty one).
 #[test]
 fn bench_json_lists_every_stage_of_the_proposed_step() {
+    let anywhere = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_servo"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(anywhere.path())
         .args(["bench", "--steps", "300", "--json"])
         .output()
         .unwrap();
