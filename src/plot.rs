@@ -28,13 +28,21 @@ const FONT_PATHS: [&str; 5] = [
 fn register_font() -> Result<()> {
     static DONE: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
     DONE.get_or_init(|| {
-        let candidates: Vec<PathBuf> =
-            std::env::var_os("SERVO_FONT").map(PathBuf::from).into_iter().chain(FONT_PATHS.iter().map(PathBuf::from)).collect();
-        let path = candidates.iter().find(|p| p.is_file()).ok_or_else(|| {
-            "no TrueType font found for the figures: install DejaVu Sans (Debian: fonts-dejavu-core) or set SERVO_FONT=/path/to/font.ttf"
-                .to_string()
-        })?;
-        let bytes: &'static [u8] = Box::leak(std::fs::read(path).map_err(err)?.into_boxed_slice());
+        // A font the user names must be used or refused, never passed over silently.
+        let path = match std::env::var_os("SERVO_FONT").map(PathBuf::from) {
+            Some(p) if p.is_file() => p,
+            Some(p) => {
+                return Err(format!(
+                    "SERVO_FONT={}: no such file; name a TrueType font, or unset it for the system's",
+                    p.display()
+                ))
+            }
+            None => FONT_PATHS.iter().map(PathBuf::from).find(|p| p.is_file()).ok_or_else(|| {
+                "no TrueType font found for the figures: install DejaVu Sans (Debian: fonts-dejavu-core) or set SERVO_FONT=/path/to/font.ttf"
+                    .to_string()
+            })?,
+        };
+        let bytes: &'static [u8] = Box::leak(std::fs::read(&path).map_err(err)?.into_boxed_slice());
         plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
             .map_err(|_| format!("{}: not a usable TrueType font", path.display()))
     })

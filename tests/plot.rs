@@ -80,3 +80,29 @@ fn a_run_and_a_batch_get_their_figures() {
         ],
     );
 }
+
+/// A font the user names is used or refused with its name, never passed over for the system's.
+#[test]
+fn a_missing_servo_font_is_an_error_that_names_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    experiment::run(
+        &common::shipped("planar.toml"),
+        LawKind::PbvsOracle,
+        &RunOptions {
+            out: Some(run.clone()),
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_servo"))
+        .args(["plot", run.to_str().unwrap()])
+        .env("SERVO_FONT", "/nope.ttf")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("SERVO_FONT=/nope.ttf: no such file"), "{err}");
+    assert!(!run.join("weights.png").exists());
+}
