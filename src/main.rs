@@ -135,6 +135,9 @@ enum Command {
         /// Baseline TOML: one table per law, `metric = ">= value"`.
         #[arg(long)]
         baseline: PathBuf,
+        /// Check an interrupted batch's finished runs (with a warning) instead of refusing it.
+        #[arg(long)]
+        allow_incomplete: bool,
     },
     /// Figures of a run folder or a batch folder (SVG and PNG, beside the logs).
     Plot {
@@ -378,12 +381,22 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Command::Check { dir, baseline } => match batch::check(&dir, &baseline) {
+        Command::Check {
+            dir,
+            baseline,
+            allow_incomplete,
+        } => match batch::check(&dir, &baseline, allow_incomplete) {
             Ok(report) if report.passed() => {
+                if let Some(why) = &report.incomplete {
+                    eprintln!("warning: {why}");
+                }
                 outln!("{} bounds hold", report.verdicts.len());
                 ExitCode::SUCCESS
             }
             Ok(report) => {
+                if let Some(why) = &report.incomplete {
+                    eprintln!("warning: {why}");
+                }
                 out!("{}", report.failures());
                 ExitCode::from(1)
             }

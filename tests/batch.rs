@@ -128,6 +128,26 @@ fn check_exits_0_1_2_for_holds_regressed_malformed() {
         assert_eq!(code, 2, "{name}: {out}");
         assert!(out.contains(says), "{name}: {out}");
     }
+    // An incomplete batch (interrupted: batch.json says so) fails, unless allowed, with a word.
+    let state = std::fs::read_to_string(dir.join("batch.json")).unwrap();
+    std::fs::write(
+        dir.join("batch.json"),
+        state.replace("\"complete\": true", "\"complete\": false"),
+    )
+    .unwrap();
+    let (code, out) = servo(&["check", d, "--baseline", &good]);
+    assert_eq!(code, 2, "{out}");
+    assert!(
+        out.contains("incomplete batch") && out.contains("--allow-incomplete"),
+        "{out}"
+    );
+    let (code, out) = servo(&["check", d, "--baseline", &good, "--allow-incomplete"]);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains("warning:") && out.contains("incomplete batch"),
+        "{out}"
+    );
+    std::fs::write(dir.join("batch.json"), state).unwrap();
     // A single run's folder can be checked too.
     let run = tmp.path().join("run");
     let (code, out) = servo(&[

@@ -53,6 +53,8 @@ pub struct Verdict {
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckReport {
     pub verdicts: Vec<Verdict>,
+    /// Set when the batch is incomplete and that was allowed: what is missing.
+    pub incomplete: Option<String>,
 }
 
 impl CheckReport {
@@ -98,6 +100,20 @@ fn parse_bound(s: &str) -> Option<(Op, f64)> {
 }
 
 /// The aggregates of a batch folder (`runs.csv`) or of one run folder (`summary.json`).
+/// Whether the batch in `dir` is incomplete (its `batch.json` says so): `done of total`.
+fn incomplete(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("batch.json")).ok()?;
+    let state: super::BatchState = serde_json::from_str(&text).ok()?;
+    (!state.complete).then(|| {
+        format!(
+            "{} is an incomplete batch: {} of {} runs",
+            dir.display(),
+            state.done,
+            state.total
+        )
+    })
+}
+
 fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
     let runs = dir.join("runs.csv");
     if runs.is_file() {
@@ -146,7 +162,19 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
 }
 
 /// Checks the results in `dir` against the baseline file.
-pub fn check(dir: &Path, baseline: &Path) -> Result<CheckReport, CheckError> {
+pub fn check(
+    dir: &Path,
+    baseline: &Path,
+    allow_incomplete: bool,
+) -> Result<CheckReport, CheckError> {
+    // An interrupted batch's aggregates are those of the runs it finished: checked only when
+    // asked, and then said.
+    let incomplete = incomplete(dir);
+    if let (Some(why), false) = (&incomplete, allow_incomplete) {
+        return Err(CheckError(format!(
+            "{why}: finish it (servo batch ... --resume) or pass --allow-incomplete"
+        )));
+    }
     let text = std::fs::read_to_string(baseline)
         .map_err(|e| CheckError(format!("{}: {e}", baseline.display())))?;
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
@@ -212,5 +240,8 @@ pub fn check(dir: &Path, baseline: &Path) -> Result<CheckReport, CheckError> {
             });
         }
     }
-    Ok(CheckReport { verdicts })
+    Ok(CheckReport {
+        verdicts,
+        incomplete,
+    })
 }
