@@ -321,3 +321,59 @@ fn the_crossed_plane_is_reconstructed_in_the_one_scale_of_the_others() {
         );
     }
 }
+
+/// Issue 18.5: IBVS with every point's own goal depth converges on planes at different depths
+/// (noise-free, from the shipped start 0.46 m and 25 deg away), with the depths estimated from
+/// the planes' reconstruction and with the true ones; one `desired_depth` for every point is
+/// the straw man that stalls or runs off.
+#[test]
+fn ibvs_with_each_points_own_goal_depth_converges_on_planes_at_different_depths() {
+    use servo::control::IbvsDepth;
+    let mut scene = common::shipped("generic-planes.toml");
+    scene.noise.pixel_sigma = 0.0;
+    for (mode, converges) in [
+        (IbvsDepth::Estimated, true),
+        (IbvsDepth::GoalTruth, true),
+        (IbvsDepth::DesiredDepth, false),
+    ] {
+        scene.control.ibvs_depth = mode;
+        let (out, _) = run(&scene, LawKind::Ibvs, 0);
+        eprintln!(
+            "ibvs {mode:?}: {:?} after {} steps, {:.2e} m",
+            out.status, out.steps, out.final_errors.translation
+        );
+        assert_eq!(
+            out.status == Status::Converged,
+            converges,
+            "{mode:?}: {out:?}"
+        );
+    }
+}
+
+/// Issue 18.4: over 300 random starts of a generic noisy multi-plane scene (0.3 px), every
+/// single-homography baseline converges in at least 95% of the runs and the proposed law in
+/// at least 99%.
+#[test]
+fn the_baselines_are_as_strong_as_their_best_practice_on_a_generic_noisy_scene() {
+    let base = common::shipped("generic-planes.toml");
+    let runs = 300;
+    for (law, floor) in [
+        (LawKind::Proposed, 0.99),
+        (LawKind::Pbvs, 0.95),
+        (LawKind::TwoHalfD, 0.95),
+        (LawKind::SinglePlane, 0.95),
+    ] {
+        let mut converged = 0;
+        for i in 0..runs {
+            let scene = servo::batch::run_scene(&base, 1, i).expect("a start");
+            let mut c = make_controller(law, &scene);
+            let out = sim::run(&scene, c.as_mut(), &mut Share::default(), None).unwrap();
+            converged += (out.status == Status::Converged) as usize;
+        }
+        eprintln!("generic-planes, {law:?}: {converged} of {runs} converge");
+        assert!(
+            converged as f64 >= floor * runs as f64,
+            "{law:?}: {converged} of {runs}"
+        );
+    }
+}

@@ -1408,3 +1408,134 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
     eprintln!("joint estimate within 1% of the optimum's cost: {share:.3} of {draws} draws ({seed_only} with the rank-one seed alone)");
     assert!(share >= 0.95, "{share}");
 }
+
+/// The goal-normal prior (`vision/goal_normal.rs`): a plane's normal in the goal frame is a
+/// constant of the run, so once the planes' joint estimate has taught it, it picks the right
+/// decomposition of that plane's homography alone, where the rules cannot (one plane: no
+/// second homography, no off-plane points) and the rotation tracks accumulate noise.
+/// Each trial: one step seeing every plane of paper-fig4 at a start drawn like a batch start
+/// (the normals are learned, or given with `truth`), then 40 steps on the straight path to the
+/// goal seeing one plane only, its homography decomposed alone (`Source::Plane`), 0.5 px noise.
+/// A step is ambiguous when its two visible solutions' normals are more than 10 deg apart, and
+/// its pick wrong when the other's normal is nearer the plane's true normal (the branch of the
+/// truth; under noise a small plane's rotation is a few degrees off on either branch).
+/// Measured (`cargo test --release --test vision the_goal_normal -- --nocapture`): of 1478
+/// ambiguous steps, 41 wrong with the learned normals, 19 with the true ones, 1092 without
+/// (the rotation tracks follow the branch nearest in rotation, the wrong one here).
+#[test]
+fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
+    use servo::vision::goal_normal::GoalNormalMode;
+    use servo::vision::{Pipeline, Source, VisionParams};
+    use servo::world::{Frame, Sensor, World};
+    let mut scene = common::shipped("paper-fig4.toml");
+    scene.noise.drift_sigma = 0.0;
+    scene.noise.pixel_sigma = 0.5;
+    let world = World::new(&scene);
+    let dt = scene.control.dt;
+    let n = world.features().len();
+    let mut wrong = [0usize; 3];
+    let mut total = 0usize;
+    let modes = [
+        GoalNormalMode::Learned,
+        GoalNormalMode::Truth,
+        GoalNormalMode::Off,
+    ];
+    'trials: for trial in 0..60u64 {
+        let Some(start) = servo::batch::draw_start(&scene, &scene.batch, 1000 + trial) else {
+            continue;
+        };
+        let k = (trial as usize) % scene.planes.len();
+        for (mode, wrong) in modes.iter().zip(wrong.iter_mut()) {
+            let params = VisionParams {
+                goal_normal: *mode,
+                ..scene.vision
+            };
+            let mut noise = scene.noise;
+            noise.seed = trial;
+            let mut sensor = Sensor::new(noise, n);
+            let goal_px = sensor.goal_image(&world, &scene.goal);
+            let mut frame = Frame::with_features(n);
+            let mut pipeline = Pipeline::new(params, scene.camera, &scene.planes);
+            if *mode == GoalNormalMode::Truth {
+                pipeline.set_goal_normals(scene.planes.iter().map(|p| p.in_camera(&scene.goal).0));
+            }
+            sensor.measure(&world, &start, &mut frame);
+            if pipeline.update(&frame, &goal_px, dt).is_err() {
+                continue;
+            }
+            // The comparison is over the trials whose first step taught plane k's normal.
+            if *mode == GoalNormalMode::Learned && pipeline.goal_normal(k).is_none() {
+                continue 'trials;
+            }
+            let displacement = scene.goal.inverse() * start;
+            let mut previous = start;
+            for s in 1..=40 {
+                // Halfway to the goal along the straight path, rotation interpolated.
+                let f = 0.5 * s as f64 / 40.0;
+                let step = nalgebra::Isometry3::from_parts(
+                    nalgebra::Translation3::from(displacement.translation.vector * (1.0 - f)),
+                    nalgebra::UnitQuaternion::identity().slerp(&displacement.rotation, 1.0 - f),
+                );
+                let pose = scene.goal * step;
+                let w = (previous.inverse() * pose).rotation.scaled_axis() / dt;
+                pipeline.commanded(&w, dt);
+                previous = pose;
+                sensor.measure(&world, &pose, &mut frame);
+                for f in 0..n {
+                    if !scene.planes[k].features.contains(&f) {
+                        frame.measured_px[f] = None;
+                    }
+                }
+                pipeline.observe(&frame, &goal_px, dt);
+                let Some(h) = pipeline.plane_homography(k).copied() else {
+                    continue;
+                };
+                let Ok(est) = pipeline.estimate(Source::Plane(k)) else {
+                    continue;
+                };
+                let range = scene.planes[k].features.clone();
+                let cur: Vec<_> = range
+                    .clone()
+                    .filter_map(|f| frame.measured_px[f])
+                    .map(|p| scene.camera.to_normalized(&p))
+                    .collect();
+                let goal: Vec<_> = range
+                    .filter(|&f| frame.measured_px[f].is_some())
+                    .filter_map(|f| goal_px[f])
+                    .map(|p| scene.camera.to_normalized(&p))
+                    .collect();
+                let visible = decompose(&h).visible(&cur, &goal);
+                let mut it = visible.iter();
+                let (Some(a), Some(b)) = (it.next(), it.next()) else {
+                    continue;
+                };
+                // The true branch is the one whose normal is the plane's (current frame): under
+                // noise a small plane's rotation is a few degrees off on either branch, its
+                // normal tens of degrees off on the wrong one. Ambiguous: normals 10 deg apart.
+                let n_true = scene.planes[k].in_camera(&pose).0;
+                let branch = |m: &Motion| m.n.dot(&n_true).clamp(-1.0, 1.0).acos().to_degrees();
+                if a.n.dot(&b.n).clamp(-1.0, 1.0).acos().to_degrees() < 10.0 {
+                    continue;
+                }
+                if *mode == GoalNormalMode::Learned {
+                    total += 1;
+                }
+                if branch(&est.motion) > branch(a).min(branch(b)) + 1e-9 {
+                    *wrong += 1;
+                }
+            }
+        }
+    }
+    eprintln!(
+        "wrong picks of {total} ambiguous one-plane steps: learned {}, truth {}, off {}",
+        wrong[0], wrong[1], wrong[2]
+    );
+    assert!(total >= 600, "too few ambiguous steps ({total})");
+    assert!(wrong[0] * 20 <= total, "learned prior: {} wrong", wrong[0]);
+    assert!(wrong[1] * 50 <= total, "given prior: {} wrong", wrong[1]);
+    assert!(
+        wrong[2] * 3 >= total,
+        "without the prior only {} wrong: the test no longer shows an ambiguity",
+        wrong[2]
+    );
+}

@@ -4,6 +4,7 @@
 
 use super::scale::{GoalPlanes, PlaneSample};
 use super::{ControlError, Diagnostics, Observation, PlaneSwitcher};
+use crate::vision::goal_normal::GoalNormalMode;
 use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
 
@@ -51,8 +52,12 @@ pub struct HomographyEstimator {
 
 impl HomographyEstimator {
     pub fn new(scene: &crate::scene::Scene, params: VisionParams, mode: Mode) -> Self {
+        let mut pipeline = Pipeline::new(params, scene.camera, &scene.planes);
+        if params.goal_normal == GoalNormalMode::Truth {
+            pipeline.set_goal_normals(scene.planes.iter().map(|p| p.in_camera(&scene.goal).0));
+        }
         Self {
-            pipeline: Pipeline::new(params, scene.camera, &scene.planes),
+            pipeline,
             mode,
             dt: scene.control.dt,
             desired_depth: scene.control.desired_depth,
@@ -63,6 +68,13 @@ impl HomographyEstimator {
             samples: Vec::with_capacity(scene.planes.len()),
             depths: Vec::with_capacity(scene.features.len()),
         }
+    }
+
+    /// The same estimator with its translation scale fixed at the first step whatever
+    /// `[control] scale` says (IBVS's goal depths need one scale for every plane).
+    pub fn fixed(mut self) -> Self {
+        self.fixed_scale = true;
+        self
     }
 
     pub fn pipeline(&self) -> &Pipeline {

@@ -3,26 +3,69 @@
 //! image, `L` their stacked interaction matrices, `L^+ = (L^T L)^-1 L^T`.
 //!
 //! Depths: each point's current depth from its plane's homography, `Z = Z* / (H_i p)_3`
-//! (`(Z*/Z) p* = H p`), with the goal depth `Z*` taken as `[control] desired_depth` for every
-//! point: the usual coarse choice, exact in the ratio `Z/Z*`.
+//! (`(Z*/Z) p* = H_i p`), with the point's own goal depth `Z*` (`[control] ibvs_depth`):
+//! - `"estimated"` (default): from its plane's goal plane `pi*_i = n*_i / d*_i`
+//!   reconstructed in the run's fixed scale (section 5, `scale.rs`), `Z* = 1 / (pi*_i^T p*)`;
+//!   `desired_depth` until the plane is reconstructed;
+//! - `"goal-truth"`: the true goal depth of every point (the textbook law with known `Z*`);
+//! - `"desired-depth"`: `desired_depth` for every point (one coarse `Z*`: on planes at
+//!   different depths a false equilibrium).
 
 use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Observation};
 use crate::geometry::Twist;
 use nalgebra::{Matrix6, Vector3, Vector6};
+
+/// Where IBVS takes each point's goal depth `Z*` from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IbvsDepth {
+    #[default]
+    Estimated,
+    GoalTruth,
+    DesiredDepth,
+}
 
 #[derive(Debug, Clone)]
 pub struct Ibvs {
     estimator: HomographyEstimator,
     gain: f64,
     desired_depth: f64,
+    mode: IbvsDepth,
+    /// Per feature, its true goal depth (`goal-truth`), metres.
+    goal_truth: Vec<f64>,
 }
 
 impl Ibvs {
-    pub fn new(estimator: HomographyEstimator, gain: f64, desired_depth: f64) -> Self {
+    /// `estimator` must fix its scale (`HomographyEstimator::fixed`) for `estimated` depths.
+    pub fn new(estimator: HomographyEstimator, scene: &crate::scene::Scene) -> Self {
+        let goal_from_world = scene.goal.inverse();
         Self {
             estimator,
-            gain,
-            desired_depth,
+            gain: scene.control.gain,
+            desired_depth: scene.control.desired_depth,
+            mode: scene.control.ibvs_depth,
+            goal_truth: scene
+                .features
+                .iter()
+                .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)
+                .collect(),
+        }
+    }
+
+    /// The goal depth `Z*` of feature `f` at normalised goal point `goal`.
+    fn goal_depth(&self, f: usize, goal: &nalgebra::Point2<f64>) -> f64 {
+        match self.mode {
+            IbvsDepth::GoalTruth => self.goal_truth[f],
+            IbvsDepth::DesiredDepth => self.desired_depth,
+            IbvsDepth::Estimated => {
+                let plane = self.estimator.plane_of(f);
+                self.estimator
+                    .goal_planes()
+                    .plane(plane)
+                    .map(|pi| 1.0 / pi.dot(&Vector3::new(goal.x, goal.y, 1.0)))
+                    .filter(|z| z.is_finite() && *z > 0.0)
+                    .unwrap_or(self.desired_depth)
+            }
         }
     }
 }
@@ -33,7 +76,17 @@ impl Controller for Ibvs {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
-        self.estimator.observe(obs, diag);
+        match self.mode {
+            // The motion estimate reconstructs the planes (its failure near a degeneracy only
+            // leaves the last reconstruction in use).
+            IbvsDepth::Estimated => {
+                if self.estimator.step(obs, diag).is_err() {
+                    diag.motion = None;
+                }
+                diag.source.clear();
+            }
+            _ => self.estimator.observe(obs, diag),
+        }
         diag.source.push_str("all-points");
         let (mut ltl, mut lte, mut count) = (Matrix6::zeros(), Vector6::zeros(), 0);
         for f in 0..obs.frame.measured_px.len() {
@@ -52,7 +105,7 @@ impl Controller for Ibvs {
             if ratio.is_nan() || ratio <= 1e-9 {
                 continue;
             }
-            let z = self.desired_depth / ratio;
+            let z = self.goal_depth(f, &xg) / ratio;
             let rows = [
                 [-1.0 / z, 0.0, x.x / z, x.x * x.y, -(1.0 + x.x * x.x), x.y],
                 [0.0, -1.0 / z, x.y / z, 1.0 + x.y * x.y, -x.x * x.y, -x.x],
@@ -69,11 +122,12 @@ impl Controller for Ibvs {
                 "{count} points with a depth; IBVS needs 3"
             )));
         }
-        let xi = ltl
+        let xi: Twist = ltl
             .cholesky()
             .ok_or_else(|| ControlError::Lost("the interaction matrix is singular".into()))?
             .solve(&lte)
             * -self.gain;
+        self.estimator.commanded(&Vector3::new(xi[3], xi[4], xi[5]));
         Ok(xi)
     }
 }

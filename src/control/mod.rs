@@ -11,7 +11,7 @@ mod two_half_d;
 mod virtual_parallax;
 
 pub use estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
-pub use ibvs::Ibvs;
+pub use ibvs::{Ibvs, IbvsDepth};
 pub use pbvs::{pbvs_twist, Pbvs, PbvsOracle};
 pub use proposed::{point_rotation, Proposed, ProposedGains};
 pub use scale::{GoalPlanes, PlaneSample};
@@ -266,7 +266,7 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
             c.gain_v,
             c.gain,
         )),
-        LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused), c.gain, c.desired_depth)),
+        LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused).fixed(), scene)),
         LawKind::VirtualParallax => Box::new(VirtualParallax::new(scene)),
     }
 }

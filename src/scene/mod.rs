@@ -73,12 +73,16 @@ pub struct Control {
     pub fused_homography: bool,
     /// `[control] scale = "fixed"`: the fused laws' translation scale is a constant of the run.
     pub fixed_scale: bool,
+    /// `[control] ibvs_depth`.
+    pub ibvs_depth: crate::control::IbvsDepth,
     pub triplet: Option<[usize; 3]>,
     pub switch_det: f64,
     pub dt: f64,
     pub max_steps: u32,
     pub desired_depth: f64,
-    pub max_speed: f64,
+    /// A twist faster than these (m/s, rad/s) is a divergence.
+    pub max_linear_speed: f64,
+    pub max_angular_speed: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -350,6 +354,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         },
         fused_homography: k.homography == spec::HomographySpec::Fused,
         fixed_scale: k.scale == spec::ScaleSpec::Fixed,
+        ibvs_depth: k.ibvs_depth,
         switch_det: non_negative(ctl.key("switch_det"), k.switch_det)?,
         triplet: match k.triplet {
             None => None,
@@ -384,8 +389,20 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         },
         max_steps: k.max_steps,
         desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,
-        max_speed: positive(ctl.key("max_speed"), k.max_speed)?,
+        max_linear_speed: match k.max_linear_speed {
+            Some(v) => positive(ctl.key("max_linear_speed"), v)?,
+            None => spec::DEFAULT_LINEAR_SPEED * k.desired_depth,
+        },
+        max_angular_speed: positive(ctl.key("max_angular_speed"), k.max_angular_speed)?,
     };
+    if k.max_speed.is_some() {
+        return Err((
+            ctl.key("max_speed"),
+            "max_speed is now two limits: max_linear_speed (m/s, default 5 x desired_depth) \
+             and max_angular_speed (rad/s, default pi); write those instead"
+                .into(),
+        ));
+    }
     let stop = Stop {
         translation: positive(root("stop").key("translation"), spec.stop.translation)?,
         rotation_deg: positive(root("stop").key("rotation_deg"), spec.stop.rotation_deg)?,
@@ -409,6 +426,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         max_bases: w.max_bases as usize,
         robust: spec.vision.robust,
         joint: spec.vision.estimator == spec::Estimator::Joint,
+        goal_normal: spec.vision.goal_normal,
     };
     let b = &spec.batch;
     let at = root("batch");

@@ -106,6 +106,9 @@ pub struct VisionSpec {
     /// `"joint"` (all planes at once, maximum likelihood) or `"fused"` (the paper: decompose
     /// `H_res` alone).
     pub estimator: Estimator,
+    /// The planes' normals in the goal frame that pick between two visible decompositions:
+    /// `"learned"` (default), `"truth"` (the scene's, as from a teaching step) or `"off"`.
+    pub goal_normal: GoalNormalMode,
 }
 
 impl Default for VisionSpec {
@@ -113,9 +116,12 @@ impl Default for VisionSpec {
         Self {
             robust: false,
             estimator: Estimator::Joint,
+            goal_normal: GoalNormalMode::Learned,
         }
     }
 }
+
+pub use crate::vision::goal_normal::GoalNormalMode;
 
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -194,6 +200,15 @@ impl Default for NoiseSpec {
     }
 }
 
+/// Default `max_linear_speed` per metre of `desired_depth`, 1/s: 5 m/s at a working distance
+/// of 1 m, above the tool speed limits of common 6-axis arms (1-4 m/s), so that only a runaway
+/// trips it; the loop's own commands stay near `gain x |t|` (0.25 m/s at 0.5 m and gain 0.5),
+/// and a wrong first scale on `paper-fig3` commands 3.4 m/s for one step.
+pub const DEFAULT_LINEAR_SPEED: f64 = 5.0;
+
+/// Default `max_angular_speed`, rad/s: 180 deg/s, a wrist joint's usual limit.
+pub const DEFAULT_ANGULAR_SPEED: f64 = std::f64::consts::PI;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControlSpec {
@@ -203,8 +218,13 @@ pub struct ControlSpec {
     pub max_steps: u32,
     /// Coarse distance to the scene in the goal view (the paper's `d*`), metres.
     pub desired_depth: f64,
-    /// A twist whose linear (m/s) or angular (rad/s) norm exceeds this is a divergence.
-    pub max_speed: f64,
+    /// A twist whose linear norm exceeds this (m/s) is a divergence (default:
+    /// [`DEFAULT_LINEAR_SPEED`] x `desired_depth` per metre).
+    pub max_linear_speed: Option<f64>,
+    /// A twist whose angular norm exceeds this (rad/s) is a divergence.
+    pub max_angular_speed: f64,
+    /// Replaced by the two above: named in an error that says so.
+    pub max_speed: Option<toml::Value>,
     /// Gains of the translation, of the rotation about x and y, and about z (default: `gain`).
     pub gain_v: Option<f64>,
     pub gain_xy: Option<f64>,
@@ -222,6 +242,9 @@ pub struct ControlSpec {
     /// The fused laws' translation scale: `"paper"` (default: eq. 7 on `H_res` at every step)
     /// or `"fixed"` (set at the first step, carried by the planes' goal planes).
     pub scale: ScaleSpec,
+    /// IBVS's goal depth of each point: `"estimated"` (default), `"goal-truth"` or
+    /// `"desired-depth"`.
+    pub ibvs_depth: crate::control::IbvsDepth,
 }
 
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -248,7 +271,9 @@ impl Default for ControlSpec {
             dt: 0.04,
             max_steps: 2000,
             desired_depth: 1.0,
-            max_speed: 100.0,
+            max_linear_speed: None,
+            max_angular_speed: DEFAULT_ANGULAR_SPEED,
+            max_speed: None,
             gain_v: None,
             gain_xy: None,
             gain_z: None,
@@ -258,6 +283,7 @@ impl Default for ControlSpec {
             triplet: None,
             switch_det: 0.01,
             scale: ScaleSpec::Paper,
+            ibvs_depth: crate::control::IbvsDepth::Estimated,
         }
     }
 }

@@ -22,7 +22,8 @@ pub enum Status {
     MaxSteps,
     /// The law had too few features to compute anything.
     Lost,
-    /// Non-finite twist or one faster than `[control] max_speed`.
+    /// Non-finite twist or one faster than `[control] max_linear_speed` or
+    /// `max_angular_speed`.
     Diverged,
     /// Stopped by the user (Ctrl-C).
     Interrupted,
@@ -187,14 +188,16 @@ pub fn run(
                     zero,
                 ),
                 Ok(xi)
-                    if xi.fixed_rows::<3>(0).norm() > scene.control.max_speed
-                        || xi.fixed_rows::<3>(3).norm() > scene.control.max_speed =>
+                    if xi.fixed_rows::<3>(0).norm() > scene.control.max_linear_speed
+                        || xi.fixed_rows::<3>(3).norm() > scene.control.max_angular_speed =>
                 {
                     let why = format!(
-                        "twist |v| = {:.3e} m/s, |w| = {:.3e} rad/s exceeds max_speed = {}",
+                        "twist |v| = {:.3e} m/s, |w| = {:.3e} rad/s exceeds max_linear_speed = \
+                         {} m/s or max_angular_speed = {} rad/s",
                         xi.fixed_rows::<3>(0).norm(),
                         xi.fixed_rows::<3>(3).norm(),
-                        scene.control.max_speed
+                        scene.control.max_linear_speed,
+                        scene.control.max_angular_speed
                     );
                     (Some((Status::Diverged, why)), zero)
                 }

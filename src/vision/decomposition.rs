@@ -36,6 +36,9 @@ pub enum Rule {
     Temporal,
     /// No evidence yet: the normal closest to the optical axis (a plane seen from the front).
     Prior,
+    /// The solution whose normal in the goal frame, `R n`, agrees with the plane's known goal
+    /// normal (`goal_normal.rs`).
+    GoalNormal,
 }
 
 impl Rule {
@@ -48,6 +51,7 @@ impl Rule {
             Rule::Epipolar => "epipolar",
             Rule::Temporal => "temporal",
             Rule::Prior => "prior",
+            Rule::GoalNormal => "goal-normal",
         }
     }
 }

@@ -3,6 +3,7 @@
 //! `H_res = sum lambda_i H_i` (eq. 3), and its decomposition.
 
 pub mod decomposition;
+pub mod goal_normal;
 pub mod gram;
 pub mod homography;
 pub mod nullspace;

@@ -4,6 +4,7 @@
 use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
+use super::goal_normal::{GoalNormal, GoalNormalMode};
 use super::homography::{self, RobustScratch};
 use super::subspace::{joint_motion, refine_keep_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS};
 use super::{hull_area, one_sided, MIN_WEIGHT};
@@ -57,6 +58,8 @@ pub struct VisionParams {
     /// Estimate the motion from all planes jointly (subspace + maximum likelihood); false:
     /// the paper's decomposition of `H_res` alone.
     pub joint: bool,
+    /// Where the planes' goal normals come from ([`GoalNormal`]).
+    pub goal_normal: GoalNormalMode,
 }
 
 impl Default for VisionParams {
@@ -74,6 +77,7 @@ impl Default for VisionParams {
             max_bases: 4,
             robust: false,
             joint: true,
+            goal_normal: GoalNormalMode::Learned,
         }
     }
 }
@@ -229,6 +233,8 @@ pub struct Pipeline {
     joint_m: Vec<Option<nalgebra::Vector3<f64>>>,
     /// The translation direction of the last joint refinement (its next starting point).
     previous_t_hat: Option<nalgebra::Vector3<f64>>,
+    /// Per plane, its normal in the goal frame (given or learned).
+    goal_normals: Vec<GoalNormal>,
 }
 
 impl Pipeline {
@@ -263,7 +269,21 @@ impl Pipeline {
             joint_m: vec![None; planes.len()],
             previous_t_hat: None,
             solutions: vec![None; planes.len()],
+            goal_normals: vec![GoalNormal::default(); planes.len()],
         }
+    }
+
+    /// Gives every plane's normal in the goal frame (`[vision] goal_normal = "truth"`), in
+    /// plane order, pointing away from the goal camera.
+    pub fn set_goal_normals(&mut self, normals: impl IntoIterator<Item = nalgebra::Vector3<f64>>) {
+        for (g, n) in self.goal_normals.iter_mut().zip(normals) {
+            *g = GoalNormal::given(n);
+        }
+    }
+
+    /// Plane `i`'s goal normal, once given or learned.
+    pub fn goal_normal(&self, i: usize) -> Option<nalgebra::Vector3<f64>> {
+        self.goal_normals[i].normal()
     }
 
     /// Per-plane weight rows of the last step (every plane, selected or not).
@@ -420,8 +440,12 @@ impl Pipeline {
         };
         // Whether every plane's own decomposition is this step's.
         let mut decomposed = false;
+        // Whether the geometry of this step decided between the decompositions (the planes'
+        // goal normals learn from such steps only).
+        let mut confident = false;
         let (init, rule) = match subspace {
             Some(m) => {
+                confident = true;
                 self.tracks.hypotheses = None;
                 (m, Rule::Subspace)
             }
@@ -430,9 +454,21 @@ impl Pipeline {
                 let reference = self.reference_motion();
                 decomposed = true;
                 let epipolar = Some((&self.cur[..], &self.goal[..]));
-                match choose(&candidates, reference.as_ref(), epipolar) {
+                let prior = if candidates.len() > 1 {
+                    self.prior_choice(source, &candidates)
+                } else {
+                    None
+                };
+                let reference_motion = reference.map(|(m, _)| m);
+                match prior.or_else(|| choose(&candidates, reference_motion.as_ref(), epipolar)) {
                     Some(decided) => {
                         self.tracks.hypotheses = None;
+                        // The geometry decided (not the prior, nor an unclear pair of planes).
+                        confident = match decided.1 {
+                            Rule::SecondPlane => reference.is_some_and(|(_, clear)| clear),
+                            Rule::GoalNormal => false,
+                            _ => true,
+                        };
                         decided
                     }
                     None => self
@@ -482,7 +518,60 @@ impl Pipeline {
             self.previous_t_hat = None;
             return Err(VisionError::NonFinite);
         }
+        if confident && self.params.goal_normal == GoalNormalMode::Learned {
+            self.learn_goal_normals(&estimate.motion, refined);
+        }
         Ok(estimate)
+    }
+
+    /// The decomposition the planes' goal normals pick among `candidates` (two visible
+    /// solutions of the homography in use), `None` when they do not clearly: one plane's
+    /// homography, by its own goal normal; the fused homography (whose virtual plane moves
+    /// with the weights), by the motion the heaviest plane with a clear pick gives.
+    fn prior_choice(&self, source: Source, candidates: &Solutions) -> Option<(Motion, Rule)> {
+        if self.params.goal_normal == GoalNormalMode::Off {
+            return None;
+        }
+        let previous = self.tracks.chosen;
+        let pick = |k: usize, sols: &Solutions| self.goal_normals[k].pick(sols, previous.as_ref());
+        let motion = match source {
+            Source::Plane(k) => pick(k, candidates)?,
+            Source::Fused => {
+                let heaviest = (0..self.planes.len())
+                    .filter(|&k| self.planes[k].row.product() >= MIN_WEIGHT)
+                    .filter_map(|k| {
+                        let m = pick(k, self.solutions[k].as_ref()?)?;
+                        Some((self.planes[k].row.product(), m))
+                    })
+                    .max_by(|a, b| a.0.total_cmp(&b.0))?;
+                *candidates.iter().min_by(|a, b| {
+                    motion_distance(a, &heaviest.1).total_cmp(&motion_distance(b, &heaviest.1))
+                })?
+            }
+        };
+        Some((motion, Rule::GoalNormal))
+    }
+
+    /// Adds this step's sample of every plane's goal normal, after a step the geometry decided:
+    /// a plane of the joint estimate of two planes or more (`joint`), or a plane whose own
+    /// visible solutions include one clearly closest to the chosen motion.
+    fn learn_goal_normals(&mut self, chosen: &Motion, joint: bool) {
+        let several = joint && self.joint_models.len() >= 2;
+        for k in 0..self.planes.len() {
+            if self.planes[k].h.is_none() || self.planes[k].row.product() < MIN_WEIGHT {
+                continue;
+            }
+            let from_joint = several && self.joint_m[k].is_some();
+            let own = self.solutions[k].and_then(|s| clearly_closest(&s, chosen));
+            let motion = if from_joint {
+                self.plane_motion(k, chosen).map(|(_, m)| m)
+            } else {
+                own
+            };
+            if let Some(m) = motion {
+                self.goal_normals[k].learn(&m);
+            }
+        }
     }
 
     /// The joint refinement of `(R, t^, m_i)` over the weighted planes (heaviest
@@ -850,8 +939,9 @@ impl Pipeline {
     /// The motion the planes agree on: over every pair of planes with a homography, the
     /// compatible pair of visible solutions whose margin over the next-best pair is largest.
     /// It is used when the margin is clear (> 2 x its own mismatch + 1e-3), and at the first
-    /// step whatever the margin (there is no previous rotation to fall back on).
-    fn reference_motion(&mut self) -> Option<Motion> {
+    /// step whatever the margin (there is no previous rotation to fall back on); returned
+    /// with whether the margin is clear.
+    fn reference_motion(&mut self) -> Option<(Motion, bool)> {
         for k in 0..self.planes.len() {
             self.solutions[k] = self.own_solutions(k);
         }
@@ -869,6 +959,29 @@ impl Pipeline {
             }
         }
         let (motion, distance, margin) = best?;
-        (margin > 2.0 * distance + 1e-3 || self.tracks.chosen.is_none()).then_some(motion)
+        let clear = margin > 2.0 * distance + 1e-3;
+        (clear || self.tracks.chosen.is_none()).then_some((motion, clear))
     }
+}
+
+/// Among a plane's visible solutions, the one closest to `chosen` when the choice is clear
+/// (the only one, or the next is farther than twice its distance + 1e-3, the test of
+/// [`Pipeline::reference_motion`]).
+fn clearly_closest(solutions: &Solutions, chosen: &Motion) -> Option<Motion> {
+    let mut best: Option<(f64, Motion)> = None;
+    let mut second = f64::INFINITY;
+    for s in solutions.iter() {
+        let d = motion_distance(s, chosen);
+        match best {
+            Some((bd, _)) if d >= bd => second = second.min(d),
+            _ => {
+                if let Some((bd, _)) = best {
+                    second = second.min(bd);
+                }
+                best = Some((d, *s));
+            }
+        }
+    }
+    let (d, m) = best?;
+    (second > 2.0 * d + 1e-3).then_some(m)
 }
