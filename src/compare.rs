@@ -22,8 +22,10 @@ struct FinalErrors {
 
 #[derive(Debug, Deserialize)]
 struct MetricsView {
+    max_path_deviation: Option<f64>,
     path_length_ratio: Option<f64>,
     mean_image_deviation_px: Option<f64>,
+    max_reference_deviation_px: Option<f64>,
     min_border_distance_px: Option<f64>,
     view_exits: Option<u64>,
     max_twist_jump: Option<f64>,
@@ -37,21 +39,29 @@ pub struct Row {
     pub steps: u64,
     pub err_t: Option<f64>,
     pub err_r_deg: Option<f64>,
+    /// Largest distance of the camera centre from the straight path, metres (the path's
+    /// measure: `path_length_ratio` also counts the noise's jitter).
+    pub max_path_deviation: Option<f64>,
     pub path_length_ratio: Option<f64>,
+    /// Mean over all features of their distance to their straight image lines, pixels.
     pub image_deviation_px: Option<f64>,
+    /// Largest distance of the reference point from its straight image line, pixels.
+    pub reference_deviation_px: Option<f64>,
     pub min_border_px: Option<f64>,
     pub view_exits: Option<u64>,
     pub max_twist_jump: Option<f64>,
 }
 
-pub const HEADER: [&str; 10] = [
+pub const HEADER: [&str; 12] = [
     "law",
     "status",
     "steps",
     "err_t",
     "err_r_deg",
+    "max_path_deviation",
     "path_length_ratio",
     "image_deviation_px",
+    "reference_deviation_px",
     "min_border_px",
     "view_exits",
     "max_twist_jump",
@@ -62,7 +72,7 @@ fn cell(v: Option<f64>) -> String {
 }
 
 impl Row {
-    fn cells(&self) -> [String; 10] {
+    fn cells(&self) -> [String; HEADER.len()] {
         [
             self.law.clone(),
             self.status.clone(),
@@ -70,8 +80,10 @@ impl Row {
             self.err_t
                 .map_or_else(|| "-".into(), |x| format!("{x:.3e}")),
             cell(self.err_r_deg),
+            cell(self.max_path_deviation),
             cell(self.path_length_ratio),
             cell(self.image_deviation_px),
+            cell(self.reference_deviation_px),
             cell(self.min_border_px),
             self.view_exits
                 .map_or_else(|| "-".into(), |x| x.to_string()),
@@ -103,8 +115,10 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
             steps: s.steps,
             err_t: s.final_errors.translation,
             err_r_deg: s.final_errors.rotation_deg,
+            max_path_deviation: s.metrics.max_path_deviation,
             path_length_ratio: s.metrics.path_length_ratio,
             image_deviation_px: s.metrics.mean_image_deviation_px,
+            reference_deviation_px: s.metrics.max_reference_deviation_px,
             min_border_px: s.metrics.min_border_distance_px,
             view_exits: s.metrics.view_exits,
             max_twist_jump: s.metrics.max_twist_jump,
@@ -122,8 +136,8 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
 
 /// The table as aligned text (for the terminal).
 pub fn text_table(rows: &[Row]) -> String {
-    let cells: Vec<[String; 10]> = rows.iter().map(Row::cells).collect();
-    let widths: Vec<usize> = (0..10)
+    let cells: Vec<[String; HEADER.len()]> = rows.iter().map(Row::cells).collect();
+    let widths: Vec<usize> = (0..HEADER.len())
         .map(|c| {
             cells
                 .iter()
@@ -152,7 +166,11 @@ pub fn text_table(rows: &[Row]) -> String {
 
 /// The table in Markdown.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut out = format!("| {} |\n|{}\n", HEADER.join(" | "), "---|".repeat(10));
+    let mut out = format!(
+        "| {} |\n|{}\n",
+        HEADER.join(" | "),
+        "---|".repeat(HEADER.len())
+    );
     for r in rows {
         out += &format!("| {} |\n", r.cells().join(" | "));
     }

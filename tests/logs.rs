@@ -497,3 +497,67 @@ fn the_cli_takes_a_compression_and_refuses_an_unknown_one() {
         .iter()
         .all(|c| c.compression == "zstd"));
 }
+
+/// `max_reference_deviation_px` is the largest distance of ONE feature's true pixel from its
+/// straight image line, recomputed here from `features.csv` (six decimals): the feature seen
+/// at the start and the goal whose goal pixel is nearest the principal point, the same for
+/// every law; on paper-fig5 the proposed law keeps it within 0.5 px, pbvs does not.
+#[test]
+fn the_reference_deviation_follows_one_feature_the_same_for_every_law() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig5.toml");
+    let mut deviations = Vec::new();
+    for law in [LawKind::Proposed, LawKind::Pbvs] {
+        let opts = RunOptions {
+            out: Some(tmp.path().join(law.name())),
+            force: false,
+            progress: false,
+            compression: Default::default(),
+        };
+        let r = experiment::run(&scene, law, &opts, None).unwrap();
+        let mut rd = csv::Reader::from_path(r.dir.join("features.csv")).unwrap();
+        // step, feature, plane, visible, u, v, u_true, v_true, u_goal, v_goal
+        let rows: Vec<Vec<String>> = rd
+            .records()
+            .map(|r| r.unwrap().iter().map(String::from).collect())
+            .collect();
+        let num = |s: &str| s.parse::<f64>().ok();
+        let (cx, cy) = (scene.camera.cx, scene.camera.cy);
+        let first: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] == "0").collect();
+        let reference = first
+            .iter()
+            .filter(|r| num(&r[6]).is_some() && num(&r[8]).is_some())
+            .min_by(|a, b| {
+                let d =
+                    |r: &Vec<String>| (num(&r[8]).unwrap() - cx).hypot(num(&r[9]).unwrap() - cy);
+                d(a).total_cmp(&d(b))
+            })
+            .expect("a feature seen at the start and the goal");
+        let f = reference[1].clone();
+        let start = (num(&reference[6]).unwrap(), num(&reference[7]).unwrap());
+        let goal = (num(&reference[8]).unwrap(), num(&reference[9]).unwrap());
+        let (dx, dy) = (goal.0 - start.0, goal.1 - start.1);
+        let mut worst: f64 = 0.0;
+        for r in rows.iter().filter(|r| r[1] == f) {
+            let (Some(u), Some(v)) = (num(&r[6]), num(&r[7])) else {
+                continue;
+            };
+            let s =
+                (((u - start.0) * dx + (v - start.1) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+            worst = worst.max((u - start.0 - s * dx).hypot(v - start.1 - s * dy));
+        }
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(r.dir.join("summary.json")).unwrap())
+                .unwrap();
+        let logged = summary["metrics"]["max_reference_deviation_px"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (logged - worst).abs() < 1e-4,
+            "{law}: summary {logged} px, features.csv {worst} px"
+        );
+        deviations.push(logged);
+    }
+    assert!(deviations[0] < 0.5, "proposed: {} px", deviations[0]);
+    assert!(deviations[1] > 10.0, "pbvs: {} px", deviations[1]);
+}

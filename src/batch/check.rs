@@ -149,6 +149,7 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
             num(&m["max_path_deviation"]),
             num(&m["mean_image_deviation_px"]),
             num(&m["max_image_deviation_px"]),
+            num(&m["max_reference_deviation_px"]),
             num(&m["min_border_distance_px"]),
             num(&m["lost_feature_steps"]),
             num(&m["out_of_view_feature_steps"]),

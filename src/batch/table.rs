@@ -8,7 +8,7 @@ use std::io;
 use std::path::Path;
 
 /// The metric columns of `runs.csv`, after the start pose, status and steps.
-const METRICS: [&str; 16] = [
+const METRICS: [&str; 17] = [
     "err_t",
     "err_r_deg",
     "err_px",
@@ -18,6 +18,7 @@ const METRICS: [&str; 16] = [
     "max_path_deviation",
     "mean_image_deviation_px",
     "max_image_deviation_px",
+    "max_reference_deviation_px",
     "min_border_distance_px",
     "lost_feature_steps",
     "out_of_view_feature_steps",
@@ -48,7 +49,7 @@ pub struct RunRow {
     pub status: String,
     pub steps: u64,
     /// The [`METRICS`] columns, `None` when undefined.
-    pub metrics: [Option<f64>; 16],
+    pub metrics: [Option<f64>; METRICS.len()],
 }
 
 fn finite(x: f64) -> Option<f64> {
@@ -81,6 +82,7 @@ impl RunRow {
                 finite(m.max_path_deviation),
                 finite(m.mean_image_deviation_px),
                 finite(m.max_image_deviation_px),
+                finite(m.max_reference_deviation_px),
                 finite(m.min_border_distance_px),
                 Some(m.lost_feature_steps as f64),
                 Some(m.out_of_view_feature_steps as f64),
@@ -101,7 +103,7 @@ impl RunRow {
             start: start.map(pose_cells),
             status: status.into(),
             steps: 0,
-            metrics: [None; 16],
+            metrics: [None; METRICS.len()],
         }
     }
 
@@ -130,7 +132,7 @@ impl RunRow {
     }
 }
 
-pub const AGGREGATE_HEADER: [&str; 14] = [
+pub const AGGREGATE_HEADER: [&str; 16] = [
     "law",
     "runs",
     "converged",
@@ -141,8 +143,10 @@ pub const AGGREGATE_HEADER: [&str; 14] = [
     "p95_err_t",
     "median_err_r_deg",
     "p95_err_r_deg",
+    "median_max_path_deviation",
     "median_path_length_ratio",
     "median_image_deviation_px",
+    "median_reference_deviation_px",
     "view_exits",
     "max_twist_jump",
 ];
@@ -151,7 +155,7 @@ pub const AGGREGATE_HEADER: [&str; 14] = [
 #[derive(Debug, Clone, PartialEq)]
 pub struct AggregateRow {
     pub law: String,
-    pub values: [Option<f64>; 13],
+    pub values: [Option<f64>; AGGREGATE_HEADER.len() - 1],
 }
 
 impl AggregateRow {
@@ -195,8 +199,10 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
             let steps = sorted(&|r: &RunRow| (r.status == "converged").then_some(r.steps as f64));
             let err_t = sorted(&|r: &RunRow| r.metric("err_t"));
             let err_r = sorted(&|r: &RunRow| r.metric("err_r_deg"));
+            let deviation = sorted(&|r: &RunRow| r.metric("max_path_deviation"));
             let ratio = sorted(&|r: &RunRow| r.metric("path_length_ratio"));
             let image = sorted(&|r: &RunRow| r.metric("mean_image_deviation_px"));
+            let reference = sorted(&|r: &RunRow| r.metric("max_reference_deviation_px"));
             let exits: f64 = rs.iter().filter_map(|r| r.metric("view_exits")).sum();
             let jump = sorted(&|r: &RunRow| r.metric("max_twist_jump"))
                 .last()
@@ -213,8 +219,10 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
                     percentile(&err_t, 0.95),
                     percentile(&err_r, 0.5),
                     percentile(&err_r, 0.95),
+                    percentile(&deviation, 0.5),
                     percentile(&ratio, 0.5),
                     percentile(&image, 0.5),
+                    percentile(&reference, 0.5),
                     Some(exits),
                     jump,
                 ],
@@ -332,7 +340,7 @@ pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
         } else {
             None
         };
-        let mut metrics = [None; 16];
+        let mut metrics = [None; METRICS.len()];
         for (k, m) in metrics.iter_mut().enumerate() {
             *m = num(12 + k)?;
         }

@@ -21,6 +21,13 @@ pub struct Metrics {
     /// and goal pixels, over the steps it is measured, pixels.
     pub mean_image_deviation_px: f64,
     pub max_image_deviation_px: f64,
+    /// Largest distance of the reference feature's true pixel from the segment between its
+    /// start and goal pixels (the paper's Fig. 5 claim: the proposed law keeps it straight),
+    /// pixels; NaN when no feature is seen at the start and the goal. The reference feature is
+    /// the same for every law: `[control] reference_feature`, or else the feature seen at the
+    /// start and the goal whose goal pixel is nearest the principal point (the proposed law's
+    /// first choice).
+    pub max_reference_deviation_px: f64,
     /// Smallest distance of any measured feature to the image border, pixels.
     pub min_border_distance_px: f64,
     /// Feature-steps in which a feature of the goal image was not measured.
@@ -49,6 +56,10 @@ pub struct MetricsAccumulator {
     goal_seen: Vec<bool>,
     measured: Vec<bool>,
     last_twist: Option<nalgebra::Vector6<f64>>,
+    /// `[control] reference_feature`, then the feature [`Metrics::max_reference_deviation_px`]
+    /// follows (set at the first step).
+    pinned_reference: Option<usize>,
+    reference: Option<usize>,
     m: Metrics,
     image_dev_sum: f64,
     image_dev_count: u64,
@@ -81,6 +92,8 @@ impl MetricsAccumulator {
             goal_seen: goal_px.iter().map(Option::is_some).collect(),
             measured: vec![false; goal_px.len()],
             last_twist: None,
+            pinned_reference: scene.control.reference_feature,
+            reference: None,
             m: Metrics {
                 path_length: 0.0,
                 straight_distance: 0.0,
@@ -88,6 +101,7 @@ impl MetricsAccumulator {
                 max_path_deviation: 0.0,
                 mean_image_deviation_px: 0.0,
                 max_image_deviation_px: 0.0,
+                max_reference_deviation_px: f64::NAN,
                 min_border_distance_px: f64::INFINITY,
                 lost_feature_steps: 0,
                 out_of_view_feature_steps: 0,
@@ -110,6 +124,20 @@ impl MetricsAccumulator {
                 if let (Some(s), Some(g)) = (rec.frame.true_px[f], rec.goal_px[f]) {
                     *seg = Some((s, g));
                 }
+            }
+            let principal = Point2::new(self.camera.cx, self.camera.cy);
+            let seen = |f: usize| self.segments[f].is_some();
+            self.reference = match self.pinned_reference {
+                Some(f) => Some(f).filter(|&f| f < self.segments.len() && seen(f)),
+                None => (0..self.segments.len())
+                    .filter(|&f| seen(f))
+                    .min_by(|&a, &b| {
+                        let d = |f: usize| (self.segments[f].expect("seen").1 - principal).norm();
+                        d(a).total_cmp(&d(b))
+                    }),
+            };
+            if self.reference.is_some() {
+                self.m.max_reference_deviation_px = 0.0;
             }
         }
         if let Some(last) = self.last_centre {
@@ -136,6 +164,9 @@ impl MetricsAccumulator {
                         self.image_dev_sum += d;
                         self.image_dev_count += 1;
                         m.max_image_deviation_px = m.max_image_deviation_px.max(d);
+                        if self.reference == Some(f) {
+                            m.max_reference_deviation_px = m.max_reference_deviation_px.max(d);
+                        }
                     }
                 }
                 None if self.goal_seen[f] => {
