@@ -78,7 +78,7 @@ pub fn run(
 ) -> std::io::Result<RunReport> {
     let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
     let dir = OutputDir::create(&target, opts.force, Kind::Run)?;
-    let mut log = RunLog::create(&dir.file(""), scene, opts.compression)?;
+    let mut log = RunLog::create(&dir.file(""), scene, law.name(), opts.compression)?;
     let mut controller = make_controller(law, scene);
     let show = opts.progress && std::io::stderr().is_terminal();
     let outcome = {

@@ -126,6 +126,10 @@ enum Command {
         out: PathBuf,
         #[arg(long)]
         force: bool,
+        /// Merge the shards given even if some of the batch's are missing (the merged
+        /// batch.json then says `"partial": true` and is not complete).
+        #[arg(long)]
+        partial: bool,
     },
     /// Check a batch's (or one run's) metrics against a baseline: exit 0 if every bound holds,
     /// 1 if some regressed, 2 on a malformed baseline.
@@ -366,15 +370,29 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Merge { dirs, out, force } => match batch::merge(&dirs, &out, force) {
-            Ok(rows) => {
+        Command::Merge {
+            dirs,
+            out,
+            force,
+            partial,
+        } => match batch::merge(&dirs, &out, force, partial) {
+            Ok((rows, state)) => {
                 eprintln!(
-                    "merged {} rows from {} folders -> {}",
+                    "merged {} rows from {} folders -> {}{}",
                     rows.len(),
                     dirs.len(),
-                    out.display()
+                    out.display(),
+                    if state.partial {
+                        format!(" (partial: shards {})", state.shard)
+                    } else {
+                        String::new()
+                    }
                 );
                 ExitCode::SUCCESS
+            }
+            Err(e @ batch::MergeError::Refused(_)) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
             }
             Err(e) => {
                 eprintln!("error: {e}");
@@ -539,7 +557,7 @@ fn main() -> ExitCode {
                             let s = &r.summary;
                             outln!(
                                 "{} {}: {} after {} steps (t = {:.2} s): error {:.2e} m, {:.3} deg -> {}",
-                                s.scene,
+                                s.provenance.scene,
                                 s.law,
                                 s.status.name(),
                                 s.steps,

@@ -54,15 +54,25 @@ fn jobs_and_shards_do_not_change_the_results() {
         batch::run_batch(&scene, &options(dir.clone(), (k as u64 + 1, 3), 2), None).unwrap();
     }
     let merged = tmp.path().join("merged");
-    batch::merge(&shards, &merged, false).unwrap();
+    batch::merge(&shards, &merged, false, false).unwrap();
     assert_eq!(
         tables(&whole),
         tables(&merged),
         "the merge of 3 shards differs from the whole batch"
     );
+    for f in ["batch.json", "scene.toml"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(merged.join(f)).unwrap(),
+            "{f} of the merge differs from the whole batch's"
+        );
+    }
     // Merging a shard twice is refused.
     let twice = [shards[0].clone(), shards[0].clone()];
-    assert!(batch::merge(&twice, &tmp.path().join("bad"), false).is_err());
+    assert!(matches!(
+        batch::merge(&twice, &tmp.path().join("bad"), false, false),
+        Err(batch::MergeError::Refused(_))
+    ));
     // Each run's seed depends on (seed, run) only, and the aggregate counts every run.
     let agg = batch::aggregate(&rows);
     assert_eq!(
@@ -423,4 +433,150 @@ fn huge_batch_options_are_bounded() {
         "--quiet",
     ]);
     assert_eq!(code, 0, "{err}");
+}
+
+/// Issue 22.1: every batch records what produced it (the scene's name and SHA-256, the build),
+/// and `merge` refuses with exit 2 and a message naming the mismatch: shards of different
+/// scenes (same name, other content), seeds, laws or run counts, an incomplete shard, a
+/// missing shard (unless `--partial`, which the merged batch.json then says); `--resume`
+/// refuses an edited scene.
+#[test]
+fn merge_and_resume_refuse_what_is_not_one_batch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("configs/planar.toml")).unwrap();
+    let scene = tmp.path().join("scene.toml");
+    std::fs::write(&scene, &text).unwrap();
+    let edited = tmp.path().join("edited.toml");
+    std::fs::write(
+        &edited,
+        text.replace("law = \"proposed\"", "law = \"proposed\"\ngain = 0.4"),
+    )
+    .unwrap();
+    assert!(std::fs::read(&scene).unwrap() != std::fs::read(&edited).unwrap());
+    let p = |name: &str| tmp.path().join(name).to_string_lossy().into_owned();
+    let shard = |file: &Path, out: &str, seed: &str, k: &str, laws: &str| {
+        let (code, err) = servo(&[
+            "batch",
+            file.to_str().unwrap(),
+            "--runs",
+            "4",
+            "--seed",
+            seed,
+            "--shard",
+            k,
+            "--law",
+            laws,
+            "--out",
+            &p(out),
+            "--quiet",
+        ]);
+        assert_eq!(code, 0, "{err}");
+    };
+    shard(&scene, "s1", "1", "1/2", "proposed");
+    shard(&scene, "s2", "1", "2/2", "proposed");
+    shard(&edited, "e2", "1", "2/2", "proposed");
+    shard(&scene, "seed2", "2", "2/2", "proposed");
+    shard(&scene, "law2", "1", "2/2", "pbvs");
+    let sha = |dir: &str| {
+        let j: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join(dir).join("batch.json")).unwrap(),
+        )
+        .unwrap();
+        j["scene_sha256"].as_str().unwrap().to_string()
+    };
+    // The recorded hash is the SHA-256 of the file's bytes (against coreutils' sha256sum).
+    let out = Command::new("sha256sum")
+        .arg(&scene)
+        .output()
+        .expect("sha256sum runs");
+    let expected = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(sha("s1"), expected.split_whitespace().next().unwrap());
+    assert_ne!(sha("s1"), sha("e2"));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("s1/batch.json")).unwrap())
+            .unwrap();
+    for key in [
+        "scene",
+        "servo_version",
+        "git_commit",
+        "seed",
+        "laws",
+        "runs",
+        "shard",
+        "complete",
+    ] {
+        assert!(!j[key].is_null(), "batch.json has no {key}");
+    }
+    assert!(
+        std::fs::read(tmp.path().join("s1/scene.toml")).unwrap() == text.as_bytes(),
+        "the batch folder keeps the scene as read"
+    );
+    let merge = |dirs: &[&str], out: &str, extra: &[&str]| {
+        let mut args = vec!["merge".to_string()];
+        args.extend(dirs.iter().map(|d| p(d)));
+        args.extend(["--out".to_string(), p(out)]);
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        servo(&args)
+    };
+    for (dirs, why) in [
+        (&["s1", "e2"][..], "scene_sha256"),
+        (&["s1", "seed2"][..], "seed"),
+        (&["s1", "law2"][..], "laws"),
+        (&["s1"][..], "missing"),
+        (&["s1", "s1"][..], "twice"),
+    ] {
+        let (code, err) = merge(dirs, "m", &[]);
+        assert_eq!(code, 2, "{dirs:?}: {err}");
+        assert!(err.contains(why), "{dirs:?}: {err}");
+        assert!(!tmp.path().join("m").exists(), "{dirs:?} left an output");
+    }
+    // An incomplete shard (as an interrupt leaves it) is refused.
+    let state = tmp.path().join("s2/batch.json");
+    let complete = std::fs::read_to_string(&state).unwrap();
+    std::fs::write(
+        &state,
+        complete.replace("\"complete\": true", "\"complete\": false"),
+    )
+    .unwrap();
+    let (code, err) = merge(&["s1", "s2"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("incomplete"), "{err}");
+    std::fs::write(&state, &complete).unwrap();
+    // --partial merges what is there and says so.
+    let (code, err) = merge(&["s1"], "part", &["--partial"]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("part/batch.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["partial"], true);
+    assert_eq!(j["complete"], false);
+    assert_eq!(j["shard"], "1/2");
+    let (code, err) = merge(&["s1", "s2"], "whole", &[]);
+    assert_eq!(code, 0, "{err}");
+    // --resume into a batch of the scene file after it was edited is refused.
+    std::fs::write(
+        &state,
+        complete.replace("\"complete\": true", "\"complete\": false"),
+    )
+    .unwrap();
+    let (code, err) = servo(&[
+        "batch",
+        edited.to_str().unwrap(),
+        "--runs",
+        "4",
+        "--seed",
+        "1",
+        "--shard",
+        "2/2",
+        "--law",
+        "proposed",
+        "--out",
+        &p("s2"),
+        "--quiet",
+        "--resume",
+    ]);
+    assert_ne!(code, 0);
+    assert!(err.contains("scene_sha256"), "{err}");
 }

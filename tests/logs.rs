@@ -561,3 +561,65 @@ fn the_reference_deviation_follows_one_feature_the_same_for_every_law() {
     assert!(deviations[0] < 0.5, "proposed: {} px", deviations[0]);
     assert!(deviations[1] > 10.0, "pbvs: {} px", deviations[1]);
 }
+
+/// Issue 22.1: a run folder says what produced it: `summary.json` and `run.mcap`'s metadata
+/// record `servo` carry the scene's name and SHA-256 (checked against `sha256sum`), the servo
+/// version and git commit, the law and seed; `run.mcap` holds the scene as read as the
+/// attachment `scene.toml`.
+#[test]
+fn a_run_records_its_provenance_in_the_summary_and_the_mcap() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = run_into(&tmp.path().join("run"), 7);
+    let scene_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let out = std::process::Command::new("sha256sum")
+        .arg(&scene_path)
+        .output()
+        .expect("sha256sum (coreutils) runs");
+    let expected = String::from_utf8(out.stdout).unwrap();
+    let expected = expected.split_whitespace().next().unwrap().to_string();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["scene"], "paper-fig4");
+    assert_eq!(summary["scene_sha256"], expected.as_str());
+    assert_eq!(summary["servo_version"], env!("CARGO_PKG_VERSION"));
+    let commit = summary["git_commit"].as_str().unwrap();
+    assert!(!commit.is_empty());
+    let bytes = std::fs::read(r.dir.join("run.mcap")).unwrap();
+    let index = mcap::read::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary section");
+    let metadata: Vec<_> = index
+        .metadata_indexes
+        .iter()
+        .map(|i| mcap::read::metadata(&bytes, i).unwrap())
+        .collect();
+    let servo = metadata
+        .iter()
+        .find(|m| m.name == "servo")
+        .expect("servo metadata");
+    for (key, value) in [
+        ("scene", "paper-fig4"),
+        ("scene_sha256", expected.as_str()),
+        ("servo_version", env!("CARGO_PKG_VERSION")),
+        ("git_commit", commit),
+        ("law", "pbvs-oracle"),
+        ("seed", "7"),
+    ] {
+        assert_eq!(
+            servo.metadata.get(key).map(String::as_str),
+            Some(value),
+            "{key}"
+        );
+    }
+    let attachments: Vec<_> = index
+        .attachment_indexes
+        .iter()
+        .map(|i| mcap::read::attachment(&bytes, i).unwrap())
+        .collect();
+    let scene = attachments
+        .iter()
+        .find(|a| a.name == "scene.toml")
+        .expect("the scene attachment");
+    assert!(&scene.data[..] == std::fs::read(&scene_path).unwrap().as_slice());
+}

@@ -5,9 +5,11 @@
 //! noise, so its result depends on `(S, i)` only: not on `--jobs`, nor on the sharding.
 
 mod check;
+mod merge;
 mod table;
 
 pub use check::{check, CheckError, CheckReport};
+pub use merge::{merge, MergeError};
 pub use table::{
     aggregate, read_runs, runs_header, write_tables, AggregateRow, RunRow, AGGREGATE_HEADER,
 };
@@ -87,9 +89,12 @@ pub struct BatchOptions {
     pub panic_on_run: Option<u64>,
 }
 
-/// `batch.json`: what a batch folder holds and whether it is complete.
+/// `batch.json`: what a batch folder holds, what produced it, and whether it is complete.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BatchState {
+    /// The scene, its hash, and the build that ran the batch.
+    #[serde(flatten)]
+    pub provenance: crate::log::Provenance,
     pub runs: u64,
     pub seed: u64,
     pub laws: Vec<String>,
@@ -99,6 +104,33 @@ pub struct BatchState {
     pub total: u64,
     /// False after an interrupt: `servo batch ... --resume` finishes it.
     pub complete: bool,
+    /// A merge of only some of the shards (`servo merge --partial`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub partial: bool,
+}
+
+impl BatchState {
+    /// Reads `DIR/batch.json`.
+    pub fn read(dir: &Path) -> std::io::Result<Self> {
+        let path = dir.join("batch.json");
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+        serde_json::from_str(&text).map_err(|e| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "{}: {e} (not a servo batch folder, or written by an older servo)",
+                    path.display()
+                ),
+            )
+        })
+    }
+
+    /// Writes `DIR/batch.json` (through a temporary file).
+    pub fn write(&self, dir: &Path) -> std::io::Result<()> {
+        let json = serde_json::to_string_pretty(self).expect("state serialises") + "\n";
+        crate::log::write_atomic(&dir.join("batch.json"), json.as_bytes())
+    }
 }
 
 /// How a batch call ended.
@@ -282,32 +314,6 @@ fn run_one(
     }
 }
 
-/// Combines the `runs.csv` of shard folders into the tables an unsharded batch writes (the same
-/// bytes), in `out` (a new folder, or with `force` a batch folder servo wrote, replaced whole).
-pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> std::io::Result<Vec<RunRow>> {
-    let dir = OutputDir::create(out, force, Kind::Batch)?;
-    let mut rows = Vec::new();
-    for d in dirs {
-        rows.extend(read_runs(&d.join("runs.csv"))?);
-    }
-    rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
-    if let Some(w) = rows
-        .windows(2)
-        .find(|w| w[0].run == w[1].run && w[0].law == w[1].law)
-    {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!(
-                "run {} of {} appears in two shards: were they cut from one batch?",
-                w[0].run, w[0].law
-            ),
-        ));
-    }
-    write_tables(dir.path(), &rows)?;
-    dir.commit()?;
-    Ok(rows)
-}
-
 /// Runs a batch (or its shard) and writes `runs.csv`, `aggregate.csv` and `aggregate.md` into
 /// `opts.out`. Returns the rows, sorted by run then law.
 pub fn run_batch(
@@ -318,6 +324,7 @@ pub fn run_batch(
     use rayon::prelude::*;
     let (k, m) = opts.shard;
     let mut state = BatchState {
+        provenance: crate::log::Provenance::of(scene),
         runs: opts.runs,
         seed: opts.seed,
         laws: opts.laws.iter().map(|l| l.name().to_string()).collect(),
@@ -325,6 +332,7 @@ pub fn run_batch(
         done: 0,
         total: 0,
         complete: false,
+        partial: false,
     };
     let mut done: Vec<RunRow> = Vec::new();
     // A new batch is written under a temporary name and renamed when its tables are written
@@ -336,17 +344,17 @@ pub fn run_batch(
         OutputDir::create(&opts.out, opts.force, Kind::Batch)?
     };
     let work = dir.path().to_path_buf();
-    let state_path = work.join("batch.json");
     if resuming {
-        let old: BatchState = std::fs::read_to_string(&state_path)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .ok_or_else(|| {
-                std::io::Error::other(format!(
-                    "{} has no readable batch.json to resume from",
-                    opts.out.display()
-                ))
-            })?;
+        let old = BatchState::read(&work).map_err(|e| {
+            std::io::Error::other(format!("cannot resume {}: {e}", opts.out.display()))
+        })?;
+        if let Some((field, was, now)) = old.provenance.mismatch(&state.provenance) {
+            return Err(std::io::Error::other(format!(
+                "{} was run with another {field} ({was}; now {now}): a resumed batch must be run \
+                 on the same scene file by the same servo; start a new batch instead",
+                opts.out.display()
+            )));
+        }
         if (old.runs, old.seed, &old.laws, &old.shard)
             != (state.runs, state.seed, &state.laws, &state.shard)
         {
@@ -406,8 +414,8 @@ pub fn run_batch(
     state.done = rows.len() as u64;
     state.complete = state.done == state.total;
     write_tables(&work, &rows)?;
-    let json = serde_json::to_string_pretty(&state).expect("state serialises") + "\n";
-    crate::log::write_atomic(&state_path, json.as_bytes())?;
+    crate::log::write_atomic(&work.join("scene.toml"), scene.source.as_bytes())?;
+    state.write(&work)?;
     dir.commit()?;
     Ok(BatchOutcome { rows, state })
 }

@@ -208,7 +208,12 @@ pub struct McapLog {
 }
 
 impl McapLog {
-    pub fn create(path: &Path, scene: &Scene, compression: Compression) -> io::Result<Self> {
+    pub fn create(
+        path: &Path,
+        scene: &Scene,
+        law: &str,
+        compression: Compression,
+    ) -> io::Result<Self> {
         let context = Context::new();
         let options = McapWriteOptions::new()
             .compression(match compression {
@@ -226,6 +231,33 @@ impl McapLog {
             // writes a chunk instead of one every 8 KB.
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|e| io::Error::other(format!("cannot start {}: {e}", path.display())))?;
+        // The provenance as metadata and the scene as read as an attachment: the file alone
+        // says which run it is.
+        let p = super::Provenance::of(scene);
+        let metadata = [
+            ("scene", p.scene),
+            ("scene_sha256", p.scene_sha256),
+            ("servo_version", p.servo_version),
+            ("git_commit", p.git_commit),
+            ("law", law.to_string()),
+            ("seed", scene.noise.seed.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let failed = |e: foxglove::FoxgloveError| {
+            io::Error::other(format!("cannot write {}: {e}", path.display()))
+        };
+        handle.write_metadata("servo", metadata).map_err(failed)?;
+        handle
+            .attach(&foxglove::McapAttachment {
+                log_time: 0,
+                create_time: 0,
+                name: "scene.toml".into(),
+                media_type: "application/toml".into(),
+                data: std::borrow::Cow::Borrowed(scene.source.as_bytes()),
+            })
+            .map_err(failed)?;
         let n = scene.features.len();
         let dots = |c: Option<Color>, size: f64| PointsAnnotation {
             r#type: points_annotation::Type::Points as i32,

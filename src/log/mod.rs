@@ -5,6 +5,7 @@ mod csv_log;
 mod mcap_log;
 mod output;
 mod protobuf;
+mod provenance;
 mod row_block;
 mod summary;
 mod writer;
@@ -12,6 +13,7 @@ mod writer;
 use csv_log::CsvLog;
 use mcap_log::McapLog;
 pub use output::{create_dirs_within, create_new, write_atomic, Kind, OutputDir};
+pub use provenance::Provenance;
 pub use summary::{ReconstructedPlane, Summary};
 pub use writer::RunLog;
 

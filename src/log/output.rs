@@ -49,7 +49,13 @@ pub const RUN_FIGURES: [&str; 5] = [
 ];
 
 /// Files `servo batch` and `servo merge` write into a batch folder, besides the `runs` folder.
-pub const BATCH_FILES: [&str; 4] = ["runs.csv", "aggregate.csv", "aggregate.md", "batch.json"];
+pub const BATCH_FILES: [&str; 5] = [
+    "runs.csv",
+    "aggregate.csv",
+    "aggregate.md",
+    "batch.json",
+    "scene.toml",
+];
 
 /// Files `servo estimate` writes.
 pub const ESTIMATE_FILES: [&str; 3] = ["estimates.csv", "estimate.csv", "estimate.md"];

@@ -6,7 +6,9 @@ use serde::Serialize;
 /// The content of `summary.json`. Deterministic: no wall-clock time in it.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
-    pub scene: String,
+    /// The scene, its hash, and the build that produced the run.
+    #[serde(flatten)]
+    pub provenance: super::Provenance,
     pub law: String,
     pub seed: u64,
     pub status: Status,
@@ -66,7 +68,7 @@ impl Summary {
         reconstruction: &[crate::control::PlaneReconstruction],
     ) -> Self {
         Self {
-            scene: scene.name.clone(),
+            provenance: super::Provenance::of(scene),
             law: law.to_string(),
             seed: scene.noise.seed,
             status: outcome.status,

@@ -152,15 +152,16 @@ fn copy_into<T: Clone>(dst: &mut Vec<T>, src: &[T]) {
 }
 
 impl RunLog {
-    /// Creates the CSV tables and `run.mcap` in `dir` (errors come back here) and starts the
-    /// writer thread.
+    /// Creates the CSV tables and `run.mcap` of a run of `law` in `dir` (errors come back here)
+    /// and starts the writer thread.
     pub fn create(
         dir: &std::path::Path,
         scene: &Scene,
+        law: &str,
         compression: Compression,
     ) -> io::Result<Self> {
         let csv = CsvLog::create(dir, scene)?;
-        let mcap = McapLog::create(&dir.join("run.mcap"), scene, compression)?;
+        let mcap = McapLog::create(&dir.join("run.mcap"), scene, law, compression)?;
         let (to_writer, input) = mpsc::sync_channel(POOL);
         let (recycle, recycled) = mpsc::channel();
         for _ in 1..POOL {

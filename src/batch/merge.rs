@@ -1,0 +1,204 @@
+//! `servo merge`: the shard folders of one batch combined into the tables an unsharded batch
+//! writes, byte for byte, after checking that they are the shards of ONE batch.
+
+use super::{read_runs, write_tables, BatchState, RunRow};
+use crate::log::{Kind, OutputDir};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// Why a merge did not happen.
+#[derive(Debug)]
+pub enum MergeError {
+    /// The folders are not the complete shards of one batch (exit 2): the message names the
+    /// mismatch.
+    Refused(String),
+    /// Reading or writing failed (exit 1).
+    Io(std::io::Error),
+}
+
+impl fmt::Display for MergeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            MergeError::Refused(why) => write!(f, "{why}"),
+            MergeError::Io(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for MergeError {}
+
+impl From<std::io::Error> for MergeError {
+    fn from(e: std::io::Error) -> Self {
+        MergeError::Io(e)
+    }
+}
+
+/// `k/m` of a shard.
+fn shard_of(dir: &Path, s: &BatchState) -> Result<(u64, u64), MergeError> {
+    s.shard
+        .split_once('/')
+        .and_then(|(k, m)| Some((k.parse().ok()?, m.parse().ok()?)))
+        .filter(|&(k, m)| k >= 1 && k <= m)
+        .ok_or_else(|| {
+            MergeError::Refused(format!(
+                "{}: batch.json names no shard k/m (\"{}\")",
+                dir.display(),
+                s.shard
+            ))
+        })
+}
+
+/// Combines the shard folders `dirs` into `out` (a new folder, or with `force` a batch folder
+/// servo wrote, replaced whole). Refused: a folder without a readable `batch.json`, shards of
+/// different scenes (name or content), builds, seeds, laws or run counts, an incomplete shard,
+/// a shard given twice, a merged folder among them, and a set that misses shards unless
+/// `partial` (the merged `batch.json` then says `"partial": true` and `"complete": false`).
+/// Writes the tables, `batch.json` and `scene.toml`; returns the rows and the merged state.
+pub fn merge(
+    dirs: &[PathBuf],
+    out: &Path,
+    force: bool,
+    partial: bool,
+) -> Result<(Vec<RunRow>, BatchState), MergeError> {
+    let mut states = Vec::with_capacity(dirs.len());
+    for d in dirs {
+        let s = BatchState::read(d).map_err(|e| MergeError::Refused(e.to_string()))?;
+        if s.partial {
+            return Err(MergeError::Refused(format!(
+                "{} is itself a partial merge: merge the shard folders",
+                d.display()
+            )));
+        }
+        if !s.complete {
+            return Err(MergeError::Refused(format!(
+                "{} is incomplete ({} of {} rows): finish it with `servo batch ... --resume`",
+                d.display(),
+                s.done,
+                s.total
+            )));
+        }
+        states.push((d, s));
+    }
+    let (first_dir, first) = states
+        .first()
+        .ok_or_else(|| MergeError::Refused("no shard folder given".into()))?;
+    let (_, m) = shard_of(first_dir, first)?;
+    let mut seen: Vec<Option<&Path>> =
+        vec![None; usize::try_from(m).unwrap_or(usize::MAX).min(1 << 20)];
+    if seen.len() as u64 != m {
+        return Err(MergeError::Refused(format!(
+            "{}: {m} shards is more than a merge takes (at most {})",
+            first_dir.display(),
+            1 << 20
+        )));
+    }
+    for (d, s) in &states {
+        if let Some((field, a, b)) = first.provenance.mismatch(&s.provenance) {
+            return Err(MergeError::Refused(format!(
+                "{} and {} come from different experiments: {field} {a} against {b}",
+                first_dir.display(),
+                d.display()
+            )));
+        }
+        let differs = [
+            ("seed", first.seed != s.seed),
+            ("laws", first.laws != s.laws),
+            ("runs", first.runs != s.runs),
+        ];
+        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+            return Err(MergeError::Refused(format!(
+                "{} and {} are shards of different batches: their {what} differ \
+                 (seed {} / {}, laws {} / {}, runs {} / {})",
+                first_dir.display(),
+                d.display(),
+                first.seed,
+                s.seed,
+                first.laws.join(","),
+                s.laws.join(","),
+                first.runs,
+                s.runs
+            )));
+        }
+        let (k, mk) = shard_of(d, s)?;
+        if mk != m {
+            return Err(MergeError::Refused(format!(
+                "{} is shard {k}/{mk} and {} is cut in {m}: shards of one batch share m",
+                d.display(),
+                first_dir.display()
+            )));
+        }
+        let slot = &mut seen[(k - 1) as usize];
+        if let Some(other) = slot {
+            return Err(MergeError::Refused(format!(
+                "shard {k}/{m} is given twice: {} and {}",
+                other.display(),
+                d.display()
+            )));
+        }
+        *slot = Some(d.as_path());
+    }
+    let missing: Vec<String> = seen
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.is_none())
+        .map(|(k, _)| (k + 1).to_string())
+        .collect();
+    if !missing.is_empty() && !partial {
+        let shown = missing
+            .iter()
+            .take(20)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(MergeError::Refused(format!(
+            "{} of the {m} shards are missing (shard {shown}{}): give every shard folder, or \
+             pass --partial to merge these (the merged batch.json then says so)",
+            missing.len(),
+            if missing.len() > 20 { ", ..." } else { "" }
+        )));
+    }
+    let dir = OutputDir::create(out, force, Kind::Batch)?;
+    let mut rows = Vec::new();
+    for (d, _) in &states {
+        rows.extend(read_runs(&d.join("runs.csv"))?);
+    }
+    rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
+    if let Some(w) = rows
+        .windows(2)
+        .find(|w| w[0].run == w[1].run && w[0].law == w[1].law)
+    {
+        return Err(MergeError::Refused(format!(
+            "run {} of {} appears in two shards: were they cut from one batch?",
+            w[0].run, w[0].law
+        )));
+    }
+    let shard = if missing.is_empty() {
+        "1/1".to_string()
+    } else {
+        let ks: Vec<String> = seen
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.is_some())
+            .map(|(k, _)| (k + 1).to_string())
+            .collect();
+        format!("{}/{m}", ks.join(","))
+    };
+    let state = BatchState {
+        provenance: first.provenance.clone(),
+        runs: first.runs,
+        seed: first.seed,
+        laws: first.laws.clone(),
+        shard,
+        done: rows.len() as u64,
+        total: states.iter().map(|(_, s)| s.total).sum(),
+        complete: missing.is_empty(),
+        partial: !missing.is_empty(),
+    };
+    write_tables(dir.path(), &rows)?;
+    if let Ok(scene) = std::fs::read(first_dir.join("scene.toml")) {
+        crate::log::write_atomic(&dir.path().join("scene.toml"), &scene)?;
+    }
+    state.write(dir.path())?;
+    dir.commit()?;
+    Ok((rows, state))
+}
