@@ -194,3 +194,94 @@ fn a_second_ctrl_c_exits_at_once_and_leaves_nothing_that_looks_complete() {
         other => panic!("unexpected exit {other:?}"),
     }
 }
+
+/// Issue 22.4: a batch killed by SIGTERM or SIGHUP (what Slurm sends at its time limit) stops
+/// like at a first Ctrl-C, and one killed by SIGKILL keeps every run it had finished (its
+/// journal); `--resume` then gives the tables of the uninterrupted batch, byte for byte, in
+/// every `--logs` mode.
+#[test]
+fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let scene = scene.to_str().unwrap().to_string();
+    let args = |out: &Path, logs: &str, runs: &str| -> Vec<String> {
+        [
+            "batch", &scene, "--runs", runs, "--seed", "4", "--law", "proposed,pbvs", "--jobs",
+            "2", "--quiet", "--logs", logs, "--out", out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let mut cut_short = 0;
+    for (logs, runs, signal) in [
+        ("none", "300", "KILL"),
+        ("none", "300", "TERM"),
+        ("summary", "300", "HUP"),
+        ("summary", "300", "KILL"),
+        ("full", "24", "KILL"),
+        ("full", "24", "TERM"),
+    ] {
+        let cut = tmp.path().join(format!("cut-{logs}-{signal}"));
+        let mut child = servo()
+            .args(args(&cut, logs, runs))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Kill once a few runs are journaled.
+        let journal = cut.join("runs.journal");
+        let t = Instant::now();
+        while std::fs::read_to_string(&journal).map_or(0, |j| j.lines().count()) < 6 {
+            assert!(t.elapsed() < Duration::from_secs(120), "{logs}: no run journaled");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let ok = Command::new("kill")
+            .args([format!("-{signal}"), child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -{signal}");
+        let status = child.wait().unwrap();
+        let state: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(cut.join("batch.json")).unwrap())
+                .unwrap();
+        if state["complete"] == true {
+            continue; // it finished before the signal landed
+        }
+        cut_short += 1;
+        match signal {
+            "KILL" => assert_eq!(status.code(), None, "{logs}: killed"),
+            _ => {
+                assert_eq!(status.code(), Some(130), "{logs} {signal}: like a first Ctrl-C");
+                assert!(cut.join("runs.csv").exists(), "{logs} {signal}: tables written");
+            }
+        }
+        let mut resume = args(&cut, logs, runs);
+        resume.push("--resume".into());
+        let out = servo().args(&resume).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{logs} {signal}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(!journal.exists(), "{logs} {signal}: the journal is gone once complete");
+        let whole = tmp.path().join(format!("whole-{logs}-{signal}"));
+        assert!(servo().args(args(&whole, logs, runs)).status().unwrap().success());
+        for f in ["runs.csv", "aggregate.csv", "aggregate.md", "batch.json", "scene.toml"] {
+            assert!(
+                std::fs::read(cut.join(f)).unwrap() == std::fs::read(whole.join(f)).unwrap(),
+                "{logs} {signal}: {f} differs after resuming"
+            );
+        }
+        if logs != "none" {
+            let summary = "runs/000005/pbvs/summary.json";
+            assert!(
+                std::fs::read(cut.join(summary)).unwrap()
+                    == std::fs::read(whole.join(summary)).unwrap(),
+                "{logs} {signal}: {summary} differs"
+            );
+        }
+    }
+    assert!(cut_short >= 4, "only {cut_short} of 6 batches were cut short");
+}

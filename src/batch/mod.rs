@@ -335,17 +335,20 @@ pub fn run_batch(
         partial: false,
     };
     let mut done: Vec<RunRow> = Vec::new();
-    // A new batch is written under a temporary name and renamed when its tables are written
-    // (`--force` replaces a batch folder servo wrote, whole); a resumed one in place.
+    // A new batch is created under a temporary name and, once its batch.json says what it is
+    // and that it is not complete, renamed to its final name (`--force` replacing a batch
+    // folder servo wrote, whole); from then on it is written in place, like a resumed one.
+    // Every finished run is appended to its journal at once, so that `--resume` after any
+    // kill keeps it.
     let resuming = opts.resume && std::fs::symlink_metadata(&opts.out).is_ok();
     let dir = if resuming {
         OutputDir::in_place(&opts.out, Kind::Batch)?
     } else {
         OutputDir::create(&opts.out, opts.force, Kind::Batch)?
     };
-    let work = dir.path().to_path_buf();
     if resuming {
-        let old = BatchState::read(&work).map_err(|e| {
+        let work = dir.path();
+        let old = BatchState::read(work).map_err(|e| {
             std::io::Error::other(format!("cannot resume {}: {e}", opts.out.display()))
         })?;
         if let Some((field, was, now)) = old.provenance.mismatch(&state.provenance) {
@@ -367,7 +370,12 @@ pub fn run_batch(
                 old.shard
             )));
         }
-        done = read_runs(&work.join("runs.csv"))?;
+        if work.join("runs.csv").exists() {
+            done = read_runs(&work.join("runs.csv"))?;
+        }
+        done.extend(table::read_journal(work)?);
+        let mut seen = std::collections::HashSet::new();
+        done.retain(|r| seen.insert((r.run, r.law.clone())));
     }
     // The shard's runs k-1, k-1+m, ... (stepping, not filtering all of 0..runs: a shard of
     // 2^64 - 1 runs in 2^64 - 1 slices is one run); finished ones found through a set.
@@ -382,6 +390,20 @@ pub fn run_batch(
         .collect();
     drop(finished);
     state.total = total;
+    state.done = done.len() as u64;
+    let dir = if resuming {
+        dir
+    } else {
+        crate::log::write_atomic(&dir.file("scene.toml"), scene.source.as_bytes())?;
+        state.write(dir.path())?;
+        let target = dir.commit()?;
+        OutputDir::in_place(&target, Kind::Batch)?
+    };
+    let work = dir.path().to_path_buf();
+    let journal = table::Journal::open(&work)?;
+    // The first failure to journal a run (the batch's own output): no run starts after it.
+    let journal_error: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
+    let stop = AtomicBool::new(false);
     let bar = progress_bar(opts, jobs.len() as u64);
     let counts = Counts::new(&opts.laws);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -391,22 +413,38 @@ pub fn run_batch(
     let fresh: Vec<RunRow> = pool.install(|| {
         jobs.par_iter()
             .filter_map(|&(i, law)| {
-                if interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
+                if stop.load(Ordering::Relaxed)
+                    || interrupt.is_some_and(|f| f.load(Ordering::Relaxed))
+                {
                     return None;
                 }
                 let row = run_one(scene, law, i, opts, &work, interrupt);
+                // A run cut short by the interrupt is not finished: it is redone on resume.
+                if row.status == "interrupted" {
+                    return None;
+                }
+                if let Err(e) = journal.append(&row) {
+                    stop.store(true, Ordering::Relaxed);
+                    journal_error
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .get_or_insert(e);
+                    return None;
+                }
                 counts.add(law, row.status == "converged");
                 if let Some(b) = &bar {
                     b.inc(1);
                     b.set_message(counts.message());
                 }
-                // A run cut short by the interrupt is not finished: it is redone on resume.
-                (row.status != "interrupted").then_some(row)
+                Some(row)
             })
             .collect()
     });
     if let Some(b) = bar {
         b.finish_and_clear();
+    }
+    if let Some(e) = journal_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        return Err(e);
     }
     let mut rows = done;
     rows.extend(fresh);
@@ -416,6 +454,14 @@ pub fn run_batch(
     write_tables(&work, &rows)?;
     crate::log::write_atomic(&work.join("scene.toml"), scene.source.as_bytes())?;
     state.write(&work)?;
+    // Every journaled run is in runs.csv now.
+    drop(journal);
+    std::fs::remove_file(work.join(table::JOURNAL)).map_err(|e| {
+        std::io::Error::new(
+            e.kind(),
+            format!("cannot remove {}: {e}", work.join(table::JOURNAL).display()),
+        )
+    })?;
     dir.commit()?;
     Ok(BatchOutcome { rows, state })
 }

@@ -107,7 +107,7 @@ impl RunRow {
         }
     }
 
-    fn cells(&self) -> Vec<String> {
+    pub(crate) fn cells(&self) -> Vec<String> {
         let num = |x: Option<f64>| x.map_or_else(String::new, |v| v.to_string());
         let mut c = vec![
             self.run.to_string(),
@@ -288,13 +288,87 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
 
 /// Reads the rows of a `runs.csv`.
 pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
+    let file = std::fs::File::open(path)
+        .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+    parse_runs(file, path)
+}
+
+/// The file of a running batch that lists its finished runs as they finish (the columns of
+/// `runs.csv`, in the order the runs finished): what `--resume` keeps after a kill.
+pub const JOURNAL: &str = "runs.journal";
+
+/// Appends each finished run to the batch's [`JOURNAL`], one write a row, so that a batch
+/// killed at any moment (SIGKILL, power loss of the process) keeps every run it finished.
+#[derive(Debug)]
+pub struct Journal {
+    file: std::sync::Mutex<std::fs::File>,
+}
+
+impl Journal {
+    /// Opens the journal of the batch folder `dir` for appending (created with its header
+    /// when absent); a symbolic link there is refused, never followed.
+    pub fn open(dir: &Path) -> io::Result<Self> {
+        let path = dir.join(JOURNAL);
+        let failed = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
+        let exists = match std::fs::symlink_metadata(&path) {
+            Ok(m) if m.file_type().is_symlink() || !m.is_file() => {
+                return Err(io::Error::other(format!(
+                    "{} is not a file servo wrote (a link or a folder): remove it",
+                    path.display()
+                )))
+            }
+            Ok(_) => true,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => false,
+            Err(e) => return Err(failed(e)),
+        };
+        let mut file = std::fs::OpenOptions::new()
+            .append(true)
+            .create(!exists)
+            .create_new(!exists)
+            .open(&path)
+            .map_err(failed)?;
+        if !exists {
+            use std::io::Write;
+            file.write_all((runs_header().join(",") + "\n").as_bytes())
+                .map_err(failed)?;
+        }
+        Ok(Self {
+            file: std::sync::Mutex::new(file),
+        })
+    }
+
+    /// Appends one finished run (one `write` of the whole line).
+    pub fn append(&self, row: &RunRow) -> io::Result<()> {
+        use std::io::Write;
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.write_record(row.cells())?;
+        let line = w.into_inner().map_err(|e| io::Error::other(e.to_string()))?;
+        let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
+        file.write_all(&line)
+    }
+}
+
+/// The runs a batch's journal lists (none without one). A last line cut by a kill in the
+/// middle of its write is dropped: that run is redone.
+pub fn read_journal(dir: &Path) -> io::Result<Vec<RunRow>> {
+    let path = dir.join(JOURNAL);
+    let text = match std::fs::read(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io::Error::new(e.kind(), format!("{}: {e}", path.display()))),
+    };
+    let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    parse_runs(&text[..whole], &path)
+}
+
+fn parse_runs(input: impl io::Read, path: &Path) -> io::Result<Vec<RunRow>> {
     let bad = |what: String| {
         io::Error::new(
             io::ErrorKind::InvalidData,
             format!("{}: {what}", path.display()),
         )
     };
-    let mut rd = csv::Reader::from_path(path).map_err(|e| bad(e.to_string()))?;
+    let mut rd = csv::Reader::from_reader(input);
     let header: Vec<String> = rd
         .headers()
         .map_err(|e| bad(e.to_string()))?

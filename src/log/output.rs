@@ -49,12 +49,13 @@ pub const RUN_FIGURES: [&str; 5] = [
 ];
 
 /// Files `servo batch` and `servo merge` write into a batch folder, besides the `runs` folder.
-pub const BATCH_FILES: [&str; 5] = [
+pub const BATCH_FILES: [&str; 6] = [
     "runs.csv",
     "aggregate.csv",
     "aggregate.md",
     "batch.json",
     "scene.toml",
+    "runs.journal",
 ];
 
 /// Files `servo estimate` writes.
