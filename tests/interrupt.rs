@@ -206,8 +206,21 @@ fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
     let scene = scene.to_str().unwrap().to_string();
     let args = |out: &Path, logs: &str, runs: &str| -> Vec<String> {
         [
-            "batch", &scene, "--runs", runs, "--seed", "4", "--law", "proposed,pbvs", "--jobs",
-            "2", "--quiet", "--logs", logs, "--out", out.to_str().unwrap(),
+            "batch",
+            &scene,
+            "--runs",
+            runs,
+            "--seed",
+            "4",
+            "--law",
+            "proposed,pbvs",
+            "--jobs",
+            "2",
+            "--quiet",
+            "--logs",
+            logs,
+            "--out",
+            out.to_str().unwrap(),
         ]
         .iter()
         .map(|s| s.to_string())
@@ -233,7 +246,10 @@ fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
         let journal = cut.join("runs.journal");
         let t = Instant::now();
         while std::fs::read_to_string(&journal).map_or(0, |j| j.lines().count()) < 6 {
-            assert!(t.elapsed() < Duration::from_secs(120), "{logs}: no run journaled");
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "{logs}: no run journaled"
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
         let ok = Command::new("kill")
@@ -253,8 +269,15 @@ fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
         match signal {
             "KILL" => assert_eq!(status.code(), None, "{logs}: killed"),
             _ => {
-                assert_eq!(status.code(), Some(130), "{logs} {signal}: like a first Ctrl-C");
-                assert!(cut.join("runs.csv").exists(), "{logs} {signal}: tables written");
+                assert_eq!(
+                    status.code(),
+                    Some(130),
+                    "{logs} {signal}: like a first Ctrl-C"
+                );
+                assert!(
+                    cut.join("runs.csv").exists(),
+                    "{logs} {signal}: tables written"
+                );
             }
         }
         let mut resume = args(&cut, logs, runs);
@@ -265,10 +288,23 @@ fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
             "{logs} {signal}: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        assert!(!journal.exists(), "{logs} {signal}: the journal is gone once complete");
+        assert!(
+            !journal.exists(),
+            "{logs} {signal}: the journal is gone once complete"
+        );
         let whole = tmp.path().join(format!("whole-{logs}-{signal}"));
-        assert!(servo().args(args(&whole, logs, runs)).status().unwrap().success());
-        for f in ["runs.csv", "aggregate.csv", "aggregate.md", "batch.json", "scene.toml"] {
+        assert!(servo()
+            .args(args(&whole, logs, runs))
+            .status()
+            .unwrap()
+            .success());
+        for f in [
+            "runs.csv",
+            "aggregate.csv",
+            "aggregate.md",
+            "batch.json",
+            "scene.toml",
+        ] {
             assert!(
                 std::fs::read(cut.join(f)).unwrap() == std::fs::read(whole.join(f)).unwrap(),
                 "{logs} {signal}: {f} differs after resuming"
@@ -283,5 +319,61 @@ fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
             );
         }
     }
-    assert!(cut_short >= 4, "only {cut_short} of 6 batches were cut short");
+    assert!(
+        cut_short >= 4,
+        "only {cut_short} of 6 batches were cut short"
+    );
+}
+
+/// Issue 22.4: two batches into one folder: while the first runs, a second (`--force` or
+/// `--resume`) is refused, naming the first's pid; the first completes untouched.
+#[test]
+fn a_batch_folder_is_written_by_one_servo_at_a_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let scene = scene.to_str().unwrap().to_string();
+    let out = tmp.path().join("b");
+    let args = |extra: &str| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "batch",
+            &scene,
+            "--runs",
+            "200",
+            "--seed",
+            "4",
+            "--law",
+            "proposed",
+            "--jobs",
+            "1",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        if !extra.is_empty() {
+            a.push(extra.into());
+        }
+        a
+    };
+    let mut first = servo()
+        .args(args(""))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(&out.join("batch.lock"));
+    for extra in ["--force", "--resume"] {
+        let second = servo().args(args(extra)).output().unwrap();
+        let err = String::from_utf8_lossy(&second.stderr);
+        assert!(!second.status.success(), "{extra}: {err}");
+        assert!(err.contains(&first.id().to_string()), "{extra}: {err}");
+    }
+    assert!(first.wait().unwrap().success());
+    assert!(!out.join("batch.lock").exists());
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("batch.json")).unwrap()).unwrap();
+    assert_eq!(state["complete"], true);
+    assert_eq!(state["done"], 200);
 }

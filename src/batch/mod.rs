@@ -5,6 +5,7 @@
 //! noise, so its result depends on `(S, i)` only: not on `--jobs`, nor on the sharding.
 
 mod check;
+mod lock;
 mod merge;
 mod table;
 
@@ -341,12 +342,21 @@ pub fn run_batch(
     // Every finished run is appended to its journal at once, so that `--resume` after any
     // kill keeps it.
     let resuming = opts.resume && std::fs::symlink_metadata(&opts.out).is_ok();
+    // A batch folder another live servo is writing is neither replaced nor resumed.
+    if let Some(pid) = lock::holder(&opts.out) {
+        return Err(std::io::Error::other(format!(
+            "another servo (pid {pid}) is writing {}: wait for it, or stop it first",
+            opts.out.display()
+        )));
+    }
     let dir = if resuming {
         OutputDir::in_place(&opts.out, Kind::Batch)?
     } else {
         OutputDir::create(&opts.out, opts.force, Kind::Batch)?
     };
+    let mut held = None;
     if resuming {
+        held = Some(lock::BatchLock::acquire(dir.path())?);
         let work = dir.path();
         let old = BatchState::read(work).map_err(|e| {
             std::io::Error::other(format!("cannot resume {}: {e}", opts.out.display()))
@@ -394,9 +404,14 @@ pub fn run_batch(
     let dir = if resuming {
         dir
     } else {
+        // Locked before it takes its final name.
+        held = Some(lock::BatchLock::acquire(dir.path())?);
         crate::log::write_atomic(&dir.file("scene.toml"), scene.source.as_bytes())?;
         state.write(dir.path())?;
         let target = dir.commit()?;
+        if let Some(l) = held.as_mut() {
+            l.moved_to(&target);
+        }
         OutputDir::in_place(&target, Kind::Batch)?
     };
     let work = dir.path().to_path_buf();
@@ -443,7 +458,10 @@ pub fn run_batch(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    if let Some(e) = journal_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+    if let Some(e) = journal_error
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+    {
         return Err(e);
     }
     let mut rows = done;
@@ -463,6 +481,7 @@ pub fn run_batch(
         )
     })?;
     dir.commit()?;
+    drop(held);
     Ok(BatchOutcome { rows, state })
 }
 

@@ -342,7 +342,9 @@ impl Journal {
         use std::io::Write;
         let mut w = csv::Writer::from_writer(Vec::new());
         w.write_record(row.cells())?;
-        let line = w.into_inner().map_err(|e| io::Error::other(e.to_string()))?;
+        let line = w
+            .into_inner()
+            .map_err(|e| io::Error::other(e.to_string()))?;
         let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
         file.write_all(&line)
     }

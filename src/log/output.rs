@@ -49,13 +49,14 @@ pub const RUN_FIGURES: [&str; 5] = [
 ];
 
 /// Files `servo batch` and `servo merge` write into a batch folder, besides the `runs` folder.
-pub const BATCH_FILES: [&str; 6] = [
+pub const BATCH_FILES: [&str; 7] = [
     "runs.csv",
     "aggregate.csv",
     "aggregate.md",
     "batch.json",
     "scene.toml",
     "runs.journal",
+    "batch.lock",
 ];
 
 /// Files `servo estimate` writes.
