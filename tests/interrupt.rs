@@ -377,3 +377,80 @@ fn a_batch_folder_is_written_by_one_servo_at_a_time() {
     assert_eq!(state["complete"], true);
     assert_eq!(state["done"], 200);
 }
+
+/// Issue 22.4: a batch whose own output fails (here a run's log folder blocked by a planted
+/// file) stops with exit 1 and a message naming the path; it is not called complete, and once
+/// the cause is removed `--resume` completes it to the tables of an uninterrupted batch.
+#[test]
+fn a_batch_whose_run_logs_cannot_be_written_fails_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let scene = scene.to_str().unwrap().to_string();
+    let args = |out: &Path, resume: bool| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "batch",
+            &scene,
+            "--runs",
+            "300",
+            "--seed",
+            "6",
+            "--law",
+            "proposed",
+            "--jobs",
+            "2",
+            "--quiet",
+            "--logs",
+            "summary",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        if resume {
+            a.push("--resume".into());
+        }
+        a
+    };
+    let cut = tmp.path().join("cut");
+    let mut child = servo()
+        .args(args(&cut, false))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(&cut.join("runs.journal"));
+    sigint(child.id());
+    child.wait().unwrap();
+    let complete = |dir: &Path| {
+        let state: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("batch.json")).unwrap())
+                .unwrap();
+        state["complete"] == true
+    };
+    if complete(&cut) {
+        return; // finished before the interrupt: nothing left to fail
+    }
+    let blocker = cut.join("runs").join("000299").join("proposed");
+    std::fs::create_dir_all(blocker.parent().unwrap()).unwrap();
+    std::fs::write(&blocker, "not a folder").unwrap();
+    let out = servo().args(args(&cut, true)).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("000299"), "{err}");
+    assert!(!complete(&cut), "a failed batch is not complete");
+    std::fs::remove_file(&blocker).unwrap();
+    assert!(servo().args(args(&cut, true)).status().unwrap().success());
+    let whole = tmp.path().join("whole");
+    assert!(servo()
+        .args(args(&whole, false))
+        .status()
+        .unwrap()
+        .success());
+    for f in ["runs.csv", "aggregate.csv", "batch.json"] {
+        assert!(
+            std::fs::read(cut.join(f)).unwrap() == std::fs::read(whole.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+}

@@ -256,9 +256,15 @@ fn run_one(
     opts: &BatchOptions,
     work: &Path,
     interrupt: Option<&AtomicBool>,
-) -> RunRow {
+) -> std::io::Result<RunRow> {
     let Some(s) = run_scene(scene, opts.seed, run) else {
-        return RunRow::failed(run, law, run_seed(opts.seed, run), None, "invalid_start");
+        return Ok(RunRow::failed(
+            run,
+            law,
+            run_seed(opts.seed, run),
+            None,
+            "invalid_start",
+        ));
     };
     let start = s.start;
     let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
@@ -309,9 +315,19 @@ fn run_one(
         },
     ));
     match outcome {
-        Ok(Ok(summary)) => RunRow::from_summary(run, law, &start, &summary),
-        Ok(Err(_)) => RunRow::failed(run, law, s.noise.seed, Some(&start), "error"),
-        Err(_) => RunRow::failed(run, law, s.noise.seed, Some(&start), "panicked"),
+        Ok(Ok(summary)) => Ok(RunRow::from_summary(run, law, &start, &summary)),
+        // The run's logs could not be written: the batch's own output failed.
+        Ok(Err(why)) => Err(std::io::Error::other(format!(
+            "run {run} of {}: {why}",
+            law.name()
+        ))),
+        Err(_) => Ok(RunRow::failed(
+            run,
+            law,
+            s.noise.seed,
+            Some(&start),
+            "panicked",
+        )),
     }
 }
 
@@ -416,7 +432,8 @@ pub fn run_batch(
     };
     let work = dir.path().to_path_buf();
     let journal = table::Journal::open(&work)?;
-    // The first failure to journal a run (the batch's own output): no run starts after it.
+    // The first failure of the batch's own output (a run's logs, the journal): no run starts
+    // after it, and the batch ends with it (exit 1), its finished runs kept for --resume.
     let journal_error: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
     let stop = AtomicBool::new(false);
     let bar = progress_bar(opts, jobs.len() as u64);
@@ -433,19 +450,23 @@ pub fn run_batch(
                 {
                     return None;
                 }
-                let row = run_one(scene, law, i, opts, &work, interrupt);
                 // A run cut short by the interrupt is not finished: it is redone on resume.
-                if row.status == "interrupted" {
-                    return None;
-                }
-                if let Err(e) = journal.append(&row) {
-                    stop.store(true, Ordering::Relaxed);
-                    journal_error
-                        .lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .get_or_insert(e);
-                    return None;
-                }
+                let row = match run_one(scene, law, i, opts, &work, interrupt) {
+                    Ok(row) if row.status == "interrupted" => return None,
+                    Ok(row) => journal.append(&row).map(|()| row),
+                    Err(e) => Err(e),
+                };
+                let row = match row {
+                    Ok(row) => row,
+                    Err(e) => {
+                        stop.store(true, Ordering::Relaxed);
+                        journal_error
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .get_or_insert(e);
+                        return None;
+                    }
+                };
                 counts.add(law, row.status == "converged");
                 if let Some(b) = &bar {
                     b.inc(1);

@@ -94,7 +94,7 @@ impl RunRow {
         }
     }
 
-    /// A run that produced no summary: `invalid_start`, `error` or `panicked`.
+    /// A run that produced no summary: `invalid_start` or `panicked`.
     pub fn failed(run: u64, law: LawKind, seed: u64, start: Option<&Pose>, status: &str) -> Self {
         Self {
             run,
