@@ -43,6 +43,10 @@ impl Default for BenchOptions {
     }
 }
 
+/// Most steps one bench times: every step's stage times are kept for the percentiles
+/// (about 64 MB at this count).
+pub const MAX_STEPS: usize = 1_000_000;
+
 /// Statistics of one stage over the timed steps, nanoseconds.
 #[derive(Debug, Clone, Serialize)]
 pub struct StageTiming {

@@ -206,7 +206,17 @@ fn install_interrupt_handler() {
     });
 }
 
+/// A write past `ulimit -f` must be an error (EFBIG) that names the file, not a SIGXFSZ that
+/// kills servo without a word and leaves its temporary folders.
+fn ignore_file_size_signal() {
+    // SAFETY: setting a signal's disposition to SIG_IGN at start, before any thread exists.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
+
 fn main() -> ExitCode {
+    ignore_file_size_signal();
     let cli = Cli::parse();
     match cli.command {
         Command::Validate { scene } => match Scene::load(&scene) {
@@ -455,8 +465,12 @@ fn main() -> ExitCode {
             logs,
             json,
         } => {
-            if steps == 0 {
-                eprintln!("error: --steps 0: expected at least 1 step to time");
+            if steps == 0 || steps > servo::bench::MAX_STEPS {
+                eprintln!(
+                    "error: --steps {steps}: expected 1 to {} steps to time (every step's stage \
+                     times are kept for the percentiles: run several benches for more)",
+                    servo::bench::MAX_STEPS
+                );
                 return ExitCode::from(2);
             }
             let law: Vec<String> = law.into_iter().collect();
@@ -535,7 +549,7 @@ fn main() -> ExitCode {
             }
             install_interrupt_handler();
             let mut code = ExitCode::SUCCESS;
-            for l in &laws {
+            for (k, l) in laws.iter().enumerate() {
                 // A replayed batch run writes where its batch's full logs go, unless told.
                 let out = match (&out, replay) {
                     (Some(o), _) if laws.len() > 1 => Some(o.join(l.name())),
@@ -574,7 +588,17 @@ fn main() -> ExitCode {
                     }
                 }
                 if INTERRUPT.load(Ordering::SeqCst) {
-                    break;
+                    // The run of this law was cut short (its summary says `interrupted`); the
+                    // laws after it are not run, and the exit status says so.
+                    let rest: Vec<&str> = laws[k + 1..].iter().map(|l| l.name()).collect();
+                    if !rest.is_empty() {
+                        eprintln!(
+                            "servo: interrupted during {}: not run: {}",
+                            l.name(),
+                            rest.join(", ")
+                        );
+                    }
+                    return ExitCode::from(130);
                 }
             }
             code
@@ -620,10 +644,11 @@ fn laws_of(scene: Scene, laws: &[String]) -> Result<(Scene, Vec<LawKind>), ExitC
 /// A short human-readable description of a valid scene.
 fn describe(s: &Scene) -> String {
     let world = World::new(s);
-    let seen = |pose, range: std::ops::Range<usize>| {
-        let view = world.viewpoint(pose);
+    // One viewpoint each for the start and the goal (not one per plane).
+    let (from_start, from_goal) = (world.viewpoint(&s.start), world.viewpoint(&s.goal));
+    let seen = |view, range: std::ops::Range<usize>| {
         range
-            .filter(|&f| world.observe_from(&view, f).is_some())
+            .filter(|&f| world.observe_from(view, f).is_some())
             .count()
     };
     let rel = s.goal.inverse() * s.start;
@@ -651,8 +676,8 @@ fn describe(s: &Scene) -> String {
             "    {:<12} {:>3} features, {:>3} seen from the start, {:>3} from the goal{}\n",
             p.name,
             p.features.len(),
-            seen(&s.start, p.features.clone()),
-            seen(&s.goal, p.features.clone()),
+            seen(&from_start, p.features.clone()),
+            seen(&from_goal, p.features.clone()),
             if p.two_sided { ", two-sided" } else { "" }
         );
     }

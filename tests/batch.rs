@@ -286,6 +286,10 @@ fn empty_batches_zero_jobs_laws_named_twice_and_empty_benchmarks_are_refused() {
             "proposed is listed twice",
         ),
         (vec!["bench", scene, "--steps", "0"], "--steps 0"),
+        (
+            vec!["bench", scene, "--steps", "100000000"],
+            "expected 1 to 1000000 steps",
+        ),
     ] {
         let (code, text) = servo(&args);
         assert_eq!(code, 2, "{args:?}: {text}");

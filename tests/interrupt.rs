@@ -79,9 +79,10 @@ fn an_interrupted_run_writes_complete_logs_that_say_so() {
     std::thread::sleep(Duration::from_millis(300));
     sigint(child.id());
     let status = child.wait().unwrap();
-    assert!(
-        status.success(),
-        "the first Ctrl-C ends the run normally: {status}"
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "the first Ctrl-C ends the run, its logs closed, with the exit status of an interrupt"
     );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
@@ -180,18 +181,15 @@ fn a_second_ctrl_c_exits_at_once_and_leaves_nothing_that_looks_complete() {
     sigint(child.id());
     sigint(child.id());
     let status = child.wait().unwrap();
-    // Either the second signal came first (exit 130, only the .partial folder remains) or the
-    // run had already closed its files (exit 0, a complete folder that says `interrupted`).
-    match status.code() {
-        Some(130) => assert!(
-            !out.exists(),
-            "a folder with the final name after a hard exit"
-        ),
-        Some(0) => {
-            let s = std::fs::read_to_string(out.join("summary.json")).unwrap();
-            assert!(s.contains("\"interrupted\""));
-        }
-        other => panic!("unexpected exit {other:?}"),
+    // Exit 130 either way: the second signal came first (only the .partial folder remains,
+    // nothing under the final name) or the run had already closed its files (a complete folder
+    // that says `interrupted`).
+    assert_eq!(status.code(), Some(130));
+    if out.exists() {
+        let s = std::fs::read_to_string(out.join("summary.json"))
+            .expect("a folder with the final name is complete");
+        assert!(s.contains("\"interrupted\""));
+        assert!(out.join("run.mcap").exists() && out.join("steps.csv").exists());
     }
 }
 
@@ -453,4 +451,40 @@ fn a_batch_whose_run_logs_cannot_be_written_fails_and_resumes() {
             "{f} differs"
         );
     }
+}
+
+/// Issue 22.6: a `run` of several laws cut by one Ctrl-C ends its current law cleanly, runs no
+/// other, says which were not run, and exits 130.
+#[test]
+fn an_interrupted_multi_law_run_says_which_laws_it_did_not_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = long_scene(tmp.path());
+    let out = tmp.path().join("runs");
+    let child = servo()
+        .args([
+            "run",
+            scene.to_str().unwrap(),
+            "--law",
+            "proposed,pbvs,2.5d",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(
+        &out.join(format!(".proposed.partial-{}", child.id()))
+            .join("steps.csv"),
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    sigint(child.id());
+    let output = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "{err}");
+    assert!(err.contains("not run: pbvs, 2.5d"), "{err}");
+    let summary = std::fs::read_to_string(out.join("proposed/summary.json")).unwrap();
+    assert!(summary.contains("\"interrupted\""));
+    assert!(!out.join("pbvs").exists() && !out.join("2.5d").exists());
 }

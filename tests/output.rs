@@ -305,3 +305,79 @@ fn a_closed_stdout_is_the_end_of_the_output_not_a_panic() {
     assert!(out.join("proposed/summary.json").is_file());
     assert!(out.join("pbvs-oracle/summary.json").is_file());
 }
+
+/// Issue 22.6: past `ulimit -f` a write fails with EFBIG, named with the folder, exit 1; no
+/// SIGXFSZ kill, and nothing is left: neither the run folder nor its temporary one. A scene
+/// file that never ends (`/dev/zero`) or is not text is refused at once, exit 2.
+#[test]
+fn a_file_size_limit_and_endless_scene_files_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_servo");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let out = Command::new("sh")
+        .current_dir(tmp.path())
+        .arg("-c")
+        .arg(format!(
+            "ulimit -f 200; exec {bin} run {} --out run --quiet",
+            scene.display()
+        ))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("File too large") && err.contains("run"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_dir(tmp.path()).unwrap().count(),
+        0,
+        "left behind"
+    );
+    let (code, err) = servo(tmp.path(), &["validate", "/dev/zero"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("/dev/zero") && err.contains("larger than"),
+        "{err}"
+    );
+    std::fs::write(tmp.path().join("bin.toml"), [0xff, 0xfe, 0x00]).unwrap();
+    let (code, err) = servo(tmp.path(), &["validate", "bin.toml"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("not UTF-8"), "{err}");
+}
+
+/// Issue 22.6: the temporary folders a killed servo left beside an output (`.NAME.partial-PID`,
+/// `.NAME.old-PID`, their process gone) are removed when that output is written again; one
+/// whose process lives, or that holds anything servo does not write, is kept.
+#[test]
+fn stale_temporary_folders_of_killed_runs_are_cleaned() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dead = tmp.path().join(".run.partial-999999999");
+    let dead_old = tmp.path().join(".run.old-999999998-1");
+    let living = tmp.path().join(".run.partial-1");
+    let foreign = tmp.path().join(".run.partial-999999997");
+    for d in [&dead, &dead_old, &living, &foreign] {
+        std::fs::create_dir(d).unwrap();
+        std::fs::write(d.join("steps.csv"), "step\n").unwrap();
+    }
+    std::fs::write(foreign.join("notes.txt"), "mine").unwrap();
+    let (code, err) = servo(
+        tmp.path(),
+        &[
+            "run",
+            &scene(),
+            "--law",
+            "pbvs-oracle",
+            "--out",
+            "run",
+            "--quiet",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(!dead.exists() && !dead_old.exists(), "stale folders kept");
+    assert!(living.exists(), "the folder of a live process was removed");
+    assert!(
+        foreign.join("notes.txt").exists(),
+        "a folder with a user's file was removed"
+    );
+}

@@ -109,10 +109,10 @@ fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
         Ok(e) => e,
         Err(e) => return Some(format!("it cannot be read ({e})")),
     };
-    let (files, figures, marker): (&[&str], &[&str], &[&str]) = match kind {
-        Kind::Run => (&RUN_FILES, &RUN_FIGURES, &["summary.json"]),
-        Kind::Batch => (&BATCH_FILES, &BATCH_FIGURES, &["batch.json", "runs.csv"]),
-        Kind::Estimate => (&ESTIMATE_FILES, &[], &["estimates.csv"]),
+    let marker: &[&str] = match kind {
+        Kind::Run => &["summary.json"],
+        Kind::Batch => &["batch.json", "runs.csv"],
+        Kind::Estimate => &["estimates.csv"],
     };
     let mut marked = false;
     for entry in entries {
@@ -121,24 +121,10 @@ fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
         };
         let name = entry.file_name();
         let name = name.to_string_lossy();
-        let Ok(meta) = std::fs::symlink_metadata(entry.path()) else {
+        if std::fs::symlink_metadata(entry.path()).is_err() {
             return Some(format!("{name} cannot be read"));
-        };
-        let figure = name
-            .strip_suffix(".svg")
-            .or_else(|| name.strip_suffix(".png"))
-            .is_some_and(|stem| figures.contains(&stem));
-        // A temporary file of servo's own, left by a killed write (`.runs.csv.partial-PID`).
-        let temporary = name
-            .strip_prefix('.')
-            .and_then(|n| n.split_once(".partial-"))
-            .is_some_and(|(file, _)| files.contains(&file));
-        let known = if kind == Kind::Batch && name == "runs" {
-            meta.is_dir() && runs_folder_is_servos(&entry.path())
-        } else {
-            meta.is_file() && (files.contains(&name.as_ref()) || figure || temporary)
-        };
-        if !known {
+        }
+        if !servos_entry(&entry.path(), &name, kind) {
             return Some(format!("it holds {name}, which servo does not write there"));
         }
         marked |= marker.contains(&name.as_ref());
@@ -222,6 +208,73 @@ fn check_replaceable(target: &Path, force: bool, kind: Kind) -> io::Result<bool>
 
 /// A fresh sibling `.NAME.TAG-PID` (then `-1`, `-2`, ...) of `parent/name` that did not exist,
 /// made by `make` (which must fail when the path exists).
+/// Removes the temporary folders `.NAME.partial-PID[-k]` and `.NAME.old-PID[-k]` that a killed
+/// servo left beside `parent/NAME` (their process is gone: no `/proc/PID`). Only real folders
+/// (never links) of that exact pattern, holding nothing but servo's own files, are removed.
+fn remove_stale_siblings(parent: &Path, name: &OsString, kind: Kind) {
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    let prefix = format!(".{}.", name.to_string_lossy());
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let file = file.to_string_lossy();
+        let Some(rest) = file.strip_prefix(&prefix) else {
+            continue;
+        };
+        let Some(pid) = ["partial-", "old-"]
+            .iter()
+            .find_map(|tag| rest.strip_prefix(tag))
+            .map(|p| p.split('-').next().unwrap_or(""))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let path = entry.path();
+        let alive = Path::new("/proc").join(pid.to_string()).exists();
+        let folder = std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_dir());
+        if !alive && folder && only_servo_files(&path, kind) {
+            let _ = std::fs::remove_dir_all(&path);
+        }
+    }
+}
+
+/// Whether the entry `name` at `path` is one servo writes in a folder of `kind`: one of its
+/// files or figures (a real file), a temporary file of its own left by a killed write
+/// (`.runs.csv.partial-PID`), or a batch's `runs` folder of run-number folders.
+fn servos_entry(path: &Path, name: &str, kind: Kind) -> bool {
+    let (files, figures): (&[&str], &[&str]) = match kind {
+        Kind::Run => (&RUN_FILES, &RUN_FIGURES),
+        Kind::Batch => (&BATCH_FILES, &BATCH_FIGURES),
+        Kind::Estimate => (&ESTIMATE_FILES, &[]),
+    };
+    let Ok(meta) = std::fs::symlink_metadata(path) else {
+        return false;
+    };
+    if kind == Kind::Batch && name == "runs" {
+        return meta.is_dir() && runs_folder_is_servos(path);
+    }
+    let figure = name
+        .strip_suffix(".svg")
+        .or_else(|| name.strip_suffix(".png"))
+        .is_some_and(|stem| figures.contains(&stem));
+    let temporary = name
+        .strip_prefix('.')
+        .and_then(|n| n.split_once(".partial-"))
+        .is_some_and(|(file, _)| files.contains(&file));
+    meta.is_file() && (files.contains(&name) || figure || temporary)
+}
+
+/// Whether `dir` holds nothing but entries servo writes in a folder of `kind` (a temporary
+/// folder may be killed before its marker file is written).
+fn only_servo_files(dir: &Path, kind: Kind) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries
+            .flatten()
+            .all(|e| servos_entry(&e.path(), &e.file_name().to_string_lossy(), kind))
+    })
+}
+
 fn fresh_sibling<T>(
     parent: &Path,
     name: &OsString,
@@ -345,6 +398,7 @@ impl OutputDir {
         let replace = check_replaceable(&target, force, kind)?;
         std::fs::create_dir_all(&parent)
             .map_err(|e| error(e.kind(), format!("cannot create {}: {e}", parent.display())))?;
+        remove_stale_siblings(&parent, &name, kind);
         let (work, ()) = fresh_sibling(&parent, &name, "partial", |p| std::fs::create_dir(p))?;
         Ok(Self {
             work,

@@ -167,9 +167,18 @@ impl RunLog {
         for _ in 1..POOL {
             let _ = recycle.send(Box::new(Batch::new(scene)));
         }
+        let folder = dir.to_path_buf();
         let writer = std::thread::Builder::new()
             .name("servo-log".into())
-            .spawn(move || write(csv, mcap, input, recycle))?;
+            .spawn(move || {
+                // Every error of the writer names the folder it was writing.
+                write(csv, mcap, input, recycle).map_err(|e| {
+                    io::Error::new(
+                        e.kind(),
+                        format!("cannot write the logs in {}: {e}", folder.display()),
+                    )
+                })
+            })?;
         Ok(Self {
             to_writer: Some(to_writer),
             recycled,

@@ -21,6 +21,9 @@ use std::path::Path;
 /// Fewest features a plane needs for a homography.
 pub const MIN_PLANE_FEATURES: usize = 4;
 
+/// Largest scene file read, bytes.
+pub const MAX_SCENE_BYTES: u64 = 16 << 20;
+
 /// A planar patch: a convex polygon whose normal faces the goal camera, and its features.
 #[derive(Debug, Clone)]
 pub struct Plane {
@@ -116,8 +119,35 @@ pub struct Scene {
 impl Scene {
     /// Reads and validates a scene file.
     pub fn load(path: &Path) -> Result<Self, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|e| {
+        use std::io::Read;
+        let file = std::fs::File::open(path).map_err(|e| {
             SceneError::unreadable(path, format!("cannot read the scene file: {e}"))
+        })?;
+        // Read at most one byte past the cap: `/dev/zero` or a huge file is refused, not read.
+        let mut bytes = Vec::new();
+        file.take(MAX_SCENE_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| {
+                SceneError::unreadable(path, format!("cannot read the scene file: {e}"))
+            })?;
+        if bytes.len() as u64 > MAX_SCENE_BYTES {
+            return Err(SceneError::unreadable(
+                path,
+                format!(
+                    "the scene file is larger than {} MB: a scene lists its planes and features \
+                     by rule (grid, random), not one by one",
+                    MAX_SCENE_BYTES >> 20
+                ),
+            ));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            SceneError::unreadable(
+                path,
+                format!(
+                    "the scene file is not UTF-8 text (byte {})",
+                    e.utf8_error().valid_up_to()
+                ),
+            )
         })?;
         Self::parse(path, &text)
     }

@@ -48,7 +48,8 @@ pub const MIN_WEIGHT: f64 = 0.05;
 /// step. The chain is the same in these sheared coordinates (a shear keeps the turns' signs).
 /// `order` holds the sorted order of the previous call on the same plane and is re-sorted by
 /// insertion: the image points barely move between steps, so this is a pass over the points
-/// rather than a sort (reset to `0..n` when the number of points changes). The line from the
+/// rather than a sort; past 4n shifts (the number of points changed and `order` was reset to
+/// `0..n`) a full sort takes over, so a step is O(n log n) at worst. The line from the
 /// first point `L` to the last `R` of that order splits the rest: the lower chain only needs
 /// the points below it, the upper chain those above (a point on the other side, or on the
 /// line, cannot be a vertex of that chain), so each chain walks about half the points. The
@@ -73,10 +74,27 @@ pub fn hull_area(
         let (ua, ub) = (a.x + HULL_SHEAR * a.y, b.x + HULL_SHEAR * b.y);
         ua < ub || (ua == ub && a.y < b.y)
     };
-    for k in 1..n {
+    // Insertion from the last step's order while it is nearly sorted (a few shifts a point);
+    // beyond a budget of 4n shifts, a full sort (O(n log n), no allocation).
+    let mut budget = 4 * n;
+    'insertion: for k in 1..n {
         let key = order[k];
         let mut j = k;
         while j > 0 && before(key, order[j - 1]) {
+            if budget == 0 {
+                order[j] = key;
+                order.sort_unstable_by(|&i, &j| {
+                    if before(i, j) {
+                        std::cmp::Ordering::Less
+                    } else if before(j, i) {
+                        std::cmp::Ordering::Greater
+                    } else {
+                        i.cmp(&j)
+                    }
+                });
+                break 'insertion;
+            }
+            budget -= 1;
             order[j] = order[j - 1];
             j -= 1;
         }
