@@ -331,7 +331,7 @@ fn main() -> ExitCode {
                 }
                 Err(e) => {
                     eprintln!("error: {e}");
-                    ExitCode::FAILURE
+                    exit_of(&e)
                 }
             }
         }
@@ -376,7 +376,7 @@ fn main() -> ExitCode {
                 }
                 Err(e) => {
                     eprintln!("error: {e}");
-                    ExitCode::FAILURE
+                    exit_of(&e)
                 }
             }
         }
@@ -404,9 +404,9 @@ fn main() -> ExitCode {
                 eprintln!("error: {e}");
                 ExitCode::from(2)
             }
-            Err(e) => {
+            Err(batch::MergeError::Io(e)) => {
                 eprintln!("error: {e}");
-                ExitCode::FAILURE
+                exit_of(&e)
             }
         },
         Command::Check {
@@ -433,6 +433,13 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Plot { dir } if !dir.is_dir() => {
+            eprintln!(
+                "error: {}: no such folder (a run or batch folder servo wrote)",
+                dir.display()
+            );
+            ExitCode::from(2)
+        }
         Command::Plot { dir } => match servo::plot::plot(&dir) {
             Ok(files) => {
                 for f in files {
@@ -455,7 +462,7 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("error: {e}");
-                ExitCode::FAILURE
+                exit_of(&e)
             }
         },
         Command::Bench {
@@ -584,7 +591,7 @@ fn main() -> ExitCode {
                     }
                     Err(e) => {
                         eprintln!("error: {}: {e}", l.name());
-                        code = ExitCode::FAILURE;
+                        code = exit_of(&e);
                     }
                 }
                 if INTERRUPT.load(Ordering::SeqCst) {
@@ -682,6 +689,17 @@ fn describe(s: &Scene) -> String {
         );
     }
     out
+}
+
+/// The exit status of an I/O error (the README's exit-status table): 2 when the command could
+/// not start because of what it was given (a missing input path, an output folder that exists
+/// or is not servo's, a path naming no folder), 1 for a failure during the work.
+fn exit_of(e: &std::io::Error) -> ExitCode {
+    use std::io::ErrorKind::{AlreadyExists, InvalidInput, NotFound};
+    match e.kind() {
+        AlreadyExists | InvalidInput | NotFound => ExitCode::from(2),
+        _ => ExitCode::FAILURE,
+    }
 }
 
 /// `SEED:RUN` of `--batch-run`.

@@ -159,7 +159,7 @@ fn servo_estimate_writes_its_tables() {
     assert!(tmp.path().join("a/estimate.md").is_file());
     // An existing folder: refused, then replaced with --force.
     let again = run("a", "2", &["--quiet"]);
-    assert_eq!(again.status.code(), Some(1));
+    assert_eq!(again.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
     assert!(run("a", "2", &["--quiet", "--force"]).status.success());
     assert_eq!(read("a/estimates.csv"), read("b/estimates.csv"));

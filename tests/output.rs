@@ -381,3 +381,40 @@ fn stale_temporary_folders_of_killed_runs_are_cleaned() {
         "a folder with a user's file was removed"
     );
 }
+
+/// Issue 20.3: one exit-status rule for every command: 2 when it cannot start because of what
+/// it was given (a missing input, an output folder that exists or is not servo's), before any
+/// work; 1 only for a failure during the work.
+#[test]
+fn every_command_exits_2_for_what_it_was_given() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let user = tmp.path().join("user");
+    std::fs::create_dir(&user).unwrap();
+    std::fs::write(user.join("notes.txt"), "mine").unwrap();
+    let (code, err) = servo(tmp.path(), &["run", &s, "--out", "r", "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    let u = user.to_str().unwrap();
+    for args in [
+        vec!["validate", "missing.toml"],
+        vec!["run", "missing.toml"],
+        vec!["run", &s, "--out", "r", "--quiet"],
+        vec!["run", &s, "--out", u, "--force", "--quiet"],
+        vec!["batch", &s, "--runs", "2", "--out", u, "--force", "--quiet"],
+        vec![
+            "estimate", &s, "--draws", "2", "--out", u, "--force", "--quiet",
+        ],
+        vec!["plot", "missing"],
+        vec!["compare", "missing"],
+        vec!["merge", "missing", "--out", "m"],
+        vec!["check", "missing", "--baseline", "missing.toml"],
+    ] {
+        let (code, err) = servo(tmp.path(), &args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.starts_with("error: "), "{args:?}: {err}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(user.join("notes.txt")).unwrap(),
+        "mine"
+    );
+}
