@@ -81,14 +81,42 @@ macro_rules! save {
     }};
 }
 
-/// Numeric columns of a CSV file by name (empty cells: NaN), plus its text columns.
+/// Most steps a figure of one run draws: a longer run is read every `k`-th step (and its last),
+/// so that `plot` holds a bounded table whatever the run's length.
+const MAX_PLOTTED_STEPS: u64 = 4000;
+
+/// Numeric columns of a CSV file by name (empty cells: NaN), plus the text columns asked for.
 struct Table {
     columns: BTreeMap<String, Vec<f64>>,
     text: BTreeMap<String, Vec<String>>,
 }
 
+/// Which rows [`Table::read`] keeps: all, or those of every `stride`-th value of the `step`
+/// column and of the last step.
+#[derive(Clone, Copy)]
+struct Rows {
+    stride: u64,
+    last: u64,
+}
+
+impl Rows {
+    const ALL: Rows = Rows { stride: 1, last: 0 };
+
+    /// The rows of a run of `steps` rows, thinned to [`MAX_PLOTTED_STEPS`].
+    fn thinned(steps: u64) -> Self {
+        Rows {
+            stride: steps.div_ceil(MAX_PLOTTED_STEPS).max(1),
+            last: steps.saturating_sub(1),
+        }
+    }
+
+    fn keeps(&self, step: u64) -> bool {
+        self.stride == 1 || step % self.stride == 0 || step == self.last
+    }
+}
+
 impl Table {
-    fn read(path: &Path) -> Result<Self> {
+    fn read(path: &Path, text_columns: &[&str], rows: Rows) -> Result<Self> {
         let mut rd =
             csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
         let names: Vec<String> = rd
@@ -97,18 +125,29 @@ impl Table {
             .iter()
             .map(String::from)
             .collect();
+        let step_column = names.iter().position(|n| n == "step");
         let mut columns: BTreeMap<String, Vec<f64>> =
             names.iter().map(|n| (n.clone(), Vec::new())).collect();
-        let mut text: BTreeMap<String, Vec<String>> =
-            names.iter().map(|n| (n.clone(), Vec::new())).collect();
-        for rec in rd.records() {
-            let rec = rec.map_err(err)?;
+        let mut text: BTreeMap<String, Vec<String>> = text_columns
+            .iter()
+            .map(|n| (n.to_string(), Vec::new()))
+            .collect();
+        let mut rec = csv::StringRecord::new();
+        while rd.read_record(&mut rec).map_err(err)? {
+            if let Some(k) = step_column {
+                let step = rec.get(k).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+                if !rows.keeps(step) {
+                    continue;
+                }
+            }
             for (n, v) in names.iter().zip(rec.iter()) {
                 columns
                     .get_mut(n)
                     .expect("column")
                     .push(v.parse().unwrap_or(f64::NAN));
-                text.get_mut(n).expect("column").push(v.to_string());
+                if let Some(t) = text.get_mut(n) {
+                    t.push(v.to_string());
+                }
             }
         }
         Ok(Self { columns, text })
@@ -377,7 +416,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
     register_font()?;
     let mut out = Vec::new();
     if dir.join("runs.csv").is_file() {
-        let runs = Table::read(&dir.join("runs.csv"))?;
+        let runs = Table::read(&dir.join("runs.csv"), &["law", "status"], Rows::ALL)?;
         let laws = &runs.text["law"];
         let mut names: Vec<String> = laws.clone();
         names.sort();
@@ -429,7 +468,13 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         );
         return Ok(out);
     }
-    let steps = Table::read(&dir.join("steps.csv"))?;
+    // The run's length from its summary (a missing one: every row).
+    let rows = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|j| j["steps"].as_u64())
+        .map_or(Rows::ALL, Rows::thinned);
+    let steps = Table::read(&dir.join("steps.csv"), &[], rows)?;
     let t = steps.col("t");
     let lin: Vec<(&str, &[f64])> = ["vx", "vy", "vz"]
         .iter()
@@ -459,7 +504,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         t,
         &ang
     );
-    let weights = Table::read(&dir.join("weights.csv"))?;
+    let weights = Table::read(&dir.join("weights.csv"), &["plane"], rows)?;
     if !weights.col("step").is_empty() {
         let plane = &weights.text["plane"];
         let mut names: Vec<String> = Vec::new();
@@ -468,7 +513,13 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
                 names.push(p.clone());
             }
         }
-        let dt = if t.len() > 1 { t[1] - t[0] } else { 1.0 };
+        // The control period (the rows may be thinned: per step of the `step` column).
+        let step = steps.col("step");
+        let dt = if t.len() > 1 && step.len() > 1 && step[1] > step[0] {
+            (t[1] - t[0]) / (step[1] - step[0])
+        } else {
+            1.0
+        };
         let per: Vec<(String, Vec<f64>, Vec<f64>)> = names
             .iter()
             .map(|n| {
@@ -509,7 +560,7 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         &steps,
         scene.as_ref()
     );
-    let features = Table::read(&dir.join("features.csv"))?;
+    let features = Table::read(&dir.join("features.csv"), &["plane"], rows)?;
     let size = scene.as_ref().map_or((640.0, 480.0), |s| {
         (s.camera.width as f64, s.camera.height as f64)
     });
@@ -522,4 +573,29 @@ pub fn plot(dir: &Path) -> Result<Vec<PathBuf>> {
         size
     );
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Rows, MAX_PLOTTED_STEPS};
+
+    /// A run of any length is drawn from at most MAX_PLOTTED_STEPS + 1 steps, its first and
+    /// last included; a short one from all of them.
+    #[test]
+    fn long_runs_are_thinned_to_a_bounded_number_of_steps_with_their_ends() {
+        for steps in [1u64, 10, 3999, 4000, 4001, 60_000, 300_000, 10_000_000] {
+            let rows = Rows::thinned(steps);
+            let kept = (0..steps).filter(|&s| rows.keeps(s)).count() as u64;
+            assert!(kept <= MAX_PLOTTED_STEPS + 1, "{steps}: {kept} kept");
+            assert!(
+                rows.keeps(0) && rows.keeps(steps - 1),
+                "{steps}: an end dropped"
+            );
+            if steps <= MAX_PLOTTED_STEPS {
+                assert_eq!(kept, steps);
+            } else {
+                assert!(kept >= MAX_PLOTTED_STEPS / 2, "{steps}: only {kept} kept");
+            }
+        }
+    }
 }
