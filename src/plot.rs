@@ -111,7 +111,7 @@ impl Rows {
     }
 
     fn keeps(&self, step: u64) -> bool {
-        self.stride == 1 || step % self.stride == 0 || step == self.last
+        self.stride == 1 || step.is_multiple_of(self.stride) || step == self.last
     }
 }
 
