@@ -30,7 +30,8 @@ fn error(text: &str) -> String {
 fn each_broken_scene_gives_its_error() {
     let cases: Vec<(String, &str)> = vec![
         (edit("fx = 800.0", "fxx = 800.0"), "bad.toml:6:1: unknown field `fxx`"),
-        (edit("fx = 800.0", "fx = \"800\""), "bad.toml:6:6: invalid type: string \"800\", expected f64"),
+        (edit("fx = 800.0", "fx = \"800\""), "bad.toml:6:6: camera.fx: invalid type: string \"800\", expected f64"),
+        (edit("features = { grid = [4, 4] }", "features = { grid = [4, 4.5] }"), "bad.toml:17:25: plane[0].features.grid[1]: invalid type: floating point `4.5`, expected u32"),
         (edit("fx = 800.0", "fx = -800.0"), "bad.toml:6:6: camera.fx: must be positive, got -800"),
         (edit("fy = 800.0", "fy = 0.0"), "bad.toml:7:6: camera.fy: must be positive, got 0"),
         (edit("features = { grid = [4, 4] }", "features = { grid = [100000, 100000] }"), "bad.toml:17:21: plane[0].features.grid: 10000000000 features on one plane; at most 10000 (a servo loop tracks tens to hundreds a plane)"),
@@ -69,7 +70,7 @@ fn each_broken_scene_gives_its_error() {
         ),
         (
             edit("features = { grid = [4, 4] }", "features = { hexagon = 4 }"),
-            "bad.toml:17:14: unknown variant `hexagon`, expected one of `grid`, `random`, `points`",
+            "bad.toml:17:14: plane[0].features: unknown variant `hexagon`, expected one of `grid`, `random`, `points`",
         ),
         (edit("name = \"B\"", "name = \"A\""), "bad.toml:19:8: plane[1].name: plane name \"A\" is already used by plane[0]"),
         (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0, -0.3]\nlook_at = [0.1, 0.0, -0.3]"), "bad.toml:14:11: start.look_at: look_at must differ from position"),
@@ -85,7 +86,7 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[control]\ndt = -0.1\n[[plane]]\nname = \"A\""), "bad.toml:15:6: control.dt: must be positive, got -0.1"),
         (edit("[[plane]]\nname = \"A\"", "[noise]\npixel_sigma = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: noise.pixel_sigma: must be zero or positive, got -1"),
         (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be positive, got 0"),
-        (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: invalid length 2, expected an array of length 3"),
+        (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: start.position: invalid length 2, expected an array of length 3"),
         (edit("[camera]", "[camera"), "bad.toml:3:8: invalid table header"),
         (edit("name = \"test\"", "name = \"../up\""), "bad.toml:2:8: name: \"../up\" has '/': use ASCII letters, digits, '-', '_' or '.'"),
         (edit("name = \"test\"", "name = \"my scene, v2\""), "bad.toml:2:8: name: \"my scene, v2\" has ' ': use ASCII letters, digits, '-', '_' or '.'"),
@@ -121,7 +122,7 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[control]\nswitch_det = -0.5\n[[plane]]\nname = \"A\""), "bad.toml:15:14: control.switch_det: must be zero or positive, got -0.5"),
         (edit("[[plane]]\nname = \"A\"", "[weights]\ndet_sigma = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: weights.det_sigma: must be positive, got 0"),
         (edit("[[plane]]\nname = \"A\"", "[weights]\nmax_bases = 0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: weights.max_bases: must be at least 1"),
-        (edit("[[plane]]\nname = \"A\"", "[vision]\nestimator = \"best\"\n[[plane]]\nname = \"A\""), "bad.toml:15:13: unknown variant `best`, expected `joint` or `fused`"),
+        (edit("[[plane]]\nname = \"A\"", "[vision]\nestimator = \"best\"\n[[plane]]\nname = \"A\""), "bad.toml:15:13: vision.estimator: unknown variant `best`, expected `joint` or `fused`"),
         (
             edit("[[plane]]\nname = \"A\"", "[batch]\nposition_box = [0.1, -0.1, 0.1]\n[[plane]]\nname = \"A\""),
             "bad.toml:15:22: batch.position_box[1]: must be zero or positive, got -0.1",
@@ -146,7 +147,7 @@ fn each_broken_scene_gives_its_error() {
         ),
         (
             edit("[[plane]]\nname = \"A\"", "[control]\nhomography = \"both\"\n[[plane]]\nname = \"A\""),
-            "bad.toml:15:14: unknown variant `both`, expected `plane` or `fused`",
+            "bad.toml:15:14: control.homography: unknown variant `both`, expected `plane` or `fused`",
         ),
     ];
     let mut failures = Vec::new();

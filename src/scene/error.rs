@@ -154,3 +154,78 @@ pub fn locate(doc: &toml_edit::ImDocument<&str>, path: &FieldPath) -> Range<usiz
     }
     best
 }
+
+/// The dotted path (`camera.width`, `plane[2].features`) of the innermost key whose value
+/// holds byte `offset` of the scene text: the field a type error is about ("" when none).
+pub fn field_at(doc: &toml_edit::ImDocument<&str>, offset: usize) -> String {
+    use toml_edit::{Item, Value};
+    fn contains(span: Option<Range<usize>>, offset: usize) -> bool {
+        span.is_some_and(|s| s.start <= offset && offset < s.end.max(s.start + 1))
+    }
+    fn in_value(v: &Value, offset: usize, path: &mut String) {
+        match v {
+            Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    if contains(x.span(), offset) {
+                        path.push_str(&format!("[{i}]"));
+                        return in_value(x, offset, path);
+                    }
+                }
+            }
+            Value::InlineTable(t) => {
+                for (k, x) in t.iter() {
+                    if contains(x.span(), offset) {
+                        path.push('.');
+                        path.push_str(k);
+                        return in_value(x, offset, path);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    fn in_table(t: &toml_edit::Table, offset: usize, path: &mut String) -> bool {
+        for (k, item) in t.iter() {
+            let at = |path: &mut String| {
+                if !path.is_empty() {
+                    path.push('.');
+                }
+                path.push_str(k);
+            };
+            match item {
+                Item::Value(v) if contains(v.span(), offset) => {
+                    at(path);
+                    in_value(v, offset, path);
+                    return true;
+                }
+                Item::Table(sub) => {
+                    let mut p = path.clone();
+                    at(&mut p);
+                    if in_table(sub, offset, &mut p) {
+                        *path = p;
+                        return true;
+                    }
+                }
+                Item::ArrayOfTables(a) => {
+                    for (i, sub) in a.iter().enumerate() {
+                        let mut p = path.clone();
+                        at(&mut p);
+                        p.push_str(&format!("[{i}]"));
+                        if in_table(sub, offset, &mut p) {
+                            *path = p;
+                            return true;
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        false
+    }
+    let mut path = String::new();
+    if in_table(doc.as_table(), offset, &mut path) {
+        path
+    } else {
+        String::new()
+    }
+}

@@ -164,11 +164,13 @@ impl Scene {
             )
         })?;
         let spec: SceneSpec = toml::from_str(text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            // A type error's span is the value's: name its field.
             SceneError::at(
                 path,
                 text,
-                e.span().unwrap_or(0..0),
-                String::new(),
+                span.clone(),
+                error::field_at(&doc, span.start),
                 clean(e.message()),
             )
         })?;
