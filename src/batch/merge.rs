@@ -137,12 +137,10 @@ pub fn merge(
         }
         *slot = Some(d.as_path());
     }
-    let missing: Vec<String> = seen
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| s.is_none())
-        .map(|(k, _)| (k + 1).to_string())
-        .collect();
+    let (given, missing): (Vec<usize>, Vec<usize>) =
+        (1..=seen.len()).partition(|&k| seen[k - 1].is_some());
+    let numbers = |ks: &[usize]| ks.iter().map(usize::to_string).collect::<Vec<_>>();
+    let (given, missing) = (numbers(&given), numbers(&missing));
     if !missing.is_empty() && !partial {
         let shown = missing
             .iter()
@@ -175,13 +173,7 @@ pub fn merge(
     let shard = if missing.is_empty() {
         "1/1".to_string()
     } else {
-        let ks: Vec<String> = seen
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| s.is_some())
-            .map(|(k, _)| (k + 1).to_string())
-            .collect();
-        format!("{}/{m}", ks.join(","))
+        format!("{}/{m}", given.join(","))
     };
     let state = BatchState {
         provenance: first.provenance.clone(),

@@ -71,6 +71,13 @@ impl Solutions {
         }
     }
 
+    /// The one solution `m`.
+    pub fn one(m: Motion) -> Self {
+        let mut s = Self::default();
+        s.push(m);
+        s
+    }
+
     pub fn len(&self) -> usize {
         self.len
     }

@@ -965,23 +965,9 @@ impl Pipeline {
 }
 
 /// Among a plane's visible solutions, the one closest to `chosen` when the choice is clear
-/// (the only one, or the next is farther than twice its distance + 1e-3, the test of
-/// [`Pipeline::reference_motion`]).
+/// (the only one, or the next is farther than twice its distance + 1e-3), through
+/// [`compatible_pair`] with `chosen` alone.
 fn clearly_closest(solutions: &Solutions, chosen: &Motion) -> Option<Motion> {
-    let mut best: Option<(f64, Motion)> = None;
-    let mut second = f64::INFINITY;
-    for s in solutions.iter() {
-        let d = motion_distance(s, chosen);
-        match best {
-            Some((bd, _)) if d >= bd => second = second.min(d),
-            _ => {
-                if let Some((bd, _)) = best {
-                    second = second.min(bd);
-                }
-                best = Some((d, *s));
-            }
-        }
-    }
-    let (d, m) = best?;
-    (second > 2.0 * d + 1e-3).then_some(m)
+    let (m, distance, margin) = compatible_pair(solutions, &Solutions::one(*chosen))?;
+    (margin > distance + 1e-3).then_some(m)
 }
