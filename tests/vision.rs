@@ -1322,14 +1322,18 @@ fn dlt_matches_an_svd_reference_on_thin_strips_four_points_and_near_collinear_se
 /// motion when the planes give one, otherwise every visible decomposition of `H_res` and of
 /// each plane), [`refine_best`](servo::vision::subspace::refine_best) ends within 1% of the
 /// optimum's cost (refined from the true motion, and polished from there) in at least 95% of
-/// the draws.
+/// the draws (97.8%). The optimum's excess cost over the planes' own fits follows the
+/// chi-square model of [`basin_bound`](servo::vision::subspace::basin_bound): its mean over
+/// the draws within 30% of `5k - 5` noise variances (1.005 times), and the optimum within the
+/// bound in at least 99% of the draws (99.8%).
 #[test]
 fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
-    use servo::vision::subspace::{joint_motion, refine, refine_best, PlaneModel};
+    use servo::vision::subspace::{basin_bound, joint_motion, refine, refine_best, PlaneModel};
     let mut rng = ChaCha8Rng::seed_from_u64(1919);
     let sigma = 0.5 / 800.0;
     let draws = 400;
     let (mut within, mut seed_only) = (0, 0);
+    let (mut excess_ratio, mut in_bound) = (0.0, 0);
     for draw in 0..draws {
         let base = Case::random(&mut rng);
         let planes = 2 + draw % 4;
@@ -1400,6 +1404,14 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
         if cost <= 1.01 * optimum {
             within += 1;
         }
+        // The chi-square model of `basin_bound`: the optimum's excess over the planes' own
+        // fits, in units of the noise variance they estimate, against its 5k - 5 degrees of
+        // freedom.
+        let floor: f64 = models.iter().map(PlaneModel::fit_cost).sum();
+        let dof: usize = models.iter().map(PlaneModel::fit_dof).sum();
+        let excess_dof = 5.0 * planes as f64 - 5.0;
+        excess_ratio += (optimum - floor) / (floor / dof as f64) / excess_dof;
+        in_bound += (optimum <= basin_bound(&models)) as usize;
         if seeds.len() == 1 {
             seed_only += 1;
         }
@@ -1407,6 +1419,10 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
     let share = within as f64 / draws as f64;
     eprintln!("joint estimate within 1% of the optimum's cost: {share:.3} of {draws} draws ({seed_only} with the rank-one seed alone)");
     assert!(share >= 0.95, "{share}");
+    let (excess_ratio, in_bound) = (excess_ratio / draws as f64, in_bound as f64 / draws as f64);
+    eprintln!("optimum's excess over the own fits: {excess_ratio:.3} of its chi-square mean; within the basin bound in {in_bound:.3} of draws");
+    assert!((0.7..=1.3).contains(&excess_ratio), "{excess_ratio}");
+    assert!(in_bound >= 0.99, "{in_bound}");
 }
 
 /// The goal-normal prior (`vision/goal_normal.rs`): a plane's normal in the goal frame is a

@@ -6,7 +6,10 @@ use super::decomposition::{
 };
 use super::goal_normal::{GoalNormal, GoalNormalMode};
 use super::homography::{self, RobustScratch};
-use super::subspace::{joint_motion, refine_keep_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS};
+use super::subspace::{
+    basin_bound, joint_motion, refine_keep_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS,
+    REFINED_SEEDS,
+};
 use super::{hull_area, one_sided, MIN_WEIGHT};
 use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
@@ -14,12 +17,6 @@ use crate::scene::Plane;
 use crate::world::Frame;
 use nalgebra::{Matrix3, Point2};
 use std::fmt;
-
-/// The joint estimate's cost above this multiple of the planes' own fits ([`PlaneModel::fit_cost`])
-/// marks a wrong basin: a correct joint fit of `k` planes of `n` points costs about
-/// `1 + (5k - 5) / ((2n - 8) k)` times their own fits (1.1 for 25 points a plane), a wrong
-/// decomposition several times more.
-const WRONG_BASIN: f64 = 2.0;
 
 /// A fit whose scale-free determinant is below this (in magnitude) is invalid: its features
 /// have collapsed to a line (or a line and one point: 1e-17), a degenerate DLT whose matrix can
@@ -597,20 +594,23 @@ impl Pipeline {
             self.joint_models.push(PlaneModel::new(&h, cur, goal, *w));
         }
         // Seeds, in a cascade that stops once the cost is that of a correct fit (at most
-        // WRONG_BASIN times the planes' own fits):
+        // `basin_bound`, a chi-square bound above the planes' own fits):
         // 1. warm: the previous estimate carried by the commanded rotation (40 ms earlier the
         //    motion was nearly the same);
         // 2. cold: this step's initial motion and, when it came from decomposing H_res (no
         //    rank-one seed), every plane's visible solutions, which that fallback has computed;
-        // 3. every plane's visible solutions (a rank-one seed thrown off by the noise).
+        // 3. every remaining seed: the other distinct seeds of 2 when it had the planes'
+        //    solutions, otherwise every plane's visible solutions (a rank-one seed thrown off
+        //    by the noise), all refined (a local minimum of the translation direction can
+        //    hold the two most promising seeds).
         // With one plane only the decomposition rules' choice is refined: one plane's cost
         // cannot tell its two visible decompositions apart (both explain its homography).
         // The sign of `t^` is left to visibility below.
         let several = self.joint_models.len() >= 2;
         let k = self.joint_models.len();
-        let floor: f64 = self.joint_models.iter().map(PlaneModel::fit_cost).sum();
+        let bound = basin_bound(&self.joint_models);
         let fits = |best: &Option<(Matrix3<f64>, nalgebra::Vector3<f64>, f64)>| {
-            best.is_some_and(|b| b.2 <= WRONG_BASIN * floor)
+            best.is_some_and(|b| b.2 <= bound)
         };
         self.joint_buf.clear();
         self.joint_buf.resize(k, nalgebra::Vector3::zeros());
@@ -621,12 +621,13 @@ impl Pipeline {
             refine_keep_best(
                 &seeds[..1],
                 &self.joint_models,
+                0..1,
                 &mut best,
                 &mut self.joint_buf,
             );
         }
+        let mut n = 0;
         if !fits(&best) {
-            let mut n = 0;
             let mut seed = |r: Matrix3<f64>, t: nalgebra::Vector3<f64>| {
                 if n < MAX_SEEDS && t.norm() > 1e-12 {
                     seeds[n] = (r, t.normalize());
@@ -644,6 +645,16 @@ impl Pipeline {
             refine_keep_best(
                 &seeds[..n],
                 &self.joint_models,
+                0..REFINED_SEEDS,
+                &mut best,
+                &mut self.joint_buf,
+            );
+        }
+        if several && decomposed && !fits(&best) {
+            refine_keep_best(
+                &seeds[..n],
+                &self.joint_models,
+                REFINED_SEEDS..MAX_SEEDS,
                 &mut best,
                 &mut self.joint_buf,
             );
@@ -664,6 +675,7 @@ impl Pipeline {
             refine_keep_best(
                 &seeds[..n],
                 &self.joint_models,
+                0..MAX_SEEDS,
                 &mut best,
                 &mut self.joint_buf,
             );

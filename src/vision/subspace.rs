@@ -107,6 +107,8 @@ pub struct PlaneModel {
     f: Blocks,
     g: SVector<f64, 9>,
     weight: f64,
+    /// Correspondences in the model.
+    points: usize,
 }
 
 impl PlaneModel {
@@ -116,6 +118,7 @@ impl PlaneModel {
         let mut f = Gram::default();
         let (mut g0, mut g1, mut g2) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
         let mut c0 = 0.0;
+        let mut points = 0;
         for (p, q) in cur.iter().zip(goal) {
             let pv = Vector3::new(p.x, p.y, 1.0);
             let y = h0 * pv;
@@ -126,6 +129,7 @@ impl PlaneModel {
             let (u, v) = (y.x / y.z, y.y / y.z);
             let e = (u - q.x, v - q.y);
             c0 += e.0 * e.0 + e.1 * e.1;
+            points += 1;
             f.add(&a, u, v);
             g0 += a * e.0;
             g1 += a * e.1;
@@ -141,6 +145,7 @@ impl PlaneModel {
             f: f.blocks(),
             g,
             weight,
+            points,
         }
     }
 
@@ -171,6 +176,12 @@ impl PlaneModel {
         self.weight * self.c0
     }
 
+    /// The residual degrees of freedom of the plane's own fit: `2 n - 8` for `n`
+    /// correspondences (two residuals each, eight parameters of `H`), at least 1.
+    pub fn fit_dof(&self) -> usize {
+        (2 * self.points).saturating_sub(8).max(1)
+    }
+
     /// The modelled cost of `H`, `|e + J d|^2` (weighted): never negative.
     fn cost(&self, h: &Matrix3<f64>) -> f64 {
         self.cost_and_product(h).0
@@ -185,6 +196,26 @@ impl PlaneModel {
         (cost, fd)
     }
 }
+
+/// How far above the planes' own fits a joint cost may lie in the basin of the true motion:
+/// with Gaussian pixel noise of variance `s^2` (per normalised coordinate), each plane's own fit
+/// costs `s^2 chi^2(2 n_i - 8)` and the joint fit of `k` planes, `5 + 3k` parameters instead
+/// of `8k`, costs `s^2 chi^2(5k - 5)` more. The excess is accepted up to its mean plus
+/// [`BASIN_SIGMAS`] standard deviations, `s^2 (5k - 5 + z sqrt(2 (5k - 5)))`, with `s^2`
+/// estimated from the own fits (their cost over their degrees of freedom). A wrong
+/// decomposition, or a local minimum of the translation direction tens of degrees off, costs
+/// more (a converged local minimum of four planes of 25 points at 0.5 px: 37% above the own
+/// fits, against this bound's 26%).
+pub fn basin_bound(planes: &[PlaneModel]) -> f64 {
+    let floor: f64 = planes.iter().map(PlaneModel::fit_cost).sum();
+    let dof: usize = planes.iter().map(PlaneModel::fit_dof).sum();
+    let excess = (5 * planes.len()).saturating_sub(5) as f64;
+    let s2 = floor / dof as f64;
+    floor + s2 * (excess + BASIN_SIGMAS * (2.0 * excess).sqrt())
+}
+
+/// Standard deviations of the joint fit's excess cost accepted by [`basin_bound`].
+pub const BASIN_SIGMAS: f64 = 4.0;
 
 /// The modelled cost of the motion `(R, t^)` with each plane's
 /// [`PlaneModel::best_plane_vector`]: how good a starting point of [`refine`] it is.
@@ -374,6 +405,18 @@ pub fn refine_best(
     planes: &[PlaneModel],
     m: &mut [Vector3<f64>],
 ) -> Option<(Matrix3<f64>, Vector3<f64>, f64)> {
+    refine_ranked(seeds, planes, 0..REFINED_SEEDS, m)
+}
+
+/// [`refine_best`] over the distinct seeds of the given ranks by [`start_cost`] (`0..2`: the two
+/// most promising; `2..MAX_SEEDS`: every other one, when those two ended in a wrong basin).
+/// `None` when no seed has those ranks.
+pub fn refine_ranked(
+    seeds: &[(Matrix3<f64>, Vector3<f64>)],
+    planes: &[PlaneModel],
+    ranks: std::ops::Range<usize>,
+    m: &mut [Vector3<f64>],
+) -> Option<(Matrix3<f64>, Vector3<f64>, f64)> {
     let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
     let n = seeds.len().min(MAX_SEEDS);
     let mut costs = [f64::INFINITY; MAX_SEEDS];
@@ -390,10 +433,10 @@ pub fn refine_best(
         let angle = crate::geometry::rotation_angle(&(ra.transpose() * rb));
         angle + (ta - tb).norm().min((ta + tb).norm())
     };
-    let mut chosen = [0usize; REFINED_SEEDS];
+    let mut chosen = [0usize; MAX_SEEDS];
     let mut count = 0;
     for &i in &order[..n] {
-        if count == REFINED_SEEDS {
+        if count == ranks.end {
             break;
         }
         if costs[i].is_finite() && chosen[..count].iter().all(|&j| distance(i, j) > SAME_SEED) {
@@ -407,7 +450,7 @@ pub fn refine_best(
     }
     let mut best: Option<(Matrix3<f64>, Vector3<f64>, f64)> = None;
     let mut best_m = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
-    for &i in &chosen[..count] {
+    for &i in chosen[..count].iter().skip(ranks.start) {
         let (r, t) = &seeds[i];
         let mut mi = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
         for (x, p) in mi.iter_mut().zip(&planes[..k]) {
@@ -419,22 +462,25 @@ pub fn refine_best(
             best_m = mi;
         }
     }
-    m[..k].copy_from_slice(&best_m[..k]);
+    if best.is_some() {
+        m[..k].copy_from_slice(&best_m[..k]);
+    }
     best
 }
 
-/// [`refine_best`] of `seeds`, kept in `best` (with its `m_i` in `m`) when its cost is lower
+/// [`refine_ranked`] of `seeds`, kept in `best` (with its `m_i` in `m`) when its cost is lower
 /// than the one `best` holds.
 #[allow(clippy::type_complexity)]
 pub fn refine_keep_best(
     seeds: &[(Matrix3<f64>, Vector3<f64>)],
     planes: &[PlaneModel],
+    ranks: std::ops::Range<usize>,
     best: &mut Option<(Matrix3<f64>, Vector3<f64>, f64)>,
     m: &mut [Vector3<f64>],
 ) {
     let k = planes.len().min(MAX_JOINT_PLANES).min(m.len());
     let mut mi = [Vector3::<f64>::zeros(); MAX_JOINT_PLANES];
-    if let Some(found) = refine_best(seeds, planes, &mut mi[..k]) {
+    if let Some(found) = refine_ranked(seeds, planes, ranks, &mut mi[..k]) {
         if best.is_none_or(|b| found.2 < b.2) {
             *best = Some(found);
             m[..k].copy_from_slice(&mi[..k]);

@@ -5,8 +5,8 @@ use crate::geometry::Pose;
 use crate::scene::Noise;
 use nalgebra::{Point2, Vector2};
 use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// What the tracker reports at one step, indexed by feature.
 #[derive(Debug, Clone, Default)]
@@ -34,11 +34,14 @@ impl Frame {
 
 /// A seeded tracker. Each measured feature carries a random walk (`drift_sigma` pixels per
 /// step); a feature that leaves view loses its track and restarts with zero drift when it is
-/// re-acquired. Every draw comes from one ChaCha8 generator seeded by `[noise] seed`.
+/// re-acquired. Every draw comes from one xoshiro256++ generator seeded by `[noise] seed`
+/// (through SplitMix64, `seed_from_u64`): a small-state generator whose integer arithmetic
+/// gives the same stream on every machine, and whose four 64-bit words of state make the
+/// 400 normal draws of a 100-feature step cheap (the ziggurat sampler of `rand_distr` on top).
 #[derive(Debug, Clone)]
 pub struct Sensor {
     noise: Noise,
-    rng: ChaCha8Rng,
+    rng: Xoshiro256PlusPlus,
     drift: Vec<Vector2<f64>>,
     /// The camera pose of the current step, prepared for classifying ([`World::update_viewpoint`]).
     view: Viewpoint,
@@ -48,7 +51,7 @@ impl Sensor {
     pub fn new(noise: Noise, features: usize) -> Self {
         Self {
             noise,
-            rng: ChaCha8Rng::seed_from_u64(noise.seed),
+            rng: Xoshiro256PlusPlus::seed_from_u64(noise.seed),
             drift: vec![Vector2::zeros(); features],
             view: Viewpoint::default(),
         }
