@@ -346,6 +346,61 @@ fn a_file_size_limit_and_endless_scene_files_are_clear_errors() {
     assert!(err.contains("not UTF-8"), "{err}");
 }
 
+/// Issue 22.6: a batch whose own table cannot grow (its journal past `ulimit -f`, as on a full
+/// disk) stops with exit 1 and the file's path; the folder never looks complete
+/// (`"complete": false`, no `runs.csv`, no temporary file left), and `--resume` with room
+/// again finishes it with the same `runs.csv`, byte for byte, as an uninterrupted batch.
+#[test]
+fn a_batch_whose_tables_cannot_be_written_stops_named_and_resumes_to_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_servo");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/planar.toml");
+    let batch = |out: &str| {
+        format!(
+            "{bin} batch {} --runs 300 --seed 5 --law pbvs-oracle --jobs 2 --logs none --quiet --out {out}",
+            scene.display()
+        )
+    };
+    // 40 blocks of 512 bytes (dash) or 1 KiB (bash): far below 300 journal rows.
+    let out = Command::new("sh")
+        .current_dir(tmp.path())
+        .arg("-c")
+        .arg(format!("ulimit -f 40; exec {}", batch("b")))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("runs.journal") && err.contains("File too large"),
+        "{err}"
+    );
+    let dir = tmp.path().join("b");
+    let status: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("batch.json")).unwrap()).unwrap();
+    assert_eq!(status["complete"], serde_json::Value::Bool(false));
+    let mut left: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(
+        left,
+        ["batch.json", "runs.journal", "scene.toml"],
+        "{left:?}"
+    );
+    let args = |out: &str| batch(out)[bin.len() + 1..].to_string();
+    let resume = args("b") + " --resume";
+    let (code, err) = servo(tmp.path(), &resume.split(' ').collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+    let whole = args("whole");
+    let (code, err) = servo(tmp.path(), &whole.split(' ').collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        std::fs::read(dir.join("runs.csv")).unwrap(),
+        std::fs::read(tmp.path().join("whole/runs.csv")).unwrap()
+    );
+}
+
 /// Issue 22.6: the temporary folders a killed servo left beside an output (`.NAME.partial-PID`,
 /// `.NAME.old-PID`, their process gone) are removed when that output is written again; one
 /// whose process lives, or that holds anything servo does not write, is kept.

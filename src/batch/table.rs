@@ -302,6 +302,7 @@ pub const JOURNAL: &str = "runs.journal";
 #[derive(Debug)]
 pub struct Journal {
     file: std::sync::Mutex<std::fs::File>,
+    path: std::path::PathBuf,
 }
 
 impl Journal {
@@ -334,10 +335,11 @@ impl Journal {
         }
         Ok(Self {
             file: std::sync::Mutex::new(file),
+            path,
         })
     }
 
-    /// Appends one finished run (one `write` of the whole line).
+    /// Appends one finished run (one `write` of the whole line); an error names the journal.
     pub fn append(&self, row: &RunRow) -> io::Result<()> {
         use std::io::Write;
         let mut w = csv::Writer::from_writer(Vec::new());
@@ -346,7 +348,12 @@ impl Journal {
             .into_inner()
             .map_err(|e| io::Error::other(e.to_string()))?;
         let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
-        file.write_all(&line)
+        file.write_all(&line).map_err(|e| {
+            io::Error::new(
+                e.kind(),
+                format!("cannot write {}: {e}", self.path.display()),
+            )
+        })
     }
 }
 
