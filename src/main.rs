@@ -143,10 +143,15 @@ enum Command {
         #[arg(long)]
         allow_incomplete: bool,
     },
-    /// Figures of a run folder or a batch folder (SVG and PNG, beside the logs).
+    /// Figures of a run folder, a multi-law folder or a batch folder (SVG and PNG, under the
+    /// folder's figures/).
     Plot {
-        /// A run folder (steps.csv ...) or a batch folder (runs.csv).
+        /// A run folder (steps.csv ...), a multi-law folder (`servo run --law a,b`: one run
+        /// folder per law, drawn on shared axes) or a batch folder (runs.csv).
         dir: PathBuf,
+        /// Resolution of the PNGs, pixels an inch (50 to 600; figures are 8 to 11 inches wide).
+        #[arg(long, default_value_t = 150, value_parser = clap::value_parser!(u32).range(50..=600))]
+        dpi: u32,
     },
     /// Time the stages of a servo step on a scene (median, p90, mean) and the whole loop.
     Bench {
@@ -433,25 +438,27 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
-        Command::Plot { dir } if !dir.is_dir() => {
+        Command::Plot { dir, .. } if !dir.is_dir() => {
             eprintln!(
                 "error: {}: no such folder (a run or batch folder servo wrote)",
                 dir.display()
             );
             ExitCode::from(2)
         }
-        Command::Plot { dir } => match servo::plot::plot(&dir) {
-            Ok(files) => {
-                for f in files {
-                    outln!("{}", f.display());
+        Command::Plot { dir, dpi } => {
+            match servo::plot::plot(&dir, &servo::plot::PlotOptions { dpi }) {
+                Ok(files) => {
+                    for f in files {
+                        outln!("{}", f.display());
+                    }
+                    ExitCode::SUCCESS
                 }
-                ExitCode::SUCCESS
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
             }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
-            }
-        },
+        }
         Command::Compare { dir } => match servo::compare::collect(&dir).and_then(|rows| {
             out!("{}", servo::compare::text_table(&rows));
             servo::compare::write(&dir, &rows)

@@ -5,17 +5,38 @@ mod common;
 use servo::batch::{self, BatchOptions, Logs};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
+use servo::plot::PlotOptions;
+use std::path::{Path, PathBuf};
 
-fn check_files(files: &[std::path::PathBuf], expected: &[&str]) {
+/// Every figure of `expected` is in `files` as a real SVG and PNG under `dir/figures/`, the PNG
+/// 8 to 11 inches wide at `dpi`, and nothing else was written.
+fn check_files(dir: &Path, files: &[PathBuf], expected: &[&str], dpi: Option<u32>) {
+    assert_eq!(files.len(), 2 * expected.len(), "{files:?}");
     for name in expected {
+        assert!(
+            servo::log::FIGURES.contains(name),
+            "{name} is not in log::FIGURES (--force would refuse the folder)"
+        );
         for ext in ["svg", "png"] {
-            let path = files
-                .iter()
-                .find(|f| f.file_name().unwrap().to_str().unwrap() == format!("{name}.{ext}"));
-            let path = path.unwrap_or_else(|| panic!("{name}.{ext} not written: {files:?}"));
-            let bytes = std::fs::read(path).unwrap();
+            let path = dir.join("figures").join(format!("{name}.{ext}"));
+            assert!(
+                files.contains(&path),
+                "{} not written: {files:?}",
+                path.display()
+            );
+            let bytes = std::fs::read(&path).unwrap();
             match ext {
-                "png" => assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}.png is not a PNG"),
+                "png" => {
+                    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name}.png is not a PNG");
+                    // IHDR: the width is the big-endian u32 at byte 16.
+                    let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+                    if let Some(dpi) = dpi {
+                        assert!(
+                            w % dpi == 0 && (8..=11).contains(&(w / dpi)),
+                            "{name}.png: {w} px wide at {dpi} dpi"
+                        );
+                    }
+                }
                 _ => assert!(
                     String::from_utf8_lossy(&bytes).contains("<svg"),
                     "{name}.svg is not an SVG"
@@ -26,16 +47,17 @@ fn check_files(files: &[std::path::PathBuf], expected: &[&str]) {
     }
 }
 
-#[test]
-fn a_run_and_a_batch_get_their_figures() {
-    let tmp = tempfile::tempdir().unwrap();
-    let scene = common::shipped("paper-fig3.toml");
-    let run = tmp.path().join("run");
+/// The text of an SVG figure.
+fn svg(dir: &Path, name: &str) -> String {
+    std::fs::read_to_string(dir.join("figures").join(format!("{name}.svg"))).unwrap()
+}
+
+fn run_law(scene: &servo::scene::Scene, law: LawKind, out: &Path) {
     experiment::run(
-        &scene,
-        LawKind::Proposed,
+        scene,
+        law,
         &RunOptions {
-            out: Some(run.clone()),
+            out: Some(out.to_path_buf()),
             force: false,
             progress: false,
             compression: Default::default(),
@@ -43,17 +65,79 @@ fn a_run_and_a_batch_get_their_figures() {
         None,
     )
     .unwrap();
-    let files = servo::plot::plot(&run).unwrap();
+}
+
+/// A run folder, a multi-law folder and a batch folder get their figures under `figures/`,
+/// titled with the scene and the law; the run's logs are untouched and `--force` still
+/// replaces a plotted run folder; `--dpi` sets the PNGs' size.
+#[test]
+fn runs_laws_and_batches_get_their_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig3.toml");
+    let laws = tmp.path().join("laws");
+    for law in [LawKind::Proposed, LawKind::PbvsOracle] {
+        run_law(&scene, law, &laws.join(law.name()));
+    }
+    let run = laws.join("proposed");
+    let files = servo::plot::plot(&run, &PlotOptions::default()).unwrap();
     check_files(
+        &run,
         &files,
         &[
-            "twist-linear",
-            "twist-angular",
+            "errors",
+            "twist",
             "weights",
             "camera-path",
             "image-trajectories",
         ],
+        Some(150),
     );
+    for (name, text) in [
+        ("errors", "paper-fig3 · proposed: errors"),
+        ("errors", "stop threshold"),
+        ("errors", "rotation error (deg)"),
+        ("camera-path", "x (m)"),
+        ("camera-path", "start"),
+        ("camera-path", "goal"),
+        ("camera-path", "optical axis"),
+        ("weights", "plane A"),
+        ("weights", "plane B"),
+        ("image-trajectories", "image border"),
+        ("image-trajectories", "reference feature"),
+    ] {
+        assert!(svg(&run, name).contains(text), "{name}.svg lacks {text:?}");
+    }
+    // The run folder keeps its logs and is still servo's: --force replaces it.
+    let logs: Vec<String> = std::fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "figures")
+        .collect();
+    assert_eq!(logs.len(), 6, "{logs:?}");
+    experiment::run(
+        &scene,
+        LawKind::Proposed,
+        &RunOptions {
+            out: Some(run.clone()),
+            force: true,
+            progress: false,
+            compression: Default::default(),
+        },
+        None,
+    )
+    .expect("--force replaces a plotted run folder");
+    let files = servo::plot::plot(&laws, &PlotOptions { dpi: 100 }).unwrap();
+    check_files(
+        &laws,
+        &files,
+        &["errors", "twist", "camera-paths", "reference-point"],
+        Some(100),
+    );
+    for law in ["proposed", "pbvs-oracle"] {
+        for name in ["errors", "twist", "camera-paths", "reference-point"] {
+            assert!(svg(&laws, name).contains(law), "{name}.svg lacks {law}");
+        }
+    }
     let out = tmp.path().join("batch");
     let opts = BatchOptions {
         runs: 6,
@@ -70,15 +154,43 @@ fn a_run_and_a_batch_get_their_figures() {
         panic_on_run: None,
     };
     batch::run_batch(&common::shipped("paper-fig4.toml"), &opts, None).unwrap();
-    let files = servo::plot::plot(&out).unwrap();
+    let files = servo::plot::plot(&out, &PlotOptions::default()).unwrap();
     check_files(
+        &out,
         &files,
         &[
-            "histogram-steps",
-            "histogram-final-translation-error",
-            "histogram-final-rotation-error",
+            "steps-to-converge",
+            "final-translation-error",
+            "final-rotation-error",
         ],
+        None,
     );
+    let steps = svg(&out, "steps-to-converge");
+    assert!(steps.contains("paper-fig4"), "untitled");
+    assert!(
+        steps.contains("proposed: ") && steps.contains(" of 6 converged"),
+        "the failures are not counted"
+    );
+    assert!(svg(&out, "final-translation-error").contains("stop threshold"));
+}
+
+/// A folder that is neither a run, a multi-law nor a batch folder, a `--dpi` out of range and
+/// a planted `figures` link are refused with the reason, and nothing is written.
+#[test]
+fn what_cannot_be_plotted_is_refused_and_nothing_is_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    let err = servo::plot::plot(tmp.path(), &PlotOptions::default()).unwrap_err();
+    assert!(err.contains("not a folder servo wrote"), "{err}");
+    let err = servo::plot::plot(tmp.path(), &PlotOptions { dpi: 5000 }).unwrap_err();
+    assert!(err.contains("--dpi 5000"), "{err}");
+    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
+    // A `figures` link planted in a run folder is refused, never written through.
+    let elsewhere = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("steps.csv"), "step,t\n0,0\n").unwrap();
+    std::os::unix::fs::symlink(elsewhere.path(), tmp.path().join("figures")).unwrap();
+    let err = servo::plot::plot(tmp.path(), &PlotOptions::default()).unwrap_err();
+    assert!(err.contains("not a folder servo made"), "{err}");
+    assert_eq!(std::fs::read_dir(elsewhere.path()).unwrap().count(), 0);
 }
 
 /// A font the user names is used or refused with its name, never passed over for the system's.
@@ -104,5 +216,5 @@ fn a_missing_servo_font_is_an_error_that_names_it() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("SERVO_FONT=/nope.ttf: no such file"), "{err}");
-    assert!(!run.join("weights.png").exists());
+    assert!(!run.join("figures").exists());
 }

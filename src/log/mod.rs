@@ -12,7 +12,9 @@ mod writer;
 
 use csv_log::CsvLog;
 use mcap_log::McapLog;
-pub use output::{create_dirs_within, create_new, write_atomic, Kind, OutputDir};
+pub use output::{
+    create_dirs_within, create_new, write_atomic, Kind, OutputDir, FIGURES, FIGURES_FOLDER,
+};
 pub use provenance::Provenance;
 pub use summary::{ReconstructedPlane, Summary};
 pub use writer::RunLog;

@@ -39,7 +39,25 @@ pub const RUN_FILES: [&str; 6] = [
     "scene.toml",
 ];
 
-/// Figures `servo plot` writes into a run folder (each as `.svg` and `.png`).
+/// Figures `servo plot` writes into the `figures` folder of a run, multi-law or batch folder
+/// (each as `.svg` and `.png`).
+pub const FIGURES: [&str; 10] = [
+    "errors",
+    "twist",
+    "weights",
+    "camera-path",
+    "image-trajectories",
+    "camera-paths",
+    "reference-point",
+    "steps-to-converge",
+    "final-translation-error",
+    "final-rotation-error",
+];
+
+/// The folder of [`FIGURES`].
+pub const FIGURES_FOLDER: &str = "figures";
+
+/// Figures earlier versions of `servo plot` wrote beside a run's logs (still servo's files).
 pub const RUN_FIGURES: [&str; 5] = [
     "twist-linear",
     "twist-angular",
@@ -62,7 +80,7 @@ pub const BATCH_FILES: [&str; 7] = [
 /// Files `servo estimate` writes.
 pub const ESTIMATE_FILES: [&str; 3] = ["estimates.csv", "estimate.csv", "estimate.md"];
 
-/// Figures `servo plot` writes into a batch folder.
+/// Figures earlier versions of `servo plot` wrote beside a batch's tables.
 pub const BATCH_FIGURES: [&str; 3] = [
     "histogram-steps",
     "histogram-final-translation-error",
@@ -254,6 +272,9 @@ fn servos_entry(path: &Path, name: &str, kind: Kind) -> bool {
     if kind == Kind::Batch && name == "runs" {
         return meta.is_dir() && runs_folder_is_servos(path);
     }
+    if kind != Kind::Estimate && name == FIGURES_FOLDER {
+        return meta.is_dir() && figures_folder_is_servos(path);
+    }
     let figure = name
         .strip_suffix(".svg")
         .or_else(|| name.strip_suffix(".png"))
@@ -263,6 +284,25 @@ fn servos_entry(path: &Path, name: &str, kind: Kind) -> bool {
         .and_then(|n| n.split_once(".partial-"))
         .is_some_and(|(file, _)| files.contains(&file));
     meta.is_file() && (files.contains(&name) || figure || temporary)
+}
+
+/// Whether the `figures` folder `dir` holds nothing but [`FIGURES`] (real files) and their
+/// temporary files.
+fn figures_folder_is_servos(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries.flatten().all(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let file = name
+                .strip_prefix('.')
+                .and_then(|n| n.split_once(".partial-"))
+                .map_or(name.as_str(), |(file, _)| file);
+            let figure = file
+                .strip_suffix(".svg")
+                .or_else(|| file.strip_suffix(".png"))
+                .is_some_and(|stem| FIGURES.contains(&stem));
+            figure && std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_file())
+        })
+    })
 }
 
 /// Whether `dir` holds nothing but entries servo writes in a folder of `kind` (a temporary
