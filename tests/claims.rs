@@ -379,3 +379,36 @@ fn the_baselines_are_as_strong_as_their_best_practice_on_a_generic_noisy_scene()
         );
     }
 }
+
+/// Issue 20.3: a run held at the goal under 0.5 px noise and 0.02 px/step drift
+/// (`configs/paper-fig4.toml`, started 2 mm off the goal, never stopped by its thresholds).
+/// With the random walk the drift carries the image, and the camera with it, away until the
+/// weights reject every plane (lost after 25,062 steps); with the mean-reverting drift of
+/// `drift_time_constant_s = 2` the run holds for all 30,000 steps (20 minutes of control),
+/// ending within 5 mm of the goal.
+#[test]
+fn a_run_held_at_the_goal_holds_with_the_mean_reverting_drift() {
+    let mut scene = common::shipped("paper-fig4.toml");
+    scene.start = scene.goal * nalgebra::Isometry3::translation(0.002, 0.0, 0.0);
+    scene.stop.translation = 1e-12;
+    scene.stop.rotation_deg = 1e-12;
+    scene.control.max_steps = 30_000;
+    let mut outcomes = Vec::new();
+    for tau in [0.0f64, 2.0] {
+        scene.noise.drift_decay = if tau > 0.0 {
+            (-scene.control.dt / tau).exp()
+        } else {
+            1.0
+        };
+        let mut c = make_controller(LawKind::Proposed, &scene);
+        outcomes.push(sim::run(&scene, c.as_mut(), &mut sim::NoRecorder, None).unwrap());
+    }
+    let (walk, reverting) = (&outcomes[0], &outcomes[1]);
+    assert_eq!(walk.status, Status::Lost, "{}", walk.reason);
+    assert_eq!(reverting.status, Status::MaxSteps, "{}", reverting.reason);
+    assert!(
+        reverting.final_errors.translation < 0.005,
+        "{}",
+        reverting.final_errors.translation
+    );
+}

@@ -176,3 +176,53 @@ proptest::proptest! {
         }
     }
 }
+
+/// The tracker's drift (`world/sensor.rs`): with `drift_time_constant_s = tau` it is an
+/// Ornstein-Uhlenbeck process, each axis's standard deviation settling at
+/// `drift_sigma / sqrt(1 - a^2)`, `a = exp(-dt / tau)` (2.35 drift_sigma for tau = 0.4 s, dt =
+/// 40 ms): measured over 32 features x 4000 steps within 5%; the random walk of the same seed
+/// keeps growing (its standard deviation after 4000 steps is `drift_sigma sqrt(4000)`, within
+/// 20%: 64 samples).
+#[test]
+fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk_does_not() {
+    use servo::world::{Frame, Sensor};
+    for (tau, steps) in [(0.4, 5000usize), (0.0, 4000)] {
+        let extra =
+            format!("[noise]\ndrift_sigma = 0.1\ndrift_time_constant_s = {tau}\nseed = 9\n");
+        let s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", &extra));
+        let w = World::new(&s);
+        let mut sensor = Sensor::new(s.noise, w.features().len());
+        let mut frame = Frame::with_features(w.features().len());
+        let (mut sum2, mut count) = (0.0, 0usize);
+        for k in 0..steps {
+            sensor.measure(&w, &s.start, &mut frame);
+            let settled = if tau > 0.0 { k >= 1000 } else { k + 1 == steps };
+            if !settled {
+                continue;
+            }
+            for (m, t) in frame.measured_px.iter().zip(&frame.true_px) {
+                if let (Some(m), Some(t)) = (m, t) {
+                    let d = m - t;
+                    sum2 += d.x * d.x + d.y * d.y;
+                    count += 2;
+                }
+            }
+        }
+        assert!(count >= 64, "{count} samples");
+        let sd = (sum2 / count as f64).sqrt();
+        if tau > 0.0 {
+            let a: f64 = (-s.control.dt / tau).exp();
+            let expected = 0.1 / (1.0 - a * a).sqrt();
+            assert!(
+                (sd / expected - 1.0).abs() < 0.05,
+                "mean-reverting: {sd} against {expected}"
+            );
+        } else {
+            let expected = 0.1 * (steps as f64).sqrt();
+            assert!(
+                (sd / expected - 1.0).abs() < 0.20,
+                "random walk: {sd} against {expected}"
+            );
+        }
+    }
+}

@@ -58,6 +58,10 @@ pub struct Feature {
 pub struct Noise {
     pub pixel_sigma: f64,
     pub drift_sigma: f64,
+    /// The factor each feature's drift keeps from one step to the next: 1 for the random walk
+    /// (`drift_time_constant_s = 0`), `exp(-dt / tau)` for the mean-reverting drift of time
+    /// constant `tau` (an Ornstein-Uhlenbeck process sampled exactly at the control period).
+    pub drift_decay: f64,
     pub seed: u64,
     pub goal_noise: bool,
 }
@@ -338,9 +342,19 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         });
     }
     let n = &spec.noise;
+    let tau = non_negative(
+        root("noise").key("drift_time_constant_s"),
+        n.drift_time_constant_s,
+    )?;
     let noise = Noise {
         pixel_sigma: non_negative(root("noise").key("pixel_sigma"), n.pixel_sigma)?,
         drift_sigma: non_negative(root("noise").key("drift_sigma"), n.drift_sigma)?,
+        // The control period is validated below; a non-positive one is refused there.
+        drift_decay: if tau > 0.0 {
+            (-spec.control.dt.max(0.0) / tau).exp()
+        } else {
+            1.0
+        },
         seed: n.seed,
         goal_noise: n.goal_noise,
     };

@@ -184,6 +184,8 @@ pub struct NoiseSpec {
     pub pixel_sigma: f64,
     /// Standard deviation of each step of every feature's random-walk drift, pixels.
     pub drift_sigma: f64,
+    /// Time constant of a mean-reverting drift, seconds (0: the random walk, unbounded).
+    pub drift_time_constant_s: f64,
     pub seed: u64,
     /// Add pixel noise to the goal image too (default: the goal image is exact).
     pub goal_noise: bool,
@@ -194,6 +196,7 @@ impl Default for NoiseSpec {
         Self {
             pixel_sigma: 0.0,
             drift_sigma: 0.0,
+            drift_time_constant_s: 0.0,
             seed: 0,
             goal_noise: false,
         }

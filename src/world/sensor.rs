@@ -1,4 +1,5 @@
-//! The feature tracker: true projection + white pixel noise + per-feature random-walk drift.
+//! The feature tracker: true projection + white pixel noise + per-feature drift (a random walk,
+//! or mean-reverting with `[noise] drift_time_constant_s`).
 
 use super::{Viewpoint, World};
 use crate::geometry::Pose;
@@ -32,12 +33,15 @@ impl Frame {
     }
 }
 
-/// A seeded tracker. Each measured feature carries a random walk (`drift_sigma` pixels per
-/// step); a feature that leaves view loses its track and restarts with zero drift when it is
-/// re-acquired. Every draw comes from one xoshiro256++ generator seeded by `[noise] seed`
-/// (through SplitMix64, `seed_from_u64`): a small-state generator whose integer arithmetic
-/// gives the same stream on every machine, and whose four 64-bit words of state make the
-/// 400 normal draws of a 100-feature step cheap (the ziggurat sampler of `rand_distr` on top).
+/// A seeded tracker. Each measured feature carries a drift `d_k+1 = a d_k + drift_sigma e_k`
+/// (`e_k` standard normal per axis): the random walk with `a = 1`, or a mean-reverting drift
+/// with `a = exp(-dt / tau)`, whose standard deviation per axis settles at
+/// `drift_sigma / sqrt(1 - a^2)` (about `drift_sigma sqrt(tau / (2 dt))`); a feature that leaves
+/// view loses its track and restarts with zero drift when it is re-acquired. Every draw comes
+/// from one xoshiro256++ generator seeded by `[noise] seed` (through SplitMix64,
+/// `seed_from_u64`): a small-state generator whose integer arithmetic gives the same stream on
+/// every machine, and whose four 64-bit words of state make the 400 normal draws of a
+/// 100-feature step cheap (the ziggurat sampler of `rand_distr` on top).
 #[derive(Debug, Clone)]
 pub struct Sensor {
     noise: Noise,
@@ -102,7 +106,7 @@ impl Sensor {
                 Some(px) => {
                     frame.visible += 1;
                     let step = self.gaussian2(self.noise.drift_sigma);
-                    self.drift[f] += step;
+                    self.drift[f] = self.drift[f] * self.noise.drift_decay + step;
                     let white = self.gaussian2(self.noise.pixel_sigma);
                     Some(px + self.drift[f] + white)
                 }
