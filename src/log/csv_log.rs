@@ -1,5 +1,5 @@
 //! The CSV tables of a run: `steps.csv` (one row a step), `features.csv` and `weights.csv`
-//! (long format). Column names are a contract (README, "Output reference").
+//! (long format). Column names are a contract (docs/output.md).
 //!
 //! The rows are written as bytes: integers with `itoa`, floats with `zmij` (the shortest form
 //! that reads back to the same `f64`, as `ryu` gives but twice as fast; `NaN`, `inf`), text

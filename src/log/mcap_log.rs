@@ -1,5 +1,5 @@
 //! `run.mcap`: the run for Foxglove, on its well-known schemas (3D, Image, Plot panels) plus
-//! three small numeric messages for plotting. Topics (README, "Output reference"):
+//! three small numeric messages for plotting. Topics (docs/output.md):
 //!
 //! | topic | schema | when |
 //! |---|---|---|

@@ -1,6 +1,6 @@
 //! The scene file as written in TOML: every table and field, with its default.
 //!
-//! These names are a contract shared with other tools (see the README's scene reference).
+//! These names are a contract shared with other tools (docs/scene.md).
 //! Unknown fields are rejected so that a typo is reported, not silently ignored.
 
 use serde::Deserialize;
@@ -169,7 +169,7 @@ pub struct PlaneSpec {
 #[derive(Debug, Deserialize)]
 #[serde(rename_all = "lowercase", deny_unknown_fields)]
 pub enum FeatureSpec {
-    /// `[nx, ny]` points on a regular grid over the polygon (see the README).
+    /// `[nx, ny]` points on a regular grid over the polygon (docs/scene.md).
     Grid([u32; 2]),
     /// That many points drawn uniformly inside the polygon (fixed per plane, not per seed).
     Random(u32),

@@ -6,7 +6,7 @@ use crate::scene::Scene;
 use nalgebra::{Point2, Vector3};
 use serde::Serialize;
 
-/// The metrics of `summary.json` (see the README for each field).
+/// The metrics of `summary.json` (docs/output.md for each field).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Metrics {
     /// Length of the camera path, metres.
