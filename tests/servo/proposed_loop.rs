@@ -1,6 +1,6 @@
 //! The proposed law in the closed loop on the shipped multi-plane scene, against the oracle.
 
-mod common;
+use crate::common;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};

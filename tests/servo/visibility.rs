@@ -1,6 +1,6 @@
 //! What the simulated camera measures: occlusion by other polygons and hidden back sides.
 
-mod common;
+use crate::common;
 
 use nalgebra::Vector3;
 use servo::geometry::Pose;

@@ -1,7 +1,7 @@
 //! The servo step allocates nothing after the first steps: a counting global allocator
 //! watches the closed loop of every law (no logs) on the shipped scenes.
 
-mod common;
+use crate::common;
 
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, StepRecord};

@@ -1,7 +1,7 @@
 //! The weights of section 3.1 in the pipeline: a plane heading into a degeneracy fades out
 //! smoothly before it (the paper's Fig. 4b), and an occluded plane fades as its area shrinks.
 
-mod common;
+use crate::common;
 
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, Status, StepRecord};

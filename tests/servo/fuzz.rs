@@ -1,7 +1,7 @@
 //! Bounded fuzzing (proptest) of the scene loader and the vision pipeline: arbitrary input gets
 //! a result or an error, never a panic, a hang or a non-finite twist.
 
-mod common;
+use crate::common;
 
 use nalgebra::{Matrix3, Point2};
 use proptest::prelude::*;

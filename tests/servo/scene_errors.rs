@@ -1,7 +1,7 @@
 //! Broken scene files, each with the exact error it must produce: file, line, column, field,
 //! and what is wrong. Never a panic.
 
-mod common;
+use crate::common;
 
 use servo::scene::Scene;
 use std::path::Path;

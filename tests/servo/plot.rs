@@ -1,6 +1,6 @@
 //! Figures: one SVG and one PNG per figure, named by content, for runs and batches.
 
-mod common;
+use crate::common;
 
 use servo::batch::{self, BatchOptions, Logs};
 use servo::control::LawKind;

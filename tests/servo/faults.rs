@@ -1,7 +1,7 @@
 //! Numerical faults: every law stops or falls back with a named status, never a panic or a
 //! non-finite twist.
 
-mod common;
+use crate::common;
 
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, Status, StepRecord};

@@ -1,6 +1,6 @@
 //! Batches: results independent of jobs and shards, merges byte for byte, baseline checks.
 
-mod common;
+use crate::common;
 
 use servo::batch::{self, BatchOptions, Logs};
 use servo::control::LawKind;

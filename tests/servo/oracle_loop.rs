@@ -1,7 +1,7 @@
 //! The `pbvs-oracle` law in the closed loop, noise-free: it is the reference every other law is
 //! judged against, so its path must be exactly what the 3D law promises.
 
-mod common;
+use crate::common;
 
 use servo::control::{make_controller, LawKind};
 use servo::scene::Scene;

@@ -1,6 +1,6 @@
 //! `servo bench`: the stage table and its JSON, through the binary and the library.
 
-mod common;
+use crate::common;
 
 use servo::bench::{bench, BenchOptions};
 use servo::control::LawKind;

@@ -1,6 +1,6 @@
 //! The vision pipeline against the simulator's ground truth, over many random configurations.
 
-mod common;
+use crate::common;
 
 use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -1435,7 +1435,7 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
 /// A step is ambiguous when its two visible solutions' normals are more than 10 deg apart, and
 /// its pick wrong when the other's normal is nearer the plane's true normal (the branch of the
 /// truth; under noise a small plane's rotation is a few degrees off on either branch).
-/// Measured (`cargo test --release --test vision the_goal_normal -- --nocapture`): of 1478
+/// Measured (`cargo test --release --test servo vision::the_goal_normal -- --nocapture`): of 1478
 /// ambiguous steps, 41 wrong with the learned normals, 19 with the true ones, 1092 without
 /// (the rotation tracks follow the branch nearest in rotation, the wrong one here).
 #[test]

@@ -1,7 +1,7 @@
 //! `servo estimate`: every estimator on the same measurements, deterministic, and the joint
 //! estimate at the maximum-likelihood optimum's accuracy.
 
-mod common;
+use crate::common;
 
 use servo::estimate::{self, EstimateOptions, EstimateRow, SUMMARY_HEADER};
 use std::process::Command;

@@ -1,7 +1,7 @@
 //! The output contract: byte-identical logs for a seed, an MCAP file Foxglove can index, and
 //! a folder that is complete or absent.
 
-mod common;
+use crate::common;
 
 use mcap::MessageStream;
 use servo::control::LawKind;

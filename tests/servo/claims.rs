@@ -1,6 +1,6 @@
 //! The paper's claims about the laws, as tests on the simulator's logs and ground truth.
 
-mod common;
+use crate::common;
 
 use servo::control::{make_controller, Diagnostics, LawKind, Observation};
 use servo::scene::Scene;

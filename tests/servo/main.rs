@@ -1,0 +1,24 @@
+//! The integration tests, one binary (one link on a fresh machine instead of one per file):
+//! each module tests one part of servo through its public API or its binary.
+
+mod common;
+
+mod alloc;
+mod batch;
+mod bench;
+mod claims;
+mod control_laws;
+mod estimate;
+mod faults;
+mod fuzz;
+mod geometry;
+mod interrupt;
+mod logs;
+mod oracle_loop;
+mod output;
+mod plot;
+mod proposed_loop;
+mod scene_errors;
+mod visibility;
+mod vision;
+mod weights;
