@@ -137,18 +137,10 @@ pub fn figures(dir: &Path, laws: &[PathBuf], out: &Path, st: &Style) -> Result<V
         .iter()
         .map(|l| RunData::load(l, true))
         .collect::<Result<_>>()?;
-    let scene_name = runs[0]
-        .title
-        .split(" · ")
-        .next()
-        .filter(|_| runs[0].title.contains(" · "))
-        .map_or_else(
-            || {
-                dir.file_name()
-                    .map_or_else(String::new, |n| n.to_string_lossy().into())
-            },
-            String::from,
-        );
+    let scene_name = runs[0].scene_name.clone().unwrap_or_else(|| {
+        dir.file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into())
+    });
     let coloured: Vec<(&RunData, RGBColor)> = runs
         .iter()
         .enumerate()

@@ -16,6 +16,8 @@ pub struct RunData {
     pub title: String,
     /// The law, from `summary.json` (the folder's name without one).
     pub law: String,
+    /// The scene's name, from `summary.json`.
+    pub scene_name: Option<String>,
     pub steps: Table,
     pub features: Option<Table>,
     pub weights: Option<Table>,
@@ -39,7 +41,8 @@ impl RunData {
                 .and_then(|s| s[k].as_str().map(String::from))
         };
         let law = field("law").unwrap_or_else(|| folder.clone());
-        let title = match field("scene") {
+        let scene_name = field("scene");
+        let title = match &scene_name {
             Some(scene) => format!("{scene} · {law}"),
             None => law.clone(),
         };
@@ -70,6 +73,7 @@ impl RunData {
         Ok(Self {
             title,
             law,
+            scene_name,
             steps,
             features,
             weights,
