@@ -47,6 +47,43 @@ pub struct Proposed {
     estimator: HomographyEstimator,
     reference: ReferencePoint,
     gains: ProposedGains,
+    /// `[control] translation_gate`: [`gate`] in fused mode.
+    gated: bool,
+    /// The translation this step should measure, from the last one and the twist commanded
+    /// then: [`gate`].
+    predicted: Option<Vector3<f64>>,
+    dt: f64,
+    /// [`gate`]'s least radius: [`GATE_FLOOR`] x `desired_depth`.
+    gate_floor: f64,
+}
+
+/// [`gate`]'s radius as a share of the predicted translation's length.
+pub const GATE_SHARE: f64 = 0.25;
+
+/// [`gate`]'s least radius per metre of `desired_depth`.
+pub const GATE_FLOOR: f64 = 1e-3;
+
+/// `[control] translation_gate` (not in the paper): the fused law's translation `t` (goal frame,
+/// `C*TC`) held to its prediction. The camera moved by the commanded twist, so this step's `t`
+/// should be `t_pred = t_prev + R_prev v_prev dt`, up to the rotation during the step and the
+/// estimate's noise; a measurement farther than `max(GATE_SHARE |t_pred|, floor)` from it is
+/// brought back to that distance along the same direction. Far from the goal the estimate's
+/// noise is a small share of `|t|` and nothing changes. Near the goal every plane's `m_i` is
+/// noise-dominated, the length of `t` comes out biased upwards and jumps (one plane's scale
+/// sample went from 4 to 70 mm for one step 3.7 mm from the goal on `wall-crossing`), and the
+/// law commands many times the oracle's speed; the gate bounds those jumps.
+pub fn gate(measured: Vector3<f64>, predicted: Option<Vector3<f64>>, floor: f64) -> Vector3<f64> {
+    let Some(p) = predicted else {
+        return measured;
+    };
+    let radius = (GATE_SHARE * p.norm()).max(floor);
+    let d = measured - p;
+    let len = d.norm();
+    if len <= radius || !len.is_finite() {
+        measured
+    } else {
+        p + d * (radius / len)
+    }
 }
 
 impl Proposed {
@@ -60,6 +97,10 @@ impl Proposed {
             estimator: HomographyEstimator::new(scene, params, mode),
             reference: ReferencePoint::new(scene.control.reference_feature),
             gains,
+            gated: scene.control.translation_gate,
+            predicted: None,
+            dt: scene.control.dt,
+            gate_floor: GATE_FLOOR * scene.control.desired_depth,
         }
     }
 }
@@ -125,8 +166,17 @@ impl Proposed {
     /// motion and the reference point.
     pub fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {
         let r = step.est.motion.r;
-        let t = step.est.motion.t_over_d * step.d_hat;
+        let measured = step.est.motion.t_over_d * step.d_hat;
+        let fused = self.gated && step.plane.is_none();
+        let t = if fused {
+            gate(measured, self.predicted, self.gate_floor)
+        } else {
+            measured
+        };
         let v = -(r.transpose() * t) * self.gains.v;
+        if fused {
+            self.predicted = Some(t + r * v * self.dt);
+        }
         let w_z = -self.gains.z * theta_u(&r).z;
         let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, step)?;
         let z = self.estimator.depth(f, &x, step);

@@ -82,6 +82,8 @@ pub struct Control {
     pub fixed_scale: bool,
     /// `[control] ibvs_depth`.
     pub ibvs_depth: crate::control::IbvsDepth,
+    /// `[control] translation_gate`.
+    pub translation_gate: bool,
     pub triplet: Option<[usize; 3]>,
     pub switch_det: f64,
     pub dt: f64,
@@ -401,6 +403,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         fused_homography: k.homography == spec::HomographySpec::Fused,
         fixed_scale: k.scale == spec::ScaleSpec::Fixed,
         ibvs_depth: k.ibvs_depth,
+        translation_gate: k.translation_gate,
         switch_det: non_negative(ctl.key("switch_det"), k.switch_det)?,
         triplet: match k.triplet {
             None => None,

@@ -248,6 +248,9 @@ pub struct ControlSpec {
     /// IBVS's goal depth of each point: `"estimated"` (default), `"goal-truth"` or
     /// `"desired-depth"`.
     pub ibvs_depth: crate::control::IbvsDepth,
+    /// The fused `proposed` law holds each step's translation to its prediction from the last
+    /// step and the commanded twist (default false: the paper's law).
+    pub translation_gate: bool,
 }
 
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -287,6 +290,7 @@ impl Default for ControlSpec {
             switch_det: 0.01,
             scale: ScaleSpec::Paper,
             ibvs_depth: crate::control::IbvsDepth::Estimated,
+            translation_gate: false,
         }
     }
 }

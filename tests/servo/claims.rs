@@ -412,3 +412,46 @@ fn a_run_held_at_the_goal_holds_with_the_mean_reverting_drift() {
         reverting.final_errors.translation
     );
 }
+
+/// Issue 18.6: near the goal (3 to 6 mm, where every plane's `m_i` is noise-dominated) the
+/// fused law's largest translation speed is many times its median there without
+/// `[control] translation_gate` (16.8 times on `wall-crossing`, 20 starts held for 500 steps)
+/// and at most 3 times with it (2.0 times); every run holds its 500 steps.
+#[test]
+fn the_translation_gate_bounds_the_near_goal_speed_of_the_fused_law() {
+    let mut base = common::shipped("wall-crossing.toml");
+    base.stop.translation = 1e-9;
+    base.control.max_steps = 500;
+    let mut ratios = Vec::new();
+    for gate in [false, true] {
+        base.control.translation_gate = gate;
+        let mut speeds = Vec::new();
+        for i in 0..20 {
+            let scene = servo::batch::run_scene(&base, 3, i).expect("a start");
+            let mut c = make_controller(LawKind::Proposed, &scene);
+            let mut log = Share::default();
+            let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
+            assert_eq!(out.status, Status::MaxSteps, "run {i}: {}", out.reason);
+            speeds.extend(
+                log.twists
+                    .iter()
+                    .zip(&log.errors)
+                    .filter(|(_, e)| (0.003..0.006).contains(*e))
+                    .map(|(t, _)| t.fixed_rows::<3>(0).norm()),
+            );
+        }
+        speeds.sort_by(f64::total_cmp);
+        assert!(
+            speeds.len() > 100,
+            "{} steps 3-6 mm from the goal",
+            speeds.len()
+        );
+        ratios.push(speeds[speeds.len() - 1] / speeds[speeds.len() / 2]);
+    }
+    eprintln!(
+        "wall-crossing 3-6 mm from the goal: largest / median speed {:.1} without the gate, {:.1} with it",
+        ratios[0], ratios[1]
+    );
+    assert!(ratios[0] > 5.0, "without the gate: {}", ratios[0]);
+    assert!(ratios[1] <= 3.0, "with the gate: {}", ratios[1]);
+}
