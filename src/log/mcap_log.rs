@@ -6,13 +6,13 @@
 //! | `/tf` | `foxglove.FrameTransforms` (world -> camera, world -> goal_camera) | every step |
 //! | `/camera/calibration` | `foxglove.CameraCalibration` (frame `camera`) | every step |
 //! | `/camera/annotations` | `foxglove.ImageAnnotations` (measured and true points) | every step |
-//! | `/camera/goal` | `foxglove.ImageAnnotations` (goal points) | first step, then every 50 |
+//! | `/camera/goal` | `foxglove.ImageAnnotations` (goal points, the image frame) | first step, then every 50 |
 //! | `/camera/trails` | `foxglove.ImageAnnotations` (short trails of the measured points) | every 5 steps |
 //! | `/twist` | `servotwist.ServoTwist` | every step |
 //! | `/errors` | `servoerrors.ServoErrors` | every step |
 //! | `/weights` | `servoweights.ServoWeights` | every step |
 //! | `/scene` | `foxglove.SceneUpdate` (planes, features, both frusta; at the end the reconstructed planes) | first step, then every 50, and the last |
-//! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 25 steps and the last |
+//! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 5 steps and the last |
 //! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
 
 use super::{protobuf, Compression};
@@ -78,7 +78,7 @@ pub struct ServoWeights {
 }
 
 const SCENE_EVERY: u32 = 50;
-const PATH_EVERY: u32 = 25;
+const PATH_EVERY: u32 = 5;
 /// The stored path is halved (every other point kept) when it reaches this many points.
 const PATH_CAP: usize = 1024;
 const TRAIL_LEN: usize = 8;
@@ -196,6 +196,11 @@ pub struct McapLog {
     /// the goal points and of the trails.
     point_heads: [PointsAnnotation; 2],
     goal_head: PointsAnnotation,
+    /// The image frame, a line loop drawn with the goal points (a feature leaving the view is
+    /// seen crossing it).
+    frame_head: PointsAnnotation,
+    /// The image's width and height, pixels.
+    image_size: (f64, f64),
     trails_head: PointsAnnotation,
     /// The planes' names, for `/weights`.
     plane_names: Vec<String>,
@@ -299,6 +304,13 @@ impl McapLog {
                 dots(color(1.0, 0.2, 0.2, 1.0), 4.0),
             ],
             goal_head: dots(color(0.2, 0.5, 1.0, 1.0), 6.0),
+            frame_head: PointsAnnotation {
+                r#type: points_annotation::Type::LineLoop as i32,
+                outline_color: color(0.9, 0.9, 0.9, 1.0),
+                thickness: 2.0,
+                ..Default::default()
+            },
+            image_size: (scene.camera.width as f64, scene.camera.height as f64),
             trails_head: trails,
             plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
             scene_bytes: encoded_scene(scene)?,
@@ -408,8 +420,16 @@ impl McapLog {
         if rec.step.is_multiple_of(SCENE_EVERY) {
             let goal = &mut self.goal_head;
             goal.timestamp = ts;
+            let frame = &mut self.frame_head;
+            frame.timestamp = ts;
+            let (w, h) = self.image_size;
             self.goal_annotations.log_encoded(&mut self.buf, ns, |b| {
-                protobuf::encode_list(b, goal, pixels(rec.goal_px))
+                protobuf::encode_list(b, goal, pixels(rec.goal_px))?;
+                protobuf::encode_list(b, frame, |out| {
+                    for (x, y) in [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)] {
+                        out.push(x, y);
+                    }
+                })
             })?;
         }
         let grows = rec.step.is_multiple_of(TRAIL_EVERY);

@@ -623,3 +623,84 @@ fn a_run_records_its_provenance_in_the_summary_and_the_mcap() {
         .expect("the scene attachment");
     assert!(&scene.data[..] == std::fs::read(&scene_path).unwrap().as_slice());
 }
+
+/// `configs/foxglove-layout.json`: every panel of the layout tree has its configuration, and
+/// every topic a panel reads (plot paths, the log panel's topic, the image panel's calibration
+/// and annotations, the 3D panel's topics) is a channel of a run's `run.mcap`, the `/events` log and the image error
+/// among them; the weights plot covers `MAX_JOINT_PLANES` planes.
+#[test]
+fn the_foxglove_layout_reads_only_topics_a_run_writes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let r = run_into(&tmp.path().join("run"), 7);
+    let bytes = std::fs::read(r.dir.join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let topics: std::collections::BTreeSet<String> =
+        summary.channels.values().map(|c| c.topic.clone()).collect();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/foxglove-layout.json");
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let configs = layout["configById"].as_object().unwrap();
+    fn panels(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::String(id) => out.push(id.clone()),
+            serde_json::Value::Object(m) => {
+                for k in ["first", "second"] {
+                    panels(&m[k], out);
+                }
+            }
+            other => panic!("not a layout node: {other}"),
+        }
+    }
+    let mut ids = Vec::new();
+    panels(&layout["layout"], &mut ids);
+    assert!(ids.len() >= 7, "{ids:?}");
+    let mut read = Vec::new();
+    for id in &ids {
+        let config = configs
+            .get(id)
+            .unwrap_or_else(|| panic!("{id} has no configuration"));
+        for p in config["paths"].as_array().into_iter().flatten() {
+            let value = p["value"].as_str().unwrap();
+            read.push(value[..value.find('.').unwrap_or(value.len())].to_string());
+        }
+        if let Some(t) = config["topicToRender"].as_str() {
+            read.push(t.to_string());
+        }
+        if let Some(t) = config["imageMode"]["calibrationTopic"].as_str() {
+            read.push(t.to_string());
+        }
+        read.extend(
+            config["imageMode"]["annotations"]
+                .as_object()
+                .into_iter()
+                .flat_map(|m| m.keys().cloned()),
+        );
+        read.extend(
+            config["topics"]
+                .as_object()
+                .into_iter()
+                .flat_map(|m| m.keys().cloned()),
+        );
+    }
+    for topic in &read {
+        assert!(
+            topics.contains(topic),
+            "the layout reads {topic}, not in {topics:?}"
+        );
+    }
+    for topic in ["/events", "/errors", "/weights", "/twist", "/camera/goal"] {
+        assert!(read.iter().any(|t| t == topic), "no panel reads {topic}");
+    }
+    let weights = configs["Plot!weights"]["paths"].as_array().unwrap();
+    assert_eq!(
+        weights.len(),
+        servo::vision::subspace::MAX_JOINT_PLANES,
+        "weights plot"
+    );
+    let errors: Vec<&str> = configs
+        .values()
+        .flat_map(|c| c["paths"].as_array().into_iter().flatten())
+        .filter_map(|p| p["value"].as_str())
+        .collect();
+    assert!(errors.contains(&"/errors.image_px") && errors.contains(&"/errors.visible"));
+}
