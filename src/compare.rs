@@ -97,12 +97,17 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
     let mut rows = Vec::new();
     let entries = std::fs::read_dir(dir)
         .map_err(|e| io::Error::new(e.kind(), format!("cannot read {}: {e}", dir.display())))?;
+    let named =
+        |path: &Path, e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
     for entry in entries {
-        let path = entry?.path().join("summary.json");
+        let path = entry
+            .map_err(|e| named(dir, e))?
+            .path()
+            .join("summary.json");
         if !path.is_file() {
             continue;
         }
-        let text = std::fs::read_to_string(&path)?;
+        let text = std::fs::read_to_string(&path).map_err(|e| named(&path, e))?;
         let s: SummaryView = serde_json::from_str(&text).map_err(|e| {
             io::Error::new(
                 io::ErrorKind::InvalidData,

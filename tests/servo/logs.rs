@@ -704,3 +704,22 @@ fn the_foxglove_layout_reads_only_topics_a_run_writes() {
         .collect();
     assert!(errors.contains(&"/errors.image_px") && errors.contains(&"/errors.visible"));
 }
+
+/// Issue 22.6: `compare` names the file it cannot read (a law folder's `summary.json` that is
+/// not UTF-8), exit 1.
+#[test]
+fn compare_names_a_summary_it_cannot_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir(tmp.path().join("proposed")).unwrap();
+    std::fs::write(tmp.path().join("proposed/summary.json"), [0xff, 0xfe]).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_servo"))
+        .args(["compare", tmp.path().to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("proposed/summary.json") && err.contains("UTF-8"),
+        "{err}"
+    );
+}
