@@ -539,13 +539,24 @@ impl McapLog {
     pub fn finish(mut self) -> io::Result<()> {
         self.log_path(stamp(self.last_t).total_nanos())?;
         if let Some(h) = self.handle.take() {
-            let w = h
-                .close()
-                .map_err(|e| io::Error::other(format!("cannot finish run.mcap: {e}")))?;
+            let w = h.close().map_err(|e| finish_error(&e))?;
             w.into_inner().map_err(|e| e.into_error())?;
         }
         Ok(())
     }
+}
+
+/// The error of closing `run.mcap`, named by its cause: the I/O error in its chain of sources
+/// (a full disk, a file-size limit) with its kind, or else the library's own message.
+fn finish_error(e: &(dyn std::error::Error + 'static)) -> io::Error {
+    let mut cause = Some(e);
+    while let Some(c) = cause {
+        if let Some(io) = c.downcast_ref::<io::Error>() {
+            return io::Error::new(io.kind(), format!("cannot finish run.mcap: {io}"));
+        }
+        cause = c.source();
+    }
+    io::Error::other(format!("cannot finish run.mcap: {e}"))
 }
 
 /// The bytes of the static scene's message.

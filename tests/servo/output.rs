@@ -346,6 +346,65 @@ fn a_file_size_limit_and_endless_scene_files_are_clear_errors() {
     assert!(err.contains("not UTF-8"), "{err}");
 }
 
+/// Issue 22.6: a file-size limit met by `run.mcap` alone (above every CSV table, below the MCAP
+/// log) names the MCAP file and the cause, not the library's generic I/O message; nothing is
+/// left.
+#[test]
+fn a_log_that_cannot_be_finished_names_run_mcap_and_the_cause() {
+    use std::os::unix::process::CommandExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml");
+    let (code, err) = servo(
+        tmp.path(),
+        &["run", scene.to_str().unwrap(), "--out", "free", "--quiet"],
+    );
+    assert_eq!(code, 0, "{err}");
+    let size = |f: &str| {
+        std::fs::metadata(tmp.path().join("free").join(f))
+            .unwrap()
+            .len()
+    };
+    let (largest_csv, mcap) = (
+        size("features.csv").max(size("weights.csv")),
+        size("run.mcap"),
+    );
+    assert!(largest_csv < mcap, "{largest_csv} {mcap}");
+    let limit = (largest_csv + mcap) / 2;
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_servo"));
+    cmd.current_dir(tmp.path()).args([
+        "run",
+        scene.to_str().unwrap(),
+        "--out",
+        "limited",
+        "--quiet",
+    ]);
+    // SAFETY: setrlimit and signal are async-signal-safe; nothing else runs in the child.
+    unsafe {
+        cmd.pre_exec(move || {
+            let lim = libc::rlimit {
+                rlim_cur: limit,
+                rlim_max: limit,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("run.mcap") && err.contains("File too large"),
+        "{err}"
+    );
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left, ["free"], "{left:?}");
+}
+
 /// Issue 22.6: a batch whose own table cannot grow (its journal past `ulimit -f`, as on a full
 /// disk) stops with exit 1 and the file's path; the folder never looks complete
 /// (`"complete": false`, no `runs.csv`, no temporary file left), and `--resume` with room
