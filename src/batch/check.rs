@@ -139,6 +139,7 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
         start: None,
         status: s["status"].as_str().unwrap_or_default().to_string(),
         steps: s["steps"].as_u64().unwrap_or(0),
+        reason: s["reason"].as_str().unwrap_or_default().to_string(),
         metrics: [
             num(&s["final_errors"]["translation"]),
             num(&s["final_errors"]["rotation_deg"]),

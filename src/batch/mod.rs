@@ -264,6 +264,7 @@ fn run_one(
             run_seed(opts.seed, run),
             None,
             "invalid_start",
+            "no start in view could be drawn".into(),
         ));
     };
     let start = s.start;
@@ -321,12 +322,17 @@ fn run_one(
             "run {run} of {}: {why}",
             law.name()
         ))),
-        Err(_) => Ok(RunRow::failed(
+        Err(panic) => Ok(RunRow::failed(
             run,
             law,
             s.noise.seed,
             Some(&start),
             "panicked",
+            panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "a panic without a message".into()),
         )),
     }
 }

@@ -33,9 +33,18 @@ const RUNS_PREFIX: [&str; 12] = [
     "run", "law", "seed", "x", "y", "z", "qw", "qx", "qy", "qz", "status", "steps",
 ];
 
-/// The columns of `runs.csv`: [`RUNS_PREFIX`] then [`METRICS`].
+/// The last column of `runs.csv`: what ended the run, in words (`summary.json`'s `reason`; for
+/// a run without a summary, why).
+const REASON: &str = "reason";
+
+/// The columns of `runs.csv`: [`RUNS_PREFIX`], [`METRICS`], then [`REASON`].
 pub fn runs_header() -> Vec<&'static str> {
-    RUNS_PREFIX.iter().chain(METRICS.iter()).copied().collect()
+    RUNS_PREFIX
+        .iter()
+        .chain(METRICS.iter())
+        .chain(std::iter::once(&REASON))
+        .copied()
+        .collect()
 }
 
 /// One run of one law.
@@ -50,6 +59,8 @@ pub struct RunRow {
     pub steps: u64,
     /// The [`METRICS`] columns, `None` when undefined.
     pub metrics: [Option<f64>; METRICS.len()],
+    /// What ended the run, in words.
+    pub reason: String,
 }
 
 fn finite(x: f64) -> Option<f64> {
@@ -91,11 +102,19 @@ impl RunRow {
                 finite(m.max_twist_jump_v),
                 finite(m.max_twist_jump_w),
             ],
+            reason: s.reason.clone(),
         }
     }
 
-    /// A run that produced no summary: `invalid_start` or `panicked`.
-    pub fn failed(run: u64, law: LawKind, seed: u64, start: Option<&Pose>, status: &str) -> Self {
+    /// A run that produced no summary: `invalid_start` or `panicked`, and why.
+    pub fn failed(
+        run: u64,
+        law: LawKind,
+        seed: u64,
+        start: Option<&Pose>,
+        status: &str,
+        reason: String,
+    ) -> Self {
         Self {
             run,
             law: law.name().into(),
@@ -104,6 +123,7 @@ impl RunRow {
             status: status.into(),
             steps: 0,
             metrics: [None; METRICS.len()],
+            reason,
         }
     }
 
@@ -121,6 +141,7 @@ impl RunRow {
         c.push(self.status.clone());
         c.push(self.steps.to_string());
         c.extend(self.metrics.iter().map(|&m| num(m)));
+        c.push(self.reason.clone());
         c
     }
 
@@ -435,6 +456,7 @@ fn parse_runs(input: impl io::Read, path: &Path) -> io::Result<Vec<RunRow>> {
             status: rec[10].to_string(),
             steps: int(11)?,
             metrics,
+            reason: rec[12 + METRICS.len()].to_string(),
         });
     }
     Ok(rows)

@@ -197,6 +197,26 @@ fn a_panicking_run_is_recorded_and_the_batch_completes() {
     }
     let text = std::fs::read_to_string(tmp.path().join("b/runs.csv")).unwrap();
     assert_eq!(text.matches(",panicked,").count(), 2);
+    // The `reason` column keeps the panic's message, and every other run's own reason.
+    let rows = servo::batch::read_runs(&tmp.path().join("b/runs.csv")).unwrap();
+    for r in &rows {
+        let expected = if r.run == 2 {
+            "fault injected into run 2".to_string()
+        } else {
+            let summary = done
+                .rows
+                .iter()
+                .find(|d| d.run == r.run && d.law == r.law)
+                .unwrap();
+            summary.reason.clone()
+        };
+        assert_eq!(r.reason, expected, "run {} {}", r.run, r.law);
+        assert!(!r.reason.is_empty(), "run {} {}: no reason", r.run, r.law);
+    }
+    assert!(
+        rows.iter().any(|r| r.reason.contains("stop thresholds")),
+        "{rows:?}"
+    );
 }
 
 /// Whether some 4 of the pixel pairs are in general position in both images: every triangle
