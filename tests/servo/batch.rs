@@ -2,25 +2,15 @@
 
 use crate::common;
 
-use servo::batch::{self, BatchOptions, Logs};
-use servo::control::LawKind;
+use servo::batch::{self, BatchOptions};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn options(out: PathBuf, shard: (u64, u64), jobs: usize) -> BatchOptions {
     BatchOptions {
-        runs: 12,
-        seed: 5,
-        laws: vec![LawKind::Proposed, LawKind::Pbvs],
         shard,
         jobs,
-        out,
-        logs: Logs::None,
-        compression: Default::default(),
-        force: false,
-        resume: false,
-        progress: false,
-        panic_on_run: None,
+        ..common::batch_options(out)
     }
 }
 

@@ -2,7 +2,7 @@
 
 use crate::common;
 
-use servo::batch::{self, BatchOptions, Logs};
+use servo::batch::{self, BatchOptions};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
 use servo::plot::PlotOptions;
@@ -142,16 +142,7 @@ fn runs_laws_and_batches_get_their_figures() {
     let opts = BatchOptions {
         runs: 6,
         seed: 1,
-        laws: vec![LawKind::Proposed, LawKind::Pbvs],
-        shard: (1, 1),
-        jobs: 2,
-        out: out.clone(),
-        logs: Logs::None,
-        compression: Default::default(),
-        force: false,
-        resume: false,
-        progress: false,
-        panic_on_run: None,
+        ..common::batch_options(out.clone())
     };
     batch::run_batch(&common::shipped("paper-fig4.toml"), &opts, None).unwrap();
     let files = servo::plot::plot(&out, &PlotOptions::default()).unwrap();

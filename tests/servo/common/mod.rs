@@ -43,3 +43,25 @@ pub fn shipped(name: &str) -> Scene {
         .join(name);
     Scene::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
+
+/// A 12-run batch of `proposed` and `pbvs` (seed 5, one shard, 2 jobs, no per-run logs) into
+/// `out`; tests change the fields they are about.
+pub fn batch_options(out: std::path::PathBuf) -> servo::batch::BatchOptions {
+    servo::batch::BatchOptions {
+        runs: 12,
+        seed: 5,
+        laws: vec![
+            servo::control::LawKind::Proposed,
+            servo::control::LawKind::Pbvs,
+        ],
+        shard: (1, 1),
+        jobs: 2,
+        out,
+        logs: servo::batch::Logs::None,
+        compression: Default::default(),
+        force: false,
+        resume: false,
+        progress: false,
+        panic_on_run: None,
+    }
+}
