@@ -27,7 +27,7 @@ fn batch(c: &mut Criterion) {
                     jobs,
                     out: out.path().join("batch"),
                     logs: Logs::None,
-                    compression: Default::default(),
+                    log_options: Default::default(),
                     force: true,
                     resume: false,
                     progress: false,

@@ -1,7 +1,7 @@
 //! One run of a scene with one law, end to end: controller, loop, logs in an atomic folder.
 
 use crate::control::{make_controller, LawKind};
-use crate::log::{Compression, Kind, OutputDir, RunLog, Summary};
+use crate::log::{Kind, LogOptions, OutputDir, RunLog, Summary};
 use crate::scene::Scene;
 use crate::sim::{self, Recorder, Status, StepRecord};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -19,8 +19,8 @@ pub struct RunOptions {
     pub force: bool,
     /// Show a progress bar (only drawn on a terminal, for runs longer than a second).
     pub progress: bool,
-    /// Chunk compression of `run.mcap`.
-    pub compression: Compression,
+    /// What the logs hold (compression, rendered images, thinning).
+    pub logs: LogOptions,
 }
 
 /// A finished run: its summary and where its logs are.
@@ -78,7 +78,7 @@ pub fn run(
 ) -> std::io::Result<RunReport> {
     let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
     let dir = OutputDir::create(&target, opts.force, Kind::Run)?;
-    let mut log = RunLog::create(&dir.file(""), scene, law.name(), opts.compression)?;
+    let mut log = RunLog::create(&dir.file(""), scene, law.name(), &opts.logs)?;
     let mut controller = make_controller(law, scene);
     let show = opts.progress && std::io::stderr().is_terminal();
     let outcome = {
@@ -113,6 +113,8 @@ pub fn run(
     crate::log::create_new(&dir.file("summary.json"))?.write_all(summary.to_json().as_bytes())?;
     // The scene as read (the run's start may differ: batches draw it; summary.json has it).
     crate::log::create_new(&dir.file("scene.toml"))?.write_all(scene.source.as_bytes())?;
+    crate::log::create_new(&dir.file("foxglove-layout.json"))?
+        .write_all(crate::log::layout::for_scene(scene).as_bytes())?;
     let dir = dir.commit()?;
     Ok(RunReport { summary, dir })
 }

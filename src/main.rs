@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use servo::batch::{self, BatchOptions, Logs};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
-use servo::log::Compression;
+use servo::log::{Compression, LogOptions};
 use servo::scene::Scene;
 use servo::world::World;
 use std::path::PathBuf;
@@ -28,7 +28,8 @@ enum Command {
     Run {
         /// Scene file (TOML).
         scene: PathBuf,
-        /// Law(s) to run instead of the scene's `[control] law`, comma-separated.
+        /// Law(s) to run instead of the scene's `[control] law`, comma-separated: pbvs-oracle,
+        /// proposed, pbvs, 2.5d, single-plane, ibvs, virtual-parallax.
         #[arg(long, value_delimiter = ',')]
         law: Vec<String>,
         /// Output folder (default `runs/<scene>/<law>`; with several laws, `DIR/<law>`).
@@ -43,6 +44,15 @@ enum Command {
         /// Chunk compression of run.mcap: none (fastest), lz4, or zstd (2.5x smaller).
         #[arg(long, default_value = "none")]
         mcap_compression: String,
+        /// The camera's view (the planes, rendered) on /camera/image of run.mcap every N steps
+        /// and at the last; 0 for none.
+        #[arg(long, value_name = "N", default_value_t = LogOptions::IMAGE_EVERY)]
+        image_every: u32,
+        /// Log the rows (CSV) and per-step messages (MCAP) of every N-th step only, and of
+        /// every step with an event and the last; summary.json still covers every step.
+        #[arg(long, value_name = "N", default_value_t = 1,
+              value_parser = clap::value_parser!(u32).range(1..))]
+        log_every: u32,
         /// Replay run RUN of `servo batch --seed SEED` on this scene (the same start pose and
         /// noise) with every log; default output where `servo batch --logs full` writes it,
         /// `runs/<scene>/batch/runs/<RUN>/<law>`.
@@ -64,7 +74,8 @@ enum Command {
         /// Batch seed: run i uses a seed derived from (seed, i) only.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Law(s), comma-separated (default: the scene's).
+        /// Law(s), comma-separated (default: the scene's): pbvs-oracle, proposed, pbvs, 2.5d,
+        /// single-plane, ibvs, virtual-parallax.
         #[arg(long, value_delimiter = ',')]
         law: Vec<String>,
         /// K/M: run only the K-th of M disjoint slices (K from 1).
@@ -82,6 +93,15 @@ enum Command {
         /// Chunk compression of each run.mcap (with --logs full): none (fastest), lz4, or zstd (2.5x smaller).
         #[arg(long, default_value = "none")]
         mcap_compression: String,
+        /// With --logs full: the camera's view on /camera/image of each run.mcap every N steps
+        /// and at the last; 0 for none.
+        #[arg(long, value_name = "N", default_value_t = LogOptions::IMAGE_EVERY)]
+        image_every: u32,
+        /// With --logs full: log every N-th step of each run only (and steps with events, and
+        /// the last); runs.csv and summaries still cover every step.
+        #[arg(long, value_name = "N", default_value_t = 1,
+              value_parser = clap::value_parser!(u32).range(1..))]
+        log_every: u32,
         /// Replace an existing batch in the output folder.
         #[arg(long)]
         force: bool,
@@ -124,8 +144,12 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// Replace an existing batch folder servo wrote (as `servo batch --force`).
         #[arg(long)]
         force: bool,
+        /// No summary line.
+        #[arg(long, short)]
+        quiet: bool,
         /// Merge the shards given even if some of the batch's are missing (the merged
         /// batch.json then says `"partial": true` and is not complete).
         #[arg(long)]
@@ -133,6 +157,14 @@ enum Command {
     },
     /// Check a batch's (or one run's) metrics against a baseline: exit 0 if every bound holds,
     /// 1 if some regressed, 2 on a malformed baseline.
+    #[command(
+        after_help = "Metrics (the columns of aggregate.csv; for a run folder, of its \
+        one-run aggregate): runs, converged, convergence_rate, median_steps, p95_steps, \
+        median_err_t, p95_err_t, median_err_r_deg, p95_err_r_deg, median_max_path_deviation, \
+        median_path_length_ratio, median_image_deviation_px, median_reference_deviation_px, \
+        view_exits, max_twist_jump.\n\nA bound is \">= v\", \"<= v\", \"> v\", \"< v\" or \
+        \"== v\", e.g.\n  [proposed]\n  convergence_rate = \">= 0.95\"\n  p95_steps = \"<= 400\""
+    )]
     Check {
         /// A batch folder (runs.csv) or a run folder (summary.json).
         dir: PathBuf,
@@ -244,6 +276,8 @@ fn main() -> ExitCode {
             out,
             logs,
             mcap_compression,
+            image_every,
+            log_every,
             force,
             resume,
             quiet,
@@ -298,7 +332,11 @@ fn main() -> ExitCode {
                     jobs,
                     out,
                     logs,
-                    compression,
+                    log_options: LogOptions {
+                        compression,
+                        image_every,
+                        log_every,
+                    },
                     force,
                     resume,
                     progress: !quiet,
@@ -389,9 +427,13 @@ fn main() -> ExitCode {
             dirs,
             out,
             force,
+            quiet,
             partial,
         } => match batch::merge(&dirs, &out, force, partial) {
             Ok((rows, state)) => {
+                if quiet {
+                    return ExitCode::SUCCESS;
+                }
                 eprintln!(
                     "merged {} rows from {} folders -> {}{}",
                     rows.len(),
@@ -531,6 +573,8 @@ fn main() -> ExitCode {
             force,
             quiet,
             mcap_compression,
+            image_every,
+            log_every,
             batch_run,
         } => {
             let compression = match parse_compression(&mcap_compression) {
@@ -577,7 +621,11 @@ fn main() -> ExitCode {
                     out,
                     force,
                     progress: !quiet,
-                    compression,
+                    logs: LogOptions {
+                        compression,
+                        image_every,
+                        log_every,
+                    },
                 };
                 match experiment::run(&scene, *l, &opts, Some(&INTERRUPT)) {
                     Ok(r) => {

@@ -80,8 +80,8 @@ pub struct BatchOptions {
     pub jobs: usize,
     pub out: PathBuf,
     pub logs: Logs,
-    /// Chunk compression of each `run.mcap` (with full logs).
-    pub compression: crate::log::Compression,
+    /// What each run's logs hold (with full logs).
+    pub log_options: crate::log::LogOptions,
     pub force: bool,
     /// Continue an interrupted batch in `out`: keep its finished runs, run the others.
     pub resume: bool,
@@ -290,7 +290,7 @@ fn run_one(
                         out: Some(folder(false)?),
                         force: opts.resume,
                         progress: false,
-                        compression: opts.compression,
+                        logs: opts.log_options,
                     };
                     crate::experiment::run(&s, law, &o, interrupt)
                         .map(|r| r.summary)

@@ -14,16 +14,21 @@
 //! | `/scene` | `foxglove.SceneUpdate` (planes, features, both frusta; at the end the reconstructed planes) | first step, then every 50, and the last |
 //! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 5 steps and the last |
 //! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
+//! | `/camera/image` | `foxglove.CompressedImage` (PNG: the planes as the camera sees them) | every `image_every` steps and the last |
+//!
+//! "Every step" means every logged step ([`LogOptions::log_every`]); the cadences of `/scene`,
+//! `/camera/goal`, `/camera/trails` and `/camera_path` count logged steps.
 
-use super::{protobuf, Compression};
+use super::{protobuf, Compression, LogOptions};
 use crate::geometry::{Intrinsics, Pose};
 use crate::scene::Scene;
 use crate::sim::StepRecord;
+use crate::world::{Renderer, PLANE_COLORS};
 use foxglove::schemas::{
-    line_primitive, log, points_annotation, CameraCalibration, Color, FrameTransform,
-    FrameTransforms, ImageAnnotations, LinePrimitive, Log, Point2, Point3, PointsAnnotation,
-    Pose as FxPose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive,
-    Timestamp, TriangleListPrimitive, Vector3,
+    line_primitive, log, points_annotation, CameraCalibration, Color, CompressedImage,
+    FrameTransform, FrameTransforms, ImageAnnotations, LinePrimitive, Log, Point2, Point3,
+    PointsAnnotation, Pose as FxPose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
+    TextPrimitive, Timestamp, TriangleListPrimitive, Vector3,
 };
 use foxglove::{
     Context, Encode, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata,
@@ -76,6 +81,10 @@ pub struct PlaneWeight {
 pub struct ServoWeights {
     pub planes: Vec<PlaneWeight>,
 }
+
+/// A picture of `/camera/image` is rendered again once a polygon corner has moved by this many
+/// pixels since the last one (near the goal the camera hardly moves: most pictures are resent).
+const SAME_VIEW_PX: f64 = 0.5;
 
 const SCENE_EVERY: u32 = 50;
 const PATH_EVERY: u32 = 5;
@@ -190,6 +199,21 @@ pub struct McapLog {
     scene_channel: Topic<SceneUpdate>,
     path_channel: Topic<SceneUpdate>,
     events: Topic<Log>,
+    image: Topic<CompressedImage>,
+    /// The view of `/camera/image`, with its cadence (`None`: no images).
+    renderer: Option<Renderer>,
+    image_every: u32,
+    /// The step of the next picture, and the last step pictured.
+    next_image: u32,
+    last_image: Option<u32>,
+    /// The last picture rendered and the pose it was rendered from: sent again while no
+    /// polygon corner moves by [`SAME_VIEW_PX`] from it.
+    last_picture: Option<(Pose, CompressedImage)>,
+    /// The last step logged and its camera pose (the last picture is of it).
+    last_step: u32,
+    last_pose: Pose,
+    /// Steps logged so far: the cadence of the slower topics.
+    records: u32,
     tf_message: FrameTransforms,
     calibration_message: CameraCalibration,
     /// The fields but the points of the true and measured points (`/camera/annotations`), of
@@ -217,11 +241,11 @@ impl McapLog {
         path: &Path,
         scene: &Scene,
         law: &str,
-        compression: Compression,
+        log_options: &LogOptions,
     ) -> io::Result<Self> {
         let context = Context::new();
         let options = McapWriteOptions::new()
-            .compression(match compression {
+            .compression(match log_options.compression {
                 Compression::None => None,
                 Compression::Lz4 => Some(McapCompression::Lz4),
                 Compression::Zstd => Some(McapCompression::Zstd),
@@ -246,6 +270,8 @@ impl McapLog {
             ("git_commit", p.git_commit),
             ("law", law.to_string()),
             ("seed", scene.noise.seed.to_string()),
+            ("log_every", log_options.log_every.max(1).to_string()),
+            ("image_every", log_options.image_every.to_string()),
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
@@ -289,6 +315,15 @@ impl McapLog {
             scene_channel: Topic::new(&context, "/scene"),
             path_channel: Topic::new(&context, "/camera_path"),
             events: Topic::new(&context, "/events"),
+            image: Topic::new(&context, "/camera/image"),
+            renderer: (log_options.image_every > 0).then(|| Renderer::new(scene)),
+            image_every: log_options.image_every,
+            next_image: 0,
+            last_image: None,
+            last_picture: None,
+            last_step: 0,
+            last_pose: scene.start,
+            records: 0,
             _context: context,
             handle: Some(handle),
             buf: Vec::with_capacity(1 << 16),
@@ -364,10 +399,11 @@ impl McapLog {
         for e in rec.events {
             self.event(log::Level::Info, e)?;
         }
-        if rec.step.is_multiple_of(SCENE_EVERY) {
+        let k = self.records;
+        if k.is_multiple_of(SCENE_EVERY) {
             self.scene_channel.log_bytes(&self.scene_bytes, ns);
         }
-        if rec.step.is_multiple_of(self.path_stride) {
+        if k.is_multiple_of(self.path_stride) {
             let at = point3(&rec.pose.translation.vector);
             let path = self.path();
             path.push(at);
@@ -380,10 +416,55 @@ impl McapLog {
                 self.path_stride *= 2;
             }
         }
-        if rec.step.is_multiple_of(PATH_EVERY) {
+        if k.is_multiple_of(PATH_EVERY) {
             self.log_path(ns)?;
         }
+        if self.renderer.is_some() && rec.step >= self.next_image {
+            self.log_image(rec.step, rec.pose, rec.t)?;
+            self.next_image = (rec.step / self.image_every + 1) * self.image_every;
+        }
+        (self.last_step, self.last_pose) = (rec.step, *rec.pose);
+        self.records += 1;
         Ok(())
+    }
+
+    /// `/camera/image`: the planes seen from `pose`, as a PNG (the last one again when the view
+    /// is the same within [`SAME_VIEW_PX`]).
+    fn log_image(&mut self, step: u32, pose: &Pose, t: f64) -> io::Result<()> {
+        let Some(renderer) = &mut self.renderer else {
+            return Ok(());
+        };
+        self.last_image = Some(step);
+        let (ts, ns) = (Some(stamp(t)), stamp(t).total_nanos());
+        if let Some((at, message)) = &mut self.last_picture {
+            if renderer.same_view(at, pose, SAME_VIEW_PX) {
+                message.timestamp = ts;
+                return self.image.log(&mut self.buf, message, ns);
+            }
+        }
+        let picture = renderer.render(pose);
+        let mut png = Vec::with_capacity(1 << 16);
+        let failed = |e: png::EncodingError| {
+            io::Error::other(format!("cannot encode the view at step {step}: {e}"))
+        };
+        // An indexed PNG: a byte a pixel to filter and compress, not three.
+        let mut encoder = png::Encoder::new(&mut png, picture.width, picture.height);
+        encoder.set_color(png::ColorType::Indexed);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_palette(picture.palette);
+        encoder.set_compression(png::Compression::Fast);
+        encoder.set_filter(png::FilterType::Sub);
+        let mut writer = encoder.write_header().map_err(failed)?;
+        writer.write_image_data(picture.indices).map_err(failed)?;
+        writer.finish().map_err(failed)?;
+        let message = CompressedImage {
+            timestamp: ts,
+            frame_id: "camera".into(),
+            data: png.into(),
+            format: "png".into(),
+        };
+        let (_, message) = self.last_picture.insert((*pose, message));
+        self.image.log(&mut self.buf, message, ns)
     }
 
     /// `/weights`: a row for each plane weighed at this step, in their order.
@@ -417,7 +498,7 @@ impl McapLog {
             protobuf::encode_list(b, truth, pixels(&rec.frame.true_px))?;
             protobuf::encode_list(b, measured, pixels(&rec.frame.measured_px))
         })?;
-        if rec.step.is_multiple_of(SCENE_EVERY) {
+        if self.records.is_multiple_of(SCENE_EVERY) {
             let goal = &mut self.goal_head;
             goal.timestamp = ts;
             let frame = &mut self.frame_head;
@@ -432,7 +513,7 @@ impl McapLog {
                 })
             })?;
         }
-        let grows = rec.step.is_multiple_of(TRAIL_EVERY);
+        let grows = self.records.is_multiple_of(TRAIL_EVERY);
         for (f, trail) in self.trails.iter_mut().enumerate() {
             match rec.frame.measured_px[f] {
                 None => trail.clear(),
@@ -537,7 +618,12 @@ impl McapLog {
 
     /// Writes the final path and closes the file (summary and indexes).
     pub fn finish(mut self) -> io::Result<()> {
-        self.log_path(stamp(self.last_t).total_nanos())?;
+        let ns = stamp(self.last_t).total_nanos();
+        if self.records > 0 && self.last_image != Some(self.last_step) {
+            let (step, pose) = (self.last_step, self.last_pose);
+            self.log_image(step, &pose, self.last_t)?;
+        }
+        self.log_path(ns)?;
         if let Some(h) = self.handle.take() {
             let w = h.close().map_err(|e| finish_error(&e))?;
             w.into_inner().map_err(|e| e.into_error())?;
@@ -657,21 +743,13 @@ fn frustum(c: &Intrinsics, depth: f64, id: &str, frame: &str, rgb: (f64, f64, f6
 /// feature points as small spheres, and both camera frusta.
 fn static_scene(scene: &Scene) -> SceneUpdate {
     let mut entities = Vec::new();
-    let palette = [
-        (0.9, 0.4, 0.3),
-        (0.3, 0.7, 0.4),
-        (0.3, 0.5, 0.9),
-        (0.9, 0.8, 0.3),
-        (0.7, 0.4, 0.9),
-        (0.3, 0.8, 0.8),
-    ];
     let extent = scene
         .features
         .iter()
         .map(|f| (f.position - scene.goal.translation.vector).norm())
         .fold(0.0, f64::max);
     for (i, plane) in scene.planes.iter().enumerate() {
-        let (r, g, b) = palette[i % palette.len()];
+        let [r, g, b] = PLANE_COLORS[i % PLANE_COLORS.len()].map(|c| c as f64 / 255.0);
         let v = plane.polygon.vertices();
         let mut tri = Vec::new();
         for k in 1..v.len() - 1 {

@@ -2,6 +2,7 @@
 //! written into a folder that appears only once it is complete, by a thread of their own.
 
 mod csv_log;
+pub mod layout;
 mod mcap_log;
 mod output;
 mod protobuf;
@@ -14,6 +15,7 @@ use csv_log::CsvLog;
 use mcap_log::McapLog;
 pub use output::{
     create_dirs_within, create_new, write_atomic, Kind, OutputDir, FIGURES, FIGURES_FOLDER,
+    RUN_FILES,
 };
 pub use provenance::Provenance;
 pub use summary::{ReconstructedPlane, Summary};
@@ -28,6 +30,34 @@ pub enum Compression {
     None,
     Lz4,
     Zstd,
+}
+
+/// What the logs of a run hold, besides what every run writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LogOptions {
+    /// Chunk compression of `run.mcap`.
+    pub compression: Compression,
+    /// `/camera/image` of `run.mcap` (the rendered view) at the first logged step of every
+    /// `image_every` steps; 0 for none.
+    pub image_every: u32,
+    /// The per-step rows of the CSV tables and messages of `run.mcap` of every `log_every`-th
+    /// step (at least 1), of every step with an event, and of the last step.
+    pub log_every: u32,
+}
+
+impl LogOptions {
+    /// `--image-every` by default: 2.5 pictures a second at the usual 40 ms period.
+    pub const IMAGE_EVERY: u32 = 10;
+}
+
+impl Default for LogOptions {
+    fn default() -> Self {
+        Self {
+            compression: Compression::None,
+            image_every: Self::IMAGE_EVERY,
+            log_every: 1,
+        }
+    }
 }
 
 impl Compression {

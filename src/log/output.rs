@@ -30,13 +30,14 @@ pub enum Kind {
 }
 
 /// Files `servo run` writes into a run folder.
-pub const RUN_FILES: [&str; 6] = [
+pub const RUN_FILES: [&str; 7] = [
     "steps.csv",
     "features.csv",
     "weights.csv",
     "run.mcap",
     "summary.json",
     "scene.toml",
+    "foxglove-layout.json",
 ];
 
 /// Figures `servo plot` writes into the `figures` folder of a run, multi-law or batch folder

@@ -4,7 +4,7 @@
 //! batches are a fixed pool made at the start: a loop faster than its writer waits for one to
 //! come back rather than buffering the run.
 
-use super::{Compression, CsvLog, McapLog};
+use super::{CsvLog, LogOptions, McapLog};
 use crate::control::{PlaneReconstruction, WeightRow};
 use crate::geometry::{Pose, Twist};
 use crate::scene::Scene;
@@ -32,6 +32,11 @@ pub struct RunLog {
     writer: Option<JoinHandle<io::Result<()>>>,
     /// The steps not handed over yet.
     batch: Box<Batch>,
+    /// Steps logged: every `log_every`-th, those with events, and the last.
+    log_every: u32,
+    /// Whether the step after the batch's last (`steps[len]`) holds the latest step, not
+    /// logged (yet): logged at the end if it was the last.
+    staged: bool,
 }
 
 enum Message {
@@ -66,8 +71,13 @@ impl Batch {
         self.len == self.steps.len()
     }
 
-    fn push(&mut self, rec: &StepRecord) {
+    /// Copies `rec` into the slot after the batch's steps, not counted in yet.
+    fn stage(&mut self, rec: &StepRecord) {
         self.steps[self.len].fill(rec);
+    }
+
+    /// Counts the staged step in.
+    fn keep(&mut self) {
         self.len += 1;
     }
 }
@@ -158,10 +168,10 @@ impl RunLog {
         dir: &std::path::Path,
         scene: &Scene,
         law: &str,
-        compression: Compression,
+        options: &LogOptions,
     ) -> io::Result<Self> {
         let csv = CsvLog::create(dir, scene)?;
-        let mcap = McapLog::create(&dir.join("run.mcap"), scene, law, compression)?;
+        let mcap = McapLog::create(&dir.join("run.mcap"), scene, law, options)?;
         let (to_writer, input) = mpsc::sync_channel(POOL);
         let (recycle, recycled) = mpsc::channel();
         for _ in 1..POOL {
@@ -184,6 +194,8 @@ impl RunLog {
             recycled,
             writer: Some(writer),
             batch: Box::new(Batch::new(scene)),
+            log_every: options.log_every.max(1),
+            staged: false,
         })
     }
 
@@ -196,6 +208,9 @@ impl RunLog {
         level: Level,
         message: String,
     ) -> io::Result<()> {
+        if std::mem::take(&mut self.staged) {
+            self.batch.keep(); // the last step
+        }
         let sent = self.hand_over().and_then(|()| {
             self.send(Message::Finish(Box::new(End {
                 scene: scene.clone(),
@@ -249,9 +264,13 @@ impl RunLog {
 
 impl Recorder for RunLog {
     fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
-        self.batch.push(rec);
-        if self.batch.is_full() {
-            self.hand_over()?;
+        self.batch.stage(rec);
+        self.staged = !rec.step.is_multiple_of(self.log_every) && rec.events.is_empty();
+        if !self.staged {
+            self.batch.keep();
+            if self.batch.is_full() {
+                self.hand_over()?;
+            }
         }
         Ok(())
     }

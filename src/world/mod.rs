@@ -1,7 +1,9 @@
 //! The simulated world: which features a camera sees, and the noisy tracker that measures them.
 
+mod render;
 mod sensor;
 
+pub use render::{Picture, Renderer, PALETTE_LEN, PLANE_COLORS};
 pub use sensor::{Frame, Sensor};
 
 use crate::geometry::{Intrinsics, Pose};

@@ -137,7 +137,7 @@ fn handing_steps_to_the_log_writer_allocates_nothing() {
     s.control.max_steps = 1200;
     let tmp = tempfile::tempdir().unwrap();
     let before = allocations();
-    let log = servo::log::RunLog::create(tmp.path(), &s, "proposed", Default::default()).unwrap();
+    let log = servo::log::RunLog::create(tmp.path(), &s, "proposed", &Default::default()).unwrap();
     assert!(
         allocations() > before,
         "the buffers are made here: the count works"

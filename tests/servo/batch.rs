@@ -594,3 +594,38 @@ fn merge_and_resume_refuse_what_is_not_one_batch() {
     assert_ne!(code, 0);
     assert!(err.contains("scene_sha256"), "{err}");
 }
+
+/// The help of `run` and `batch` names every law, and that of `check` every metric a baseline
+/// can bound (the lists are written out in the help: this keeps them complete).
+#[test]
+fn the_help_names_every_law_and_every_metric() {
+    let words = |args: &[&str]| -> std::collections::BTreeSet<String> {
+        servo(args)
+            .1
+            .split(|c: char| c.is_whitespace() || ",:;()".contains(c))
+            .map(|w| w.trim_end_matches('.').to_string())
+            .collect()
+    };
+    for command in ["run", "batch"] {
+        let help = words(&[command, "--help"]);
+        for law in servo::control::LawKind::ALL {
+            assert!(
+                help.contains(law.name()),
+                "`servo {command} --help` does not name {}",
+                law.name()
+            );
+        }
+    }
+    let help = words(&["check", "--help"]);
+    for metric in &batch::AGGREGATE_HEADER[1..] {
+        assert!(
+            help.contains(*metric),
+            "`servo check --help` does not name {metric}"
+        );
+    }
+    let (_, merge) = servo(&["merge", "--help"]);
+    assert!(
+        merge.contains("--force      Replace") && merge.contains("--quiet"),
+        "{merge}"
+    );
+}

@@ -17,7 +17,7 @@ fn run_into(dir: &Path, seed: u64) -> experiment::RunReport {
         out: Some(dir.to_path_buf()),
         force: false,
         progress: false,
-        compression: Default::default(),
+        logs: Default::default(),
     };
     experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap()
 }
@@ -194,6 +194,7 @@ fn mcap_reads_back_indexed_with_the_expected_channels() {
         ("/twist", "servotwist.ServoTwist"),
         ("/errors", "servoerrors.ServoErrors"),
         ("/weights", "servoweights.ServoWeights"),
+        ("/camera/image", "foxglove.CompressedImage"),
     ];
     for (topic, schema) in expected {
         assert_eq!(
@@ -232,6 +233,149 @@ fn mcap_reads_back_indexed_with_the_expected_channels() {
     let steps = r.summary.steps as u64;
     assert_eq!(counts["/camera/goal"], steps.div_ceil(50));
     assert_eq!(counts["/camera/trails"], steps.div_ceil(5));
+    // The rendered view: every 10 steps and at the last.
+    let last = steps - 1;
+    assert_eq!(
+        counts["/camera/image"],
+        last / 10 + 1 + u64::from(!last.is_multiple_of(10))
+    );
+}
+
+/// A run of `scene` with `law` and these log options, into `dir`.
+fn run_with(
+    dir: &Path,
+    scene: &servo::scene::Scene,
+    law: LawKind,
+    logs: servo::log::LogOptions,
+) -> experiment::RunReport {
+    let opts = RunOptions {
+        out: Some(dir.to_path_buf()),
+        logs,
+        ..Default::default()
+    };
+    experiment::run(scene, law, &opts, None).unwrap()
+}
+
+#[test]
+fn the_camera_image_is_the_rendered_view_every_n_steps_and_at_the_last() {
+    use foxglove::Decode;
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    let every = |n| servo::log::LogOptions {
+        image_every: n,
+        ..Default::default()
+    };
+    let r = run_with(
+        &tmp.path().join("seven"),
+        &scene,
+        LawKind::Proposed,
+        every(7),
+    );
+    let dt_ns = (scene.control.dt * 1e9).round() as u64;
+    let images: Vec<_> = messages(&r.dir.join("run.mcap"))
+        .into_iter()
+        .filter(|m| m.0 == "/camera/image")
+        .collect();
+    let last = r.summary.steps as u64 - 1;
+    let mut want: Vec<u64> = (0..=last).step_by(7).collect();
+    if !last.is_multiple_of(7) {
+        want.push(last);
+    }
+    let steps: Vec<u64> = images.iter().map(|m| (m.1 + dt_ns / 2) / dt_ns).collect();
+    assert_eq!(steps, want, "the steps pictured");
+    let mut renderer = servo::world::Renderer::new(&scene);
+    for (k, (_, _, data)) in images.iter().enumerate() {
+        let msg = foxglove::schemas::CompressedImage::decode(&data[..]).unwrap();
+        assert_eq!(
+            (msg.format.as_str(), msg.frame_id.as_str()),
+            ("png", "camera")
+        );
+        let png = image::load_from_memory_with_format(&msg.data, image::ImageFormat::Png)
+            .unwrap()
+            .to_rgb8();
+        assert_eq!(png.dimensions(), (scene.camera.width, scene.camera.height));
+        if k == 0 {
+            // The first picture is the view from the start pose, pixel for pixel.
+            let view = renderer.render(&scene.start);
+            let want: Vec<u8> = (0..view.height)
+                .flat_map(|j| (0..view.width).flat_map(move |i| view.rgb(i, j)))
+                .collect();
+            assert_eq!(png.as_raw(), &want);
+        }
+    }
+    let none = run_with(
+        &tmp.path().join("none"),
+        &scene,
+        LawKind::Proposed,
+        every(0),
+    );
+    let topics: std::collections::BTreeSet<String> = messages(&none.dir.join("run.mcap"))
+        .into_iter()
+        .map(|m| m.0)
+        .collect();
+    assert!(!topics.contains("/camera/image") && topics.contains("/twist"));
+}
+
+#[test]
+fn log_every_thins_the_rows_but_keeps_every_event_and_the_last_step() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig3.toml");
+    let law = LawKind::SinglePlane; // it switches planes: steps with events
+    let full = run_with(&tmp.path().join("full"), &scene, law, Default::default());
+    let thin = run_with(
+        &tmp.path().join("thin"),
+        &scene,
+        law,
+        servo::log::LogOptions {
+            log_every: 10,
+            ..Default::default()
+        },
+    );
+    let read = |dir: &Path, f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
+    assert_eq!(
+        read(&full.dir, "summary.json"),
+        read(&thin.dir, "summary.json"),
+        "the summary covers every step either way"
+    );
+    // Events of the full run (but how it ended, at the last step): the steps of their log times.
+    let dt_ns = (scene.control.dt * 1e9).round() as u64;
+    let full_msgs = messages(&full.dir.join("run.mcap"));
+    let event_steps: Vec<u64> = full_msgs
+        .iter()
+        .filter(|m| m.0 == "/events")
+        .map(|m| (m.1 + dt_ns / 2) / dt_ns)
+        .collect();
+    let last = full.summary.steps as u64 - 1;
+    assert!(
+        event_steps.iter().any(|&s| s < last),
+        "the scene must switch planes: {event_steps:?}"
+    );
+    let kept = |step: u64| step.is_multiple_of(10) || step == last || event_steps.contains(&step);
+    for table in ["steps.csv", "features.csv", "weights.csv"] {
+        let (f, t) = (read(&full.dir, table), read(&thin.dir, table));
+        let want: Vec<&str> = f
+            .lines()
+            .enumerate()
+            .filter(|(k, line)| *k == 0 || kept(line.split(',').next().unwrap().parse().unwrap()))
+            .map(|(_, line)| line)
+            .collect();
+        assert_eq!(t.lines().collect::<Vec<_>>(), want, "{table}");
+    }
+    // The per-step topics hold the same steps, with the same messages.
+    let per_step = |msgs: &[(String, u64, Vec<u8>)]| -> Vec<(u64, Vec<u8>)> {
+        msgs.iter()
+            .filter(|m| m.0 == "/twist" || m.0 == "/errors")
+            .map(|m| (m.1, m.2.clone()))
+            .collect()
+    };
+    let thin_msgs = messages(&thin.dir.join("run.mcap"));
+    let want: Vec<_> = per_step(&full_msgs)
+        .into_iter()
+        .filter(|(ns, _)| kept((ns + dt_ns / 2) / dt_ns))
+        .collect();
+    assert_eq!(per_step(&thin_msgs), want);
+    let events = |msgs: &[(String, u64, Vec<u8>)]| msgs.iter().filter(|m| m.0 == "/events").count();
+    assert_eq!(events(&thin_msgs), events(&full_msgs));
 }
 
 #[test]
@@ -245,7 +389,7 @@ fn an_existing_folder_is_kept_without_force_and_only_a_run_folder_is_replaced_wi
         out: Some(dir.clone()),
         force: false,
         progress: false,
-        compression: Default::default(),
+        logs: Default::default(),
     };
     let err = experiment::run(&scene, LawKind::PbvsOracle, &opts, None).unwrap_err();
     assert!(err.to_string().contains("--force"), "{err}");
@@ -285,7 +429,7 @@ fn compare_tabulates_every_law_of_a_scene() {
             out: Some(tmp.path().join(law.name())),
             force: false,
             progress: false,
-            compression: Default::default(),
+            logs: Default::default(),
         };
         experiment::run(&scene, law, &opts, None).unwrap();
     }
@@ -319,7 +463,7 @@ fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
         out: Some(out),
         force: false,
         progress: false,
-        compression: Default::default(),
+        logs: Default::default(),
     };
     let err = experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap_err();
     assert!(err.to_string().contains("cannot create"), "{err}");
@@ -334,7 +478,7 @@ fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
         out: Some(outside.clone()),
         force: false,
         progress: false,
-        compression: Default::default(),
+        logs: Default::default(),
     };
     experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
     assert!(outside.join("summary.json").is_file());
@@ -359,7 +503,10 @@ fn every_mcap_compression_holds_the_same_messages() {
     let run = |name: &str, compression: Compression| {
         let opts = RunOptions {
             out: Some(tmp.path().join(name)),
-            compression,
+            logs: servo::log::LogOptions {
+                compression,
+                ..Default::default()
+            },
             ..Default::default()
         };
         experiment::run(&scene, LawKind::Proposed, &opts, None)
@@ -512,7 +659,7 @@ fn the_reference_deviation_follows_one_feature_the_same_for_every_law() {
             out: Some(tmp.path().join(law.name())),
             force: false,
             progress: false,
-            compression: Default::default(),
+            logs: Default::default(),
         };
         let r = experiment::run(&scene, law, &opts, None).unwrap();
         let mut rd = csv::Reader::from_path(r.dir.join("features.csv")).unwrap();
@@ -628,17 +775,9 @@ fn a_run_records_its_provenance_in_the_summary_and_the_mcap() {
 /// every topic a panel reads (plot paths, the log panel's topic, the image panel's calibration
 /// and annotations, the 3D panel's topics) is a channel of a run's `run.mcap`, the `/events` log and the image error
 /// among them; the weights plot covers `MAX_JOINT_PLANES` planes.
-#[test]
-fn the_foxglove_layout_reads_only_topics_a_run_writes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let r = run_into(&tmp.path().join("run"), 7);
-    let bytes = std::fs::read(r.dir.join("run.mcap")).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-    let topics: std::collections::BTreeSet<String> =
-        summary.channels.values().map(|c| c.topic.clone()).collect();
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/foxglove-layout.json");
-    let layout: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+/// The topics a Foxglove layout's panels read (plot paths up to the first `.`, the image and
+/// calibration topics, annotations, 3D topics, the log panel's topic), and its configurations.
+fn layout_reads(layout: &serde_json::Value) -> Vec<String> {
     let configs = layout["configById"].as_object().unwrap();
     fn panels(node: &serde_json::Value, out: &mut Vec<String>) {
         match node {
@@ -663,11 +802,12 @@ fn the_foxglove_layout_reads_only_topics_a_run_writes() {
             let value = p["value"].as_str().unwrap();
             read.push(value[..value.find('.').unwrap_or(value.len())].to_string());
         }
-        if let Some(t) = config["topicToRender"].as_str() {
-            read.push(t.to_string());
-        }
-        if let Some(t) = config["imageMode"]["calibrationTopic"].as_str() {
-            read.push(t.to_string());
+        for t in [
+            &config["topicToRender"],
+            &config["imageMode"]["calibrationTopic"],
+            &config["imageMode"]["imageTopic"],
+        ] {
+            read.extend(t.as_str().map(String::from));
         }
         read.extend(
             config["imageMode"]["annotations"]
@@ -682,27 +822,97 @@ fn the_foxglove_layout_reads_only_topics_a_run_writes() {
                 .flat_map(|m| m.keys().cloned()),
         );
     }
-    for topic in &read {
+    read
+}
+
+/// Both layouts, the shipped one and the run folder's, read only topics the run writes, and
+/// every panel topic that matters; the run's weights plot has one series a plane, each picked
+/// by a name that the rows of `/weights` carry.
+#[test]
+fn the_foxglove_layout_reads_only_topics_a_run_writes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig3.toml");
+    let r = run_with(
+        &tmp.path().join("run"),
+        &scene,
+        LawKind::Proposed,
+        Default::default(),
+    );
+    let bytes = std::fs::read(r.dir.join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let topics: std::collections::BTreeSet<String> =
+        summary.channels.values().map(|c| c.topic.clone()).collect();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/foxglove-layout.json");
+    let own = r.dir.join("foxglove-layout.json");
+    for path in [&shipped, &own] {
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let read = layout_reads(&layout);
+        for topic in &read {
+            assert!(
+                topics.contains(topic),
+                "{}: the layout reads {topic}, not in {topics:?}",
+                path.display()
+            );
+        }
+        for topic in [
+            "/events",
+            "/errors",
+            "/weights",
+            "/twist",
+            "/camera/goal",
+            "/camera/image",
+        ] {
+            assert!(read.iter().any(|t| t == topic), "no panel reads {topic}");
+        }
+        let values: Vec<&str> = layout["configById"]
+            .as_object()
+            .unwrap()
+            .values()
+            .flat_map(|c| c["paths"].as_array().into_iter().flatten())
+            .filter_map(|p| p["value"].as_str())
+            .collect();
+        assert!(values.contains(&"/errors.image_px") && values.contains(&"/errors.visible"));
+    }
+    let weights = |path: &Path| -> Vec<(String, String)> {
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        layout["configById"]["Plot!weights"]["paths"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| {
+                let s = |k: &str| p[k].as_str().unwrap().to_string();
+                (s("value"), s("label"))
+            })
+            .collect()
+    };
+    assert_eq!(
+        weights(&shipped).len(),
+        servo::vision::subspace::MAX_JOINT_PLANES,
+        "the shipped weights plot"
+    );
+    // The planes weighed (the rows of weights.csv are those of /weights, whose `plane` field
+    // is the name: tested with the encoder in src/log/protobuf.rs).
+    let mut rd = csv::Reader::from_path(r.dir.join("weights.csv")).unwrap();
+    let names: std::collections::BTreeSet<String> = rd
+        .records()
+        .map(|row| row.unwrap()[1].to_string())
+        .collect();
+    let own = weights(&own);
+    assert_eq!(own.len(), scene.planes.len());
+    for ((value, label), plane) in own.iter().zip(&scene.planes) {
+        assert_eq!(
+            value,
+            &format!("/weights.planes[:]{{plane==\"{}\"}}.lambda", plane.name)
+        );
+        assert_eq!(label, &plane.name);
         assert!(
-            topics.contains(topic),
-            "the layout reads {topic}, not in {topics:?}"
+            names.contains(&plane.name),
+            "{} never in /weights",
+            plane.name
         );
     }
-    for topic in ["/events", "/errors", "/weights", "/twist", "/camera/goal"] {
-        assert!(read.iter().any(|t| t == topic), "no panel reads {topic}");
-    }
-    let weights = configs["Plot!weights"]["paths"].as_array().unwrap();
-    assert_eq!(
-        weights.len(),
-        servo::vision::subspace::MAX_JOINT_PLANES,
-        "weights plot"
-    );
-    let errors: Vec<&str> = configs
-        .values()
-        .flat_map(|c| c["paths"].as_array().into_iter().flatten())
-        .filter_map(|p| p["value"].as_str())
-        .collect();
-    assert!(errors.contains(&"/errors.image_px") && errors.contains(&"/errors.visible"));
 }
 
 /// Issue 22.6: `compare` names the file it cannot read (a law folder's `summary.json` that is

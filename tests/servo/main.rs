@@ -18,6 +18,7 @@ mod oracle_loop;
 mod output;
 mod plot;
 mod proposed_loop;
+mod render;
 mod scene_errors;
 mod visibility;
 mod vision;

@@ -60,7 +60,7 @@ fn run_law(scene: &servo::scene::Scene, law: LawKind, out: &Path) {
             out: Some(out.to_path_buf()),
             force: false,
             progress: false,
-            compression: Default::default(),
+            logs: Default::default(),
         },
         None,
     )
@@ -113,7 +113,7 @@ fn runs_laws_and_batches_get_their_figures() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .filter(|n| n != "figures")
         .collect();
-    assert_eq!(logs.len(), 6, "{logs:?}");
+    assert_eq!(logs.len(), servo::log::RUN_FILES.len(), "{logs:?}");
     experiment::run(
         &scene,
         LawKind::Proposed,
@@ -121,7 +121,7 @@ fn runs_laws_and_batches_get_their_figures() {
             out: Some(run.clone()),
             force: true,
             progress: false,
-            compression: Default::default(),
+            logs: Default::default(),
         },
         None,
     )

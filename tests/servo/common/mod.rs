@@ -58,7 +58,7 @@ pub fn batch_options(out: std::path::PathBuf) -> servo::batch::BatchOptions {
         jobs: 2,
         out,
         logs: servo::batch::Logs::None,
-        compression: Default::default(),
+        log_options: Default::default(),
         force: false,
         resume: false,
         progress: false,

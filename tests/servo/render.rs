@@ -1,0 +1,151 @@
+//! The rendered view (`/camera/image`) against an independent ray cast: at every pixel centre,
+//! the nearest plane polygon met by the ray through it, in its colour (darker on the hidden
+//! side of a one-sided plane), or the background.
+
+use crate::common;
+
+use nalgebra::{Point2, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use servo::geometry::Pose;
+use servo::scene::Scene;
+use servo::world::{Renderer, PLANE_COLORS};
+
+/// What the ray through pixel centre `(u, v)` from `pose` meets: the colour, or `None` when
+/// rounding could decide it (the ray within 1e-7 of the depth of a polygon edge, or two
+/// surfaces at depths within 1e-5 of each other).
+fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
+    let m = scene.camera.to_normalized(&Point2::new(u, v));
+    let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
+    let centre = pose.translation.vector;
+    let mut hits = vec![];
+    for (i, plane) in scene.planes.iter().enumerate() {
+        let (n, offset) = (plane.polygon.normal(), plane.polygon.offset());
+        let along = n.dot(&dir);
+        if along.abs() < 1e-12 {
+            continue;
+        }
+        let depth = (offset - n.dot(&centre)) / along; // the camera frame's z of the hit
+        if depth <= 1e-3 {
+            continue;
+        }
+        let q = plane.polygon.to_flat(&(centre + dir * depth));
+        let eps = 1e-7 * depth;
+        match (
+            plane.polygon.contains_flat(&q, eps),
+            plane.polygon.contains_flat(&q, -eps),
+        ) {
+            (true, _) => hits.push((depth, i)),
+            (false, true) => return None,
+            (false, false) => {}
+        }
+    }
+    hits.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if let [(d0, _), (d1, _), ..] = hits[..] {
+        if (d1 - d0) < 1e-5 * d0 {
+            return None;
+        }
+    }
+    let Some(&(_, i)) = hits.first() else {
+        return Some([38, 38, 42]);
+    };
+    let plane = &scene.planes[i];
+    let front = plane.in_camera(pose).1 > 0.0 || plane.two_sided;
+    let shade = if front { 1.0 } else { 0.45f32 };
+    Some(PLANE_COLORS[i % PLANE_COLORS.len()].map(|c| (c as f32 * shade).round() as u8))
+}
+
+#[test]
+fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for name in [
+        "paper-fig4.toml",
+        "four-planes.toml",
+        "wall-crossing.toml",
+        "paper-fig3.toml",
+    ] {
+        let scene = common::shipped(name);
+        let mut renderer = Renderer::new(&scene);
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        for k in 0..6 {
+            // The goal, the start, and poses around the goal (0.3 m, 25 deg).
+            let pose = match k {
+                0 => scene.goal,
+                1 => scene.start,
+                _ => {
+                    let mut p = scene.goal;
+                    p.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3));
+                    let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+                    p.rotation =
+                        UnitQuaternion::new(axis.normalize() * 25f64.to_radians()) * p.rotation;
+                    p
+                }
+            };
+            let picture = renderer.render(&pose);
+            let (mut checked, mut undecided, mut colours) =
+                (0, 0, std::collections::BTreeSet::new());
+            for j in 0..h {
+                for i in 0..w {
+                    let got = picture.rgb(i, j);
+                    colours.insert(got);
+                    let Some(want) = ray_cast(&scene, &pose, i as f64 + 0.5, j as f64 + 0.5) else {
+                        undecided += 1;
+                        continue;
+                    };
+                    assert_eq!(got, want, "{name} pose {k}: pixel ({i}, {j})");
+                    checked += 1;
+                }
+            }
+            assert!(
+                undecided * 1000 < checked,
+                "{name} pose {k}: {undecided} pixels undecided"
+            );
+            if k == 0 {
+                // The goal view shows every plane.
+                assert!(colours.len() > scene.planes.len(), "{name}: {colours:?}");
+            }
+        }
+    }
+}
+
+/// `same_view` (a picture resent instead of rendered) holds for poses whose pictures differ by
+/// less than the tolerance at every polygon corner, checked against the corners' own pixels.
+#[test]
+fn the_same_view_is_within_its_tolerance_at_every_corner() {
+    let scene = common::shipped("paper-fig4.toml");
+    let renderer = Renderer::new(&scene);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let corners: Vec<Vector3<f64>> = scene
+        .planes
+        .iter()
+        .flat_map(|p| p.polygon.vertices().iter().copied())
+        .collect();
+    let (mut same, mut differ) = (0, 0);
+    for _ in 0..400 {
+        let a = scene.goal;
+        let mut b = a;
+        let size = 10f64.powf(rng.gen_range(-5.0..-2.0));
+        b.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-size..size));
+        let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0)).normalize();
+        b.rotation = UnitQuaternion::new(axis * size) * b.rotation;
+        let moved = corners
+            .iter()
+            .map(|v| {
+                let p = scene
+                    .camera
+                    .project(&(a.inverse() * nalgebra::Point3::from(*v)).coords);
+                let q = scene
+                    .camera
+                    .project(&(b.inverse() * nalgebra::Point3::from(*v)).coords);
+                (p.unwrap() - q.unwrap()).norm()
+            })
+            .fold(0.0, f64::max);
+        let said = renderer.same_view(&a, &b, 0.5);
+        assert_eq!(said, moved < 0.5, "corners moved by {moved} px");
+        if said {
+            same += 1;
+        } else {
+            differ += 1;
+        }
+    }
+    assert!(same > 50 && differ > 50, "{same} same, {differ} differ");
+}
