@@ -76,7 +76,7 @@ fn full_step(c: &mut Criterion) {
         g.throughput(Throughput::Elements(200));
         g.bench_function(BenchmarkId::new("loop-200-steps", law.name()), |b| {
             b.iter(|| {
-                let mut c = make_controller(law, &s);
+                let mut c = make_controller(law, &s.setup());
                 servo::sim::run(&s, c.as_mut(), &mut servo::sim::NoRecorder, None).unwrap()
             })
         });

@@ -180,11 +180,11 @@ pub struct StagedLoop {
 
 impl StagedLoop {
     pub fn new(scene: &Scene, law: LawKind) -> Self {
-        let world = World::new(scene);
+        let world = scene.world();
         Self {
             episode: Episode::new(scene, &world, 0),
-            proposed: make_proposed(scene),
-            other: make_controller(law, scene),
+            proposed: make_proposed(&scene.setup()),
+            other: make_controller(law, &scene.setup()),
             scene: scene.clone(),
             law,
             world,
@@ -258,8 +258,8 @@ impl StagedLoop {
         e.step += 1;
         if failed || e.done(scene) {
             self.episode = Episode::new(scene, &self.world, self.runs);
-            self.proposed = make_proposed(scene);
-            self.other = make_controller(self.law, scene);
+            self.proposed = make_proposed(&scene.setup());
+            self.other = make_controller(self.law, &scene.setup());
             self.runs += 1;
         }
     }
@@ -353,7 +353,7 @@ fn time_loop(scene: &Scene, law: LawKind, steps: usize, logs: bool) -> (f64, f64
             };
             crate::experiment::run(&s, law, &opts, None).map(|r| r.summary.steps)
         } else {
-            let mut c = make_controller(law, &s);
+            let mut c = make_controller(law, &s.setup());
             sim::run(&s, c.as_mut(), &mut NoRecorder, None).map(|o| o.steps)
         };
         done += ran.map(|n| n as usize).unwrap_or(steps);

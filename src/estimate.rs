@@ -24,7 +24,7 @@ use crate::log::{Kind, OutputDir};
 use crate::scene::Scene;
 use crate::vision::subspace::{refine_best, start_cost};
 use crate::vision::{Pipeline, Source, VisionParams};
-use crate::world::{Frame, Sensor, World};
+use crate::world::{Frame, Sensor};
 use nalgebra::{Matrix3, Vector3};
 use std::io;
 use std::path::PathBuf;
@@ -99,7 +99,7 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
             error: "invalid_start: no start in view could be drawn".into(),
         }];
     };
-    let world = World::new(&s);
+    let world = s.world();
     let mut sensor = Sensor::new(s.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &s.goal);
     let mut frame = Frame::with_features(world.features().len());

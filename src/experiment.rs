@@ -79,7 +79,7 @@ pub fn run(
     let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
     let dir = OutputDir::create(&target, opts.force, Kind::Run)?;
     let mut log = RunLog::create(&dir.file(""), scene, law.name(), &opts.logs)?;
-    let mut controller = make_controller(law, scene);
+    let mut controller = make_controller(law, &scene.setup());
     let show = opts.progress && std::io::stderr().is_terminal();
     let outcome = {
         let mut progress = Progress {

@@ -1,11 +1,16 @@
 //! servo: a simulator for homography-based visual servoing in piecewise planar scenes.
 //!
-//! The layout follows the data flow of one servo step:
+//! The modules are layers, in the order of the data flow of one servo step; each uses only the
+//! layers above it in this list (`tests/servo/layers.rs` fails on any `crate::` path that runs
+//! back up):
 //! - [`geometry`]: SE(3), theta-u, the pinhole camera, convex polygons;
-//! - [`scene`]: the TOML scene file, validated into a [`scene::Scene`];
-//! - [`world`]: what the camera sees (visibility, occlusion) and the noisy tracker;
-//! - [`vision`]: per-plane homographies, weights, fusion, decomposition;
+//! - [`model`]: the scene model: planes, features, the tracker's noise;
+//! - [`world`]: what the camera sees (visibility, occlusion, the rendered view) and the noisy
+//!   tracker;
+//! - [`vision`]: per-plane homographies, weights, fusion, decomposition, the joint estimate;
 //! - [`control`]: the control laws behind one [`control::Controller`] trait;
+//! - [`scene`]: the TOML scene file (the model, the law and its parameters, the stop rule, the
+//!   batch draws), validated into a [`scene::Scene`] with located errors;
 //! - [`sim`]: the closed loop and its metrics;
 //! - [`log`]: CSV, MCAP and summary outputs;
 //! - [`experiment`]: one run end to end, as the CLI calls it;
@@ -23,6 +28,7 @@ pub mod estimate;
 pub mod experiment;
 pub mod geometry;
 pub mod log;
+pub mod model;
 pub mod plot;
 pub mod scene;
 pub mod sim;

@@ -6,7 +6,6 @@ use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
 use servo::log::{Compression, LogOptions};
 use servo::scene::Scene;
-use servo::world::World;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -705,7 +704,7 @@ fn laws_of(scene: Scene, laws: &[String]) -> Result<(Scene, Vec<LawKind>), ExitC
 
 /// A short human-readable description of a valid scene.
 fn describe(s: &Scene) -> String {
-    let world = World::new(s);
+    let world = s.world();
     // One viewpoint each for the start and the goal (not one per plane).
     let (from_start, from_goal) = (world.viewpoint(&s.start), world.viewpoint(&s.goal));
     let seen = |view, range: std::ops::Range<usize>| {

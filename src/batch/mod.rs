@@ -18,37 +18,12 @@ pub use table::{
 use crate::control::{make_controller, LawKind};
 use crate::geometry::{exp_se3, Pose, Twist};
 use crate::log::{Kind, OutputDir};
-use crate::scene::Scene;
+use crate::scene::{BatchSpec, Scene};
 use crate::sim;
-use crate::world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-
-/// The `[batch]` table: how random starts are drawn.
-#[derive(Debug, Clone, PartialEq)]
-pub struct BatchSpec {
-    /// Half-widths of the box of position offsets, metres (camera frame of the centre pose).
-    pub position_box: [f64; 3],
-    /// Largest rotation from the centre pose, degrees (uniform axis, uniform angle).
-    pub max_rotation_deg: f64,
-    /// Draw around `[start]` instead of `[goal]`.
-    pub around_start: bool,
-    /// Every plane must be in view at the start ([`draw_start`]); otherwise one suffices.
-    pub all_planes_visible: bool,
-}
-
-impl Default for BatchSpec {
-    fn default() -> Self {
-        Self {
-            position_box: [0.2, 0.15, 0.2],
-            max_rotation_deg: 30.0,
-            around_start: false,
-            all_planes_visible: false,
-        }
-    }
-}
 
 /// Most runs one `servo batch` process takes (its rows are held until the tables are
 /// written): more is cut into shards.
@@ -159,7 +134,7 @@ pub fn run_seed(seed: u64, i: u64) -> u64 {
 pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(1);
-    let world = World::new(scene);
+    let world = scene.world();
     let goal_view = world.viewpoint(&scene.goal);
     let (mut cur, mut goal) = (Vec::new(), Vec::new());
     let mut in_view = |view: &crate::world::Viewpoint, features: std::ops::Range<usize>| {
@@ -297,7 +272,7 @@ fn run_one(
                         .map_err(|e| e.to_string())
                 }
                 Logs::None | Logs::Summary => {
-                    let mut c = make_controller(law, &s);
+                    let mut c = make_controller(law, &s.setup());
                     let out = sim::run(&s, c.as_mut(), &mut sim::NoRecorder, interrupt)
                         .map_err(|e| e.to_string())?;
                     let summary =

@@ -3,6 +3,7 @@
 //! depth.
 
 use super::scale::{GoalPlanes, PlaneSample};
+use super::Setup;
 use super::{ControlError, Diagnostics, Observation, PlaneSwitcher};
 use crate::vision::goal_normal::GoalNormalMode;
 use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
@@ -51,22 +52,22 @@ pub struct HomographyEstimator {
 }
 
 impl HomographyEstimator {
-    pub fn new(scene: &crate::scene::Scene, params: VisionParams, mode: Mode) -> Self {
-        let mut pipeline = Pipeline::new(params, scene.camera, &scene.planes);
+    pub fn new(setup: &Setup, params: VisionParams, mode: Mode) -> Self {
+        let mut pipeline = Pipeline::new(params, setup.camera, setup.planes);
         if params.goal_normal == GoalNormalMode::Truth {
-            pipeline.set_goal_normals(scene.planes.iter().map(|p| p.in_camera(&scene.goal).0));
+            pipeline.set_goal_normals(setup.planes.iter().map(|p| p.in_camera(&setup.goal).0));
         }
         Self {
             pipeline,
             mode,
-            dt: scene.control.dt,
-            desired_depth: scene.control.desired_depth,
-            feature_plane: scene.features.iter().map(|f| f.plane).collect(),
-            goal_planes: GoalPlanes::new(scene.planes.len()),
-            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
-            fixed_scale: scene.control.fixed_scale,
-            samples: Vec::with_capacity(scene.planes.len()),
-            depths: Vec::with_capacity(scene.features.len()),
+            dt: setup.control.dt,
+            desired_depth: setup.control.desired_depth,
+            feature_plane: setup.features.iter().map(|f| f.plane).collect(),
+            goal_planes: GoalPlanes::new(setup.planes.len()),
+            plane_names: setup.planes.iter().map(|p| p.name.clone()).collect(),
+            fixed_scale: setup.control.fixed_scale,
+            samples: Vec::with_capacity(setup.planes.len()),
+            depths: Vec::with_capacity(setup.features.len()),
         }
     }
 

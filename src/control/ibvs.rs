@@ -11,6 +11,7 @@
 //! - `"desired-depth"`: `desired_depth` for every point (one coarse `Z*`: on planes at
 //!   different depths a false equilibrium).
 
+use super::Setup;
 use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Observation};
 use crate::geometry::Twist;
 use nalgebra::{Matrix6, Vector3, Vector6};
@@ -37,14 +38,14 @@ pub struct Ibvs {
 
 impl Ibvs {
     /// `estimator` must fix its scale (`HomographyEstimator::fixed`) for `estimated` depths.
-    pub fn new(estimator: HomographyEstimator, scene: &crate::scene::Scene) -> Self {
-        let goal_from_world = scene.goal.inverse();
+    pub fn new(estimator: HomographyEstimator, setup: &Setup) -> Self {
+        let goal_from_world = setup.goal.inverse();
         Self {
             estimator,
-            gain: scene.control.gain,
-            desired_depth: scene.control.desired_depth,
-            mode: scene.control.ibvs_depth,
-            goal_truth: scene
+            gain: setup.control.gain,
+            desired_depth: setup.control.desired_depth,
+            mode: setup.control.ibvs_depth,
+            goal_truth: setup
                 .features
                 .iter()
                 .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)

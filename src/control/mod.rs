@@ -20,6 +20,8 @@ pub use two_half_d::TwoHalfD;
 pub use virtual_parallax::VirtualParallax;
 
 use crate::geometry::{Intrinsics, Pose, Twist};
+use crate::model::{Feature, Plane};
+use crate::vision::{VisionParams, WeightRow};
 use crate::world::Frame;
 use nalgebra::Point2;
 use std::fmt;
@@ -102,41 +104,48 @@ pub struct Observation<'a> {
     pub true_goal: &'a Pose,
 }
 
-/// Per-plane weight components of one step (the rows of `weights.csv`).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct WeightRow {
-    pub plane: usize,
-    pub lambda: f64,
-    pub w_reproj: f64,
-    pub w_det: f64,
-    pub w_area: f64,
-    pub reproj_err: f64,
-    pub det: f64,
-    pub area_rate: f64,
-    pub points: usize,
-    pub selected: bool,
+/// What a law is built from: the scene model (camera, goal, planes, features) and the run's
+/// `[control]` and `[vision]` parameters ([`crate::scene::Scene::setup`] gives a scene's).
+#[derive(Debug, Clone, Copy)]
+pub struct Setup<'a> {
+    pub camera: Intrinsics,
+    /// Goal camera pose in the world frame, `wTc*`: read by the oracle laws, and for the
+    /// planes' goal normals under `[vision] goal_normal = "truth"`.
+    pub goal: Pose,
+    pub planes: &'a [Plane],
+    /// All features, plane by plane.
+    pub features: &'a [Feature],
+    pub control: &'a ControlParams,
+    pub vision: VisionParams,
 }
 
-impl WeightRow {
-    /// The plane's weight before normalisation, `w_reproj w_det w_area`: 1 when all three
-    /// constraints of section 3.1 accept its homography.
-    pub fn product(&self) -> f64 {
-        self.w_reproj * self.w_det * self.w_area
-    }
-
-    /// The seven numbers of the row, in the order of `weights.csv` and of `/weights`
-    /// (`lambda` to `area_rate`).
-    pub fn numbers(&self) -> [f64; 7] {
-        [
-            self.lambda,
-            self.w_reproj,
-            self.w_det,
-            self.w_area,
-            self.reproj_err,
-            self.det,
-            self.area_rate,
-        ]
-    }
+/// The `[control]` table, validated: the law, its gains and the loop's period and limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlParams {
+    pub law: LawKind,
+    pub gain: f64,
+    pub gain_v: f64,
+    pub gain_xy: f64,
+    pub gain_z: f64,
+    pub reference_feature: Option<usize>,
+    /// Index of `[control] plane`.
+    pub plane: Option<usize>,
+    /// `[control] homography = "fused"`.
+    pub fused_homography: bool,
+    /// `[control] scale = "fixed"`: the fused laws' translation scale is a constant of the run.
+    pub fixed_scale: bool,
+    /// `[control] ibvs_depth`.
+    pub ibvs_depth: IbvsDepth,
+    /// `[control] translation_gate`.
+    pub translation_gate: bool,
+    pub triplet: Option<[usize; 3]>,
+    pub switch_det: f64,
+    pub dt: f64,
+    pub max_steps: u32,
+    pub desired_depth: f64,
+    /// A twist faster than these (m/s, rad/s) is a divergence.
+    pub max_linear_speed: f64,
+    pub max_angular_speed: f64,
 }
 
 /// What a controller reports besides its twist, reused from step to step.
@@ -170,7 +179,7 @@ pub enum ControlError {
     /// Nothing to compute a twist from at this step: too few features, a degenerate geometry,
     /// every homography rejected by its weights (the text says which).
     Lost(String),
-    /// The law cannot run on this scene at all (e.g. virtual parallax on a planar scene).
+    /// The law cannot run on this scene at all (e.g. virtual parallax on a planar setup).
     Unsupported(String),
 }
 
@@ -216,20 +225,20 @@ pub struct Gains {
 
 /// The proposed law configured from the scene (the concrete type: `servo bench` runs its
 /// stages one by one).
-pub fn make_proposed(scene: &crate::scene::Scene) -> Proposed {
-    let c = &scene.control;
+pub fn make_proposed(setup: &Setup) -> Proposed {
+    let c = &setup.control;
     let gains = ProposedGains {
         v: c.gain_v,
         xy: c.gain_xy,
         z: c.gain_z,
     };
-    Proposed::new(scene, gains, scene.vision, Mode::Fused)
+    Proposed::new(setup, gains, setup.vision, Mode::Fused)
 }
 
-/// The controller of a law, configured from the scene.
-pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Controller + Send> {
-    let c = &scene.control;
-    let names: Vec<String> = scene.planes.iter().map(|p| p.name.clone()).collect();
+/// The controller of a law, configured from the setup.
+pub fn make_controller(law: LawKind, setup: &Setup) -> Box<dyn Controller + Send> {
+    let c = &setup.control;
+    let names: Vec<String> = setup.planes.iter().map(|p| p.name.clone()).collect();
     let single = || Mode::Single(PlaneSwitcher::new(c.plane, names.clone(), c.switch_det));
     let one_or_fused = || {
         if c.fused_homography {
@@ -238,7 +247,7 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
             single()
         }
     };
-    let estimator = |mode| HomographyEstimator::new(scene, scene.vision, mode);
+    let estimator = |mode| HomographyEstimator::new(setup, setup.vision, mode);
     let proposed_gains = ProposedGains {
         v: c.gain_v,
         xy: c.gain_xy,
@@ -249,9 +258,9 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
             v: c.gain_v,
             w: c.gain,
         })),
-        LawKind::Proposed => Box::new(make_proposed(scene)),
+        LawKind::Proposed => Box::new(make_proposed(setup)),
         LawKind::SinglePlane => {
-            Box::new(Proposed::new(scene, proposed_gains, scene.vision, single()))
+            Box::new(Proposed::new(setup, proposed_gains, setup.vision, single()))
         }
         LawKind::Pbvs => Box::new(Pbvs::new(
             estimator(one_or_fused()),
@@ -266,7 +275,7 @@ pub fn make_controller(law: LawKind, scene: &crate::scene::Scene) -> Box<dyn Con
             c.gain_v,
             c.gain,
         )),
-        LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused).fixed(), scene)),
-        LawKind::VirtualParallax => Box::new(VirtualParallax::new(scene)),
+        LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused).fixed(), setup)),
+        LawKind::VirtualParallax => Box::new(VirtualParallax::new(setup)),
     }
 }

@@ -28,6 +28,7 @@
 //! lost, the measured feature nearest to its last pixel takes over.
 
 use super::estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
+use super::Setup;
 use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction};
 use crate::geometry::{theta_u, Twist};
 use crate::vision::VisionParams;
@@ -87,20 +88,15 @@ pub fn gate(measured: Vector3<f64>, predicted: Option<Vector3<f64>>, floor: f64)
 }
 
 impl Proposed {
-    pub fn new(
-        scene: &crate::scene::Scene,
-        gains: ProposedGains,
-        params: VisionParams,
-        mode: Mode,
-    ) -> Self {
+    pub fn new(setup: &Setup, gains: ProposedGains, params: VisionParams, mode: Mode) -> Self {
         Self {
-            estimator: HomographyEstimator::new(scene, params, mode),
-            reference: ReferencePoint::new(scene.control.reference_feature),
+            estimator: HomographyEstimator::new(setup, params, mode),
+            reference: ReferencePoint::new(setup.control.reference_feature),
             gains,
-            gated: scene.control.translation_gate,
+            gated: setup.control.translation_gate,
             predicted: None,
-            dt: scene.control.dt,
-            gate_floor: GATE_FLOOR * scene.control.desired_depth,
+            dt: setup.control.dt,
+            gate_floor: GATE_FLOOR * setup.control.desired_depth,
         }
     }
 }

@@ -7,6 +7,7 @@
 //! jump of the paper's Fig. 3.
 
 use super::two_half_d::two_half_d_twist;
+use super::Setup;
 use super::{ControlError, Controller, Diagnostics, Observation};
 use crate::geometry::Twist;
 use crate::vision::parallax::{virtual_plane, ParallaxError, VirtualPlane};
@@ -74,9 +75,9 @@ impl Correspondences {
 }
 
 impl VirtualParallax {
-    pub fn new(scene: &crate::scene::Scene) -> Self {
-        let c = &scene.control;
-        let n = scene.features.len();
+    pub fn new(setup: &Setup) -> Self {
+        let c = &setup.control;
+        let n = setup.features.len();
         Self {
             triplet: c.triplet,
             gain_v: c.gain_v,

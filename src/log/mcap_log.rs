@@ -316,7 +316,7 @@ impl McapLog {
             path_channel: Topic::new(&context, "/camera_path"),
             events: Topic::new(&context, "/events"),
             image: Topic::new(&context, "/camera/image"),
-            renderer: (log_options.image_every > 0).then(|| Renderer::new(scene)),
+            renderer: (log_options.image_every > 0).then(|| scene.renderer()),
             image_every: log_options.image_every,
             next_image: 0,
             last_image: None,
@@ -566,7 +566,7 @@ impl McapLog {
         if planes.is_empty() {
             return Ok(());
         }
-        let world = crate::world::World::new(scene);
+        let world = scene.world();
         let goal = world.viewpoint(&scene.goal);
         let entities = planes
             .iter()

@@ -12,7 +12,7 @@
 //!   nested row a buffer of its own, grown from empty (16 reallocations a step for 4 planes);
 //!   this one writes the same bytes (tested below) without allocating.
 
-use crate::control::WeightRow;
+use crate::vision::WeightRow;
 use foxglove::schemas::{ImageAnnotations, PointsAnnotation};
 use foxglove::Encode;
 

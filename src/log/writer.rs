@@ -5,10 +5,11 @@
 //! come back rather than buffering the run.
 
 use super::{CsvLog, LogOptions, McapLog};
-use crate::control::{PlaneReconstruction, WeightRow};
+use crate::control::PlaneReconstruction;
 use crate::geometry::{Pose, Twist};
 use crate::scene::Scene;
 use crate::sim::{Errors, Recorder, StepRecord};
+use crate::vision::WeightRow;
 use crate::world::Frame;
 use foxglove::schemas::log::Level;
 use nalgebra::Point2;

@@ -6,10 +6,11 @@
 mod error;
 mod spec;
 
+pub use crate::model::{Feature, Noise, Plane};
 pub use error::{FieldPath, SceneError, Seg};
 pub use spec::SceneSpec;
 
-use crate::control::LawKind;
+use crate::control::{ControlParams, LawKind};
 use crate::geometry::{exp_se3, Intrinsics, Polygon, Pose, Twist};
 use crate::vision::VisionParams;
 use crate::world::World;
@@ -24,80 +25,35 @@ pub const MIN_PLANE_FEATURES: usize = 4;
 /// Largest scene file read, bytes.
 pub const MAX_SCENE_BYTES: u64 = 16 << 20;
 
-/// A planar patch: a convex polygon whose normal faces the goal camera, and its features.
-#[derive(Debug, Clone)]
-pub struct Plane {
-    pub name: String,
-    pub polygon: Polygon,
-    pub two_sided: bool,
-    /// Indices of this plane's features in [`Scene::features`].
-    pub features: std::ops::Range<usize>,
-}
-
-impl Plane {
-    /// The plane in the frame of a camera at `wTc`, as `n^T P = d` with `n` pointing away from
-    /// the camera (`d > 0` on the visible side): `n = -R^T n_w`, `d = n_w^T t - offset`.
-    pub fn in_camera(&self, w_t_c: &Pose) -> (Vector3<f64>, f64) {
-        let n_w = self.polygon.normal();
-        let n = -(w_t_c.rotation.inverse() * n_w);
-        (
-            n,
-            n_w.dot(&w_t_c.translation.vector) - self.polygon.offset(),
-        )
-    }
-}
-
-/// A 3D feature point (world frame) on one plane.
-#[derive(Debug, Clone, Copy)]
-pub struct Feature {
-    pub position: Vector3<f64>,
-    pub plane: usize,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Noise {
-    pub pixel_sigma: f64,
-    pub drift_sigma: f64,
-    /// The factor each feature's drift keeps from one step to the next: 1 for the random walk
-    /// (`drift_time_constant_s = 0`), `exp(-dt / tau)` for the mean-reverting drift of time
-    /// constant `tau` (an Ornstein-Uhlenbeck process sampled exactly at the control period).
-    pub drift_decay: f64,
-    pub seed: u64,
-    pub goal_noise: bool,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct Control {
-    pub law: LawKind,
-    pub gain: f64,
-    pub gain_v: f64,
-    pub gain_xy: f64,
-    pub gain_z: f64,
-    pub reference_feature: Option<usize>,
-    /// Index of `[control] plane`.
-    pub plane: Option<usize>,
-    /// `[control] homography = "fused"`.
-    pub fused_homography: bool,
-    /// `[control] scale = "fixed"`: the fused laws' translation scale is a constant of the run.
-    pub fixed_scale: bool,
-    /// `[control] ibvs_depth`.
-    pub ibvs_depth: crate::control::IbvsDepth,
-    /// `[control] translation_gate`.
-    pub translation_gate: bool,
-    pub triplet: Option<[usize; 3]>,
-    pub switch_det: f64,
-    pub dt: f64,
-    pub max_steps: u32,
-    pub desired_depth: f64,
-    /// A twist faster than these (m/s, rad/s) is a divergence.
-    pub max_linear_speed: f64,
-    pub max_angular_speed: f64,
-}
-
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stop {
     pub translation: f64,
     pub rotation_deg: f64,
+}
+
+/// The `[batch]` table: how random starts are drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchSpec {
+    /// Half-widths of the box of position offsets, metres (camera frame of the centre pose).
+    pub position_box: [f64; 3],
+    /// Largest rotation from the centre pose, degrees (uniform axis, uniform angle).
+    pub max_rotation_deg: f64,
+    /// Draw around `[start]` instead of `[goal]`.
+    pub around_start: bool,
+    /// Every plane must be in view at the start (`servo batch` draws again until it is);
+    /// otherwise one suffices.
+    pub all_planes_visible: bool,
+}
+
+impl Default for BatchSpec {
+    fn default() -> Self {
+        Self {
+            position_box: [0.2, 0.15, 0.2],
+            max_rotation_deg: 30.0,
+            around_start: false,
+            all_planes_visible: false,
+        }
+    }
 }
 
 /// A validated scene: everything a run needs.
@@ -113,16 +69,38 @@ pub struct Scene {
     /// All features, plane by plane in file order.
     pub features: Vec<Feature>,
     pub noise: Noise,
-    pub control: Control,
+    pub control: ControlParams,
     pub stop: Stop,
     pub vision: VisionParams,
     /// `[batch]`: how `servo batch` draws its random starts.
-    pub batch: crate::batch::BatchSpec,
+    pub batch: BatchSpec,
     /// The TOML text the scene was read from (copied into each run folder as `scene.toml`).
     pub source: String,
 }
 
 impl Scene {
+    /// The world of this scene: what its camera sees from any pose.
+    pub fn world(&self) -> World {
+        World::new(self.camera, &self.planes, &self.features)
+    }
+
+    /// What this scene's laws are built from ([`crate::control::make_controller`]).
+    pub fn setup(&self) -> crate::control::Setup<'_> {
+        crate::control::Setup {
+            camera: self.camera,
+            goal: self.goal,
+            planes: &self.planes,
+            features: &self.features,
+            control: &self.control,
+            vision: self.vision,
+        }
+    }
+
+    /// A renderer of this scene's planes through its camera.
+    pub fn renderer(&self) -> crate::world::Renderer {
+        crate::world::Renderer::new(self.camera, &self.planes)
+    }
+
     /// Reads and validates a scene file.
     pub fn load(path: &Path) -> Result<Self, SceneError> {
         use std::io::Read;
@@ -380,7 +358,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
             ));
         }
     }
-    let control = Control {
+    let control = ControlParams {
         law,
         gain,
         gain_v: optional_gain("gain_v", k.gain_v)?,
@@ -494,7 +472,7 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
             format!("at most 180 degrees, got {max_rotation_deg}"),
         ));
     }
-    let batch = crate::batch::BatchSpec {
+    let batch = BatchSpec {
         position_box: b.position_box,
         max_rotation_deg,
         around_start: b.around == spec::Around::Start,
@@ -727,14 +705,9 @@ fn plane_features(
 /// The goal camera must see at least 4 features of every plane (it defines the goal image) and
 /// the start camera at least 4 features of some plane.
 fn check_views(scene: &Scene) -> Result<(), Invalid> {
-    let world = World::new(scene);
-    let (goal, start) = (world.viewpoint(&scene.goal), world.viewpoint(&scene.start));
+    let world = scene.world();
     for (i, plane) in scene.planes.iter().enumerate() {
-        let seen = plane
-            .features
-            .clone()
-            .filter(|&f| world.observe_from(&goal, f).is_some())
-            .count();
+        let seen = world.seen_features(&scene.goal, i);
         if seen < MIN_PLANE_FEATURES {
             return Err((
                 root("plane").index(i),
@@ -747,15 +720,8 @@ fn check_views(scene: &Scene) -> Result<(), Invalid> {
             ));
         }
     }
-    let best = scene
-        .planes
-        .iter()
-        .map(|p| {
-            p.features
-                .clone()
-                .filter(|&f| world.observe_from(&start, f).is_some())
-                .count()
-        })
+    let best = (0..scene.planes.len())
+        .map(|i| world.seen_features(&scene.start, i))
         .max()
         .unwrap_or(0);
     if best < MIN_PLANE_FEATURES {

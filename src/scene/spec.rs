@@ -45,7 +45,7 @@ pub struct BatchTable {
 
 impl Default for BatchTable {
     fn default() -> Self {
-        let d = crate::batch::BatchSpec::default();
+        let d = super::BatchSpec::default();
         Self {
             position_box: d.position_box,
             max_rotation_deg: d.max_rotation_deg,

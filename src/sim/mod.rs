@@ -4,10 +4,11 @@ mod metrics;
 
 pub use metrics::{Metrics, MetricsAccumulator};
 
-use crate::control::{ControlError, Controller, Diagnostics, Observation, WeightRow};
+use crate::control::{ControlError, Controller, Diagnostics, Observation};
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
-use crate::world::{Frame, Sensor, World};
+use crate::vision::WeightRow;
+use crate::world::{Frame, Sensor};
 use nalgebra::Point2;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -129,7 +130,7 @@ pub fn run(
     recorder: &mut dyn Recorder,
     interrupt: Option<&AtomicBool>,
 ) -> std::io::Result<Outcome> {
-    let world = World::new(scene);
+    let world = scene.world();
     let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
     let mut frame = Frame::with_features(world.features().len());

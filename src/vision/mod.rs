@@ -16,6 +16,43 @@ pub use decomposition::{decompose, Motion, Rule, Solutions};
 use nalgebra::Point2;
 pub use pipeline::{Estimate, Pipeline, Source, VisionError, VisionParams};
 
+/// Per-plane weight components of one step (the rows of `weights.csv`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WeightRow {
+    pub plane: usize,
+    pub lambda: f64,
+    pub w_reproj: f64,
+    pub w_det: f64,
+    pub w_area: f64,
+    pub reproj_err: f64,
+    pub det: f64,
+    pub area_rate: f64,
+    pub points: usize,
+    pub selected: bool,
+}
+
+impl WeightRow {
+    /// The plane's weight before normalisation, `w_reproj w_det w_area`: 1 when all three
+    /// constraints of section 3.1 accept its homography.
+    pub fn product(&self) -> f64 {
+        self.w_reproj * self.w_det * self.w_area
+    }
+
+    /// The seven numbers of the row, in the order of `weights.csv` and of `/weights`
+    /// (`lambda` to `area_rate`).
+    pub fn numbers(&self) -> [f64; 7] {
+        [
+            self.lambda,
+            self.w_reproj,
+            self.w_det,
+            self.w_area,
+            self.reproj_err,
+            self.det,
+            self.area_rate,
+        ]
+    }
+}
+
 /// The one-sided normal weight of section 3.1: 1 on the good side of `threshold`,
 /// `exp(-(x - threshold)^2 / (2 sigma^2))` beyond it. `large_is_bad` says which side is bad.
 pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 {

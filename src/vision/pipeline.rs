@@ -10,10 +10,10 @@ use super::subspace::{
     basin_bound, joint_motion, refine_keep_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS,
     REFINED_SEEDS,
 };
+use super::WeightRow;
 use super::{hull_area, one_sided, MIN_WEIGHT};
-use crate::control::WeightRow;
 use crate::geometry::Intrinsics;
-use crate::scene::Plane;
+use crate::model::Plane;
 use crate::world::Frame;
 use nalgebra::{Matrix3, Point2};
 use std::fmt;

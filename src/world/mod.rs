@@ -7,7 +7,7 @@ pub use render::{Picture, Renderer, PALETTE_LEN, PLANE_COLORS};
 pub use sensor::{Frame, Sensor};
 
 use crate::geometry::{Intrinsics, Pose};
-use crate::scene::{Feature, Plane, Scene};
+use crate::model::{Feature, Plane};
 use nalgebra::{Matrix3, Point2, Vector3};
 
 /// Whether a feature is measured, and why not.
@@ -71,20 +71,20 @@ pub struct Viewpoint {
 const CONE_MARGIN: f64 = 1e-6;
 
 impl World {
-    pub fn new(scene: &Scene) -> Self {
-        let side: Vec<f64> = scene
-            .features
+    /// The world of a camera with intrinsics `camera` looking at `planes` and their `features`
+    /// (the scene model: [`crate::scene::Scene::world`] builds it from a scene).
+    pub fn new(camera: Intrinsics, planes: &[Plane], features: &[Feature]) -> Self {
+        let side: Vec<f64> = features
             .iter()
             .flat_map(|f| {
-                scene
-                    .planes
+                planes
                     .iter()
                     .map(|p| p.polygon.signed_distance(&f.position))
             })
             .collect();
-        let n = scene.planes.len();
+        let n = planes.len();
         let mut side_range = Vec::with_capacity(n * n);
-        for plane in &scene.planes {
+        for plane in planes {
             for j in 0..n {
                 let range = plane.features.clone().map(|f| side[f * n + j]);
                 side_range.push(range.fold((f64::INFINITY, f64::NEG_INFINITY), |r, d| {
@@ -92,13 +92,11 @@ impl World {
                 }));
             }
         }
-        let reach = scene
-            .planes
+        let reach = planes
             .iter()
-            .map(|plane| reach(&plane.polygon, &scene.features[plane.features.clone()]))
+            .map(|plane| reach(&plane.polygon, &features[plane.features.clone()]))
             .collect();
-        let face_start = scene
-            .planes
+        let face_start = planes
             .iter()
             .scan(0, |start, p| {
                 let first = *start;
@@ -107,9 +105,9 @@ impl World {
             })
             .collect();
         Self {
-            camera: scene.camera,
-            planes: scene.planes.clone(),
-            features: scene.features.clone(),
+            camera,
+            planes: planes.to_vec(),
+            features: features.to_vec(),
             side,
             side_range,
             reach,
@@ -183,6 +181,17 @@ impl World {
     /// ([`World::viewpoint`]) and call [`World::observe_from`].
     pub fn observe(&self, w_t_c: &Pose, f: usize) -> Option<Point2<f64>> {
         self.observe_from(&self.viewpoint(w_t_c), f)
+    }
+
+    /// How many features of plane `plane` a camera at `wTc` measures (in view and not hidden):
+    /// the scene's view checks ask this of the goal and the start.
+    pub fn seen_features(&self, w_t_c: &Pose, plane: usize) -> usize {
+        let view = self.viewpoint(w_t_c);
+        self.planes[plane]
+            .features
+            .clone()
+            .filter(|&f| self.observe_from(&view, f).is_some())
+            .count()
     }
 
     /// [`World::observe`] from a prepared viewpoint.

@@ -6,7 +6,7 @@
 //! never reads it.
 
 use crate::geometry::{Intrinsics, Pose};
-use crate::scene::{Plane, Scene};
+use crate::model::Plane;
 use nalgebra::Vector3;
 
 /// The planes' colours, in scene order (repeating), also those of `/scene` in `run.mcap`.
@@ -67,11 +67,12 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    pub fn new(scene: &Scene) -> Self {
-        let pixels = scene.camera.width as usize * scene.camera.height as usize;
+    /// A renderer of `planes` seen through `camera`.
+    pub fn new(camera: Intrinsics, planes: &[Plane]) -> Self {
+        let pixels = camera.width as usize * camera.height as usize;
         Self {
-            camera: scene.camera,
-            planes: scene.planes.clone(),
+            camera,
+            planes: planes.to_vec(),
             picture: vec![0; pixels],
             palette: std::iter::once(BACKGROUND)
                 .chain(

@@ -3,7 +3,7 @@
 
 use super::{Viewpoint, World};
 use crate::geometry::Pose;
-use crate::scene::Noise;
+use crate::model::Noise;
 use nalgebra::{Point2, Vector2};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};

@@ -60,7 +60,7 @@ fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
     let mut s = common::shipped(scene);
     s.stop.translation = 0.0; // run all max_steps
     s.control.max_steps = 400;
-    let mut c = make_controller(law, &s);
+    let mut c = make_controller(law, &s.setup());
     let mut snaps = Snapshots(Vec::with_capacity(1000));
     let out = sim::run(&s, c.as_mut(), &mut snaps, None).unwrap();
     let n = snaps.0.len();
@@ -146,7 +146,7 @@ fn handing_steps_to_the_log_writer_allocates_nothing() {
         inner: log,
         steps: Vec::with_capacity(2000),
     };
-    let mut c = make_controller(LawKind::Proposed, &s);
+    let mut c = make_controller(LawKind::Proposed, &s.setup());
     let out = sim::run(&s, c.as_mut(), &mut watched, None).unwrap();
     let n = watched.steps.len();
     assert_eq!(n, 1200, "{:?}", out.status);

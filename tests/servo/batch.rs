@@ -238,9 +238,8 @@ fn general_position(pairs: &[(nalgebra::Point2<f64>, nalgebra::Point2<f64>)]) ->
 /// the first step.
 #[test]
 fn every_drawn_start_has_a_plane_in_general_position() {
-    use servo::world::World;
     let scene = common::shipped("paper-fig4.toml");
-    let world = World::new(&scene);
+    let world = scene.world();
     let goal_view = world.viewpoint(&scene.goal);
     for i in 0..64 {
         let start = batch::draw_start(&scene, &scene.batch, batch::run_seed(2026, i))

@@ -5,7 +5,7 @@ use crate::common;
 use servo::control::{make_controller, Diagnostics, LawKind, Observation};
 use servo::scene::Scene;
 use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
-use servo::world::{Frame, Sensor, World};
+use servo::world::{Frame, Sensor};
 
 /// Records the twists applied and one feature's true image path.
 #[derive(Default)]
@@ -28,7 +28,7 @@ impl Recorder for Log {
 }
 
 fn run(scene: &Scene, law: LawKind, feature: usize) -> (Outcome, Log) {
-    let mut c = make_controller(law, scene);
+    let mut c = make_controller(law, &scene.setup());
     let mut log = Log {
         feature,
         ..Default::default()
@@ -100,7 +100,7 @@ fn straightness(path: &[(nalgebra::Point2<f64>, nalgebra::Point2<f64>)]) -> f64 
 fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
     let scene = common::shipped("paper-fig5.toml");
     // The proposed law's reference point: seen at the start, goal pixel nearest the centre.
-    let world = World::new(&scene);
+    let world = scene.world();
     let centre = nalgebra::Point2::new(scene.camera.cx, scene.camera.cy);
     let reference = (0..scene.features.len())
         .filter(|&f| world.observe(&scene.start, f).is_some())
@@ -176,7 +176,7 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
         let mut scene = common::shipped(file);
         scene.noise.pixel_sigma = 0.0;
         scene.noise.drift_sigma = 0.0;
-        let world = World::new(&scene);
+        let world = scene.world();
         let mut sensor = Sensor::new(scene.noise, world.features().len());
         let goal_px = sensor.goal_image(&world, &scene.goal);
         let mut frame = Frame::with_features(world.features().len());
@@ -193,7 +193,7 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
             LawKind::SinglePlane,
             LawKind::VirtualParallax,
         ] {
-            let mut c = make_controller(law, &scene);
+            let mut c = make_controller(law, &scene.setup());
             let mut diag = Diagnostics::default();
             let obs = Observation {
                 step: 0,
@@ -234,7 +234,7 @@ fn a_crossed_two_sided_plane_with_a_real_share_does_not_make_the_fused_law_jump(
     let mut worst: (f64, u64) = (0.0, 0);
     for i in 0..runs {
         let scene = servo::batch::run_scene(&base, 1, i).expect("a start");
-        let mut c = make_controller(LawKind::Proposed, &scene);
+        let mut c = make_controller(LawKind::Proposed, &scene.setup());
         let mut log = Share::default();
         let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
         converged += (out.status == Status::Converged) as usize;
@@ -301,7 +301,7 @@ impl Recorder for Share {
 fn the_crossed_plane_is_reconstructed_in_the_one_scale_of_the_others() {
     let mut scene = common::shipped("wall-crossing.toml");
     scene.noise.pixel_sigma = 0.0;
-    let mut c = make_controller(LawKind::Proposed, &scene);
+    let mut c = make_controller(LawKind::Proposed, &scene.setup());
     let out = sim::run(&scene, c.as_mut(), &mut sim::NoRecorder, None).unwrap();
     assert_eq!(out.status, Status::Converged, "{}", out.reason);
     let summary = servo::log::Summary::new(&scene, "proposed", &out, &c.reconstruction());
@@ -368,7 +368,7 @@ fn the_baselines_are_as_strong_as_their_best_practice_on_a_generic_noisy_scene()
         let mut converged = 0;
         for i in 0..runs {
             let scene = servo::batch::run_scene(&base, 1, i).expect("a start");
-            let mut c = make_controller(law, &scene);
+            let mut c = make_controller(law, &scene.setup());
             let out = sim::run(&scene, c.as_mut(), &mut Share::default(), None).unwrap();
             converged += (out.status == Status::Converged) as usize;
         }
@@ -400,7 +400,7 @@ fn a_run_held_at_the_goal_holds_with_the_mean_reverting_drift() {
         } else {
             1.0
         };
-        let mut c = make_controller(LawKind::Proposed, &scene);
+        let mut c = make_controller(LawKind::Proposed, &scene.setup());
         outcomes.push(sim::run(&scene, c.as_mut(), &mut sim::NoRecorder, None).unwrap());
     }
     let (walk, reverting) = (&outcomes[0], &outcomes[1]);
@@ -428,7 +428,7 @@ fn the_translation_gate_bounds_the_near_goal_speed_of_the_fused_law() {
         let mut speeds = Vec::new();
         for i in 0..20 {
             let scene = servo::batch::run_scene(&base, 3, i).expect("a start");
-            let mut c = make_controller(LawKind::Proposed, &scene);
+            let mut c = make_controller(LawKind::Proposed, &scene.setup());
             let mut log = Share::default();
             let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
             assert_eq!(out.status, Status::MaxSteps, "run {i}: {}", out.reason);

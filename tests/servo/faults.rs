@@ -24,7 +24,7 @@ fn every_law(text: &str) -> Vec<(LawKind, Status, String)> {
     LawKind::ALL
         .iter()
         .map(|&law| {
-            let mut c = make_controller(law, &scene);
+            let mut c = make_controller(law, &scene.setup());
             let out = sim::run(&scene, c.as_mut(), &mut Finite, None).unwrap();
             assert!(!out.reason.is_empty());
             (law, out.status, out.reason)
@@ -92,7 +92,7 @@ fn a_camera_in_a_plane_or_nearly_touching_one_ends_with_a_status() {
 fn a_pose_that_overflows_is_a_divergence() {
     let mut scene = common::shipped("planar.toml");
     scene.control.dt = 1e308;
-    let mut c = make_controller(LawKind::PbvsOracle, &scene);
+    let mut c = make_controller(LawKind::PbvsOracle, &scene.setup());
     let out = sim::run(&scene, c.as_mut(), &mut Finite, None).unwrap();
     assert_eq!(out.status, Status::Diverged, "{}", out.reason);
     assert!(out.reason.contains("not finite"), "{}", out.reason);

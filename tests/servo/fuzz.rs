@@ -127,7 +127,7 @@ proptest! {
         if let Ok(mut scene) = Scene::parse(Path::new("fuzz.toml"), &text) {
             scene.control.max_steps = 4;
             for law in LawKind::ALL {
-                let mut c = make_controller(law, &scene);
+                let mut c = make_controller(law, &scene.setup());
                 struct Finite;
                 impl servo::sim::Recorder for Finite {
                     fn record(&mut self, rec: &servo::sim::StepRecord) -> std::io::Result<()> {
@@ -170,7 +170,7 @@ proptest! {
     #[test]
     fn arbitrary_frames_never_panic(pixels in prop::collection::vec(prop::option::of((-1e6..1e6f64, -1e6..1e6f64)), 79)) {
         let scene = common::shipped("paper-fig4.toml");
-        let world = servo::world::World::new(&scene);
+        let world = scene.world();
         let goal: Vec<Option<Point2<f64>>> = (0..world.features().len()).map(|f| world.observe(&scene.goal, f)).collect();
         let mut frame = Frame::with_features(world.features().len());
         for (f, p) in pixels.iter().enumerate() {
@@ -204,7 +204,7 @@ fn regression_point_rotation_with_a_non_finite_point() {
 #[test]
 fn regression_pipeline_with_absurd_pixels() {
     let scene = common::shipped("paper-fig4.toml");
-    let world = servo::world::World::new(&scene);
+    let world = scene.world();
     let goal: Vec<Option<Point2<f64>>> = (0..world.features().len())
         .map(|f| world.observe(&scene.goal, f))
         .collect();

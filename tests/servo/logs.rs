@@ -283,7 +283,7 @@ fn the_camera_image_is_the_rendered_view_every_n_steps_and_at_the_last() {
     }
     let steps: Vec<u64> = images.iter().map(|m| (m.1 + dt_ns / 2) / dt_ns).collect();
     assert_eq!(steps, want, "the steps pictured");
-    let mut renderer = servo::world::Renderer::new(&scene);
+    let mut renderer = scene.renderer();
     for (k, (_, _, data)) in images.iter().enumerate() {
         let msg = foxglove::schemas::CompressedImage::decode(&data[..]).unwrap();
         assert_eq!(

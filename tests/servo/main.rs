@@ -13,6 +13,7 @@ mod faults;
 mod fuzz;
 mod geometry;
 mod interrupt;
+mod layers;
 mod logs;
 mod oracle_loop;
 mod output;

@@ -25,7 +25,7 @@ impl Recorder for Trace {
 }
 
 fn run(scene: &Scene) -> (sim::Outcome, Trace) {
-    let mut c = make_controller(LawKind::PbvsOracle, scene);
+    let mut c = make_controller(LawKind::PbvsOracle, &scene.setup());
     let mut trace = Trace::default();
     let out = sim::run(scene, c.as_mut(), &mut trace, None).unwrap();
     (out, trace)

@@ -8,7 +8,6 @@ use rand_chacha::ChaCha8Rng;
 use servo::control::{make_controller, LawKind};
 use servo::scene::Scene;
 use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
-use servo::world::World;
 
 /// Records the largest deviation of one feature's true image path from the straight line
 /// between its start and goal pixels.
@@ -35,7 +34,7 @@ impl Recorder for PointPath {
 }
 
 fn run_tracking(scene: &Scene, law: LawKind, feature: usize) -> (Outcome, f64) {
-    let mut c = make_controller(law, scene);
+    let mut c = make_controller(law, &scene.setup());
     let mut rec = PointPath {
         feature,
         start: None,
@@ -52,7 +51,7 @@ fn run(scene: &Scene, law: LawKind) -> Outcome {
 /// The proposed law's default reference point: seen at the start and in the goal image, goal
 /// pixel nearest the principal point.
 fn reference_feature(s: &Scene) -> usize {
-    let world = World::new(s);
+    let world = s.world();
     let centre = nalgebra::Point2::new(s.camera.cx, s.camera.cy);
     (0..s.features.len())
         .filter(|&f| world.observe(&s.start, f).is_some())
@@ -79,7 +78,7 @@ fn random_starts_seeing(
     max_angle_deg: f64,
 ) -> Vec<Scene> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let world = World::new(base);
+    let world = base.world();
     let mut out = Vec::new();
     while out.len() < count {
         let p = Vector3::new(
@@ -230,7 +229,7 @@ fn the_planes_are_reconstructed_up_to_one_scale() {
         let mut s = common::shipped("paper-fig4.toml");
         s.noise.pixel_sigma = noise;
         s.noise.drift_sigma = 0.0;
-        let mut c = make_controller(LawKind::Proposed, &s);
+        let mut c = make_controller(LawKind::Proposed, &s.setup());
         sim::run(
             &s,
             c.as_mut(),
@@ -285,7 +284,7 @@ fn keeps_features_in_view_where_the_3d_law_loses_them() {
     // Starts turned about the optical axis by 60-120 deg and displaced: on the way back the
     // wide goal image turns through the narrower image height, and features leave it.
     let base = noise_free(common::shipped("paper-fig4.toml"));
-    let world = World::new(&base);
+    let world = base.world();
     let mut rng = ChaCha8Rng::seed_from_u64(13);
     let mut starts = Vec::new();
     while starts.len() < 40 {

@@ -8,7 +8,7 @@ use nalgebra::{Point2, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use servo::geometry::Pose;
 use servo::scene::Scene;
-use servo::world::{Renderer, PLANE_COLORS};
+use servo::world::PLANE_COLORS;
 
 /// What the ray through pixel centre `(u, v)` from `pose` meets: the colour, or `None` when
 /// rounding could decide it (the ray within 1e-7 of the depth of a polygon edge, or two
@@ -64,7 +64,7 @@ fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
         "paper-fig3.toml",
     ] {
         let scene = common::shipped(name);
-        let mut renderer = Renderer::new(&scene);
+        let mut renderer = scene.renderer();
         let (w, h) = (scene.camera.width, scene.camera.height);
         for k in 0..6 {
             // The goal, the start, and poses around the goal (0.3 m, 25 deg).
@@ -112,7 +112,7 @@ fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
 #[test]
 fn the_same_view_is_within_its_tolerance_at_every_corner() {
     let scene = common::shipped("paper-fig4.toml");
-    let renderer = Renderer::new(&scene);
+    let renderer = scene.renderer();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let corners: Vec<Vector3<f64>> = scene
         .planes

@@ -8,7 +8,7 @@ use servo::world::{Sight, World};
 
 fn world(extra: &str) -> (servo::scene::Scene, World) {
     let s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", extra));
-    let w = World::new(&s);
+    let w = s.world();
     (s, w)
 }
 
@@ -67,7 +67,7 @@ fn a_plane_seen_from_behind_is_not_measured_unless_two_sided() {
     for p in &mut s2.planes {
         p.two_sided = true;
     }
-    let w2 = World::new(&s2);
+    let w2 = s2.world();
     let seen = (0..s2.features.len())
         .filter(|&f| w2.observe(&back, f).is_some())
         .count();
@@ -158,7 +158,7 @@ proptest::proptest! {
                 features: first..s.features.len(),
             });
         }
-        let w = World::new(&s);
+        let w = s.world();
         let pose = Pose::from_parts(
             Vector3::new(eye.0, eye.1, eye.2).into(),
             nalgebra::UnitQuaternion::new(Vector3::new(turn.0, turn.1, turn.2)),
@@ -190,7 +190,7 @@ fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk
         let extra =
             format!("[noise]\ndrift_sigma = 0.1\ndrift_time_constant_s = {tau}\nseed = 9\n");
         let s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", &extra));
-        let w = World::new(&s);
+        let w = s.world();
         let mut sensor = Sensor::new(s.noise, w.features().len());
         let mut frame = Frame::with_features(w.features().len());
         let (mut sum2, mut count) = (0.0, 0usize);

@@ -477,7 +477,7 @@ fn reprojection_errors_vanish_for_the_truth_and_grow_with_noise() {
 #[test]
 fn fusion_beats_the_best_single_plane_under_noise() {
     use servo::vision::Pipeline;
-    use servo::world::{Frame, Sensor, World};
+    use servo::world::{Frame, Sensor};
     let mut scene = common::shipped("paper-fig4.toml");
     scene.noise.drift_sigma = 0.0;
     scene.noise.pixel_sigma = 0.5;
@@ -486,7 +486,7 @@ fn fusion_beats_the_best_single_plane_under_noise() {
         nalgebra::Translation3::new(0.08, -0.05, -0.25),
         nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.05, -0.08, 0.15)),
     );
-    let world = World::new(&scene);
+    let world = scene.world();
     let truth = scene.goal.inverse() * scene.start;
     let (r_true, t_true) = (
         *truth.rotation.to_rotation_matrix().matrix(),
@@ -568,11 +568,11 @@ fn fusion_beats_the_best_single_plane_under_noise() {
 #[test]
 fn near_the_goal_the_joint_translation_points_the_true_way() {
     use servo::vision::Pipeline;
-    use servo::world::{Frame, Sensor, World};
+    use servo::world::{Frame, Sensor};
     let mut scene = common::shipped("paper-fig4.toml");
     scene.noise.drift_sigma = 0.0;
     scene.noise.pixel_sigma = 0.5;
-    let world = World::new(&scene);
+    let world = scene.world();
     let dt = scene.control.dt;
     let (mut wrong, mut total) = (0, 0);
     for seed in 0..8 {
@@ -620,11 +620,11 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
 #[test]
 fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
     use servo::vision::{Pipeline, Rule};
-    use servo::world::{Frame, Sensor, World};
+    use servo::world::{Frame, Sensor};
     let mut scene = common::shipped("paper-fig4.toml");
     scene.noise.pixel_sigma = 0.0;
     scene.noise.drift_sigma = 0.0;
-    let world = World::new(&scene);
+    let world = scene.world();
     let dt = scene.control.dt;
     let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
@@ -697,7 +697,7 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
 fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     use servo::vision::subspace::MAX_JOINT_PLANES;
     use servo::vision::{Pipeline, Rule};
-    use servo::world::{Frame, Sensor, World};
+    use servo::world::{Frame, Sensor};
     let mut planes = String::new();
     for k in 0..9 {
         let (x0, y0) = (-0.33 + 0.23 * (k % 3) as f64, -0.25 + 0.17 * (k / 3) as f64);
@@ -721,7 +721,7 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
         + "[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n";
     let scene = common::parse(&text);
     assert_eq!(scene.planes.len(), MAX_JOINT_PLANES + 1);
-    let world = World::new(&scene);
+    let world = scene.world();
     let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
     let mut frame = Frame::with_features(world.features().len());
@@ -1442,11 +1442,11 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
 fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
     use servo::vision::goal_normal::GoalNormalMode;
     use servo::vision::{Pipeline, Source, VisionParams};
-    use servo::world::{Frame, Sensor, World};
+    use servo::world::{Frame, Sensor};
     let mut scene = common::shipped("paper-fig4.toml");
     scene.noise.drift_sigma = 0.0;
     scene.noise.pixel_sigma = 0.5;
-    let world = World::new(&scene);
+    let world = scene.world();
     let dt = scene.control.dt;
     let n = world.features().len();
     let mut wrong = [0usize; 3];

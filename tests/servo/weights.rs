@@ -6,7 +6,7 @@ use crate::common;
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, Status, StepRecord};
 use servo::vision::Pipeline;
-use servo::world::{Frame, Sensor, World};
+use servo::world::{Frame, Sensor};
 
 /// Plane A's weight and the camera's signed distance to A's plane, step by step.
 struct Trace {
@@ -39,7 +39,7 @@ fn a_plane_whose_extension_the_camera_crosses_fades_out_before_the_crossing() {
         side: vec![],
         scene: scene.clone(),
     };
-    let mut c = make_controller(LawKind::Proposed, &scene);
+    let mut c = make_controller(LawKind::Proposed, &scene.setup());
     let out = sim::run(&scene, c.as_mut(), &mut trace, None).unwrap();
     assert_eq!(out.status, Status::Converged, "{}", out.reason);
     let crossing = trace
@@ -93,7 +93,7 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
         text[b_at..].replacen("grid = [4, 4]", "grid = [12, 12]", 1)
     );
     let scene = common::parse(&text);
-    let world = World::new(&scene);
+    let world = scene.world();
     let mut sensor = Sensor::new(
         servo::scene::Noise {
             pixel_sigma: 0.0,
@@ -187,7 +187,7 @@ fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
         max_lambda: 0.0,
         max_det: 0.0,
     };
-    let mut c = make_controller(LawKind::Proposed, &scene);
+    let mut c = make_controller(LawKind::Proposed, &scene.setup());
     let out = sim::run(&scene, c.as_mut(), &mut share, None).unwrap();
     assert_eq!(out.status, Status::Converged, "{}", out.reason);
     assert!(
@@ -216,7 +216,7 @@ fn view() -> View {
     let mut scene = common::shipped("four-planes.toml");
     scene.noise.pixel_sigma = 0.0;
     scene.noise.drift_sigma = 0.0;
-    let world = World::new(&scene);
+    let world = scene.world();
     let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
     let mut frame = Frame::with_features(world.features().len());
@@ -332,7 +332,7 @@ fn on_a_crossing_scene_shares_move_by_at_most_0_05_a_step() {
     for (i, noise) in (0..20).map(|i| (i, if i % 2 == 0 { 0.0 } else { 0.3 })) {
         let mut scene = servo::batch::run_scene(&base, 5, i).expect("a start");
         scene.noise.pixel_sigma = noise;
-        let mut c = make_controller(LawKind::Proposed, &scene);
+        let mut c = make_controller(LawKind::Proposed, &scene.setup());
         let mut log = Shares::default();
         let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
         assert_eq!(out.status, Status::Converged, "start {i}: {}", out.reason);

@@ -1,0 +1,55 @@
+//! The scene model: the planes, their features and the tracker's noise, in the world frame.
+//!
+//! These are the parts of a scene the world, the vision pipeline and the laws are built from;
+//! they depend on [`crate::geometry`] alone. The scene file that holds them, with the run's
+//! law, gains, stop rule and batch draws, is [`crate::scene`].
+
+use crate::geometry::{Polygon, Pose};
+use nalgebra::Vector3;
+
+/// A planar patch: a convex polygon whose normal faces the goal camera, and its features.
+#[derive(Debug, Clone)]
+pub struct Plane {
+    pub name: String,
+    pub polygon: Polygon,
+    pub two_sided: bool,
+    /// Indices of this plane's features in the scene's feature list.
+    pub features: std::ops::Range<usize>,
+}
+
+impl Plane {
+    /// The plane in the frame of a camera at `wTc`, as `n^T P = d` with `n` pointing away from
+    /// the camera (`d > 0` on the visible side): `n = -R^T n_w`, `d = n_w^T t - offset`.
+    pub fn in_camera(&self, w_t_c: &Pose) -> (Vector3<f64>, f64) {
+        let n_w = self.polygon.normal();
+        let n = -(w_t_c.rotation.inverse() * n_w);
+        (
+            n,
+            n_w.dot(&w_t_c.translation.vector) - self.polygon.offset(),
+        )
+    }
+}
+
+/// A 3D feature point (world frame) on one plane.
+#[derive(Debug, Clone, Copy)]
+pub struct Feature {
+    pub position: Vector3<f64>,
+    pub plane: usize,
+}
+
+/// The simulated tracker's errors (`[noise]`), pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    /// White noise on every measured pixel, standard deviation per coordinate.
+    pub pixel_sigma: f64,
+    /// The drift's increment a step, standard deviation per coordinate.
+    pub drift_sigma: f64,
+    /// The factor each feature's drift keeps from one step to the next: 1 for the random walk
+    /// (`drift_time_constant_s = 0`), `exp(-dt / tau)` for the mean-reverting drift of time
+    /// constant `tau` (an Ornstein-Uhlenbeck process sampled exactly at the control period).
+    pub drift_decay: f64,
+    /// The seed of the noise stream (one stream a run).
+    pub seed: u64,
+    /// Whether the goal image is measured with the same white noise.
+    pub goal_noise: bool,
+}
