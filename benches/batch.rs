@@ -31,7 +31,6 @@ fn batch(c: &mut Criterion) {
                     force: true,
                     resume: false,
                     progress: false,
-                    panic_on_run: None,
                 };
                 run_batch(&scene, &opts, None).expect("the batch runs")
             })

@@ -325,10 +325,9 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
 /// median is one of them.
 const LOG_ROUNDS: usize = 3;
 
-/// The middle one of `LOG_ROUNDS` values.
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+/// The median of `LOG_ROUNDS` values (the middle one: an odd number).
+fn median(v: Vec<f64>) -> f64 {
+    crate::stats::percentile(&crate::stats::sorted(v), 0.5).unwrap_or(f64::NAN)
 }
 
 /// Runs the whole loop until `steps` steps have run (runs of at most `steps` steps that stop
@@ -364,19 +363,15 @@ fn time_loop(scene: &Scene, law: LawKind, steps: usize, logs: bool) -> (f64, f64
     (secs * 1e9 / done as f64, done as f64 / secs)
 }
 
-fn summarize(stage: &'static str, what: &'static str, mut ns: Vec<u64>) -> StageTiming {
-    ns.sort_unstable();
-    let at = |q: f64| {
-        ns.get(((ns.len() as f64 - 1.0) * q).round() as usize)
-            .copied()
-            .unwrap_or(0) as f64
-    };
+fn summarize(stage: &'static str, what: &'static str, ns: Vec<u64>) -> StageTiming {
+    let ns = crate::stats::sorted(ns.into_iter().map(|x| x as f64).collect());
+    let at = |q: f64| crate::stats::percentile(&ns, q).unwrap_or(0.0);
     StageTiming {
         stage,
         what,
         median_ns: at(0.5),
         p90_ns: at(0.9),
-        mean_ns: ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64,
+        mean_ns: crate::stats::mean(&ns).unwrap_or(0.0),
     }
 }
 

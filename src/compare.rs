@@ -72,6 +72,27 @@ fn cell(v: Option<f64>) -> String {
 }
 
 impl Row {
+    /// The row at full precision for `compare.csv` (the shortest text that reads back as the
+    /// same `f64`, as in `summary.json`), empty cells for undefined values.
+    fn csv_cells(&self) -> [String; HEADER.len()] {
+        let full = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
+        [
+            self.law.clone(),
+            self.status.clone(),
+            self.steps.to_string(),
+            full(self.err_t),
+            full(self.err_r_deg),
+            full(self.max_path_deviation),
+            full(self.path_length_ratio),
+            full(self.image_deviation_px),
+            full(self.reference_deviation_px),
+            full(self.min_border_px),
+            self.view_exits.map_or_else(String::new, |x| x.to_string()),
+            full(self.max_twist_jump),
+        ]
+    }
+
+    /// The row rounded for reading (the terminal and `compare.md`), `-` for undefined values.
     fn cells(&self) -> [String; HEADER.len()] {
         [
             self.law.clone(),
@@ -182,17 +203,13 @@ pub fn markdown(rows: &[Row]) -> String {
     out
 }
 
-/// Writes `compare.csv` and `compare.md` into `dir` (each through a temporary file renamed
-/// into place) and returns their paths.
+/// Writes `compare.csv` (full precision) and `compare.md` (rounded, for reading) into `dir`
+/// (each through a temporary file renamed into place) and returns their paths.
 pub fn write(dir: &Path, rows: &[Row]) -> io::Result<[PathBuf; 2]> {
     let mut csv = csv::Writer::from_writer(Vec::new());
     csv.write_record(HEADER)?;
     for r in rows {
-        csv.write_record(
-            r.cells()
-                .iter()
-                .map(|c| if c == "-" { "" } else { c.as_str() }),
-        )?;
+        csv.write_record(r.csv_cells())?;
     }
     let csv = csv
         .into_inner()

@@ -218,14 +218,12 @@ pub fn summarize(rows: &[EstimateRow]) -> Vec<(String, u64, u64, [Option<f64>; 9
             let mine: Vec<&EstimateRow> = rows.iter().filter(|r| r.estimator == *name).collect();
             let failed = mine.iter().filter(|r| !r.error.is_empty()).count() as u64;
             let stats = |f: &dyn Fn(&EstimateRow) -> Option<f64>| {
-                let mut v: Vec<f64> = mine.iter().filter_map(|r| f(r)).collect();
-                v.sort_by(f64::total_cmp);
-                let mean = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-                let rank = |q: f64| {
-                    (!v.is_empty())
-                        .then(|| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1])
-                };
-                [mean, rank(0.5), rank(0.95)]
+                let v = crate::stats::sorted(mine.iter().filter_map(|r| f(r)).collect());
+                [
+                    crate::stats::mean(&v),
+                    crate::stats::percentile(&v, 0.5),
+                    crate::stats::percentile(&v, 0.95),
+                ]
             };
             let [a, b, c] = stats(&|r| r.err_r_deg);
             let [d, e, f] = stats(&|r| r.err_tdir_deg);

@@ -3,6 +3,7 @@
 //! The modules are layers, in the order of the data flow of one servo step; each uses only the
 //! layers above it in this list (`tests/servo/layers.rs` fails on any `crate::` path that runs
 //! back up):
+//! - [`stats`]: the one definition of each summary statistic of the tables;
 //! - [`geometry`]: SE(3), theta-u, the pinhole camera, convex polygons;
 //! - [`model`]: the scene model: planes, features, the tracker's noise;
 //! - [`world`]: what the camera sees (visibility, occlusion, the rendered view) and the noisy
@@ -32,5 +33,6 @@ pub mod model;
 pub mod plot;
 pub mod scene;
 pub mod sim;
+pub mod stats;
 pub mod vision;
 pub mod world;

@@ -339,7 +339,6 @@ fn main() -> ExitCode {
                     force,
                     resume,
                     progress: !quiet,
-                    panic_on_run: None,
                 })
             })();
             let opts = match parsed {

@@ -61,8 +61,6 @@ pub struct BatchOptions {
     /// Continue an interrupted batch in `out`: keep its finished runs, run the others.
     pub resume: bool,
     pub progress: bool,
-    /// Fault injection for tests of the batch's isolation: this run panics.
-    pub panic_on_run: Option<u64>,
 }
 
 /// `batch.json`: what a batch folder holds, what produced it, and whether it is complete.
@@ -243,53 +241,47 @@ fn run_one(
         ));
     };
     let start = s.start;
-    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
-        || -> Result<crate::log::Summary, String> {
-            if opts.panic_on_run == Some(run) {
-                panic!("fault injected into run {run}");
-            }
-            // The run's folder below `work`; `whole`: created too (else only its parents).
-            let folder = |whole: bool| -> Result<PathBuf, String> {
-                let rel = run_dir(Path::new(""), run, law);
-                let make = if whole {
-                    rel.as_path()
-                } else {
-                    rel.parent().expect("runs/NNNNNN")
-                };
-                crate::log::create_dirs_within(work, make).map_err(|e| e.to_string())?;
-                Ok(work.join(rel))
+    let outcome = guarded(|| -> Result<crate::log::Summary, String> {
+        // The run's folder below `work`; `whole`: created too (else only its parents).
+        let folder = |whole: bool| -> Result<PathBuf, String> {
+            let rel = run_dir(Path::new(""), run, law);
+            let make = if whole {
+                rel.as_path()
+            } else {
+                rel.parent().expect("runs/NNNNNN")
             };
-            match opts.logs {
-                Logs::Full => {
-                    let o = crate::experiment::RunOptions {
-                        out: Some(folder(false)?),
-                        force: opts.resume,
-                        progress: false,
-                        logs: opts.log_options,
-                    };
-                    crate::experiment::run(&s, law, &o, interrupt)
-                        .map(|r| r.summary)
-                        .map_err(|e| e.to_string())
-                }
-                Logs::None | Logs::Summary => {
-                    let mut c = make_controller(law, &s.setup());
-                    let out = sim::run(&s, c.as_mut(), &mut sim::NoRecorder, interrupt)
-                        .map_err(|e| e.to_string())?;
-                    let summary =
-                        crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
-                    if opts.logs == Logs::Summary {
-                        let dir = folder(true)?;
-                        crate::log::write_atomic(
-                            &dir.join("summary.json"),
-                            summary.to_json().as_bytes(),
-                        )
-                        .map_err(|e| e.to_string())?;
-                    }
-                    Ok(summary)
-                }
+            crate::log::create_dirs_within(work, make).map_err(|e| e.to_string())?;
+            Ok(work.join(rel))
+        };
+        match opts.logs {
+            Logs::Full => {
+                let o = crate::experiment::RunOptions {
+                    out: Some(folder(false)?),
+                    force: opts.resume,
+                    progress: false,
+                    logs: opts.log_options,
+                };
+                crate::experiment::run(&s, law, &o, interrupt)
+                    .map(|r| r.summary)
+                    .map_err(|e| e.to_string())
             }
-        },
-    ));
+            Logs::None | Logs::Summary => {
+                let mut c = make_controller(law, &s.setup());
+                let out = sim::run(&s, c.as_mut(), &mut sim::NoRecorder, interrupt)
+                    .map_err(|e| e.to_string())?;
+                let summary = crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
+                if opts.logs == Logs::Summary {
+                    let dir = folder(true)?;
+                    crate::log::write_atomic(
+                        &dir.join("summary.json"),
+                        summary.to_json().as_bytes(),
+                    )
+                    .map_err(|e| e.to_string())?;
+                }
+                Ok(summary)
+            }
+        }
+    });
     match outcome {
         Ok(Ok(summary)) => Ok(RunRow::from_summary(run, law, &start, &summary)),
         // The run's logs could not be written: the batch's own output failed.
@@ -297,19 +289,27 @@ fn run_one(
             "run {run} of {}: {why}",
             law.name()
         ))),
-        Err(panic) => Ok(RunRow::failed(
+        Err(message) => Ok(RunRow::failed(
             run,
             law,
             s.noise.seed,
             Some(&start),
             "panicked",
-            panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_else(|| "a panic without a message".into()),
+            message,
         )),
     }
+}
+
+/// Runs one run's `body`, a panic caught as its message (`Err`): a bug that panics in one run
+/// ends that run as `panicked`, with the message in its `reason`, and the batch goes on.
+fn guarded<T>(body: impl FnOnce() -> T) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(body)).map_err(|panic| {
+        panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "a panic without a message".into())
+    })
 }
 
 /// Runs a batch (or its shard) and writes `runs.csv`, `aggregate.csv` and `aggregate.md` into
@@ -545,5 +545,43 @@ impl Counts {
             })
             .collect::<Vec<_>>()
             .join(" | ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panicking_run_is_caught_with_its_message() {
+        assert_eq!(guarded(|| 7), Ok(7));
+        let run = 2;
+        let caught = guarded(|| -> u32 { panic!("fault injected into run {run}") });
+        assert_eq!(caught, Err("fault injected into run 2".to_string()));
+        assert_eq!(
+            guarded(|| -> u32 { panic!("static") }),
+            Err("static".into())
+        );
+        let odd = guarded(|| -> u32 { std::panic::panic_any(42u8) });
+        assert_eq!(odd, Err("a panic without a message".into()));
+    }
+
+    #[test]
+    fn a_panicked_run_is_a_row_of_runs_csv_with_its_reason() {
+        let tmp = tempfile::tempdir().unwrap();
+        let message = guarded(|| -> u32 { panic!("fault injected into run 2") }).unwrap_err();
+        let rows = [RunRow::failed(
+            2,
+            LawKind::Proposed,
+            9,
+            None,
+            "panicked",
+            message,
+        )];
+        write_tables(tmp.path(), &rows).unwrap();
+        let read = read_runs(&tmp.path().join("runs.csv")).unwrap();
+        assert_eq!(read.len(), 1);
+        assert_eq!((read[0].run, read[0].status.as_str()), (2, "panicked"));
+        assert_eq!(read[0].reason, "fault injected into run 2");
     }
 }

@@ -189,18 +189,10 @@ impl AggregateRow {
     }
 }
 
-/// Nearest-rank percentile of sorted values.
-fn percentile(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-    Some(sorted[rank - 1])
-}
-
 /// Per-law aggregates of run rows, in the order the laws first appear. Steps statistics are
 /// over converged runs; error statistics over every run that has them.
 pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
+    use crate::stats::percentile;
     let mut laws: Vec<&str> = Vec::new();
     for r in rows {
         if !laws.contains(&r.law.as_str()) {
@@ -212,9 +204,7 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
         .map(|&law| {
             let rs: Vec<&RunRow> = rows.iter().filter(|r| r.law == law).collect();
             let sorted = |f: &dyn Fn(&RunRow) -> Option<f64>| {
-                let mut v: Vec<f64> = rs.iter().filter_map(|r| f(r)).collect();
-                v.sort_by(f64::total_cmp);
-                v
+                crate::stats::sorted(rs.iter().filter_map(|r| f(r)).collect())
             };
             let converged = rs.iter().filter(|r| r.status == "converged").count();
             let steps = sorted(&|r: &RunRow| (r.status == "converged").then_some(r.steps as f64));

@@ -4,7 +4,7 @@
 
 use super::scale::{GoalPlanes, PlaneSample};
 use super::Setup;
-use super::{ControlError, Diagnostics, Observation, PlaneSwitcher};
+use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher};
 use crate::vision::goal_normal::GoalNormalMode;
 use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
@@ -132,7 +132,7 @@ impl HomographyEstimator {
             Mode::Single(switcher) => {
                 let p = switcher
                     .choose(&self.pipeline, obs.step, diag)
-                    .ok_or_else(|| ControlError::Lost("no plane has a homography".into()))?;
+                    .ok_or_else(|| ControlError::from(Lost::NoPlane))?;
                 for row in &mut diag.weights {
                     row.selected = row.plane == p;
                     row.lambda = if row.plane == p { 1.0 } else { 0.0 };
@@ -143,7 +143,7 @@ impl HomographyEstimator {
         let est = self
             .pipeline
             .estimate(source)
-            .map_err(|e| ControlError::Lost(e.to_string()))?;
+            .map_err(|e| ControlError::from(Lost::Vision(e)))?;
         match (&self.mode, plane) {
             (Mode::Single(s), Some(p)) => {
                 diag.source.push_str("plane:");
@@ -236,9 +236,7 @@ impl HomographyEstimator {
                     }
                 }
                 if self.depths.is_empty() {
-                    return Err(ControlError::Lost(
-                        "no measured feature has a goal depth to fix the scale".into(),
-                    ));
+                    return Err(Lost::NoGoalDepth.into());
                 }
                 self.depths.sort_by(f64::total_cmp);
                 self.desired_depth / self.depths[self.depths.len() / 2] / base
@@ -248,10 +246,7 @@ impl HomographyEstimator {
             // d > 0, so the distance is d*_hat / |det H|. Zero is the degeneracy.
             None => {
                 if est.det.is_nan() || est.det.abs() <= 1e-6 {
-                    return Err(ControlError::Lost(format!(
-                        "det(H) = {:.3e}: the camera is at the homography's plane",
-                        est.det
-                    )));
+                    return Err(Lost::AtPlane { det: est.det }.into());
                 }
                 self.desired_depth / est.det.abs()
             }
@@ -300,7 +295,7 @@ impl HomographyEstimator {
     ) -> Result<(usize, Point2<f64>, Point2<f64>), ControlError> {
         let f = reference
             .select(obs, |f| step.plane.is_none_or(|p| self.plane_of(f) == p))
-            .ok_or_else(|| ControlError::Lost("no reference point is measured".into()))?;
+            .ok_or_else(|| ControlError::from(Lost::NoReference))?;
         let x = obs
             .camera
             .to_normalized(&obs.frame.measured_px[f].expect("the reference is measured"));

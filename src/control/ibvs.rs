@@ -12,7 +12,7 @@
 //!   different depths a false equilibrium).
 
 use super::Setup;
-use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Observation};
+use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation};
 use crate::geometry::Twist;
 use nalgebra::{Matrix6, Vector3, Vector6};
 
@@ -119,13 +119,11 @@ impl Controller for Ibvs {
             count += 1;
         }
         if count < 3 {
-            return Err(ControlError::Lost(format!(
-                "{count} points with a depth; IBVS needs 3"
-            )));
+            return Err(Lost::TooFewDepths { count }.into());
         }
         let xi: Twist = ltl
             .cholesky()
-            .ok_or_else(|| ControlError::Lost("the interaction matrix is singular".into()))?
+            .ok_or_else(|| ControlError::from(Lost::SingularInteraction))?
             .solve(&lte)
             * -self.gain;
         self.estimator.commanded(&Vector3::new(xi[3], xi[4], xi[5]));

@@ -1,6 +1,7 @@
 //! Control laws: each law is a [`Controller`] that turns one step's measurements into a camera
 //! twist (linear then angular velocity, in the current camera frame).
 
+mod error;
 mod estimator;
 mod ibvs;
 mod pbvs;
@@ -10,6 +11,7 @@ mod switching;
 mod two_half_d;
 mod virtual_parallax;
 
+pub use error::{ControlError, Lost};
 pub use estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
 pub use ibvs::{Ibvs, IbvsDepth};
 pub use pbvs::{pbvs_twist, Pbvs, PbvsOracle};
@@ -169,25 +171,6 @@ impl Diagnostics {
             source: String::with_capacity(128),
             events: Vec::with_capacity(4),
             motion: None,
-        }
-    }
-}
-
-/// Why a controller cannot produce a twist.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ControlError {
-    /// Nothing to compute a twist from at this step: too few features, a degenerate geometry,
-    /// every homography rejected by its weights (the text says which).
-    Lost(String),
-    /// The law cannot run on this scene at all (e.g. virtual parallax on a planar setup).
-    Unsupported(String),
-}
-
-impl fmt::Display for ControlError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ControlError::Lost(why) => write!(f, "lost: {why}"),
-            ControlError::Unsupported(why) => write!(f, "the law cannot run on this scene: {why}"),
         }
     }
 }

@@ -10,7 +10,7 @@
 //! `(Z*/Z) p* = H p`), `Z` its depth in the scale of `d*_hat` as for the proposed law.
 
 use super::{
-    ControlError, Controller, Diagnostics, HomographyEstimator, Observation, ReferencePoint,
+    ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation, ReferencePoint,
 };
 use crate::geometry::{theta_u, Twist};
 use nalgebra::{Matrix3, Point2, Vector3};
@@ -55,9 +55,7 @@ impl Controller for TwoHalfD {
             .map_or(step.est.h, |(h, _)| h);
         let ratio = (h * p).z; // Z*/Z
         if ratio.is_nan() || ratio <= 1e-9 {
-            return Err(ControlError::Lost(
-                "the reference point is behind the goal camera".into(),
-            ));
+            return Err(Lost::ReferenceBehindGoal.into());
         }
         let z = self.estimator.depth(f, &x, &step);
         let twist = two_half_d_twist(

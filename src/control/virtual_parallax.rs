@@ -8,7 +8,7 @@
 
 use super::two_half_d::two_half_d_twist;
 use super::Setup;
-use super::{ControlError, Controller, Diagnostics, Observation};
+use super::{ControlError, Controller, Diagnostics, Lost, Observation};
 use crate::geometry::Twist;
 use crate::vision::parallax::{virtual_plane, ParallaxError, VirtualPlane};
 use crate::vision::{decompose, homography};
@@ -169,15 +169,9 @@ impl Controller for VirtualParallax {
             _ => {
                 let seen = self.parallax_seen;
                 let (t, vp) = self.best_triplet(obs.camera).map_err(|e| match e {
-                    ParallaxError::NoParallax if !seen => ControlError::Unsupported(format!(
-                        "{e} (a planar scene, or a start too close to the goal)"
-                    )),
-                    ParallaxError::NoParallax => ControlError::Lost(format!(
-                        "the parallax of the points, seen until now, is below the noise at step \
-                         {}: virtual parallax cannot estimate its virtual plane",
-                        obs.step
-                    )),
-                    e => ControlError::Lost(e.to_string()),
+                    ParallaxError::NoParallax if !seen => ControlError::Unsupported(e),
+                    ParallaxError::NoParallax => Lost::ParallaxFaded { step: obs.step }.into(),
+                    e => Lost::Parallax(e).into(),
                 })?;
                 if let Some(old) = self.triplet.filter(|&o| o != t) {
                     diag.events.push(format!(
@@ -217,13 +211,11 @@ impl Controller for VirtualParallax {
             .iter()
             .filter(front)
             .max_by(|a, b| along(a).total_cmp(&along(b)))
-            .ok_or_else(|| ControlError::Lost("no visible decomposition".into()))?;
+            .ok_or_else(|| ControlError::from(Lost::NoVisibleDecomposition))?;
         diag.motion = Some(motion);
         let det = vp.h.determinant();
         if det.abs() < 1e-6 {
-            return Err(ControlError::Lost(
-                "the camera is at the virtual plane".into(),
-            ));
+            return Err(Lost::AtVirtualPlane.into());
         }
         // 2 1/2 D on the first triplet point, which lies on the virtual plane.
         let (x, x_goal) = (seen.cur[k], seen.goal[k]);
@@ -231,9 +223,7 @@ impl Controller for VirtualParallax {
         let ratio = (vp.h * p).z;
         let np = motion.n.dot(&p);
         if ratio <= 1e-9 || np <= 1e-9 {
-            return Err(ControlError::Lost(
-                "the reference point is behind a camera".into(),
-            ));
+            return Err(Lost::ReferenceBehindCamera.into());
         }
         let z = self.desired_depth / det.abs() / np;
         Ok(two_half_d_twist(

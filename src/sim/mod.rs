@@ -159,7 +159,9 @@ pub fn run(
                 Some((Status::Interrupted, "interrupted by the user".to_string())),
                 zero,
             )
-        } else if step == scene.control.max_steps - 1 {
+        } else if step + 1 >= scene.control.max_steps {
+            // (`>=`: a `max_steps` of 0, which validation refuses, set through the API, ends
+            // the run at its first row.)
             (
                 Some((
                     Status::MaxSteps,

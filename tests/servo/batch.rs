@@ -165,42 +165,26 @@ fn check_exits_0_1_2_for_holds_regressed_malformed() {
     assert_eq!(code, 0, "{out}");
 }
 
+/// Every row of `runs.csv` keeps its run's own reason (a panicked run's is its message: the
+/// unit tests of `batch` catch one).
 #[test]
-fn a_panicking_run_is_recorded_and_the_batch_completes() {
+fn every_row_of_runs_csv_has_its_runs_reason() {
     let tmp = tempfile::tempdir().unwrap();
     let scene = common::shipped("paper-fig4.toml");
     let mut opts = options(tmp.path().join("b"), (1, 1), 2);
     opts.runs = 4;
-    opts.panic_on_run = Some(2);
     let done = batch::run_batch(&scene, &opts, None).unwrap();
     assert!(done.state.complete);
     assert_eq!(done.rows.len(), 8);
-    for r in &done.rows {
-        assert_eq!(
-            r.status == "panicked",
-            r.run == 2,
-            "run {} {}: {}",
-            r.run,
-            r.law,
-            r.status
-        );
-    }
-    let text = std::fs::read_to_string(tmp.path().join("b/runs.csv")).unwrap();
-    assert_eq!(text.matches(",panicked,").count(), 2);
-    // The `reason` column keeps the panic's message, and every other run's own reason.
     let rows = servo::batch::read_runs(&tmp.path().join("b/runs.csv")).unwrap();
+    assert_eq!(rows.len(), 8);
     for r in &rows {
-        let expected = if r.run == 2 {
-            "fault injected into run 2".to_string()
-        } else {
-            let summary = done
-                .rows
-                .iter()
-                .find(|d| d.run == r.run && d.law == r.law)
-                .unwrap();
-            summary.reason.clone()
-        };
-        assert_eq!(r.reason, expected, "run {} {}", r.run, r.law);
+        let summary = done
+            .rows
+            .iter()
+            .find(|d| d.run == r.run && d.law == r.law)
+            .unwrap();
+        assert_eq!(r.reason, summary.reason, "run {} {}", r.run, r.law);
         assert!(!r.reason.is_empty(), "run {} {}: no reason", r.run, r.law);
     }
     assert!(

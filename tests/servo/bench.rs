@@ -56,7 +56,16 @@ fn bench_json_lists_every_stage_of_the_proposed_step() {
     for s in report["stages"].as_array().unwrap() {
         assert!(s["p90_ns"].as_f64().unwrap() >= s["median_ns"].as_f64().unwrap());
     }
-    assert!(report["loop_steps_per_s"].as_f64().unwrap() > 0.0);
+    // The loop's two figures are one measurement: steps/s = 1e9 / (ns a step).
+    let (ns, rate) = (
+        report["loop_ns_per_step"].as_f64().unwrap(),
+        report["loop_steps_per_s"].as_f64().unwrap(),
+    );
+    assert!(ns.is_finite() && ns > 0.0, "{ns}");
+    assert!(
+        (rate * ns / 1e9 - 1.0).abs() < 1e-9,
+        "{rate} steps/s at {ns} ns a step"
+    );
     assert!(report["full_logs_ns_per_step"].is_null());
 }
 
@@ -74,9 +83,25 @@ fn bench_times_any_law_and_the_loop_with_logs() {
     assert_eq!(stages, ["measure", "law", "integrate"]);
     assert_eq!(r.steps, 200);
     let logs = r.full_logs_ns_per_step.unwrap();
-    assert!(logs > 0.0 && r.full_logs_overhead.unwrap() > -1.0);
-    assert!(r.table().contains("| law |"));
-    assert!(r.table().contains("with full logs"));
+    let overhead = r.full_logs_overhead.unwrap();
+    assert!(
+        logs.is_finite() && logs > 0.0 && overhead.is_finite(),
+        "{logs} {overhead}"
+    );
+    assert!((r.loop_steps_per_s * r.loop_ns_per_step / 1e9 - 1.0).abs() < 1e-9);
+    // The table prints the report's own figures.
+    let table = r.table();
+    assert!(table.contains("| law |"), "{table}");
+    let line = format!(
+        "with full logs (CSV + MCAP): {:.2} us a step, {:+.0}% over the bare loop",
+        logs / 1e3,
+        overhead * 100.0
+    );
+    assert!(table.contains(&line), "{line} not in\n{table}");
+    assert!(
+        table.contains(&format!("{:.2} us a step", r.loop_ns_per_step / 1e3)),
+        "{table}"
+    );
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use crate::common;
 
-use servo::control::{make_controller, Diagnostics, LawKind, Observation};
+use servo::control::{make_controller, Diagnostics, LawKind};
 use servo::scene::Scene;
 use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
 use servo::world::{Frame, Sensor};
@@ -195,14 +195,7 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
         ] {
             let mut c = make_controller(law, &scene.setup());
             let mut diag = Diagnostics::default();
-            let obs = Observation {
-                step: 0,
-                camera: &scene.camera,
-                frame: &frame,
-                goal_px: &goal_px,
-                true_pose: &scene.start,
-                true_goal: &scene.goal,
-            };
+            let obs = common::observation(&scene, &frame, &goal_px);
             c.compute(&obs, &mut diag)
                 .unwrap_or_else(|e| panic!("{file} {law}: {e}"));
             let m = diag.motion.expect("the law reports its motion");

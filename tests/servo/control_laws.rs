@@ -46,3 +46,49 @@ fn point_rotation_moves_the_point_straight_to_its_goal() {
         );
     }
 }
+
+/// With nothing measured, every image-based law says why, as a typed error whose text is the
+/// run's reason; the oracle needs no image.
+#[test]
+fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
+    use servo::control::{make_controller, ControlError, Diagnostics, LawKind, Lost};
+    use servo::vision::parallax::ParallaxError;
+    use servo::vision::VisionError;
+    use servo::world::Frame;
+    let scene = crate::common::shipped("paper-fig4.toml");
+    let frame = Frame::with_features(scene.features.len());
+    let goal_px: Vec<_> = {
+        let world = scene.world();
+        let view = world.viewpoint(&scene.goal);
+        (0..scene.features.len())
+            .map(|f| world.observe_from(&view, f))
+            .collect()
+    };
+    for law in LawKind::ALL {
+        let mut c = make_controller(law, &scene.setup());
+        let mut diag = Diagnostics::for_planes(scene.planes.len());
+        let obs = crate::common::observation(&scene, &frame, &goal_px);
+        let got = c.compute(&obs, &mut diag);
+        let expected = match law {
+            LawKind::PbvsOracle => {
+                assert!(got.is_ok(), "{law}: {got:?}");
+                continue;
+            }
+            // The baselines estimate from one plane unless `[control] homography = "fused"`.
+            LawKind::SinglePlane | LawKind::Pbvs | LawKind::TwoHalfD
+                if !scene.control.fused_homography =>
+            {
+                ControlError::Lost(Lost::NoPlane)
+            }
+            // IBVS's depths are fixed ones: it needs points, not a homography.
+            LawKind::Ibvs => ControlError::Lost(Lost::TooFewDepths { count: 0 }),
+            // Too few points is a lost step; only points without parallax are unsupported.
+            LawKind::VirtualParallax => {
+                ControlError::Lost(Lost::Parallax(ParallaxError::TooFewPoints(0)))
+            }
+            _ => ControlError::Lost(Lost::Vision(VisionError::NoPlane)),
+        };
+        assert_eq!(got, Err(expected.clone()), "{law}");
+        assert!(expected.to_string().starts_with("lost: "), "{expected}");
+    }
+}

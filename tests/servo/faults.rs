@@ -72,17 +72,37 @@ fn a_camera_in_a_plane_or_nearly_touching_one_ends_with_a_status() {
     // The start camera in the extension of plane B (it sees B edge-on), then nearly touching A.
     let on_b = "position = [0.45, 0.0, 0.875]\nlook_at = [0.0, 0.0, 1.0]";
     let at_a = "position = [-0.15, 0.0, 1.04]\nlook_at = [-0.15, 0.0, 2.0]";
+    let mut accepted = 0;
     for start in [on_b, at_a] {
         let text = common::scene_text(start, "");
         match servo::scene::Scene::parse(std::path::Path::new("t.toml"), &text) {
             Err(e) => assert!(e.to_string().contains("start"), "{e}"),
             Ok(_) => {
+                accepted += 1;
+                // The edge-on plane gives the homography laws nothing sound: they may be lost
+                // or stop at max_steps, but never diverge; the oracle needs no image.
                 for (law, status, reason) in every_law(&text) {
-                    eprintln!("{start:?} {law}: {status:?} ({reason})");
+                    let ok = match law {
+                        LawKind::PbvsOracle => {
+                            matches!(status, Status::Converged | Status::MaxSteps)
+                        }
+                        _ => matches!(
+                            status,
+                            Status::Converged
+                                | Status::MaxSteps
+                                | Status::Lost
+                                | Status::Unsupported
+                        ),
+                    };
+                    assert!(ok, "{start:?} {law}: {status:?} ({reason})");
                 }
             }
         }
     }
+    assert!(
+        accepted >= 1,
+        "neither start is a valid scene: the test checks nothing"
+    );
 }
 
 /// A finite twist whose integration over the control period is not (a period validation

@@ -655,12 +655,7 @@ fn the_reference_deviation_follows_one_feature_the_same_for_every_law() {
     let scene = common::shipped("paper-fig5.toml");
     let mut deviations = Vec::new();
     for law in [LawKind::Proposed, LawKind::Pbvs] {
-        let opts = RunOptions {
-            out: Some(tmp.path().join(law.name())),
-            force: false,
-            progress: false,
-            logs: Default::default(),
-        };
+        let opts = common::run_options(tmp.path().join(law.name()));
         let r = experiment::run(&scene, law, &opts, None).unwrap();
         let mut rd = csv::Reader::from_path(r.dir.join("features.csv")).unwrap();
         // step, feature, plane, visible, u, v, u_true, v_true, u_goal, v_goal
@@ -932,4 +927,54 @@ fn compare_names_a_summary_it_cannot_read() {
         err.contains("proposed/summary.json") && err.contains("UTF-8"),
         "{err}"
     );
+}
+
+/// `compare.csv` holds the summaries' values at full precision (each cell reads back as the
+/// same `f64` as in `summary.json`); only the terminal table and `compare.md` round.
+#[test]
+fn compare_csv_keeps_the_summaries_full_precision() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    for law in [LawKind::Proposed, LawKind::Pbvs] {
+        let opts = common::run_options(tmp.path().join(law.name()));
+        servo::experiment::run(&scene, law, &opts, None).unwrap();
+    }
+    let rows = servo::compare::collect(tmp.path()).unwrap();
+    servo::compare::write(tmp.path(), &rows).unwrap();
+    let mut rd = csv::Reader::from_path(tmp.path().join("compare.csv")).unwrap();
+    let header: Vec<String> = rd.headers().unwrap().iter().map(String::from).collect();
+    let mut seen = 0;
+    for record in rd.records() {
+        let record = record.unwrap();
+        let law = &record[0];
+        let text = std::fs::read_to_string(tmp.path().join(law).join("summary.json")).unwrap();
+        let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let value = |column: &str| match column {
+            "err_t" => summary["final_errors"]["translation"].as_f64(),
+            "err_r_deg" => summary["final_errors"]["rotation_deg"].as_f64(),
+            "image_deviation_px" => summary["metrics"]["mean_image_deviation_px"].as_f64(),
+            "reference_deviation_px" => summary["metrics"]["max_reference_deviation_px"].as_f64(),
+            "min_border_px" => summary["metrics"]["min_border_distance_px"].as_f64(),
+            other => summary["metrics"][other].as_f64(),
+        };
+        // Every real-valued column (after law, status, steps; view_exits is a count).
+        for column in servo::compare::HEADER[3..]
+            .iter()
+            .filter(|&&c| c != "view_exits")
+        {
+            let at = header.iter().position(|h| h == column).unwrap();
+            let cell: f64 = record[at].parse().unwrap();
+            let want = value(column).unwrap_or_else(|| panic!("{law} {column} not in summary"));
+            assert_eq!(
+                cell.to_bits(),
+                want.to_bits(),
+                "{law} {column}: {cell} vs {want}"
+            );
+            seen += 1;
+        }
+    }
+    assert_eq!(seen, 16);
+    // The readable table rounds.
+    let md = std::fs::read_to_string(tmp.path().join("compare.md")).unwrap();
+    assert!(md.lines().count() == 4, "{md}");
 }

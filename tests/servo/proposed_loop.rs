@@ -146,7 +146,6 @@ fn converges_noise_free_from_random_starts_with_a_near_straight_path() {
         worst_jump = worst_jump.max(p.metrics.max_twist_jump);
         image_p += p.metrics.mean_image_deviation_px;
         image_o += o.metrics.mean_image_deviation_px;
-        let _ = i;
     }
     steps.sort();
     eprintln!(

@@ -910,7 +910,7 @@ fn the_decomposition_handles_views_on_opposite_sides_of_the_plane() {
 }
 
 #[test]
-fn jacobi_eigen_3x3_matches_the_dense_solver() {
+fn sym3_eigen_matches_the_dense_solver() {
     use servo::vision::sym3::{eigen, eigenvalues};
     // Random symmetric matrices, including nearly repeated eigenvalues (near-rotation H^T H)
     // and rank-one ones (the translation scatter): eigenvalues to 1e-14 |A| of nalgebra's

@@ -62,6 +62,31 @@ pub fn batch_options(out: std::path::PathBuf) -> servo::batch::BatchOptions {
         force: false,
         resume: false,
         progress: false,
-        panic_on_run: None,
+    }
+}
+
+/// Options of a run with full logs written into `out` (default log options).
+pub fn run_options(out: std::path::PathBuf) -> servo::experiment::RunOptions {
+    servo::experiment::RunOptions {
+        out: Some(out),
+        force: false,
+        progress: false,
+        logs: Default::default(),
+    }
+}
+
+/// What a law observes at the first step of `scene` from `frame` (the truth for oracles).
+pub fn observation<'a>(
+    scene: &'a Scene,
+    frame: &'a servo::world::Frame,
+    goal_px: &'a [Option<nalgebra::Point2<f64>>],
+) -> servo::control::Observation<'a> {
+    servo::control::Observation {
+        step: 0,
+        camera: &scene.camera,
+        frame,
+        goal_px,
+        true_pose: &scene.start,
+        true_goal: &scene.goal,
     }
 }

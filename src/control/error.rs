@@ -1,0 +1,97 @@
+//! Why a law gives no twist at a step, typed: the loop ends the run `lost` or `unsupported`
+//! with the error's text as its reason (`summary.json`, `runs.csv`).
+
+use crate::vision::parallax::ParallaxError;
+use crate::vision::VisionError;
+use std::fmt;
+
+/// Why a controller cannot produce a twist.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlError {
+    /// Nothing to compute a twist from at this step.
+    Lost(Lost),
+    /// The law cannot run on this scene at all: virtual parallax on points that never showed
+    /// parallax (a planar scene, or a start too close to the goal).
+    Unsupported(ParallaxError),
+}
+
+/// What a law is missing at a step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Lost {
+    /// The vision pipeline has no estimate (no homography, all rejected, not finite).
+    Vision(VisionError),
+    /// The single-plane law's switcher finds no plane with a homography.
+    NoPlane,
+    /// Virtual parallax finds no triplet and virtual plane.
+    Parallax(ParallaxError),
+    /// The parallax seen at earlier steps fell below the noise at this one.
+    ParallaxFaded { step: u32 },
+    /// No decomposition of the virtual plane's homography has the triplet in front.
+    NoVisibleDecomposition,
+    /// The camera is at the virtual plane (`|det H|` below 1e-6).
+    AtVirtualPlane,
+    /// The camera is at the plane of the homography in use: `det H`, the ratio of distances.
+    AtPlane { det: f64 },
+    /// The reference point is behind the current or the goal camera (virtual parallax).
+    ReferenceBehindCamera,
+    /// The reference point is behind the goal camera (2 1/2 D).
+    ReferenceBehindGoal,
+    /// No feature of the reference plane is measured.
+    NoReference,
+    /// No measured feature has a depth at the goal to fix the translation scale.
+    NoGoalDepth,
+    /// IBVS has fewer than 3 points with a depth.
+    TooFewDepths { count: usize },
+    /// IBVS's interaction matrix `L^T L` is singular.
+    SingularInteraction,
+}
+
+impl From<Lost> for ControlError {
+    fn from(lost: Lost) -> Self {
+        ControlError::Lost(lost)
+    }
+}
+
+impl fmt::Display for ControlError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ControlError::Lost(why) => write!(f, "lost: {why}"),
+            ControlError::Unsupported(why) => write!(
+                f,
+                "the law cannot run on this scene: {why} (a planar scene, or a start too close \
+                 to the goal)"
+            ),
+        }
+    }
+}
+
+impl fmt::Display for Lost {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Lost::Vision(e) => write!(f, "{e}"),
+            Lost::NoPlane => write!(f, "no plane has a homography"),
+            Lost::Parallax(e) => write!(f, "{e}"),
+            Lost::ParallaxFaded { step } => write!(
+                f,
+                "the parallax of the points, seen until now, is below the noise at step {step}: \
+                 virtual parallax cannot estimate its virtual plane"
+            ),
+            Lost::NoVisibleDecomposition => write!(f, "no visible decomposition"),
+            Lost::AtVirtualPlane => write!(f, "the camera is at the virtual plane"),
+            Lost::AtPlane { det } => write!(
+                f,
+                "det(H) = {det:.3e}: the camera is at the homography's plane"
+            ),
+            Lost::ReferenceBehindCamera => write!(f, "the reference point is behind a camera"),
+            Lost::ReferenceBehindGoal => {
+                write!(f, "the reference point is behind the goal camera")
+            }
+            Lost::NoReference => write!(f, "no reference point is measured"),
+            Lost::NoGoalDepth => write!(f, "no measured feature has a goal depth to fix the scale"),
+            Lost::TooFewDepths { count } => {
+                write!(f, "{count} points with a depth; IBVS needs 3")
+            }
+            Lost::SingularInteraction => write!(f, "the interaction matrix is singular"),
+        }
+    }
+}
