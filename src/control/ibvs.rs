@@ -13,7 +13,7 @@
 
 use super::Setup;
 use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation};
-use crate::geometry::Twist;
+use crate::geometry::{point_interaction, Twist};
 use nalgebra::{Matrix6, Vector3, Vector6};
 
 /// Where IBVS takes each point's goal depth `Z*` from.
@@ -107,12 +107,9 @@ impl Controller for Ibvs {
                 continue;
             }
             let z = self.goal_depth(f, &xg) / ratio;
-            let rows = [
-                [-1.0 / z, 0.0, x.x / z, x.x * x.y, -(1.0 + x.x * x.x), x.y],
-                [0.0, -1.0 / z, x.y / z, 1.0 + x.y * x.y, -x.x * x.y, -x.x],
-            ];
-            for (row, e) in rows.iter().zip([x.x - xg.x, x.y - xg.y]) {
-                let l = Vector6::from_row_slice(row);
+            let l = point_interaction(&x, z);
+            for (row, e) in l.row_iter().zip([x.x - xg.x, x.y - xg.y]) {
+                let l = row.transpose();
                 ltl += l * l.transpose();
                 lte += l * e;
             }

@@ -32,7 +32,7 @@ use super::Setup;
 use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction};
 use crate::geometry::{theta_u, Twist};
 use crate::vision::VisionParams;
-use nalgebra::{Matrix2, Matrix2x3, Point2, Vector2, Vector3};
+use nalgebra::{Matrix2, Point2, Vector2, Vector3};
 
 /// Gains of the proposed law.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -112,13 +112,17 @@ pub fn point_rotation(
     gain_xy: f64,
 ) -> Vector2<f64> {
     let (u, w) = (x.x, x.y);
-    let l_v = Matrix2x3::new(-1.0 / z, 0.0, u / z, 0.0, -1.0 / z, w / z);
-    let l_wz = Vector2::new(w, -u);
+    let l = crate::geometry::point_interaction(x, z);
+    let (l_v, l_wz) = (l.fixed_view::<2, 3>(0, 0), l.column(5));
     let rhs = -(x - x_goal) * gain_xy - l_v * v - l_wz * w_z;
-    // det = 1 + u^2 + w^2 >= 1: always invertible; the closed-form inverse cannot fail (a
-    // non-finite input gives a non-finite twist, which the loop reports as a divergence).
+    // The rotation about x and y solves L_wxy w = rhs, L_wxy = [[u w, -(1 + u^2)],
+    // [1 + w^2, -u w]]: det = 1 + u^2 + w^2 >= 1, always invertible; the closed-form inverse
+    // cannot fail (a non-finite input gives a non-finite twist, which the loop reports as a
+    // divergence).
     let det = 1.0 + u * u + w * w;
-    Matrix2::new(-u * w, 1.0 + u * u, -(1.0 + w * w), u * w) * rhs / det
+    let l_wxy = l.fixed_view::<2, 2>(0, 3);
+    // The adjugate [[d, -b], [-c, a]] of [[a, b], [c, d]].
+    Matrix2::new(l_wxy[(1, 1)], -l_wxy[(0, 1)], -l_wxy[(1, 0)], l_wxy[(0, 0)]) * rhs / det
 }
 
 impl Controller for Proposed {

@@ -87,17 +87,14 @@ pub fn two_half_d_twist(
     let w = -theta_u(r) * gain_w;
     let e_v = Vector3::new(x.x - x_goal.x, x.y - x_goal.y, -ratio.ln());
     let l_v_inv = Matrix3::new(-1.0, 0.0, -x.x, 0.0, -1.0, -x.y, 0.0, 0.0, -1.0);
-    let l_vw = Matrix3::new(
-        x.x * x.y,
-        -(1.0 + x.x * x.x),
-        x.y,
-        1.0 + x.y * x.y,
-        -x.x * x.y,
-        -x.x,
-        -x.y,
-        x.x,
-        0.0,
-    );
+    // The rotation columns of the point's interaction matrix, and of the log depth
+    // `d(log Z)/dt = ... + (-y, x, 0) w`.
+    let l_w = crate::geometry::point_interaction(x, z)
+        .fixed_view::<2, 3>(0, 3)
+        .into_owned();
+    let mut l_vw = Matrix3::zeros();
+    l_vw.fixed_view_mut::<2, 3>(0, 0).copy_from(&l_w);
+    l_vw.set_row(2, &nalgebra::RowVector3::new(-x.y, x.x, 0.0));
     let v = -(l_v_inv * (e_v * gain_v + l_vw * w)) * z;
     Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
 }

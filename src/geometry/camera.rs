@@ -50,3 +50,29 @@ impl Intrinsics {
             .min(self.height as f64 - px.y)
     }
 }
+
+/// The interaction matrix of a normalised image point `x = (x, y)` of a static point at depth
+/// `z` (camera frame): `x_dot = L xi` for the camera's twist `xi = (v, w)` in its own frame
+/// (Chaumette and Hutchinson's `L_x`),
+///
+/// `L = [[-1/z, 0, x/z, x y, -(1 + x^2), y], [0, -1/z, y/z, 1 + y^2, -x y, -x]]`.
+///
+/// The one definition the laws use (IBVS stacks it, the proposed law inverts its rotation
+/// about x and y, 2 1/2 D extends it with the log-depth row).
+pub fn point_interaction(x: &Point2<f64>, z: f64) -> nalgebra::Matrix2x6<f64> {
+    let (u, w) = (x.x, x.y);
+    nalgebra::Matrix2x6::new(
+        -1.0 / z,
+        0.0,
+        u / z,
+        u * w,
+        -(1.0 + u * u),
+        w,
+        0.0,
+        -1.0 / z,
+        w / z,
+        1.0 + w * w,
+        -u * w,
+        -u,
+    )
+}

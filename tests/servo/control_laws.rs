@@ -6,18 +6,6 @@ use rand_chacha::ChaCha8Rng;
 use servo::control::point_rotation;
 use servo::geometry::{exp_se3, Pose, Twist};
 
-/// Image velocity of a static point `p` (camera frame) under the twist, by central differences
-/// of the exact motion.
-fn image_velocity(p: &Vector3<f64>, xi: &Twist) -> nalgebra::Vector2<f64> {
-    let h = 1e-6;
-    let at = |s: f64| {
-        let cam: Pose = exp_se3(&(xi * s));
-        let q = cam.inverse_transform_point(&(*p).into());
-        nalgebra::Vector2::new(q.x / q.z, q.y / q.z)
-    };
-    (at(h) - at(-h)) / (2.0 * h)
-}
-
 #[test]
 fn point_rotation_moves_the_point_straight_to_its_goal() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -38,7 +26,7 @@ fn point_rotation_moves_the_point_straight_to_its_goal() {
         let gain = rng.gen_range(0.1..2.0);
         let w = point_rotation(&x, &goal, p.z, &v, w_z, gain);
         let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w_z);
-        let got = image_velocity(&p, &xi);
+        let got = crate::common::image_velocity(&p, &xi);
         let want = -(x - goal) * gain;
         assert!(
             (got - want).norm() < 1e-6 * (1.0 + want.norm()),

@@ -11,6 +11,20 @@ fn vec3(r: f64) -> impl Strategy<Value = Vector3<f64>> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
+    /// The point interaction matrix is the derivative of the image point under the camera's
+    /// twist: `L xi` against central differences of the exact motion, to 1e-6.
+    #[test]
+    fn the_point_interaction_matrix_is_the_image_velocity(
+        p in (-0.8..0.8f64, -0.6..0.6f64, 0.2..5.0f64), v in vec3(1.0), w in vec3(1.0),
+    ) {
+        let p = Vector3::new(p.0 * p.2, p.1 * p.2, p.2);
+        let x = Point2::new(p.x / p.z, p.y / p.z);
+        let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w.z);
+        let want = crate::common::image_velocity(&p, &xi);
+        let got = servo::geometry::point_interaction(&x, p.z) * xi;
+        prop_assert!((got - want).norm() < 1e-6 * (1.0 + want.norm()), "{got} vs {want}");
+    }
+
     /// exp then log returns the twist (rotation angle below pi), to 1e-9.
     #[test]
     fn exp_log_round_trip(v in vec3(3.0), axis in vec3(1.0), angle in 0.0..3.1f64) {

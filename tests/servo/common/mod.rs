@@ -90,3 +90,18 @@ pub fn observation<'a>(
         true_goal: &scene.goal,
     }
 }
+
+/// Image velocity of a static point `p` (camera frame) under the camera twist `xi`, by central
+/// differences of the exact motion `exp(s xi)`.
+pub fn image_velocity(
+    p: &nalgebra::Vector3<f64>,
+    xi: &servo::geometry::Twist,
+) -> nalgebra::Vector2<f64> {
+    let h = 1e-6;
+    let at = |s: f64| {
+        let cam: servo::geometry::Pose = servo::geometry::exp_se3(&(xi * s));
+        let q = cam.inverse_transform_point(&(*p).into());
+        nalgebra::Vector2::new(q.x / q.z, q.y / q.z)
+    };
+    (at(h) - at(-h)) / (2.0 * h)
+}
