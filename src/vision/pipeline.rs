@@ -30,6 +30,27 @@ pub const MAX_SHARE_STEP: f64 = 0.05;
 /// A plane's target share of `H_res` below this is cut to 0 (see [`Pipeline::weights`]).
 const MIN_SHARE: f64 = 0.01;
 
+/// The fused homography's visibility test (which decomposition has the points in front) uses
+/// the points of the planes whose share of `H_res` is above this: a fading plane's points do
+/// not vote.
+const VISIBILITY_SHARE: f64 = 0.05;
+
+/// Inlier threshold of the robust fit (`[vision] robust = true`), pixels of transfer error.
+const ROBUST_INLIER_PX: f64 = 2.0;
+
+/// A plane out of the bases replaces the weakest basis only when its hull is this many times
+/// larger (hysteresis: two planes of about the same area do not swap bases at every step).
+const BASIS_SWAP_AREA: f64 = 1.5;
+
+/// A choice between decompositions is clear when the best is more than this many times its
+/// own mismatch (plus [`CLEAR_MARGIN_FLOOR`]) ahead of the next: the planes' pairs in
+/// [`Pipeline::reference_motion`].
+const CLEAR_MARGIN: f64 = 2.0;
+
+/// The absolute part of a clear margin (rotation angle in radians plus translation chord),
+/// in [`Pipeline::reference_motion`] and `clearly_closest`.
+const CLEAR_MARGIN_FLOOR: f64 = 1e-3;
+
 /// Parameters of the pipeline (`[weights]` and `[vision]` in the scene file).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VisionParams {
@@ -415,7 +436,7 @@ impl Pipeline {
         self.vis_goal.clear();
         for (i, p) in self.planes.iter().enumerate() {
             let used = match source {
-                Source::Fused => p.row.lambda > 0.05,
+                Source::Fused => p.row.lambda > VISIBILITY_SHARE,
                 Source::Plane(k) => i == k,
             };
             if used {
@@ -769,7 +790,14 @@ impl Pipeline {
             let fit = if cur.len() < 4 {
                 None
             } else if self.params.robust {
-                homography::estimate_robust(cur, goal, cam.fx, cam.fy, 2.0, &mut self.robust)
+                homography::estimate_robust(
+                    cur,
+                    goal,
+                    cam.fx,
+                    cam.fy,
+                    ROBUST_INLIER_PX,
+                    &mut self.robust,
+                )
             } else {
                 homography::estimate_fit(cur, goal)
             };
@@ -852,7 +880,7 @@ impl Pipeline {
                 .filter(|&i| self.planes[i].row.selected)
                 .min_by(|&a, &b| area(&self.planes[a]).total_cmp(&area(&self.planes[b])));
             if let Some(w) = weakest {
-                if area(&self.planes[best_out]) > 1.5 * area(&self.planes[w]) {
+                if area(&self.planes[best_out]) > BASIS_SWAP_AREA * area(&self.planes[w]) {
                     self.planes[w].row.selected = false;
                     self.planes[best_out].row.selected = true;
                 }
@@ -964,14 +992,16 @@ impl Pipeline {
                     continue;
                 };
                 if let Some(pair) = compatible_pair(sa, sb) {
-                    if best.is_none_or(|(_, d, m)| pair.2 - 2.0 * pair.1 > m - 2.0 * d) {
+                    if best.is_none_or(|(_, d, m)| {
+                        pair.2 - CLEAR_MARGIN * pair.1 > m - CLEAR_MARGIN * d
+                    }) {
                         best = Some(pair);
                     }
                 }
             }
         }
         let (motion, distance, margin) = best?;
-        let clear = margin > 2.0 * distance + 1e-3;
+        let clear = margin > CLEAR_MARGIN * distance + CLEAR_MARGIN_FLOOR;
         (clear || self.tracks.chosen.is_none()).then_some((motion, clear))
     }
 }
@@ -981,5 +1011,5 @@ impl Pipeline {
 /// [`compatible_pair`] with `chosen` alone.
 fn clearly_closest(solutions: &Solutions, chosen: &Motion) -> Option<Motion> {
     let (m, distance, margin) = compatible_pair(solutions, &Solutions::one(*chosen))?;
-    (margin > distance + 1e-3).then_some(m)
+    (margin > distance + CLEAR_MARGIN_FLOOR).then_some(m)
 }

@@ -4,7 +4,7 @@ use nalgebra::{Point2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use servo::control::point_rotation;
-use servo::geometry::{exp_se3, Pose, Twist};
+use servo::geometry::Twist;
 
 #[test]
 fn point_rotation_moves_the_point_straight_to_its_goal() {
