@@ -10,7 +10,7 @@
 //! separately, and with `logs` the same loop writing its full logs.
 
 use crate::control::{
-    make_controller, make_proposed, Controller, Diagnostics, LawKind, Observation, Proposed,
+    make_controller, make_proposed, Controller, Diagnostics, LawKind, Observation, Proposed, Truth,
 };
 use crate::geometry::{exp_se3, Twist};
 use crate::scene::Scene;
@@ -225,8 +225,10 @@ impl StagedLoop {
             camera: &scene.camera,
             frame: &e.frame,
             goal_px: &e.goal_px,
-            true_pose: &e.pose,
-            true_goal: &scene.goal,
+            truth: self.other.is_oracle().then_some(Truth {
+                pose: &e.pose,
+                goal: &scene.goal,
+            }),
         };
         let twist = if self.law == LawKind::Proposed {
             let estimator = self.proposed.estimator_mut();

@@ -13,6 +13,9 @@ pub enum ControlError {
     /// The law cannot run on this scene at all: virtual parallax on points that never showed
     /// parallax (a planar scene, or a start too close to the goal).
     Unsupported(ParallaxError),
+    /// An oracle law was observed without the ground truth (a loop that does not honour
+    /// [`super::Controller::is_oracle`]).
+    NoTruth,
 }
 
 /// What a law is missing at a step.
@@ -61,6 +64,7 @@ impl fmt::Display for ControlError {
                 "the law cannot run on this scene: {why} (a planar scene, or a start too close \
                  to the goal)"
             ),
+            ControlError::NoTruth => write!(f, "an oracle law was given no ground truth"),
         }
     }
 }

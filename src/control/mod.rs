@@ -100,10 +100,18 @@ pub struct Observation<'a> {
     pub frame: &'a Frame,
     /// The goal image (pixels), indexed by feature; `None` for features the goal view misses.
     pub goal_px: &'a [Option<Point2<f64>>],
-    /// True camera pose `wTc`: only oracle laws may read it.
-    pub true_pose: &'a Pose,
-    /// True goal pose `wTc*`: only oracle laws may read it.
-    pub true_goal: &'a Pose,
+    /// The simulator's ground truth: given only to a law whose [`Controller::is_oracle`] is
+    /// true (`None` for every other law).
+    pub truth: Option<Truth<'a>>,
+}
+
+/// The simulator's ground truth at a step, which only an oracle law is given.
+#[derive(Debug, Clone, Copy)]
+pub struct Truth<'a> {
+    /// The camera pose in the world frame, `wTc`.
+    pub pose: &'a Pose,
+    /// The goal camera pose in the world frame, `wTc*`.
+    pub goal: &'a Pose,
 }
 
 /// What a law is built from: the scene model (camera, goal, planes, features) and the run's
@@ -184,6 +192,12 @@ pub trait Controller {
     /// The scene planes this law reconstructed (paper section 5), if any.
     fn reconstruction(&self) -> Vec<PlaneReconstruction> {
         Vec::new()
+    }
+
+    /// Whether the law reads the simulator's ground truth (a reference, not a law a robot can
+    /// run): only then does its [`Observation::truth`] hold it.
+    fn is_oracle(&self) -> bool {
+        false
     }
 }
 

@@ -34,13 +34,18 @@ impl Controller for PbvsOracle {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
-        let goal_t_cur = obs.true_goal.inverse() * obs.true_pose;
+        let truth = obs.truth.ok_or(ControlError::NoTruth)?;
+        let goal_t_cur = truth.goal.inverse() * truth.pose;
         diag.source.push_str("truth");
         Ok(pbvs_twist(
             goal_t_cur.rotation.to_rotation_matrix().matrix(),
             &goal_t_cur.translation.vector,
             self.gains,
         ))
+    }
+
+    fn is_oracle(&self) -> bool {
+        true
     }
 }
 

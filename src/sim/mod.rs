@@ -4,7 +4,7 @@ mod metrics;
 
 pub use metrics::{Metrics, MetricsAccumulator};
 
-use crate::control::{ControlError, Controller, Diagnostics, Observation};
+use crate::control::{ControlError, Controller, Diagnostics, Observation, Truth};
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
 use crate::vision::WeightRow;
@@ -175,12 +175,14 @@ pub fn run(
                 camera: &scene.camera,
                 frame: &frame,
                 goal_px: &goal_px,
-                true_pose: &pose,
-                true_goal: &scene.goal,
+                truth: controller.is_oracle().then_some(Truth {
+                    pose: &pose,
+                    goal: &scene.goal,
+                }),
             };
             match controller.compute(&obs, &mut diag) {
                 Err(e @ ControlError::Lost(_)) => (Some((Status::Lost, e.to_string())), zero),
-                Err(e @ ControlError::Unsupported(_)) => {
+                Err(e @ (ControlError::Unsupported(_) | ControlError::NoTruth)) => {
                     (Some((Status::Unsupported, e.to_string())), zero)
                 }
                 Ok(xi) if !xi.iter().all(|c| c.is_finite()) => (

@@ -195,7 +195,7 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
         ] {
             let mut c = make_controller(law, &scene.setup());
             let mut diag = Diagnostics::default();
-            let obs = common::observation(&scene, &frame, &goal_px);
+            let obs = common::observation(&scene, &frame, &goal_px, c.as_ref());
             c.compute(&obs, &mut diag)
                 .unwrap_or_else(|e| panic!("{file} {law}: {e}"));
             let m = diag.motion.expect("the law reports its motion");

@@ -55,7 +55,7 @@ fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
     for law in LawKind::ALL {
         let mut c = make_controller(law, &scene.setup());
         let mut diag = Diagnostics::for_planes(scene.planes.len());
-        let obs = crate::common::observation(&scene, &frame, &goal_px);
+        let obs = crate::common::observation(&scene, &frame, &goal_px, c.as_ref());
         let got = c.compute(&obs, &mut diag);
         let expected = match law {
             LawKind::PbvsOracle => {
@@ -79,4 +79,24 @@ fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
         assert_eq!(got, Err(expected.clone()), "{law}");
         assert!(expected.to_string().starts_with("lost: "), "{expected}");
     }
+}
+
+/// Only the oracle is given the ground truth; observed without it, it says so.
+#[test]
+fn only_the_oracle_reads_the_ground_truth() {
+    use servo::control::{make_controller, ControlError, Diagnostics, LawKind};
+    let scene = crate::common::shipped("paper-fig4.toml");
+    for law in LawKind::ALL {
+        let c = make_controller(law, &scene.setup());
+        assert_eq!(c.is_oracle(), law == LawKind::PbvsOracle, "{law}");
+    }
+    let frame = servo::world::Frame::with_features(scene.features.len());
+    let goal_px = vec![None; scene.features.len()];
+    let mut oracle = make_controller(LawKind::PbvsOracle, &scene.setup());
+    let pbvs = make_controller(LawKind::Pbvs, &scene.setup());
+    // An observation made for a law that is not an oracle holds no truth.
+    let obs = crate::common::observation(&scene, &frame, &goal_px, pbvs.as_ref());
+    assert!(obs.truth.is_none());
+    let mut diag = Diagnostics::for_planes(scene.planes.len());
+    assert_eq!(oracle.compute(&obs, &mut diag), Err(ControlError::NoTruth));
 }

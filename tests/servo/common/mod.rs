@@ -75,19 +75,22 @@ pub fn run_options(out: std::path::PathBuf) -> servo::experiment::RunOptions {
     }
 }
 
-/// What a law observes at the first step of `scene` from `frame` (the truth for oracles).
+/// What `law` observes at the first step of `scene` from `frame` (the truth for an oracle).
 pub fn observation<'a>(
     scene: &'a Scene,
     frame: &'a servo::world::Frame,
     goal_px: &'a [Option<nalgebra::Point2<f64>>],
+    law: &dyn servo::control::Controller,
 ) -> servo::control::Observation<'a> {
     servo::control::Observation {
         step: 0,
         camera: &scene.camera,
         frame,
         goal_px,
-        true_pose: &scene.start,
-        true_goal: &scene.goal,
+        truth: law.is_oracle().then_some(servo::control::Truth {
+            pose: &scene.start,
+            goal: &scene.goal,
+        }),
     }
 }
 
