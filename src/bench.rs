@@ -212,7 +212,7 @@ impl StagedLoop {
         let last = self.stages().len() - 1;
         let e = &mut self.episode;
         e.diag.weights.clear();
-        e.diag.source.clear();
+        e.diag.source = crate::control::TwistSource::None;
         e.diag.events.clear();
         let mut laps = Laps {
             last: Instant::now(),

@@ -4,6 +4,7 @@
 
 use super::scale::{GoalPlanes, PlaneSample};
 use super::Setup;
+use super::TwistSource;
 use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher};
 use crate::vision::goal_normal::GoalNormalMode;
 use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
@@ -144,15 +145,13 @@ impl HomographyEstimator {
             .pipeline
             .estimate(source)
             .map_err(|e| ControlError::from(Lost::Vision(e)))?;
-        match (&self.mode, plane) {
-            (Mode::Single(s), Some(p)) => {
-                diag.source.push_str("plane:");
-                diag.source.push_str(s.name(p));
-                diag.source.push('/');
-            }
-            _ => diag.source.push_str("fused/"),
-        }
-        diag.source.push_str(est.rule.name());
+        diag.source = match plane {
+            Some(plane) => TwistSource::Plane {
+                plane,
+                rule: est.rule,
+            },
+            None => TwistSource::Fused { rule: est.rule },
+        };
         diag.motion = Some(est.motion);
         let mut est = est;
         let d_hat = self.distance(obs, &mut est, plane.is_none() && self.fixed_scale)?;

@@ -12,6 +12,7 @@
 //!   different depths a false equilibrium).
 
 use super::Setup;
+use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation};
 use crate::geometry::{point_interaction, Twist};
 use nalgebra::{Matrix6, Vector3, Vector6};
@@ -84,11 +85,10 @@ impl Controller for Ibvs {
                 if self.estimator.step(obs, diag).is_err() {
                     diag.motion = None;
                 }
-                diag.source.clear();
             }
             _ => self.estimator.observe(obs, diag),
         }
-        diag.source.push_str("all-points");
+        diag.source = TwistSource::AllPoints;
         let (mut ltl, mut lte, mut count) = (Matrix6::zeros(), Vector6::zeros(), 0);
         for f in 0..obs.frame.measured_px.len() {
             let (Some(m), Some(g)) = (obs.frame.measured_px[f], obs.goal_px[f]) else {

@@ -23,7 +23,7 @@ pub use virtual_parallax::VirtualParallax;
 
 use crate::geometry::{Intrinsics, Pose, Twist};
 use crate::model::{Feature, Plane};
-use crate::vision::{VisionParams, WeightRow};
+use crate::vision::{Rule, VisionParams, WeightRow};
 use crate::world::Frame;
 use nalgebra::Point2;
 use std::fmt;
@@ -158,12 +158,49 @@ pub struct ControlParams {
     pub max_angular_speed: f64,
 }
 
+/// Where a step's twist comes from: the `source` column of `steps.csv`, as
+/// [`TwistSource::text`] writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TwistSource {
+    /// No twist (the run's last row, a lost step): an empty cell.
+    #[default]
+    None,
+    /// The simulator's ground truth (`truth`: the oracle).
+    Truth,
+    /// Every measured point (`all-points`: IBVS).
+    AllPoints,
+    /// One plane's homography and the rule that picked its decomposition
+    /// (`plane:NAME/RULE`).
+    Plane { plane: usize, rule: Rule },
+    /// The fused homography and the rule that gave its motion (`fused/RULE`).
+    Fused { rule: Rule },
+    /// The virtual plane of three features (`triplet:A-B-C`: virtual parallax).
+    Triplet([usize; 3]),
+}
+
+impl TwistSource {
+    /// The text of the `source` column, with the planes named by `plane_names`.
+    pub fn text(&self, plane_names: &[String]) -> String {
+        match self {
+            TwistSource::None => String::new(),
+            TwistSource::Truth => "truth".into(),
+            TwistSource::AllPoints => "all-points".into(),
+            TwistSource::Plane { plane, rule } => {
+                let name = plane_names.get(*plane).map_or("?", String::as_str);
+                format!("plane:{name}/{}", rule.name())
+            }
+            TwistSource::Fused { rule } => format!("fused/{}", rule.name()),
+            TwistSource::Triplet([a, b, c]) => format!("triplet:{a}-{b}-{c}"),
+        }
+    }
+}
+
 /// What a controller reports besides its twist, reused from step to step.
 #[derive(Debug, Clone, Default)]
 pub struct Diagnostics {
     pub weights: Vec<WeightRow>,
     /// The plane, triplet or estimate the twist comes from (the `source` column).
-    pub source: String,
+    pub source: TwistSource,
     /// Events of this step (a plane or triplet switch), logged on `/events`.
     pub events: Vec<String>,
     /// The motion `(R, t/d, n)` the law estimated, when it estimates one.
@@ -176,7 +213,7 @@ impl Diagnostics {
     pub fn for_planes(planes: usize) -> Self {
         Self {
             weights: Vec::with_capacity(planes),
-            source: String::with_capacity(128),
+            source: TwistSource::None,
             events: Vec::with_capacity(4),
             motion: None,
         }

@@ -5,6 +5,7 @@
 //! path to the goal. (The paper writes `-lambda_v (t/d) d`; without `R^T` the path bends under
 //! rotation, see DESIGN.md.)
 
+use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, Gains, Observation};
 use crate::geometry::{theta_u, Twist};
 use nalgebra::{Matrix3, Vector3};
@@ -36,7 +37,7 @@ impl Controller for PbvsOracle {
     ) -> Result<Twist, ControlError> {
         let truth = obs.truth.ok_or(ControlError::NoTruth)?;
         let goal_t_cur = truth.goal.inverse() * truth.pose;
-        diag.source.push_str("truth");
+        diag.source = TwistSource::Truth;
         Ok(pbvs_twist(
             goal_t_cur.rotation.to_rotation_matrix().matrix(),
             &goal_t_cur.translation.vector,

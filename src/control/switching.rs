@@ -83,8 +83,4 @@ impl PlaneSwitcher {
         self.current = best;
         best
     }
-
-    pub fn name(&self, i: usize) -> &str {
-        &self.names[i]
-    }
 }

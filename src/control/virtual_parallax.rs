@@ -8,12 +8,12 @@
 
 use super::two_half_d::two_half_d_twist;
 use super::Setup;
+use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, Lost, Observation};
 use crate::geometry::Twist;
 use crate::vision::parallax::{virtual_plane, ParallaxError, VirtualPlane};
 use crate::vision::{decompose, homography};
 use nalgebra::{Point2, Vector3};
-use std::fmt::Write;
 
 /// Triangles tried, largest first, when a new triplet is needed.
 const TRIPLETS_TRIED: usize = 50;
@@ -184,7 +184,7 @@ impl Controller for VirtualParallax {
             }
         };
         self.parallax_seen = true;
-        let _ = write!(diag.source, "triplet:{}-{}-{}", tri[0], tri[1], tri[2]);
+        diag.source = TwistSource::Triplet(tri);
         // Decomposition, and the solution whose translation the epipole shows
         // (e ~ -R^T t in the current image).
         let seen = &self.seen;

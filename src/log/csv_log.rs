@@ -11,6 +11,7 @@
 //! formatting made the writer slower than the loop it logs (the MCAP keeps the exact values).
 
 use super::row_block::{micro_text, Piece, RowBlock};
+use crate::control::TwistSource;
 use crate::sim::StepRecord;
 use nalgebra::Point2;
 use std::fs::File;
@@ -34,8 +35,10 @@ pub struct CsvLog {
     feature_prefix: Vec<Piece>,
     /// Per feature: the goal pixel last formatted and its `,U_GOAL,V_GOAL\n`.
     goal_suffix: Vec<(Option<Point2<f64>>, Piece)>,
+    /// The planes' names, for the `source` column.
+    plane_names: Vec<String>,
     /// The `source` values met so far, as CSV fields.
-    sources: Vec<(String, Vec<u8>)>,
+    sources: Vec<(TwistSource, Vec<u8>)>,
     floats: zmij::Buffer,
     ints: itoa::Buffer,
 }
@@ -110,6 +113,7 @@ impl CsvLog {
             plane_fields,
             feature_prefix,
             goal_suffix: vec![(None, Piece::new(b",,\n")); scene.features.len()],
+            plane_names: scene.planes.iter().map(|p| p.name.clone()).collect(),
             sources: Vec::new(),
             floats: zmij::Buffer::new(),
             ints: itoa::Buffer::new(),
@@ -154,12 +158,12 @@ impl CsvLog {
         out.write_all(b",")?;
         out.write_all(self.ints.format(rec.frame.visible).as_bytes())?;
         out.write_all(b",")?;
-        let known = self.sources.iter().position(|(s, _)| s == rec.source);
+        let known = self.sources.iter().position(|(s, _)| *s == rec.source);
         let at = match known {
             Some(at) => at,
             None => {
-                self.sources
-                    .push((rec.source.to_owned(), text_field(rec.source)?));
+                let text = rec.source.text(&self.plane_names);
+                self.sources.push((rec.source, text_field(&text)?));
                 self.sources.len() - 1
             }
         };

@@ -5,7 +5,7 @@
 //! come back rather than buffering the run.
 
 use super::{CsvLog, LogOptions, McapLog};
-use crate::control::PlaneReconstruction;
+use crate::control::{PlaneReconstruction, TwistSource};
 use crate::geometry::{Pose, Twist};
 use crate::scene::Scene;
 use crate::sim::{Errors, Recorder, StepRecord};
@@ -93,12 +93,12 @@ struct Snapshot {
     frame: Frame,
     goal_px: Vec<Option<Point2<f64>>>,
     weights: Vec<WeightRow>,
-    source: String,
+    source: TwistSource,
     events: Vec<String>,
 }
 
 impl Snapshot {
-    /// Buffers large enough for a step of `scene` (a `source` of up to 64 bytes).
+    /// Buffers large enough for a step of `scene`.
     fn new(scene: &Scene) -> Self {
         let n = scene.features.len();
         Self {
@@ -114,13 +114,13 @@ impl Snapshot {
             frame: Frame::with_features(n),
             goal_px: Vec::with_capacity(n),
             weights: Vec::with_capacity(scene.planes.len()),
-            source: String::with_capacity(64),
+            source: TwistSource::None,
             events: Vec::new(),
         }
     }
 
     /// Copies `rec` into these buffers (no allocation when they are large enough, which they
-    /// are but for an event's text or a longer `source`).
+    /// are but for an event's text).
     fn fill(&mut self, rec: &StepRecord) {
         self.step = rec.step;
         self.t = rec.t;
@@ -133,8 +133,7 @@ impl Snapshot {
         self.frame.visible = rec.frame.visible;
         copy_into(&mut self.goal_px, rec.goal_px);
         copy_into(&mut self.weights, rec.weights);
-        self.source.clear();
-        self.source.push_str(rec.source);
+        self.source = rec.source;
         copy_into(&mut self.events, rec.events);
     }
 
@@ -148,7 +147,7 @@ impl Snapshot {
             frame: &self.frame,
             goal_px: &self.goal_px,
             weights: &self.weights,
-            source: &self.source,
+            source: self.source,
             events: &self.events,
         }
     }

@@ -4,7 +4,7 @@ mod metrics;
 
 pub use metrics::{Metrics, MetricsAccumulator};
 
-use crate::control::{ControlError, Controller, Diagnostics, Observation, Truth};
+use crate::control::{ControlError, Controller, Diagnostics, Observation, Truth, TwistSource};
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
 use crate::vision::WeightRow;
@@ -58,7 +58,7 @@ pub struct StepRecord<'a> {
     pub frame: &'a Frame,
     pub goal_px: &'a [Option<Point2<f64>>],
     pub weights: &'a [WeightRow],
-    pub source: &'a str,
+    pub source: TwistSource,
     /// Events of the step (switches), in words.
     pub events: &'a [String],
 }
@@ -144,7 +144,7 @@ pub fn run(
         sensor.measure(&world, &pose, &mut frame);
         let errors = errors(&pose, &scene.goal, &frame, &goal_px);
         diag.weights.clear();
-        diag.source.clear();
+        diag.source = TwistSource::None;
         diag.events.clear();
         diag.motion = None;
         let (stop, twist) = if errors.translation < scene.stop.translation
@@ -233,7 +233,7 @@ pub fn run(
             frame: &frame,
             goal_px: &goal_px,
             weights: &diag.weights,
-            source: &diag.source,
+            source: diag.source,
             events: &diag.events,
         };
         metrics.record(&rec, stop.is_none());

@@ -100,3 +100,33 @@ fn only_the_oracle_reads_the_ground_truth() {
     let mut diag = Diagnostics::for_planes(scene.planes.len());
     assert_eq!(oracle.compute(&obs, &mut diag), Err(ControlError::NoTruth));
 }
+
+/// The `source` column's texts, one per kind of source.
+#[test]
+fn every_twist_source_has_its_column_text() {
+    use servo::control::TwistSource;
+    use servo::vision::Rule;
+    let names = ["A".to_string(), "wall 2".to_string()];
+    let cases = [
+        (TwistSource::None, ""),
+        (TwistSource::Truth, "truth"),
+        (TwistSource::AllPoints, "all-points"),
+        (
+            TwistSource::Plane {
+                plane: 1,
+                rule: Rule::GoalNormal,
+            },
+            "plane:wall 2/goal-normal",
+        ),
+        (
+            TwistSource::Fused {
+                rule: Rule::Subspace,
+            },
+            "fused/subspace",
+        ),
+        (TwistSource::Triplet([3, 14, 15]), "triplet:3-14-15"),
+    ];
+    for (source, text) in cases {
+        assert_eq!(source.text(&names), text, "{source:?}");
+    }
+}
