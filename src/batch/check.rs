@@ -3,7 +3,7 @@
 //! The baseline is TOML, one table per law, keys named as the columns of `aggregate.csv`,
 //! values a comparison as a string: `convergence_rate = ">= 0.98"`.
 
-use super::table::{aggregate, read_runs, AggregateRow, RunRow, AGGREGATE_HEADER};
+use super::table::{aggregate, read_runs, AggregateRow, RunRow, RunStatus, AGGREGATE_HEADER};
 use crate::control::LawKind;
 use std::fmt;
 use std::path::Path;
@@ -132,12 +132,30 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
         .map_err(|e| CheckError(format!("{}: {e}", summary.display())))?;
     let num = |v: &serde_json::Value| v.as_f64();
     let m = &s["metrics"];
+    let field = |name: &str| {
+        s[name].as_str().ok_or_else(|| {
+            CheckError(format!(
+                "{}: no text field {name:?}: not a summary.json servo wrote",
+                summary.display()
+            ))
+        })
+    };
+    let law = field("law")?
+        .parse::<LawKind>()
+        .map_err(|e| CheckError(format!("{}: law: {e}", summary.display())))?;
+    let status = RunStatus::from_name(field("status")?).ok_or_else(|| {
+        CheckError(format!(
+            "{}: status: unknown status {:?}",
+            summary.display(),
+            s["status"]
+        ))
+    })?;
     let row = RunRow {
         run: 0,
-        law: s["law"].as_str().unwrap_or_default().to_string(),
+        law,
         seed: s["seed"].as_u64().unwrap_or(0),
         start: None,
-        status: s["status"].as_str().unwrap_or_default().to_string(),
+        status,
         steps: s["steps"].as_u64().unwrap_or(0),
         reason: s["reason"].as_str().unwrap_or_default().to_string(),
         metrics: [

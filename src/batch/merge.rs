@@ -160,7 +160,7 @@ pub fn merge(
     for (d, _) in &states {
         rows.extend(read_runs(&d.join("runs.csv"))?);
     }
-    rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
+    rows.sort_by(|a, b| (a.run, a.law.name()).cmp(&(b.run, b.law.name())));
     if let Some(w) = rows
         .windows(2)
         .find(|w| w[0].run == w[1].run && w[0].law == w[1].law)

@@ -12,7 +12,8 @@ mod table;
 pub use check::{check, CheckError, CheckReport};
 pub use merge::{merge, MergeError};
 pub use table::{
-    aggregate, read_runs, runs_header, write_tables, AggregateRow, RunRow, AGGREGATE_HEADER,
+    aggregate, read_runs, runs_header, write_tables, AggregateRow, RunRow, RunStatus,
+    AGGREGATE_HEADER,
 };
 
 use crate::control::{make_controller, LawKind};
@@ -236,7 +237,7 @@ fn run_one(
             law,
             run_seed(opts.seed, run),
             None,
-            "invalid_start",
+            RunStatus::InvalidStart,
             "no start in view could be drawn".into(),
         ));
     };
@@ -294,7 +295,7 @@ fn run_one(
             law,
             s.noise.seed,
             Some(&start),
-            "panicked",
+            RunStatus::Panicked,
             message,
         )),
     }
@@ -382,13 +383,13 @@ pub fn run_batch(
         }
         done.extend(table::read_journal(work)?);
         let mut seen = std::collections::HashSet::new();
-        done.retain(|r| seen.insert((r.run, r.law.clone())));
+        done.retain(|r| seen.insert((r.run, r.law)));
     }
     // The shard's runs k-1, k-1+m, ... (stepping, not filtering all of 0..runs: a shard of
     // 2^64 - 1 runs in 2^64 - 1 slices is one run); finished ones found through a set.
     let shard_runs = (k - 1..opts.runs).step_by(usize::try_from(m).unwrap_or(usize::MAX));
     let finished: std::collections::HashSet<(u64, &str)> =
-        done.iter().map(|r| (r.run, r.law.as_str())).collect();
+        done.iter().map(|r| (r.run, r.law.name())).collect();
     let mut total = 0u64;
     let jobs: Vec<(u64, LawKind)> = shard_runs
         .flat_map(|i| opts.laws.iter().map(move |&l| (i, l)))
@@ -433,7 +434,9 @@ pub fn run_batch(
                 }
                 // A run cut short by the interrupt is not finished: it is redone on resume.
                 let row = match run_one(scene, law, i, opts, &work, interrupt) {
-                    Ok(row) if row.status == "interrupted" => return None,
+                    Ok(row) if row.status == RunStatus::Ended(sim::Status::Interrupted) => {
+                        return None
+                    }
                     Ok(row) => journal.append(&row).map(|()| row),
                     Err(e) => Err(e),
                 };
@@ -448,7 +451,7 @@ pub fn run_batch(
                         return None;
                     }
                 };
-                counts.add(law, row.status == "converged");
+                counts.add(law, row.status.converged());
                 if let Some(b) = &bar {
                     b.inc(1);
                     b.set_message(counts.message());
@@ -468,7 +471,7 @@ pub fn run_batch(
     }
     let mut rows = done;
     rows.extend(fresh);
-    rows.sort_by(|a, b| (a.run, a.law.as_str()).cmp(&(b.run, b.law.as_str())));
+    rows.sort_by(|a, b| (a.run, a.law.name()).cmp(&(b.run, b.law.name())));
     state.done = rows.len() as u64;
     state.complete = state.done == state.total;
     write_tables(&work, &rows)?;
@@ -575,13 +578,13 @@ mod tests {
             LawKind::Proposed,
             9,
             None,
-            "panicked",
+            RunStatus::Panicked,
             message,
         )];
         write_tables(tmp.path(), &rows).unwrap();
         let read = read_runs(&tmp.path().join("runs.csv")).unwrap();
         assert_eq!(read.len(), 1);
-        assert_eq!((read[0].run, read[0].status.as_str()), (2, "panicked"));
+        assert_eq!((read[0].run, read[0].status), (2, RunStatus::Panicked));
         assert_eq!(read[0].reason, "fault injected into run 2");
     }
 }

@@ -4,6 +4,7 @@
 use crate::control::LawKind;
 use crate::geometry::Pose;
 use crate::log::{write_atomic, Summary};
+use crate::sim::Status;
 use std::io;
 use std::path::Path;
 
@@ -47,15 +48,57 @@ pub fn runs_header() -> Vec<&'static str> {
         .collect()
 }
 
+/// How a run of a batch ended (the `status` column of `runs.csv`): the closed loop's status,
+/// or why the run never reached the loop's end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunStatus {
+    /// The closed loop ran and ended with this status.
+    Ended(Status),
+    /// No start pose with a plane in view could be drawn (`invalid_start`).
+    InvalidStart,
+    /// The run panicked (`panicked`: a bug, its message in `reason`).
+    Panicked,
+}
+
+impl RunStatus {
+    /// The name in `runs.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunStatus::Ended(s) => s.name(),
+            RunStatus::InvalidStart => "invalid_start",
+            RunStatus::Panicked => "panicked",
+        }
+    }
+
+    /// The status by its name in `runs.csv` (or `summary.json`).
+    pub fn from_name(name: &str) -> Option<RunStatus> {
+        match name {
+            "invalid_start" => Some(RunStatus::InvalidStart),
+            "panicked" => Some(RunStatus::Panicked),
+            _ => Status::from_name(name).map(RunStatus::Ended),
+        }
+    }
+
+    pub fn converged(self) -> bool {
+        self == RunStatus::Ended(Status::Converged)
+    }
+}
+
+impl std::fmt::Display for RunStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// One run of one law.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRow {
     pub run: u64,
-    pub law: String,
+    pub law: LawKind,
     pub seed: u64,
     /// Start pose `[x, y, z, qw, qx, qy, qz]` (absent when no valid start could be drawn).
     pub start: Option<[f64; 7]>,
-    pub status: String,
+    pub status: RunStatus,
     pub steps: u64,
     /// The [`METRICS`] columns, `None` when undefined.
     pub metrics: [Option<f64>; METRICS.len()],
@@ -78,10 +121,10 @@ impl RunRow {
         let e = &s.final_errors;
         Self {
             run,
-            law: law.name().into(),
+            law,
             seed: s.seed,
             start: Some(pose_cells(start)),
-            status: s.status.name().into(),
+            status: RunStatus::Ended(s.status),
             steps: s.steps as u64,
             metrics: [
                 finite(e.translation),
@@ -112,15 +155,15 @@ impl RunRow {
         law: LawKind,
         seed: u64,
         start: Option<&Pose>,
-        status: &str,
+        status: RunStatus,
         reason: String,
     ) -> Self {
         Self {
             run,
-            law: law.name().into(),
+            law,
             seed,
             start: start.map(pose_cells),
-            status: status.into(),
+            status,
             steps: 0,
             metrics: [None; METRICS.len()],
             reason,
@@ -131,21 +174,22 @@ impl RunRow {
         let num = |x: Option<f64>| x.map_or_else(String::new, |v| v.to_string());
         let mut c = vec![
             self.run.to_string(),
-            self.law.clone(),
+            self.law.name().to_string(),
             self.seed.to_string(),
         ];
         match self.start {
             Some(p) => c.extend(p.iter().map(|v| v.to_string())),
             None => c.extend(std::iter::repeat_n(String::new(), 7)),
         }
-        c.push(self.status.clone());
+        c.push(self.status.name().to_string());
         c.push(self.steps.to_string());
         c.extend(self.metrics.iter().map(|&m| num(m)));
         c.push(self.reason.clone());
         c
     }
 
-    fn metric(&self, name: &str) -> Option<f64> {
+    /// The value of a [`METRICS`] column (`None` when undefined or not a metric).
+    pub fn metric(&self, name: &str) -> Option<f64> {
         METRICS
             .iter()
             .position(|&m| m == name)
@@ -195,19 +239,19 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
     use crate::stats::percentile;
     let mut laws: Vec<&str> = Vec::new();
     for r in rows {
-        if !laws.contains(&r.law.as_str()) {
-            laws.push(&r.law);
+        if !laws.contains(&r.law.name()) {
+            laws.push(r.law.name());
         }
     }
     laws.sort();
     laws.iter()
         .map(|&law| {
-            let rs: Vec<&RunRow> = rows.iter().filter(|r| r.law == law).collect();
+            let rs: Vec<&RunRow> = rows.iter().filter(|r| r.law.name() == law).collect();
             let sorted = |f: &dyn Fn(&RunRow) -> Option<f64>| {
                 crate::stats::sorted(rs.iter().filter_map(|r| f(r)).collect())
             };
-            let converged = rs.iter().filter(|r| r.status == "converged").count();
-            let steps = sorted(&|r: &RunRow| (r.status == "converged").then_some(r.steps as f64));
+            let converged = rs.iter().filter(|r| r.status.converged()).count();
+            let steps = sorted(&|r: &RunRow| r.status.converged().then_some(r.steps as f64));
             let err_t = sorted(&|r: &RunRow| r.metric("err_t"));
             let err_r = sorted(&|r: &RunRow| r.metric("err_r_deg"));
             let deviation = sorted(&|r: &RunRow| r.metric("max_path_deviation"));
@@ -438,12 +482,22 @@ fn parse_runs(input: impl io::Read, path: &Path) -> io::Result<Vec<RunRow>> {
         for (k, m) in metrics.iter_mut().enumerate() {
             *m = num(12 + k)?;
         }
+        let law = rec[1]
+            .parse::<LawKind>()
+            .map_err(|e| bad(format!("row {}: column law: {e}", line + 2)))?;
+        let status = RunStatus::from_name(&rec[10]).ok_or_else(|| {
+            bad(format!(
+                "row {}: column status: unknown status {:?}",
+                line + 2,
+                &rec[10]
+            ))
+        })?;
         rows.push(RunRow {
             run: int(0)?,
-            law: rec[1].to_string(),
+            law,
             seed: int(2)?,
             start,
-            status: rec[10].to_string(),
+            status,
             steps: int(11)?,
             metrics,
             reason: rec[12 + METRICS.len()].to_string(),

@@ -3,8 +3,8 @@
 
 use super::chart::{self, Axis, Corner, Line, Panel};
 use super::style::{color, figure, Dash, Style};
-use super::table::{Rows, Table};
 use super::Result;
+use crate::batch::{read_runs, RunRow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -32,32 +32,32 @@ struct Law {
     err_r: Vec<f64>,
 }
 
-fn laws(runs: &Table) -> Vec<Law> {
-    let law = runs.text("law");
-    let status = runs.text("status");
-    let mut names: Vec<String> = law.to_vec();
+/// Per law of the batch's rows (by name), its runs, converged runs, their steps and everyone's
+/// final errors (a run without one counts as not reaching any value).
+fn laws(runs: &[RunRow]) -> Vec<Law> {
+    let mut names: Vec<&str> = runs.iter().map(|r| r.law.name()).collect();
     names.sort();
     names.dedup();
     names
         .into_iter()
         .map(|name| {
-            let rows: Vec<usize> = (0..law.len()).filter(|&i| law[i] == name).collect();
-            let conv: Vec<usize> = rows
-                .iter()
-                .copied()
-                .filter(|&i| status[i] == "converged")
-                .collect();
-            let pick = |c: &str, r: &[usize]| -> Vec<f64> {
-                let col = runs.col(c);
-                r.iter().map(|&i| col[i]).collect()
+            let rows: Vec<&RunRow> = runs.iter().filter(|r| r.law.name() == name).collect();
+            let metric = |m: &str| -> Vec<f64> {
+                rows.iter()
+                    .map(|r| r.metric(m).unwrap_or(f64::NAN))
+                    .collect()
             };
             Law {
                 runs: rows.len(),
-                converged: conv.len(),
-                steps: pick("steps", &conv),
-                err_t: pick("err_t", &rows),
-                err_r: pick("err_r_deg", &rows),
-                name,
+                converged: rows.iter().filter(|r| r.status.converged()).count(),
+                steps: rows
+                    .iter()
+                    .filter(|r| r.status.converged())
+                    .map(|r| r.steps as f64)
+                    .collect(),
+                err_t: metric("err_t"),
+                err_r: metric("err_r_deg"),
+                name: name.to_string(),
             }
         })
         .collect()
@@ -112,7 +112,7 @@ fn draw_ecdf<DB: DrawingBackend>(
 
 /// Writes the batch figures of `dir` into `out`.
 pub fn figures(dir: &Path, out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
-    let runs = Table::read(&dir.join("runs.csv"), &["law", "status"], Rows::ALL)?;
+    let runs = read_runs(&dir.join("runs.csv")).map_err(|e| e.to_string())?;
     let laws = laws(&runs);
     let scene = std::fs::read_to_string(dir.join("scene.toml"))
         .ok()

@@ -33,6 +33,22 @@ pub enum Status {
 }
 
 impl Status {
+    /// Every status, in the order of the enum.
+    pub const ALL: [Status; 6] = [
+        Status::Converged,
+        Status::MaxSteps,
+        Status::Lost,
+        Status::Diverged,
+        Status::Interrupted,
+        Status::Unsupported,
+    ];
+
+    /// The status by its name in `summary.json` and `runs.csv`.
+    pub fn from_name(name: &str) -> Option<Status> {
+        Status::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// The status's name in `summary.json` and `runs.csv` (`converged`, `max_steps`, ...).
     pub fn name(self) -> &'static str {
         match self {
             Status::Converged => "converged",

@@ -612,3 +612,37 @@ fn the_help_names_every_law_and_every_metric() {
         "{merge}"
     );
 }
+
+/// `runs.csv` is read back into typed rows: a law or status servo does not know, or a cell
+/// that is not a number, is an error naming the file, the row and the column.
+#[test]
+fn a_runs_csv_with_an_unknown_law_status_or_number_is_refused_with_its_place() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    let mut opts = options(tmp.path().join("b"), (1, 1), 2);
+    opts.runs = 2;
+    batch::run_batch(&scene, &opts, None).unwrap();
+    let path = tmp.path().join("b/runs.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let rows = servo::batch::read_runs(&path).unwrap();
+    assert_eq!(rows.len(), 4);
+    assert!(rows.iter().all(|r| r.status.converged()), "{rows:?}");
+    let second = text.lines().nth(1).unwrap();
+    let cells: Vec<&str> = second.split(',').collect();
+    for (column, at, value) in [
+        ("law", 1, "pbvs2"),
+        ("status", 10, "done"),
+        ("steps", 11, "x"),
+    ] {
+        let mut bad = cells.clone();
+        bad[at] = value;
+        let broken = text.replacen(second, &bad.join(","), 1);
+        let file = tmp.path().join(format!("{column}.csv"));
+        std::fs::write(&file, broken).unwrap();
+        let err = servo::batch::read_runs(&file).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("{column}.csv")) && err.contains("row 2") && err.contains(column),
+            "{column}: {err}"
+        );
+    }
+}
