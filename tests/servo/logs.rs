@@ -978,3 +978,158 @@ fn compare_csv_keeps_the_summaries_full_precision() {
     let md = std::fs::read_to_string(tmp.path().join("compare.md")).unwrap();
     assert!(md.lines().count() == 4, "{md}");
 }
+
+/// The CSV tables' fast writers (rows assembled from fixed-size pieces, cached fields, digits
+/// stored without formatting) write the same bytes as a plain `csv::Writer` fed every step's
+/// values: floats in their shortest round-trip form, pixels with six decimals by the
+/// documented rule (`|v| 10^6` rounded to an integer, ties to even, no sign on zero).
+#[test]
+fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
+    use servo::log::RunLog;
+    use servo::sim::{Recorder, StepRecord};
+
+    fn shortest(v: f64) -> String {
+        zmij::Buffer::new().format(v).to_string()
+    }
+    fn micro(v: f64) -> String {
+        let scaled = v.abs() * 1e6;
+        // Not finite, or too large for six decimals: the shortest form.
+        if scaled.is_nan() || scaled >= 4_503_599_627_370_496.0 {
+            return shortest(v);
+        }
+        let n = scaled.round_ties_even() as u64;
+        let sign = if v < 0.0 && n != 0 { "-" } else { "" };
+        format!("{sign}{}.{:06}", n / 1_000_000, n % 1_000_000)
+    }
+    fn pixel(p: Option<nalgebra::Point2<f64>>) -> [String; 2] {
+        p.map_or([String::new(), String::new()], |p| [micro(p.x), micro(p.y)])
+    }
+
+    struct Tee {
+        log: RunLog,
+        names: Vec<String>,
+        plane_of: Vec<usize>,
+        steps: csv::Writer<Vec<u8>>,
+        features: csv::Writer<Vec<u8>>,
+        weights: csv::Writer<Vec<u8>>,
+    }
+    impl Recorder for Tee {
+        fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+            self.log.record(rec)?;
+            let (p, q, tw, e) = (
+                rec.pose.translation.vector,
+                rec.pose.rotation,
+                rec.twist,
+                rec.errors,
+            );
+            let mut row = vec![rec.step.to_string()];
+            for v in [rec.t, p.x, p.y, p.z, q.w, q.i, q.j, q.k] {
+                row.push(shortest(v));
+            }
+            row.extend(tw.iter().map(|&v| shortest(v)));
+            for v in [e.translation, e.rotation_deg, e.image_px] {
+                row.push(shortest(v));
+            }
+            row.push(rec.frame.visible.to_string());
+            row.push(rec.source.text(&self.names));
+            self.steps.write_record(&row)?;
+            for f in 0..self.plane_of.len() {
+                let mut row = vec![
+                    rec.step.to_string(),
+                    f.to_string(),
+                    self.names[self.plane_of[f]].clone(),
+                    (rec.frame.true_px[f].is_some() as u8).to_string(),
+                ];
+                row.extend(pixel(rec.frame.measured_px[f]));
+                row.extend(pixel(rec.frame.true_px[f]));
+                row.extend(pixel(rec.goal_px[f]));
+                self.features.write_record(&row)?;
+            }
+            for w in rec.weights {
+                let mut row = vec![rec.step.to_string(), self.names[w.plane].clone()];
+                row.extend(w.numbers().iter().map(|&v| shortest(v)));
+                row.push(w.points.to_string());
+                row.push((w.selected as u8).to_string());
+                self.weights.write_record(&row)?;
+            }
+            Ok(())
+        }
+    }
+
+    let tmp = tempfile::tempdir().unwrap();
+    // Switches and lost features (paper-fig3, single-plane), noise and every plane weighed
+    // (four-planes, proposed), a triplet law (paper-fig5, virtual-parallax).
+    for (file, law) in [
+        ("paper-fig3.toml", LawKind::SinglePlane),
+        ("four-planes.toml", LawKind::Proposed),
+        ("paper-fig5.toml", LawKind::VirtualParallax),
+    ] {
+        let scene = common::shipped(file);
+        let dir = tmp.path().join(file);
+        std::fs::create_dir(&dir).unwrap();
+        let header = |file: &str| {
+            let text = std::fs::read_to_string(dir.join(file)).unwrap();
+            text.lines()
+                .next()
+                .unwrap()
+                .split(',')
+                .map(String::from)
+                .collect::<Vec<_>>()
+        };
+        let options = servo::log::LogOptions {
+            image_every: 0,
+            ..Default::default()
+        };
+        let log = RunLog::create(&dir, &scene, law.name(), &options).unwrap();
+        let mut writers = [(); 3].map(|_| csv::Writer::from_writer(Vec::new()));
+        for (w, file) in writers
+            .iter_mut()
+            .zip(["steps.csv", "features.csv", "weights.csv"])
+        {
+            w.write_record(header(file)).unwrap();
+        }
+        let [steps, features, weights] = writers;
+        let mut tee = Tee {
+            log,
+            names: scene.planes.iter().map(|p| p.name.clone()).collect(),
+            plane_of: scene.features.iter().map(|f| f.plane).collect(),
+            steps,
+            features,
+            weights,
+        };
+        let mut c = servo::control::make_controller(law, &scene.setup());
+        let out = servo::sim::run(&scene, c.as_mut(), &mut tee, None).unwrap();
+        let level = foxglove::schemas::log::Level::Info;
+        tee.log
+            .finish(&scene, c.reconstruction(), level, out.reason.clone())
+            .unwrap();
+        for (name, w) in [
+            ("steps.csv", tee.steps),
+            ("features.csv", tee.features),
+            ("weights.csv", tee.weights),
+        ] {
+            let want = w.into_inner().unwrap();
+            let got = std::fs::read(dir.join(name)).unwrap();
+            // (Virtual parallax weighs no plane: its weights.csv is the header alone.)
+            let rows_expected = name != "weights.csv" || law != LawKind::VirtualParallax;
+            assert_eq!(
+                got.len() > 1000,
+                rows_expected,
+                "{file} {name}: {} bytes",
+                got.len()
+            );
+            if got != want {
+                let (g, w) = (
+                    String::from_utf8_lossy(&got),
+                    String::from_utf8_lossy(&want),
+                );
+                let line = g.lines().zip(w.lines()).position(|(a, b)| a != b);
+                panic!(
+                    "{file} {name} differs from the plain writer at line {line:?}: {:?} vs {:?}",
+                    line.map(|l| g.lines().nth(l)),
+                    line.map(|l| w.lines().nth(l))
+                );
+            }
+        }
+    }
+}
