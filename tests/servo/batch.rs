@@ -256,10 +256,13 @@ fn empty_batches_zero_jobs_laws_named_twice_and_empty_benchmarks_are_refused() {
     let o = out.to_str().unwrap();
     let scene = "configs/four-planes.toml";
     for (args, says) in [
-        (vec!["batch", scene, "--runs", "0", "--out", o], "--runs 0"),
+        (
+            vec!["batch", scene, "--runs", "0", "--out", o],
+            "invalid value '0' for '--runs <RUNS>': a batch needs at least one run",
+        ),
         (
             vec!["batch", scene, "--runs", "2", "--jobs", "0", "--out", o],
-            "--jobs 0",
+            "invalid value '0' for '--jobs <JOBS>': expected at least 1",
         ),
         (
             vec![
@@ -278,7 +281,10 @@ fn empty_batches_zero_jobs_laws_named_twice_and_empty_benchmarks_are_refused() {
             vec!["run", scene, "--law", "proposed,proposed", "--out", o],
             "proposed is listed twice",
         ),
-        (vec!["bench", scene, "--steps", "0"], "--steps 0"),
+        (
+            vec!["bench", scene, "--steps", "0"],
+            "invalid value '0' for '--steps <STEPS>'",
+        ),
         (
             vec!["bench", scene, "--steps", "100000000"],
             "expected 1 to 1000000 steps",

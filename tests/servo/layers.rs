@@ -1,5 +1,6 @@
 //! The library's layers (the module list of `src/lib.rs`, in order) import only downward: no
-//! `crate::` path in a module's code names a module listed after it.
+//! `crate::` path in a module's code names a module listed after it. The binary's own modules
+//! (`src/cli/`) sit above them all.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -46,8 +47,15 @@ fn crate_paths(text: &str) -> BTreeSet<String> {
     names
 }
 
-/// Every `crate::` edge of `src/` as `(from, to, file)`.
+/// Every `crate::` edge of the library's files in `src/` as `(from, to, file)` (the binary's
+/// modules, `mod` lines of `src/main.rs`, use the library by name, `servo::`).
 fn edges(src: &Path, layers: &[String]) -> Vec<(usize, usize, String)> {
+    let main = std::fs::read_to_string(src.join("main.rs")).unwrap();
+    let binary: Vec<String> = main
+        .lines()
+        .filter_map(|l| l.strip_prefix("mod "))
+        .map(|l| l.trim_end_matches(';').to_string())
+        .collect();
     let mut files = Vec::new();
     rust_files(src, &mut files);
     files.sort();
@@ -62,7 +70,7 @@ fn edges(src: &Path, layers: &[String]) -> Vec<(usize, usize, String)> {
             .to_string_lossy()
             .trim_end_matches(".rs")
             .to_string();
-        if top == "lib" || top == "main" {
+        if top == "lib" || top == "main" || binary.contains(&top) {
             continue;
         }
         let from = layers

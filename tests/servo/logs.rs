@@ -627,7 +627,7 @@ fn the_cli_takes_a_compression_and_refuses_an_unknown_one() {
     assert_eq!(bad.status.code(), Some(2));
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(
-        err.contains("--mcap-compression \"gzip\": expected none, lz4 or zstd"),
+        err.contains("invalid value 'gzip' for '--mcap-compression <MCAP_COMPRESSION>': expected none, lz4 or zstd"),
         "{err}"
     );
     assert!(!tmp.path().join("bad").exists());
