@@ -25,6 +25,7 @@ use std::time::Instant;
 pub struct BenchOptions {
     /// Steps timed stage by stage (after `warmup` untimed ones).
     pub steps: usize,
+    /// Untimed steps before the timed ones.
     pub warmup: usize,
     /// Steps of the whole loop timed for the throughput.
     pub loop_steps: usize,
@@ -50,36 +51,48 @@ pub const MAX_STEPS: usize = 1_000_000;
 /// Statistics of one stage over the timed steps, nanoseconds.
 #[derive(Debug, Clone, Serialize)]
 pub struct StageTiming {
+    /// The stage's name in the table.
     pub stage: &'static str,
+    /// What the stage does.
     pub what: &'static str,
+    /// Median time of the stage a step, ns.
     pub median_ns: f64,
+    /// 90th percentile (nearest rank), ns.
     pub p90_ns: f64,
+    /// Mean, ns.
     pub mean_ns: f64,
 }
 
 /// The report of `servo bench`.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
+    /// The scene's name.
     pub scene: String,
+    /// The law timed.
     pub law: &'static str,
+    /// Planes of the scene.
     pub planes: usize,
+    /// Features of the scene.
     pub features: usize,
     /// Steps timed stage by stage.
     pub steps: usize,
     /// Runs those steps came from (a run restarts from the start pose when it ends: converged,
     /// last step, or failed; many runs per few steps means a law that stops early).
     pub runs: u64,
+    /// Each stage's timing, in step order.
     pub stages: Vec<StageTiming>,
     /// The sum of the stages, per step.
     pub step: StageTiming,
     /// The whole loop (`sim::run`, no logs, metrics included): mean time a step and rate.
     /// With `--logs`, the median of three runs.
     pub loop_ns_per_step: f64,
+    /// Steps a second of the whole loop on one core.
     pub loop_steps_per_s: f64,
     /// With `--logs`: the same loop writing every log (ns a step, the median of three runs,
     /// each after a bare one), and its cost over the bare loop (fraction, the median of the
     /// three pairs').
     pub full_logs_ns_per_step: Option<f64>,
+    /// Its cost over the bare loop, a fraction.
     pub full_logs_overhead: Option<f64>,
 }
 
@@ -179,6 +192,7 @@ pub struct StagedLoop {
 }
 
 impl StagedLoop {
+    /// The loop of `law` on `scene`, ready to time.
     pub fn new(scene: &Scene, law: LawKind) -> Self {
         let world = scene.world();
         Self {

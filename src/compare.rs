@@ -34,24 +34,34 @@ struct MetricsView {
 /// One row of the comparison.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
+    /// The law, by name.
     pub law: String,
+    /// How the run ended.
     pub status: String,
+    /// Steps of the run.
     pub steps: u64,
+    /// Final translation error, metres.
     pub err_t: Option<f64>,
+    /// Final rotation error, degrees.
     pub err_r_deg: Option<f64>,
     /// Largest distance of the camera centre from the straight path, metres (the path's
     /// measure: `path_length_ratio` also counts the noise's jitter).
     pub max_path_deviation: Option<f64>,
+    /// Path length over the straight distance.
     pub path_length_ratio: Option<f64>,
     /// Mean over all features of their distance to their straight image lines, pixels.
     pub image_deviation_px: Option<f64>,
     /// Largest distance of the reference point from its straight image line, pixels.
     pub reference_deviation_px: Option<f64>,
+    /// Smallest distance of a measured feature to the image border, pixels.
     pub min_border_px: Option<f64>,
+    /// Times a feature left the view.
     pub view_exits: Option<u64>,
+    /// Largest step-to-step change of the twist.
     pub max_twist_jump: Option<f64>,
 }
 
+/// The columns of `compare.csv` and of the printed table.
 pub const HEADER: [&str; 12] = [
     "law",
     "status",

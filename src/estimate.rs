@@ -32,21 +32,32 @@ use std::path::PathBuf;
 /// What to estimate and where to write it.
 #[derive(Debug, Clone)]
 pub struct EstimateOptions {
+    /// Poses drawn.
     pub draws: u64,
+    /// The seed: draw `i` uses `splitmix64(seed, i)`.
     pub seed: u64,
+    /// Worker threads.
     pub jobs: usize,
+    /// The output folder.
     pub out: PathBuf,
+    /// Replace an estimate folder servo wrote.
     pub force: bool,
 }
 
 /// One estimator's result on one draw; errors are `None` where it gave no estimate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EstimateRow {
+    /// The draw's number.
     pub draw: u64,
+    /// The draw's seed.
     pub seed: u64,
+    /// The estimator (`joint`, `fused`, `plane:NAME`, `best-plane`, `optimum`).
     pub estimator: String,
+    /// Rotation error against the truth, degrees.
     pub err_r_deg: Option<f64>,
+    /// Angle between the estimated and true translation directions, degrees.
     pub err_tdir_deg: Option<f64>,
+    /// The maximum-likelihood cost of the estimate.
     pub cost: Option<f64>,
     /// Why there is no estimate (empty when there is one).
     pub error: String,

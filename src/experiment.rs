@@ -26,7 +26,9 @@ pub struct RunOptions {
 /// A finished run: its summary and where its logs are.
 #[derive(Debug, Clone)]
 pub struct RunReport {
+    /// The run's `summary.json`.
     pub summary: Summary,
+    /// The run folder.
     pub dir: PathBuf,
 }
 

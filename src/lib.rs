@@ -21,6 +21,9 @@
 //! - [`bench`]: per-stage timings of the servo step (`servo bench`);
 //! - [`plot`]: SVG and PNG figures of a run or a batch.
 
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
 pub mod batch;
 pub mod bench;
 pub mod compare;

@@ -10,8 +10,11 @@ use nalgebra::Vector3;
 /// A planar patch: a convex polygon whose normal faces the goal camera, and its features.
 #[derive(Debug, Clone)]
 pub struct Plane {
+    /// The plane's name (letters, digits, '-' or '_').
     pub name: String,
+    /// Its convex polygon (world frame).
     pub polygon: Polygon,
+    /// Whether its features are seen from both sides.
     pub two_sided: bool,
     /// Indices of this plane's features in the scene's feature list.
     pub features: std::ops::Range<usize>,
@@ -33,7 +36,9 @@ impl Plane {
 /// A 3D feature point (world frame) on one plane.
 #[derive(Debug, Clone, Copy)]
 pub struct Feature {
+    /// Position in the world frame, metres.
     pub position: Vector3<f64>,
+    /// Index of its plane.
     pub plane: usize,
 }
 

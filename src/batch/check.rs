@@ -52,12 +52,14 @@ pub struct Verdict {
 /// Every bound's verdict.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CheckReport {
+    /// One verdict a bound of the baseline, in its order.
     pub verdicts: Vec<Verdict>,
     /// Set when the batch is incomplete and that was allowed: what is missing.
     pub incomplete: Option<String>,
 }
 
 impl CheckReport {
+    /// Whether every bound holds.
     pub fn passed(&self) -> bool {
         self.verdicts.iter().all(|v| v.holds)
     }

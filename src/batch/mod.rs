@@ -48,19 +48,27 @@ pub enum Logs {
 /// A batch to run.
 #[derive(Debug, Clone)]
 pub struct BatchOptions {
+    /// Runs of the whole batch (before sharding).
     pub runs: u64,
+    /// The batch seed: run `i` uses `splitmix64(seed, i)`.
     pub seed: u64,
+    /// The laws each run is run with.
     pub laws: Vec<LawKind>,
     /// `(k, m)`: the k-th (1-based) of m disjoint slices: runs with `i % m == k - 1`.
     pub shard: (u64, u64),
+    /// Worker threads (one run a thread).
     pub jobs: usize,
+    /// The batch folder.
     pub out: PathBuf,
+    /// What each run keeps beyond its row of `runs.csv`.
     pub logs: Logs,
     /// What each run's logs hold (with full logs).
     pub log_options: crate::log::LogOptions,
+    /// Replace a batch folder servo wrote.
     pub force: bool,
     /// Continue an interrupted batch in `out`: keep its finished runs, run the others.
     pub resume: bool,
+    /// Show a progress bar (on a terminal).
     pub progress: bool,
 }
 
@@ -70,12 +78,17 @@ pub struct BatchState {
     /// The scene, its hash, and the build that ran the batch.
     #[serde(flatten)]
     pub provenance: crate::log::Provenance,
+    /// Runs of the whole batch.
     pub runs: u64,
+    /// The batch seed.
     pub seed: u64,
+    /// The laws, by name.
     pub laws: Vec<String>,
+    /// The shard, `K/M`.
     pub shard: String,
     /// Rows in `runs.csv`, and rows the (shard of the) batch has in all.
     pub done: u64,
+    /// Rows the (shard of the) batch has in all.
     pub total: u64,
     /// False after an interrupt: `servo batch ... --resume` finishes it.
     pub complete: bool,
@@ -111,7 +124,9 @@ impl BatchState {
 /// How a batch call ended.
 #[derive(Debug, Clone)]
 pub struct BatchOutcome {
+    /// Every row written, sorted by run then law.
     pub rows: Vec<RunRow>,
+    /// What `batch.json` says of the batch.
     pub state: BatchState,
 }
 

@@ -79,6 +79,7 @@ impl RunStatus {
         }
     }
 
+    /// Whether the run reached both stop thresholds.
     pub fn converged(self) -> bool {
         self == RunStatus::Ended(Status::Converged)
     }
@@ -93,12 +94,17 @@ impl std::fmt::Display for RunStatus {
 /// One run of one law.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRow {
+    /// The run's number in the batch.
     pub run: u64,
+    /// The law it ran.
     pub law: LawKind,
+    /// The run's seed (start pose and noise).
     pub seed: u64,
     /// Start pose `[x, y, z, qw, qx, qy, qz]` (absent when no valid start could be drawn).
     pub start: Option<[f64; 7]>,
+    /// How it ended.
     pub status: RunStatus,
+    /// Steps it ran (rows its `steps.csv` would have).
     pub steps: u64,
     /// The [`METRICS`] columns, `None` when undefined.
     pub metrics: [Option<f64>; METRICS.len()],
@@ -116,6 +122,7 @@ fn pose_cells(p: &Pose) -> [f64; 7] {
 }
 
 impl RunRow {
+    /// The row of a run that produced `s`, started at `start`.
     pub fn from_summary(run: u64, law: LawKind, start: &Pose, s: &Summary) -> Self {
         let m = &s.metrics;
         let e = &s.final_errors;
@@ -197,6 +204,7 @@ impl RunRow {
     }
 }
 
+/// The columns of `aggregate.csv`: `law`, then one a statistic (the bounds `servo check` reads).
 pub const AGGREGATE_HEADER: [&str; 16] = [
     "law",
     "runs",
@@ -219,7 +227,9 @@ pub const AGGREGATE_HEADER: [&str; 16] = [
 /// One law's aggregate: the [`AGGREGATE_HEADER`] columns after `law`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AggregateRow {
+    /// The law, by name.
     pub law: String,
+    /// The values of the columns after `law`, `None` where undefined.
     pub values: [Option<f64>; AGGREGATE_HEADER.len() - 1],
 }
 

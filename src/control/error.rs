@@ -28,13 +28,19 @@ pub enum Lost {
     /// Virtual parallax finds no triplet and virtual plane.
     Parallax(ParallaxError),
     /// The parallax seen at earlier steps fell below the noise at this one.
-    ParallaxFaded { step: u32 },
+    ParallaxFaded {
+        /// The step.
+        step: u32,
+    },
     /// No decomposition of the virtual plane's homography has the triplet in front.
     NoVisibleDecomposition,
     /// The camera is at the virtual plane (`|det H|` below 1e-6).
     AtVirtualPlane,
     /// The camera is at the plane of the homography in use: `det H`, the ratio of distances.
-    AtPlane { det: f64 },
+    AtPlane {
+        /// `det H`, the ratio of the distances `d*/d` (signed).
+        det: f64,
+    },
     /// The reference point is behind the current or the goal camera (virtual parallax).
     ReferenceBehindCamera,
     /// The reference point is behind the goal camera (2 1/2 D).
@@ -44,7 +50,10 @@ pub enum Lost {
     /// No measured feature has a depth at the goal to fix the translation scale.
     NoGoalDepth,
     /// IBVS has fewer than 3 points with a depth.
-    TooFewDepths { count: usize },
+    TooFewDepths {
+        /// Points with a depth.
+        count: usize,
+    },
     /// IBVS's interaction matrix `L^T L` is singular.
     SingularInteraction,
 }

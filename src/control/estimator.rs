@@ -22,6 +22,7 @@ pub enum Mode {
 /// One step's estimate.
 #[derive(Debug, Clone, Copy)]
 pub struct Step {
+    /// The step's estimate from the vision pipeline.
     pub est: Estimate,
     /// The plane in use (single-plane mode).
     pub plane: Option<usize>,
@@ -53,6 +54,7 @@ pub struct HomographyEstimator {
 }
 
 impl HomographyEstimator {
+    /// An estimator of `setup`'s planes with the pipeline parameters `params`, fused or on one plane at a time (`mode`).
     pub fn new(setup: &Setup, params: VisionParams, mode: Mode) -> Self {
         let mut pipeline = Pipeline::new(params, setup.camera, setup.planes);
         if params.goal_normal == GoalNormalMode::Truth {
@@ -79,6 +81,7 @@ impl HomographyEstimator {
         self
     }
 
+    /// The vision pipeline (its homographies, weights and estimates of this step).
     pub fn pipeline(&self) -> &Pipeline {
         &self.pipeline
     }
@@ -324,6 +327,8 @@ pub struct ReferencePoint {
 }
 
 impl ReferencePoint {
+    /// The feature `pinned` (`[control] reference_feature`), or else one chosen at the first
+    /// step.
     pub fn new(pinned: Option<usize>) -> Self {
         Self {
             feature: pinned,

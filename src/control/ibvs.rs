@@ -22,12 +22,17 @@ use nalgebra::{Matrix6, Vector3, Vector6};
 #[serde(rename_all = "kebab-case")]
 pub enum IbvsDepth {
     #[default]
+    /// From the point's plane as the homographies reconstruct it, `pi* = n*/d*`:
+    /// `Z* = 1 / (pi*^T p*)` (`desired_depth` until the plane is reconstructed).
     Estimated,
+    /// From the true goal pose (an oracle's depths).
     GoalTruth,
+    /// `[control] desired_depth` for every point (the classical approximation).
     DesiredDepth,
 }
 
 #[derive(Debug, Clone)]
+/// Image-based visual servoing on every measured point: `xi = -lambda L^+ (s - s*)`.
 pub struct Ibvs {
     estimator: HomographyEstimator,
     gain: f64,

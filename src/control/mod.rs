@@ -49,6 +49,7 @@ pub enum LawKind {
 }
 
 impl LawKind {
+    /// Every law, in the order of the documentation.
     pub const ALL: [LawKind; 7] = [
         LawKind::PbvsOracle,
         LawKind::Proposed,
@@ -94,7 +95,9 @@ impl FromStr for LawKind {
 
 /// What a controller sees at one step.
 pub struct Observation<'a> {
+    /// The step number, from 0.
     pub step: u32,
+    /// The camera's intrinsics.
     pub camera: &'a Intrinsics,
     /// The tracker's output at this step.
     pub frame: &'a Frame,
@@ -118,25 +121,35 @@ pub struct Truth<'a> {
 /// `[control]` and `[vision]` parameters ([`crate::scene::Scene::setup`] gives a scene's).
 #[derive(Debug, Clone, Copy)]
 pub struct Setup<'a> {
+    /// The camera's intrinsics.
     pub camera: Intrinsics,
     /// Goal camera pose in the world frame, `wTc*`: read by the oracle laws, and for the
     /// planes' goal normals under `[vision] goal_normal = "truth"`.
     pub goal: Pose,
+    /// The scene's planes.
     pub planes: &'a [Plane],
     /// All features, plane by plane.
     pub features: &'a [Feature],
+    /// The `[control]` parameters.
     pub control: &'a ControlParams,
+    /// The `[vision]` and `[weights]` parameters.
     pub vision: VisionParams,
 }
 
 /// The `[control]` table, validated: the law, its gains and the loop's period and limits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlParams {
+    /// The scene's law (`servo run` without `--law`).
     pub law: LawKind,
+    /// The law's gain `lambda` (1/s); the default of the three below.
     pub gain: f64,
+    /// Translation gain (1/s).
     pub gain_v: f64,
+    /// Gain of the reference point's image error, the rotation about x and y (1/s).
     pub gain_xy: f64,
+    /// Gain of the rotation about z (1/s).
     pub gain_z: f64,
+    /// The feature the proposed and 2 1/2 D laws steer straight (`None`: chosen at the start).
     pub reference_feature: Option<usize>,
     /// Index of `[control] plane`.
     pub plane: Option<usize>,
@@ -148,13 +161,19 @@ pub struct ControlParams {
     pub ibvs_depth: IbvsDepth,
     /// `[control] translation_gate`.
     pub translation_gate: bool,
+    /// The three features of virtual parallax's virtual plane (`None`: chosen).
     pub triplet: Option<[usize; 3]>,
+    /// Scale-free `|det H|` below which the single-homography laws switch planes.
     pub switch_det: f64,
+    /// Control period, seconds.
     pub dt: f64,
+    /// Most rows a run records.
     pub max_steps: u32,
+    /// `d*`: the goal distance of the homography's plane, metres (the translation scale).
     pub desired_depth: f64,
     /// A twist faster than these (m/s, rad/s) is a divergence.
     pub max_linear_speed: f64,
+    /// Largest angular speed, rad/s: a faster twist is a divergence.
     pub max_angular_speed: f64,
 }
 
@@ -171,9 +190,17 @@ pub enum TwistSource {
     AllPoints,
     /// One plane's homography and the rule that picked its decomposition
     /// (`plane:NAME/RULE`).
-    Plane { plane: usize, rule: Rule },
+    Plane {
+        /// The plane's index.
+        plane: usize,
+        /// The rule that picked its decomposition.
+        rule: Rule,
+    },
     /// The fused homography and the rule that gave its motion (`fused/RULE`).
-    Fused { rule: Rule },
+    Fused {
+        /// The rule that gave the motion.
+        rule: Rule,
+    },
     /// The virtual plane of three features (`triplet:A-B-C`: virtual parallax).
     Triplet([usize; 3]),
 }
@@ -198,6 +225,7 @@ impl TwistSource {
 /// What a controller reports besides its twist, reused from step to step.
 #[derive(Debug, Clone, Default)]
 pub struct Diagnostics {
+    /// Per plane, its weights at this step (the rows of `weights.csv`).
     pub weights: Vec<WeightRow>,
     /// The plane, triplet or estimate the twist comes from (the `source` column).
     pub source: TwistSource,
@@ -243,8 +271,11 @@ pub trait Controller {
 /// share the unknown scale of `[control] desired_depth` (the fused plane's `d*`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlaneReconstruction {
+    /// The plane's index in the scene.
     pub plane: usize,
+    /// Unit normal in the goal frame, pointing away from the camera.
     pub normal: nalgebra::Vector3<f64>,
+    /// Distance of the plane from the goal camera, in the scale of `desired_depth`.
     pub distance: f64,
     /// Largest `|t|/d` of the fused plane among the steps it was estimated at.
     pub baseline: f64,
@@ -253,7 +284,9 @@ pub struct PlaneReconstruction {
 /// Gains of the laws, from `[control]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gains {
+    /// Translation gain (1/s).
     pub v: f64,
+    /// Rotation gain (1/s).
     pub w: f64,
 }
 

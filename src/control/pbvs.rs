@@ -24,6 +24,7 @@ pub struct PbvsOracle {
 }
 
 impl PbvsOracle {
+    /// The oracle with the gains `gains`.
     pub fn new(gains: Gains) -> Self {
         Self { gains }
     }
@@ -60,6 +61,7 @@ pub struct Pbvs {
 }
 
 impl Pbvs {
+    /// PBVS on `estimator`'s motion estimate.
     pub fn new(estimator: super::HomographyEstimator, gains: Gains) -> Self {
         Self { estimator, gains }
     }

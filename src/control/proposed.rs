@@ -37,8 +37,11 @@ use nalgebra::{Matrix2, Point2, Vector2, Vector3};
 /// Gains of the proposed law.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ProposedGains {
+    /// Translation gain (1/s).
     pub v: f64,
+    /// Gain of the reference point's image error, the rotation about x and y (1/s).
     pub xy: f64,
+    /// Gain of the rotation about z (1/s).
     pub z: f64,
 }
 
@@ -88,6 +91,7 @@ pub fn gate(measured: Vector3<f64>, predicted: Option<Vector3<f64>>, floor: f64)
 }
 
 impl Proposed {
+    /// The proposed law on `setup`'s scene, fused or on one plane at a time (`mode`).
     pub fn new(setup: &Setup, gains: ProposedGains, params: VisionParams, mode: Mode) -> Self {
         Self {
             estimator: HomographyEstimator::new(setup, params, mode),

@@ -29,8 +29,11 @@ use nalgebra::Vector3;
 /// points).
 #[derive(Debug, Clone, Copy)]
 pub struct PlaneSample {
+    /// The plane's index.
     pub plane: usize,
+    /// `q = R m`: the plane's `n*/d*` in the goal frame, in the run's scale.
     pub q: Vector3<f64>,
+    /// Its weight: weight product x points.
     pub weight: f64,
 }
 
@@ -73,6 +76,7 @@ const MAX_SCALE_SAMPLES: usize = 64;
 const MIN_BASELINE: f64 = 1e-6;
 
 impl GoalPlanes {
+    /// An empty accumulator for `planes` planes.
     pub fn new(planes: usize) -> Self {
         Self {
             sums: vec![(Vector3::zeros(), 0.0, 0.0); planes],

@@ -19,6 +19,7 @@ use nalgebra::{Point2, Vector3};
 const TRIPLETS_TRIED: usize = 50;
 
 #[derive(Debug, Clone)]
+/// 2 1/2 D on the virtual plane of three features (Malis and Chaumette 2000): its homography and epipole from the points off that plane.
 pub struct VirtualParallax {
     triplet: Option<[usize; 3]>,
     gain_v: f64,
@@ -75,6 +76,7 @@ impl Correspondences {
 }
 
 impl VirtualParallax {
+    /// The law on `setup`'s scene.
     pub fn new(setup: &Setup) -> Self {
         let c = &setup.control;
         let n = setup.features.len();

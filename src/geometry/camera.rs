@@ -6,11 +6,17 @@ use nalgebra::{Matrix3, Point2, Vector3};
 /// Pinhole intrinsics and image size, in pixels. No distortion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
+    /// Focal length along u, pixels.
     pub fx: f64,
+    /// Focal length along v, pixels.
     pub fy: f64,
+    /// Principal point, u, pixels.
     pub cx: f64,
+    /// Principal point, v, pixels.
     pub cy: f64,
 }
 

@@ -6,16 +6,20 @@ use std::fmt;
 /// Why a list of vertices is not a convex planar polygon.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PolygonError {
+    /// Fewer than 3 vertices (how many there are).
     TooFewVertices(usize),
     /// The vertices span no plane (all equal or collinear).
     Degenerate,
-    /// Largest distance of a vertex to the best plane, metres, and the tolerance.
+    /// A vertex is off the best plane by more than the tolerance.
     NotCoplanar {
+        /// Largest distance of a vertex to the best plane, metres.
         residual: f64,
+        /// The distance accepted, metres.
         tolerance: f64,
     },
-    /// Index of the vertex where the boundary turns the wrong way or doubles back.
+    /// The boundary turns the wrong way or doubles back.
     NotConvex {
+        /// Index of the vertex where it does.
         vertex: usize,
     },
 }
@@ -131,6 +135,7 @@ impl Polygon {
         })
     }
 
+    /// The vertices, in order (world frame).
     pub fn vertices(&self) -> &[Vector3<f64>] {
         &self.vertices
     }
@@ -140,6 +145,7 @@ impl Polygon {
         &self.normal
     }
 
+    /// The offset `c` of the support plane `n^T X = c` (unit normal `n`).
     pub fn offset(&self) -> f64 {
         self.offset
     }

@@ -27,8 +27,11 @@ pub use writer::RunLog;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
     #[default]
+    /// No compression (the fastest).
     None,
+    /// LZ4 chunks.
     Lz4,
+    /// Zstandard chunks (the smallest).
     Zstd,
 }
 
@@ -64,6 +67,7 @@ impl Compression {
     /// The values of `--mcap-compression`, in words.
     pub const CHOICES: &str = "none, lz4 or zstd";
 
+    /// The compression by its `--mcap-compression` name.
     pub fn parse(name: &str) -> Option<Self> {
         match name {
             "none" => Some(Self::None),

@@ -20,6 +20,7 @@ pub struct Provenance {
 }
 
 impl Provenance {
+    /// What produced a run of `scene`: its name, the hash of its text, servo's version and commit.
     pub fn of(scene: &crate::scene::Scene) -> Self {
         let digest = Sha256::digest(scene.source.as_bytes());
         Self {

@@ -9,8 +9,11 @@ pub struct Summary {
     /// The scene, its hash, and the build that produced the run.
     #[serde(flatten)]
     pub provenance: super::Provenance,
+    /// The law, by name.
     pub law: String,
+    /// The run's noise seed.
     pub seed: u64,
+    /// How the run ended.
     pub status: Status,
     /// What ended the run, in words.
     pub reason: String,
@@ -18,7 +21,9 @@ pub struct Summary {
     pub steps: u32,
     /// Simulated time at the last row, seconds.
     pub time: f64,
+    /// Errors at the last row.
     pub final_errors: Errors,
+    /// The run's metrics.
     pub metrics: Metrics,
     /// Planes reconstructed by the law (section 5), against the truth; empty for laws that
     /// reconstruct nothing.
@@ -28,12 +33,17 @@ pub struct Summary {
 /// One plane of `summary.json`'s `reconstruction`, in the goal camera frame.
 #[derive(Debug, Clone, Serialize)]
 pub struct ReconstructedPlane {
+    /// The plane's name.
     pub plane: String,
+    /// Estimated unit normal.
     pub normal: [f64; 3],
+    /// True unit normal.
     pub normal_true: [f64; 3],
+    /// Angle between the two, degrees.
     pub normal_error_deg: f64,
     /// Estimated distance (in the scale of `desired_depth`) and the true one, metres.
     pub distance: f64,
+    /// The true distance, metres.
     pub distance_true: f64,
     /// `distance / distance_true`: the same for every plane when the reconstruction is right
     /// up to the one unknown scale.
@@ -43,6 +53,7 @@ pub struct ReconstructedPlane {
 }
 
 impl ReconstructedPlane {
+    /// The entry of the reconstruction `r` of `scene`'s plane.
     pub fn new(scene: &crate::scene::Scene, r: &crate::control::PlaneReconstruction) -> Self {
         let plane = &scene.planes[r.plane];
         let (n_true, d_true) = plane.in_camera(&scene.goal);
@@ -61,6 +72,7 @@ impl ReconstructedPlane {
 }
 
 impl Summary {
+    /// The summary of a run of `law` on `scene`.
     pub fn new(
         scene: &crate::scene::Scene,
         law: &str,

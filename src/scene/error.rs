@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 /// One step of a path to a field: a table key or an array index.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Seg {
+    /// A table key.
     Key(&'static str),
+    /// An array index.
     Index(usize),
 }
 
@@ -16,12 +18,14 @@ pub enum Seg {
 pub struct FieldPath(pub Vec<Seg>);
 
 impl FieldPath {
+    /// This path with `.k` appended.
     pub fn key(&self, k: &'static str) -> Self {
         let mut p = self.clone();
         p.0.push(Seg::Key(k));
         p
     }
 
+    /// This path with `[i]` appended.
     pub fn index(&self, i: usize) -> Self {
         let mut p = self.clone();
         p.0.push(Seg::Index(i));
@@ -45,12 +49,15 @@ impl fmt::Display for FieldPath {
 /// A scene that cannot be loaded, with where and why.
 #[derive(Debug, Clone)]
 pub struct SceneError {
+    /// The scene file.
     pub file: PathBuf,
     /// 1-based line and column of the offending text (0 when the file could not be read).
     pub line: usize,
+    /// 1-based column.
     pub column: usize,
     /// The field at fault, e.g. `plane[1].vertices`; empty for syntax errors.
     pub field: String,
+    /// What is wrong and what to do.
     pub message: String,
     /// The source line, shown under the message.
     pub source_line: String,

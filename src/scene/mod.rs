@@ -26,8 +26,11 @@ pub const MIN_PLANE_FEATURES: usize = 4;
 pub const MAX_SCENE_BYTES: u64 = 16 << 20;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
+/// The `[stop]` table: a run converges when both errors are below these.
 pub struct Stop {
+    /// Translation error, metres.
     pub translation: f64,
+    /// Rotation error, degrees.
     pub rotation_deg: f64,
 }
 
@@ -59,18 +62,25 @@ impl Default for BatchSpec {
 /// A validated scene: everything a run needs.
 #[derive(Debug, Clone)]
 pub struct Scene {
+    /// The scene's name (its run folders are `runs/<name>/...`).
     pub name: String,
+    /// The camera's intrinsics.
     pub camera: Intrinsics,
     /// Goal camera pose in the world frame, `wTc*`.
     pub goal: Pose,
     /// Start camera pose in the world frame.
     pub start: Pose,
+    /// The planes, in file order.
     pub planes: Vec<Plane>,
     /// All features, plane by plane in file order.
     pub features: Vec<Feature>,
+    /// The tracker's noise (`[noise]`).
     pub noise: Noise,
+    /// `[control]`.
     pub control: ControlParams,
+    /// `[stop]`.
     pub stop: Stop,
+    /// `[weights]` and `[vision]`.
     pub vision: VisionParams,
     /// `[batch]`: how `servo batch` draws its random starts.
     pub batch: BatchSpec,

@@ -7,25 +7,36 @@ use serde::Deserialize;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
+/// The scene file as written (raw, before validation): the tables of docs/scene.md.
 pub struct SceneSpec {
     /// Scene name; default: the file name without its extension.
     pub name: Option<String>,
+    /// `[camera]`.
     pub camera: CameraSpec,
+    /// `[goal]`.
     pub goal: PoseSpec,
+    /// `[start]`.
     pub start: PoseSpec,
     #[serde(rename = "plane", default)]
+    /// `[[plane]]`, in file order.
     pub planes: Vec<PlaneSpec>,
     #[serde(default)]
+    /// `[noise]`.
     pub noise: NoiseSpec,
     #[serde(default)]
+    /// `[control]`.
     pub control: ControlSpec,
     #[serde(default)]
+    /// `[stop]`.
     pub stop: StopSpec,
     #[serde(default)]
+    /// `[weights]`.
     pub weights: WeightsSpec,
     #[serde(default)]
+    /// `[vision]`.
     pub vision: VisionSpec,
     #[serde(default)]
+    /// `[batch]`.
     pub batch: BatchTable,
 }
 

@@ -20,6 +20,7 @@ pub struct Metrics {
     /// Mean and largest distance of a feature's true pixel from the segment between its start
     /// and goal pixels, over the steps it is measured, pixels.
     pub mean_image_deviation_px: f64,
+    /// Largest such distance, pixels.
     pub max_image_deviation_px: f64,
     /// Largest distance of the reference feature's true pixel from the segment between its
     /// start and goal pixels (the paper's Fig. 5 claim: the proposed law keeps it straight),
@@ -40,7 +41,9 @@ pub struct Metrics {
     /// Largest step-to-step change of the applied twist: whole 6-vector, linear part (m/s),
     /// angular part (rad/s).
     pub max_twist_jump: f64,
+    /// Largest change of the linear part, m/s.
     pub max_twist_jump_v: f64,
+    /// Largest change of the angular part, rad/s.
     pub max_twist_jump_w: f64,
 }
 
@@ -82,6 +85,7 @@ fn segment_distance<const D: usize>(
 }
 
 impl MetricsAccumulator {
+    /// An accumulator for a run of `scene` towards the goal image `goal_px`.
     pub fn new(scene: &Scene, goal_px: &[Option<Point2<f64>>]) -> Self {
         Self {
             camera: scene.camera,
@@ -187,6 +191,7 @@ impl MetricsAccumulator {
         }
     }
 
+    /// The metrics of the steps seen.
     pub fn finish(mut self) -> Metrics {
         let start = self.start_centre.unwrap_or(self.goal_centre);
         self.m.straight_distance = (start - self.goal_centre).norm();

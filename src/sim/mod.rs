@@ -63,6 +63,7 @@ impl Status {
 
 /// One row of the run: the state at a step and the twist applied from it.
 pub struct StepRecord<'a> {
+    /// The step number, from 0.
     pub step: u32,
     /// Simulated time, seconds.
     pub t: f64,
@@ -70,10 +71,15 @@ pub struct StepRecord<'a> {
     pub pose: &'a Pose,
     /// The twist applied at this step (zero at a final row where the run stops).
     pub twist: &'a Twist,
+    /// Errors at this step.
     pub errors: Errors,
+    /// The tracker's output.
     pub frame: &'a Frame,
+    /// The goal image, pixels.
     pub goal_px: &'a [Option<Point2<f64>>],
+    /// Per plane, its weights (empty for laws without).
     pub weights: &'a [WeightRow],
+    /// Where the twist comes from.
     pub source: TwistSource,
     /// Events of the step (switches), in words.
     pub events: &'a [String],
@@ -93,6 +99,7 @@ pub struct Errors {
 
 /// Receives every step of a run (CSV, MCAP, metrics...).
 pub trait Recorder {
+    /// Receives one step (in order; the last is the run's final row).
     fn record(&mut self, rec: &StepRecord) -> std::io::Result<()>;
 }
 
@@ -108,12 +115,15 @@ impl Recorder for NoRecorder {
 /// The end of a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
+    /// How the run ended.
     pub status: Status,
     /// What ended it, in words.
     pub reason: String,
     /// Number of rows recorded (loop iterations).
     pub steps: u32,
+    /// Errors at the last row.
     pub final_errors: Errors,
+    /// The run's metrics.
     pub metrics: Metrics,
 }
 

@@ -10,6 +10,7 @@ use nalgebra::{Matrix3, Point2, Vector3};
 /// One solution `(R, t/d, n)` of `H = R + t' n^T`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Motion {
+    /// The rotation, current -> goal.
     pub r: Matrix3<f64>,
     /// `t / d`: the translation divided by the plane's distance in the current frame.
     pub t_over_d: Vector3<f64>,
@@ -42,6 +43,7 @@ pub enum Rule {
 }
 
 impl Rule {
+    /// The rule's name in the `source` column.
     pub fn name(self) -> &'static str {
         match self {
             Rule::PureRotation => "pure-rotation",
@@ -78,14 +80,17 @@ impl Solutions {
         s
     }
 
+    /// How many solutions.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether there is none.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
 
+    /// The solutions.
     pub fn iter(&self) -> impl Iterator<Item = &Motion> {
         self.items[..self.len].iter().flatten()
     }

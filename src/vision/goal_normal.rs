@@ -39,6 +39,7 @@ pub const MIN_EVIDENCE: f64 = 1e-3;
 /// with `n*` than the other to be picked; a switch to the other needs [`SWITCH_MARGIN_DEG`]
 /// (hysteresis: near the goal both normals are noisy and close).
 pub const KEEP_MARGIN_DEG: f64 = 1.0;
+/// Angle (degrees) by which the other candidate must agree better with `n*` to switch to it.
 pub const SWITCH_MARGIN_DEG: f64 = 5.0;
 
 /// One plane's goal normal: given, or accumulated from confident steps.

@@ -54,6 +54,7 @@ impl Gram {
         Blocks { s, sx, sy, sr }
     }
 
+    /// Whether every moment is finite.
     pub fn is_finite(&self) -> bool {
         self.upper.iter().flatten().all(|x| x.is_finite())
     }

@@ -19,15 +19,25 @@ pub use pipeline::{Estimate, Pipeline, Source, VisionError, VisionParams};
 /// Per-plane weight components of one step (the rows of `weights.csv`).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WeightRow {
+    /// The plane's index.
     pub plane: usize,
+    /// Its share of `H_res` (eq. 3), after the low-pass.
     pub lambda: f64,
+    /// The reprojection weight (section 3.1).
     pub w_reproj: f64,
+    /// The determinant weight.
     pub w_det: f64,
+    /// The area-rate weight.
     pub w_area: f64,
+    /// RMS transfer error of its homography, pixels.
     pub reproj_err: f64,
+    /// Scale-free determinant of its homography.
     pub det: f64,
+    /// Relative rate of its hull's area, 1/s.
     pub area_rate: f64,
+    /// Correspondences of its fit.
     pub points: usize,
+    /// Whether it is one of the rank-4 basis planes.
     pub selected: bool,
 }
 

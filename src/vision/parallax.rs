@@ -44,7 +44,9 @@ impl fmt::Display for ParallaxError {
 /// returns) and the epipole in the current image (normalised coordinates, up to sign).
 #[derive(Debug, Clone, Copy)]
 pub struct VirtualPlane {
+    /// The virtual plane's homography, current -> goal.
     pub h: Matrix3<f64>,
+    /// The epipole in the current image.
     pub epipole: Vector3<f64>,
 }
 

@@ -56,12 +56,15 @@ const CLEAR_MARGIN_FLOOR: f64 = 1e-3;
 pub struct VisionParams {
     /// Reprojection (RMS transfer) error threshold and sigma, pixels.
     pub reproj_thres_px: f64,
+    /// Sigma of the reprojection weight beyond its threshold, pixels.
     pub reproj_sigma_px: f64,
     /// Scale-free determinant threshold and sigma.
     pub det_thres: f64,
+    /// Sigma of the determinant weight beyond its threshold.
     pub det_sigma: f64,
     /// Relative area rate threshold and sigma, 1/s (negative: shrinking).
     pub area_rate_thres: f64,
+    /// Sigma of the area-rate weight beyond its threshold, 1/s.
     pub area_rate_sigma: f64,
     /// Time constant of the low-pass on the area rate, seconds (0: none).
     pub area_smoothing_s: f64,
@@ -150,6 +153,7 @@ pub struct Estimate {
     pub h: Matrix3<f64>,
     /// Its chosen decomposition `(R, t/d, n)`, `n` the virtual plane's normal (current frame).
     pub motion: Motion,
+    /// The rule that chose the decomposition.
     pub rule: Rule,
     /// `det(H_res) = d*/d` (metric, for depth).
     pub det: f64,
@@ -256,6 +260,7 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
+    /// A pipeline for `planes` seen through `camera`.
     pub fn new(params: VisionParams, camera: Intrinsics, planes: &[Plane]) -> Self {
         let n: usize = planes.iter().map(|p| p.features.len()).sum();
         Self {

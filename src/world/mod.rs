@@ -170,6 +170,7 @@ impl World {
         }
     }
 
+    /// Every feature of the scene.
     pub fn features(&self) -> &[Feature] {
         &self.features
     }

@@ -36,9 +36,13 @@ const NEAR_M: f64 = 1e-3;
 /// triples.
 #[derive(Debug, Clone, Copy)]
 pub struct Picture<'a> {
+    /// Palette index of each pixel, row by row.
     pub indices: &'a [u8],
+    /// RGB triples, one a palette index.
     pub palette: &'a [u8],
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
 }
 

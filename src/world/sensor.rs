@@ -23,6 +23,7 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// A frame of `n` features, none measured.
     pub fn with_features(n: usize) -> Self {
         Self {
             true_px: vec![None; n],
@@ -52,6 +53,7 @@ pub struct Sensor {
 }
 
 impl Sensor {
+    /// A tracker of `features` features with `noise`, seeded by `noise.seed`.
     pub fn new(noise: Noise, features: usize) -> Self {
         Self {
             noise,
