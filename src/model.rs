@@ -23,12 +23,12 @@ pub struct Plane {
 impl Plane {
     /// The plane in the frame of a camera at `wTc`, as `n^T P = d` with `n` pointing away from
     /// the camera (`d > 0` on the visible side): `n = -R^T n_w`, `d = n_w^T t - offset`.
-    pub fn in_camera(&self, w_t_c: &Pose) -> (Vector3<f64>, f64) {
+    pub fn in_camera(&self, world_from_camera: &Pose) -> (Vector3<f64>, f64) {
         let n_w = self.polygon.normal();
-        let n = -(w_t_c.rotation.inverse() * n_w);
+        let n = -(world_from_camera.rotation.inverse() * n_w);
         (
             n,
-            n_w.dot(&w_t_c.translation.vector) - self.polygon.offset(),
+            n_w.dot(&world_from_camera.translation.vector) - self.polygon.offset(),
         )
     }
 }

@@ -37,11 +37,11 @@ impl Controller for PbvsOracle {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let truth = obs.truth.ok_or(ControlError::NoTruth)?;
-        let goal_t_cur = truth.goal.inverse() * truth.pose;
+        let goal_from_current = truth.goal.inverse() * truth.pose;
         diag.source = TwistSource::Truth;
         Ok(pbvs_twist(
-            goal_t_cur.rotation.to_rotation_matrix().matrix(),
-            &goal_t_cur.translation.vector,
+            goal_from_current.rotation.to_rotation_matrix().matrix(),
+            &goal_from_current.translation.vector,
             self.gains,
         ))
     }

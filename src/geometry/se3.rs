@@ -2,7 +2,8 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
-/// A rigid transform `aTb` (`P_a = R P_b + t`).
+/// A rigid transform `aTb`, `P_a = R P_b + t`: named `a_from_b` in the code (`world_from_camera`
+/// is `wTc`, the camera pose in the world frame; `goal_from_current` is `c*Tc`).
 pub type Pose = Isometry3<f64>;
 
 /// A twist `[v; w]`: linear velocity (m/s) then angular velocity (rad/s), in the moving frame.

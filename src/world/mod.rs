@@ -49,8 +49,8 @@ type Reach = ([Vector3<f64>; 4], f64);
 /// [`World::update_viewpoint`] refills it without allocating.
 #[derive(Debug, Clone, Default)]
 pub struct Viewpoint {
-    c_r_w: Matrix3<f64>,
-    c_t_w: Vector3<f64>,
+    rotation_camera_from_world: Matrix3<f64>,
+    translation_camera_from_world: Vector3<f64>,
     centre: Vector3<f64>,
     /// `centre_side[j]`: signed distance of the centre to plane `j`.
     centre_side: Vec<f64>,
@@ -116,9 +116,9 @@ impl World {
     }
 
     /// The viewpoint of the camera pose `wTc` (see [`World::update_viewpoint`]).
-    pub fn viewpoint(&self, w_t_c: &Pose) -> Viewpoint {
+    pub fn viewpoint(&self, world_from_camera: &Pose) -> Viewpoint {
         let mut view = Viewpoint::default();
-        self.update_viewpoint(w_t_c, &mut view);
+        self.update_viewpoint(world_from_camera, &mut view);
         view
     }
 
@@ -131,11 +131,15 @@ impl World {
     /// clearly outside one face of the cone ([`CONE_MARGIN`]). Both rule a pair out only when
     /// the per-feature test fails for every feature of the plane, so the classification is the
     /// same as testing every pair.
-    pub fn update_viewpoint(&self, w_t_c: &Pose, view: &mut Viewpoint) {
-        let c_r_w = w_t_c.rotation.to_rotation_matrix().matrix().transpose();
-        let centre = w_t_c.translation.vector;
-        view.c_r_w = c_r_w;
-        view.c_t_w = -(c_r_w * centre);
+    pub fn update_viewpoint(&self, world_from_camera: &Pose, view: &mut Viewpoint) {
+        let rotation_camera_from_world = world_from_camera
+            .rotation
+            .to_rotation_matrix()
+            .matrix()
+            .transpose();
+        let centre = world_from_camera.translation.vector;
+        view.rotation_camera_from_world = rotation_camera_from_world;
+        view.translation_camera_from_world = -(rotation_camera_from_world * centre);
         view.centre = centre;
         let n = self.planes.len();
         view.centre_side.clear();
@@ -180,14 +184,14 @@ impl World {
     /// the plane is two-sided), or hidden by another polygon on the line of sight.
     /// For a single feature: to observe many from one pose, prepare the [`Viewpoint`] once
     /// ([`World::viewpoint`]) and call [`World::observe_from`].
-    pub fn observe(&self, w_t_c: &Pose, f: usize) -> Option<Point2<f64>> {
-        self.observe_from(&self.viewpoint(w_t_c), f)
+    pub fn observe(&self, world_from_camera: &Pose, f: usize) -> Option<Point2<f64>> {
+        self.observe_from(&self.viewpoint(world_from_camera), f)
     }
 
     /// How many features of plane `plane` a camera at `wTc` measures (in view and not hidden):
     /// the scene's view checks ask this of the goal and the start.
-    pub fn seen_features(&self, w_t_c: &Pose, plane: usize) -> usize {
-        let view = self.viewpoint(w_t_c);
+    pub fn seen_features(&self, world_from_camera: &Pose, plane: usize) -> usize {
+        let view = self.viewpoint(world_from_camera);
         self.planes[plane]
             .features
             .clone()
@@ -207,7 +211,8 @@ impl World {
     pub fn classify_from(&self, view: &Viewpoint, f: usize) -> Sight {
         let feature = &self.features[f];
         let plane = &self.planes[feature.plane];
-        let in_camera = view.c_r_w * feature.position + view.c_t_w;
+        let in_camera =
+            view.rotation_camera_from_world * feature.position + view.translation_camera_from_world;
         let in_view = self
             .camera
             .project(&in_camera)

@@ -94,12 +94,12 @@ impl Renderer {
 
     /// The picture seen from the camera pose `wTc`. A pixel `(i, j)` is the surface met by the
     /// ray through its centre `(i + 0.5, j + 0.5)`.
-    pub fn render(&mut self, w_t_c: &Pose) -> Picture<'_> {
+    pub fn render(&mut self, world_from_camera: &Pose) -> Picture<'_> {
         self.picture.fill(0);
         self.inverse_depth.fill(0.0);
-        let c_from_w = w_t_c.inverse();
+        let c_from_w = world_from_camera.inverse();
         for i in 0..self.planes.len() {
-            let (normal, d) = self.planes[i].in_camera(w_t_c);
+            let (normal, d) = self.planes[i].in_camera(world_from_camera);
             let front = d > 0.0 || self.planes[i].two_sided;
             let colour = (1 + 2 * (i % PLANE_COLORS.len()) + usize::from(!front)) as u8;
             self.clipped.clear();

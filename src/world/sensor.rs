@@ -89,9 +89,9 @@ impl Sensor {
     }
 
     /// Measures every feature from the camera pose `wTc` into `frame` (no allocation).
-    pub fn measure(&mut self, world: &World, w_t_c: &Pose, frame: &mut Frame) {
+    pub fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame) {
         frame.visible = 0;
-        world.update_viewpoint(w_t_c, &mut self.view);
+        world.update_viewpoint(world_from_camera, &mut self.view);
         for f in 0..world.features().len() {
             let sight = world.classify_from(&self.view, f);
             frame.out_of_view[f] = sight == super::Sight::OutOfView;
