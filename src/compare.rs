@@ -1,35 +1,7 @@
 //! `servo compare`: a table of the runs of one scene, one row a law.
 
-use serde::Deserialize;
 use std::io;
 use std::path::{Path, PathBuf};
-
-/// The fields of `summary.json` the comparison reads.
-#[derive(Debug, Deserialize)]
-struct SummaryView {
-    law: String,
-    status: String,
-    steps: u64,
-    final_errors: FinalErrors,
-    metrics: MetricsView,
-}
-
-#[derive(Debug, Deserialize)]
-struct FinalErrors {
-    translation: Option<f64>,
-    rotation_deg: Option<f64>,
-}
-
-#[derive(Debug, Deserialize)]
-struct MetricsView {
-    max_path_deviation: Option<f64>,
-    path_length_ratio: Option<f64>,
-    mean_image_deviation_px: Option<f64>,
-    max_reference_deviation_px: Option<f64>,
-    min_border_distance_px: Option<f64>,
-    view_exits: Option<u64>,
-    max_twist_jump: Option<f64>,
-}
 
 /// One row of the comparison.
 #[derive(Debug, Clone, PartialEq)]
@@ -138,26 +110,22 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
         if !path.is_file() {
             continue;
         }
-        let text = std::fs::read_to_string(&path).map_err(|e| named(&path, e))?;
-        let s: SummaryView = serde_json::from_str(&text).map_err(|e| {
-            io::Error::new(
-                io::ErrorKind::InvalidData,
-                format!("{}: {e}", path.display()),
-            )
-        })?;
+        let s = crate::log::Summary::read(&path)?;
+        let (e, m) = (&s.final_errors, &s.metrics);
+        let defined = |x: f64| x.is_finite().then_some(x);
         rows.push(Row {
-            law: s.law,
-            status: s.status,
-            steps: s.steps,
-            err_t: s.final_errors.translation,
-            err_r_deg: s.final_errors.rotation_deg,
-            max_path_deviation: s.metrics.max_path_deviation,
-            path_length_ratio: s.metrics.path_length_ratio,
-            image_deviation_px: s.metrics.mean_image_deviation_px,
-            reference_deviation_px: s.metrics.max_reference_deviation_px,
-            min_border_px: s.metrics.min_border_distance_px,
-            view_exits: s.metrics.view_exits,
-            max_twist_jump: s.metrics.max_twist_jump,
+            law: s.law.clone(),
+            status: s.status.name().to_string(),
+            steps: s.steps.into(),
+            err_t: defined(e.translation),
+            err_r_deg: defined(e.rotation_deg),
+            max_path_deviation: defined(m.max_path_deviation),
+            path_length_ratio: defined(m.path_length_ratio),
+            image_deviation_px: defined(m.mean_image_deviation_px),
+            reference_deviation_px: defined(m.max_reference_deviation_px),
+            min_border_px: defined(m.min_border_distance_px),
+            view_exits: Some(m.view_exits),
+            max_twist_jump: defined(m.max_twist_jump),
         });
     }
     if rows.is_empty() {
@@ -202,15 +170,7 @@ pub fn text_table(rows: &[Row]) -> String {
 
 /// The table in Markdown.
 pub fn markdown(rows: &[Row]) -> String {
-    let mut out = format!(
-        "| {} |\n|{}\n",
-        HEADER.join(" | "),
-        "---|".repeat(HEADER.len())
-    );
-    for r in rows {
-        out += &format!("| {} |\n", r.cells().join(" | "));
-    }
-    out
+    crate::log::markdown::table(&HEADER, rows.iter().map(Row::cells))
 }
 
 /// Writes `compare.csv` (full precision) and `compare.md` (rounded, for reading) into `dir`

@@ -264,19 +264,14 @@ fn significant(v: f64) -> String {
 
 /// The summary as a markdown table (4 significant digits).
 pub fn markdown(summary: &[(String, u64, u64, [Option<f64>; 9])]) -> String {
-    let mut out = format!(
-        "| {} |\n|{}\n",
-        SUMMARY_HEADER.join(" | "),
-        "---|".repeat(SUMMARY_HEADER.len())
-    );
-    for (name, n, failed, v) in summary {
-        let cells: Vec<String> = v
-            .iter()
-            .map(|x| x.map_or("-".to_string(), significant))
-            .collect();
-        out += &format!("| {name} | {n} | {failed} | {} |\n", cells.join(" | "));
-    }
-    out
+    crate::log::markdown::table(
+        &SUMMARY_HEADER,
+        summary.iter().map(|(name, n, failed, v)| {
+            [name.clone(), n.to_string(), failed.to_string()]
+                .into_iter()
+                .chain(v.iter().map(|x| x.map_or("-".to_string(), significant)))
+        }),
+    )
 }
 
 /// Writes `estimates.csv` (every row), `estimate.csv` and `estimate.md` (the summary) into

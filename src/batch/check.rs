@@ -3,8 +3,9 @@
 //! The baseline is TOML, one table per law, keys named as the columns of `aggregate.csv`,
 //! values a comparison as a string: `convergence_rate = ">= 0.98"`.
 
-use super::table::{aggregate, read_runs, AggregateRow, RunRow, RunStatus, AGGREGATE_HEADER};
+use super::table::{aggregate, read_runs, AggregateRow, RunRow, AGGREGATE_HEADER};
 use crate::control::LawKind;
+use crate::log::Summary;
 use std::fmt;
 use std::path::Path;
 
@@ -124,62 +125,18 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
             .map_err(|e| CheckError(e.to_string()));
     }
     let summary = dir.join("summary.json");
-    let text = std::fs::read_to_string(&summary).map_err(|_| {
-        CheckError(format!(
+    if !summary.is_file() {
+        return Err(CheckError(format!(
             "{} holds neither runs.csv (a batch) nor summary.json (a run)",
             dir.display()
-        ))
-    })?;
-    let s: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| CheckError(format!("{}: {e}", summary.display())))?;
-    let num = |v: &serde_json::Value| v.as_f64();
-    let m = &s["metrics"];
-    let field = |name: &str| {
-        s[name].as_str().ok_or_else(|| {
-            CheckError(format!(
-                "{}: no text field {name:?}: not a summary.json servo wrote",
-                summary.display()
-            ))
-        })
-    };
-    let law = field("law")?
+        )));
+    }
+    let s = Summary::read(&summary).map_err(|e| CheckError(e.to_string()))?;
+    let law = s
+        .law
         .parse::<LawKind>()
         .map_err(|e| CheckError(format!("{}: law: {e}", summary.display())))?;
-    let status = RunStatus::from_name(field("status")?).ok_or_else(|| {
-        CheckError(format!(
-            "{}: status: unknown status {:?}",
-            summary.display(),
-            s["status"]
-        ))
-    })?;
-    let row = RunRow {
-        run: 0,
-        law,
-        seed: s["seed"].as_u64().unwrap_or(0),
-        start: None,
-        status,
-        steps: s["steps"].as_u64().unwrap_or(0),
-        reason: s["reason"].as_str().unwrap_or_default().to_string(),
-        metrics: [
-            num(&s["final_errors"]["translation"]),
-            num(&s["final_errors"]["rotation_deg"]),
-            num(&s["final_errors"]["image_px"]),
-            num(&m["path_length"]),
-            num(&m["straight_distance"]),
-            num(&m["path_length_ratio"]),
-            num(&m["max_path_deviation"]),
-            num(&m["mean_image_deviation_px"]),
-            num(&m["max_image_deviation_px"]),
-            num(&m["max_reference_deviation_px"]),
-            num(&m["min_border_distance_px"]),
-            num(&m["lost_feature_steps"]),
-            num(&m["out_of_view_feature_steps"]),
-            num(&m["view_exits"]),
-            num(&m["max_twist_jump"]),
-            num(&m["max_twist_jump_v"]),
-            num(&m["max_twist_jump_w"]),
-        ],
-    };
+    let row = RunRow::from_summary(0, law, None, &s);
     Ok(aggregate(&[row]))
 }
 

@@ -299,7 +299,7 @@ fn run_one(
         }
     });
     match outcome {
-        Ok(Ok(summary)) => Ok(RunRow::from_summary(run, law, &start, &summary)),
+        Ok(Ok(summary)) => Ok(RunRow::from_summary(run, law, Some(&start), &summary)),
         // The run's logs could not be written: the batch's own output failed.
         Ok(Err(why)) => Err(std::io::Error::other(format!(
             "run {run} of {}: {why}",

@@ -122,15 +122,15 @@ fn pose_cells(p: &Pose) -> [f64; 7] {
 }
 
 impl RunRow {
-    /// The row of a run that produced `s`, started at `start`.
-    pub fn from_summary(run: u64, law: LawKind, start: &Pose, s: &Summary) -> Self {
+    /// The row of a run that produced `s`, started at `start` (when known).
+    pub fn from_summary(run: u64, law: LawKind, start: Option<&Pose>, s: &Summary) -> Self {
         let m = &s.metrics;
         let e = &s.final_errors;
         Self {
             run,
             law,
             seed: s.seed,
-            start: Some(pose_cells(start)),
+            start: start.map(pose_cells),
             status: RunStatus::Ended(s.status),
             steps: s.steps as u64,
             metrics: [
@@ -332,22 +332,11 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
             },
         )
     };
-    let mut md = format!(
-        "| {} |\n|{}\n",
-        AGGREGATE_HEADER.join(" | "),
-        "---|".repeat(AGGREGATE_HEADER.len())
+    let md = crate::log::markdown::table(
+        &AGGREGATE_HEADER,
+        agg.iter()
+            .map(|a| std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| short(v)))),
     );
-    for a in &agg {
-        md += &format!(
-            "| {} | {} |\n",
-            a.law,
-            a.values
-                .iter()
-                .map(|&v| short(v))
-                .collect::<Vec<_>>()
-                .join(" | ")
-        );
-    }
     write_atomic(&dir.join("aggregate.md"), md.as_bytes())
 }
 

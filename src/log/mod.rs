@@ -3,6 +3,7 @@
 
 mod csv_log;
 pub mod layout;
+pub mod markdown;
 mod mcap_log;
 mod output;
 mod protobuf;

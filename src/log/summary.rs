@@ -1,10 +1,10 @@
 //! `summary.json`: how a run ended and its metrics.
 
 use crate::sim::{Errors, Metrics, Outcome, Status};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The content of `summary.json`. Deterministic: no wall-clock time in it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// The scene, its hash, and the build that produced the run.
     #[serde(flatten)]
@@ -20,6 +20,7 @@ pub struct Summary {
     /// Number of rows in `steps.csv`.
     pub steps: u32,
     /// Simulated time at the last row, seconds.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub time: f64,
     /// Errors at the last row.
     pub final_errors: Errors,
@@ -31,24 +32,31 @@ pub struct Summary {
 }
 
 /// One plane of `summary.json`'s `reconstruction`, in the goal camera frame.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReconstructedPlane {
     /// The plane's name.
     pub plane: String,
     /// Estimated unit normal.
+    #[serde(deserialize_with = "crate::sim::json::f64s_or_nan")]
     pub normal: [f64; 3],
     /// True unit normal.
+    #[serde(deserialize_with = "crate::sim::json::f64s_or_nan")]
     pub normal_true: [f64; 3],
     /// Angle between the two, degrees.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub normal_error_deg: f64,
     /// Estimated distance (in the scale of `desired_depth`) and the true one, metres.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub distance: f64,
     /// The true distance, metres.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub distance_true: f64,
     /// `distance / distance_true`: the same for every plane when the reconstruction is right
     /// up to the one unknown scale.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub distance_ratio: f64,
     /// `|t|/d` at the step the estimate comes from.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub baseline: f64,
 }
 
@@ -99,5 +107,16 @@ impl Summary {
     /// Pretty JSON; NaN and infinities (undefined metrics) become `null`.
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("summary serialises") + "\n"
+    }
+
+    /// Reads a `summary.json` back (`null` numbers as NaN): an error names the file, and
+    /// the field for a file servo did not write.
+    pub fn read(path: &std::path::Path) -> std::io::Result<Summary> {
+        use std::io::{Error, ErrorKind};
+        let named =
+            |e: String| Error::new(ErrorKind::InvalidData, format!("{}: {e}", path.display()));
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+        serde_json::from_str(&text).map_err(|e| named(e.to_string()))
     }
 }

@@ -4,23 +4,29 @@ use super::StepRecord;
 use crate::geometry::Intrinsics;
 use crate::scene::Scene;
 use nalgebra::{Point2, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The metrics of `summary.json` (docs/output.md for each field).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// Length of the camera path, metres.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub path_length: f64,
     /// Distance from the start camera centre to the goal centre, metres.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub straight_distance: f64,
     /// `path_length / straight_distance` (1 for a straight path; NaN when the start is the goal).
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub path_length_ratio: f64,
     /// Largest distance of the camera centre from the segment start -> goal, metres.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_path_deviation: f64,
     /// Mean and largest distance of a feature's true pixel from the segment between its start
     /// and goal pixels, over the steps it is measured, pixels.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub mean_image_deviation_px: f64,
     /// Largest such distance, pixels.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_image_deviation_px: f64,
     /// Largest distance of the reference feature's true pixel from the segment between its
     /// start and goal pixels (the paper's Fig. 5 claim: the proposed law keeps it straight),
@@ -28,8 +34,10 @@ pub struct Metrics {
     /// the same for every law: `[control] reference_feature`, or else the feature seen at the
     /// start and the goal whose goal pixel is nearest the principal point (the proposed law's
     /// first choice).
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_reference_deviation_px: f64,
     /// Smallest distance of any measured feature to the image border, pixels.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub min_border_distance_px: f64,
     /// Feature-steps in which a feature of the goal image was not measured.
     pub lost_feature_steps: u64,
@@ -40,10 +48,13 @@ pub struct Metrics {
     pub view_exits: u64,
     /// Largest step-to-step change of the applied twist: whole 6-vector, linear part (m/s),
     /// angular part (rad/s).
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_twist_jump: f64,
     /// Largest change of the linear part, m/s.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_twist_jump_v: f64,
     /// Largest change of the angular part, rad/s.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_twist_jump_w: f64,
 }
 

@@ -1,5 +1,6 @@
 //! The closed servo loop: measure, control, record, integrate, until a stop condition.
 
+pub mod json;
 mod metrics;
 
 pub use metrics::{Metrics, MetricsAccumulator};
@@ -10,11 +11,11 @@ use crate::scene::Scene;
 use crate::vision::WeightRow;
 use crate::world::{Frame, Sensor};
 use nalgebra::Point2;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// How a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Status {
     /// Both `[stop]` thresholds met.
@@ -86,14 +87,17 @@ pub struct StepRecord<'a> {
 }
 
 /// Errors to the goal at one step.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Errors {
     /// Distance of the camera centre to the goal centre, metres.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub translation: f64,
     /// Rotation angle between the camera and goal orientations, degrees.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub rotation_deg: f64,
     /// Mean distance between the true and goal pixels of the features measured now and in the
     /// goal image, pixels (NaN when there is none).
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub image_px: f64,
 }
 

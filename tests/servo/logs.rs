@@ -1133,3 +1133,48 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
         }
     }
 }
+
+/// `summary.json` reads back into the `Summary` it was written from (`null` numbers as NaN):
+/// written again, the same bytes; `compare` and `check` read it so, and a file that is not a
+/// summary is refused with the field it lacks.
+#[test]
+fn a_summary_reads_back_to_the_same_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut nulls = 0;
+    for (file, law, at_goal) in [
+        ("paper-fig4.toml", LawKind::Proposed, false),
+        ("paper-fig3.toml", LawKind::SinglePlane, false),
+        ("planar.toml", LawKind::VirtualParallax, false),
+        // Started at the goal: the path length ratio is undefined (NaN, `null`).
+        ("four-planes.toml", LawKind::Pbvs, true),
+    ] {
+        let mut scene = common::shipped(file);
+        if at_goal {
+            scene.start = scene.goal;
+        }
+        let r = experiment::run(
+            &scene,
+            law,
+            &common::run_options(tmp.path().join(file)),
+            None,
+        )
+        .unwrap();
+        let path = r.dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).unwrap();
+        nulls += text.matches("null").count();
+        let back = servo::log::Summary::read(&path).unwrap();
+        assert_eq!(back.to_json(), text, "{file}");
+        assert_eq!(back.law, law.name());
+    }
+    assert!(
+        nulls > 0,
+        "no summary with an undefined metric: the NaN path is untested"
+    );
+    let bad = tmp.path().join("bad.json");
+    std::fs::write(&bad, "{\"law\": \"proposed\"}").unwrap();
+    let err = servo::log::Summary::read(&bad).unwrap_err().to_string();
+    assert!(
+        err.contains("bad.json") && err.contains("missing field"),
+        "{err}"
+    );
+}
