@@ -8,28 +8,50 @@ use crate::sim::Status;
 use std::io;
 use std::path::Path;
 
-/// The metric columns of `runs.csv`, after the start pose, status and steps.
-const METRICS: [&str; 17] = [
-    "err_t",
-    "err_r_deg",
-    "err_px",
-    "path_length",
-    "straight_distance",
-    "path_length_ratio",
-    "max_path_deviation",
-    "mean_image_deviation_px",
-    "max_image_deviation_px",
-    "max_reference_deviation_px",
-    "min_border_distance_px",
-    "lost_feature_steps",
-    "out_of_view_feature_steps",
-    "view_exits",
-    "max_twist_jump",
-    "max_twist_jump_v",
-    "max_twist_jump_w",
+/// A metric of `runs.csv` read from a run's summary (`None` when undefined).
+type Metric = fn(&Summary) -> Option<f64>;
+
+/// The metric columns of `runs.csv` (after the start pose, status and steps), each with how
+/// its value comes from the run's summary: one list, so a column's name and its value cannot
+/// drift apart.
+const METRICS: [(&str, Metric); 17] = [
+    ("err_t", |s| finite(s.final_errors.translation)),
+    ("err_r_deg", |s| finite(s.final_errors.rotation_deg)),
+    ("err_px", |s| finite(s.final_errors.image_px)),
+    ("path_length", |s| finite(s.metrics.path_length)),
+    ("straight_distance", |s| finite(s.metrics.straight_distance)),
+    ("path_length_ratio", |s| finite(s.metrics.path_length_ratio)),
+    ("max_path_deviation", |s| {
+        finite(s.metrics.max_path_deviation)
+    }),
+    ("mean_image_deviation_px", |s| {
+        finite(s.metrics.mean_image_deviation_px)
+    }),
+    ("max_image_deviation_px", |s| {
+        finite(s.metrics.max_image_deviation_px)
+    }),
+    ("max_reference_deviation_px", |s| {
+        finite(s.metrics.max_reference_deviation_px)
+    }),
+    ("min_border_distance_px", |s| {
+        finite(s.metrics.min_border_distance_px)
+    }),
+    ("lost_feature_steps", |s| {
+        Some(s.metrics.lost_feature_steps as f64)
+    }),
+    ("out_of_view_feature_steps", |s| {
+        Some(s.metrics.out_of_view_feature_steps as f64)
+    }),
+    ("view_exits", |s| Some(s.metrics.view_exits as f64)),
+    ("max_twist_jump", |s| finite(s.metrics.max_twist_jump)),
+    ("max_twist_jump_v", |s| finite(s.metrics.max_twist_jump_v)),
+    ("max_twist_jump_w", |s| finite(s.metrics.max_twist_jump_w)),
 ];
 
-/// The columns of `runs.csv` before the metrics.
+/// The columns of the start pose, `[x, y, z, qw, qx, qy, qz]`.
+const POSE: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+
+/// The columns of `runs.csv` before the metrics (the pose's are [`POSE`]).
 const RUNS_PREFIX: [&str; 12] = [
     "run", "law", "seed", "x", "y", "z", "qw", "qx", "qy", "qz", "status", "steps",
 ];
@@ -42,7 +64,7 @@ const REASON: &str = "reason";
 pub fn runs_header() -> Vec<&'static str> {
     RUNS_PREFIX
         .iter()
-        .chain(METRICS.iter())
+        .chain(METRICS.iter().map(|(name, _)| name))
         .chain(std::iter::once(&REASON))
         .copied()
         .collect()
@@ -124,8 +146,6 @@ fn pose_cells(p: &Pose) -> [f64; 7] {
 impl RunRow {
     /// The row of a run that produced `s`, started at `start` (when known).
     pub fn from_summary(run: u64, law: LawKind, start: Option<&Pose>, s: &Summary) -> Self {
-        let m = &s.metrics;
-        let e = &s.final_errors;
         Self {
             run,
             law,
@@ -133,25 +153,7 @@ impl RunRow {
             start: start.map(pose_cells),
             status: RunStatus::Ended(s.status),
             steps: s.steps as u64,
-            metrics: [
-                finite(e.translation),
-                finite(e.rotation_deg),
-                finite(e.image_px),
-                finite(m.path_length),
-                finite(m.straight_distance),
-                finite(m.path_length_ratio),
-                finite(m.max_path_deviation),
-                finite(m.mean_image_deviation_px),
-                finite(m.max_image_deviation_px),
-                finite(m.max_reference_deviation_px),
-                finite(m.min_border_distance_px),
-                Some(m.lost_feature_steps as f64),
-                Some(m.out_of_view_feature_steps as f64),
-                Some(m.view_exits as f64),
-                finite(m.max_twist_jump),
-                finite(m.max_twist_jump_v),
-                finite(m.max_twist_jump_w),
-            ],
+            metrics: METRICS.map(|(_, value)| value(s)),
             reason: s.reason.clone(),
         }
     }
@@ -199,7 +201,7 @@ impl RunRow {
     pub fn metric(&self, name: &str) -> Option<f64> {
         METRICS
             .iter()
-            .position(|&m| m == name)
+            .position(|&(m, _)| m == name)
             .and_then(|i| self.metrics[i])
     }
 }
@@ -447,60 +449,75 @@ fn parse_runs(input: impl io::Read, path: &Path) -> io::Result<Vec<RunRow>> {
     let mut rows = Vec::new();
     for (line, rec) in rd.records().enumerate() {
         let rec = rec.map_err(|e| bad(e.to_string()))?;
-        let num = |i: usize| -> io::Result<Option<f64>> {
-            let s = &rec[i];
+        // The cells by column name (the header is `runs_header()`, checked above).
+        let cell = |name: &str| -> &str {
+            let at = columns.iter().position(|c| *c == name);
+            &rec[at.expect("a column of runs_header()")]
+        };
+        let num = |name: &str| -> io::Result<Option<f64>> {
+            let s = cell(name);
             if s.is_empty() {
                 Ok(None)
             } else {
                 s.parse().map(Some).map_err(|_| {
                     bad(format!(
-                        "row {}: column {} is not a number: {s:?}",
-                        line + 2,
-                        columns[i]
+                        "row {}: column {name} is not a number: {s:?}",
+                        line + 2
                     ))
                 })
             }
         };
-        let int = |i: usize| -> io::Result<u64> {
-            rec[i].parse().map_err(|_| {
-                bad(format!(
-                    "row {}: column {} is not an integer",
-                    line + 2,
-                    columns[i]
-                ))
-            })
+        let int = |name: &str| -> io::Result<u64> {
+            cell(name)
+                .parse()
+                .map_err(|_| bad(format!("row {}: column {name} is not an integer", line + 2)))
         };
-        let start = (3..10).map(&num).collect::<io::Result<Vec<_>>>()?;
-        let start = if start.iter().all(Option::is_some) {
-            let v: Vec<f64> = start.into_iter().flatten().collect();
-            Some([v[0], v[1], v[2], v[3], v[4], v[5], v[6]])
-        } else {
-            None
-        };
-        let mut metrics = [None; METRICS.len()];
-        for (k, m) in metrics.iter_mut().enumerate() {
-            *m = num(12 + k)?;
+        let mut pose = [None; 7];
+        for (p, name) in pose.iter_mut().zip(POSE) {
+            *p = num(name)?;
         }
-        let law = rec[1]
+        // All seven, or none (a run without a valid start).
+        let start = pose
+            .iter()
+            .all(Option::is_some)
+            .then(|| pose.map(|p| p.unwrap_or_default()));
+        let mut metrics = [None; METRICS.len()];
+        for (m, (name, _)) in metrics.iter_mut().zip(METRICS) {
+            *m = num(name)?;
+        }
+        let law = cell("law")
             .parse::<LawKind>()
             .map_err(|e| bad(format!("row {}: column law: {e}", line + 2)))?;
-        let status = RunStatus::from_name(&rec[10]).ok_or_else(|| {
+        let status = RunStatus::from_name(cell("status")).ok_or_else(|| {
             bad(format!(
                 "row {}: column status: unknown status {:?}",
                 line + 2,
-                &rec[10]
+                cell("status")
             ))
         })?;
         rows.push(RunRow {
-            run: int(0)?,
+            run: int("run")?,
             law,
-            seed: int(2)?,
+            seed: int("seed")?,
             start,
             status,
-            steps: int(11)?,
+            steps: int("steps")?,
             metrics,
-            reason: rec[12 + METRICS.len()].to_string(),
+            reason: cell(REASON).to_string(),
         });
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pose_columns_are_those_of_the_header_and_each_metric_is_named_once() {
+        assert_eq!(RUNS_PREFIX[3..10], POSE);
+        let header = runs_header();
+        let unique: std::collections::BTreeSet<&&str> = header.iter().collect();
+        assert_eq!(unique.len(), header.len(), "{header:?}");
+    }
 }
