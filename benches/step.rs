@@ -5,8 +5,8 @@
 //! `cargo bench --bench step` (see BENCHMARKS.md).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use servo::bench::StagedLoop;
-use servo::control::{make_controller, LawKind};
+use servo::bench::step_times;
+use servo::control::{make_controller, LawKind, Stage};
 use servo::scene::Scene;
 use servo::vision::homography;
 use std::hint::black_box;
@@ -28,33 +28,36 @@ fn with_grid(grid: usize) -> Scene {
     Scene::parse(&path, &text).expect("valid scene")
 }
 
-/// The proposed law's loop run stage by stage (`servo::bench::StagedLoop`, what `servo bench`
-/// times), advanced `warmup` steps.
-fn staged(scene: &Scene, warmup: usize) -> StagedLoop {
-    let mut l = StagedLoop::new(scene, LawKind::Proposed);
-    let mut row = [0u64; 6];
-    for _ in 0..warmup {
-        l.step(&mut row);
-    }
-    l
+/// `iters` steps of the proposed law's loop on `scene` (`servo::bench::step_times`: the loop
+/// users run, timed stage by stage): the time of the stages `parts`, or of the whole step.
+fn step_time(scene: &Scene, iters: u64, parts: Option<&[Stage]>) -> Duration {
+    let (rows, _) = step_times(scene, LawKind::Proposed, iters as usize);
+    let ns: u64 = rows
+        .iter()
+        .map(|row| match parts {
+            Some(parts) => parts.iter().map(|p| row[p.index()]).sum::<u64>(),
+            None => row.iter().sum(),
+        })
+        .sum();
+    Duration::from_nanos(ns)
 }
 
-/// One step of `l`: the time of stage `k`, or of the whole step (`k = None`).
-fn step_time(l: &mut StagedLoop, k: Option<usize>) -> Duration {
-    let mut row = [0u64; 8];
-    let row = &mut row[..l.stages().len()];
-    l.step(row);
-    Duration::from_nanos(k.map_or(row.iter().sum(), |k| row[k]))
-}
-
-/// Each stage of the proposed step, timed alone inside the running loop (every iteration is a
-/// new step, so the stages see the frames of real runs, not one frame over and over).
+/// Each stage of the proposed step, timed inside the running loop (every iteration is a step
+/// of a real run, not one frame over and over).
 fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("stage");
-    let mut l = staged(&shipped("four-planes.toml"), 0);
-    for (k, (name, _)) in l.stages().iter().enumerate() {
-        g.bench_function(*name, |b| {
-            b.iter_custom(|iters| (0..iters).map(|_| step_time(&mut l, Some(k))).sum())
+    let scene = shipped("four-planes.toml");
+    for (name, parts) in [
+        ("measure", &[Stage::Measure][..]),
+        ("dlts", &[Stage::Dlts]),
+        ("plane-measures", &[Stage::PlaneMeasures]),
+        ("weights", &[Stage::Weights]),
+        ("motion", &[Stage::Motion]),
+        ("control", &[Stage::Control, Stage::Law]),
+        ("integrate", &[Stage::Integrate]),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| step_time(&scene, iters, Some(parts)))
         });
     }
     g.finish();
@@ -63,9 +66,8 @@ fn stages(c: &mut Criterion) {
 fn full_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("step");
     let scene = shipped("four-planes.toml");
-    let mut l = staged(&scene, 40);
     g.bench_function("proposed", |b| {
-        b.iter_custom(|iters| (0..iters).map(|_| step_time(&mut l, None)).sum())
+        b.iter_custom(|iters| step_time(&scene, iters, None))
     });
     // Every law through the loop itself (sim::run without logs, metrics included): 200 steps
     // (virtual-parallax stops `unsupported` after 5 on this scene).
@@ -113,12 +115,12 @@ fn scaling(c: &mut Criterion) {
     }
     // The proposed step against the features per plane (4 planes).
     for grid in [3usize, 5, 10, 20] {
-        let mut l = staged(&with_grid(grid), 40);
+        let scene = with_grid(grid);
         g.throughput(Throughput::Elements((4 * grid * grid) as u64));
         g.bench_with_input(
             BenchmarkId::new("step-features", 4 * grid * grid),
             &grid,
-            |b, _| b.iter_custom(|iters| (0..iters).map(|_| step_time(&mut l, None)).sum()),
+            |b, _| b.iter_custom(|iters| step_time(&scene, iters, None)),
         );
     }
     g.finish();

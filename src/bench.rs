@@ -1,22 +1,18 @@
 //! `servo bench`: what a servo step costs on a scene, stage by stage, so that users can size
 //! their sweeps.
 //!
-//! The closed loop of a law runs on the scene (restarting from the start pose whenever a run
-//! ends) and every stage of every step is timed with the monotonic clock. For the `proposed`
-//! law the stages are those of the paper's pipeline: tracking, the per-plane DLTs, the
-//! per-plane errors and areas, the weights, the motion (fusion, subspace, decomposition,
-//! joint refinement), the control law, the integration; for the other laws the law is one
-//! stage. The loop's throughput (`sim::run` without logs, metrics included) is measured
-//! separately, and with `logs` the same loop writing its full logs.
+//! The stages are timed inside the loop users run ([`sim::run_timed`]: `sim::run` with the
+//! step's stopwatch in its diagnostics, [`crate::control::StageClock`]), the runs restarted
+//! with the next noise seed whenever one ends. For the `proposed` law the stages are those of
+//! the paper's pipeline: tracking, the per-plane DLTs, the per-plane errors and areas, the
+//! weights, the motion (fusion, subspace, decomposition, joint refinement), the control law,
+//! the integration; for the other laws the law is one stage. The loop's throughput (`sim::run`
+//! without logs or clock, metrics included) is measured separately, and with `logs` the same
+//! loop writing its full logs.
 
-use crate::control::{
-    make_controller, make_proposed, Controller, Diagnostics, LawKind, Observation, Proposed, Truth,
-};
-use crate::geometry::{exp_se3, Twist};
+use crate::control::{make_controller, LawKind, Stage, StageRow};
 use crate::scene::Scene;
 use crate::sim::{self, NoRecorder};
-use crate::world::{Frame, Sensor, World};
-use nalgebra::Point2;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -129,177 +125,67 @@ const LAW_STAGES: [(&str, &str); 3] = [
     ("integrate", "wTc <- wTc exp(dt xi)"),
 ];
 
-/// One episode of the loop: the tracker and the pose; restarted when a run ends.
-struct Episode {
-    sensor: Sensor,
-    frame: Frame,
-    goal_px: Vec<Option<Point2<f64>>>,
-    pose: crate::geometry::Pose,
-    step: u32,
-    diag: Diagnostics,
-}
-
-impl Episode {
-    fn new(scene: &Scene, world: &World, restart: u64) -> Self {
-        let mut noise = scene.noise;
-        noise.seed = noise.seed.wrapping_add(restart);
-        let mut sensor = Sensor::new(noise, world.features().len());
-        let goal_px = sensor.goal_image(world, &scene.goal);
-        Self {
-            sensor,
-            frame: Frame::with_features(world.features().len()),
-            goal_px,
-            pose: scene.start,
-            step: 0,
-            diag: Diagnostics::for_planes(scene.planes.len()),
+/// The timed rows of `steps` steps of `law`'s closed loop on `scene`: [`sim::run_timed`],
+/// the loop users run, its runs restarted with the next noise seed whenever one ends
+/// (converged, last step, failed). Returns the rows and the runs started.
+pub fn step_times(scene: &Scene, law: LawKind, steps: usize) -> (Vec<StageRow>, u64) {
+    let mut times = Vec::with_capacity(steps.max(1));
+    let mut runs = 0u64;
+    while times.len() < steps.max(1) {
+        let mut s = scene.clone();
+        s.noise.seed = s.noise.seed.wrapping_add(runs);
+        let mut c = make_controller(law, &s.setup());
+        let before = times.len();
+        let ran = sim::run_timed(&s, c.as_mut(), &mut NoRecorder, &mut times);
+        runs += 1;
+        // A run that cannot step (an error, or not a row) would loop for ever.
+        if ran.is_err() || times.len() == before {
+            break;
         }
     }
-
-    /// Whether the run would stop here (both `[stop]` thresholds met, or the last step), by
-    /// the loop's own errors.
-    fn done(&self, scene: &Scene) -> bool {
-        let e = sim::errors(&self.pose, &scene.goal, &self.frame, &self.goal_px);
-        self.step + 1 >= scene.control.max_steps
-            || (e.translation < scene.stop.translation && e.rotation_deg < scene.stop.rotation_deg)
-    }
+    (times, runs)
 }
 
-/// A stopwatch of one step: `lap(k)` adds the time since the previous lap to stage `k`.
-struct Laps<'a> {
-    last: Instant,
-    row: &'a mut [u64],
-}
-
-impl Laps<'_> {
-    fn lap(&mut self, k: usize) {
-        let now = Instant::now();
-        self.row[k] += (now - self.last).as_nanos() as u64;
-        self.last = now;
-    }
-}
-
-/// The closed loop of a law run stage by stage, each stage timed: what `servo bench` and the
-/// criterion benchmarks measure. A run that ends (converged, last step, failed) restarts from
-/// the start pose with the next noise seed.
-pub struct StagedLoop {
-    scene: Scene,
-    law: LawKind,
-    world: World,
-    episode: Episode,
-    proposed: Proposed,
-    other: Box<dyn Controller + Send>,
-    runs: u64,
-}
-
-impl StagedLoop {
-    /// The loop of `law` on `scene`, ready to time.
-    pub fn new(scene: &Scene, law: LawKind) -> Self {
-        let world = scene.world();
-        Self {
-            episode: Episode::new(scene, &world, 0),
-            proposed: make_proposed(&scene.setup()),
-            other: make_controller(law, &scene.setup()),
-            scene: scene.clone(),
-            law,
-            world,
-            runs: 1,
-        }
-    }
-
-    /// The stages of a step, `(name, what)`, in the order of [`StagedLoop::step`]'s `row`.
-    pub fn stages(&self) -> &'static [(&'static str, &'static str)] {
-        if self.law == LawKind::Proposed {
-            &PROPOSED_STAGES
-        } else {
-            &LAW_STAGES
-        }
-    }
-
-    /// Runs started so far.
-    pub fn runs(&self) -> u64 {
-        self.runs
-    }
-
-    /// One step; adds each stage's nanoseconds to `row` (one entry a stage).
-    pub fn step(&mut self, row: &mut [u64]) {
-        let (scene, dt) = (&self.scene, self.scene.control.dt);
-        let last = self.stages().len() - 1;
-        let e = &mut self.episode;
-        e.diag.weights.clear();
-        e.diag.source = crate::control::TwistSource::None;
-        e.diag.events.clear();
-        let mut laps = Laps {
-            last: Instant::now(),
-            row,
-        };
-        e.sensor.measure(&self.world, &e.pose, &mut e.frame);
-        laps.lap(0);
-        let obs = Observation {
-            step: e.step,
-            camera: &scene.camera,
-            frame: &e.frame,
-            goal_px: &e.goal_px,
-            truth: self.other.is_oracle().then_some(Truth {
-                pose: &e.pose,
-                goal: &scene.goal,
-            }),
-        };
-        let twist = if self.law == LawKind::Proposed {
-            let estimator = self.proposed.estimator_mut();
-            let pipeline = estimator.pipeline_mut();
-            pipeline.fit_planes(&e.frame, &e.goal_px);
-            laps.lap(1);
-            pipeline.plane_measures(dt);
-            laps.lap(2);
-            pipeline.weights(dt);
-            e.diag.weights.extend(estimator.pipeline().rows().cloned());
-            laps.lap(3);
-            let step = estimator.decide(&obs, &mut e.diag);
-            laps.lap(4);
-            let twist = step.and_then(|s| self.proposed.control(&obs, &s));
-            laps.lap(5);
-            twist
-        } else {
-            let twist = self.other.compute(&obs, &mut e.diag);
-            laps.lap(1);
-            twist
-        };
-        let failed = !twist
-            .as_ref()
-            .is_ok_and(|t| t.iter().all(|c| c.is_finite()));
-        let xi = twist.unwrap_or_else(|_| Twist::zeros());
-        e.pose *= exp_se3(&(xi * dt));
-        e.pose.rotation.renormalize();
-        laps.lap(last);
-        e.step += 1;
-        if failed || e.done(scene) {
-            self.episode = Episode::new(scene, &self.world, self.runs);
-            self.proposed = make_proposed(&scene.setup());
-            self.other = make_controller(self.law, &scene.setup());
-            self.runs += 1;
-        }
-    }
+/// The reported stages of a step of `law`, each the sum of some [`Stage`]s: the proposed
+/// law's pipeline stage by stage (its control with the law's remainder), any other law's
+/// computation as one stage.
+fn reported_stages(law: LawKind) -> Vec<(&'static str, &'static str, Vec<Stage>)> {
+    let stages = if law == LawKind::Proposed {
+        &PROPOSED_STAGES[..]
+    } else {
+        &LAW_STAGES[..]
+    };
+    stages
+        .iter()
+        .map(|&(name, what)| {
+            let parts = match name {
+                "measure" => vec![Stage::Measure],
+                "dlts" => vec![Stage::Dlts],
+                "plane-measures" => vec![Stage::PlaneMeasures],
+                "weights" => vec![Stage::Weights],
+                "motion" => vec![Stage::Motion],
+                "control" => vec![Stage::Control, Stage::Law],
+                "integrate" => vec![Stage::Integrate],
+                // Everything between the measurement and the integration.
+                _ => Stage::ALL[1..Stage::ALL.len() - 1].to_vec(),
+            };
+            (name, what, parts)
+        })
+        .collect()
 }
 
 /// Times the stages of `law` on `scene`.
 pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
-    let mut staged = StagedLoop::new(scene, law);
-    let stages = staged.stages();
-    let total = options.warmup + options.steps;
-    let mut samples = vec![0u64; total * stages.len()];
-    for row in samples.chunks_mut(stages.len()) {
-        staged.step(row);
-    }
-    let timed = &samples[options.warmup * stages.len()..];
-    let column = |k: usize| -> Vec<u64> {
+    let stages = reported_stages(law);
+    let (rows, runs) = step_times(scene, law, options.warmup + options.steps);
+    let timed = &rows[options.warmup.min(rows.len())..];
+    let column = |parts: &[Stage]| -> Vec<u64> {
         timed
             .iter()
-            .skip(k)
-            .step_by(stages.len())
-            .copied()
+            .map(|row| parts.iter().map(|p| row[p.index()]).sum())
             .collect()
     };
-    let per_step: Vec<u64> = timed.chunks(stages.len()).map(|c| c.iter().sum()).collect();
+    let per_step: Vec<u64> = timed.iter().map(|row| row.iter().sum()).collect();
     let (loop_ns, loop_rate, full_logs, full_logs_overhead) = if options.logs {
         // The machine's pace drifts between one run and the next: bare and logged loops run
         // in turns, and the overhead is the median of each pair's.
@@ -322,12 +208,11 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         law: law.name(),
         planes: scene.planes.len(),
         features: scene.features.len(),
-        steps: options.steps,
-        runs: staged.runs(),
+        steps: timed.len(),
+        runs,
         stages: stages
             .iter()
-            .enumerate()
-            .map(|(k, (stage, what))| summarize(stage, what, column(k)))
+            .map(|(stage, what, parts)| summarize(stage, what, column(parts)))
             .collect(),
         step: summarize("step", "the sum of the stages", per_step),
         loop_ns_per_step: loop_ns,

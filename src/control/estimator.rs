@@ -5,7 +5,7 @@
 use super::scale::{GoalPlanes, PlaneSample};
 use super::Setup;
 use super::TwistSource;
-use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher};
+use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher, Stage};
 use crate::vision::goal_normal::GoalNormalMode;
 use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
@@ -86,11 +86,6 @@ impl HomographyEstimator {
         &self.pipeline
     }
 
-    /// The pipeline, for running its stages one by one (`servo bench`).
-    pub fn pipeline_mut(&mut self) -> &mut Pipeline {
-        &mut self.pipeline
-    }
-
     /// The plane of feature `f`.
     pub fn plane_of(&self, f: usize) -> usize {
         self.feature_plane[f]
@@ -99,7 +94,12 @@ impl HomographyEstimator {
     /// Runs only the per-plane part of the pipeline (homographies and weights), filling the
     /// weights of `diag`: for laws that do not decompose a homography.
     pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) {
-        self.pipeline.observe(obs.frame, obs.goal_px, self.dt);
+        // `Pipeline::observe`, stage by stage.
+        self.pipeline.fit_planes(obs.frame, obs.goal_px);
+        diag.lap(Stage::Dlts);
+        self.pipeline.plane_measures(self.dt);
+        diag.lap(Stage::PlaneMeasures);
+        self.pipeline.weights(self.dt);
         diag.weights.extend(self.pipeline.rows().cloned());
         for (i, name) in self.plane_names.iter().enumerate() {
             if self.pipeline.left_at_once(i) {
@@ -109,6 +109,7 @@ impl HomographyEstimator {
                 ));
             }
         }
+        diag.lap(Stage::Weights);
     }
 
     /// Runs the pipeline on this step's frame and fills the weights, `source` and motion of
@@ -158,6 +159,7 @@ impl HomographyEstimator {
         diag.motion = Some(est.motion);
         let mut est = est;
         let d_hat = self.distance(obs, &mut est, plane.is_none() && self.fixed_scale)?;
+        diag.lap(Stage::Motion);
         Ok(Step { est, plane, d_hat })
     }
 

@@ -7,6 +7,7 @@ mod ibvs;
 mod pbvs;
 mod proposed;
 mod scale;
+mod stages;
 mod switching;
 mod two_half_d;
 mod virtual_parallax;
@@ -17,6 +18,7 @@ pub use ibvs::{Ibvs, IbvsDepth};
 pub use pbvs::{pbvs_twist, Pbvs, PbvsOracle};
 pub use proposed::{point_rotation, Proposed, ProposedGains};
 pub use scale::{GoalPlanes, PlaneSample};
+pub use stages::{Stage, StageClock, StageRow};
 pub use switching::{PlaneSwitcher, SWITCH_BELOW};
 pub use two_half_d::TwoHalfD;
 pub use virtual_parallax::VirtualParallax;
@@ -233,6 +235,8 @@ pub struct Diagnostics {
     pub events: Vec<String>,
     /// The motion `(R, t/d, n)` the law estimated, when it estimates one.
     pub motion: Option<crate::vision::Motion>,
+    /// The stopwatch of the step's stages, when the loop times them (`servo bench`).
+    pub clock: Option<StageClock>,
 }
 
 impl Diagnostics {
@@ -244,6 +248,14 @@ impl Diagnostics {
             source: TwistSource::None,
             events: Vec::with_capacity(4),
             motion: None,
+            clock: None,
+        }
+    }
+
+    /// Ends `stage` on the step's stopwatch, if the loop times the stages.
+    pub fn lap(&mut self, stage: Stage) {
+        if let Some(clock) = &mut self.clock {
+            clock.lap(stage);
         }
     }
 }

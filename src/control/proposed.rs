@@ -29,7 +29,7 @@
 
 use super::estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
 use super::Setup;
-use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction};
+use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction, Stage};
 use crate::geometry::{theta_u, Twist};
 use crate::vision::VisionParams;
 use nalgebra::{Matrix2, Point2, Vector2, Vector3};
@@ -156,16 +156,13 @@ impl Controller for Proposed {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        self.control(obs, &step)
+        let twist = self.control(obs, &step);
+        diag.lap(Stage::Control);
+        twist
     }
 }
 
 impl Proposed {
-    /// The vision half of the law, for running its stages one by one (`servo bench`).
-    pub fn estimator_mut(&mut self) -> &mut HomographyEstimator {
-        &mut self.estimator
-    }
-
     /// The control half of the law (eqs. 4-9) on this step's estimate: the twist from the
     /// motion and the reference point.
     pub fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {

@@ -5,7 +5,10 @@ mod metrics;
 
 pub use metrics::{Metrics, MetricsAccumulator};
 
-use crate::control::{ControlError, Controller, Diagnostics, Observation, Truth, TwistSource};
+use crate::control::{
+    ControlError, Controller, Diagnostics, Observation, Stage, StageClock, StageRow, Truth,
+    TwistSource,
+};
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
 use crate::vision::WeightRow;
@@ -160,18 +163,47 @@ pub fn run(
     recorder: &mut dyn Recorder,
     interrupt: Option<&AtomicBool>,
 ) -> std::io::Result<Outcome> {
+    run_loop(scene, controller, recorder, interrupt, None)
+}
+
+/// [`run`], timing the stages of every step ([`Stage`]) into `times` (one row a step while it
+/// has room: reserve its capacity first, for no allocation in the loop). The outputs are those
+/// of [`run`]: only the clock is added.
+pub fn run_timed(
+    scene: &Scene,
+    controller: &mut dyn Controller,
+    recorder: &mut dyn Recorder,
+    times: &mut Vec<StageRow>,
+) -> std::io::Result<Outcome> {
+    run_loop(scene, controller, recorder, None, Some(times))
+}
+
+fn run_loop(
+    scene: &Scene,
+    controller: &mut dyn Controller,
+    recorder: &mut dyn Recorder,
+    interrupt: Option<&AtomicBool>,
+    mut times: Option<&mut Vec<StageRow>>,
+) -> std::io::Result<Outcome> {
     let world = scene.world();
     let mut sensor = Sensor::new(scene.noise, world.features().len());
     let goal_px = sensor.goal_image(&world, &scene.goal);
     let mut frame = Frame::with_features(world.features().len());
     let mut diag = Diagnostics::for_planes(scene.planes.len());
+    if times.is_some() {
+        diag.clock = Some(StageClock::default());
+    }
     let mut metrics = MetricsAccumulator::new(scene, &goal_px);
     let dt = scene.control.dt;
     let mut pose = scene.start;
     let zero = Twist::zeros();
     let mut step = 0u32;
     loop {
+        if let Some(clock) = &mut diag.clock {
+            clock.start();
+        }
         sensor.measure(&world, &pose, &mut frame);
+        diag.lap(Stage::Measure);
         let errors = errors(&pose, &scene.goal, &frame, &goal_px);
         diag.weights.clear();
         diag.source = TwistSource::None;
@@ -210,7 +242,12 @@ pub fn run(
                     goal: &scene.goal,
                 }),
             };
-            match controller.compute(&obs, &mut diag) {
+            if let Some(clock) = &mut diag.clock {
+                clock.skip();
+            }
+            let twist = controller.compute(&obs, &mut diag);
+            diag.lap(Stage::Law);
+            match twist {
                 Err(e @ ControlError::Lost(_)) => (Some((Status::Lost, e.to_string())), zero),
                 Err(e @ (ControlError::Unsupported(_) | ControlError::NoTruth)) => {
                     (Some((Status::Unsupported, e.to_string())), zero)
@@ -241,7 +278,11 @@ pub fn run(
         };
         // A finite twist whose integration over dt is not (dt x twist overflows): a
         // divergence, named, instead of a pose of NaN that every law would call lost.
+        if let Some(clock) = &mut diag.clock {
+            clock.skip();
+        }
         let next = pose * exp_se3(&(twist * dt));
+        diag.lap(Stage::Integrate);
         let finite_pose = next.translation.vector.iter().all(|c| c.is_finite())
             && next.rotation.coords.iter().all(|c| c.is_finite());
         let (stop, twist) = match stop {
@@ -268,6 +309,11 @@ pub fn run(
         };
         metrics.record(&rec, stop.is_none());
         recorder.record(&rec)?;
+        if let (Some(times), Some(clock)) = (times.as_deref_mut(), &diag.clock) {
+            if times.len() < times.capacity() {
+                times.push(*clock.row());
+            }
+        }
         step += 1;
         if let Some((status, reason)) = stop {
             return Ok(Outcome {

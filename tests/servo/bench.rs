@@ -113,3 +113,53 @@ fn bench_reports_a_bad_scene_like_run() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no-such-scene.toml"));
 }
+
+/// The stages are timed inside the loop users run: `sim::run_timed` ends a run exactly as
+/// `sim::run` does, with one row of stage times a step, and every stage of the proposed law's
+/// pipeline takes time at some step.
+#[test]
+fn the_timed_loop_is_the_loop_users_run() {
+    use servo::control::{make_controller, Stage};
+    use servo::sim::{self, NoRecorder};
+    let scene = common::shipped("paper-fig4.toml");
+    for law in [LawKind::Proposed, LawKind::Pbvs] {
+        let plain = sim::run(
+            &scene,
+            make_controller(law, &scene.setup()).as_mut(),
+            &mut NoRecorder,
+            None,
+        )
+        .unwrap();
+        let mut times = Vec::with_capacity(10_000);
+        let timed = sim::run_timed(
+            &scene,
+            make_controller(law, &scene.setup()).as_mut(),
+            &mut NoRecorder,
+            &mut times,
+        )
+        .unwrap();
+        assert_eq!(format!("{timed:?}"), format!("{plain:?}"), "{law}");
+        assert_eq!(times.len(), plain.steps as usize, "{law}");
+        let total = |s: Stage| times.iter().map(|r| r[s.index()]).sum::<u64>();
+        assert!(
+            total(Stage::Measure) > 0 && total(Stage::Integrate) > 0,
+            "{law}"
+        );
+        if law == LawKind::Proposed {
+            for s in [
+                Stage::Dlts,
+                Stage::PlaneMeasures,
+                Stage::Weights,
+                Stage::Motion,
+                Stage::Control,
+            ] {
+                assert!(total(s) > 0, "{law}: {s:?} never timed");
+            }
+        }
+    }
+    // With no room, no row (and no allocation in the loop).
+    let mut none = Vec::new();
+    let mut c = make_controller(LawKind::Proposed, &scene.setup());
+    sim::run_timed(&scene, c.as_mut(), &mut NoRecorder, &mut none).unwrap();
+    assert!(none.is_empty());
+}
