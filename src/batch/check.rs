@@ -7,15 +7,53 @@ use super::table::{aggregate, read_runs, AggregateRow, RunRow, AGGREGATE_HEADER}
 use crate::control::LawKind;
 use crate::log::Summary;
 use std::fmt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-/// A malformed baseline or unreadable results (exit status 2).
-#[derive(Debug, Clone, PartialEq)]
-pub struct CheckError(pub String);
+/// Why a check could not be made (exit status 2): its results or its baseline.
+#[derive(Debug)]
+pub enum CheckError {
+    /// The folder holds no results, or they cannot be read (the error names the file).
+    Results(std::io::Error),
+    /// The batch is incomplete and `--allow-incomplete` was not given: what is missing.
+    Incomplete(String),
+    /// The baseline file cannot be read.
+    BaselineUnreadable {
+        /// The baseline file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The baseline is malformed.
+    Baseline {
+        /// The baseline file.
+        path: PathBuf,
+        /// What is wrong, and where in it.
+        message: String,
+    },
+}
 
 impl fmt::Display for CheckError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+        match self {
+            CheckError::Results(e) => write!(f, "{e}"),
+            CheckError::Incomplete(why) => write!(
+                f,
+                "{why}: finish it (servo batch ... --resume) or pass --allow-incomplete"
+            ),
+            CheckError::BaselineUnreadable { path, source } => {
+                write!(f, "{}: {source}", path.display())
+            }
+            CheckError::Baseline { path, message } => write!(f, "{}: {message}", path.display()),
+        }
+    }
+}
+
+impl std::error::Error for CheckError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            CheckError::Results(e) | CheckError::BaselineUnreadable { source: e, .. } => Some(e),
+            _ => None,
+        }
     }
 }
 
@@ -122,20 +160,25 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
     if runs.is_file() {
         return read_runs(&runs)
             .map(|rows| aggregate(&rows))
-            .map_err(|e| CheckError(e.to_string()));
+            .map_err(CheckError::Results);
     }
     let summary = dir.join("summary.json");
     if !summary.is_file() {
-        return Err(CheckError(format!(
-            "{} holds neither runs.csv (a batch) nor summary.json (a run)",
-            dir.display()
+        return Err(CheckError::Results(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            format!(
+                "{} holds neither runs.csv (a batch) nor summary.json (a run)",
+                dir.display()
+            ),
         )));
     }
-    let s = Summary::read(&summary).map_err(|e| CheckError(e.to_string()))?;
-    let law = s
-        .law
-        .parse::<LawKind>()
-        .map_err(|e| CheckError(format!("{}: law: {e}", summary.display())))?;
+    let s = Summary::read(&summary).map_err(CheckError::Results)?;
+    let law = s.law.parse::<LawKind>().map_err(|e| {
+        CheckError::Results(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: law: {e}", summary.display()),
+        ))
+    })?;
     let row = RunRow::from_summary(0, law, None, &s);
     Ok(aggregate(&[row]))
 }
@@ -150,62 +193,61 @@ pub fn check(
     // asked, and then said.
     let incomplete = incomplete(dir);
     if let (Some(why), false) = (&incomplete, allow_incomplete) {
-        return Err(CheckError(format!(
-            "{why}: finish it (servo batch ... --resume) or pass --allow-incomplete"
-        )));
+        return Err(CheckError::Incomplete(why.clone()));
     }
-    let text = std::fs::read_to_string(baseline)
-        .map_err(|e| CheckError(format!("{}: {e}", baseline.display())))?;
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-        CheckError(format!("{}: {}", baseline.display(), e.message().trim()))
-    })?;
+    let text =
+        std::fs::read_to_string(baseline).map_err(|source| CheckError::BaselineUnreadable {
+            path: baseline.to_path_buf(),
+            source,
+        })?;
+    let malformed = |message: String| CheckError::Baseline {
+        path: baseline.to_path_buf(),
+        message,
+    };
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| malformed(e.message().trim().to_string()))?;
     // A truncated baseline must not pass: no law, or a law without a bound, is malformed.
     if table.is_empty() {
-        return Err(CheckError(format!(
-            "{}: no bounds: a baseline names at least one law and one bound, e.g. [proposed] \
-             convergence_rate = \">= 0.95\"",
-            baseline.display()
-        )));
+        return Err(malformed(
+            "no bounds: a baseline names at least one law and one bound, e.g. [proposed] \
+             convergence_rate = \">= 0.95\""
+                .into(),
+        ));
     }
     if let Some((law, _)) = table
         .iter()
         .find(|(_, b)| b.as_table().is_some_and(|t| t.is_empty()))
     {
-        return Err(CheckError(format!(
-            "{}: [{law}] has no bounds: give at least one, e.g. convergence_rate = \">= 0.95\"",
-            baseline.display()
+        return Err(malformed(format!(
+            "[{law}] has no bounds: give at least one, e.g. convergence_rate = \">= 0.95\""
         )));
     }
     let results = results(dir)?;
     let mut verdicts = Vec::new();
     for (law, bounds) in &table {
         law.parse::<LawKind>()
-            .map_err(|e| CheckError(format!("{}: [{law}]: {e}", baseline.display())))?;
-        let bounds = bounds.as_table().ok_or_else(|| {
-            CheckError(format!(
-                "{}: {law} must be a table of bounds",
-                baseline.display()
-            ))
-        })?;
+            .map_err(|e| malformed(format!("[{law}]: {e}")))?;
+        let bounds = bounds
+            .as_table()
+            .ok_or_else(|| malformed(format!("{law} must be a table of bounds")))?;
         let row = results.iter().find(|r| &r.law == law);
         for (metric, bound) in bounds {
             if metric == "law" || !AGGREGATE_HEADER.contains(&metric.as_str()) {
-                return Err(CheckError(format!(
-                    "{}: [{law}] {metric}: unknown metric; expected one of: {}",
-                    baseline.display(),
+                return Err(malformed(format!(
+                    "[{law}] {metric}: unknown metric; expected one of: {}",
                     AGGREGATE_HEADER[1..].join(", ")
                 )));
             }
             let text = bound.as_str().ok_or_else(|| {
-                CheckError(format!(
-                    "{}: [{law}] {metric}: the bound must be a string like \">= 0.98\"",
-                    baseline.display()
+                malformed(format!(
+                    "[{law}] {metric}: the bound must be a string like \">= 0.98\""
                 ))
             })?;
             let (op, b) = parse_bound(text).ok_or_else(|| {
-                CheckError(format!(
-                    "{}: [{law}] {metric} = {text:?}: expected a comparison (>=, <=, >, <, ==) and a finite number",
-                    baseline.display()
+                malformed(format!(
+                    "[{law}] {metric} = {text:?}: expected a comparison (>=, <=, >, <, ==) and a \
+                     finite number"
                 ))
             })?;
             let value = row.and_then(|r| r.get(metric));

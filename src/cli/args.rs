@@ -258,7 +258,7 @@ pub struct BenchArgs {
 }
 
 /// A law by its name (`--law`).
-fn law(name: &str) -> Result<LawKind, String> {
+fn law(name: &str) -> Result<LawKind, servo::control::UnknownLaw> {
     name.trim().parse()
 }
 

@@ -82,16 +82,31 @@ impl fmt::Display for LawKind {
     }
 }
 
+/// A name that is no law's.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownLaw(pub String);
+
+impl fmt::Display for UnknownLaw {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let names: Vec<&str> = LawKind::ALL.iter().map(|k| k.name()).collect();
+        write!(
+            f,
+            "unknown law {:?}; expected one of: {}",
+            self.0,
+            names.join(", ")
+        )
+    }
+}
+
+impl std::error::Error for UnknownLaw {}
+
 impl FromStr for LawKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownLaw;
+    fn from_str(s: &str) -> Result<Self, UnknownLaw> {
         LawKind::ALL
             .into_iter()
             .find(|k| k.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<&str> = LawKind::ALL.iter().map(|k| k.name()).collect();
-                format!("unknown law {s:?}; expected one of: {}", names.join(", "))
-            })
+            .ok_or_else(|| UnknownLaw(s.to_string()))
     }
 }
 

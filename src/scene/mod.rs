@@ -350,7 +350,10 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
     };
     let k = &spec.control;
     let ctl = root("control");
-    let law = k.law.parse::<LawKind>().map_err(|e| (ctl.key("law"), e))?;
+    let law = k
+        .law
+        .parse::<LawKind>()
+        .map_err(|e| (ctl.key("law"), e.to_string()))?;
     if k.max_steps == 0 {
         return Err((ctl.key("max_steps"), "must be at least 1".into()));
     }
