@@ -51,7 +51,8 @@ pub enum Command {
     Plot(PlotArgs),
     /// Time the stages of a servo step on a scene (median, p90, mean) and the whole loop.
     Bench(BenchArgs),
-    /// Compare the runs of a scene (runs/<name>/<law>/): print a table, write compare.csv and compare.md.
+    /// Compare the runs of a scene (runs/<name>/<law>/): print a table, write compare.csv and
+    /// compare.md.
     Compare {
         /// Folder holding one folder per law.
         dir: PathBuf,

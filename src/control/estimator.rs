@@ -7,7 +7,7 @@ use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher, Stage};
 use crate::vision::goal_normal::GoalNormalMode;
-use crate::vision::{Estimate, Pipeline, Source, VisionParams, MIN_WEIGHT};
+use crate::vision::{Estimate, ObserveStage, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
 
 /// Which homography a law uses.
@@ -54,7 +54,8 @@ pub struct HomographyEstimator {
 }
 
 impl HomographyEstimator {
-    /// An estimator of `setup`'s planes with the pipeline parameters `params`, fused or on one plane at a time (`mode`).
+    /// An estimator of `setup`'s planes with the pipeline parameters `params`, fused or on one
+    /// plane at a time (`mode`).
     pub fn new(setup: &Setup, params: VisionParams, mode: Mode) -> Self {
         let mut pipeline = Pipeline::new(params, setup.camera, setup.planes);
         if params.goal_normal == GoalNormalMode::Truth {
@@ -94,12 +95,14 @@ impl HomographyEstimator {
     /// Runs only the per-plane part of the pipeline (homographies and weights), filling the
     /// weights of `diag`: for laws that do not decompose a homography.
     pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) {
-        // `Pipeline::observe`, stage by stage.
-        self.pipeline.fit_planes(obs.frame, obs.goal_px);
-        diag.lap(Stage::Dlts);
-        self.pipeline.plane_measures(self.dt);
-        diag.lap(Stage::PlaneMeasures);
-        self.pipeline.weights(self.dt);
+        self.pipeline
+            .observe_staged(obs.frame, obs.goal_px, self.dt, |stage| {
+                diag.lap(match stage {
+                    ObserveStage::Dlts => Stage::Dlts,
+                    ObserveStage::PlaneMeasures => Stage::PlaneMeasures,
+                    ObserveStage::Weights => Stage::Weights,
+                })
+            });
         diag.weights.extend(self.pipeline.rows().cloned());
         for (i, name) in self.plane_names.iter().enumerate() {
             if self.pipeline.left_at_once(i) {

@@ -13,7 +13,8 @@
 //! A plane `n*^T X* = d*` of the goal frame is kept as `pi* = n* / d*`: the same vector for
 //! either orientation of its normal, so a two-sided plane whose current normal flips when the
 //! camera crosses its extension keeps one value. With the shared motion `(R, t = s t^)` and the
-//! plane's `m = s n / d` (current frame; [`Pipeline::plane_motion`](crate::vision::Pipeline::plane_motion)),
+//! plane's `m = s n / d` (current frame;
+//! [`Pipeline::plane_motion`](crate::vision::Pipeline::plane_motion)),
 //! `q = R m = s pi* / (1 - s pi*^T t^)`, hence
 //! - the scale from a known plane, from the norms: `s = |q| / (sigma |pi*| + |q| pi*^T t^)`,
 //!   `sigma` the sign of `1 - s pi*^T t^` (that of `det H = 1 + q^T t^ = d*/d`);
@@ -111,8 +112,8 @@ impl GoalPlanes {
     /// `s = |t|` from the planes whose goal plane is known (`t_hat` the unit translation
     /// direction, goal frame), and whether `(t^, m_i)` must be flipped: `(t^, m_i)` and
     /// `(-t^, -m_i)` give the same homographies, and the known planes decide (the sign of
-    /// `sum w_i sign(det H_i) alpha_i`; near the goal the estimate's own rule, the points in front of their
-    /// planes, fails with the noise). Plane `i` gives, from `|q| = s |pi*| / |1 - s c|`
+    /// `sum w_i sign(det H_i) alpha_i`; near the goal the estimate's own rule, the points in
+    /// front of their planes, fails with the noise). Plane `i` gives, from `|q| = s |pi*| / |1 - s c|`
     /// (`c = pi*^T t^`, `sigma` the sign of `1 - s c`, that of `det H_i = 1 + q^T t^`),
     /// `s_i = |q| / (sigma |pi*| + |q| c)`: from the norm of `q`, not its projection on `pi*`,
     /// since near the goal the estimate's `m_i` turn with the noise (a projection would shrink

@@ -20,7 +20,8 @@ pub struct PlaneSwitcher {
 }
 
 impl PlaneSwitcher {
-    /// Starts on `first` (else the plane chosen at the first step), names for the events, switching below `|det H| = switch_det`.
+    /// Starts on `first` (else the plane chosen at the first step), names for the events, switching
+    /// below `|det H| = switch_det`.
     pub fn new(first: Option<usize>, names: Vec<String>, switch_det: f64) -> Self {
         Self {
             current: None,

@@ -16,7 +16,8 @@ use crate::geometry::{theta_u, Twist};
 use nalgebra::{Matrix3, Point2, Vector3};
 
 #[derive(Debug, Clone)]
-/// 2 1/2 D visual servoing (Malis, Chaumette and Boudet 1999) on the reference point and the estimated rotation.
+/// 2 1/2 D visual servoing (Malis, Chaumette and Boudet 1999) on the reference point and the
+/// estimated rotation.
 pub struct TwoHalfD {
     estimator: HomographyEstimator,
     reference: ReferencePoint,
@@ -25,7 +26,8 @@ pub struct TwoHalfD {
 }
 
 impl TwoHalfD {
-    /// The law on `estimator`'s motion, steering the `reference` point, with gains `gain_v` (translation) and `gain_w` (rotation).
+    /// The law on `estimator`'s motion, steering the `reference` point, with gains `gain_v`
+    /// (translation) and `gain_w` (rotation).
     pub fn new(
         estimator: HomographyEstimator,
         reference: ReferencePoint,

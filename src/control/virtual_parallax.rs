@@ -19,7 +19,8 @@ use nalgebra::{Point2, Vector3};
 const TRIPLETS_TRIED: usize = 50;
 
 #[derive(Debug, Clone)]
-/// 2 1/2 D on the virtual plane of three features (Malis and Chaumette 2000): its homography and epipole from the points off that plane.
+/// 2 1/2 D on the virtual plane of three features (Malis and Chaumette 2000): its homography and
+/// epipole from the points off that plane.
 pub struct VirtualParallax {
     triplet: Option<[usize; 3]>,
     gain_v: f64,

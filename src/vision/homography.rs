@@ -49,7 +49,8 @@ impl Conditioning {
 /// The DLT estimate of `H` with `goal_i ~ H cur_i` (normalised coordinates, 4+ points), scaled
 /// and signed by [`normalize`]: `h` minimises `|A h|` over unit vectors (`A` the
 /// Hartley-conditioned design matrix), the smallest eigenvector of `A^T A`. The fast path is
-/// inverse iteration on the Gram matrix ([`Blocks::smallest_eigenvector`](super::gram::Blocks::smallest_eigenvector)),
+/// inverse iteration on the Gram matrix
+/// ([`Blocks::smallest_eigenvector`](super::gram::Blocks::smallest_eigenvector)),
 /// taken only when its own error bound vouches for 1e-10; otherwise (thin strips, near-collinear
 /// points: an ill-conditioned Gram matrix) the SVD of `A` itself ([`nullspace`](super::nullspace)).
 /// `None` when the data do not determine `H`: fewer than 4 points, non-finite values, or a

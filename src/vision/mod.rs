@@ -14,7 +14,7 @@ pub mod sym3;
 
 pub use decomposition::{decompose, Motion, Rule, Solutions};
 use nalgebra::Point2;
-pub use pipeline::{Estimate, Pipeline, Source, VisionError, VisionParams};
+pub use pipeline::{Estimate, ObserveStage, Pipeline, Source, VisionError, VisionParams};
 
 /// Per-plane weight components of one step (the rows of `weights.csv`).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -83,8 +83,8 @@ pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 
 
 /// Below this weight product the weights reject a plane's homography (a degenerate or garbage
 /// fit can be far from the others, and even a small weight times a large difference would
-/// steer the motion): it takes no part in `H_res` ([`Pipeline::weights`]), in the joint
-/// estimate, or in the depths of [`Pipeline::plane_motion`].
+/// steer the motion): it takes no part in `H_res` (the weights of [`Pipeline::observe`]), in
+/// the joint estimate, or in the depths of [`Pipeline::plane_motion`].
 pub const MIN_WEIGHT: f64 = 0.05;
 
 /// Area of the convex hull of pixel points, by Andrew's monotone chain.

@@ -27,7 +27,8 @@ pub const INVALID_DET: f64 = 1e-6;
 /// weights fall fades out (the low-pass alone moves a share of 0.25 by 0.05 at its first step).
 pub const MAX_SHARE_STEP: f64 = 0.05;
 
-/// A plane's target share of `H_res` below this is cut to 0 (see [`Pipeline::weights`]).
+/// A plane's target share of `H_res` below this is cut to 0 (the weights stage of
+/// [`Pipeline::observe`]).
 const MIN_SHARE: f64 = 0.01;
 
 /// The fused homography's visibility test (which decomposition has the points in front) uses
@@ -110,6 +111,17 @@ pub enum Source {
     Fused,
     /// One plane's own homography.
     Plane(usize),
+}
+
+/// The stages of [`Pipeline::observe`], in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObserveStage {
+    /// Every plane's correspondences and homography (the DLTs).
+    Dlts,
+    /// Every plane's reprojection error, border distance, hull area and its rate.
+    PlaneMeasures,
+    /// Basis selection and the weights.
+    Weights,
 }
 
 /// Why no estimate could be made.
@@ -389,14 +401,31 @@ impl Pipeline {
     }
 
     /// The per-plane part of a step: every plane's homography, errors and weights, the bases.
+    /// [`Pipeline::estimate`] reads what it leaves.
     pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
-        self.homographies(frame, goal_px, dt);
-        self.weights(dt);
+        self.observe_staged(frame, goal_px, dt, |_| {});
     }
 
-    /// The weights stage of [`Pipeline::observe`], after [`Pipeline::homographies`]: basis
+    /// [`Pipeline::observe`], calling `done` after each of its stages (in this order: the
+    /// DLTs, the planes' measures, the weights), for a stopwatch.
+    pub fn observe_staged(
+        &mut self,
+        frame: &Frame,
+        goal_px: &[Option<Point2<f64>>],
+        dt: f64,
+        mut done: impl FnMut(ObserveStage),
+    ) {
+        self.fit_planes(frame, goal_px);
+        done(ObserveStage::Dlts);
+        self.plane_measures(dt);
+        done(ObserveStage::PlaneMeasures);
+        self.weights(dt);
+        done(ObserveStage::Weights);
+    }
+
+    /// The weights stage of [`Pipeline::observe`], after the planes' measures: basis
     /// selection, then the weights.
-    pub fn weights(&mut self, dt: f64) {
+    fn weights(&mut self, dt: f64) {
         self.select();
         self.weigh(dt);
     }
@@ -760,18 +789,10 @@ impl Pipeline {
         }
     }
 
-    /// The first stage of [`Pipeline::observe`]: homography, errors, determinant and area of
-    /// every plane with 4+ correspondences ([`Pipeline::fit_planes`], then
-    /// [`Pipeline::plane_measures`]).
-    pub fn homographies(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
-        self.fit_planes(frame, goal_px);
-        self.plane_measures(dt);
-    }
-
-    /// The estimation half of [`Pipeline::homographies`]: every plane's correspondences
+    /// The first stage of [`Pipeline::observe`]: every plane's correspondences
     /// (normalised coordinates, measured now and in the goal image) and, from 4 of them, its
     /// homography by the DLT, scaled, signed and with its scale-free determinant.
-    pub fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>]) {
+    fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>]) {
         self.cur.clear();
         self.goal.clear();
         self.px.clear();
@@ -811,10 +832,10 @@ impl Pipeline {
         }
     }
 
-    /// The measuring half of [`Pipeline::homographies`], after [`Pipeline::fit_planes`]: per
+    /// The second stage of [`Pipeline::observe`], after `fit_planes`: per
     /// plane with a homography, its RMS transfer error, the border distance of its feature
     /// centroid, the area of its features' hull and the low-passed rate of that area.
-    pub fn plane_measures(&mut self, dt: f64) {
+    fn plane_measures(&mut self, dt: f64) {
         let cam = self.camera;
         for state in &mut self.planes {
             let Some(h) = state.h else {
