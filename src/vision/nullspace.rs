@@ -131,10 +131,9 @@ mod tests {
         /// `R^T R = A^T A`; the Jacobi rotations make an SVD of `R` (orthogonal `V`, columns
         /// of `R V` orthogonal to 1e-14 of their norms: what defines the singular vectors,
         /// with no reference needed); the null vector is the column of least norm, its
-        /// `|A v|` computed from the dense `A`; and the singular values agree with nalgebra's
-        /// SVD to the accuracy of that SVD (1e-8 of the largest: its smallest singular values
-        /// were off by 6e-4 relative on such matrices, ours by 2e-14 against a 50-digit
-        /// reference). Random rows, columns scaled over 8 decades (ill-conditioned).
+        /// `|A v|` computed from the dense `A`; and the singular values agree with a second,
+        /// plain Jacobi SVD of the dense `A` (nalgebra's SVD is no reference here: off by up to
+        /// 1% on such matrices). Random rows, columns scaled over 8 decades (ill-conditioned).
         #[test]
         fn the_jacobi_rotations_are_an_svd_and_find_the_null_vector(
             rows in proptest::collection::vec(proptest::collection::vec(-1.0f64..1.0, 6), 6..20),
@@ -162,11 +161,156 @@ mod tests {
             let least = (0..6).map(|j| rv.column(j).norm()).fold(f64::INFINITY, f64::min);
             prop_assert!(((&a * &dense_v).norm() - least).abs() <= 1e-13 * n.largest);
             prop_assert!((n.smallest - least).abs() <= 1e-13 * n.largest);
-            let mut sv: Vec<f64> = a.clone().svd(true, true).singular_values.iter().copied().collect();
-            sv.sort_by(f64::total_cmp);
-            prop_assert!((n.smallest - sv[0]).abs() <= 1e-8 * sv[5], "{} {:?}", n.smallest, sv);
-            prop_assert!((n.second - sv[1]).abs() <= 1e-8 * sv[5]);
-            prop_assert!((n.largest - sv[5]).abs() <= 1e-8 * sv[5]);
+            let sv = dense_jacobi_singular_values(&a);
+            // Each value to 1e-12 of itself plus 1e-14 of the largest (a normwise-stable SVD's
+            // error is about 1e-16 of the largest; values far below that are as ill-determined
+            // for any method as the matrix beyond its column scales).
+            for (got, want) in [(n.smallest, sv[0]), (n.second, sv[1]), (n.largest, sv[5])] {
+                prop_assert!(
+                    (got - want).abs() <= 1e-12 * want + 1e-14 * sv[5],
+                    "{got:e} vs {want:e}: {sv:?}"
+                );
+            }
+        }
+    }
+
+    /// The singular values of `a` (ascending) by a plain one-sided Jacobi (Hestenes) on the
+    /// dense matrix itself, a second implementation: rotate pairs of columns until every pair is
+    /// orthogonal to rounding; the column norms are then the singular values, each to a few
+    /// units in its own last place whatever the columns' scales (nalgebra's bidiagonal SVD is
+    /// not: on column scales over 8 decades its second smallest value was 1% off).
+    fn dense_jacobi_singular_values(a: &DMatrix<f64>) -> Vec<f64> {
+        let mut a = a.clone();
+        let n = a.ncols();
+        for _ in 0..60 {
+            let mut rotated = false;
+            for p in 0..n {
+                for q in p + 1..n {
+                    let (alpha, beta) = (a.column(p).norm_squared(), a.column(q).norm_squared());
+                    let gamma = a.column(p).dot(&a.column(q));
+                    if gamma.abs() <= 1e-17 * (alpha * beta).sqrt() {
+                        continue;
+                    }
+                    rotated = true;
+                    let zeta = (beta - alpha) / (2.0 * gamma);
+                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                    let t = if zeta == 0.0 { 1.0 } else { t };
+                    let c = 1.0 / (1.0 + t * t).sqrt();
+                    let s = c * t;
+                    for i in 0..a.nrows() {
+                        let (x, y) = (a[(i, p)], a[(i, q)]);
+                        a[(i, p)] = c * x - s * y;
+                        a[(i, q)] = s * x + c * y;
+                    }
+                }
+            }
+            if !rotated {
+                break;
+            }
+        }
+        let mut sv: Vec<f64> = (0..n).map(|j| a.column(j).norm()).collect();
+        sv.sort_by(f64::total_cmp);
+        sv
+    }
+
+    /// The case where nalgebra's SVD was 1% off: ours against a 50-digit reference
+    /// (mpmath's `svd_r` of the same f64 matrix), to 1e-13 of each value.
+    #[test]
+    fn singular_values_of_an_ill_scaled_case_match_a_50_digit_reference() {
+        let rows = [
+            [
+                -0.8779833273316106,
+                -0.9121785452837592,
+                0.7914442199713604,
+                0.2903849931464218,
+                0.9902070205860166,
+                0.49723237171884677,
+            ],
+            [
+                0.23389621453414045,
+                -0.4323979745064899,
+                -0.019674074693804798,
+                0.472737753443248,
+                -0.6392296395496068,
+                0.3633242578134392,
+            ],
+            [
+                0.2352797736187671,
+                -0.6450923193003402,
+                0.46047827504799765,
+                -0.8476532122268585,
+                0.23540075007443004,
+                -0.9694178614594042,
+            ],
+            [
+                0.4474368362549043,
+                -0.3328558904003012,
+                0.5289852853302963,
+                -0.1713185258875367,
+                -0.9842722163938624,
+                0.07361743963358758,
+            ],
+            [
+                -0.19895857967390349,
+                0.6993463200105259,
+                0.43832130593666463,
+                -0.5933644632934766,
+                0.8875407155761708,
+                -0.25063816367112557,
+            ],
+            [
+                -0.8191161777634232,
+                -0.8347549377198715,
+                -0.7092922066934457,
+                0.9253104086857716,
+                0.09303574209155478,
+                -0.9384415278458419,
+            ],
+            [
+                0.09146703738364861,
+                0.17802798568327682,
+                0.10357921773743514,
+                -0.6880367017173037,
+                0.0,
+                -0.0029413384064567536,
+            ],
+            [
+                0.8011167191939341,
+                0.6007272549036028,
+                -0.5797137148461743,
+                0.0,
+                -0.18814710675276808,
+                -0.9513795360813492,
+            ],
+        ];
+        let decades = [
+            7.948152353133635,
+            3.534789402330878,
+            0.4254100471471248,
+            5.937236690257748,
+            1.595052102135819,
+            0.7102335156333023,
+        ];
+        let a = DMatrix::from_fn(rows.len(), 6, |i, j| rows[i][j] * 10f64.powf(-decades[j]));
+        let mut t = Triangle::<6>::default();
+        for i in 0..rows.len() {
+            t.add_row(&std::array::from_fn(|j| a[(i, j)]));
+        }
+        let n = t.null_vector().unwrap();
+        let reference = [
+            6.805_101_147_989_824e-9,
+            8.972_237_597_415_312e-7,
+            0.578_206_845_312_927_2,
+        ];
+        for (got, want) in [n.smallest, n.second, n.largest].into_iter().zip(reference) {
+            assert!((got - want).abs() <= 1e-13 * want, "{got:e} vs {want:e}");
+        }
+        let dense = dense_jacobi_singular_values(&a);
+        for (got, want) in [dense[0], dense[1], dense[5]].into_iter().zip(reference) {
+            assert!(
+                (got - want).abs() <= 1e-13 * want,
+                "reference Jacobi: {got:e} vs {want:e}"
+            );
         }
     }
 }
