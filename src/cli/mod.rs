@@ -13,6 +13,7 @@ use error::{io_exit_code, INTERRUPTED, REGRESSED};
 use servo::batch::{self, BatchOptions};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
+use servo::plot::PlotError;
 use servo::scene::Scene;
 use std::path::Path;
 use std::process::ExitCode;
@@ -291,8 +292,13 @@ fn plot(a: PlotArgs) -> Result<ExitCode, CliError> {
             a.dir.display()
         )));
     }
-    let files = servo::plot::plot(&a.dir, &servo::plot::PlotOptions { dpi: a.dpi })
-        .map_err(CliError::Failed)?;
+    let files = servo::plot::plot(&a.dir, &servo::plot::PlotOptions { dpi: a.dpi }).map_err(
+        |e| match e {
+            PlotError::Input(why) => CliError::Usage(why),
+            PlotError::Io(e) => CliError::Io(e),
+            other => CliError::Failed(other.to_string()),
+        },
+    )?;
     for f in files {
         outln!("{}", f.display());
     }

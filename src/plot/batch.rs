@@ -112,7 +112,7 @@ fn draw_ecdf<DB: DrawingBackend>(
 
 /// Writes the batch figures of `dir` into `out`.
 pub fn figures(dir: &Path, out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
-    let runs = read_runs(&dir.join("runs.csv")).map_err(|e| e.to_string())?;
+    let runs = read_runs(&dir.join("runs.csv"))?;
     let laws = laws(&runs);
     let scene = std::fs::read_to_string(dir.join("scene.toml"))
         .ok()

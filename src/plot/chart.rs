@@ -140,21 +140,21 @@ pub fn draw<DB: DrawingBackend>(
         (false, false) => {
             let mut chart = builder
                 .build_cartesian_2d(x0..x1, y0..y1)
-                .map_err(|e| e.to_string())?;
+                .map_err(super::drawing)?;
             mesh(&mut chart.configure_mesh(), st, panel)?;
             populate(&mut chart, st, panel, (x0, x1), (y0, y1))
         }
         (false, true) => {
             let mut chart = builder
                 .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
-                .map_err(|e| e.to_string())?;
+                .map_err(super::drawing)?;
             mesh(&mut chart.configure_mesh(), st, panel)?;
             populate(&mut chart, st, panel, (x0, x1), (y0, y1))
         }
         (true, _) => {
             let mut chart = builder
                 .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
-                .map_err(|e| e.to_string())?;
+                .map_err(super::drawing)?;
             mesh(&mut chart.configure_mesh(), st, panel)?;
             populate(&mut chart, st, panel, (x0, x1), (y0, y1))
         }
@@ -184,7 +184,7 @@ where
         .x_labels(7)
         .y_labels(6)
         .draw()
-        .map_err(|e| e.to_string())
+        .map_err(super::drawing)
 }
 
 fn populate<'a, DB, X, Y>(
@@ -199,7 +199,7 @@ where
     X: plotters::coord::ranged1d::Ranged<ValueType = f64>,
     Y: plotters::coord::ranged1d::Ranged<ValueType = f64>,
 {
-    let e = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let e = |e: plotters::drawing::DrawingAreaErrorKind<DB::ErrorType>| super::drawing(e);
     let grey = RGBColor(90, 90, 90);
     let refs = panel
         .y_refs

@@ -33,9 +33,7 @@ fn draw_twist_norms<DB: DrawingBackend>(
     title: &str,
     runs: &[(&RunData, RGBColor)],
 ) -> Result<()> {
-    let root = root
-        .titled(title, st.font(13.0))
-        .map_err(|e| e.to_string())?;
+    let root = root.titled(title, st.font(13.0)).map_err(super::drawing)?;
     let areas = root.split_evenly((2, 1));
     let groups = [
         (["vx", "vy", "vz"], "|v| (m/s)"),

@@ -23,7 +23,47 @@ mod table;
 
 use std::path::{Path, PathBuf};
 
-type Result<T> = std::result::Result<T, String>;
+type Result<T> = std::result::Result<T, PlotError>;
+
+/// Why figures could not be drawn.
+#[derive(Debug)]
+pub enum PlotError {
+    /// The folder is none servo wrote, or an option is out of range: nothing was drawn.
+    Input(String),
+    /// A file could not be read or written (the error names it).
+    Io(std::io::Error),
+    /// A table lacks a column a figure needs, or cannot be read as CSV (its path and why).
+    Table(String),
+    /// No usable TrueType font for the figures' text.
+    Font(String),
+    /// The drawing library failed.
+    Draw(String),
+}
+
+impl std::fmt::Display for PlotError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlotError::Io(e) => write!(f, "{e}"),
+            PlotError::Input(why)
+            | PlotError::Table(why)
+            | PlotError::Font(why)
+            | PlotError::Draw(why) => f.write_str(why),
+        }
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+impl From<std::io::Error> for PlotError {
+    fn from(e: std::io::Error) -> Self {
+        PlotError::Io(e)
+    }
+}
+
+/// A drawing error as a [`PlotError::Draw`].
+fn drawing(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(e.to_string())
+}
 
 /// Lowest and highest `--dpi`.
 pub const DPI_RANGE: std::ops::RangeInclusive<u32> = 50..=600;
@@ -45,18 +85,18 @@ impl Default for PlotOptions {
 /// Returns the files written.
 pub fn plot(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
     if !DPI_RANGE.contains(&opts.dpi) {
-        return Err(format!(
+        return Err(PlotError::Input(format!(
             "--dpi {}: expected {} to {}",
             opts.dpi,
             DPI_RANGE.start(),
             DPI_RANGE.end()
-        ));
+        )));
     }
     style::register_font()?;
     let st = style::Style { dpi: opts.dpi };
     let out = || {
         crate::log::create_dirs_within(dir, Path::new(crate::log::FIGURES_FOLDER))
-            .map_err(|e| e.to_string())
+            .map_err(PlotError::Io)
     };
     if dir.join("runs.csv").is_file() {
         return batch::figures(dir, &out()?, &st);
@@ -68,8 +108,9 @@ pub fn plot(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
     if !laws.is_empty() {
         return laws::figures(dir, &laws, &out()?, &st);
     }
-    Err(format!(
-        "{}: not a folder servo wrote: no steps.csv (a run), runs.csv (a batch) or law folders (servo run --law a,b)",
+    Err(PlotError::Input(format!(
+        "{}: not a folder servo wrote: no steps.csv (a run), runs.csv (a batch) or law folders \
+         (servo run --law a,b)",
         dir.display()
-    ))
+    )))
 }

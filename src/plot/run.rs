@@ -118,9 +118,7 @@ pub fn draw_errors<DB: DrawingBackend>(
     runs: &[(&RunData, RGBColor, Dash)],
     legend: bool,
 ) -> Result<()> {
-    let root = root
-        .titled(title, st.font(13.0))
-        .map_err(|e| e.to_string())?;
+    let root = root.titled(title, st.font(13.0)).map_err(super::drawing)?;
     let areas = root.split_evenly((3, 1));
     let stop = runs.first().and_then(|(r, _, _)| r.stop());
     let specs = [
@@ -167,7 +165,7 @@ fn draw_twist<DB: DrawingBackend>(
 ) -> Result<()> {
     let root = root
         .titled(&format!("{}: velocity screw", run.title), st.font(13.0))
-        .map_err(|e| e.to_string())?;
+        .map_err(super::drawing)?;
     let areas = root.split_evenly((2, 1));
     let groups = [
         (["vx", "vy", "vz"], "translation (m/s)"),
@@ -222,7 +220,7 @@ fn draw_weights<DB: DrawingBackend>(
             &format!("{}: weights, plane by plane", run.title),
             st.font(13.0),
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(super::drawing)?;
     let names = plane_names(weights);
     let cols = names.len().clamp(1, 3);
     let rows = names.len().div_ceil(cols).max(1);
@@ -302,9 +300,7 @@ pub fn draw_paths<DB: DrawingBackend>(
     paths: &[CameraPath],
     scene: Option<&Scene>,
 ) -> Result<()> {
-    let root = root
-        .titled(title, st.font(13.0))
-        .map_err(|e| e.to_string())?;
+    let root = root.titled(title, st.font(13.0)).map_err(super::drawing)?;
     let areas = root.split_evenly((1, 2));
     // (horizontal, vertical) world axes of each view; the side view puts y down.
     let views = [

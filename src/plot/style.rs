@@ -17,7 +17,14 @@ const FONT_PATHS: [&str; 5] = [
 /// Registers the font once for the process: `SERVO_FONT`, or the first of [`FONT_PATHS`].
 pub fn register_font() -> Result<()> {
     static DONE: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
+    register_once(&DONE).map_err(super::PlotError::Font)
+}
+
+/// The registration of [`register_font`], its outcome kept for the process.
+fn register_once(
+    done: &'static std::sync::OnceLock<std::result::Result<(), String>>,
+) -> std::result::Result<(), String> {
+    done.get_or_init(|| {
         // A font the user names must be used or refused, never passed over silently.
         let path = match std::env::var_os("SERVO_FONT").map(PathBuf::from) {
             Some(p) if p.is_file() => p,
@@ -171,7 +178,9 @@ pub fn save(
     draw_svg: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> Result<()>,
     draw_png: impl FnOnce(&DrawingArea<BitMapBackend, Shift>) -> Result<()>,
 ) -> Result<[PathBuf; 2]> {
-    let failed = |path: &Path, e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let failed = |path: &Path, e: &dyn std::fmt::Display| {
+        super::PlotError::Draw(format!("{}: {e}", path.display()))
+    };
     let svg_path = dir.join(format!("{name}.svg"));
     let mut svg = String::new();
     {
@@ -180,7 +189,7 @@ pub fn save(
         draw_svg(&root)?;
         root.present().map_err(|e| failed(&svg_path, &e))?;
     }
-    crate::log::write_atomic(&svg_path, svg.as_bytes()).map_err(|e| e.to_string())?;
+    crate::log::write_atomic(&svg_path, svg.as_bytes())?;
     let png_path = dir.join(format!("{name}.png"));
     let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
     {
@@ -198,7 +207,7 @@ pub fn save(
         image::ColorType::Rgb8,
     )
     .map_err(|e| failed(&png_path, &e))?;
-    crate::log::write_atomic(&png_path, &png).map_err(|e| e.to_string())?;
+    crate::log::write_atomic(&png_path, &png)?;
     Ok([svg_path, png_path])
 }
 

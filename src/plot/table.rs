@@ -40,7 +40,8 @@ impl Rows {
 
 impl Table {
     pub fn read(path: &Path, text_columns: &[&str], rows: Rows) -> Result<Self> {
-        let failed = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+        let failed =
+            |e: &dyn std::fmt::Display| super::PlotError::Table(format!("{}: {e}", path.display()));
         let mut rd = csv::Reader::from_path(path).map_err(|e| failed(&e))?;
         let names: Vec<String> = rd
             .headers()

@@ -5,7 +5,7 @@ use crate::common;
 use servo::batch::{self, BatchOptions};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
-use servo::plot::PlotOptions;
+use servo::plot::{PlotError, PlotOptions};
 use std::path::{Path, PathBuf};
 
 /// Every figure of `expected` is in `files` as a real SVG and PNG under `dir/figures/`, the PNG
@@ -170,17 +170,25 @@ fn runs_laws_and_batches_get_their_figures() {
 #[test]
 fn what_cannot_be_plotted_is_refused_and_nothing_is_written() {
     let tmp = tempfile::tempdir().unwrap();
+    // What the command was given: `PlotError::Input` (exit 2).
     let err = servo::plot::plot(tmp.path(), &PlotOptions::default()).unwrap_err();
-    assert!(err.contains("not a folder servo wrote"), "{err}");
+    assert!(matches!(err, PlotError::Input(_)), "{err:?}");
+    assert!(
+        err.to_string().contains("not a folder servo wrote"),
+        "{err}"
+    );
     let err = servo::plot::plot(tmp.path(), &PlotOptions { dpi: 5000 }).unwrap_err();
-    assert!(err.contains("--dpi 5000"), "{err}");
+    assert!(matches!(err, PlotError::Input(_)), "{err:?}");
+    assert!(err.to_string().contains("--dpi 5000"), "{err}");
     assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
     // A `figures` link planted in a run folder is refused, never written through.
     let elsewhere = tempfile::tempdir().unwrap();
     std::fs::write(tmp.path().join("steps.csv"), "step,t\n0,0\n").unwrap();
     std::os::unix::fs::symlink(elsewhere.path(), tmp.path().join("figures")).unwrap();
+    // The output folder refused: an I/O error that keeps its kind.
     let err = servo::plot::plot(tmp.path(), &PlotOptions::default()).unwrap_err();
-    assert!(err.contains("not a folder servo made"), "{err}");
+    assert!(matches!(err, PlotError::Io(_)), "{err:?}");
+    assert!(err.to_string().contains("not a folder servo made"), "{err}");
     assert_eq!(std::fs::read_dir(elsewhere.path()).unwrap().count(), 0);
 }
 
