@@ -47,15 +47,7 @@ fn step_time(scene: &Scene, iters: u64, parts: Option<&[Stage]>) -> Duration {
 fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("stage");
     let scene = shipped("four-planes.toml");
-    for (name, parts) in [
-        ("measure", &[Stage::Measure][..]),
-        ("dlts", &[Stage::Dlts]),
-        ("plane-measures", &[Stage::PlaneMeasures]),
-        ("weights", &[Stage::Weights]),
-        ("motion", &[Stage::Motion]),
-        ("control", &[Stage::Control, Stage::Law]),
-        ("integrate", &[Stage::Integrate]),
-    ] {
+    for (name, _, parts) in servo::bench::PROPOSED_STAGES {
         g.bench_function(name, |b| {
             b.iter_custom(|iters| step_time(&scene, iters, Some(parts)))
         });

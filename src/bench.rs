@@ -92,37 +92,60 @@ pub struct BenchReport {
     pub full_logs_overhead: Option<f64>,
 }
 
-/// The stages of the proposed law's step, in order.
-const PROPOSED_STAGES: [(&str, &str); 7] = [
+/// A reported stage of a step: its name, what it does, and the [`Stage`]s it sums.
+pub type ReportedStage = (&'static str, &'static str, &'static [Stage]);
+
+/// The stages of the proposed law's step, in order (its control with the law's remainder).
+pub const PROPOSED_STAGES: [ReportedStage; 7] = [
     (
         "measure",
         "project, visibility, occlusion, noise and drift of every feature",
+        &[Stage::Measure],
     ),
     (
         "dlts",
         "per plane: correspondences, DLT, scale, sign and determinant of H_i",
+        &[Stage::Dlts],
     ),
     (
         "plane-measures",
         "per plane: reprojection error, border distance, hull area and its rate",
+        &[Stage::PlaneMeasures],
     ),
-    ("weights", "basis selection, the three weights, low-pass"),
+    (
+        "weights",
+        "basis selection, the three weights, low-pass",
+        &[Stage::Weights],
+    ),
     (
         "motion",
         "fusion H_res, subspace or decomposition, joint refinement",
+        &[Stage::Motion],
     ),
-    ("control", "reference point, depth, the twist (eqs. 4-9)"),
-    ("integrate", "wTc <- wTc exp(dt xi)"),
+    (
+        "control",
+        "reference point, depth, the twist (eqs. 4-9)",
+        &[Stage::Control, Stage::Law],
+    ),
+    ("integrate", "wTc <- wTc exp(dt xi)", &[Stage::Integrate]),
 ];
 
-/// The stages of any other law's step.
-const LAW_STAGES: [(&str, &str); 3] = [
+/// The stages of any other law's step: its whole computation is one.
+pub const LAW_STAGES: [ReportedStage; 3] = [
+    PROPOSED_STAGES[0],
     (
-        "measure",
-        "project, visibility, occlusion, noise and drift of every feature",
+        "law",
+        "the law's whole computation, vision included",
+        &[
+            Stage::Dlts,
+            Stage::PlaneMeasures,
+            Stage::Weights,
+            Stage::Motion,
+            Stage::Control,
+            Stage::Law,
+        ],
     ),
-    ("law", "the law's whole computation, vision included"),
-    ("integrate", "wTc <- wTc exp(dt xi)"),
+    PROPOSED_STAGES[6],
 ];
 
 /// The timed rows of `steps` steps of `law`'s closed loop on `scene`: [`sim::run_timed`],
@@ -146,37 +169,13 @@ pub fn step_times(scene: &Scene, law: LawKind, steps: usize) -> (Vec<StageRow>, 
     (times, runs)
 }
 
-/// The reported stages of a step of `law`, each the sum of some [`Stage`]s: the proposed
-/// law's pipeline stage by stage (its control with the law's remainder), any other law's
-/// computation as one stage.
-fn reported_stages(law: LawKind) -> Vec<(&'static str, &'static str, Vec<Stage>)> {
-    let stages = if law == LawKind::Proposed {
-        &PROPOSED_STAGES[..]
-    } else {
-        &LAW_STAGES[..]
-    };
-    stages
-        .iter()
-        .map(|&(name, what)| {
-            let parts = match name {
-                "measure" => vec![Stage::Measure],
-                "dlts" => vec![Stage::Dlts],
-                "plane-measures" => vec![Stage::PlaneMeasures],
-                "weights" => vec![Stage::Weights],
-                "motion" => vec![Stage::Motion],
-                "control" => vec![Stage::Control, Stage::Law],
-                "integrate" => vec![Stage::Integrate],
-                // Everything between the measurement and the integration.
-                _ => Stage::ALL[1..Stage::ALL.len() - 1].to_vec(),
-            };
-            (name, what, parts)
-        })
-        .collect()
-}
-
 /// Times the stages of `law` on `scene`.
 pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
-    let stages = reported_stages(law);
+    let stages: &[ReportedStage] = if law == LawKind::Proposed {
+        &PROPOSED_STAGES
+    } else {
+        &LAW_STAGES
+    };
     let (rows, runs) = step_times(scene, law, options.warmup + options.steps);
     let timed = &rows[options.warmup.min(rows.len())..];
     let column = |parts: &[Stage]| -> Vec<u64> {

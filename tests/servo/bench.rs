@@ -163,3 +163,22 @@ fn the_timed_loop_is_the_loop_users_run() {
     sim::run_timed(&scene, c.as_mut(), &mut NoRecorder, &mut none).unwrap();
     assert!(none.is_empty());
 }
+
+/// Each table of reported stages counts every stage of the step once: their sum is the step.
+#[test]
+fn the_reported_stages_partition_the_step() {
+    use servo::bench::{LAW_STAGES, PROPOSED_STAGES};
+    use servo::control::Stage;
+    for table in [&PROPOSED_STAGES[..], &LAW_STAGES[..]] {
+        let mut parts: Vec<usize> = table
+            .iter()
+            .flat_map(|(_, _, parts)| parts.iter().map(|p| p.index()))
+            .collect();
+        parts.sort();
+        assert_eq!(
+            parts,
+            (0..Stage::ALL.len()).collect::<Vec<_>>(),
+            "{table:?}"
+        );
+    }
+}
