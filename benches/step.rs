@@ -87,14 +87,14 @@ fn scaling(c: &mut Criterion) {
         let (mut cur, mut goal) = (Vec::new(), Vec::new());
         for i in 0..side {
             for j in 0..side {
-                let p = nalgebra::Point2::new(
+                let p = servo::geometry::Normalized::new(
                     -0.2 + 0.4 * i as f64 / side as f64,
                     -0.15 + 0.3 * j as f64 / side as f64,
                 );
                 let y = h * nalgebra::Vector3::new(p.x, p.y, 1.0);
                 let wiggle = 6e-4 * (((i * 7 + j * 3) % 5) as f64 - 2.0);
                 cur.push(p);
-                goal.push(nalgebra::Point2::new(
+                goal.push(servo::geometry::Normalized::new(
                     y.x / y.z + wiggle,
                     y.y / y.z - wiggle,
                 ));

@@ -6,6 +6,7 @@ use super::scale::{GoalPlanes, PlaneSample};
 use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher, Stage};
+use crate::geometry::{Normalized, Pixel};
 use crate::vision::goal_normal::GoalNormalMode;
 use crate::vision::{Estimate, ObserveStage, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
@@ -274,7 +275,7 @@ impl HomographyEstimator {
     /// Depth of feature `f` at normalised `x`, from its own plane `i`: all planes share `t`,
     /// so `d_i = d_hat |t/d| / |t/d_i|` and `Z = d_i / (n_i^T p)`, in the scale of `d_hat`
     /// (the same as the translation's); eq. (8) on the homography's plane as the fallback.
-    pub fn depth(&self, f: usize, x: &Point2<f64>, step: &Step) -> f64 {
+    pub fn depth(&self, f: usize, x: &Normalized, step: &Step) -> f64 {
         let p = Vector3::new(x.x, x.y, 1.0);
         let motion = &step.est.motion;
         if let Some((_, m_i)) = self.pipeline.plane_motion(self.feature_plane[f], motion) {
@@ -299,7 +300,7 @@ impl HomographyEstimator {
         reference: &mut ReferencePoint,
         obs: &Observation,
         step: &Step,
-    ) -> Result<(usize, Point2<f64>, Point2<f64>), ControlError> {
+    ) -> Result<(usize, Normalized, Normalized), ControlError> {
         let f = reference
             .select(obs, |f| step.plane.is_none_or(|p| self.plane_of(f) == p))
             .ok_or_else(|| ControlError::from(Lost::NoReference))?;
@@ -328,7 +329,7 @@ impl HomographyEstimator {
 pub struct ReferencePoint {
     feature: Option<usize>,
     pinned: bool,
-    last_px: Option<Point2<f64>>,
+    last_px: Option<Pixel>,
 }
 
 impl ReferencePoint {
@@ -354,10 +355,9 @@ impl ReferencePoint {
             return None;
         }
         let key = |f: usize| match self.last_px {
-            Some(anchor) => (obs.frame.measured_px[f].expect("usable") - anchor).norm(),
-            None => {
-                (obs.goal_px[f].expect("usable") - Point2::new(obs.camera.cx, obs.camera.cy)).norm()
-            }
+            Some(anchor) => (*obs.frame.measured_px[f].expect("usable") - *anchor).norm(),
+            None => (*obs.goal_px[f].expect("usable") - Point2::new(obs.camera.cx, obs.camera.cy))
+                .norm(),
         };
         let best = (0..obs.frame.measured_px.len())
             .filter(|&f| usable(f))

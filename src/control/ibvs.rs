@@ -60,7 +60,7 @@ impl Ibvs {
     }
 
     /// The goal depth `Z*` of feature `f` at normalised goal point `goal`.
-    fn goal_depth(&self, f: usize, goal: &nalgebra::Point2<f64>) -> f64 {
+    fn goal_depth(&self, f: usize, goal: &crate::geometry::Normalized) -> f64 {
         match self.mode {
             IbvsDepth::GoalTruth => self.goal_truth[f],
             IbvsDepth::DesiredDepth => self.desired_depth,
@@ -107,7 +107,7 @@ impl Controller for Ibvs {
                 continue;
             };
             let (x, xg) = (obs.camera.to_normalized(&m), obs.camera.to_normalized(&g));
-            let ratio = (h * Vector3::new(x.x, x.y, 1.0)).z;
+            let ratio = (h.matrix() * Vector3::new(x.x, x.y, 1.0)).z;
             if ratio.is_nan() || ratio <= 1e-9 {
                 continue;
             }

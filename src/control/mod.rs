@@ -23,11 +23,11 @@ pub use switching::{PlaneSwitcher, SWITCH_BELOW};
 pub use two_half_d::TwoHalfD;
 pub use virtual_parallax::VirtualParallax;
 
-use crate::geometry::{Intrinsics, Pose, Twist};
+use crate::geometry::{Intrinsics, Pixel, Pose, Twist};
 use crate::model::{Feature, Plane};
 use crate::vision::{Rule, VisionParams, WeightRow};
 use crate::world::Frame;
-use nalgebra::Point2;
+
 use std::fmt;
 use std::str::FromStr;
 
@@ -119,7 +119,7 @@ pub struct Observation<'a> {
     /// The tracker's output at this step.
     pub frame: &'a Frame,
     /// The goal image (pixels), indexed by feature; `None` for features the goal view misses.
-    pub goal_px: &'a [Option<Point2<f64>>],
+    pub goal_px: &'a [Option<Pixel>],
     /// The simulator's ground truth: given only to a law whose [`Controller::is_oracle`] is
     /// true (`None` for every other law).
     pub truth: Option<Truth<'a>>,

@@ -30,9 +30,9 @@
 use super::estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
 use super::Setup;
 use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction, Stage};
-use crate::geometry::{theta_u, Twist};
+use crate::geometry::{theta_u, Normalized, Twist};
 use crate::vision::VisionParams;
-use nalgebra::{Matrix2, Point2, Vector2, Vector3};
+use nalgebra::{Matrix2, Vector2, Vector3};
 
 /// Gains of the proposed law.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -108,8 +108,8 @@ impl Proposed {
 /// The rotation about x and y that moves the normalised point `x` on a straight image line
 /// to `x_goal` (eq. 5), given the translation `v`, the rotation `w_z` and the depth `z`.
 pub fn point_rotation(
-    x: &Point2<f64>,
-    x_goal: &Point2<f64>,
+    x: &Normalized,
+    x_goal: &Normalized,
     z: f64,
     v: &Vector3<f64>,
     w_z: f64,
@@ -118,7 +118,7 @@ pub fn point_rotation(
     let (u, w) = (x.x, x.y);
     let l = crate::geometry::point_interaction(x, z);
     let (l_v, l_wz) = (l.fixed_view::<2, 3>(0, 0), l.column(5));
-    let rhs = -(x - x_goal) * gain_xy - l_v * v - l_wz * w_z;
+    let rhs = -(*x - *x_goal) * gain_xy - l_v * v - l_wz * w_z;
     // The rotation about x and y solves L_wxy w = rhs, L_wxy = [[u w, -(1 + u^2)],
     // [1 + w^2, -u w]]: det = 1 + u^2 + w^2 >= 1, always invertible; the closed-form inverse
     // cannot fail (a non-finite input gives a non-finite twist, which the loop reports as a

@@ -12,8 +12,8 @@
 use super::{
     ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation, ReferencePoint,
 };
-use crate::geometry::{theta_u, Twist};
-use nalgebra::{Matrix3, Point2, Vector3};
+use crate::geometry::{theta_u, Normalized, Twist};
+use nalgebra::{Matrix3, Vector3};
 
 #[derive(Debug, Clone)]
 /// 2 1/2 D visual servoing (Malis, Chaumette and Boudet 1999) on the reference point and the
@@ -56,7 +56,7 @@ impl Controller for TwoHalfD {
             .estimator
             .pipeline()
             .plane_motion(self.estimator.plane_of(f), &step.est.motion)
-            .map_or(step.est.h, |(h, _)| h);
+            .map_or(step.est.h, |(h, _)| *h);
         let ratio = (h * p).z; // Z*/Z
         if ratio.is_nan() || ratio <= 1e-9 {
             return Err(Lost::ReferenceBehindGoal.into());
@@ -80,8 +80,8 @@ impl Controller for TwoHalfD {
 /// The 2 1/2 D twist (module doc) for the reference point at normalised `x` with goal
 /// `x_goal`, depth ratio `Z*/Z = ratio`, depth `z` and rotation `R = c*Rc`.
 pub fn two_half_d_twist(
-    x: &Point2<f64>,
-    x_goal: &Point2<f64>,
+    x: &Normalized,
+    x_goal: &Normalized,
     ratio: f64,
     z: f64,
     r: &Matrix3<f64>,

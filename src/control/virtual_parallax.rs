@@ -10,10 +10,10 @@ use super::two_half_d::two_half_d_twist;
 use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, Lost, Observation};
-use crate::geometry::Twist;
+use crate::geometry::{Normalized, Twist};
 use crate::vision::parallax::{virtual_plane, ParallaxError, VirtualPlane};
 use crate::vision::{decompose, homography};
-use nalgebra::{Point2, Vector3};
+use nalgebra::Vector3;
 
 /// Triangles tried, largest first, when a new triplet is needed.
 const TRIPLETS_TRIED: usize = 50;
@@ -41,11 +41,11 @@ pub struct VirtualParallax {
 /// other points, kept from step to step so that a step allocates nothing.
 #[derive(Debug, Clone)]
 struct Correspondences {
-    cur: Vec<Point2<f64>>,
-    goal: Vec<Point2<f64>>,
+    cur: Vec<Normalized>,
+    goal: Vec<Normalized>,
     ids: Vec<usize>,
-    other_cur: Vec<Point2<f64>>,
-    other_goal: Vec<Point2<f64>>,
+    other_cur: Vec<Normalized>,
+    other_goal: Vec<Normalized>,
 }
 
 impl Correspondences {
@@ -223,7 +223,7 @@ impl Controller for VirtualParallax {
         // 2 1/2 D on the first triplet point, which lies on the virtual plane.
         let (x, x_goal) = (seen.cur[k], seen.goal[k]);
         let p = Vector3::new(x.x, x.y, 1.0);
-        let ratio = (vp.h * p).z;
+        let ratio = (vp.h.matrix() * p).z;
         let np = motion.n.dot(&p);
         if ratio <= 1e-9 || np <= 1e-9 {
             return Err(Lost::ReferenceBehindCamera.into());

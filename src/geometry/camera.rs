@@ -1,7 +1,79 @@
 //! Pinhole camera intrinsics: pixels `(u, v)` and normalised image coordinates `(x, y)`,
 //! `u = fx x + cx`, `v = fy y + cy`, with `(x, y, 1) = P / Z` for a point `P` in the camera frame.
 
-use nalgebra::{Matrix3, Point2, Vector3};
+use nalgebra::{Matrix3, Point2, Vector2, Vector3};
+
+/// An image point in pixels `(u, v)`: `u` right, `v` down, the origin at the top-left corner of
+/// the image. Built by [`Pixel::new`] or [`Intrinsics::to_pixel`]; it reads as a `Point2` (`.x`
+/// is `u`, `.y` is `v`) but is never taken for normalised coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pixel(Point2<f64>);
+
+/// Normalised image coordinates `(x, y) = (X/Z, Y/Z)` of a point `(X, Y, Z)` in the camera
+/// frame, `K^-1 (u, v, 1)`. Built by [`Normalized::new`] or [`Intrinsics::to_normalized`]; it
+/// reads as a `Point2` but is never taken for pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Normalized(Point2<f64>);
+
+macro_rules! image_point {
+    ($t:ident, $a:ident, $b:ident) => {
+        impl $t {
+            #[doc = concat!("The point `(", stringify!($a), ", ", stringify!($b), ")`.")]
+            pub fn new($a: f64, $b: f64) -> Self {
+                Self(Point2::new($a, $b))
+            }
+
+            /// Its coordinates as a plain point.
+            pub fn point(&self) -> Point2<f64> {
+                self.0
+            }
+
+            /// Whether both coordinates are finite.
+            pub fn is_finite(&self) -> bool {
+                self.0.x.is_finite() && self.0.y.is_finite()
+            }
+        }
+
+        /// The point moved by a displacement in the same coordinates.
+        impl std::ops::Add<Vector2<f64>> for $t {
+            type Output = $t;
+            fn add(self, d: Vector2<f64>) -> $t {
+                Self(self.0 + d)
+            }
+        }
+
+        /// Moves the point by a displacement in the same coordinates.
+        impl std::ops::AddAssign<Vector2<f64>> for $t {
+            fn add_assign(&mut self, d: Vector2<f64>) {
+                self.0 += d;
+            }
+        }
+
+        /// The displacement from `b` to `a`, `a - b`, in the same coordinates.
+        impl std::ops::Sub for $t {
+            type Output = Vector2<f64>;
+            fn sub(self, b: $t) -> Vector2<f64> {
+                self.0 - b.0
+            }
+        }
+
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                self.0.fmt(f)
+            }
+        }
+
+        impl std::ops::Deref for $t {
+            type Target = Point2<f64>;
+            fn deref(&self) -> &Point2<f64> {
+                &self.0
+            }
+        }
+    };
+}
+
+image_point!(Pixel, u, v);
+image_point!(Normalized, x, y);
 
 /// Pinhole intrinsics and image size, in pixels. No distortion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,30 +99,30 @@ impl Intrinsics {
     }
 
     /// Pixel of a point in the camera frame, or `None` when it is not in front of the camera.
-    pub fn project(&self, p: &Vector3<f64>) -> Option<Point2<f64>> {
+    pub fn project(&self, p: &Vector3<f64>) -> Option<Pixel> {
         if p.z <= 1e-9 {
             return None;
         }
-        Some(self.to_pixel(&Point2::new(p.x / p.z, p.y / p.z)))
+        Some(self.to_pixel(&Normalized::new(p.x / p.z, p.y / p.z)))
     }
 
     /// Normalised coordinates `K^-1 (u, v, 1)` of a pixel.
-    pub fn to_normalized(&self, px: &Point2<f64>) -> Point2<f64> {
-        Point2::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy)
+    pub fn to_normalized(&self, px: &Pixel) -> Normalized {
+        Normalized::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy)
     }
 
     /// Pixel `K (x, y, 1)` of normalised coordinates.
-    pub fn to_pixel(&self, m: &Point2<f64>) -> Point2<f64> {
-        Point2::new(self.fx * m.x + self.cx, self.fy * m.y + self.cy)
+    pub fn to_pixel(&self, m: &Normalized) -> Pixel {
+        Pixel::new(self.fx * m.x + self.cx, self.fy * m.y + self.cy)
     }
 
     /// Whether a pixel lies inside the image rectangle `[0, width] x [0, height]`.
-    pub fn contains(&self, px: &Point2<f64>) -> bool {
+    pub fn contains(&self, px: &Pixel) -> bool {
         px.x >= 0.0 && px.y >= 0.0 && px.x <= self.width as f64 && px.y <= self.height as f64
     }
 
     /// Distance of a pixel to the nearest image border (negative outside the image).
-    pub fn border_distance(&self, px: &Point2<f64>) -> f64 {
+    pub fn border_distance(&self, px: &Pixel) -> f64 {
         px.x.min(px.y)
             .min(self.width as f64 - px.x)
             .min(self.height as f64 - px.y)
@@ -65,7 +137,7 @@ impl Intrinsics {
 ///
 /// The one definition the laws use (IBVS stacks it, the proposed law inverts its rotation
 /// about x and y, 2 1/2 D extends it with the log-depth row).
-pub fn point_interaction(x: &Point2<f64>, z: f64) -> nalgebra::Matrix2x6<f64> {
+pub fn point_interaction(x: &Normalized, z: f64) -> nalgebra::Matrix2x6<f64> {
     let (u, w) = (x.x, x.y);
     nalgebra::Matrix2x6::new(
         -1.0 / z,

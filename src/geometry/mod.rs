@@ -9,6 +9,6 @@ mod camera;
 mod polygon;
 mod se3;
 
-pub use camera::{point_interaction, Intrinsics};
+pub use camera::{point_interaction, Intrinsics, Normalized, Pixel};
 pub use polygon::{Polygon, PolygonError};
 pub use se3::{exp_se3, log_se3, rotation_angle, skew, theta_u, Pose, Twist};

@@ -12,8 +12,8 @@
 
 use super::row_block::{micro_text, Piece, RowBlock};
 use crate::control::TwistSource;
+use crate::geometry::Pixel;
 use crate::sim::StepRecord;
-use nalgebra::Point2;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
@@ -34,7 +34,7 @@ pub struct CsvLog {
     /// Per feature: `,FEATURE,PLANE,` (what follows the step).
     feature_prefix: Vec<Piece>,
     /// Per feature: the goal pixel last formatted and its `,U_GOAL,V_GOAL\n`.
-    goal_suffix: Vec<(Option<Point2<f64>>, Piece)>,
+    goal_suffix: Vec<(Option<Pixel>, Piece)>,
     /// The planes' names, for the `source` column.
     plane_names: Vec<String>,
     /// The `source` values met so far, as CSV fields.

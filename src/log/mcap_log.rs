@@ -655,7 +655,7 @@ fn encoded_scene(scene: &Scene) -> io::Result<Vec<u8>> {
 }
 
 /// The measured pixels of `v`, as Foxglove points.
-fn pixels(v: &[Option<nalgebra::Point2<f64>>]) -> impl FnOnce(&mut protobuf::Points) + '_ {
+fn pixels(v: &[Option<crate::geometry::Pixel>]) -> impl FnOnce(&mut protobuf::Points) + '_ {
     move |out| {
         for p in v.iter().flatten() {
             out.push(p.x, p.y);

@@ -6,13 +6,13 @@
 
 use super::{CsvLog, LogOptions, McapLog};
 use crate::control::{PlaneReconstruction, TwistSource};
+use crate::geometry::Pixel;
 use crate::geometry::{Pose, Twist};
 use crate::scene::Scene;
 use crate::sim::{Errors, Recorder, StepRecord};
 use crate::vision::WeightRow;
 use crate::world::Frame;
 use foxglove::schemas::log::Level;
-use nalgebra::Point2;
 use std::io;
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender};
 use std::thread::JoinHandle;
@@ -91,7 +91,7 @@ struct Snapshot {
     twist: Twist,
     errors: Errors,
     frame: Frame,
-    goal_px: Vec<Option<Point2<f64>>>,
+    goal_px: Vec<Option<Pixel>>,
     weights: Vec<WeightRow>,
     source: TwistSource,
     events: Vec<String>,

@@ -1,9 +1,9 @@
 //! Run metrics, accumulated step by step in constant memory (no per-step allocation).
 
 use super::StepRecord;
-use crate::geometry::Intrinsics;
+use crate::geometry::{Intrinsics, Pixel};
 use crate::scene::Scene;
-use nalgebra::{Point2, Vector3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 /// The metrics of `summary.json` (docs/output.md for each field).
@@ -66,7 +66,7 @@ pub struct MetricsAccumulator {
     start_centre: Option<Vector3<f64>>,
     last_centre: Option<Vector3<f64>>,
     /// Per feature, the pixel segment start -> goal (for features seen at the start and goal).
-    segments: Vec<Option<(Point2<f64>, Point2<f64>)>>,
+    segments: Vec<Option<(Pixel, Pixel)>>,
     goal_seen: Vec<bool>,
     measured: Vec<bool>,
     last_twist: Option<nalgebra::Vector6<f64>>,
@@ -97,7 +97,7 @@ fn segment_distance<const D: usize>(
 
 impl MetricsAccumulator {
     /// An accumulator for a run of `scene` towards the goal image `goal_px`.
-    pub fn new(scene: &Scene, goal_px: &[Option<Point2<f64>>]) -> Self {
+    pub fn new(scene: &Scene, goal_px: &[Option<Pixel>]) -> Self {
         Self {
             camera: scene.camera,
             goal_centre: scene.goal.translation.vector,
@@ -140,7 +140,7 @@ impl MetricsAccumulator {
                     *seg = Some((s, g));
                 }
             }
-            let principal = Point2::new(self.camera.cx, self.camera.cy);
+            let principal = Pixel::new(self.camera.cx, self.camera.cy);
             let seen = |f: usize| self.segments[f].is_some();
             self.reference = match self.pinned_reference {
                 Some(f) => Some(f).filter(|&f| f < self.segments.len() && seen(f)),

@@ -9,11 +9,11 @@ use crate::control::{
     ControlError, Controller, Diagnostics, Observation, Stage, StageClock, StageRow, Truth,
     TwistSource,
 };
+use crate::geometry::Pixel;
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
 use crate::vision::WeightRow;
 use crate::world::{Frame, Sensor};
-use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -80,7 +80,7 @@ pub struct StepRecord<'a> {
     /// The tracker's output.
     pub frame: &'a Frame,
     /// The goal image, pixels.
-    pub goal_px: &'a [Option<Point2<f64>>],
+    pub goal_px: &'a [Option<Pixel>],
     /// Per plane, its weights (empty for laws without).
     pub weights: &'a [WeightRow],
     /// Where the twist comes from.
@@ -135,12 +135,12 @@ pub struct Outcome {
 }
 
 /// Errors between a pose and the goal, with the image error from a frame.
-pub fn errors(pose: &Pose, goal: &Pose, frame: &Frame, goal_px: &[Option<Point2<f64>>]) -> Errors {
+pub fn errors(pose: &Pose, goal: &Pose, frame: &Frame, goal_px: &[Option<Pixel>]) -> Errors {
     let rel = goal.inverse() * pose;
     let (mut sum, mut n) = (0.0, 0usize);
     for (now, g) in frame.true_px.iter().zip(goal_px) {
         if let (Some(now), Some(g)) = (now, g) {
-            sum += (now - g).norm();
+            sum += (*now - *g).norm();
             n += 1;
         }
     }

@@ -5,7 +5,8 @@
 //! Frames: `H` maps the current view (frame 1) to the goal view (frame 2), so `R = c*Rc`,
 //! `t' = c*t_c / d` and `n` is the plane normal in the CURRENT frame.
 
-use nalgebra::{Matrix3, Point2, Vector3};
+use crate::geometry::Normalized;
+use nalgebra::{Matrix3, Vector3};
 
 /// One solution `(R, t/d, n)` of `H = R + t' n^T`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,7 +100,7 @@ impl Solutions {
     /// `n^T m > 0` in the current view (`d > 0`), and in the goal view `(R n)^T m*` with the sign
     /// of `d* = det(H) d`, i.e. of `det H` (negative when the goal sees the other side of a
     /// two-sided plane); if none passes for all, those with fewest failures.
-    pub fn visible(&self, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Solutions {
+    pub fn visible(&self, cur: &[Normalized], goal: &[Normalized]) -> Solutions {
         // Failures of `m` and of its twin `(R, -t, -n)` in one pass: the twin's products are
         // the exact negatives (so is `det H`'s sign the same), and `-x <= 0` is `x >= 0`.
         let failures = |m: &Motion| {
@@ -257,7 +258,7 @@ pub fn decompose(h: &Matrix3<f64>) -> Solutions {
 }
 
 /// Matched normalised points: (current view, goal view).
-pub type Correspondences<'a> = (&'a [Point2<f64>], &'a [Point2<f64>]);
+pub type Correspondences<'a> = (&'a [Normalized], &'a [Normalized]);
 
 /// Picks one solution among `candidates` (already filtered by visibility) when the geometry
 /// of one step can: the one alone; else the one compatible with `reference` (a motion two
@@ -323,7 +324,7 @@ pub fn compatible_pair(a: &Solutions, b: &Solutions) -> Option<(Motion, f64, f64
 
 /// Mean squared epipolar residual `(p*^T [t^]x R p)^2` of the correspondences under a motion
 /// (`t^` the unit translation direction; 0 for a pure rotation).
-pub fn epipolar_residual(m: &Motion, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> f64 {
+pub fn epipolar_residual(m: &Motion, cur: &[Normalized], goal: &[Normalized]) -> f64 {
     let n = m.t_over_d.norm();
     if n < 1e-12 || cur.is_empty() {
         return 0.0;

@@ -6,7 +6,47 @@
 
 use super::gram::Gram;
 use super::nullspace::Triangle;
-use nalgebra::{Matrix3, Point2, SVector, Vector2, Vector3};
+use crate::geometry::Normalized;
+use nalgebra::{Matrix3, SVector, Vector2, Vector3};
+
+/// A plane's homography from the current view to the goal view, `(Z*/Z) p* = H p`, metrically
+/// normalised (middle singular value 1, so that `H = R + t n^T / d` exactly) and signed
+/// (`p*^T H p > 0` summed over the plane's points: the points in front of both cameras).
+///
+/// Built only by [`normalize`] (from any matrix proportional to one: a DLT's) and
+/// [`Homography::from_motion`] (from a motion, normalised by construction); the fusion, the
+/// joint refinement and the weights take this type, so no raw DLT matrix reaches them. It
+/// reads as the matrix. `H_res`, a weighted sum of these, is a plain matrix
+/// ([`Estimate::h`](super::Estimate::h)): it is not itself normalised.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Homography(Matrix3<f64>);
+
+impl Homography {
+    /// `H = R + (t/d) n^T` of a motion (`R = c*Rc`, `t/d`, `n` the plane's unit normal in the
+    /// current frame): its middle singular value is 1 for any `R`, `t` and `n`
+    /// (Malis and Vargas), so it needs no scaling.
+    pub fn from_motion(m: &super::Motion) -> Self {
+        Self::rigid(&m.r, &m.t_over_d, &m.n)
+    }
+
+    /// `H = R + a b^T` for a rotation `R` and any vectors `a`, `b` (`t/d` and `n`, or the joint
+    /// estimate's `t^` and `m_i = |t| n_i / d_i`): normalised for the same reason.
+    pub fn rigid(r: &Matrix3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Self {
+        Self(r + a * b.transpose())
+    }
+
+    /// The matrix.
+    pub fn matrix(&self) -> &Matrix3<f64> {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for Homography {
+    type Target = Matrix3<f64>;
+    fn deref(&self) -> &Matrix3<f64> {
+        &self.0
+    }
+}
 
 /// Hartley's conditioning: translate the centroid `c` to the origin, scale the mean distance
 /// to sqrt(2) by `s`, so that `T p = (s (p - c), 1)`.
@@ -17,7 +57,7 @@ struct Conditioning {
 }
 
 impl Conditioning {
-    fn of(points: &[Point2<f64>]) -> Option<Self> {
+    fn of(points: &[Normalized]) -> Option<Self> {
         let n = points.len() as f64;
         let c = points.iter().fold(Vector2::zeros(), |a, p| a + p.coords) / n;
         let mean = points.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
@@ -31,7 +71,7 @@ impl Conditioning {
     }
 
     /// `(x, y)` of `T p` (its third coordinate is 1).
-    fn apply(&self, p: &Point2<f64>) -> Vector2<f64> {
+    fn apply(&self, p: &Normalized) -> Vector2<f64> {
         (p.coords - self.c) * self.s
     }
 
@@ -56,7 +96,7 @@ impl Conditioning {
 /// `None` when the data do not determine `H`: fewer than 4 points, non-finite values, or a
 /// second smallest singular value of `A` below [`DETERMINED`] of the largest (coincident or
 /// collinear points).
-pub fn estimate(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Matrix3<f64>> {
+pub fn estimate(cur: &[Normalized], goal: &[Normalized]) -> Option<Homography> {
     estimate_fit(cur, goal).map(|f| f.h)
 }
 
@@ -64,13 +104,13 @@ pub fn estimate(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Matrix3<f64
 #[derive(Debug, Clone, Copy)]
 pub struct Fit {
     /// `H`, normalised and signed by [`normalize`].
-    pub h: Matrix3<f64>,
+    pub h: Homography,
     /// [`scale_free_det`] of `h`.
     pub det: f64,
 }
 
 /// [`estimate`] with the scale-free determinant of the result.
-pub fn estimate_fit(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Fit> {
+pub fn estimate_fit(cur: &[Normalized], goal: &[Normalized]) -> Option<Fit> {
     if cur.len() < 4 || cur.len() != goal.len() {
         return None;
     }
@@ -94,7 +134,7 @@ pub fn estimate_fit(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Option<Fit> {
     let (h, sigma1) = normalize_scaled(&h, cur, goal)?;
     Some(Fit {
         h,
-        det: h.determinant() / (sigma1 * sigma1 * sigma1),
+        det: h.0.determinant() / (sigma1 * sigma1 * sigma1),
     })
 }
 
@@ -105,8 +145,8 @@ pub const DETERMINED: f64 = 1e-8;
 /// The DLT's null vector from the SVD of the conditioned design matrix (rows of
 /// `b x (H a) = 0`), `None` when it is not determined ([`DETERMINED`]).
 fn svd_null_vector(
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
+    cur: &[Normalized],
+    goal: &[Normalized],
     t1: &Conditioning,
     t2: &Conditioning,
 ) -> Option<SVector<f64, 9>> {
@@ -121,21 +161,18 @@ fn svd_null_vector(
 }
 
 /// Metric normalisation and sign (DESIGN.md): divide by the middle singular value (exactly 1
-/// for `R + t n^T/d`), then make `p*^T H p > 0` summed over the plane's points.
-pub fn normalize(
-    h: &Matrix3<f64>,
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
-) -> Option<Matrix3<f64>> {
+/// for `R + t n^T/d`), then make `p*^T H p > 0` summed over the plane's points. `None` when
+/// that singular value is 0 or not finite.
+pub fn normalize(h: &Matrix3<f64>, cur: &[Normalized], goal: &[Normalized]) -> Option<Homography> {
     normalize_scaled(h, cur, goal).map(|(h, _)| h)
 }
 
 /// [`normalize`], with the largest singular value of the result, `sigma_1 / sigma_2`.
 fn normalize_scaled(
     h: &Matrix3<f64>,
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
-) -> Option<(Matrix3<f64>, f64)> {
+    cur: &[Normalized],
+    goal: &[Normalized],
+) -> Option<(Homography, f64)> {
     let s = singular_values(h);
     if !(s[1] > 0.0 && s[1].is_finite()) {
         return None;
@@ -149,7 +186,7 @@ fn normalize_scaled(
     if side < 0.0 {
         h = -h;
     }
-    Some((h, s[0] / s[1]))
+    Some((Homography(h), s[0] / s[1]))
 }
 
 /// Sorted singular values `sigma_1 >= sigma_2 >= sigma_3`: `sigma_1^2`, `sigma_2^2` are the
@@ -178,7 +215,7 @@ pub fn scale_free_det(h: &Matrix3<f64>) -> f64 {
 }
 
 /// The paper's reprojection error (section 3.1): `sum_k | p*_k/|p*_k| - H p_k/|H p_k| |`.
-pub fn reprojection_error(h: &Matrix3<f64>, cur: &[Point2<f64>], goal: &[Point2<f64>]) -> f64 {
+pub fn reprojection_error(h: &Matrix3<f64>, cur: &[Normalized], goal: &[Normalized]) -> f64 {
     cur.iter()
         .zip(goal)
         .map(|(p, q)| {
@@ -193,8 +230,8 @@ pub fn reprojection_error(h: &Matrix3<f64>, cur: &[Point2<f64>], goal: &[Point2<
 /// `(fx, fy)`.
 pub fn rms_transfer_px(
     h: &Matrix3<f64>,
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
+    cur: &[Normalized],
+    goal: &[Normalized],
     fx: f64,
     fy: f64,
 ) -> f64 {
@@ -207,18 +244,12 @@ pub fn rms_transfer_px(
 }
 
 /// Transfer error of one correspondence in goal-image pixels.
-pub fn transfer_px(h: &Matrix3<f64>, p: &Point2<f64>, q: &Point2<f64>, fx: f64, fy: f64) -> f64 {
+pub fn transfer_px(h: &Matrix3<f64>, p: &Normalized, q: &Normalized, fx: f64, fy: f64) -> f64 {
     squared_transfer_px(h, p, q, fx, fy).sqrt()
 }
 
 /// The square of [`transfer_px`].
-fn squared_transfer_px(
-    h: &Matrix3<f64>,
-    p: &Point2<f64>,
-    q: &Point2<f64>,
-    fx: f64,
-    fy: f64,
-) -> f64 {
+fn squared_transfer_px(h: &Matrix3<f64>, p: &Normalized, q: &Normalized, fx: f64, fy: f64) -> f64 {
     let m = h * Vector3::new(p.x, p.y, 1.0);
     if m.z.abs() < 1e-300 {
         return f64::INFINITY;
@@ -231,8 +262,8 @@ fn squared_transfer_px(
 /// error is below `max(threshold_px, 3 * 1.4826 * MAD)`, keeping at least 4. Survives a
 /// minority of grossly drifting features. `inliers` is a reusable buffer of flags.
 pub fn estimate_robust(
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
+    cur: &[Normalized],
+    goal: &[Normalized],
     fx: f64,
     fy: f64,
     threshold_px: f64,
@@ -278,8 +309,8 @@ pub fn estimate_robust(
 pub struct RobustScratch {
     errors: Vec<f64>,
     sorted: Vec<f64>,
-    cur: Vec<Point2<f64>>,
-    goal: Vec<Point2<f64>>,
+    cur: Vec<Normalized>,
+    goal: Vec<Normalized>,
 }
 
 /// Ratio `sigma_5 / sigma_1` of the 9 x k matrix of stacked `vec(H_i)` (0 for fewer than 5):

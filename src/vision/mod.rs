@@ -12,8 +12,9 @@ mod pipeline;
 pub mod subspace;
 pub mod sym3;
 
+use crate::geometry::Pixel;
 pub use decomposition::{decompose, Motion, Rule, Solutions};
-use nalgebra::Point2;
+pub use homography::Homography;
 pub use pipeline::{Estimate, ObserveStage, Pipeline, Source, VisionError, VisionParams};
 
 /// Per-plane weight components of one step (the rows of `weights.csv`).
@@ -103,11 +104,7 @@ pub const MIN_WEIGHT: f64 = 0.05;
 /// area is summed from the vertex smallest in `(x, y)`, counter-clockwise, so that it does not
 /// depend on the sort direction. `hull` is a reusable buffer; its vertices end
 /// counter-clockwise from `L`.
-pub fn hull_area(
-    points: &[Point2<f64>],
-    order: &mut Vec<usize>,
-    hull: &mut Vec<Point2<f64>>,
-) -> f64 {
+pub fn hull_area(points: &[Pixel], order: &mut Vec<usize>, hull: &mut Vec<Pixel>) -> f64 {
     let n = points.len();
     if n < 3 {
         return 0.0;
@@ -147,7 +144,7 @@ pub fn hull_area(
         }
         order[j] = key;
     }
-    let turn = |o: &Point2<f64>, a: &Point2<f64>, b: &Point2<f64>| (a - o).perp(&(b - o));
+    let turn = |o: &Pixel, a: &Pixel, b: &Pixel| (**a - **o).perp(&(**b - **o));
     let (left, right) = (points[order[0]], points[order[n - 1]]);
     // Lower chain, left to right, then the upper one back from the right.
     hull.clear();
@@ -207,8 +204,8 @@ mod tests {
     /// corners, and an order left from another set of points does not change it.
     #[test]
     fn hull_area_of_a_grid_is_the_area_of_its_corners() {
-        let mut points: Vec<Point2<f64>> = (0..25)
-            .map(|k| Point2::new(10.0 * (k % 5) as f64, 7.0 * (k / 5) as f64))
+        let mut points: Vec<Pixel> = (0..25)
+            .map(|k| Pixel::new(10.0 * (k % 5) as f64, 7.0 * (k / 5) as f64))
             .collect();
         points.push(points[12]);
         points.push(points[0]);
@@ -218,19 +215,19 @@ mod tests {
         points.reverse();
         assert_eq!(hull_area(&points, &mut order, &mut hull), 40.0 * 28.0);
         // A grid whose columns run along the sort direction (equal `u` but for rounding).
-        let sheared: Vec<Point2<f64>> = points
+        let sheared: Vec<Pixel> = points
             .iter()
-            .map(|p| Point2::new(p.x - HULL_SHEAR * p.y, p.y))
+            .map(|p| Pixel::new(p.x - HULL_SHEAR * p.y, p.y))
             .collect();
         let area = hull_area(&sheared, &mut order, &mut hull);
         assert!((area - 40.0 * 28.0).abs() < 1e-9, "{area}");
         // Collinear or coincident points have no area.
-        let line: Vec<Point2<f64>> = (0..6)
-            .map(|k| Point2::new(k as f64, 2.0 * k as f64))
+        let line: Vec<Pixel> = (0..6)
+            .map(|k| Pixel::new(k as f64, 2.0 * k as f64))
             .collect();
         assert_eq!(hull_area(&line, &mut order, &mut hull), 0.0);
         assert_eq!(
-            hull_area(&[Point2::new(1.0, 1.0); 4], &mut order, &mut hull),
+            hull_area(&[Pixel::new(1.0, 1.0); 4], &mut order, &mut hull),
             0.0
         );
     }
@@ -248,9 +245,9 @@ mod tests {
             stale in any::<bool>(),
         ) {
             angles.sort_by(f64::total_cmp);
-            let vertices: Vec<Point2<f64>> = angles
+            let vertices: Vec<Pixel> = angles
                 .iter()
-                .map(|a| Point2::new(320.0 + radius * a.cos(), 240.0 + radius * a.sin()))
+                .map(|a| Pixel::new(320.0 + radius * a.cos(), 240.0 + radius * a.sin()))
                 .collect();
             let n = vertices.len();
             let area = 0.5 * (0..n)
@@ -262,7 +259,7 @@ mod tests {
             for (k, (u, v)) in inside.iter().enumerate() {
                 let (a, b, c) = (vertices[0], vertices[1 + k % (n - 2)], vertices[2 + k % (n - 2)]);
                 let (u, v) = if u + v > 1.0 { (1.0 - u, 1.0 - v) } else { (*u, *v) };
-                points.push(a + (b - a) * u + (c - a) * v);
+                points.push(a + ((b - a) * u + (c - a) * v));
             }
             let len = points.len();
             for i in (1..len).rev() {

@@ -12,7 +12,8 @@
 //! epipole undetermined.
 
 use super::nullspace::Triangle;
-use nalgebra::{Matrix3, Point2, Vector3};
+use crate::geometry::Normalized;
+use nalgebra::{Matrix3, Vector3};
 use std::fmt;
 
 /// Why the virtual-plane homography cannot be estimated.
@@ -45,12 +46,12 @@ impl fmt::Display for ParallaxError {
 #[derive(Debug, Clone, Copy)]
 pub struct VirtualPlane {
     /// The virtual plane's homography, current -> goal.
-    pub h: Matrix3<f64>,
+    pub h: super::Homography,
     /// The epipole in the current image.
     pub epipole: Vector3<f64>,
 }
 
-fn columns(p: &[Point2<f64>; 3]) -> Matrix3<f64> {
+fn columns(p: &[Normalized; 3]) -> Matrix3<f64> {
     Matrix3::from_columns(&[
         Vector3::new(p[0].x, p[0].y, 1.0),
         Vector3::new(p[1].x, p[1].y, 1.0),
@@ -61,10 +62,10 @@ fn columns(p: &[Point2<f64>; 3]) -> Matrix3<f64> {
 /// Estimates the virtual plane through `tri_cur` / `tri_goal` from the other correspondences
 /// `cur` / `goal` (normalised coordinates).
 pub fn virtual_plane(
-    tri_cur: &[Point2<f64>; 3],
-    tri_goal: &[Point2<f64>; 3],
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
+    tri_cur: &[Normalized; 3],
+    tri_goal: &[Normalized; 3],
+    cur: &[Normalized],
+    goal: &[Normalized],
 ) -> Result<VirtualPlane, ParallaxError> {
     if cur.len() < 5 {
         return Err(ParallaxError::TooFewPoints(cur.len()));

@@ -5,17 +5,17 @@ use super::decomposition::{
     choose, compatible_pair, decompose, motion_distance, Motion, Rule, Solutions,
 };
 use super::goal_normal::{GoalNormal, GoalNormalMode};
-use super::homography::{self, RobustScratch};
+use super::homography::{self, Homography, RobustScratch};
 use super::subspace::{
     basin_bound, joint_motion, refine_keep_best, PlaneModel, MAX_JOINT_PLANES, MAX_SEEDS,
     REFINED_SEEDS,
 };
 use super::WeightRow;
 use super::{hull_area, one_sided, MIN_WEIGHT};
-use crate::geometry::Intrinsics;
+use crate::geometry::{Intrinsics, Normalized, Pixel};
 use crate::model::Plane;
 use crate::world::Frame;
-use nalgebra::{Matrix3, Point2};
+use nalgebra::Matrix3;
 use std::fmt;
 
 /// A fit whose scale-free determinant is below this (in magnitude) is invalid: its features
@@ -173,7 +173,7 @@ pub struct Estimate {
 
 #[derive(Debug, Clone, Default)]
 struct PlaneState {
-    h: Option<Matrix3<f64>>,
+    h: Option<Homography>,
     row: WeightRow,
     prev_area: Option<f64>,
     border: f64,
@@ -245,19 +245,19 @@ pub struct Pipeline {
     camera: Intrinsics,
     planes: Vec<PlaneState>,
     feature_ranges: Vec<std::ops::Range<usize>>,
-    cur: Vec<Point2<f64>>,
-    goal: Vec<Point2<f64>>,
-    px: Vec<Point2<f64>>,
-    hull: Vec<Point2<f64>>,
+    cur: Vec<Normalized>,
+    goal: Vec<Normalized>,
+    px: Vec<Pixel>,
+    hull: Vec<Pixel>,
     robust: RobustScratch,
-    vis_cur: Vec<Point2<f64>>,
-    vis_goal: Vec<Point2<f64>>,
+    vis_cur: Vec<Normalized>,
+    vis_goal: Vec<Normalized>,
     tracks: Tracks,
     /// Per plane, the visible solutions of its own homography's decomposition at this step,
     /// where [`Pipeline::plane_motion`] answers from them (None elsewhere).
     solutions: Vec<Option<Solutions>>,
     /// `(H_i, lambda_i)` of the planes with a homography (reused buffer).
-    weighted: Vec<(Matrix3<f64>, f64)>,
+    weighted: Vec<(Homography, f64)>,
     /// Planes of the joint refinement: (plane, correspondence range, weight), their cost
     /// models and their m_i.
     joint_planes: Vec<(usize, std::ops::Range<usize>, f64)>,
@@ -332,7 +332,7 @@ impl Pipeline {
     }
 
     /// The current homography of plane `i`, if it has one.
-    pub fn plane_homography(&self, i: usize) -> Option<&Matrix3<f64>> {
+    pub fn plane_homography(&self, i: usize) -> Option<&Homography> {
         self.planes[i].h.as_ref()
     }
 
@@ -342,13 +342,12 @@ impl Pipeline {
     /// beyond its [`MAX_JOINT_PLANES`] heaviest) the visible solution of the plane's own
     /// decomposition closest to `chosen` (all planes share `R` and the direction of `t`).
     /// Valid after [`Pipeline::update`] in the same step.
-    pub fn plane_motion(&self, i: usize, chosen: &Motion) -> Option<(Matrix3<f64>, Motion)> {
+    pub fn plane_motion(&self, i: usize, chosen: &Motion) -> Option<(Homography, Motion)> {
         let h = self.planes[i].h?;
         if let Some(m) = self.joint_m[i].filter(|m| m.norm() > 0.0) {
             let t_hat = chosen.t_over_d.normalize();
-            let h = chosen.r + t_hat * m.transpose();
             return Some((
-                h,
+                Homography::rigid(&chosen.r, &t_hat, &m),
                 Motion {
                     r: chosen.r,
                     t_over_d: t_hat * m.norm(),
@@ -393,7 +392,7 @@ impl Pipeline {
     pub fn update(
         &mut self,
         frame: &Frame,
-        goal_px: &[Option<Point2<f64>>],
+        goal_px: &[Option<Pixel>],
         dt: f64,
     ) -> Result<Estimate, VisionError> {
         self.observe(frame, goal_px, dt);
@@ -402,7 +401,7 @@ impl Pipeline {
 
     /// The per-plane part of a step: every plane's homography, errors and weights, the bases.
     /// [`Pipeline::estimate`] reads what it leaves.
-    pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>], dt: f64) {
+    pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Pixel>], dt: f64) {
         self.observe_staged(frame, goal_px, dt, |_| {});
     }
 
@@ -411,7 +410,7 @@ impl Pipeline {
     pub fn observe_staged(
         &mut self,
         frame: &Frame,
-        goal_px: &[Option<Point2<f64>>],
+        goal_px: &[Option<Pixel>],
         dt: f64,
         mut done: impl FnMut(ObserveStage),
     ) {
@@ -438,12 +437,12 @@ impl Pipeline {
                 let mut h = Matrix3::zeros();
                 for p in &self.planes {
                     if let (Some(hi), true) = (p.h, p.row.lambda > 0.0) {
-                        h += hi * p.row.lambda;
+                        h += *hi * p.row.lambda;
                     }
                 }
                 (h, self.params.joint)
             }
-            Source::Plane(i) => (self.planes[i].h.unwrap_or_else(Matrix3::zeros), false),
+            Source::Plane(i) => (self.planes[i].h.map_or_else(Matrix3::zeros, |h| *h), false),
         };
         // Fused: at least one plane the weights accept (a fading share of rejected planes
         // alone is no estimate).
@@ -792,7 +791,7 @@ impl Pipeline {
     /// The first stage of [`Pipeline::observe`]: every plane's correspondences
     /// (normalised coordinates, measured now and in the goal image) and, from 4 of them, its
     /// homography by the DLT, scaled, signed and with its scale-free determinant.
-    fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Point2<f64>>]) {
+    fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Pixel>]) {
         self.cur.clear();
         self.goal.clear();
         self.px.clear();
@@ -855,7 +854,7 @@ impl Pipeline {
                 .iter()
                 .fold(nalgebra::Vector2::zeros(), |a, p| a + p.coords)
                 / px.len() as f64;
-            state.border = cam.border_distance(&centroid.into());
+            state.border = cam.border_distance(&Pixel::new(centroid.x, centroid.y));
             let area = hull_area(px, &mut state.hull_order, &mut self.hull);
             // Relative rate (A_k - A_k-1) / (A_k-1 dt), low-passed over `area_smoothing_s` so
             // that a persistent decrease (occlusion or exit coming) counts, not one lost point.

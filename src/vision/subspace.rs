@@ -17,22 +17,24 @@
 
 use super::decomposition::Motion;
 use super::gram::{contract_inner, contract_kron, Blocks, Gram};
+use super::Homography;
 use super::MIN_WEIGHT;
-use nalgebra::{Matrix2, Matrix3, Matrix3x2, Point2, SMatrix, SVector, Vector2, Vector3};
+use crate::geometry::Normalized;
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, SMatrix, SVector, Vector2, Vector3};
 
 /// The shared motion of weighted homographies `(H_i, lambda_i)` whose weighted sum is `h_res`
 /// (planes with `lambda_i` below [`MIN_WEIGHT`] ignored);
 /// `points` (current view) fixes the sign of the normal. `None` when the planes do not
 /// determine the translation direction (one plane, parallel planes, no translation).
 pub fn joint_motion(
-    planes: &[(Matrix3<f64>, f64)],
+    planes: &[(Homography, f64)],
     h_res: &Matrix3<f64>,
-    points: &[Point2<f64>],
+    points: &[Normalized],
 ) -> Option<Motion> {
     let mut scatter = Matrix3::zeros();
     let mut count = 0;
     for (h, l) in planes.iter().filter(|(_, l)| *l >= MIN_WEIGHT) {
-        let d = h - h_res;
+        let d = **h - h_res;
         scatter += d * d.transpose() * *l;
         count += 1;
     }
@@ -114,14 +116,14 @@ pub struct PlaneModel {
 impl PlaneModel {
     /// The model of the correspondences `(cur, goal)` (normalised, `goal ~ H cur`) around `h0`,
     /// weighted by `weight`.
-    pub fn new(h0: &Matrix3<f64>, cur: &[Point2<f64>], goal: &[Point2<f64>], weight: f64) -> Self {
+    pub fn new(h0: &Homography, cur: &[Normalized], goal: &[Normalized], weight: f64) -> Self {
         let mut f = Gram::default();
         let (mut g0, mut g1, mut g2) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
         let mut c0 = 0.0;
         let mut points = 0;
         for (p, q) in cur.iter().zip(goal) {
             let pv = Vector3::new(p.x, p.y, 1.0);
-            let y = h0 * pv;
+            let y = h0.matrix() * pv;
             if y.z.abs() < 1e-12 {
                 continue;
             }

@@ -6,6 +6,7 @@ mod sensor;
 pub use render::{Picture, Renderer, PALETTE_LEN, PLANE_COLORS};
 pub use sensor::{Frame, Sensor};
 
+use crate::geometry::Pixel;
 use crate::geometry::{Intrinsics, Pose};
 use crate::model::{Feature, Plane};
 use nalgebra::{Matrix3, Point2, Vector3};
@@ -14,7 +15,7 @@ use nalgebra::{Matrix3, Point2, Vector3};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Sight {
     /// In view and not hidden: its exact pixel.
-    Measured(Point2<f64>),
+    Measured(Pixel),
     /// Behind the camera or outside the image.
     OutOfView,
     /// In the image but on its plane's hidden side or behind another polygon.
@@ -184,7 +185,7 @@ impl World {
     /// the plane is two-sided), or hidden by another polygon on the line of sight.
     /// For a single feature: to observe many from one pose, prepare the [`Viewpoint`] once
     /// ([`World::viewpoint`]) and call [`World::observe_from`].
-    pub fn observe(&self, world_from_camera: &Pose, f: usize) -> Option<Point2<f64>> {
+    pub fn observe(&self, world_from_camera: &Pose, f: usize) -> Option<Pixel> {
         self.observe_from(&self.viewpoint(world_from_camera), f)
     }
 
@@ -200,7 +201,7 @@ impl World {
     }
 
     /// [`World::observe`] from a prepared viewpoint.
-    pub fn observe_from(&self, view: &Viewpoint, f: usize) -> Option<Point2<f64>> {
+    pub fn observe_from(&self, view: &Viewpoint, f: usize) -> Option<Pixel> {
         match self.classify_from(view, f) {
             Sight::Measured(px) => Some(px),
             Sight::OutOfView | Sight::Hidden => None,

@@ -2,9 +2,10 @@
 //! or mean-reverting with `[noise] drift_time_constant_s`).
 
 use super::{Viewpoint, World};
+use crate::geometry::Pixel;
 use crate::geometry::Pose;
 use crate::model::Noise;
-use nalgebra::{Point2, Vector2};
+use nalgebra::Vector2;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -13,9 +14,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 #[derive(Debug, Clone, Default)]
 pub struct Frame {
     /// Exact pixel of each measured feature (`None`: not measured at this step).
-    pub true_px: Vec<Option<Point2<f64>>>,
+    pub true_px: Vec<Option<Pixel>>,
     /// Measured pixel: `true_px` + drift + white noise.
-    pub measured_px: Vec<Option<Point2<f64>>>,
+    pub measured_px: Vec<Option<Pixel>>,
     /// Number of measured features.
     pub visible: usize,
     /// Per feature, whether it is out of view (behind the camera or outside the image).
@@ -73,7 +74,7 @@ impl Sensor {
     }
 
     /// The goal image: exact projection at the goal pose, plus white noise when `goal_noise`.
-    pub fn goal_image(&mut self, world: &World, goal: &Pose) -> Vec<Option<Point2<f64>>> {
+    pub fn goal_image(&mut self, world: &World, goal: &Pose) -> Vec<Option<Pixel>> {
         let view = world.viewpoint(goal);
         (0..world.features().len())
             .map(|f| {

@@ -3,6 +3,7 @@
 use crate::common;
 
 use servo::batch::{self, BatchOptions};
+use servo::geometry::Pixel;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -195,10 +196,8 @@ fn every_row_of_runs_csv_has_its_runs_reason() {
 
 /// Whether some 4 of the pixel pairs are in general position in both images: every triangle
 /// of the 4 at least 1 px^2 (no three on a line), so that they determine a homography.
-fn general_position(pairs: &[(nalgebra::Point2<f64>, nalgebra::Point2<f64>)]) -> bool {
-    let area = |a: &nalgebra::Point2<f64>, b: &nalgebra::Point2<f64>, c: &nalgebra::Point2<f64>| {
-        0.5 * (b - a).perp(&(c - a)).abs()
-    };
+fn general_position(pairs: &[(Pixel, Pixel)]) -> bool {
+    let area = |a: &Pixel, b: &Pixel, c: &Pixel| 0.5 * (*b - *a).perp(&(*c - *a)).abs();
     let n = pairs.len();
     let triangle = |i: usize, j: usize, k: usize| {
         area(&pairs[i].0, &pairs[j].0, &pairs[k].0) >= 1.0

@@ -3,6 +3,7 @@
 use crate::common;
 
 use servo::control::{make_controller, Diagnostics, LawKind};
+use servo::geometry::Pixel;
 use servo::scene::Scene;
 use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
 use servo::world::{Frame, Sensor};
@@ -12,7 +13,7 @@ use servo::world::{Frame, Sensor};
 struct Log {
     twists: Vec<nalgebra::Vector6<f64>>,
     feature: usize,
-    path: Vec<(nalgebra::Point2<f64>, nalgebra::Point2<f64>)>,
+    path: Vec<(Pixel, Pixel)>,
 }
 
 impl Recorder for Log {
@@ -88,11 +89,11 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Largest distance of an image path from the segment between its ends.
-fn straightness(path: &[(nalgebra::Point2<f64>, nalgebra::Point2<f64>)]) -> f64 {
+fn straightness(path: &[(Pixel, Pixel)]) -> f64 {
     let (a, g) = (path[0].0, path[0].1);
     let ab = g - a;
     path.iter()
-        .map(|(p, _)| ab.perp(&(p - a)).abs() / ab.norm())
+        .map(|(p, _)| ab.perp(&(*p - a)).abs() / ab.norm())
         .fold(0.0, f64::max)
 }
 
@@ -101,7 +102,7 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
     let scene = common::shipped("paper-fig5.toml");
     // The proposed law's reference point: seen at the start, goal pixel nearest the centre.
     let world = scene.world();
-    let centre = nalgebra::Point2::new(scene.camera.cx, scene.camera.cy);
+    let centre = Pixel::new(scene.camera.cx, scene.camera.cy);
     let reference = (0..scene.features.len())
         .filter(|&f| world.observe(&scene.start, f).is_some())
         .min_by(|&a, &b| {

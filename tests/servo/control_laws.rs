@@ -1,10 +1,10 @@
 //! The control laws' formulas against finite differences of the true motion.
 
-use nalgebra::{Point2, Vector3};
+use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use servo::control::point_rotation;
-use servo::geometry::Twist;
+use servo::geometry::{Normalized, Twist};
 
 #[test]
 fn point_rotation_moves_the_point_straight_to_its_goal() {
@@ -15,8 +15,8 @@ fn point_rotation_moves_the_point_straight_to_its_goal() {
             rng.gen_range(-0.4..0.4),
             rng.gen_range(0.3..3.0),
         );
-        let x = Point2::new(p.x / p.z, p.y / p.z);
-        let goal = Point2::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3));
+        let x = Normalized::new(p.x / p.z, p.y / p.z);
+        let goal = Normalized::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3));
         let v = Vector3::new(
             rng.gen_range(-1.0..1.0),
             rng.gen_range(-1.0..1.0),

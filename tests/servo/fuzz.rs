@@ -3,9 +3,10 @@
 
 use crate::common;
 
-use nalgebra::{Matrix3, Point2};
+use nalgebra::Matrix3;
 use proptest::prelude::*;
 use servo::control::{make_controller, LawKind};
+use servo::geometry::{Normalized, Pixel};
 use servo::scene::Scene;
 use servo::vision::homography::estimate;
 use servo::vision::parallax::virtual_plane;
@@ -146,8 +147,8 @@ proptest! {
     fn arbitrary_correspondences_never_panic(points in prop::collection::vec(
         (prop::sample::select(vec![0.0, 1.0, -1.0, 1e-300, 1e300, f64::NAN, f64::INFINITY, 0.5, -0.25]), -2.0..2.0f64,
          prop::sample::select(vec![0.0, 1.0, -1.0, 1e-300, 1e300, f64::NAN, 0.5, 0.3]), -2.0..2.0f64, any::<bool>()), 0..30)) {
-        let cur: Vec<Point2<f64>> = points.iter().map(|p| Point2::new(if p.4 { p.0 } else { p.1 }, p.1)).collect();
-        let goal: Vec<Point2<f64>> = points.iter().map(|p| Point2::new(if p.4 { p.2 } else { p.3 }, p.3)).collect();
+        let cur: Vec<Normalized> = points.iter().map(|p| Normalized::new(if p.4 { p.0 } else { p.1 }, p.1)).collect();
+        let goal: Vec<Normalized> = points.iter().map(|p| Normalized::new(if p.4 { p.2 } else { p.3 }, p.3)).collect();
         if let Some(h) = estimate(&cur, &goal) {
             prop_assert!(h.iter().all(|v| v.is_finite()));
             for m in decompose(&h).visible(&cur, &goal).iter() {
@@ -171,10 +172,10 @@ proptest! {
     fn arbitrary_frames_never_panic(pixels in prop::collection::vec(prop::option::of((-1e6..1e6f64, -1e6..1e6f64)), 79)) {
         let scene = common::shipped("paper-fig4.toml");
         let world = scene.world();
-        let goal: Vec<Option<Point2<f64>>> = (0..world.features().len()).map(|f| world.observe(&scene.goal, f)).collect();
+        let goal: Vec<Option<Pixel>> = (0..world.features().len()).map(|f| world.observe(&scene.goal, f)).collect();
         let mut frame = Frame::with_features(world.features().len());
         for (f, p) in pixels.iter().enumerate() {
-            frame.measured_px[f] = p.map(|(u, v)| Point2::new(u, v));
+            frame.measured_px[f] = p.map(|(u, v)| Pixel::new(u, v));
             frame.true_px[f] = frame.measured_px[f];
         }
         let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
@@ -189,8 +190,8 @@ proptest! {
 #[test]
 fn regression_point_rotation_with_a_non_finite_point() {
     let w = servo::control::point_rotation(
-        &Point2::new(f64::NAN, 0.1),
-        &Point2::new(0.0, 0.0),
+        &Normalized::new(f64::NAN, 0.1),
+        &Normalized::new(0.0, 0.0),
         1.0,
         &nalgebra::Vector3::new(0.1, 0.0, 0.0),
         0.0,
@@ -205,12 +206,12 @@ fn regression_point_rotation_with_a_non_finite_point() {
 fn regression_pipeline_with_absurd_pixels() {
     let scene = common::shipped("paper-fig4.toml");
     let world = scene.world();
-    let goal: Vec<Option<Point2<f64>>> = (0..world.features().len())
+    let goal: Vec<Option<Pixel>> = (0..world.features().len())
         .map(|f| world.observe(&scene.goal, f))
         .collect();
     let mut frame = Frame::with_features(world.features().len());
     for f in 0..world.features().len() {
-        let p = Point2::new(
+        let p = Pixel::new(
             -286813.93791627453 * (1.0 + f as f64 * 1e-3),
             812669.3806319108 - f as f64 * 7.0,
         );
@@ -229,16 +230,16 @@ fn regression_pipeline_with_absurd_pixels() {
 #[test]
 fn regression_degenerate_points_decompose_to_finite_solutions_or_none() {
     let cur = [
-        Point2::new(-1.167969384634127, -1.167969384634127),
-        Point2::new(0.0, 0.0),
-        Point2::new(1.0, 0.22454892227779144),
-        Point2::new(0.0, 0.3),
+        Normalized::new(-1.167969384634127, -1.167969384634127),
+        Normalized::new(0.0, 0.0),
+        Normalized::new(1.0, 0.22454892227779144),
+        Normalized::new(0.0, 0.3),
     ];
     let goal = [
-        Point2::new(-0.230313593597402, -0.230313593597402),
-        Point2::new(0.16733443704238324, 0.16733443704238324),
-        Point2::new(0.5, -0.21712051563244247),
-        Point2::new(0.0, 0.3),
+        Normalized::new(-0.230313593597402, -0.230313593597402),
+        Normalized::new(0.16733443704238324, 0.16733443704238324),
+        Normalized::new(0.5, -0.21712051563244247),
+        Normalized::new(0.0, 0.3),
     ];
     if let Some(h) = estimate(&cur, &goal) {
         for m in decompose(&h).iter() {

@@ -18,7 +18,7 @@ proptest! {
         p in (-0.8..0.8f64, -0.6..0.6f64, 0.2..5.0f64), v in vec3(1.0), w in vec3(1.0),
     ) {
         let p = Vector3::new(p.0 * p.2, p.1 * p.2, p.2);
-        let x = Point2::new(p.x / p.z, p.y / p.z);
+        let x = servo::geometry::Normalized::new(p.x / p.z, p.y / p.z);
         let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w.z);
         let want = crate::common::image_velocity(&p, &xi);
         let got = servo::geometry::point_interaction(&x, p.z) * xi;
@@ -74,7 +74,7 @@ proptest! {
         let m = cam.to_normalized(&px);
         prop_assert!((Vector3::new(m.x, m.y, 1.0) * z - p).norm() < 1e-12 * (1.0 + p.norm()));
         let k = cam.k() * Vector3::new(x / z, y / z, 1.0);
-        prop_assert!((Point2::new(k.x, k.y) - px).norm() < 1e-9);
+        prop_assert!((Point2::new(k.x, k.y) - *px).norm() < 1e-9);
     }
 }
 

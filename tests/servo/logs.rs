@@ -1001,7 +1001,7 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
         let sign = if v < 0.0 && n != 0 { "-" } else { "" };
         format!("{sign}{}.{:06}", n / 1_000_000, n % 1_000_000)
     }
-    fn pixel(p: Option<nalgebra::Point2<f64>>) -> [String; 2] {
+    fn pixel(p: Option<servo::geometry::Pixel>) -> [String; 2] {
         p.map_or([String::new(), String::new()], |p| [micro(p.x), micro(p.y)])
     }
 

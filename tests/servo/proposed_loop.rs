@@ -13,7 +13,7 @@ use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
 /// between its start and goal pixels.
 struct PointPath {
     feature: usize,
-    start: Option<nalgebra::Point2<f64>>,
+    start: Option<servo::geometry::Pixel>,
     max_dev: f64,
 }
 
@@ -52,7 +52,7 @@ fn run(scene: &Scene, law: LawKind) -> Outcome {
 /// pixel nearest the principal point.
 fn reference_feature(s: &Scene) -> usize {
     let world = s.world();
-    let centre = nalgebra::Point2::new(s.camera.cx, s.camera.cy);
+    let centre = servo::geometry::Pixel::new(s.camera.cx, s.camera.cy);
     (0..s.features.len())
         .filter(|&f| world.observe(&s.start, f).is_some())
         .min_by(|&a, &b| {

@@ -4,7 +4,7 @@
 
 use crate::common;
 
-use nalgebra::{Point2, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use servo::geometry::Pose;
 use servo::scene::Scene;
@@ -14,7 +14,9 @@ use servo::world::PLANE_COLORS;
 /// rounding could decide it (the ray within 1e-7 of the depth of a polygon edge, or two
 /// surfaces at depths within 1e-5 of each other).
 fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
-    let m = scene.camera.to_normalized(&Point2::new(u, v));
+    let m = scene
+        .camera
+        .to_normalized(&servo::geometry::Pixel::new(u, v));
     let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
     let centre = pose.translation.vector;
     let mut hits = vec![];

@@ -202,7 +202,7 @@ fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk
             }
             for (m, t) in frame.measured_px.iter().zip(&frame.true_px) {
                 if let (Some(m), Some(t)) = (m, t) {
-                    let d = m - t;
+                    let d = *m - *t;
                     sum2 += d.x * d.x + d.y * d.y;
                     count += 2;
                 }

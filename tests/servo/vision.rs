@@ -2,10 +2,11 @@
 
 use crate::common;
 
-use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use servo::geometry::Normalized;
 use servo::vision::decomposition::{compatible_pair, decompose, motion_distance, Motion};
 use servo::vision::homography::{
     estimate, rank4_residual, reprojection_error, rms_transfer_px, scale_free_det,
@@ -68,20 +69,20 @@ impl Case {
 
     /// The point of the plane on the current ray `m` (`m.z = 1`): its depths in the current
     /// and goal views, and its normalised goal pixel.
-    fn view(&self, m: &Vector3<f64>) -> (f64, f64, Point2<f64>) {
+    fn view(&self, m: &Vector3<f64>) -> (f64, f64, Normalized) {
         let z = self.d / self.n.dot(m);
         let q = self.r * (m * z) + self.t;
-        (z, q.z, Point2::new(q.x / q.z, q.y / q.z))
+        (z, q.z, Normalized::new(q.x / q.z, q.y / q.z))
     }
 
     /// `count` points on the plane, in front of both cameras: normalised (current, goal) pairs.
-    fn points(&self, rng: &mut ChaCha8Rng, count: usize) -> (Vec<Point2<f64>>, Vec<Point2<f64>>) {
+    fn points(&self, rng: &mut ChaCha8Rng, count: usize) -> (Vec<Normalized>, Vec<Normalized>) {
         let (mut cur, mut goal) = (Vec::new(), Vec::new());
         while cur.len() < count {
             let m = Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3), 1.0);
             let (z, z_goal, g) = self.view(&m);
             if z > 0.1 && z_goal > 0.1 {
-                cur.push(Point2::new(m.x, m.y));
+                cur.push(Normalized::new(m.x, m.y));
                 goal.push(g);
             }
         }
@@ -101,6 +102,39 @@ fn dir_err_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
         .to_degrees()
 }
 
+/// A `Homography` is normalised and signed however it is built: from a motion (its middle
+/// singular value is 1, nalgebra's SVD to 1e-12, and `p*^T H p > 0` at the plane's points in
+/// front of both cameras), and by `normalize` from any non-zero multiple of the true matrix
+/// (the same matrix back, to 1e-12 of its norm), over 1,000 random view pairs and planes.
+#[test]
+fn a_homography_is_normalised_and_signed_however_it_is_built() {
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for _ in 0..1000 {
+        let case = Case::random(&mut rng);
+        let h = servo::vision::Homography::from_motion(&case.motion());
+        let s = h.matrix().svd(false, false).singular_values;
+        let mut s: Vec<f64> = s.iter().copied().collect();
+        s.sort_by(f64::total_cmp);
+        assert!((s[1] - 1.0).abs() < 1e-12, "middle singular value {}", s[1]);
+        assert!((h.matrix() - case.h()).norm() < 1e-12 * case.h().norm());
+        let (cur, goal) = case.points(&mut rng, 6);
+        for (p, q) in cur.iter().zip(&goal) {
+            let side = q.to_homogeneous().dot(&(h.matrix() * p.to_homogeneous()));
+            assert!(
+                side > 0.0,
+                "a point in front of both cameras on the wrong side"
+            );
+        }
+        let k = rng.gen_range(0.01..100.0) * if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+        let back = servo::vision::homography::normalize(&(case.h() * k), &cur, &goal).unwrap();
+        assert!(
+            (back.matrix() - case.h()).norm() < 1e-12 * case.h().norm(),
+            "k = {k}"
+        );
+    }
+    assert!(servo::vision::homography::normalize(&Matrix3::zeros(), &[], &[]).is_none());
+}
+
 #[test]
 fn dlt_recovers_the_true_homography_noise_free() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -108,7 +142,7 @@ fn dlt_recovers_the_true_homography_noise_free() {
         let case = Case::random(&mut rng);
         let count = rng.gen_range(4..30);
         let (cur, goal) = case.points(&mut rng, count);
-        let Some(h) = estimate(&cur, &goal) else {
+        let Some(h) = estimate(&cur, &goal).map(|h| *h) else {
             continue; // four random points can be nearly collinear: rejected, not wrong
         };
         let truth = case.h();
@@ -123,7 +157,7 @@ fn dlt_recovers_the_true_homography_noise_free() {
 
 /// Hartley's conditioning of points, written independently of the library: the centroid to the
 /// origin, the mean distance to sqrt(2).
-fn hartley(pts: &[Point2<f64>]) -> Matrix3<f64> {
+fn hartley(pts: &[Normalized]) -> Matrix3<f64> {
     let n = pts.len() as f64;
     let c = pts.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
     let mean = pts.iter().map(|p| (p.coords - c).norm()).sum::<f64>() / n;
@@ -134,7 +168,7 @@ fn hartley(pts: &[Point2<f64>]) -> Matrix3<f64> {
 /// The textbook DLT, written independently of the library: Hartley conditioning, the stacked
 /// 2n x 9 system, its right singular vector of the smallest singular value (dense SVD),
 /// then the same metric normalisation (middle singular value 1) and sign.
-fn reference_dlt(cur: &[Point2<f64>], goal: &[Point2<f64>]) -> Matrix3<f64> {
+fn reference_dlt(cur: &[Normalized], goal: &[Normalized]) -> Matrix3<f64> {
     let (t1, t2) = (hartley(cur), hartley(goal));
     let mut a = nalgebra::DMatrix::<f64>::zeros(2 * cur.len(), 9);
     for (k, (p, q)) in cur.iter().zip(goal).enumerate() {
@@ -193,7 +227,7 @@ fn dlt_equals_the_svd_of_the_stacked_system_under_noise() {
         let Some(fit) = servo::vision::homography::estimate_fit(&cur, &goal) else {
             continue;
         };
-        let h = fit.h;
+        let h = *fit.h;
         assert!(
             (fit.det - scale_free_det(&h)).abs() < 1e-12,
             "the fit's determinant is H's"
@@ -223,7 +257,7 @@ fn dlt_error_shrinks_with_more_points_under_noise() {
                 *q += nalgebra::Vector2::new(a, b) * sigma;
             }
             let h = estimate(&cur, &goal).unwrap();
-            total += (h - case.h()).norm();
+            total += (*h - case.h()).norm();
         }
         total / 300.0
     };
@@ -248,7 +282,7 @@ fn homographies_of_one_view_pair_have_rank_four() {
         for _ in 0..6 {
             let other = case.other_plane(&mut rng);
             let (cur, goal) = other.points(&mut rng, 12);
-            hs.push(estimate(&cur, &goal).unwrap() * rng.gen_range(-3.0..3.0));
+            hs.push(*estimate(&cur, &goal).unwrap() * rng.gen_range(-3.0..3.0));
         }
         assert!(
             rank4_residual(&hs) < 1e-10,
@@ -327,7 +361,7 @@ fn convex_combinations_of_normalised_homographies_decompose_to_the_truth_and_kee
             .iter()
             .map(|p| {
                 let (c, g) = p.points(&mut rng, 8);
-                estimate(&c, &g).unwrap()
+                *estimate(&c, &g).unwrap()
             })
             .collect();
         let fused: Matrix3<f64> = hs.iter().zip(&w).map(|(h, l)| h * *l).sum();
@@ -353,7 +387,7 @@ fn convex_combinations_of_normalised_homographies_decompose_to_the_truth_and_kee
             .zip(&w)
             .map(|(h, l)| h / h.norm() * *l * if rng.gen_bool(0.5) { 1.0 } else { -1.0 })
             .sum();
-        let raw = servo::vision::homography::normalize(&raw, &[], &[]).unwrap();
+        let raw = *servo::vision::homography::normalize(&raw, &[], &[]).unwrap();
         let scale = if (raw - base.r).norm() < (raw + base.r).norm() {
             1.0
         } else {
@@ -464,7 +498,7 @@ fn reprojection_errors_vanish_for_the_truth_and_grow_with_noise() {
         assert!(rms_transfer_px(&case.h(), &cur, &goal, 800.0, 800.0) < 1e-9);
         // Shift one goal point by 2 px: the RMS transfer error of the true H is 2/sqrt(20) px.
         let mut moved = goal.clone();
-        moved[0].x += 2.0 / 800.0;
+        moved[0] += nalgebra::Vector2::new(2.0 / 800.0, 0.0);
         let rms = rms_transfer_px(&case.h(), &cur, &moved, 800.0, 800.0);
         assert!((rms - 2.0 / 20f64.sqrt()).abs() < 1e-9, "{rms}");
         // 2 px at f = 800 is 2.5e-3 in the image plane; on the unit sphere at least a quarter.
@@ -746,7 +780,7 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
             scene.camera.to_normalized(&goal_px[f].unwrap()),
         );
         let y = h * Vector3::new(p.x, p.y, 1.0);
-        let err = (Point2::new(y.x / y.z, y.y / y.z) - q).norm();
+        let err = (Normalized::new(y.x / y.z, y.y / y.z) - q).norm();
         assert!(err < 1e-9, "feature {f}: transfer error {err:e}");
     }
 }
@@ -778,12 +812,12 @@ fn joint_refinement_reaches_the_least_squares_optimum() {
             ranges.push((start..cur.len(), 1.0));
             planes.push(c);
         }
-        let h_res: Matrix3<f64> = hs.iter().map(|(h, l)| h * *l).sum();
+        let h_res: Matrix3<f64> = hs.iter().map(|(h, l)| h.matrix() * *l).sum();
         let init = joint_motion(&hs, &h_res, &cur).unwrap();
         let t_hat = init.t_over_d.normalize();
         let mut m: Vec<Vector3<f64>> = hs
             .iter()
-            .map(|(h, _)| (h - init.r).transpose() * t_hat)
+            .map(|(h, _)| (h.matrix() - init.r).transpose() * t_hat)
             .collect();
         let models: Vec<PlaneModel> = ranges
             .iter()
@@ -836,8 +870,8 @@ fn virtual_parallax_recovers_the_virtual_plane_and_the_epipole() {
             let p = m * rng.gen_range(1.0..3.0);
             let q = case.r * p + case.t;
             if q.z > 0.2 {
-                cur.push(Point2::new(m.x, m.y));
-                goal.push(Point2::new(q.x / q.z, q.y / q.z));
+                cur.push(Normalized::new(m.x, m.y));
+                goal.push(Normalized::new(q.x / q.z, q.y / q.z));
                 pts.push(p);
             }
         }
@@ -853,7 +887,7 @@ fn virtual_parallax_recovers_the_virtual_plane_and_the_epipole() {
         let truth = truth / servo::vision::homography::singular_values(&truth)[1];
         match virtual_plane(&tri_c, &tri_g, &cur[3..], &goal[3..]) {
             Ok(vp) => {
-                errors.push((vp.h - truth).norm() / truth.norm());
+                errors.push((*vp.h - truth).norm() / truth.norm());
                 // The epipole in the current image is the goal centre seen from the current
                 // camera: -R^T t, up to sign.
                 let e_true = -(case.r.transpose() * case.t).normalize();
@@ -1026,7 +1060,7 @@ fn degenerate_correspondences_give_no_homography() {
         let (mut cur, mut goal) = (vec![], vec![]);
         for k in 0..count {
             let m = a + dir * (0.05 * k as f64 - 0.1);
-            cur.push(Point2::new(m.x, m.y));
+            cur.push(Normalized::new(m.x, m.y));
             goal.push(case.view(&m).2);
         }
         assert!(
@@ -1036,7 +1070,7 @@ fn degenerate_correspondences_give_no_homography() {
         // Four on the line and one off it: still a one-parameter family.
         if count == 4 {
             let m = a + Vector3::new(-dir.y, dir.x, 0.0) * 0.1;
-            cur.push(Point2::new(m.x, m.y));
+            cur.push(Normalized::new(m.x, m.y));
             goal.push(case.view(&m).2);
             assert!(
                 estimate(&cur, &goal).is_none(),
@@ -1046,12 +1080,12 @@ fn degenerate_correspondences_give_no_homography() {
     }
     // Exactly on the line y = 0 in both views (exact zeros in the normal matrix).
     for count in 4..12 {
-        let cur: Vec<Point2<f64>> = (0..count)
-            .map(|k| Point2::new(-0.3 + 0.07 * k as f64, 0.0))
+        let cur: Vec<Normalized> = (0..count)
+            .map(|k| Normalized::new(-0.3 + 0.07 * k as f64, 0.0))
             .collect();
-        let goal: Vec<Point2<f64>> = cur
+        let goal: Vec<Normalized> = cur
             .iter()
-            .map(|p| Point2::new((1.1 * p.x + 0.05) / (0.2 * p.x + 1.0), 0.0))
+            .map(|p| Normalized::new((1.1 * p.x + 0.05) / (0.2 * p.x + 1.0), 0.0))
             .collect();
         assert!(
             estimate(&cur, &goal).is_none(),
@@ -1081,11 +1115,11 @@ fn visible_keeps_the_solutions_with_fewest_points_behind_counted_one_by_one() {
         };
         // Points over a wide field, some beyond the planes' horizons: the counts differ.
         for _ in 0..4 {
-            cur.push(Point2::new(
+            cur.push(Normalized::new(
                 rng.gen_range(-4.0..4.0),
                 rng.gen_range(-4.0..4.0),
             ));
-            goal.push(Point2::new(
+            goal.push(Normalized::new(
                 rng.gen_range(-4.0..4.0),
                 rng.gen_range(-4.0..4.0),
             ));
@@ -1094,7 +1128,7 @@ fn visible_keeps_the_solutions_with_fewest_points_behind_counted_one_by_one() {
         let failures = |m: &Motion| {
             let side = (m.r + m.t_over_d * m.n.transpose()).determinant().signum();
             let behind =
-                |n: Vector3<f64>, p: &Point2<f64>| n.dot(&Vector3::new(p.x, p.y, 1.0)) <= 0.0;
+                |n: Vector3<f64>, p: &Normalized| n.dot(&Vector3::new(p.x, p.y, 1.0)) <= 0.0;
             cur.iter().filter(|p| behind(m.n, p)).count()
                 + goal.iter().filter(|q| behind(m.r * m.n * side, q)).count()
         };
@@ -1123,8 +1157,8 @@ fn visible_keeps_the_solutions_with_fewest_points_behind_counted_one_by_one() {
 /// conditioning, the rows `[a^T, 0, -x a^T]`, `[0, a^T, -y a^T]` of `b x (H a) = 0`), with the
 /// conditionings `(T1, T2)`.
 fn design_matrix(
-    cur: &[Point2<f64>],
-    goal: &[Point2<f64>],
+    cur: &[Normalized],
+    goal: &[Normalized],
 ) -> (nalgebra::DMatrix<f64>, Matrix3<f64>, Matrix3<f64>) {
     let (t1, t2) = (hartley(cur), hartley(goal));
     let mut a = nalgebra::DMatrix::<f64>::zeros(2 * cur.len().max(5), 9);
@@ -1210,7 +1244,7 @@ fn dlt_matches_an_svd_reference_on_thin_strips_four_points_and_near_collinear_se
                 StandardNormal.sample(&mut rng),
                 StandardNormal.sample(&mut rng),
             );
-            cur.push(Point2::new(m.x, m.y));
+            cur.push(Normalized::new(m.x, m.y));
             goal.push(g + nalgebra::Vector2::new(a, b) * (noise / f));
         }
         if !in_front {
@@ -1268,7 +1302,7 @@ fn dlt_matches_an_svd_reference_on_thin_strips_four_points_and_near_collinear_se
             continue;
         };
         // Our H in the reference's conditioned coordinates, as a unit 9-vector.
-        let hc = t2 * h * t1.try_inverse().unwrap();
+        let hc = t2 * *h * t1.try_inverse().unwrap();
         let hv = nalgebra::DVector::from_row_slice(&[
             hc[(0, 0)],
             hc[(0, 1)],
@@ -1360,7 +1394,7 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
                         StandardNormal.sample(&mut rng),
                         StandardNormal.sample(&mut rng),
                     );
-                    a.push(Point2::new(m.x, m.y));
+                    a.push(Normalized::new(m.x, m.y));
                     b.push(g + nalgebra::Vector2::new(x, y) * sigma);
                 }
             }
@@ -1376,12 +1410,12 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
         }
         let planes = hs.len();
         hs.iter_mut().for_each(|h| h.1 = 1.0 / planes as f64);
-        let h_res: Matrix3<f64> = hs.iter().map(|(h, l)| h * *l).sum();
+        let h_res: Matrix3<f64> = hs.iter().map(|(h, l)| h.matrix() * *l).sum();
         let mut seeds = vec![];
         match joint_motion(&hs, &h_res, &all_cur) {
             Some(init) => seeds.push((init.r, init.t_over_d.normalize())),
             None => {
-                for h in std::iter::once(&h_res).chain(hs.iter().map(|(h, _)| h)) {
+                for h in std::iter::once(&h_res).chain(hs.iter().map(|(h, _)| h.matrix())) {
                     for s in decompose(h).visible(&all_cur, &all_goal).iter() {
                         if s.t_over_d.norm() > 1e-12 {
                             seeds.push((s.r, s.t_over_d.normalize()));

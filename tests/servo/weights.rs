@@ -207,7 +207,7 @@ fn a_degenerate_plane_gets_no_share_of_the_fused_homography() {
 /// and that pose's frame.
 struct View {
     scene: servo::scene::Scene,
-    goal_px: Vec<Option<nalgebra::Point2<f64>>>,
+    goal_px: Vec<Option<servo::geometry::Pixel>>,
     frame: Frame,
     pose: servo::geometry::Pose,
 }
@@ -376,7 +376,7 @@ fn an_invalid_fit_leaves_the_fused_homography_at_once() {
     assert!(pipeline.row(0).lambda > 0.2 && !pipeline.left_at_once(0));
     for (k, f) in scene.planes[0].features.clone().enumerate() {
         if let Some(px) = &mut frame.measured_px[f] {
-            *px = nalgebra::Point2::new(100.0 + 10.0 * k as f64, 200.0 + 3.0 * k as f64);
+            *px = servo::geometry::Pixel::new(100.0 + 10.0 * k as f64, 200.0 + 3.0 * k as f64);
         }
     }
     pipeline.update(&frame, &goal_px, dt).unwrap();

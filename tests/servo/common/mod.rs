@@ -79,7 +79,7 @@ pub fn run_options(out: std::path::PathBuf) -> servo::experiment::RunOptions {
 pub fn observation<'a>(
     scene: &'a Scene,
     frame: &'a servo::world::Frame,
-    goal_px: &'a [Option<nalgebra::Point2<f64>>],
+    goal_px: &'a [Option<servo::geometry::Pixel>],
     law: &dyn servo::control::Controller,
 ) -> servo::control::Observation<'a> {
     servo::control::Observation {
