@@ -170,8 +170,8 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>)> = None;
     for (i, plane) in s.planes.iter().enumerate() {
         let mut p = Pipeline::new(params(false), s.camera, &s.planes);
-        p.observe(&frame, &goal_px, dt);
-        let result = motion(p.estimate(Source::Plane(i)));
+        let observed = p.observe(&frame, &goal_px, dt);
+        let result = motion(p.estimate(&observed, Source::Plane(i)));
         if let Ok((r, t)) = &result {
             let (err_r, err_t) = errors(r, t);
             let score = err_r + err_t.unwrap_or(180.0);

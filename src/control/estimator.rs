@@ -8,7 +8,7 @@ use super::TwistSource;
 use super::{ControlError, Diagnostics, Lost, Observation, PlaneSwitcher, Stage};
 use crate::geometry::{Normalized, Pixel};
 use crate::vision::goal_normal::GoalNormalMode;
-use crate::vision::{Estimate, ObserveStage, Pipeline, Source, VisionParams, MIN_WEIGHT};
+use crate::vision::{Estimate, ObserveStage, Observed, Pipeline, Source, VisionParams, MIN_WEIGHT};
 use nalgebra::{Point2, Vector3};
 
 /// Which homography a law uses.
@@ -96,7 +96,13 @@ impl HomographyEstimator {
     /// Runs only the per-plane part of the pipeline (homographies and weights), filling the
     /// weights of `diag`: for laws that do not decompose a homography.
     pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) {
-        self.pipeline
+        let _ = self.observe_planes(obs, diag);
+    }
+
+    /// [`HomographyEstimator::observe`], returning the pipeline's proof of it.
+    fn observe_planes(&mut self, obs: &Observation, diag: &mut Diagnostics) -> Observed {
+        let observed = self
+            .pipeline
             .observe_staged(obs.frame, obs.goal_px, self.dt, |stage| {
                 diag.lap(match stage {
                     ObserveStage::Dlts => Stage::Dlts,
@@ -114,6 +120,7 @@ impl HomographyEstimator {
             }
         }
         diag.lap(Stage::Weights);
+        observed
     }
 
     /// Runs the pipeline on this step's frame and fills the weights, `source` and motion of
@@ -124,15 +131,15 @@ impl HomographyEstimator {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Step, ControlError> {
-        self.observe(obs, diag);
-        self.decide(obs, diag)
+        let observed = self.observe_planes(obs, diag);
+        self.decide(&observed, obs, diag)
     }
 
-    /// The second half of [`HomographyEstimator::step`], after [`HomographyEstimator::observe`]
-    /// in the same step: the homography in use (fused, or the switcher's plane), its motion
-    /// and the plane distance.
-    pub fn decide(
+    /// The second half of [`HomographyEstimator::step`], on the step `observed`: the
+    /// homography in use (fused, or the switcher's plane), its motion and the plane distance.
+    fn decide(
         &mut self,
+        observed: &Observed,
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Step, ControlError> {
@@ -151,7 +158,7 @@ impl HomographyEstimator {
         };
         let est = self
             .pipeline
-            .estimate(source)
+            .estimate(observed, source)
             .map_err(|e| ControlError::from(Lost::Vision(e)))?;
         diag.source = match plane {
             Some(plane) => TwistSource::Plane {
@@ -181,13 +188,14 @@ impl HomographyEstimator {
         fixed: bool,
     ) -> Result<f64, ControlError> {
         let motion = est.motion;
+        let estimate = *est;
         let base = motion.t_over_d.norm();
         let mut t_hat = motion.t_over_d / base;
         self.samples.clear();
         if base > 1e-12 {
             for i in 0..self.goal_planes.planes() {
                 let row = self.pipeline.row(i);
-                let Some((_, m)) = self.pipeline.plane_motion(i, &motion) else {
+                let Some((_, m)) = self.pipeline.plane_motion(i, &estimate) else {
                     continue;
                 };
                 if row.product() < MIN_WEIGHT {
@@ -278,7 +286,7 @@ impl HomographyEstimator {
     pub fn depth(&self, f: usize, x: &Normalized, step: &Step) -> f64 {
         let p = Vector3::new(x.x, x.y, 1.0);
         let motion = &step.est.motion;
-        if let Some((_, m_i)) = self.pipeline.plane_motion(self.feature_plane[f], motion) {
+        if let Some((_, m_i)) = self.pipeline.plane_motion(self.feature_plane[f], &step.est) {
             let (base, t_i, np_i) = (motion.t_over_d.norm(), m_i.t_over_d.norm(), m_i.n.dot(&p));
             if base > 1e-12 && t_i > 1e-12 && np_i > 1e-9 {
                 return step.d_hat * base / (t_i * np_i);

@@ -55,7 +55,7 @@ impl Controller for TwoHalfD {
         let h = self
             .estimator
             .pipeline()
-            .plane_motion(self.estimator.plane_of(f), &step.est.motion)
+            .plane_motion(self.estimator.plane_of(f), &step.est)
             .map_or(step.est.h, |(h, _)| *h);
         let ratio = (h * p).z; // Z*/Z
         if ratio.is_nan() || ratio <= 1e-9 {

@@ -15,7 +15,7 @@ pub mod sym3;
 use crate::geometry::Pixel;
 pub use decomposition::{decompose, Motion, Rule, Solutions};
 pub use homography::Homography;
-pub use pipeline::{Estimate, ObserveStage, Pipeline, Source, VisionError, VisionParams};
+pub use pipeline::{Estimate, ObserveStage, Observed, Pipeline, Source, VisionError, VisionParams};
 
 /// Per-plane weight components of one step (the rows of `weights.csv`).
 #[derive(Debug, Clone, Default, PartialEq)]

@@ -133,6 +133,8 @@ pub enum VisionError {
     Rejected,
     /// The estimate is not finite (degenerate or absurd correspondences).
     NonFinite,
+    /// The observation given to [`Pipeline::estimate`] is not the pipeline's latest.
+    Stale,
 }
 
 impl fmt::Display for VisionError {
@@ -154,14 +156,40 @@ impl fmt::Display for VisionError {
             VisionError::NonFinite => {
                 write!(f, "the estimate is not finite (degenerate correspondences)")
             }
+            VisionError::Stale => write!(
+                f,
+                "the observation is not the pipeline's latest (observe this step's frame first)"
+            ),
         }
     }
 }
 
-/// The estimate of one step.
+/// What [`Pipeline::observe`] returns: the proof that this step's per-plane stages ran, which
+/// [`Pipeline::estimate`] asks for. Only the pipeline makes one, and only the pipeline's
+/// latest is accepted, so an estimate is never made from another step's measures.
+#[must_use = "the step's estimate needs it"]
+#[derive(Debug)]
+pub struct Observed {
+    step: u64,
+}
+
+/// The number of the next observed step, across every pipeline of the process (from 1: a new
+/// pipeline's 0 is no step), so that an observation or an estimate is only ever its own
+/// pipeline's.
+static NEXT_STEP: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+/// The first stage's result: every plane's correspondences and homography are this step's.
+struct Fitted;
+
+/// The second stage's result: every plane's measures are this step's.
+struct Measured;
+
+/// The estimate of one step, made only by [`Pipeline::estimate`].
 #[derive(Debug, Clone, Copy)]
 pub struct Estimate {
-    /// `H_res = sum lambda_i H_i` (current -> goal, metrically normalised).
+    /// `H_res` (current -> goal): `sum lambda_i H_i` of the planes' normalised homographies
+    /// (their shares sum to 1, so it is close to normalised but not exactly), or, with the
+    /// joint estimate, `R + t^ (sum lambda_i m_i)^T` rebuilt from it.
     pub h: Matrix3<f64>,
     /// Its chosen decomposition `(R, t/d, n)`, `n` the virtual plane's normal (current frame).
     pub motion: Motion,
@@ -169,6 +197,8 @@ pub struct Estimate {
     pub rule: Rule,
     /// `det(H_res) = d*/d` (metric, for depth).
     pub det: f64,
+    /// The pipeline's step this estimate belongs to ([`Pipeline::plane_motion`]).
+    step: u64,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -269,6 +299,8 @@ pub struct Pipeline {
     previous_t_hat: Option<nalgebra::Vector3<f64>>,
     /// Per plane, its normal in the goal frame (given or learned).
     goal_normals: Vec<GoalNormal>,
+    /// The number of the last observed step (0 before the first; [`Observed`], [`Estimate`]).
+    step: u64,
 }
 
 impl Pipeline {
@@ -305,6 +337,7 @@ impl Pipeline {
             previous_t_hat: None,
             solutions: vec![None; planes.len()],
             goal_normals: vec![GoalNormal::default(); planes.len()],
+            step: 0,
         }
     }
 
@@ -336,13 +369,22 @@ impl Pipeline {
         self.planes[i].h.as_ref()
     }
 
+    /// Plane `i`'s homography and its motion `(R, t/d_i, n_i)` consistent with the motion of
+    /// `estimate`, an estimate of this step (`None` for another step's, or a pipeline's
+    /// other than this one), as [`Pipeline::plane_motion_for`] its motion.
+    pub fn plane_motion(&self, i: usize, estimate: &Estimate) -> Option<(Homography, Motion)> {
+        if estimate.step != self.step {
+            return None;
+        }
+        self.plane_motion_for(i, &estimate.motion)
+    }
+
     /// Plane `i`'s homography and its motion `(R, t/d_i, n_i)` consistent with `chosen`: from
     /// the joint refinement when the plane took part; `None` for a plane it left out because
     /// its weights reject its homography; otherwise (no joint estimate at this step, or a plane
     /// beyond its [`MAX_JOINT_PLANES`] heaviest) the visible solution of the plane's own
     /// decomposition closest to `chosen` (all planes share `R` and the direction of `t`).
-    /// Valid after [`Pipeline::update`] in the same step.
-    pub fn plane_motion(&self, i: usize, chosen: &Motion) -> Option<(Homography, Motion)> {
+    fn plane_motion_for(&self, i: usize, chosen: &Motion) -> Option<(Homography, Motion)> {
         let h = self.planes[i].h?;
         if let Some(m) = self.joint_m[i].filter(|m| m.norm() > 0.0) {
             let t_hat = chosen.t_over_d.normalize();
@@ -395,14 +437,14 @@ impl Pipeline {
         goal_px: &[Option<Pixel>],
         dt: f64,
     ) -> Result<Estimate, VisionError> {
-        self.observe(frame, goal_px, dt);
-        self.estimate(Source::Fused)
+        let observed = self.observe(frame, goal_px, dt);
+        self.estimate(&observed, Source::Fused)
     }
 
     /// The per-plane part of a step: every plane's homography, errors and weights, the bases.
-    /// [`Pipeline::estimate`] reads what it leaves.
-    pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Pixel>], dt: f64) {
-        self.observe_staged(frame, goal_px, dt, |_| {});
+    /// [`Pipeline::estimate`] reads what it leaves, given what it returns.
+    pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Pixel>], dt: f64) -> Observed {
+        self.observe_staged(frame, goal_px, dt, |_| {})
     }
 
     /// [`Pipeline::observe`], calling `done` after each of its stages (in this order: the
@@ -413,25 +455,37 @@ impl Pipeline {
         goal_px: &[Option<Pixel>],
         dt: f64,
         mut done: impl FnMut(ObserveStage),
-    ) {
-        self.fit_planes(frame, goal_px);
+    ) -> Observed {
+        let fitted = self.fit_planes(frame, goal_px);
         done(ObserveStage::Dlts);
-        self.plane_measures(dt);
+        let measured = self.plane_measures(fitted, dt);
         done(ObserveStage::PlaneMeasures);
-        self.weights(dt);
+        let observed = self.weights(measured, dt);
         done(ObserveStage::Weights);
+        observed
     }
 
     /// The weights stage of [`Pipeline::observe`], after the planes' measures: basis
-    /// selection, then the weights.
-    fn weights(&mut self, dt: f64) {
+    /// selection, then the weights; the step is then observed.
+    fn weights(&mut self, _: Measured, dt: f64) -> Observed {
         self.select();
         self.weigh(dt);
+        self.step = NEXT_STEP.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Observed { step: self.step }
     }
 
-    /// The motion of this step (after [`Pipeline::observe`]) from the fused homography or from
-    /// one plane's alone (the single-homography baselines: no fusion, no joint estimate).
-    pub fn estimate(&mut self, source: Source) -> Result<Estimate, VisionError> {
+    /// The motion of the step `observed` (what [`Pipeline::observe`] returned) from the fused
+    /// homography or from one plane's alone (the single-homography baselines: no fusion, no
+    /// joint estimate); [`VisionError::Stale`] for an observation older than the pipeline's
+    /// latest.
+    pub fn estimate(
+        &mut self,
+        observed: &Observed,
+        source: Source,
+    ) -> Result<Estimate, VisionError> {
+        if observed.step != self.step {
+            return Err(VisionError::Stale);
+        }
         let (h, joint) = match source {
             Source::Fused => {
                 let mut h = Matrix3::zeros();
@@ -540,6 +594,7 @@ impl Pipeline {
                 motion: init,
                 rule,
                 det: h.determinant(),
+                step: self.step,
             }
         };
         // The planes `plane_motion` answers for from their own decomposition, which must be
@@ -615,7 +670,7 @@ impl Pipeline {
             let from_joint = several && self.joint_m[k].is_some();
             let own = self.solutions[k].and_then(|s| clearly_closest(&s, chosen));
             let motion = if from_joint {
-                self.plane_motion(k, chosen).map(|(_, m)| m)
+                self.plane_motion_for(k, chosen).map(|(_, m)| m)
             } else {
                 own
             };
@@ -785,13 +840,14 @@ impl Pipeline {
             motion,
             rule,
             det: h.determinant(),
+            step: self.step,
         }
     }
 
     /// The first stage of [`Pipeline::observe`]: every plane's correspondences
     /// (normalised coordinates, measured now and in the goal image) and, from 4 of them, its
     /// homography by the DLT, scaled, signed and with its scale-free determinant.
-    fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Pixel>]) {
+    fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Pixel>]) -> Fitted {
         self.cur.clear();
         self.goal.clear();
         self.px.clear();
@@ -829,12 +885,13 @@ impl Pipeline {
             state.h = fit.map(|f| f.h);
             state.row.det = fit.map_or(f64::NAN, |f| f.det);
         }
+        Fitted
     }
 
     /// The second stage of [`Pipeline::observe`], after `fit_planes`: per
     /// plane with a homography, its RMS transfer error, the border distance of its feature
     /// centroid, the area of its features' hull and the low-passed rate of that area.
-    fn plane_measures(&mut self, dt: f64) {
+    fn plane_measures(&mut self, _: Fitted, dt: f64) -> Measured {
         let cam = self.camera;
         for state in &mut self.planes {
             let Some(h) = state.h else {
@@ -875,6 +932,7 @@ impl Pipeline {
             state.row.area_rate = previous + alpha * (instant - previous);
             state.prev_area = Some(area);
         }
+        Measured
     }
 
     /// Basis selection (paper, algorithm step 3): up to `max_bases` planes with a homography

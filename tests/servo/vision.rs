@@ -699,9 +699,9 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
             }
             let est = pipeline.update(&frame, &goal_px, dt).unwrap();
             assert!(pipeline.row(0).w_reproj < 0.05, "{:?}", pipeline.row(0));
-            motions.push((est.rule, pipeline.plane_motion(0, &est.motion).is_some()));
+            motions.push((est.rule, pipeline.plane_motion(0, &est).is_some()));
             for i in 1..scene.planes.len() {
-                assert!(pipeline.plane_motion(i, &est.motion).is_some(), "plane {i}");
+                assert!(pipeline.plane_motion(i, &est).is_some(), "plane {i}");
             }
         }
         if params.max_bases == 1 {
@@ -771,7 +771,7 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     assert_eq!(est.rule, Rule::Subspace);
     let last = scene.planes.len() - 1;
     let (_, m) = pipeline
-        .plane_motion(last, &est.motion)
+        .plane_motion(last, &est)
         .expect("the plane beyond the cap has a motion");
     let h = m.r + m.t_over_d * m.n.transpose();
     for f in scene.planes[last].features.clone() {
@@ -783,6 +783,53 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
         let err = (Normalized::new(y.x / y.z, y.y / y.z) - q).norm();
         assert!(err < 1e-9, "feature {f}: transfer error {err:e}");
     }
+}
+
+/// The pipeline's step contract is in its types: an estimate needs the observation of its own
+/// step (an older one is `Stale`), and a plane's motion is only answered for an estimate of the
+/// pipeline's current step; the current ones still work after the refusals.
+#[test]
+fn an_estimate_needs_this_steps_observation_and_a_plane_motion_this_steps_estimate() {
+    let scene = common::shipped("four-planes.toml");
+    let world = scene.world();
+    let mut sensor = servo::world::Sensor::new(scene.noise, world.features().len());
+    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut frame = servo::world::Frame::with_features(world.features().len());
+    let mut pipeline = servo::vision::Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    sensor.measure(&world, &scene.start, &mut frame);
+    let first = pipeline.observe(&frame, &goal_px, scene.control.dt);
+    let old = pipeline
+        .estimate(&first, servo::vision::Source::Fused)
+        .unwrap();
+    assert!(pipeline.plane_motion(0, &old).is_some());
+    sensor.measure(&world, &scene.start, &mut frame);
+    let second = pipeline.observe(&frame, &goal_px, scene.control.dt);
+    assert_eq!(
+        pipeline
+            .estimate(&first, servo::vision::Source::Fused)
+            .unwrap_err(),
+        servo::vision::VisionError::Stale
+    );
+    assert!(
+        pipeline.plane_motion(0, &old).is_none(),
+        "a stale estimate answered"
+    );
+    let new = pipeline
+        .estimate(&second, servo::vision::Source::Fused)
+        .unwrap();
+    assert!(pipeline.plane_motion(0, &new).is_some());
+    // Another pipeline's estimate, and an estimate from another pipeline's observation, are
+    // refused: steps are numbered across pipelines.
+    let mut other = servo::vision::Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let foreign = other.update(&frame, &goal_px, scene.control.dt).unwrap();
+    assert!(pipeline.plane_motion(0, &foreign).is_none());
+    let theirs = other.observe(&frame, &goal_px, scene.control.dt);
+    assert!(pipeline
+        .estimate(&theirs, servo::vision::Source::Fused)
+        .is_err());
+    assert!(other
+        .estimate(&theirs, servo::vision::Source::Fused)
+        .is_ok());
 }
 
 #[test]
@@ -1536,11 +1583,11 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                         frame.measured_px[f] = None;
                     }
                 }
-                pipeline.observe(&frame, &goal_px, dt);
+                let observed = pipeline.observe(&frame, &goal_px, dt);
                 let Some(h) = pipeline.plane_homography(k).copied() else {
                     continue;
                 };
-                let Ok(est) = pipeline.estimate(Source::Plane(k)) else {
+                let Ok(est) = pipeline.estimate(&observed, Source::Plane(k)) else {
                     continue;
                 };
                 let range = scene.planes[k].features.clone();
