@@ -1,6 +1,6 @@
 //! One run of a scene with one law, end to end: controller, loop, logs in an atomic folder.
 
-use crate::control::{make_controller, LawKind};
+use crate::control::{make_controller, Controller, LawKind};
 use crate::log::{Kind, LogOptions, OutputDir, RunLog, Summary};
 use crate::scene::Scene;
 use crate::sim::{self, Recorder, Status, StepRecord};
@@ -32,9 +32,9 @@ pub struct RunReport {
     pub dir: PathBuf,
 }
 
-/// The default output folder of a run.
-pub fn default_out(scene: &Scene, law: LawKind) -> PathBuf {
-    Path::new("runs").join(&scene.name).join(law.name())
+/// The default output folder of a run of the law named `law`: `runs/<scene>/<law>`.
+pub fn default_out(scene: &Scene, law: &str) -> PathBuf {
+    Path::new("runs").join(&scene.name).join(law)
 }
 
 /// A progress bar that appears only after a second, and only on a terminal.
@@ -78,10 +78,22 @@ pub fn run(
     opts: &RunOptions,
     interrupt: Option<&AtomicBool>,
 ) -> std::io::Result<RunReport> {
+    let mut controller = make_controller(law, &scene.setup());
+    run_controller(scene, law.name(), controller.as_mut(), opts, interrupt)
+}
+
+/// [`run`] with a law built elsewhere (a Python law), named `law` in the logs and the default
+/// output folder.
+pub fn run_controller(
+    scene: &Scene,
+    law: &str,
+    controller: &mut dyn Controller,
+    opts: &RunOptions,
+    interrupt: Option<&AtomicBool>,
+) -> std::io::Result<RunReport> {
     let target = opts.out.clone().unwrap_or_else(|| default_out(scene, law));
     let dir = OutputDir::create(&target, opts.force, Kind::Run)?;
-    let mut log = RunLog::create(&dir.file(""), scene, law.name(), &opts.logs)?;
-    let mut controller = make_controller(law, &scene.setup());
+    let mut log = RunLog::create(&dir.file(""), scene, law, &opts.logs)?;
     let show = opts.progress && std::io::stderr().is_terminal();
     let outcome = {
         let mut progress = Progress {
@@ -92,7 +104,7 @@ pub fn run(
         };
         let out = sim::run(
             scene,
-            controller.as_mut(),
+            controller,
             if show { &mut progress } else { progress.inner },
             interrupt,
         )?;
@@ -102,11 +114,11 @@ pub fn run(
         out
     };
     let reconstruction = controller.reconstruction();
-    let summary = Summary::new(scene, law.name(), &outcome, &reconstruction);
+    let summary = Summary::new(scene, law, &outcome, &reconstruction);
     let level = match outcome.status {
         Status::Converged => foxglove::schemas::log::Level::Info,
         Status::MaxSteps | Status::Interrupted => foxglove::schemas::log::Level::Warning,
-        Status::Lost | Status::Diverged | Status::Unsupported => {
+        Status::Lost | Status::Diverged | Status::Unsupported | Status::Error => {
             foxglove::schemas::log::Level::Error
         }
     };

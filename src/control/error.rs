@@ -1,5 +1,5 @@
-//! Why a law gives no twist at a step, typed: the loop ends the run `lost` or `unsupported`
-//! with the error's text as its reason (`summary.json`, `runs.csv`).
+//! Why a law gives no twist at a step, typed: the loop ends the run `lost`, `unsupported`,
+//! `error` or `diverged` with the error's text as its reason (`summary.json`, `runs.csv`).
 
 use crate::vision::parallax::ParallaxError;
 use crate::vision::VisionError;
@@ -16,6 +16,12 @@ pub enum ControlError {
     /// An oracle law was observed without the ground truth (a loop that does not honour
     /// [`super::Controller::is_oracle`]).
     NoTruth,
+    /// A law written outside this crate failed (a Python law raised: the traceback). The run
+    /// ends `error`.
+    Failed(String),
+    /// A law written outside this crate returned something that is not a twist (not 6 numbers).
+    /// The run ends `diverged`.
+    NotATwist(String),
 }
 
 /// What a law is missing at a step.
@@ -74,6 +80,8 @@ impl fmt::Display for ControlError {
                  to the goal)"
             ),
             ControlError::NoTruth => write!(f, "an oracle law was given no ground truth"),
+            ControlError::Failed(why) => write!(f, "the law failed: {why}"),
+            ControlError::NotATwist(what) => write!(f, "the law returned no twist: {what}"),
         }
     }
 }

@@ -203,6 +203,8 @@ pub enum TwistSource {
     None,
     /// The simulator's ground truth (`truth`: the oracle).
     Truth,
+    /// A law written outside this crate that does not read the truth (`user`: a Python law).
+    User,
     /// Every measured point (`all-points`: IBVS).
     AllPoints,
     /// One plane's homography and the rule that picked its decomposition
@@ -228,6 +230,7 @@ impl TwistSource {
         match self {
             TwistSource::None => String::new(),
             TwistSource::Truth => "truth".into(),
+            TwistSource::User => "user".into(),
             TwistSource::AllPoints => "all-points".into(),
             TwistSource::Plane { plane, rule } => {
                 let name = plane_names.get(*plane).map_or("?", String::as_str);

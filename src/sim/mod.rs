@@ -34,17 +34,20 @@ pub enum Status {
     Interrupted,
     /// The law cannot run on this scene (e.g. virtual parallax on a planar scene).
     Unsupported,
+    /// The law failed (a law written outside this crate: a Python law's exception).
+    Error,
 }
 
 impl Status {
     /// Every status, in the order of the enum.
-    pub const ALL: [Status; 6] = [
+    pub const ALL: [Status; 7] = [
         Status::Converged,
         Status::MaxSteps,
         Status::Lost,
         Status::Diverged,
         Status::Interrupted,
         Status::Unsupported,
+        Status::Error,
     ];
 
     /// The status by its name in `summary.json` and `runs.csv`.
@@ -61,6 +64,7 @@ impl Status {
             Status::Diverged => "diverged",
             Status::Interrupted => "interrupted",
             Status::Unsupported => "unsupported",
+            Status::Error => "error",
         }
     }
 }
@@ -251,6 +255,10 @@ fn run_loop(
                 Err(e @ ControlError::Lost(_)) => (Some((Status::Lost, e.to_string())), zero),
                 Err(e @ (ControlError::Unsupported(_) | ControlError::NoTruth)) => {
                     (Some((Status::Unsupported, e.to_string())), zero)
+                }
+                Err(e @ ControlError::Failed(_)) => (Some((Status::Error, e.to_string())), zero),
+                Err(e @ ControlError::NotATwist(_)) => {
+                    (Some((Status::Diverged, e.to_string())), zero)
                 }
                 Ok(xi) if !xi.iter().all(|c| c.is_finite()) => (
                     Some((

@@ -117,3 +117,39 @@ fn a_pose_that_overflows_is_a_divergence() {
     assert_eq!(out.status, Status::Diverged, "{}", out.reason);
     assert!(out.reason.contains("not finite"), "{}", out.reason);
 }
+
+/// A law built outside the crate (a Python law) that fails ends the run `error`, one that
+/// returns something that is not a twist ends it `diverged`, each at its first step with the
+/// law's words in the reason and a zero twist recorded; a finished run's status reads back.
+#[test]
+fn an_outside_laws_failure_is_an_error_and_its_non_twist_a_divergence() {
+    use servo::control::{ControlError, Controller, Diagnostics, Observation};
+    struct Failing(ControlError);
+    impl Controller for Failing {
+        fn compute(
+            &mut self,
+            _: &Observation,
+            _: &mut Diagnostics,
+        ) -> Result<servo::geometry::Twist, ControlError> {
+            Err(self.0.clone())
+        }
+    }
+    let scene = common::shipped("paper-fig4.toml");
+    for (error, status, words) in [
+        (
+            ControlError::Failed("Traceback: ValueError".into()),
+            Status::Error,
+            "the law failed: Traceback: ValueError",
+        ),
+        (
+            ControlError::NotATwist("5 numbers".into()),
+            Status::Diverged,
+            "the law returned no twist: 5 numbers",
+        ),
+    ] {
+        let out = sim::run(&scene, &mut Failing(error), &mut Finite, None).unwrap();
+        assert_eq!((out.status, out.steps), (status, 1));
+        assert_eq!(out.reason, words);
+        assert_eq!(Status::from_name(status.name()), Some(status));
+    }
+}

@@ -1,0 +1,542 @@
+//! Python bindings of servo (`import servo`): scenes, the closed loop with a law written in
+//! Python, the vision pipeline on an observation, and the same run folders as the CLI.
+//!
+//! The Rust library is the one implementation: a Python law is a [`Controller`] that calls
+//! the Python callable once a step, so the scene, the noise, the stop rules and the logs are
+//! the built-in laws'.
+
+use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use servo::control::{ControlError, Controller, Diagnostics, LawKind, Observation, TwistSource};
+use servo::experiment::{self, RunOptions};
+use servo::geometry::{Pixel, Pose, Twist};
+use servo::log::{Compression, LogOptions};
+use servo::scene::Scene as RustScene;
+use servo::vision::{Pipeline, Source};
+use servo::world::Frame;
+use std::path::PathBuf;
+
+create_exception!(
+    servo,
+    SceneError,
+    PyValueError,
+    "A scene file that cannot be loaded: the file, line, column and field, what is wrong and \
+     what to do."
+);
+
+/// A validated scene (`Scene.load(path)`).
+#[pyclass(module = "servo", name = "Scene", frozen)]
+struct Scene {
+    inner: RustScene,
+}
+
+#[pymethods]
+impl Scene {
+    /// Reads and validates a scene file; raises `servo.SceneError` with the located message.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        RustScene::load(&path)
+            .map(|inner| Scene { inner })
+            .map_err(|e| SceneError::new_err(e.to_string()))
+    }
+
+    /// The scene's name (run folders are `runs/<name>/<law>`).
+    #[getter]
+    fn name(&self) -> &str {
+        &self.inner.name
+    }
+
+    /// The law of its `[control] law`.
+    #[getter]
+    fn law(&self) -> &'static str {
+        self.inner.control.law.name()
+    }
+
+    /// The planes' names, in file order.
+    #[getter]
+    fn planes(&self) -> Vec<String> {
+        self.inner.planes.iter().map(|p| p.name.clone()).collect()
+    }
+
+    /// The number of features.
+    #[getter]
+    fn features(&self) -> usize {
+        self.inner.features.len()
+    }
+
+    /// The control period, seconds.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.control.dt
+    }
+
+    /// The 3D law's translation and rotation gains `(gain_v, gain)`, 1/s (`[control]`).
+    #[getter]
+    fn gains(&self) -> (f64, f64) {
+        (self.inner.control.gain_v, self.inner.control.gain)
+    }
+
+    /// `[control] desired_depth`: the distance of the fused plane in the goal view, metres (the
+    /// translation's scale, `d*` of eq. 7).
+    #[getter]
+    fn desired_depth(&self) -> f64 {
+        self.inner.control.desired_depth
+    }
+
+    /// The calibration matrix `K` (3 x 3, pixels).
+    #[getter]
+    fn k<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix3(py, &self.inner.camera.k())
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Scene({:?}: {} planes, {} features, law {})",
+            self.inner.name,
+            self.inner.planes.len(),
+            self.inner.features.len(),
+            self.inner.control.law.name()
+        )
+    }
+}
+
+/// What a law receives at a step. Pixels are `(N, 2)` arrays (NaN where not measured) with a
+/// visibility mask; `plane_of[f]` is feature `f`'s plane; `K` the intrinsics; the truth
+/// (`world_from_camera`, `world_from_goal`, `goal_from_current`, 4 x 4) only for an oracle law.
+#[pyclass(module = "servo", name = "Observation", frozen)]
+struct PyObservation {
+    /// The step number, from 0.
+    #[pyo3(get)]
+    step: u32,
+    /// The control period, seconds.
+    #[pyo3(get)]
+    dt: f64,
+    /// Measured pixels `(u, v)`, `(N, 2)`, NaN where not measured.
+    #[pyo3(get)]
+    measured: Py<PyArray2<f64>>,
+    /// Whether each feature is measured at this step, `(N,)`.
+    #[pyo3(get)]
+    visible: Py<PyArray1<bool>>,
+    /// The goal image's pixels, `(N, 2)`, NaN where the goal view misses the feature.
+    #[pyo3(get)]
+    goal: Py<PyArray2<f64>>,
+    /// Whether each feature is in the goal image, `(N,)`.
+    #[pyo3(get)]
+    goal_visible: Py<PyArray1<bool>>,
+    /// Each feature's plane index, `(N,)`.
+    #[pyo3(get)]
+    plane_of: Py<PyArray1<i64>>,
+    /// The calibration matrix, 3 x 3.
+    #[pyo3(get, name = "K")]
+    k: Py<PyArray2<f64>>,
+    /// The camera pose in the world frame (oracle laws only; otherwise None).
+    #[pyo3(get)]
+    world_from_camera: Option<Py<PyArray2<f64>>>,
+    /// The goal camera pose in the world frame (oracle laws only).
+    #[pyo3(get)]
+    world_from_goal: Option<Py<PyArray2<f64>>>,
+    /// The current camera in the goal frame, `(R, t) = C*TC` (oracle laws only).
+    #[pyo3(get)]
+    goal_from_current: Option<Py<PyArray2<f64>>>,
+    /// The tracker's frame and the goal image, for `servo.Vision.update`.
+    frame: Frame,
+    goal_px: Vec<Option<Pixel>>,
+}
+
+fn matrix3<'py>(py: Python<'py>, m: &nalgebra::Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = (0..3)
+        .map(|r| (0..3).map(|c| m[(r, c)]).collect())
+        .collect();
+    PyArray2::from_vec2(py, &rows).expect("3 rows of 3")
+}
+
+fn vector3<'py>(py: Python<'py>, v: &nalgebra::Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v.as_slice())
+}
+
+fn pose4<'py>(py: Python<'py>, p: &Pose) -> Bound<'py, PyArray2<f64>> {
+    let m = p.to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+        .collect();
+    PyArray2::from_vec2(py, &rows).expect("4 rows of 4")
+}
+
+fn pixels<'py>(py: Python<'py>, px: &[Option<Pixel>]) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = px
+        .iter()
+        .map(|p| p.map_or(vec![f64::NAN, f64::NAN], |p| vec![p.x, p.y]))
+        .collect();
+    if rows.is_empty() {
+        return PyArray2::zeros(py, [0, 2], false);
+    }
+    PyArray2::from_vec2(py, &rows).expect("rows of 2")
+}
+
+fn mask<'py>(py: Python<'py>, px: &[Option<Pixel>]) -> Bound<'py, PyArray1<bool>> {
+    let m: Vec<bool> = px.iter().map(Option::is_some).collect();
+    PyArray1::from_vec(py, m)
+}
+
+impl PyObservation {
+    fn new(py: Python<'_>, obs: &Observation, dt: f64, plane_of: &[i64]) -> Self {
+        let truth = obs.truth.map(|t| {
+            let goal_from_current = t.goal.inverse() * t.pose;
+            (
+                pose4(py, t.pose).unbind(),
+                pose4(py, t.goal).unbind(),
+                pose4(py, &goal_from_current).unbind(),
+            )
+        });
+        let (pose, goal_pose, goal_from_current) = match truth {
+            Some((a, b, c)) => (Some(a), Some(b), Some(c)),
+            None => (None, None, None),
+        };
+        PyObservation {
+            step: obs.step,
+            dt,
+            measured: pixels(py, &obs.frame.measured_px).unbind(),
+            visible: mask(py, &obs.frame.measured_px).unbind(),
+            goal: pixels(py, obs.goal_px).unbind(),
+            goal_visible: mask(py, obs.goal_px).unbind(),
+            plane_of: PyArray1::from_slice(py, plane_of).unbind(),
+            k: matrix3(py, &obs.camera.k()).unbind(),
+            world_from_camera: pose,
+            world_from_goal: goal_pose,
+            goal_from_current,
+            frame: obs.frame.clone(),
+            goal_px: obs.goal_px.to_vec(),
+        }
+    }
+}
+
+#[pymethods]
+impl PyObservation {
+    fn __repr__(&self) -> String {
+        format!(
+            "Observation(step {}, {} of {} features measured)",
+            self.step,
+            self.frame.visible,
+            self.goal_px.len()
+        )
+    }
+}
+
+/// A law written in Python: `law(observation) -> twist`, the twist `[vx, vy, vz, wx, wy, wz]`
+/// in the current camera frame (m/s, rad/s).
+struct PythonLaw {
+    law: Py<PyAny>,
+    oracle: bool,
+    dt: f64,
+    plane_of: Vec<i64>,
+}
+
+/// The text of a Python exception with its traceback, as Python prints it.
+fn traceback_text(py: Python<'_>, e: &PyErr) -> String {
+    let formatted = py.import("traceback").and_then(|tb| {
+        tb.call_method1(
+            "format_exception",
+            (e.get_type(py), e.value(py), e.traceback(py)),
+        )
+    });
+    match formatted.and_then(|lines| {
+        let lines: Vec<String> = lines.extract()?;
+        Ok(lines.concat())
+    }) {
+        Ok(text) => text.trim_end().to_string(),
+        Err(_) => e.to_string(),
+    }
+}
+
+impl Controller for PythonLaw {
+    fn compute(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Twist, ControlError> {
+        diag.source = if self.oracle {
+            TwistSource::Truth
+        } else {
+            TwistSource::User
+        };
+        Python::attach(|py| {
+            let o = Py::new(py, PyObservation::new(py, obs, self.dt, &self.plane_of))
+                .map_err(|e| ControlError::Failed(traceback_text(py, &e)))?;
+            let out = self
+                .law
+                .call1(py, (o,))
+                .map_err(|e| ControlError::Failed(traceback_text(py, &e)))?;
+            let values: Vec<f64> = out.extract(py).map_err(|_| {
+                let repr = out
+                    .bind(py)
+                    .repr()
+                    .map_or_else(|_| "?".to_string(), |r| r.to_string());
+                ControlError::NotATwist(format!("{repr} is not a sequence of 6 numbers"))
+            })?;
+            if values.len() != 6 {
+                return Err(ControlError::NotATwist(format!(
+                    "{} numbers, not 6 (vx, vy, vz, wx, wy, wz)",
+                    values.len()
+                )));
+            }
+            Ok(Twist::from_column_slice(&values))
+        })
+    }
+
+    fn is_oracle(&self) -> bool {
+        self.oracle
+    }
+}
+
+/// The law a caller gave: a built-in law's name, or a Python callable with its name and
+/// whether it reads the truth.
+enum Law {
+    BuiltIn(LawKind),
+    Python {
+        law: Py<PyAny>,
+        name: String,
+        oracle: bool,
+    },
+}
+
+fn law_of(
+    py: Python<'_>,
+    law: &Bound<'_, PyAny>,
+    name: Option<String>,
+    oracle: Option<bool>,
+) -> PyResult<Law> {
+    if let Ok(text) = law.extract::<String>() {
+        return text
+            .parse::<LawKind>()
+            .map(Law::BuiltIn)
+            .map_err(|e| PyValueError::new_err(e.to_string()));
+    }
+    if !law.is_callable() {
+        return Err(PyValueError::new_err(
+            "law must be a built-in law's name or a callable law(observation) -> twist",
+        ));
+    }
+    let oracle = match oracle {
+        Some(o) => o,
+        None => law
+            .getattr("oracle")
+            .ok()
+            .and_then(|o| o.extract::<bool>().ok())
+            .unwrap_or(false),
+    };
+    let name = match name {
+        Some(n) => n,
+        None => law
+            .getattr("__name__")
+            .ok()
+            .and_then(|n| n.extract::<String>().ok())
+            .filter(|n| !n.is_empty() && n != "<lambda>")
+            .unwrap_or_else(|| "python".to_string()),
+    };
+    if LawKind::ALL.iter().any(|k| k.name() == name) {
+        return Err(PyValueError::new_err(format!(
+            "a Python law cannot be named {name:?}, a built-in law's name: pass name=..."
+        )));
+    }
+    let _ = py;
+    Ok(Law::Python {
+        law: law.clone().unbind(),
+        name,
+        oracle,
+    })
+}
+
+fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+fn log_options(mcap_compression: &str, image_every: u32, log_every: u32) -> PyResult<LogOptions> {
+    let compression = match mcap_compression {
+        "none" => Compression::None,
+        "lz4" => Compression::Lz4,
+        "zstd" => Compression::Zstd,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "mcap_compression must be none, lz4 or zstd, not {other:?}"
+            )))
+        }
+    };
+    if log_every == 0 {
+        return Err(PyValueError::new_err("log_every must be at least 1"));
+    }
+    Ok(LogOptions {
+        compression,
+        image_every,
+        log_every,
+    })
+}
+
+/// Runs `scene` with `law` (a built-in law's name or a Python callable) and writes the run
+/// folder (`out`, default `runs/<scene>/<law>`); returns its summary (`summary.json`) as a
+/// dict. A Python law's exception ends the run `error` with the traceback as its reason; a
+/// non-finite twist, or one that is not 6 numbers, `diverged`.
+#[pyfunction]
+#[pyo3(signature = (scene, law, out=None, force=false, name=None, oracle=None,
+                    mcap_compression="none", image_every=10, log_every=1))]
+#[allow(clippy::too_many_arguments)]
+fn run<'py>(
+    py: Python<'py>,
+    scene: &Scene,
+    law: &Bound<'py, PyAny>,
+    out: Option<PathBuf>,
+    force: bool,
+    name: Option<String>,
+    oracle: Option<bool>,
+    mcap_compression: &str,
+    image_every: u32,
+    log_every: u32,
+) -> PyResult<Bound<'py, PyAny>> {
+    let opts = RunOptions {
+        out,
+        force,
+        progress: false,
+        logs: log_options(mcap_compression, image_every, log_every)?,
+    };
+    let scene = &scene.inner;
+    let report = match law_of(py, law, name, oracle)? {
+        Law::BuiltIn(kind) => py.detach(|| experiment::run(scene, kind, &opts, None)),
+        Law::Python { law, name, oracle } => {
+            let mut controller = PythonLaw {
+                law,
+                oracle,
+                dt: scene.control.dt,
+                plane_of: scene.features.iter().map(|f| f.plane as i64).collect(),
+            };
+            experiment::run_controller(scene, &name, &mut controller, &opts, None)
+        }
+    }
+    .map_err(|e| PyOSError::new_err(e.to_string()))?;
+    json_to_py(py, &report.summary.to_json())
+}
+
+/// The paper's vision pipeline of a scene (its `[weights]` and `[vision]`), for a Python law
+/// to build on: `update(observation)` runs one step and returns the per-plane homographies
+/// and weights, `H_res`, the motion estimate and the decomposition candidates.
+#[pyclass(module = "servo", name = "Vision")]
+struct Vision {
+    pipeline: Pipeline,
+    planes: Vec<String>,
+    dt: f64,
+}
+
+#[pymethods]
+impl Vision {
+    #[new]
+    fn new(scene: &Scene) -> Self {
+        let s = &scene.inner;
+        Vision {
+            pipeline: Pipeline::new(s.vision, s.camera, &s.planes),
+            planes: s.planes.iter().map(|p| p.name.clone()).collect(),
+            dt: s.control.dt,
+        }
+    }
+
+    /// One step of the pipeline on `observation`: a dict with `planes` (per plane: `name`,
+    /// `H` (3 x 3, current -> goal, normalised) or None, `lambda`, `w_reproj`, `w_det`,
+    /// `w_area`, `reproj_err`, `det`, `area_rate`, `points`, `selected`), and `estimate`
+    /// (`H_res`, `R`, `t_over_d`, `n`, `rule`, `det`; or `error`, the reason there is none).
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        observation: &PyObservation,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let observed = self
+            .pipeline
+            .observe(&observation.frame, &observation.goal_px, self.dt);
+        let estimate = self.pipeline.estimate(&observed, Source::Fused);
+        let out = PyDict::new(py);
+        let planes = PyList::empty(py);
+        for (i, row) in self.pipeline.rows().enumerate() {
+            let p = PyDict::new(py);
+            p.set_item("name", &self.planes[i])?;
+            match self.pipeline.plane_homography(i) {
+                Some(h) => p.set_item("H", matrix3(py, h.matrix()))?,
+                None => p.set_item("H", py.None())?,
+            }
+            p.set_item("lambda", row.lambda)?;
+            p.set_item("w_reproj", row.w_reproj)?;
+            p.set_item("w_det", row.w_det)?;
+            p.set_item("w_area", row.w_area)?;
+            p.set_item("reproj_err", row.reproj_err)?;
+            p.set_item("det", row.det)?;
+            p.set_item("area_rate", row.area_rate)?;
+            p.set_item("points", row.points)?;
+            p.set_item("selected", row.selected)?;
+            planes.append(p)?;
+        }
+        out.set_item("planes", planes)?;
+        let e = PyDict::new(py);
+        match estimate {
+            Ok(est) => {
+                e.set_item("H_res", matrix3(py, &est.h))?;
+                e.set_item("R", matrix3(py, &est.motion.r))?;
+                e.set_item("t_over_d", vector3(py, &est.motion.t_over_d))?;
+                e.set_item("n", vector3(py, &est.motion.n))?;
+                e.set_item("rule", format!("{:?}", est.rule).to_lowercase())?;
+                e.set_item("det", est.det)?;
+                let candidates = PyList::empty(py);
+                for m in servo::vision::decompose(&est.h).iter() {
+                    let c = PyDict::new(py);
+                    c.set_item("R", matrix3(py, &m.r))?;
+                    c.set_item("t_over_d", vector3(py, &m.t_over_d))?;
+                    c.set_item("n", vector3(py, &m.n))?;
+                    candidates.append(c)?;
+                }
+                e.set_item("candidates", candidates)?;
+            }
+            Err(why) => e.set_item("error", why.to_string())?,
+        }
+        out.set_item("estimate", e)?;
+        Ok(out)
+    }
+
+    /// Tells the pipeline the angular velocity commanded for the next step (camera frame,
+    /// rad/s), as the built-in laws do: it carries its rotation hypotheses with it.
+    fn commanded(&mut self, w: PyReadonlyArray1<f64>) -> PyResult<()> {
+        let w = w.as_slice()?;
+        if w.len() != 3 {
+            return Err(PyValueError::new_err("w must hold 3 numbers"));
+        }
+        self.pipeline
+            .commanded(&nalgebra::Vector3::new(w[0], w[1], w[2]), self.dt);
+        Ok(())
+    }
+}
+
+/// `theta u` of a rotation matrix (3 x 3), the library's own (the 3D law's rotation error).
+#[pyfunction]
+fn theta_u<'py>(py: Python<'py>, r: PyReadonlyArray2<f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let a = r.as_array();
+    if a.shape() != [3, 3] {
+        return Err(PyValueError::new_err("R must be 3 x 3"));
+    }
+    let m = nalgebra::Matrix3::from_fn(|i, j| a[[i, j]]);
+    Ok(vector3(py, &servo::geometry::theta_u(&m)))
+}
+
+/// The built-in laws' names.
+#[pyfunction]
+fn laws() -> Vec<&'static str> {
+    LawKind::ALL.iter().map(|k| k.name()).collect()
+}
+
+#[pymodule]
+fn _servo(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Scene>()?;
+    m.add_class::<PyObservation>()?;
+    m.add_class::<Vision>()?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(theta_u, m)?)?;
+    m.add_function(wrap_pyfunction!(laws, m)?)?;
+    m.add("SceneError", m.py().get_type::<SceneError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

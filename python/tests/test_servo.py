@@ -1,0 +1,186 @@
+"""servo's Python package against the built-in laws and the CLI's outputs.
+
+Run from the repository root: ``python -m pytest python/tests`` (after ``pip install ./python``).
+"""
+
+import filecmp
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import servo
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "configs"
+
+
+def scene(name="paper-fig4.toml"):
+    return servo.Scene.load(str(CONFIGS / name))
+
+
+def oracle_pbvs(s):
+    """The 3D law from the true pose, written in numpy on the library's theta u."""
+    lv, lw = s.gains
+
+    def python_pbvs(obs):
+        g = obs.goal_from_current
+        v = -lv * (g[:3, :3].T @ g[:3, 3])
+        w = -lw * servo.theta_u(g[:3, :3])
+        return np.concatenate([v, w])
+
+    python_pbvs.oracle = True
+    return python_pbvs
+
+
+def test_a_python_pbvs_on_the_true_pose_reproduces_the_oracle_run_byte_for_byte(tmp_path):
+    s = scene()
+    mine = servo.run(s, oracle_pbvs(s), out=str(tmp_path / "python"), image_every=0)
+    theirs = servo.run(s, "pbvs-oracle", out=str(tmp_path / "oracle"), image_every=0)
+    assert mine["status"] == theirs["status"] == "converged"
+    assert mine["law"] == "python_pbvs"
+    for table in ["steps.csv", "features.csv", "weights.csv"]:
+        assert filecmp.cmp(tmp_path / "python" / table, tmp_path / "oracle" / table, shallow=False), table
+    # The summaries differ only in the law's name.
+    mine.pop("law"), theirs.pop("law")
+    assert mine == theirs
+    assert json.loads((tmp_path / "python" / "summary.json").read_text())["law"] == "python_pbvs"
+
+
+def test_a_python_law_on_the_joint_estimate_converges_on_paper_fig4(tmp_path):
+    s = scene()
+    vision = servo.Vision(s)
+    lv, lw = s.gains
+
+    def fused_pbvs(obs):
+        e = vision.update(obs)["estimate"]
+        if "error" in e:
+            raise RuntimeError(e["error"])
+        r = e["R"]
+        t = e["t_over_d"] * s.desired_depth / abs(e["det"])
+        w = -lw * servo.theta_u(r)
+        vision.commanded(w)
+        return np.concatenate([-lv * (r.T @ t), w])
+
+    summary = servo.run(s, fused_pbvs, out=str(tmp_path / "run"), image_every=0)
+    assert summary["status"] == "converged", summary["reason"]
+    assert summary["steps"] < 1000
+    for name in ["steps.csv", "features.csv", "weights.csv", "summary.json", "run.mcap", "scene.toml"]:
+        assert (tmp_path / "run" / name).is_file(), name
+
+
+def test_the_vision_pipeline_gives_every_planes_homography_and_the_estimate(tmp_path):
+    s = scene("four-planes.toml")
+    seen = {}
+
+    def look(obs):
+        if obs.step == 0:
+            seen["out"] = servo.Vision(s).update(obs)
+            seen["obs"] = obs
+        return [0.0] * 6
+
+    servo.run(s, look, out=str(tmp_path / "run"), image_every=0)
+    out, obs = seen["out"], seen["obs"]
+    assert [p["name"] for p in out["planes"]] == s.planes
+    assert obs.measured.shape == (s.features, 2) and obs.goal.shape == (s.features, 2)
+    assert obs.world_from_camera is None, "a law that is no oracle was given the truth"
+    k_inv = np.linalg.inv(obs.K)
+    for i, p in enumerate(out["planes"]):
+        if p["H"] is None:
+            continue
+        h = p["H"]
+        assert abs(np.linalg.svd(h, compute_uv=False)[1] - 1.0) < 1e-9, "not normalised"
+        # H maps the plane's measured points onto their goal points (noise: a few pixels).
+        on = (obs.plane_of == i) & obs.visible & obs.goal_visible
+        cur = k_inv @ np.c_[obs.measured[on], np.ones(on.sum())].T
+        goal = (obs.K @ (h @ cur))
+        goal = (goal[:2] / goal[2]).T
+        assert np.max(np.abs(goal - obs.goal[on])) < 5.0
+    e = out["estimate"]
+    assert "error" not in e
+    assert abs(np.linalg.det(e["R"]) - 1.0) < 1e-9
+    assert len(e["candidates"]) in (1, 4)
+    assert sum(p["lambda"] for p in out["planes"]) == pytest.approx(1.0)
+
+
+def test_an_exception_in_a_python_law_ends_the_run_error_with_its_traceback(tmp_path):
+    def broken(obs):
+        raise ZeroDivisionError("the law divided by zero")
+
+    summary = servo.run(scene(), broken, out=str(tmp_path / "run"), image_every=0)
+    assert summary["status"] == "error"
+    assert "Traceback" in summary["reason"] and "ZeroDivisionError: the law divided by zero" in summary["reason"]
+    assert summary["steps"] == 1
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "error"
+
+
+@pytest.mark.parametrize(
+    "twist, why",
+    [
+        ([math.nan] * 6, "non-finite twist"),
+        ([0.0] * 5, "5 numbers, not 6"),
+        ("six", "not a sequence of 6 numbers"),
+        (None, "not a sequence of 6 numbers"),
+    ],
+)
+def test_a_twist_that_is_not_six_finite_numbers_ends_the_run_diverged(tmp_path, twist, why):
+    summary = servo.run(scene(), lambda obs: twist, name="bad", out=str(tmp_path / "run"), image_every=0)
+    assert summary["status"] == "diverged"
+    assert why in summary["reason"]
+
+
+def test_a_bad_scene_raises_scene_error_with_the_file_line_and_field(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((CONFIGS / "planar.toml").read_text().replace("fx = 800.0", "fx = -800.0", 1))
+    with pytest.raises(servo.SceneError) as e:
+        servo.Scene.load(str(bad))
+    assert "bad.toml:8:6:" in str(e.value) and "camera.fx" in str(e.value), str(e.value)
+    with pytest.raises(servo.SceneError):
+        servo.Scene.load(str(tmp_path / "missing.toml"))
+
+
+def test_a_run_folder_servo_did_not_write_is_not_replaced(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    with pytest.raises(OSError):
+        servo.run(scene(), "pbvs-oracle", out=str(mine), force=True, image_every=0)
+    assert (mine / "notes.txt").read_text() == "keep"
+
+
+def test_a_python_law_may_not_take_a_built_in_laws_name_and_unknown_laws_are_refused():
+    with pytest.raises(ValueError):
+        servo.run(scene(), lambda obs: [0.0] * 6, name="proposed")
+    with pytest.raises(ValueError):
+        servo.run(scene(), "no-such-law")
+    assert "proposed" in servo.laws()
+
+
+def test_servo_compare_and_plot_read_a_folder_of_python_and_built_in_laws(tmp_path):
+    import subprocess
+
+    cli = ROOT / "target" / "release" / "servo"
+    assert cli.is_file(), "build the command line first: cargo build --release"
+    s = scene()
+    servo.run(s, oracle_pbvs(s), out=str(tmp_path / "laws" / "python_pbvs"), image_every=0)
+    servo.run(s, "proposed", out=str(tmp_path / "laws" / "proposed"), image_every=0)
+    compare = subprocess.run([str(cli), "compare", str(tmp_path / "laws")], capture_output=True, text=True)
+    assert compare.returncode == 0, compare.stderr
+    assert "python_pbvs" in compare.stdout and "proposed" in compare.stdout
+    plot = subprocess.run([str(cli), "plot", str(tmp_path / "laws")], capture_output=True, text=True)
+    assert plot.returncode == 0, plot.stderr
+    assert any((tmp_path / "laws" / "figures").glob("*.png"))
+
+
+def test_the_readmes_example_law_runs_and_converges(tmp_path, monkeypatch, capsys):
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Your own law in Python", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    out = tmp_path / "my_pbvs"
+    code = code.replace('"runs/paper-fig4/my_pbvs"', repr(str(out)))
+    monkeypatch.chdir(ROOT)
+    exec(compile(code, "README.md", "exec"), {})
+    assert capsys.readouterr().out.split()[:1] == ["converged"]
+    assert (out / "run.mcap").is_file()
