@@ -302,12 +302,7 @@ enum Law {
     },
 }
 
-fn law_of(
-    py: Python<'_>,
-    law: &Bound<'_, PyAny>,
-    name: Option<String>,
-    oracle: Option<bool>,
-) -> PyResult<Law> {
+fn law_of(law: &Bound<'_, PyAny>, name: Option<String>, oracle: Option<bool>) -> PyResult<Law> {
     if let Ok(text) = law.extract::<String>() {
         return text
             .parse::<LawKind>()
@@ -341,7 +336,6 @@ fn law_of(
             "a Python law cannot be named {name:?}, a built-in law's name: pass name=..."
         )));
     }
-    let _ = py;
     Ok(Law::Python {
         law: law.clone().unbind(),
         name,
@@ -401,7 +395,7 @@ fn run<'py>(
         logs: log_options(mcap_compression, image_every, log_every)?,
     };
     let scene = &scene.inner;
-    let report = match law_of(py, law, name, oracle)? {
+    let report = match law_of(law, name, oracle)? {
         Law::BuiltIn(kind) => py.detach(|| experiment::run(scene, kind, &opts, None)),
         Law::Python { law, name, oracle } => {
             let mut controller = PythonLaw {
@@ -480,7 +474,7 @@ impl Vision {
                 e.set_item("R", matrix3(py, &est.motion.r))?;
                 e.set_item("t_over_d", vector3(py, &est.motion.t_over_d))?;
                 e.set_item("n", vector3(py, &est.motion.n))?;
-                e.set_item("rule", format!("{:?}", est.rule).to_lowercase())?;
+                e.set_item("rule", est.rule.name())?;
                 e.set_item("det", est.det)?;
                 let candidates = PyList::empty(py);
                 for m in servo::vision::decompose(&est.h).iter() {

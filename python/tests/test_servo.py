@@ -101,6 +101,8 @@ def test_the_vision_pipeline_gives_every_planes_homography_and_the_estimate(tmp_
     e = out["estimate"]
     assert "error" not in e
     assert abs(np.linalg.det(e["R"]) - 1.0) < 1e-9
+    rules = {"pure-rotation", "visibility", "subspace", "second-plane", "epipolar", "temporal", "prior", "goal-normal"}
+    assert e["rule"] in rules, e["rule"]
     assert len(e["candidates"]) in (1, 4)
     assert sum(p["lambda"] for p in out["planes"]) == pytest.approx(1.0)
 
