@@ -64,9 +64,9 @@ fn full_step(c: &mut Criterion) {
     // Every law through the loop itself (sim::run without logs, metrics included): 200 steps
     // (virtual-parallax stops `unsupported` after 5 on this scene).
     for law in LawKind::ALL {
-        let mut s = scene.clone();
-        s.control.max_steps = 200;
-        s.stop.translation = 0.0;
+        let s = scene
+            .with("[control]\nmax_steps = 200\n[stop]\ntranslation = 0.0")
+            .unwrap();
         g.throughput(Throughput::Elements(200));
         g.bench_function(BenchmarkId::new("loop-200-steps", law.name()), |b| {
             b.iter(|| {

@@ -46,59 +46,59 @@ impl Scene {
     /// The scene's name (run folders are `runs/<name>/<law>`).
     #[getter]
     fn name(&self) -> &str {
-        &self.inner.name
+        self.inner.name()
     }
 
     /// The law of its `[control] law`.
     #[getter]
     fn law(&self) -> &'static str {
-        self.inner.control.law.name()
+        self.inner.control().law.name()
     }
 
     /// The planes' names, in file order.
     #[getter]
     fn planes(&self) -> Vec<String> {
-        self.inner.planes.iter().map(|p| p.name.clone()).collect()
+        self.inner.planes().iter().map(|p| p.name.clone()).collect()
     }
 
     /// The number of features.
     #[getter]
     fn features(&self) -> usize {
-        self.inner.features.len()
+        self.inner.features().len()
     }
 
     /// The control period, seconds.
     #[getter]
     fn dt(&self) -> f64 {
-        self.inner.control.dt
+        self.inner.control().dt
     }
 
     /// The 3D law's translation and rotation gains `(gain_v, gain)`, 1/s (`[control]`).
     #[getter]
     fn gains(&self) -> (f64, f64) {
-        (self.inner.control.gain_v, self.inner.control.gain)
+        (self.inner.control().gain_v, self.inner.control().gain)
     }
 
     /// `[control] desired_depth`: the distance of the fused plane in the goal view, metres (the
     /// translation's scale, `d*` of eq. 7).
     #[getter]
     fn desired_depth(&self) -> f64 {
-        self.inner.control.desired_depth
+        self.inner.control().desired_depth
     }
 
     /// The calibration matrix `K` (3 x 3, pixels).
     #[getter]
     fn k<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix3(py, &self.inner.camera.k())
+        matrix3(py, &self.inner.camera().k())
     }
 
     fn __repr__(&self) -> String {
         format!(
             "Scene({:?}: {} planes, {} features, law {})",
-            self.inner.name,
-            self.inner.planes.len(),
-            self.inner.features.len(),
-            self.inner.control.law.name()
+            self.inner.name(),
+            self.inner.planes().len(),
+            self.inner.features().len(),
+            self.inner.control().law.name()
         )
     }
 }
@@ -401,8 +401,8 @@ fn run<'py>(
             let mut controller = PythonLaw {
                 law,
                 oracle,
-                dt: scene.control.dt,
-                plane_of: scene.features.iter().map(|f| f.plane as i64).collect(),
+                dt: scene.control().dt,
+                plane_of: scene.features().iter().map(|f| f.plane as i64).collect(),
             };
             experiment::run_controller(scene, &name, &mut controller, &opts, None)
         }
@@ -427,9 +427,9 @@ impl Vision {
     fn new(scene: &Scene) -> Self {
         let s = &scene.inner;
         Vision {
-            pipeline: Pipeline::new(s.vision, s.camera, &s.planes),
-            planes: s.planes.iter().map(|p| p.name.clone()).collect(),
-            dt: s.control.dt,
+            pipeline: Pipeline::new(s.vision(), *s.camera(), s.planes()),
+            planes: s.planes().iter().map(|p| p.name.clone()).collect(),
+            dt: s.control().dt,
         }
     }
 

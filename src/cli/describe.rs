@@ -6,33 +6,33 @@ use servo::scene::Scene;
 pub fn describe(s: &Scene) -> String {
     let world = s.world();
     // One viewpoint each for the start and the goal (not one per plane).
-    let (from_start, from_goal) = (world.viewpoint(&s.start), world.viewpoint(&s.goal));
+    let (from_start, from_goal) = (world.viewpoint(s.start()), world.viewpoint(s.goal()));
     let seen = |view, range: std::ops::Range<usize>| {
         range
             .filter(|&f| world.observe_from(view, f).is_some())
             .count()
     };
-    let rel = s.goal.inverse() * s.start;
+    let rel = s.goal().inverse() * s.start();
     let mut out = format!(
         "scene {:?}: valid\n  camera {}x{} px, f = ({}, {}), c = ({}, {})\n  start -> goal: {:.3} m, {:.1} deg\n  law {}, gain {}, dt {} s, max_steps {}\n  noise: pixel {} px, drift {} px/step, seed {}\n  planes:\n",
-        s.name,
-        s.camera.width,
-        s.camera.height,
-        s.camera.fx,
-        s.camera.fy,
-        s.camera.cx,
-        s.camera.cy,
+        s.name(),
+        s.camera().width,
+        s.camera().height,
+        s.camera().fx,
+        s.camera().fy,
+        s.camera().cx,
+        s.camera().cy,
         rel.translation.vector.norm(),
         rel.rotation.angle().to_degrees(),
-        s.control.law,
-        s.control.gain,
-        s.control.dt,
-        s.control.max_steps,
-        s.noise.pixel_sigma,
-        s.noise.drift_sigma,
-        s.noise.seed,
+        s.control().law,
+        s.control().gain,
+        s.control().dt,
+        s.control().max_steps,
+        s.noise().pixel_sigma,
+        s.noise().drift_sigma,
+        s.noise().seed,
     );
-    for p in &s.planes {
+    for p in s.planes() {
         out += &format!(
             "    {:<12} {:>3} features, {:>3} seen from the start, {:>3} from the goal{}\n",
             p.name,

@@ -92,7 +92,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
 /// The laws to run: those of `--law`, each named once, or the scene's.
 fn laws_of(scene: &Scene, laws: &[LawKind]) -> Result<Vec<LawKind>, CliError> {
     if laws.is_empty() {
-        return Ok(vec![scene.control.law]);
+        return Ok(vec![scene.control().law]);
     }
     if let Some(twice) = laws
         .iter()
@@ -313,7 +313,7 @@ fn bench(a: BenchArgs) -> Result<ExitCode, CliError> {
             include_str!("../../configs/four-planes.toml"),
         )?,
     };
-    let law = a.law.unwrap_or(scene.control.law);
+    let law = a.law.unwrap_or(scene.control().law);
     let options = servo::bench::BenchOptions {
         steps: a.steps,
         loop_steps: a.steps,

@@ -91,6 +91,19 @@ impl SceneError {
         }
     }
 
+    /// A change made through the API ([`super::Scene::with_start`], [`super::Scene::with`])
+    /// that the scene `scene` refuses, at `field`.
+    pub fn edit(scene: &str, field: &str, message: String) -> Self {
+        Self {
+            file: PathBuf::from(format!("{scene} (changed)")),
+            line: 0,
+            column: 0,
+            field: field.to_string(),
+            message,
+            source_line: String::new(),
+        }
+    }
+
     /// An error for a file that could not be read at all.
     pub fn unreadable(file: &Path, message: String) -> Self {
         Self {

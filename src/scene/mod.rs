@@ -17,7 +17,7 @@ use crate::world::World;
 use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use spec::{FeatureSpec, PlaneSpec, PoseSpec};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Fewest features a plane needs for a homography.
 pub const MIN_PLANE_FEATURES: usize = 4;
@@ -59,36 +59,163 @@ impl Default for BatchSpec {
     }
 }
 
-/// A validated scene: everything a run needs.
+/// A validated scene: everything a run needs. Its fields are read through its methods and
+/// changed only by those that keep it valid ([`Scene::with`], [`Scene::with_start`],
+/// [`Scene::with_seed`]), so no value the file validation refuses reaches a run.
 #[derive(Debug, Clone)]
 pub struct Scene {
     /// The scene's name (its run folders are `runs/<name>/...`).
-    pub name: String,
+    pub(crate) name: String,
     /// The camera's intrinsics.
-    pub camera: Intrinsics,
+    pub(crate) camera: Intrinsics,
     /// Goal camera pose in the world frame, `wTc*`.
-    pub goal: Pose,
+    pub(crate) goal: Pose,
     /// Start camera pose in the world frame.
-    pub start: Pose,
+    pub(crate) start: Pose,
     /// The planes, in file order.
-    pub planes: Vec<Plane>,
+    pub(crate) planes: Vec<Plane>,
     /// All features, plane by plane in file order.
-    pub features: Vec<Feature>,
+    pub(crate) features: Vec<Feature>,
     /// The tracker's noise (`[noise]`).
-    pub noise: Noise,
+    pub(crate) noise: Noise,
     /// `[control]`.
-    pub control: ControlParams,
+    pub(crate) control: ControlParams,
     /// `[stop]`.
-    pub stop: Stop,
+    pub(crate) stop: Stop,
     /// `[weights]` and `[vision]`.
-    pub vision: VisionParams,
+    pub(crate) vision: VisionParams,
     /// `[batch]`: how `servo batch` draws its random starts.
-    pub batch: BatchSpec,
+    pub(crate) batch: BatchSpec,
     /// The TOML text the scene was read from (copied into each run folder as `scene.toml`).
-    pub source: String,
+    pub(crate) source: String,
 }
 
 impl Scene {
+    /// The scene's name (its run folders are `runs/<name>/...`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The camera's intrinsics.
+    pub fn camera(&self) -> &Intrinsics {
+        &self.camera
+    }
+
+    /// The goal camera pose in the world frame, `world_from_goal`.
+    pub fn goal(&self) -> &Pose {
+        &self.goal
+    }
+
+    /// The start camera pose in the world frame.
+    pub fn start(&self) -> &Pose {
+        &self.start
+    }
+
+    /// The planes, in file order.
+    pub fn planes(&self) -> &[Plane] {
+        &self.planes
+    }
+
+    /// All features, plane by plane in file order.
+    pub fn features(&self) -> &[Feature] {
+        &self.features
+    }
+
+    /// The tracker's noise (`[noise]`).
+    pub fn noise(&self) -> Noise {
+        self.noise
+    }
+
+    /// `[control]`.
+    pub fn control(&self) -> &ControlParams {
+        &self.control
+    }
+
+    /// `[stop]`.
+    pub fn stop(&self) -> Stop {
+        self.stop
+    }
+
+    /// `[weights]` and `[vision]`.
+    pub fn vision(&self) -> VisionParams {
+        self.vision
+    }
+
+    /// `[batch]`: how `servo batch` draws its random starts.
+    pub fn batch(&self) -> &BatchSpec {
+        &self.batch
+    }
+
+    /// The TOML text the scene was read from (with [`Scene::with`]'s changes), copied into
+    /// each run folder as `scene.toml`.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// The same scene starting from `start` (a batch's drawn start, a test's pose): any
+    /// finite pose; whether the camera sees a plane from it is the run's to find out.
+    pub fn with_start(&self, start: Pose) -> Result<Scene, SceneError> {
+        let finite = start.translation.vector.iter().all(|v| v.is_finite())
+            && start.rotation.coords.iter().all(|v| v.is_finite());
+        if !finite {
+            return Err(SceneError::edit(
+                &self.name,
+                "start",
+                format!("a start pose must be finite, got {start:?}"),
+            ));
+        }
+        Ok(Scene {
+            start,
+            ..self.clone()
+        })
+    }
+
+    /// The same scene with the noise seed `seed` (every seed is valid).
+    pub fn with_seed(&self, seed: u64) -> Scene {
+        let mut scene = self.clone();
+        scene.noise.seed = seed;
+        scene
+    }
+
+    /// The scene with `changes` (TOML, e.g. `"[noise]\npixel_sigma = 0.0"`) written over its
+    /// file's text, read and validated again as a file is: a table's keys are set one by one,
+    /// an array of tables (`[[plane]]`) is replaced whole. The start and seed set by
+    /// [`Scene::with_start`] and [`Scene::with_seed`] are kept unless `changes` sets them. An
+    /// invalid result is a [`SceneError`] located in the changed text.
+    pub fn with(&self, changes: &str) -> Result<Scene, SceneError> {
+        let path = PathBuf::from(format!("{} (changed)", self.name));
+        let mut doc: toml_edit::DocumentMut = self
+            .source
+            .parse()
+            .map_err(|e: toml_edit::TomlError| SceneError::edit(&self.name, "", e.to_string()))?;
+        let overlay: toml_edit::DocumentMut =
+            changes.parse().map_err(|e: toml_edit::TomlError| {
+                SceneError::at(
+                    &path,
+                    changes,
+                    e.span().unwrap_or(0..0),
+                    String::new(),
+                    clean(e.message()),
+                )
+            })?;
+        merge(doc.as_table_mut(), overlay.as_table());
+        let text = doc.to_string();
+        let mut scene = Scene::parse_named(&path, &text, self.name.clone())?;
+        let set = |table: &str, key: &str| {
+            overlay
+                .get(table)
+                .and_then(|t| t.as_table_like())
+                .is_some_and(|t| t.contains_key(key) || key.is_empty())
+        };
+        if !set("start", "") {
+            scene.start = self.start;
+        }
+        if !set("noise", "seed") {
+            scene.noise.seed = self.noise.seed;
+        }
+        Ok(scene)
+    }
+
     /// The world of this scene: what its camera sees from any pose.
     pub fn world(&self) -> World {
         World::new(self.camera, &self.planes, &self.features)
@@ -146,8 +273,17 @@ impl Scene {
         Self::parse(path, &text)
     }
 
-    /// Parses and validates scene text; `path` names it in errors.
+    /// Parses and validates scene text; `path` names it in errors, and its file name is the
+    /// scene's name unless the text sets `name`.
     pub fn parse(path: &Path, text: &str) -> Result<Self, SceneError> {
+        let default_name = path
+            .file_stem()
+            .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
+        Self::parse_named(path, text, default_name)
+    }
+
+    /// [`Scene::parse`] with `default_name` for a text without `name`.
+    fn parse_named(path: &Path, text: &str, default_name: String) -> Result<Self, SceneError> {
         let doc = toml_edit::ImDocument::parse(text).map_err(|e| {
             SceneError::at(
                 path,
@@ -177,13 +313,23 @@ impl Scene {
                 message,
             )
         };
-        let default_name = path
-            .file_stem()
-            .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
         let mut scene =
             build(spec, default_name).map_err(|(field, message)| fail(field, message))?;
         scene.source = text.to_string();
         Ok(scene)
+    }
+}
+
+/// Writes `overlay` over `base`: a table's entries one by one (recursively), anything else
+/// (values, arrays of tables) replaced whole.
+fn merge(base: &mut toml_edit::Table, overlay: &toml_edit::Table) {
+    for (key, item) in overlay.iter() {
+        match (base.get_mut(key), item) {
+            (Some(toml_edit::Item::Table(b)), toml_edit::Item::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(key, item.clone());
+            }
+        }
     }
 }
 
@@ -444,8 +590,9 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         ));
     }
     let stop = Stop {
-        translation: positive(root("stop").key("translation"), spec.stop.translation)?,
-        rotation_deg: positive(root("stop").key("rotation_deg"), spec.stop.rotation_deg)?,
+        // 0: never met (a run to `max_steps`, as benchmarks want).
+        translation: non_negative(root("stop").key("translation"), spec.stop.translation)?,
+        rotation_deg: non_negative(root("stop").key("rotation_deg"), spec.stop.rotation_deg)?,
     };
     let w = &spec.weights;
     let at = root("weights");

@@ -336,3 +336,23 @@ fn run_loop(
         pose.rotation.renormalize();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{make_controller, LawKind};
+
+    /// A finite twist whose integration over the control period is not (a period the scene
+    /// validation refuses and the API cannot set, so set here inside the crate) ends the run
+    /// `diverged` with the reason, instead of a pose of NaN that the laws would call lost.
+    #[test]
+    fn a_pose_that_overflows_is_a_divergence() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/planar.toml");
+        let mut scene = Scene::load(&path).unwrap();
+        scene.control.dt = 1e308;
+        let mut c = make_controller(LawKind::PbvsOracle, &scene.setup());
+        let out = run(&scene, c.as_mut(), &mut NoRecorder, None).unwrap();
+        assert_eq!(out.status, Status::Diverged, "{}", out.reason);
+        assert!(out.reason.contains("not finite"), "{}", out.reason);
+    }
+}

@@ -57,9 +57,10 @@ impl Recorder for Snapshots {
 /// (the final row carries the stop reason, formatted once) that had no event, those of steps
 /// with events beyond one per event, and the steps run.
 fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
-    let mut s = common::shipped(scene);
-    s.stop.translation = 0.0; // run all max_steps
-    s.control.max_steps = 400;
+    // Every max_steps run (no stop threshold).
+    let s = common::shipped(scene)
+        .with("[stop]\ntranslation = 0.0\n[control]\nmax_steps = 400")
+        .unwrap();
     let mut c = make_controller(law, &s.setup());
     let mut snaps = Snapshots(Vec::with_capacity(1000));
     let out = sim::run(&s, c.as_mut(), &mut snaps, None).unwrap();
@@ -132,9 +133,9 @@ impl<R: Recorder> Recorder for Watched<R> {
 /// wait context (two allocations, kept for the thread's life).
 #[test]
 fn handing_steps_to_the_log_writer_allocates_nothing() {
-    let mut s = common::shipped("four-planes.toml");
-    s.stop.translation = 0.0;
-    s.control.max_steps = 1200;
+    let s = common::shipped("four-planes.toml")
+        .with("[stop]\ntranslation = 0.0\n[control]\nmax_steps = 1200")
+        .unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let before = allocations();
     let log = servo::log::RunLog::create(tmp.path(), &s, "proposed", &Default::default()).unwrap();

@@ -102,11 +102,11 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
     let scene = common::shipped("paper-fig5.toml");
     // The proposed law's reference point: seen at the start, goal pixel nearest the centre.
     let world = scene.world();
-    let centre = Pixel::new(scene.camera.cx, scene.camera.cy);
-    let reference = (0..scene.features.len())
-        .filter(|&f| world.observe(&scene.start, f).is_some())
+    let centre = Pixel::new(scene.camera().cx, scene.camera().cy);
+    let reference = (0..scene.features().len())
+        .filter(|&f| world.observe(scene.start(), f).is_some())
         .min_by(|&a, &b| {
-            let d = |f| (world.observe(&scene.goal, f).unwrap() - centre).norm();
+            let d = |f| (world.observe(scene.goal(), f).unwrap() - centre).norm();
             d(a).total_cmp(&d(b))
         })
         .unwrap();
@@ -144,9 +144,9 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
 
 #[test]
 fn on_a_planar_scene_the_proposed_law_converges_and_virtual_parallax_says_it_cannot_run() {
-    let mut scene = common::shipped("planar.toml");
-    scene.noise.pixel_sigma = 0.0;
-    scene.noise.drift_sigma = 0.0;
+    let scene = common::shipped("planar.toml")
+        .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
+        .unwrap();
     let (out, _) = run(&scene, LawKind::Proposed, 0);
     assert_eq!(out.status, Status::Converged, "{}", out.reason);
     let (out, _) = run(&scene, LawKind::VirtualParallax, 0);
@@ -174,15 +174,15 @@ fn on_piecewise_planar_scenes_virtual_parallax_never_calls_the_scene_planar() {
 #[test]
 fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
     for file in ["paper-fig4.toml", "paper-fig3.toml"] {
-        let mut scene = common::shipped(file);
-        scene.noise.pixel_sigma = 0.0;
-        scene.noise.drift_sigma = 0.0;
+        let scene = common::shipped(file)
+            .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
+            .unwrap();
         let world = scene.world();
-        let mut sensor = Sensor::new(scene.noise, world.features().len());
-        let goal_px = sensor.goal_image(&world, &scene.goal);
+        let mut sensor = Sensor::new(scene.noise(), world.features().len());
+        let goal_px = sensor.goal_image(&world, scene.goal());
         let mut frame = Frame::with_features(world.features().len());
-        sensor.measure(&world, &scene.start, &mut frame);
-        let truth = scene.goal.inverse() * scene.start;
+        sensor.measure(&world, scene.start(), &mut frame);
+        let truth = scene.goal().inverse() * scene.start();
         let (r_true, t_true) = (
             *truth.rotation.to_rotation_matrix().matrix(),
             truth.translation.vector,
@@ -293,14 +293,15 @@ impl Recorder for Share {
 /// others'.
 #[test]
 fn the_crossed_plane_is_reconstructed_in_the_one_scale_of_the_others() {
-    let mut scene = common::shipped("wall-crossing.toml");
-    scene.noise.pixel_sigma = 0.0;
+    let scene = common::shipped("wall-crossing.toml")
+        .with("[noise]\npixel_sigma = 0.0")
+        .unwrap();
     let mut c = make_controller(LawKind::Proposed, &scene.setup());
     let out = sim::run(&scene, c.as_mut(), &mut sim::NoRecorder, None).unwrap();
     assert_eq!(out.status, Status::Converged, "{}", out.reason);
     let summary = servo::log::Summary::new(&scene, "proposed", &out, &c.reconstruction());
     let planes = &summary.reconstruction;
-    assert_eq!(planes.len(), scene.planes.len());
+    assert_eq!(planes.len(), scene.planes().len());
     let first = planes[0].distance_ratio;
     for p in planes {
         assert!(
@@ -325,14 +326,18 @@ fn the_crossed_plane_is_reconstructed_in_the_one_scale_of_the_others() {
 #[test]
 fn ibvs_with_each_points_own_goal_depth_converges_on_planes_at_different_depths() {
     use servo::control::IbvsDepth;
-    let mut scene = common::shipped("generic-planes.toml");
-    scene.noise.pixel_sigma = 0.0;
-    for (mode, converges) in [
-        (IbvsDepth::Estimated, true),
-        (IbvsDepth::GoalTruth, true),
-        (IbvsDepth::DesiredDepth, false),
+    let base = common::shipped("generic-planes.toml")
+        .with("[noise]\npixel_sigma = 0.0")
+        .unwrap();
+    for (mode, name, converges) in [
+        (IbvsDepth::Estimated, "estimated", true),
+        (IbvsDepth::GoalTruth, "goal-truth", true),
+        (IbvsDepth::DesiredDepth, "desired-depth", false),
     ] {
-        scene.control.ibvs_depth = mode;
+        let scene = base
+            .with(&format!("[control]\nibvs_depth = \"{name}\""))
+            .unwrap();
+        assert_eq!(scene.control().ibvs_depth, mode);
         let (out, _) = run(&scene, LawKind::Ibvs, 0);
         eprintln!(
             "ibvs {mode:?}: {:?} after {} steps, {:.2e} m",
@@ -382,18 +387,17 @@ fn the_baselines_are_as_strong_as_their_best_practice_on_a_generic_noisy_scene()
 /// ending within 5 mm of the goal.
 #[test]
 fn a_run_held_at_the_goal_holds_with_the_mean_reverting_drift() {
-    let mut scene = common::shipped("paper-fig4.toml");
-    scene.start = scene.goal * nalgebra::Isometry3::translation(0.002, 0.0, 0.0);
-    scene.stop.translation = 1e-12;
-    scene.stop.rotation_deg = 1e-12;
-    scene.control.max_steps = 30_000;
+    let base = common::shipped("paper-fig4.toml")
+        .with("[stop]\ntranslation = 1e-12\nrotation_deg = 1e-12\n[control]\nmax_steps = 30_000")
+        .unwrap();
+    let base = base
+        .with_start(base.goal() * nalgebra::Isometry3::translation(0.002, 0.0, 0.0))
+        .unwrap();
     let mut outcomes = Vec::new();
     for tau in [0.0f64, 2.0] {
-        scene.noise.drift_decay = if tau > 0.0 {
-            (-scene.control.dt / tau).exp()
-        } else {
-            1.0
-        };
+        let scene = base
+            .with(&format!("[noise]\ndrift_time_constant_s = {tau:?}"))
+            .unwrap();
         let mut c = make_controller(LawKind::Proposed, &scene.setup());
         outcomes.push(sim::run(&scene, c.as_mut(), &mut sim::NoRecorder, None).unwrap());
     }
@@ -413,12 +417,14 @@ fn a_run_held_at_the_goal_holds_with_the_mean_reverting_drift() {
 /// and at most 3 times with it (2.0 times); every run holds its 500 steps.
 #[test]
 fn the_translation_gate_bounds_the_near_goal_speed_of_the_fused_law() {
-    let mut base = common::shipped("wall-crossing.toml");
-    base.stop.translation = 1e-9;
-    base.control.max_steps = 500;
+    let wall = common::shipped("wall-crossing.toml")
+        .with("[stop]\ntranslation = 1e-9\n[control]\nmax_steps = 500")
+        .unwrap();
     let mut ratios = Vec::new();
     for gate in [false, true] {
-        base.control.translation_gate = gate;
+        let base = wall
+            .with(&format!("[control]\ntranslation_gate = {gate}"))
+            .unwrap();
         let mut speeds = Vec::new();
         for i in 0..20 {
             let scene = servo::batch::run_scene(&base, 3, i).expect("a start");

@@ -44,17 +44,17 @@ fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
     use servo::vision::VisionError;
     use servo::world::Frame;
     let scene = crate::common::shipped("paper-fig4.toml");
-    let frame = Frame::with_features(scene.features.len());
+    let frame = Frame::with_features(scene.features().len());
     let goal_px: Vec<_> = {
         let world = scene.world();
-        let view = world.viewpoint(&scene.goal);
-        (0..scene.features.len())
+        let view = world.viewpoint(scene.goal());
+        (0..scene.features().len())
             .map(|f| world.observe_from(&view, f))
             .collect()
     };
     for law in LawKind::ALL {
         let mut c = make_controller(law, &scene.setup());
-        let mut diag = Diagnostics::for_planes(scene.planes.len());
+        let mut diag = Diagnostics::for_planes(scene.planes().len());
         let obs = crate::common::observation(&scene, &frame, &goal_px, c.as_ref());
         let got = c.compute(&obs, &mut diag);
         let expected = match law {
@@ -64,7 +64,7 @@ fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
             }
             // The baselines estimate from one plane unless `[control] homography = "fused"`.
             LawKind::SinglePlane | LawKind::Pbvs | LawKind::TwoHalfD
-                if !scene.control.fused_homography =>
+                if !scene.control().fused_homography =>
             {
                 ControlError::Lost(Lost::NoPlane)
             }
@@ -90,14 +90,14 @@ fn only_the_oracle_reads_the_ground_truth() {
         let c = make_controller(law, &scene.setup());
         assert_eq!(c.is_oracle(), law == LawKind::PbvsOracle, "{law}");
     }
-    let frame = servo::world::Frame::with_features(scene.features.len());
-    let goal_px = vec![None; scene.features.len()];
+    let frame = servo::world::Frame::with_features(scene.features().len());
+    let goal_px = vec![None; scene.features().len()];
     let mut oracle = make_controller(LawKind::PbvsOracle, &scene.setup());
     let pbvs = make_controller(LawKind::Pbvs, &scene.setup());
     // An observation made for a law that is not an oracle holds no truth.
     let obs = crate::common::observation(&scene, &frame, &goal_px, pbvs.as_ref());
     assert!(obs.truth.is_none());
-    let mut diag = Diagnostics::for_planes(scene.planes.len());
+    let mut diag = Diagnostics::for_planes(scene.planes().len());
     assert_eq!(oracle.compute(&obs, &mut diag), Err(ControlError::NoTruth));
 }
 

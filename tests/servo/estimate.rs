@@ -35,10 +35,11 @@ fn means(rows: &[EstimateRow], estimator: &str) -> (f64, f64) {
 fn the_joint_estimate_is_near_the_optimum_and_far_better_than_any_plane() {
     for name in ["four-planes.toml", "paper-fig4.toml"] {
         for sigma in [0.3, 0.5] {
-            let mut scene = common::shipped(name);
-            scene.noise.pixel_sigma = sigma;
-            scene.noise.drift_sigma = 0.0;
-            scene.batch.all_planes_visible = true;
+            let scene = common::shipped(name)
+                .with(&format!(
+                    "[noise]\npixel_sigma = {sigma:?}\ndrift_sigma = 0.0\n[batch]\nall_planes_visible = true"
+                ))
+                .unwrap();
             let rows = estimate::run_draws(&scene, &options(1000, 1, 2)).unwrap();
             let (jr, jt) = means(&rows, "joint");
             let (or, ot) = means(&rows, "optimum");

@@ -19,8 +19,9 @@ impl Recorder for Finite {
 }
 
 fn every_law(text: &str) -> Vec<(LawKind, Status, String)> {
-    let mut scene = common::parse(text);
-    scene.control.max_steps = 300;
+    let scene = common::parse(text)
+        .with("[control]\nmax_steps = 300")
+        .unwrap();
     LawKind::ALL
         .iter()
         .map(|&law| {
@@ -103,19 +104,6 @@ fn a_camera_in_a_plane_or_nearly_touching_one_ends_with_a_status() {
         accepted >= 1,
         "neither start is a valid scene: the test checks nothing"
     );
-}
-
-/// A finite twist whose integration over the control period is not (a period validation
-/// refuses, set through the API here) ends the run `diverged` with the reason, instead of a
-/// pose of NaN that the laws would call lost.
-#[test]
-fn a_pose_that_overflows_is_a_divergence() {
-    let mut scene = common::shipped("planar.toml");
-    scene.control.dt = 1e308;
-    let mut c = make_controller(LawKind::PbvsOracle, &scene.setup());
-    let out = sim::run(&scene, c.as_mut(), &mut Finite, None).unwrap();
-    assert_eq!(out.status, Status::Diverged, "{}", out.reason);
-    assert!(out.reason.contains("not finite"), "{}", out.reason);
 }
 
 /// A law built outside the crate (a Python law) that fails ends the run `error`, one that

@@ -125,8 +125,8 @@ proptest! {
     fn mutated_scenes_never_panic(file in prop::sample::select(vec!["paper-fig3.toml", "paper-fig4.toml", "planar.toml"]),
                                   edits in prop::collection::vec(edit(), 1..4)) {
         let text = apply(&shipped_text(file), &edits);
-        if let Ok(mut scene) = Scene::parse(Path::new("fuzz.toml"), &text) {
-            scene.control.max_steps = 4;
+        if let Ok(scene) = Scene::parse(Path::new("fuzz.toml"), &text) {
+            let scene = scene.with("[control]\nmax_steps = 4").unwrap();
             for law in LawKind::ALL {
                 let mut c = make_controller(law, &scene.setup());
                 struct Finite;
@@ -172,13 +172,13 @@ proptest! {
     fn arbitrary_frames_never_panic(pixels in prop::collection::vec(prop::option::of((-1e6..1e6f64, -1e6..1e6f64)), 79)) {
         let scene = common::shipped("paper-fig4.toml");
         let world = scene.world();
-        let goal: Vec<Option<Pixel>> = (0..world.features().len()).map(|f| world.observe(&scene.goal, f)).collect();
+        let goal: Vec<Option<Pixel>> = (0..world.features().len()).map(|f| world.observe(scene.goal(), f)).collect();
         let mut frame = Frame::with_features(world.features().len());
         for (f, p) in pixels.iter().enumerate() {
             frame.measured_px[f] = p.map(|(u, v)| Pixel::new(u, v));
             frame.true_px[f] = frame.measured_px[f];
         }
-        let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+        let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
         if let Ok(est) = pipeline.update(&frame, &goal, 0.04) {
             prop_assert!(est.motion.r.iter().all(|v| v.is_finite()));
         }
@@ -207,7 +207,7 @@ fn regression_pipeline_with_absurd_pixels() {
     let scene = common::shipped("paper-fig4.toml");
     let world = scene.world();
     let goal: Vec<Option<Pixel>> = (0..world.features().len())
-        .map(|f| world.observe(&scene.goal, f))
+        .map(|f| world.observe(scene.goal(), f))
         .collect();
     let mut frame = Frame::with_features(world.features().len());
     for f in 0..world.features().len() {
@@ -218,7 +218,7 @@ fn regression_pipeline_with_absurd_pixels() {
         frame.measured_px[f] = Some(p);
         frame.true_px[f] = Some(p);
     }
-    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
     match pipeline.update(&frame, &goal, 0.04) {
         Ok(est) => assert!(est.motion.r.iter().all(|v| v.is_finite())),
         Err(e) => assert!(!e.to_string().is_empty()),

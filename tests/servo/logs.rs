@@ -11,8 +11,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 fn run_into(dir: &Path, seed: u64) -> experiment::RunReport {
-    let mut scene = common::shipped("paper-fig4.toml");
-    scene.noise.seed = seed;
+    let scene = common::shipped("paper-fig4.toml").with_seed(seed);
     let opts = RunOptions {
         out: Some(dir.to_path_buf()),
         force: false,
@@ -105,9 +104,9 @@ fn feature_pixels_have_six_decimals_and_are_the_projections() {
     let tmp = tempfile::tempdir().unwrap();
     let r = run_into(&tmp.path().join("run"), 7);
     let scene = common::shipped("paper-fig4.toml");
-    let k = scene.camera;
+    let k = scene.camera();
     let project = |q: &UnitQuaternion<f64>, c: &Vector3<f64>, f: usize| {
-        let p = q.inverse() * (scene.features[f].position - c);
+        let p = q.inverse() * (scene.features()[f].position - c);
         (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy)
     };
     let mut steps = csv::Reader::from_path(r.dir.join("steps.csv")).unwrap();
@@ -124,7 +123,7 @@ fn feature_pixels_have_six_decimals_and_are_the_projections() {
             )
         })
         .collect();
-    let goal = (scene.goal.rotation, scene.goal.translation.vector);
+    let goal = (scene.goal().rotation, scene.goal().translation.vector);
     let mut features = csv::Reader::from_path(r.dir.join("features.csv")).unwrap();
     let (mut checked, mut worst) = (0, 0.0f64);
     for row in features.records() {
@@ -271,7 +270,7 @@ fn the_camera_image_is_the_rendered_view_every_n_steps_and_at_the_last() {
         LawKind::Proposed,
         every(7),
     );
-    let dt_ns = (scene.control.dt * 1e9).round() as u64;
+    let dt_ns = (scene.control().dt * 1e9).round() as u64;
     let images: Vec<_> = messages(&r.dir.join("run.mcap"))
         .into_iter()
         .filter(|m| m.0 == "/camera/image")
@@ -293,10 +292,13 @@ fn the_camera_image_is_the_rendered_view_every_n_steps_and_at_the_last() {
         let png = image::load_from_memory_with_format(&msg.data, image::ImageFormat::Png)
             .unwrap()
             .to_rgb8();
-        assert_eq!(png.dimensions(), (scene.camera.width, scene.camera.height));
+        assert_eq!(
+            png.dimensions(),
+            (scene.camera().width, scene.camera().height)
+        );
         if k == 0 {
             // The first picture is the view from the start pose, pixel for pixel.
-            let view = renderer.render(&scene.start);
+            let view = renderer.render(scene.start());
             let want: Vec<u8> = (0..view.height)
                 .flat_map(|j| (0..view.width).flat_map(move |i| view.rgb(i, j)))
                 .collect();
@@ -338,7 +340,7 @@ fn log_every_thins_the_rows_but_keeps_every_event_and_the_last_step() {
         "the summary covers every step either way"
     );
     // Events of the full run (but how it ended, at the last step): the steps of their log times.
-    let dt_ns = (scene.control.dt * 1e9).round() as u64;
+    let dt_ns = (scene.control().dt * 1e9).round() as u64;
     let full_msgs = messages(&full.dir.join("run.mcap"));
     let event_steps: Vec<u64> = full_msgs
         .iter()
@@ -564,13 +566,13 @@ fn the_reconstructed_planes_are_drawn_on_the_scene_topic() {
     let update = foxglove::schemas::SceneUpdate::decode(&last.2[..]).unwrap();
     let ids: Vec<&str> = update.entities.iter().map(|e| e.id.as_str()).collect();
     let planes: Vec<String> = scene
-        .planes
+        .planes()
         .iter()
         .map(|p| format!("reconstruction/{}", p.name))
         .collect();
     assert_eq!(ids, planes);
     // Each drawn point lies on its plane as estimated in summary.json (goal camera frame).
-    assert_eq!(r.summary.reconstruction.len(), scene.planes.len());
+    assert_eq!(r.summary.reconstruction.len(), scene.planes().len());
     for (entity, plane) in update.entities.iter().zip(&r.summary.reconstruction) {
         assert_eq!(entity.frame_id, "goal_camera");
         assert!(!entity.spheres.is_empty());
@@ -580,34 +582,6 @@ fn the_reconstructed_planes_are_drawn_on_the_scene_topic() {
             let along = n[0] * p.x + n[1] * p.y + n[2] * p.z;
             assert!((along - plane.distance).abs() < 1e-9 * plane.distance.abs().max(1.0));
         }
-    }
-}
-
-#[test]
-fn plane_names_that_need_quoting_read_back_from_the_tables() {
-    let tmp = tempfile::tempdir().unwrap();
-    let mut scene = common::shipped("paper-fig4.toml");
-    let odd = "left, \"upper\"\nwall";
-    scene.planes[0].name = odd.into();
-    let opts = RunOptions {
-        out: Some(tmp.path().join("run")),
-        ..Default::default()
-    };
-    let r = experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
-    for (table, columns) in [("features.csv", 10), ("weights.csv", 11)] {
-        let mut rd = csv::Reader::from_path(r.dir.join(table)).unwrap();
-        let mut named = 0;
-        for row in rd.records() {
-            let row = row.unwrap();
-            assert_eq!(row.len(), columns, "{table}: {row:?}");
-            let plane = &row[if table == "features.csv" { 2 } else { 1 }];
-            named += (plane == odd) as usize;
-            assert!(
-                scene.planes.iter().any(|p| p.name == plane),
-                "{table}: {plane:?}"
-            );
-        }
-        assert!(named > 0, "{table} names the plane");
     }
 }
 
@@ -664,7 +638,7 @@ fn the_reference_deviation_follows_one_feature_the_same_for_every_law() {
             .map(|r| r.unwrap().iter().map(String::from).collect())
             .collect();
         let num = |s: &str| s.parse::<f64>().ok();
-        let (cx, cy) = (scene.camera.cx, scene.camera.cy);
+        let (cx, cy) = (scene.camera().cx, scene.camera().cy);
         let first: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] == "0").collect();
         let reference = first
             .iter()
@@ -895,8 +869,8 @@ fn the_foxglove_layout_reads_only_topics_a_run_writes() {
         .map(|row| row.unwrap()[1].to_string())
         .collect();
     let own = weights(&own);
-    assert_eq!(own.len(), scene.planes.len());
-    for ((value, label), plane) in own.iter().zip(&scene.planes) {
+    assert_eq!(own.len(), scene.planes().len());
+    for ((value, label), plane) in own.iter().zip(scene.planes()) {
         assert_eq!(
             value,
             &format!("/weights.planes[:]{{plane==\"{}\"}}.lambda", plane.name)
@@ -1091,8 +1065,8 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
         let [steps, features, weights] = writers;
         let mut tee = Tee {
             log,
-            names: scene.planes.iter().map(|p| p.name.clone()).collect(),
-            plane_of: scene.features.iter().map(|f| f.plane).collect(),
+            names: scene.planes().iter().map(|p| p.name.clone()).collect(),
+            plane_of: scene.features().iter().map(|f| f.plane).collect(),
             steps,
             features,
             weights,
@@ -1150,7 +1124,7 @@ fn a_summary_reads_back_to_the_same_bytes() {
     ] {
         let mut scene = common::shipped(file);
         if at_goal {
-            scene.start = scene.goal;
+            scene = scene.with_start(*scene.goal()).unwrap();
         }
         let r = experiment::run(
             &scene,

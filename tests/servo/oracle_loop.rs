@@ -34,7 +34,7 @@ fn run(scene: &Scene) -> (sim::Outcome, Trace) {
 /// Largest distance of the path from the segment start -> goal, relative to its length.
 fn relative_deviation(trace: &Trace, scene: &Scene) -> f64 {
     let a = trace.centres[0];
-    let b = scene.goal.translation.vector;
+    let b = scene.goal().translation.vector;
     let len = (b - a).norm();
     let dir = (b - a) / len;
     trace

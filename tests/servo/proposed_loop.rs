@@ -52,11 +52,11 @@ fn run(scene: &Scene, law: LawKind) -> Outcome {
 /// pixel nearest the principal point.
 fn reference_feature(s: &Scene) -> usize {
     let world = s.world();
-    let centre = servo::geometry::Pixel::new(s.camera.cx, s.camera.cy);
-    (0..s.features.len())
-        .filter(|&f| world.observe(&s.start, f).is_some())
+    let centre = servo::geometry::Pixel::new(s.camera().cx, s.camera().cy);
+    (0..s.features().len())
+        .filter(|&f| world.observe(s.start(), f).is_some())
         .min_by(|&a, &b| {
-            let d = |f| (world.observe(&s.goal, f).unwrap() - centre).norm();
+            let d = |f| (world.observe(s.goal(), f).unwrap() - centre).norm();
             d(a).total_cmp(&d(b))
         })
         .unwrap()
@@ -96,7 +96,7 @@ fn random_starts_seeing(
         );
         let start = Isometry3::from_parts(Translation3::from(p), q);
         let planes_seen = base
-            .planes
+            .planes()
             .iter()
             .filter(|pl| {
                 pl.features
@@ -107,20 +107,15 @@ fn random_starts_seeing(
             })
             .count();
         if planes_seen >= planes {
-            let mut s = base.clone();
-            s.start = start;
-            out.push(s);
+            out.push(base.with_start(start).unwrap());
         }
     }
     out
 }
 
-fn noise_free(mut s: Scene) -> Scene {
-    s.noise.pixel_sigma = 0.0;
-    s.noise.drift_sigma = 0.0;
-    s.stop.translation = 1e-3;
-    s.stop.rotation_deg = 0.1;
-    s
+fn noise_free(s: Scene) -> Scene {
+    s.with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n[stop]\ntranslation = 1e-3\nrotation_deg = 0.1")
+        .unwrap()
 }
 
 #[test]
@@ -180,8 +175,7 @@ fn converges_under_noise_and_drift_on_the_shipped_scene() {
     let base = common::shipped("paper-fig4.toml");
     let mut finals = Vec::new();
     for seed in 0..10 {
-        let mut s = base.clone();
-        s.noise.seed = seed;
+        let s = base.with_seed(seed);
         let out = run(&s, LawKind::Proposed);
         assert_eq!(out.status, Status::Converged, "seed {seed}: {}", out.reason);
         finals.push((
@@ -209,7 +203,7 @@ fn with_the_exact_goal_distance_the_reference_point_moves_on_a_straight_image_li
             Status::Converged,
             "{} from {:?}",
             p.reason,
-            s.start
+            s.start()
         );
         worst = worst.max(dev);
         worst_oracle = worst_oracle.max(run_tracking(&s, LawKind::PbvsOracle, f).1);
@@ -225,9 +219,11 @@ fn with_the_exact_goal_distance_the_reference_point_moves_on_a_straight_image_li
 fn the_planes_are_reconstructed_up_to_one_scale() {
     use servo::log::ReconstructedPlane;
     let reconstruct = |noise: f64| -> Vec<ReconstructedPlane> {
-        let mut s = common::shipped("paper-fig4.toml");
-        s.noise.pixel_sigma = noise;
-        s.noise.drift_sigma = 0.0;
+        let s = common::shipped("paper-fig4.toml")
+            .with(&format!(
+                "[noise]\npixel_sigma = {noise:?}\ndrift_sigma = 0.0"
+            ))
+            .unwrap();
         let mut c = make_controller(LawKind::Proposed, &s.setup());
         sim::run(
             &s,
@@ -305,10 +301,8 @@ fn keeps_features_in_view_where_the_3d_law_loses_them() {
                 .filter(|&f| world.observe(&start, f).is_some())
                 .count()
         };
-        if base.planes.iter().filter(|pl| seen(pl) >= 4).count() >= 2 {
-            let mut s = base.clone();
-            s.start = start;
-            starts.push(s);
+        if base.planes().iter().filter(|pl| seen(pl) >= 4).count() >= 2 {
+            starts.push(base.with_start(start).unwrap());
         }
     }
     let (mut exits_p, mut exits_o, mut worse, mut converged) = (0, 0, 0, 0);

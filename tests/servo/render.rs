@@ -15,12 +15,12 @@ use servo::world::PLANE_COLORS;
 /// surfaces at depths within 1e-5 of each other).
 fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
     let m = scene
-        .camera
+        .camera()
         .to_normalized(&servo::geometry::Pixel::new(u, v));
     let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
     let centre = pose.translation.vector;
     let mut hits = vec![];
-    for (i, plane) in scene.planes.iter().enumerate() {
+    for (i, plane) in scene.planes().iter().enumerate() {
         let (n, offset) = (plane.polygon.normal(), plane.polygon.offset());
         let along = n.dot(&dir);
         if along.abs() < 1e-12 {
@@ -50,7 +50,7 @@ fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
     let Some(&(_, i)) = hits.first() else {
         return Some([38, 38, 42]);
     };
-    let plane = &scene.planes[i];
+    let plane = &scene.planes()[i];
     let front = plane.in_camera(pose).1 > 0.0 || plane.two_sided;
     let shade = if front { 1.0 } else { 0.45f32 };
     Some(PLANE_COLORS[i % PLANE_COLORS.len()].map(|c| (c as f32 * shade).round() as u8))
@@ -67,14 +67,14 @@ fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
     ] {
         let scene = common::shipped(name);
         let mut renderer = scene.renderer();
-        let (w, h) = (scene.camera.width, scene.camera.height);
+        let (w, h) = (scene.camera().width, scene.camera().height);
         for k in 0..6 {
             // The goal, the start, and poses around the goal (0.3 m, 25 deg).
             let pose = match k {
-                0 => scene.goal,
-                1 => scene.start,
+                0 => *scene.goal(),
+                1 => *scene.start(),
                 _ => {
-                    let mut p = scene.goal;
+                    let mut p = *scene.goal();
                     p.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3));
                     let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0));
                     p.rotation =
@@ -103,7 +103,7 @@ fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
             );
             if k == 0 {
                 // The goal view shows every plane.
-                assert!(colours.len() > scene.planes.len(), "{name}: {colours:?}");
+                assert!(colours.len() > scene.planes().len(), "{name}: {colours:?}");
             }
         }
     }
@@ -117,13 +117,13 @@ fn the_same_view_is_within_its_tolerance_at_every_corner() {
     let renderer = scene.renderer();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let corners: Vec<Vector3<f64>> = scene
-        .planes
+        .planes()
         .iter()
         .flat_map(|p| p.polygon.vertices().iter().copied())
         .collect();
     let (mut same, mut differ) = (0, 0);
     for _ in 0..400 {
-        let a = scene.goal;
+        let a = *scene.goal();
         let mut b = a;
         let size = 10f64.powf(rng.gen_range(-5.0..-2.0));
         b.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-size..size));
@@ -133,10 +133,10 @@ fn the_same_view_is_within_its_tolerance_at_every_corner() {
             .iter()
             .map(|v| {
                 let p = scene
-                    .camera
+                    .camera()
                     .project(&(a.inverse() * nalgebra::Point3::from(*v)).coords);
                 let q = scene
-                    .camera
+                    .camera()
                     .project(&(b.inverse() * nalgebra::Point3::from(*v)).coords);
                 (p.unwrap() - q.unwrap()).norm()
             })

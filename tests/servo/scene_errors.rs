@@ -85,7 +85,7 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[control]\nlaw = \"magic\"\n[[plane]]\nname = \"A\""), "bad.toml:15:7: control.law: unknown law \"magic\"; expected one of: pbvs-oracle, proposed, pbvs, 2.5d, single-plane, ibvs, virtual-parallax"),
         (edit("[[plane]]\nname = \"A\"", "[control]\ndt = -0.1\n[[plane]]\nname = \"A\""), "bad.toml:15:6: control.dt: must be positive, got -0.1"),
         (edit("[[plane]]\nname = \"A\"", "[noise]\npixel_sigma = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: noise.pixel_sigma: must be zero or positive, got -1"),
-        (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be positive, got 0"),
+        (edit("[[plane]]\nname = \"A\"", "[stop]\ntranslation = -1e-3\n[[plane]]\nname = \"A\""), "bad.toml:15:15: stop.translation: must be zero or positive, got -0.001"),
         (edit("position = [0.1, 0.0, -0.3]", "position = [0.1, 0.0]"), "bad.toml:13:12: start.position: invalid length 2, expected an array of length 3"),
         (edit("[camera]", "[camera"), "bad.toml:3:8: invalid table header"),
         (edit("name = \"test\"", "name = \"../up\""), "bad.toml:2:8: name: \"../up\" has '/': use ASCII letters, digits, '-', '_' or '.'"),
@@ -195,4 +195,56 @@ fn the_shipped_scenes_are_valid() {
             Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
         }
     }
+}
+
+/// A validated scene changes only through methods that keep it valid: `with` writes TOML over
+/// its text and validates again (a refused value is a located `SceneError`, the scene itself
+/// untouched), keeps the start and seed set by `with_start`/`with_seed` unless it sets them,
+/// and its `source` (the run folder's `scene.toml`) says what was changed; `with_start`
+/// refuses a pose that is not finite.
+#[test]
+fn a_scene_changes_only_into_another_valid_scene() {
+    let scene = common::shipped("paper-fig4.toml");
+    let moved = *scene.goal() * nalgebra::Isometry3::translation(0.01, 0.0, 0.0);
+    let base = scene.with_start(moved).unwrap().with_seed(77);
+    let quiet = base
+        .with("[noise]\npixel_sigma = 0.0\n[control]\nmax_steps = 12")
+        .unwrap();
+    assert_eq!(quiet.noise().pixel_sigma, 0.0);
+    assert_eq!(quiet.noise().drift_sigma, scene.noise().drift_sigma);
+    assert_eq!(quiet.control().max_steps, 12);
+    assert_eq!((*quiet.start(), quiet.noise().seed), (moved, 77));
+    assert_eq!(quiet.name(), scene.name());
+    let reparsed = servo::scene::Scene::parse(Path::new("x.toml"), quiet.source()).unwrap();
+    assert_eq!(reparsed.noise().pixel_sigma, 0.0);
+    assert_eq!(reparsed.control().max_steps, 12);
+    // Setting them in the change wins.
+    let set = base
+        .with("[noise]\nseed = 5\n[start]\nposition = [0.0, 0.0, -0.1]")
+        .unwrap();
+    assert_eq!(set.noise().seed, 5);
+    assert_ne!(*set.start(), moved);
+    // Refused values, located in the changed text; the scene is unchanged.
+    for (change, words) in [
+        (
+            "[control]\ndt = -0.04",
+            "control.dt: must be positive, got -0.04",
+        ),
+        (
+            "[noise]\npixel_sigma = -1.0",
+            "noise.pixel_sigma: must be zero or positive",
+        ),
+        (
+            "[control]\nmax_steps = 0",
+            "control.max_steps: must be at least 1",
+        ),
+        ("[control\nmax_steps = 3", "paper-fig4 (changed)"),
+    ] {
+        let e = base.with(change).unwrap_err().to_string();
+        assert!(e.contains(words), "{change:?}: {e}");
+    }
+    assert_eq!(base.control().max_steps, scene.control().max_steps);
+    let nan = nalgebra::Isometry3::translation(f64::NAN, 0.0, 0.0);
+    let e = scene.with_start(nan).unwrap_err().to_string();
+    assert!(e.contains("start") && e.contains("finite"), "{e}");
 }

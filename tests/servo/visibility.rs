@@ -22,15 +22,15 @@ vertices = [[-0.2, -0.2, 0.5], [-0.1, -0.2, 0.5], [-0.1, 0.2, 0.5], [-0.2, 0.2, 
 features = { grid = [2, 2] }
 two_sided = true"#,
     );
-    let a = &s.planes[0];
+    let a = &s.planes()[0];
     let mut hidden = 0;
     for f in a.features.clone() {
-        let p = s.features[f].position;
+        let p = s.features()[f].position;
         // Independent test: does the ray from the origin to p cross z = 0.5 inside the occluder?
         let hit = p * (0.5 / p.z);
         let behind = (-0.2..=-0.1).contains(&hit.x) && hit.y.abs() <= 0.2;
         assert_eq!(
-            w.observe(&s.goal, f).is_none(),
+            w.observe(s.goal(), f).is_none(),
             behind,
             "feature {f} at {p}"
         );
@@ -51,24 +51,28 @@ fn a_plane_seen_from_behind_is_not_measured_unless_two_sided() {
         eye.into(),
         nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
     );
-    assert!((0..s.features.len()).all(|f| w.observe(&back, f).is_none()));
+    assert!((0..s.features().len()).all(|f| w.observe(&back, f).is_none()));
     // The same features are in front of that camera and inside its image: only the side hides them.
-    let in_view = (0..s.features.len())
+    let in_view = (0..s.features().len())
         .filter(|&f| {
-            let p = back.inverse_transform_point(&s.features[f].position.into());
-            s.camera
+            let p = back.inverse_transform_point(&s.features()[f].position.into());
+            s.camera()
                 .project(&p.coords)
-                .is_some_and(|px| s.camera.contains(&px))
+                .is_some_and(|px| s.camera().contains(&px))
         })
         .count();
     assert!(in_view > 10);
     let (s2, _) = world("");
-    let mut s2 = s2;
-    for p in &mut s2.planes {
-        p.two_sided = true;
-    }
-    let w2 = s2.world();
-    let seen = (0..s2.features.len())
+    let two_sided: Vec<servo::scene::Plane> = s2
+        .planes()
+        .iter()
+        .map(|p| servo::scene::Plane {
+            two_sided: true,
+            ..p.clone()
+        })
+        .collect();
+    let w2 = World::new(*s2.camera(), &two_sided, s2.features());
+    let seen = (0..s2.features().len())
         .filter(|&f| w2.observe(&back, f).is_some())
         .count();
     assert_eq!(seen, in_view, "two-sided planes are seen from behind");
@@ -81,37 +85,56 @@ fn features_outside_the_image_or_behind_the_camera_are_not_measured() {
         Vector3::zeros().into(),
         nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::PI),
     );
-    assert!((0..s.features.len()).all(|f| w.observe(&away, f).is_none()));
+    assert!((0..s.features().len()).all(|f| w.observe(&away, f).is_none()));
     let sideways = Pose::from_parts(
         Vector3::zeros().into(),
         nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.2),
     );
-    assert!((0..s.features.len()).all(|f| w.observe(&sideways, f).is_none()));
+    assert!((0..s.features().len()).all(|f| w.observe(&sideways, f).is_none()));
 }
 
 /// The classification of `f` from `pose` by testing every other polygon on the line of sight
 /// (what [`World::classify_from`] must agree with: its per-step pruning of pairs is only a
 /// shortcut), or `None` when the feature is within rounding of the image border or of the
 /// camera's plane (where two ways of projecting may disagree in the last bit).
-fn every_pair(s: &servo::scene::Scene, pose: &Pose, f: usize) -> Option<Sight> {
-    let feature = &s.features[f];
+/// The scene model a world is built from: a camera, its planes and their features.
+struct Model {
+    camera: servo::geometry::Intrinsics,
+    planes: Vec<servo::scene::Plane>,
+    features: Vec<servo::scene::Feature>,
+}
+
+impl Model {
+    fn camera(&self) -> &servo::geometry::Intrinsics {
+        &self.camera
+    }
+    fn planes(&self) -> &[servo::scene::Plane] {
+        &self.planes
+    }
+    fn features(&self) -> &[servo::scene::Feature] {
+        &self.features
+    }
+}
+
+fn every_pair(s: &Model, pose: &Pose, f: usize) -> Option<Sight> {
+    let feature = s.features()[f];
     let p = pose.inverse_transform_point(&feature.position.into());
     if p.z.abs() < 1e-6 {
         return None;
     }
-    let Some(px) = s.camera.project(&p.coords) else {
+    let Some(px) = s.camera().project(&p.coords) else {
         return Some(Sight::OutOfView);
     };
-    if s.camera.border_distance(&px).abs() < 1e-6 {
+    if s.camera().border_distance(&px).abs() < 1e-6 {
         return None;
     }
-    if !s.camera.contains(&px) {
+    if !s.camera().contains(&px) {
         return Some(Sight::OutOfView);
     }
     let centre = pose.translation.vector;
-    let plane = &s.planes[feature.plane];
+    let plane = &s.planes()[feature.plane];
     let hidden = (!plane.two_sided && plane.polygon.signed_distance(&centre) <= 0.0)
-        || s.planes.iter().enumerate().any(|(j, other)| {
+        || s.planes().iter().enumerate().any(|(j, other)| {
             j != feature.plane && other.polygon.blocks_segment(&centre, &feature.position)
         });
     Some(if hidden {
@@ -138,13 +161,18 @@ proptest::proptest! {
     ) {
         // The two planes of the common scene, and the rectangles with a 4 x 3 grid of features
         // each (built directly: the scene's own checks would reject many of these layouts).
-        let mut s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", ""));
+        let base = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", ""));
+        let mut s = Model {
+            camera: *base.camera(),
+            planes: base.planes().to_vec(),
+            features: base.features().to_vec(),
+        };
         for ((x, y, z), (a, b, c), (w, h), two_sided) in &rects {
             let r = nalgebra::Rotation3::new(Vector3::new(*a, *b, *c));
             let at = |u: f64, v: f64| Vector3::new(*x, *y, *z) + r * Vector3::new(u * w, v * h, 0.0);
             let corners = vec![at(-1.0, -1.0), at(1.0, -1.0), at(1.0, 1.0), at(-1.0, 1.0)];
-            let plane = s.planes.len();
-            let first = s.features.len();
+            let plane = s.planes().len();
+            let first = s.features().len();
             for i in 0..4 {
                 for j in 0..3 {
                     let (u, v) = (-0.9 + 0.6 * i as f64, -0.8 + 0.8 * j as f64);
@@ -155,16 +183,16 @@ proptest::proptest! {
                 name: format!("R{plane}"),
                 polygon: servo::geometry::Polygon::new(corners).expect("a rectangle"),
                 two_sided: *two_sided,
-                features: first..s.features.len(),
+                features: first..s.features().len(),
             });
         }
-        let w = s.world();
+        let w = World::new(s.camera, &s.planes, &s.features);
         let pose = Pose::from_parts(
             Vector3::new(eye.0, eye.1, eye.2).into(),
             nalgebra::UnitQuaternion::new(Vector3::new(turn.0, turn.1, turn.2)),
         );
         let view = w.viewpoint(&pose);
-        for f in 0..s.features.len() {
+        for f in 0..s.features().len() {
             let Some(expected) = every_pair(&s, &pose, f) else { continue };
             let got = w.classify_from(&view, f);
             match (got, expected) {
@@ -191,11 +219,11 @@ fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk
             format!("[noise]\ndrift_sigma = 0.1\ndrift_time_constant_s = {tau}\nseed = 9\n");
         let s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", &extra));
         let w = s.world();
-        let mut sensor = Sensor::new(s.noise, w.features().len());
+        let mut sensor = Sensor::new(s.noise(), w.features().len());
         let mut frame = Frame::with_features(w.features().len());
         let (mut sum2, mut count) = (0.0, 0usize);
         for k in 0..steps {
-            sensor.measure(&w, &s.start, &mut frame);
+            sensor.measure(&w, s.start(), &mut frame);
             let settled = if tau > 0.0 { k >= 1000 } else { k + 1 == steps };
             if !settled {
                 continue;
@@ -211,7 +239,7 @@ fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk
         assert!(count >= 64, "{count} samples");
         let sd = (sum2 / count as f64).sqrt();
         if tau > 0.0 {
-            let a: f64 = (-s.control.dt / tau).exp();
+            let a: f64 = (-s.control().dt / tau).exp();
             let expected = 0.1 / (1.0 - a * a).sqrt();
             assert!(
                 (sd / expected - 1.0).abs() < 0.05,

@@ -512,46 +512,49 @@ fn reprojection_errors_vanish_for_the_truth_and_grow_with_noise() {
 fn fusion_beats_the_best_single_plane_under_noise() {
     use servo::vision::Pipeline;
     use servo::world::{Frame, Sensor};
-    let mut scene = common::shipped("paper-fig4.toml");
-    scene.noise.drift_sigma = 0.0;
-    scene.noise.pixel_sigma = 0.5;
-    // A start that sees every plane.
-    scene.start = nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(0.08, -0.05, -0.25),
-        nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.05, -0.08, 0.15)),
-    );
+    let mut scene = common::shipped("paper-fig4.toml")
+        .with("[noise]\ndrift_sigma = 0.0\npixel_sigma = 0.5")
+        .unwrap()
+        // A start that sees every plane.
+        .with_start(nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.08, -0.05, -0.25),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.05, -0.08, 0.15)),
+        ))
+        .unwrap();
     let world = scene.world();
-    let truth = scene.goal.inverse() * scene.start;
+    let truth = scene.goal().inverse() * scene.start();
     let (r_true, t_true) = (
         *truth.rotation.to_rotation_matrix().matrix(),
         truth.translation.vector,
     );
-    let planes = scene.planes.len();
+    let planes = scene.planes().len();
     let draws = 300;
     let (mut fused_r, mut fused_t) = (0.0, 0.0);
     let (mut paper_r, mut paper_t) = (0.0, 0.0);
     let mut single_r = vec![0.0; planes];
     let mut single_t = vec![0.0; planes];
     for seed in 0..draws {
-        scene.noise.seed = seed;
-        let mut sensor = Sensor::new(scene.noise, world.features().len());
-        let goal_px = sensor.goal_image(&world, &scene.goal);
+        scene = scene.with_seed(seed);
+        let mut sensor = Sensor::new(scene.noise(), world.features().len());
+        let goal_px = sensor.goal_image(&world, scene.goal());
         let mut frame = Frame::with_features(world.features().len());
-        sensor.measure(&world, &scene.start, &mut frame);
+        sensor.measure(&world, scene.start(), &mut frame);
         assert!(
             frame.visible == world.features().len(),
             "the start must see every feature"
         );
-        let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
-        let est = pipeline.update(&frame, &goal_px, scene.control.dt).unwrap();
+        let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
+        let est = pipeline
+            .update(&frame, &goal_px, scene.control().dt)
+            .unwrap();
         fused_r += rot_err_deg(&est.motion.r, &r_true);
         fused_t += dir_err_deg(&est.motion.t_over_d, &t_true);
         let paper = servo::vision::VisionParams {
             joint: false,
-            ..scene.vision
+            ..scene.vision()
         };
-        let plain = Pipeline::new(paper, scene.camera, &scene.planes)
-            .update(&frame, &goal_px, scene.control.dt)
+        let plain = Pipeline::new(paper, *scene.camera(), scene.planes())
+            .update(&frame, &goal_px, scene.control().dt)
             .unwrap();
         paper_r += rot_err_deg(&plain.motion.r, &r_true);
         paper_t += dir_err_deg(&plain.motion.t_over_d, &t_true);
@@ -603,24 +606,24 @@ fn fusion_beats_the_best_single_plane_under_noise() {
 fn near_the_goal_the_joint_translation_points_the_true_way() {
     use servo::vision::Pipeline;
     use servo::world::{Frame, Sensor};
-    let mut scene = common::shipped("paper-fig4.toml");
-    scene.noise.drift_sigma = 0.0;
-    scene.noise.pixel_sigma = 0.5;
+    let mut scene = common::shipped("paper-fig4.toml")
+        .with("[noise]\ndrift_sigma = 0.0\npixel_sigma = 0.5")
+        .unwrap();
     let world = scene.world();
-    let dt = scene.control.dt;
+    let dt = scene.control().dt;
     let (mut wrong, mut total) = (0, 0);
     for seed in 0..8 {
-        scene.noise.seed = seed;
-        let mut sensor = Sensor::new(scene.noise, world.features().len());
-        let goal_px = sensor.goal_image(&world, &scene.goal);
+        scene = scene.with_seed(seed);
+        let mut sensor = Sensor::new(scene.noise(), world.features().len());
+        let goal_px = sensor.goal_image(&world, scene.goal());
         let mut frame = Frame::with_features(world.features().len());
-        let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+        let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
         let tilt = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.004, -0.006, 0.002));
         let mut previous: Option<nalgebra::Isometry3<f64>> = None;
         for k in 0..150 {
             let a = 0.03 * k as f64 + seed as f64;
             let offset = Vector3::new(a.cos(), a.sin(), 0.5 * (2.0 * a).sin()) * 0.02;
-            let pose = scene.goal
+            let pose = scene.goal()
                 * nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(offset), tilt);
             if let Some(p) = previous {
                 // The rotation the loop would have commanded to get here.
@@ -630,7 +633,7 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
             previous = Some(pose);
             sensor.measure(&world, &pose, &mut frame);
             let est = pipeline.update(&frame, &goal_px, dt).unwrap();
-            let t_true = (scene.goal.inverse() * pose).translation.vector;
+            let t_true = (scene.goal().inverse() * pose).translation.vector;
             total += 1;
             if est.motion.t_over_d.dot(&t_true) < 0.0 {
                 wrong += 1;
@@ -655,16 +658,16 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
 fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
     use servo::vision::{Pipeline, Rule};
     use servo::world::{Frame, Sensor};
-    let mut scene = common::shipped("paper-fig4.toml");
-    scene.noise.pixel_sigma = 0.0;
-    scene.noise.drift_sigma = 0.0;
+    let scene = common::shipped("paper-fig4.toml")
+        .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
+        .unwrap();
     let world = scene.world();
-    let dt = scene.control.dt;
-    let mut sensor = Sensor::new(scene.noise, world.features().len());
-    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let dt = scene.control().dt;
+    let mut sensor = Sensor::new(scene.noise(), world.features().len());
+    let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let offsets: Vec<Vector3<f64>> = scene.planes[0]
+    let offsets: Vec<Vector3<f64>> = scene.planes()[0]
         .features
         .clone()
         .map(|_| {
@@ -675,24 +678,24 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
             Vector3::new(r * a.cos(), r * a.sin(), 0.0)
         })
         .collect();
-    let moved = scene.goal
+    let moved = scene.goal()
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.06, -0.04, 0.05),
             nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.03, -0.01)),
         );
     let one_basis = servo::vision::VisionParams {
         max_bases: 1,
-        ..scene.vision
+        ..scene.vision()
     };
     for (params, poses) in [
-        (scene.vision, vec![scene.goal, moved]),
+        (scene.vision(), vec![*scene.goal(), moved]),
         (one_basis, vec![moved]),
     ] {
-        let mut pipeline = Pipeline::new(params, scene.camera, &scene.planes);
+        let mut pipeline = Pipeline::new(params, *scene.camera(), scene.planes());
         let mut motions = Vec::new();
         for pose in poses {
             sensor.measure(&world, &pose, &mut frame);
-            for (f, o) in scene.planes[0].features.clone().zip(&offsets) {
+            for (f, o) in scene.planes()[0].features.clone().zip(&offsets) {
                 if let Some(px) = &mut frame.measured_px[f] {
                     *px += o.xy();
                 }
@@ -700,7 +703,7 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
             let est = pipeline.update(&frame, &goal_px, dt).unwrap();
             assert!(pipeline.row(0).w_reproj < 0.05, "{:?}", pipeline.row(0));
             motions.push((est.rule, pipeline.plane_motion(0, &est).is_some()));
-            for i in 1..scene.planes.len() {
+            for i in 1..scene.planes().len() {
                 assert!(pipeline.plane_motion(i, &est).is_some(), "plane {i}");
             }
         }
@@ -754,30 +757,32 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
         + &planes
         + "[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n";
     let scene = common::parse(&text);
-    assert_eq!(scene.planes.len(), MAX_JOINT_PLANES + 1);
+    assert_eq!(scene.planes().len(), MAX_JOINT_PLANES + 1);
     let world = scene.world();
-    let mut sensor = Sensor::new(scene.noise, world.features().len());
-    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut sensor = Sensor::new(scene.noise(), world.features().len());
+    let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
-    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
-    let pose = scene.goal
+    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
+    let pose = scene.goal()
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.03, -0.02, 0.04),
             nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015)),
         );
     sensor.measure(&world, &pose, &mut frame);
     assert_eq!(frame.visible, world.features().len());
-    let est = pipeline.update(&frame, &goal_px, scene.control.dt).unwrap();
+    let est = pipeline
+        .update(&frame, &goal_px, scene.control().dt)
+        .unwrap();
     assert_eq!(est.rule, Rule::Subspace);
-    let last = scene.planes.len() - 1;
+    let last = scene.planes().len() - 1;
     let (_, m) = pipeline
         .plane_motion(last, &est)
         .expect("the plane beyond the cap has a motion");
     let h = m.r + m.t_over_d * m.n.transpose();
-    for f in scene.planes[last].features.clone() {
+    for f in scene.planes()[last].features.clone() {
         let (p, q) = (
-            scene.camera.to_normalized(&frame.measured_px[f].unwrap()),
-            scene.camera.to_normalized(&goal_px[f].unwrap()),
+            scene.camera().to_normalized(&frame.measured_px[f].unwrap()),
+            scene.camera().to_normalized(&goal_px[f].unwrap()),
         );
         let y = h * Vector3::new(p.x, p.y, 1.0);
         let err = (Normalized::new(y.x / y.z, y.y / y.z) - q).norm();
@@ -792,18 +797,19 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
 fn an_estimate_needs_this_steps_observation_and_a_plane_motion_this_steps_estimate() {
     let scene = common::shipped("four-planes.toml");
     let world = scene.world();
-    let mut sensor = servo::world::Sensor::new(scene.noise, world.features().len());
-    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut sensor = servo::world::Sensor::new(scene.noise(), world.features().len());
+    let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = servo::world::Frame::with_features(world.features().len());
-    let mut pipeline = servo::vision::Pipeline::new(scene.vision, scene.camera, &scene.planes);
-    sensor.measure(&world, &scene.start, &mut frame);
-    let first = pipeline.observe(&frame, &goal_px, scene.control.dt);
+    let mut pipeline =
+        servo::vision::Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
+    sensor.measure(&world, scene.start(), &mut frame);
+    let first = pipeline.observe(&frame, &goal_px, scene.control().dt);
     let old = pipeline
         .estimate(&first, servo::vision::Source::Fused)
         .unwrap();
     assert!(pipeline.plane_motion(0, &old).is_some());
-    sensor.measure(&world, &scene.start, &mut frame);
-    let second = pipeline.observe(&frame, &goal_px, scene.control.dt);
+    sensor.measure(&world, scene.start(), &mut frame);
+    let second = pipeline.observe(&frame, &goal_px, scene.control().dt);
     assert_eq!(
         pipeline
             .estimate(&first, servo::vision::Source::Fused)
@@ -820,10 +826,10 @@ fn an_estimate_needs_this_steps_observation_and_a_plane_motion_this_steps_estima
     assert!(pipeline.plane_motion(0, &new).is_some());
     // Another pipeline's estimate, and an estimate from another pipeline's observation, are
     // refused: steps are numbered across pipelines.
-    let mut other = servo::vision::Pipeline::new(scene.vision, scene.camera, &scene.planes);
-    let foreign = other.update(&frame, &goal_px, scene.control.dt).unwrap();
+    let mut other = servo::vision::Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
+    let foreign = other.update(&frame, &goal_px, scene.control().dt).unwrap();
     assert!(pipeline.plane_motion(0, &foreign).is_none());
-    let theirs = other.observe(&frame, &goal_px, scene.control.dt);
+    let theirs = other.observe(&frame, &goal_px, scene.control().dt);
     assert!(pipeline
         .estimate(&theirs, servo::vision::Source::Fused)
         .is_err());
@@ -1524,11 +1530,11 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
     use servo::vision::goal_normal::GoalNormalMode;
     use servo::vision::{Pipeline, Source, VisionParams};
     use servo::world::{Frame, Sensor};
-    let mut scene = common::shipped("paper-fig4.toml");
-    scene.noise.drift_sigma = 0.0;
-    scene.noise.pixel_sigma = 0.5;
+    let scene = common::shipped("paper-fig4.toml")
+        .with("[noise]\ndrift_sigma = 0.0\npixel_sigma = 0.5")
+        .unwrap();
     let world = scene.world();
-    let dt = scene.control.dt;
+    let dt = scene.control().dt;
     let n = world.features().len();
     let mut wrong = [0usize; 3];
     let mut total = 0usize;
@@ -1538,23 +1544,24 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
         GoalNormalMode::Off,
     ];
     'trials: for trial in 0..60u64 {
-        let Some(start) = servo::batch::draw_start(&scene, &scene.batch, 1000 + trial) else {
+        let Some(start) = servo::batch::draw_start(&scene, scene.batch(), 1000 + trial) else {
             continue;
         };
-        let k = (trial as usize) % scene.planes.len();
+        let k = (trial as usize) % scene.planes().len();
         for (mode, wrong) in modes.iter().zip(wrong.iter_mut()) {
             let params = VisionParams {
                 goal_normal: *mode,
-                ..scene.vision
+                ..scene.vision()
             };
-            let mut noise = scene.noise;
+            let mut noise = scene.noise();
             noise.seed = trial;
             let mut sensor = Sensor::new(noise, n);
-            let goal_px = sensor.goal_image(&world, &scene.goal);
+            let goal_px = sensor.goal_image(&world, scene.goal());
             let mut frame = Frame::with_features(n);
-            let mut pipeline = Pipeline::new(params, scene.camera, &scene.planes);
+            let mut pipeline = Pipeline::new(params, *scene.camera(), scene.planes());
             if *mode == GoalNormalMode::Truth {
-                pipeline.set_goal_normals(scene.planes.iter().map(|p| p.in_camera(&scene.goal).0));
+                pipeline
+                    .set_goal_normals(scene.planes().iter().map(|p| p.in_camera(scene.goal()).0));
             }
             sensor.measure(&world, &start, &mut frame);
             if pipeline.update(&frame, &goal_px, dt).is_err() {
@@ -1564,7 +1571,7 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
             if *mode == GoalNormalMode::Learned && pipeline.goal_normal(k).is_none() {
                 continue 'trials;
             }
-            let displacement = scene.goal.inverse() * start;
+            let displacement = scene.goal().inverse() * start;
             let mut previous = start;
             for s in 1..=40 {
                 // Halfway to the goal along the straight path, rotation interpolated.
@@ -1573,13 +1580,13 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                     nalgebra::Translation3::from(displacement.translation.vector * (1.0 - f)),
                     nalgebra::UnitQuaternion::identity().slerp(&displacement.rotation, 1.0 - f),
                 );
-                let pose = scene.goal * step;
+                let pose = scene.goal() * step;
                 let w = (previous.inverse() * pose).rotation.scaled_axis() / dt;
                 pipeline.commanded(&w, dt);
                 previous = pose;
                 sensor.measure(&world, &pose, &mut frame);
                 for f in 0..n {
-                    if !scene.planes[k].features.contains(&f) {
+                    if !scene.planes()[k].features.contains(&f) {
                         frame.measured_px[f] = None;
                     }
                 }
@@ -1590,16 +1597,16 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                 let Ok(est) = pipeline.estimate(&observed, Source::Plane(k)) else {
                     continue;
                 };
-                let range = scene.planes[k].features.clone();
+                let range = scene.planes()[k].features.clone();
                 let cur: Vec<_> = range
                     .clone()
                     .filter_map(|f| frame.measured_px[f])
-                    .map(|p| scene.camera.to_normalized(&p))
+                    .map(|p| scene.camera().to_normalized(&p))
                     .collect();
                 let goal: Vec<_> = range
                     .filter(|&f| frame.measured_px[f].is_some())
                     .filter_map(|f| goal_px[f])
-                    .map(|p| scene.camera.to_normalized(&p))
+                    .map(|p| scene.camera().to_normalized(&p))
                     .collect();
                 let visible = decompose(&h).visible(&cur, &goal);
                 let mut it = visible.iter();
@@ -1609,7 +1616,7 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                 // The true branch is the one whose normal is the plane's (current frame): under
                 // noise a small plane's rotation is a few degrees off on either branch, its
                 // normal tens of degrees off on the wrong one. Ambiguous: normals 10 deg apart.
-                let n_true = scene.planes[k].in_camera(&pose).0;
+                let n_true = scene.planes()[k].in_camera(&pose).0;
                 let branch = |m: &Motion| m.n.dot(&n_true).clamp(-1.0, 1.0).acos().to_degrees();
                 if a.n.dot(&b.n).clamp(-1.0, 1.0).acos().to_degrees() < 10.0 {
                     continue;

@@ -23,7 +23,7 @@ impl Recorder for Trace {
             return Ok(());
         };
         self.lambda.push(w.lambda);
-        let polygon = &self.scene.planes[self.plane].polygon;
+        let polygon = &self.scene.planes()[self.plane].polygon;
         self.side
             .push(polygon.signed_distance(&rec.pose.translation.vector));
         Ok(())
@@ -98,16 +98,16 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
         servo::scene::Noise {
             pixel_sigma: 0.0,
             drift_sigma: 0.0,
-            ..scene.noise
+            ..scene.noise()
         },
         world.features().len(),
     );
-    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
-    let start = scene.goal * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
-    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let start = scene.goal() * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
+    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
     let b = 1;
-    let features = scene.planes[b].features.clone();
+    let features = scene.planes()[b].features.clone();
     let (u_min, u_max) = features.clone().fold((f64::MAX, f64::MIN), |(lo, hi), f| {
         let u = world.observe(&start, f).unwrap().x;
         (lo.min(u), hi.max(u))
@@ -124,7 +124,9 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
                 frame.measured_px[f] = None;
             }
         }
-        pipeline.update(&frame, &goal_px, scene.control.dt).unwrap();
+        pipeline
+            .update(&frame, &goal_px, scene.control().dt)
+            .unwrap();
         lambdas.push(pipeline.row(b).lambda);
     }
     eprintln!(
@@ -213,14 +215,14 @@ struct View {
 }
 
 fn view() -> View {
-    let mut scene = common::shipped("four-planes.toml");
-    scene.noise.pixel_sigma = 0.0;
-    scene.noise.drift_sigma = 0.0;
+    let scene = common::shipped("four-planes.toml")
+        .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
+        .unwrap();
     let world = scene.world();
-    let mut sensor = Sensor::new(scene.noise, world.features().len());
-    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let mut sensor = Sensor::new(scene.noise(), world.features().len());
+    let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
-    let pose = scene.goal
+    let pose = scene.goal()
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.05, -0.03, -0.08),
             nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.04, 0.06)),
@@ -248,22 +250,22 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
         mut frame,
         pose,
     } = view();
-    let dt = scene.control.dt;
-    let truth = scene.goal.inverse() * pose;
+    let dt = scene.control().dt;
+    let truth = scene.goal().inverse() * pose;
     let (r_true, t_true) = (
         *truth.rotation.to_rotation_matrix().matrix(),
         truth.translation.vector,
     );
     // Offsets of 10-30 px in directions that turn with the feature index.
     let scramble = |frame: &mut Frame, plane: usize| {
-        for (k, f) in scene.planes[plane].features.clone().enumerate() {
+        for (k, f) in scene.planes()[plane].features.clone().enumerate() {
             let (r, a) = (10.0 + (k * 7 % 21) as f64, 2.4 * k as f64);
             if let Some(px) = &mut frame.measured_px[f] {
                 *px += nalgebra::Vector2::new(r * a.cos(), r * a.sin());
             }
         }
     };
-    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
     pipeline.update(&frame, &goal_px, dt).unwrap();
     let before = pipeline.row(0).lambda;
     assert!(before > 0.2, "plane A's share before: {before}");
@@ -330,8 +332,10 @@ impl Recorder for Shares {
 fn on_a_crossing_scene_shares_move_by_at_most_0_05_a_step() {
     let base = common::shipped("wall-crossing.toml");
     for (i, noise) in (0..20).map(|i| (i, if i % 2 == 0 { 0.0 } else { 0.3 })) {
-        let mut scene = servo::batch::run_scene(&base, 5, i).expect("a start");
-        scene.noise.pixel_sigma = noise;
+        let scene = servo::batch::run_scene(&base, 5, i)
+            .expect("a start")
+            .with(&format!("[noise]\npixel_sigma = {noise:?}"))
+            .unwrap();
         let mut c = make_controller(LawKind::Proposed, &scene.setup());
         let mut log = Shares::default();
         let out = sim::run(&scene, c.as_mut(), &mut log, None).unwrap();
@@ -370,11 +374,11 @@ fn an_invalid_fit_leaves_the_fused_homography_at_once() {
         mut frame,
         ..
     } = view();
-    let dt = scene.control.dt;
-    let mut pipeline = Pipeline::new(scene.vision, scene.camera, &scene.planes);
+    let dt = scene.control().dt;
+    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
     pipeline.update(&frame, &goal_px, dt).unwrap();
     assert!(pipeline.row(0).lambda > 0.2 && !pipeline.left_at_once(0));
-    for (k, f) in scene.planes[0].features.clone().enumerate() {
+    for (k, f) in scene.planes()[0].features.clone().enumerate() {
         if let Some(px) = &mut frame.measured_px[f] {
             *px = servo::geometry::Pixel::new(100.0 + 10.0 * k as f64, 200.0 + 3.0 * k as f64);
         }

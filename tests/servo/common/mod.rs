@@ -84,12 +84,12 @@ pub fn observation<'a>(
 ) -> servo::control::Observation<'a> {
     servo::control::Observation {
         step: 0,
-        camera: &scene.camera,
+        camera: scene.camera(),
         frame,
         goal_px,
         truth: law.is_oracle().then_some(servo::control::Truth {
-            pose: &scene.start,
-            goal: &scene.goal,
+            pose: scene.start(),
+            goal: scene.goal(),
         }),
     }
 }
