@@ -1,6 +1,7 @@
-"""Cost of a Python law per step: the same run with the built-in pbvs-oracle and with the same
-law written in numpy (tests/test_servo.py), and with a law that returns zeros at once (the cost
-of calling Python and building the observation). Prints the median of `--repeat` runs.
+"""Cost of a Python law per step: the same run with the built-in pbvs-oracle, with the same law
+written in numpy (tests/test_servo.py) given to `servo.run` and stepped through
+`servo.Simulation`, and with a law that returns zeros at once. Prints the median of `--repeat`
+runs.
 
     python python/benchmarks/overhead.py [--scene configs/paper-fig4.toml] [--repeat 15]
 """
@@ -46,6 +47,17 @@ def main():
                 steps = summary["steps"]
             per_step = statistics.median(times) / steps * 1e6
             print(f"{label:24} {steps:6} steps  {per_step:8.1f} us a step (median of {args.repeat})")
+        # The same law stepped from Python (servo.Simulation: the loop in its own thread).
+        times, steps = [], 0
+        for k in range(args.repeat):
+            start = time.perf_counter()
+            sim = servo.Simulation(scene, name="stepped", out=f"{tmp}/{k}-stepped", oracle=True, image_every=0)
+            while (obs := sim.observe()) is not None:
+                sim.apply(numpy_pbvs(obs))
+            times.append(time.perf_counter() - start)
+            steps = sim.summary["steps"]
+        per_step = statistics.median(times) / steps * 1e6
+        print(f"{'numpy pbvs, Simulation':24} {steps:6} steps  {per_step:8.1f} us a step (median of {args.repeat})")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@
 
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
-use pyo3::exceptions::{PyOSError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use servo::control::{ControlError, Controller, Diagnostics, LawKind, Observation, TwistSource};
@@ -18,6 +18,9 @@ use servo::scene::Scene as RustScene;
 use servo::vision::{Pipeline, Source};
 use servo::world::Frame;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
+use std::thread::JoinHandle;
 
 create_exception!(
     servo,
@@ -39,6 +42,15 @@ impl Scene {
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
         RustScene::load(&path)
+            .map(|inner| Scene { inner })
+            .map_err(|e| SceneError::new_err(e.to_string()))
+    }
+
+    /// The scene with `changes` (TOML, e.g. `"[noise]\npixel_sigma = 0.0"`) written over its
+    /// file and validated again; raises `servo.SceneError` for a value the file would refuse.
+    fn changed(&self, changes: &str) -> PyResult<Self> {
+        self.inner
+            .with(changes)
             .map(|inner| Scene { inner })
             .map_err(|e| SceneError::new_err(e.to_string()))
     }
@@ -181,13 +193,40 @@ fn mask<'py>(py: Python<'py>, px: &[Option<Pixel>]) -> Bound<'py, PyArray1<bool>
     PyArray1::from_vec(py, m)
 }
 
+/// What a law observes at a step, owned (sent from the loop's thread to Python's by
+/// [`Simulation`]).
+struct Snapshot {
+    step: u32,
+    camera: servo::geometry::Intrinsics,
+    frame: Frame,
+    goal_px: Vec<Option<Pixel>>,
+    /// `(world_from_camera, world_from_goal)` for an oracle law.
+    truth: Option<(Pose, Pose)>,
+}
+
+impl Snapshot {
+    fn of(obs: &Observation) -> Self {
+        Snapshot {
+            step: obs.step,
+            camera: *obs.camera,
+            frame: obs.frame.clone(),
+            goal_px: obs.goal_px.to_vec(),
+            truth: obs.truth.map(|t| (*t.pose, *t.goal)),
+        }
+    }
+}
+
 impl PyObservation {
     fn new(py: Python<'_>, obs: &Observation, dt: f64, plane_of: &[i64]) -> Self {
-        let truth = obs.truth.map(|t| {
-            let goal_from_current = t.goal.inverse() * t.pose;
+        Self::from_snapshot(py, Snapshot::of(obs), dt, plane_of)
+    }
+
+    fn from_snapshot(py: Python<'_>, obs: Snapshot, dt: f64, plane_of: &[i64]) -> Self {
+        let truth = obs.truth.map(|(pose, goal)| {
+            let goal_from_current = goal.inverse() * pose;
             (
-                pose4(py, t.pose).unbind(),
-                pose4(py, t.goal).unbind(),
+                pose4(py, &pose).unbind(),
+                pose4(py, &goal).unbind(),
                 pose4(py, &goal_from_current).unbind(),
             )
         });
@@ -200,15 +239,15 @@ impl PyObservation {
             dt,
             measured: pixels(py, &obs.frame.measured_px).unbind(),
             visible: mask(py, &obs.frame.measured_px).unbind(),
-            goal: pixels(py, obs.goal_px).unbind(),
-            goal_visible: mask(py, obs.goal_px).unbind(),
+            goal: pixels(py, &obs.goal_px).unbind(),
+            goal_visible: mask(py, &obs.goal_px).unbind(),
             plane_of: PyArray1::from_slice(py, plane_of).unbind(),
             k: matrix3(py, &obs.camera.k()).unbind(),
             world_from_camera: pose,
             world_from_goal: goal_pose,
             goal_from_current,
-            frame: obs.frame.clone(),
-            goal_px: obs.goal_px.to_vec(),
+            frame: obs.frame,
+            goal_px: obs.goal_px,
         }
     }
 }
@@ -227,11 +266,14 @@ impl PyObservation {
 
 /// A law written in Python: `law(observation) -> twist`, the twist `[vx, vy, vz, wx, wy, wz]`
 /// in the current camera frame (m/s, rad/s).
-struct PythonLaw {
+struct PythonLaw<'a> {
     law: Py<PyAny>,
     oracle: bool,
     dt: f64,
     plane_of: Vec<i64>,
+    /// Set when the law is interrupted (Ctrl-C in Python): the loop ends `interrupted` at the
+    /// next step.
+    interrupt: &'a AtomicBool,
 }
 
 /// The text of a Python exception with its traceback, as Python prints it.
@@ -251,7 +293,24 @@ fn traceback_text(py: Python<'_>, e: &PyErr) -> String {
     }
 }
 
-impl Controller for PythonLaw {
+/// A Python law's return as a twist, or why it is none.
+fn twist_of(out: &Bound<'_, PyAny>) -> Result<Twist, ControlError> {
+    let values: Vec<f64> = out.extract().map_err(|_| {
+        let repr = out
+            .repr()
+            .map_or_else(|_| "?".to_string(), |r| r.to_string());
+        ControlError::NotATwist(format!("{repr} is not a sequence of 6 numbers"))
+    })?;
+    if values.len() != 6 {
+        return Err(ControlError::NotATwist(format!(
+            "{} numbers, not 6 (vx, vy, vz, wx, wy, wz)",
+            values.len()
+        )));
+    }
+    Ok(Twist::from_column_slice(&values))
+}
+
+impl Controller for PythonLaw<'_> {
     fn compute(
         &mut self,
         obs: &Observation,
@@ -265,24 +324,16 @@ impl Controller for PythonLaw {
         Python::attach(|py| {
             let o = Py::new(py, PyObservation::new(py, obs, self.dt, &self.plane_of))
                 .map_err(|e| ControlError::Failed(traceback_text(py, &e)))?;
-            let out = self
-                .law
-                .call1(py, (o,))
-                .map_err(|e| ControlError::Failed(traceback_text(py, &e)))?;
-            let values: Vec<f64> = out.extract(py).map_err(|_| {
-                let repr = out
-                    .bind(py)
-                    .repr()
-                    .map_or_else(|_| "?".to_string(), |r| r.to_string());
-                ControlError::NotATwist(format!("{repr} is not a sequence of 6 numbers"))
-            })?;
-            if values.len() != 6 {
-                return Err(ControlError::NotATwist(format!(
-                    "{} numbers, not 6 (vx, vy, vz, wx, wy, wz)",
-                    values.len()
-                )));
-            }
-            Ok(Twist::from_column_slice(&values))
+            let out = match self.law.call1(py, (o,)) {
+                Ok(out) => out,
+                Err(e) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
+                    // The loop sees the interrupt at the next step; this one applies nothing.
+                    self.interrupt.store(true, Ordering::Relaxed);
+                    return Ok(Twist::zeros());
+                }
+                Err(e) => return Err(ControlError::Failed(traceback_text(py, &e))),
+            };
+            twist_of(out.bind(py))
         })
     }
 
@@ -300,6 +351,23 @@ enum Law {
         name: String,
         oracle: bool,
     },
+}
+
+/// A Python law's name: not a built-in law's (their folders and rows would mix), and one
+/// a run folder can be named by.
+fn check_law_name(name: &str) -> PyResult<()> {
+    if LawKind::ALL.iter().any(|k| k.name() == name) {
+        return Err(PyValueError::new_err(format!(
+            "a Python law cannot be named {name:?}, a built-in law's name: pass name=..."
+        )));
+    }
+    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    if name.is_empty() || name.starts_with(['-', '.']) || !name.chars().all(allowed) {
+        return Err(PyValueError::new_err(format!(
+            "a law's name is its folder's: ASCII letters, digits, '-', '_' or '.', not {name:?}"
+        )));
+    }
+    Ok(())
 }
 
 fn law_of(law: &Bound<'_, PyAny>, name: Option<String>, oracle: Option<bool>) -> PyResult<Law> {
@@ -331,11 +399,7 @@ fn law_of(law: &Bound<'_, PyAny>, name: Option<String>, oracle: Option<bool>) ->
             .filter(|n| !n.is_empty() && n != "<lambda>")
             .unwrap_or_else(|| "python".to_string()),
     };
-    if LawKind::ALL.iter().any(|k| k.name() == name) {
-        return Err(PyValueError::new_err(format!(
-            "a Python law cannot be named {name:?}, a built-in law's name: pass name=..."
-        )));
-    }
+    check_law_name(&name)?;
     Ok(Law::Python {
         law: law.clone().unbind(),
         name,
@@ -371,7 +435,8 @@ fn log_options(mcap_compression: &str, image_every: u32, log_every: u32) -> PyRe
 /// Runs `scene` with `law` (a built-in law's name or a Python callable) and writes the run
 /// folder (`out`, default `runs/<scene>/<law>`); returns its summary (`summary.json`) as a
 /// dict. A Python law's exception ends the run `error` with the traceback as its reason; a
-/// non-finite twist, or one that is not 6 numbers, `diverged`.
+/// non-finite twist, or one that is not 6 numbers, `diverged`; Ctrl-C ends it `interrupted`,
+/// its folder complete, and raises `KeyboardInterrupt`.
 #[pyfunction]
 #[pyo3(signature = (scene, law, out=None, force=false, name=None, oracle=None,
                     mcap_compression="none", image_every=10, log_every=1))]
@@ -395,20 +460,255 @@ fn run<'py>(
         logs: log_options(mcap_compression, image_every, log_every)?,
     };
     let scene = &scene.inner;
+    let interrupt = AtomicBool::new(false);
     let report = match law_of(law, name, oracle)? {
-        Law::BuiltIn(kind) => py.detach(|| experiment::run(scene, kind, &opts, None)),
+        Law::BuiltIn(kind) => std::thread::scope(|threads| {
+            // The loop runs without the interpreter lock; Ctrl-C is looked for every 10 ms
+            // meanwhile, and the wait ends as soon as the run does.
+            let (done_tx, mut done) = sync_channel::<()>(1);
+            let (opts, flag) = (&opts, &interrupt);
+            let run = threads.spawn(move || {
+                let report = experiment::run(scene, kind, opts, Some(flag));
+                let _ = done_tx.send(());
+                report
+            });
+            loop {
+                let (rx, waited) = py.detach(move || {
+                    let waited = done.recv_timeout(std::time::Duration::from_millis(10));
+                    (done, waited)
+                });
+                done = rx;
+                if !matches!(waited, Err(RecvTimeoutError::Timeout)) {
+                    break;
+                }
+                if py.check_signals().is_err() {
+                    interrupt.store(true, Ordering::Relaxed);
+                }
+            }
+            run.join()
+                .unwrap_or_else(|_| Err(std::io::Error::other("the run panicked")))
+        }),
         Law::Python { law, name, oracle } => {
             let mut controller = PythonLaw {
                 law,
                 oracle,
                 dt: scene.control().dt,
                 plane_of: scene.features().iter().map(|f| f.plane as i64).collect(),
+                interrupt: &interrupt,
             };
-            experiment::run_controller(scene, &name, &mut controller, &opts, None)
+            experiment::run_controller(scene, &name, &mut controller, &opts, Some(&interrupt))
         }
     }
     .map_err(|e| PyOSError::new_err(e.to_string()))?;
+    if interrupt.load(Ordering::Relaxed) {
+        // The run folder is complete (status `interrupted`); the script stops as Ctrl-C asks.
+        return Err(PyKeyboardInterrupt::new_err(format!(
+            "the run was interrupted; its logs are in {}",
+            report.dir.display()
+        )));
+    }
     json_to_py(py, &report.summary.to_json())
+}
+
+/// The loop's side of a [`Simulation`]: sends each step's observation to Python and waits for
+/// the twist Python applies.
+struct Remote {
+    observations: SyncSender<Snapshot>,
+    twists: Receiver<Result<Twist, ControlError>>,
+    oracle: bool,
+}
+
+impl Controller for Remote {
+    fn compute(
+        &mut self,
+        obs: &Observation,
+        diag: &mut Diagnostics,
+    ) -> Result<Twist, ControlError> {
+        diag.source = if self.oracle {
+            TwistSource::Truth
+        } else {
+            TwistSource::User
+        };
+        let closed =
+            || ControlError::Failed("the simulation was closed before its run ended".into());
+        self.observations
+            .send(Snapshot::of(obs))
+            .map_err(|_| closed())?;
+        self.twists.recv().map_err(|_| closed())?
+    }
+
+    fn is_oracle(&self) -> bool {
+        self.oracle
+    }
+}
+
+/// A run driven step by step from Python: `obs = sim.observe()` (None once the run has ended),
+/// `sim.apply(twist)`, `sim.status` (None while it runs), `sim.summary`. The loop, its stop
+/// rules and its logs are `servo.run`'s; it runs in a thread of its own, waiting at each step
+/// for the twist. Closing it (or dropping it) before the end ends the run `error` with its logs.
+#[pyclass(module = "servo", name = "Simulation", unsendable)]
+struct Simulation {
+    observations: Option<Receiver<Snapshot>>,
+    twists: Option<SyncSender<Result<Twist, ControlError>>>,
+    thread: Option<JoinHandle<std::io::Result<experiment::RunReport>>>,
+    summary: Option<String>,
+    /// An observation handed out and not yet answered by `apply`.
+    pending: bool,
+    dt: f64,
+    plane_of: Vec<i64>,
+}
+
+impl Simulation {
+    /// Waits for the loop's thread and keeps its summary.
+    fn finish(&mut self) -> PyResult<()> {
+        self.observations = None;
+        self.twists = None;
+        self.pending = false;
+        if let Some(thread) = self.thread.take() {
+            let report = thread
+                .join()
+                .map_err(|_| PyOSError::new_err("the simulation's loop panicked"))?
+                .map_err(|e| PyOSError::new_err(e.to_string()))?;
+            self.summary = Some(report.summary.to_json());
+        }
+        Ok(())
+    }
+}
+
+#[pymethods]
+impl Simulation {
+    /// Starts `scene`'s run named `name` (default output `runs/<scene>/<name>`); `oracle`: its
+    /// observations carry the truth.
+    #[new]
+    #[pyo3(signature = (scene, name="python", out=None, force=false, oracle=false,
+                        mcap_compression="none", image_every=10, log_every=1))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        scene: &Scene,
+        name: &str,
+        out: Option<PathBuf>,
+        force: bool,
+        oracle: bool,
+        mcap_compression: &str,
+        image_every: u32,
+        log_every: u32,
+    ) -> PyResult<Self> {
+        check_law_name(name)?;
+        let opts = RunOptions {
+            out,
+            force,
+            progress: false,
+            logs: log_options(mcap_compression, image_every, log_every)?,
+        };
+        let (obs_tx, obs_rx) = sync_channel(0);
+        let (twist_tx, twist_rx) = sync_channel(0);
+        let run_scene = scene.inner.clone();
+        let law = name.to_string();
+        let thread = std::thread::spawn(move || {
+            let mut remote = Remote {
+                observations: obs_tx,
+                twists: twist_rx,
+                oracle,
+            };
+            experiment::run_controller(&run_scene, &law, &mut remote, &opts, None)
+        });
+        Ok(Simulation {
+            observations: Some(obs_rx),
+            twists: Some(twist_tx),
+            thread: Some(thread),
+            summary: None,
+            pending: false,
+            dt: scene.inner.control().dt,
+            plane_of: scene
+                .inner
+                .features()
+                .iter()
+                .map(|f| f.plane as i64)
+                .collect(),
+        })
+    }
+
+    /// The observation of the next step, or None once the run has ended (then `status` and
+    /// `summary` are set). Raises if the last observation has no twist yet.
+    fn observe(&mut self, py: Python<'_>) -> PyResult<Option<PyObservation>> {
+        if self.pending {
+            return Err(PyRuntimeError::new_err(
+                "apply a twist to the last observation first",
+            ));
+        }
+        let Some(rx) = self.observations.take() else {
+            return Ok(None);
+        };
+        // Waits without the interpreter lock: the loop's thread runs meanwhile.
+        let (rx, next) = py.detach(move || {
+            let next = rx.recv();
+            (rx, next)
+        });
+        self.observations = Some(rx);
+        match next {
+            Ok(snapshot) => {
+                self.pending = true;
+                Ok(Some(PyObservation::from_snapshot(
+                    py,
+                    snapshot,
+                    self.dt,
+                    &self.plane_of,
+                )))
+            }
+            Err(_) => {
+                self.finish()?;
+                Ok(None)
+            }
+        }
+    }
+
+    /// Applies `twist` (`[vx, vy, vz, wx, wy, wz]`, camera frame) for this step; a value that is
+    /// not 6 numbers ends the run `diverged`, as a non-finite one does.
+    fn apply(&mut self, twist: &Bound<'_, PyAny>) -> PyResult<()> {
+        if !self.pending {
+            return Err(PyRuntimeError::new_err(
+                "observe a step before applying a twist",
+            ));
+        }
+        self.pending = false;
+        if let Some(tx) = &self.twists {
+            // A run that has ended meanwhile is seen by the next `observe`.
+            let _ = tx.send(twist_of(twist));
+        }
+        Ok(())
+    }
+
+    /// Ends the run now if it still runs (status `error`, logs written) and waits for it.
+    fn close(&mut self) -> PyResult<()> {
+        self.finish()
+    }
+
+    /// Whether the run goes on (its next observation is still to come).
+    #[getter]
+    fn running(&self) -> bool {
+        self.thread.is_some()
+    }
+
+    /// The run's status once it has ended (`converged`, `max_steps`, ...), else None.
+    #[getter]
+    fn status<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.summary
+            .as_ref()
+            .map(|s| json_to_py(py, s)?.get_item("status"))
+            .transpose()
+    }
+
+    /// The run's `summary.json` as a dict once it has ended, else None.
+    #[getter]
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.summary.as_ref().map(|s| json_to_py(py, s)).transpose()
+    }
+}
+
+impl Drop for Simulation {
+    fn drop(&mut self) {
+        let _ = self.finish();
+    }
 }
 
 /// The paper's vision pipeline of a scene (its `[weights]` and `[vision]`), for a Python law
@@ -527,6 +827,7 @@ fn _servo(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scene>()?;
     m.add_class::<PyObservation>()?;
     m.add_class::<Vision>()?;
+    m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(theta_u, m)?)?;
     m.add_function(wrap_pyfunction!(laws, m)?)?;

@@ -186,3 +186,73 @@ def test_the_readmes_example_law_runs_and_converges(tmp_path, monkeypatch, capsy
     exec(compile(code, "README.md", "exec"), {})
     assert capsys.readouterr().out.split()[:1] == ["converged"]
     assert (out / "run.mcap").is_file()
+
+
+def test_a_simulation_stepped_from_python_is_the_same_run(tmp_path):
+    s = scene()
+    lv, lw = s.gains
+    sim = servo.Simulation(s, name="stepped", out=str(tmp_path / "stepped"), oracle=True, image_every=0)
+    assert sim.running and sim.status is None
+    steps = 0
+    while (obs := sim.observe()) is not None:
+        assert obs.step == steps
+        g = obs.goal_from_current
+        sim.apply(np.concatenate([-lv * (g[:3, :3].T @ g[:3, 3]), -lw * servo.theta_u(g[:3, :3])]))
+        steps += 1
+    assert not sim.running and sim.status == "converged"
+    assert sim.summary["steps"] == steps + 1  # the last row is the converged pose
+    servo.run(s, "pbvs-oracle", out=str(tmp_path / "oracle"), image_every=0)
+    for table in ["steps.csv", "features.csv", "weights.csv"]:
+        assert filecmp.cmp(tmp_path / "stepped" / table, tmp_path / "oracle" / table, shallow=False), table
+
+
+def test_a_simulation_is_used_in_order_and_closing_it_early_ends_the_run_error(tmp_path):
+    s = scene()
+    sim = servo.Simulation(s, name="early", out=str(tmp_path / "early"), image_every=0)
+    with pytest.raises(RuntimeError):
+        sim.apply([0.0] * 6)  # nothing observed yet
+    obs = sim.observe()
+    assert obs.world_from_camera is None, "no truth for a law that is no oracle"
+    with pytest.raises(RuntimeError):
+        sim.observe()  # the last observation has no twist
+    sim.apply([0.0] * 6)
+    sim.observe()
+    sim.close()
+    assert sim.status == "error" and "closed before its run ended" in sim.summary["reason"]
+    assert sim.summary["steps"] == 2 and sim.observe() is None
+    assert json.loads((tmp_path / "early" / "summary.json").read_text())["status"] == "error"
+    bad = servo.Simulation(s, name="bad", out=str(tmp_path / "bad"), image_every=0)
+    bad.observe()
+    bad.apply([1.0, 2.0])
+    assert bad.observe() is None and bad.status == "diverged"
+
+
+def test_ctrl_c_ends_a_run_interrupted_with_its_folder_and_raises(tmp_path):
+    import os
+    import signal
+    import threading
+
+    def impatient(obs):
+        if obs.step == 3:
+            raise KeyboardInterrupt
+        return [0.0] * 6
+
+    with pytest.raises(KeyboardInterrupt):
+        servo.run(scene(), impatient, out=str(tmp_path / "python"), image_every=0)
+    summary = json.loads((tmp_path / "python" / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["steps"] == 5
+    # A built-in law runs without the interpreter lock: Ctrl-C still reaches it.
+    endless = scene().changed("[stop]\ntranslation = 0.0\n[control]\nmax_steps = 100000000")
+    threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    with pytest.raises(KeyboardInterrupt):
+        servo.run(endless, "pbvs-oracle", out=str(tmp_path / "built-in"), image_every=0, log_every=100000)
+    summary = json.loads((tmp_path / "built-in" / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["steps"] < 100000000
+
+
+def test_a_changed_scene_is_validated_again():
+    s = scene().changed("[noise]\npixel_sigma = 0.0")
+    assert s.name == "paper-fig4"
+    with pytest.raises(servo.SceneError) as e:
+        scene().changed("[control]\ndt = -1.0")
+    assert "control.dt" in str(e.value)
