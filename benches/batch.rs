@@ -22,7 +22,7 @@ fn batch(c: &mut Criterion) {
                 let opts = BatchOptions {
                     runs: 40,
                     seed: 1,
-                    laws: vec![LawKind::Proposed],
+                    laws: vec![LawKind::Proposed.into()],
                     shard: (1, 1),
                     jobs,
                     out: out.path().join("batch"),

@@ -21,6 +21,6 @@ step.
     print(summary["status"], summary["steps"])
 """
 
-from ._servo import Observation, Scene, SceneError, Simulation, Vision, __version__, laws, run, theta_u
+from ._servo import Observation, Scene, SceneError, Simulation, Vision, __version__, batch, laws, run, theta_u
 
-__all__ = ["Observation", "Scene", "SceneError", "Simulation", "Vision", "laws", "run", "theta_u", "__version__"]
+__all__ = ["Observation", "Scene", "SceneError", "Simulation", "Vision", "batch", "laws", "run", "theta_u", "__version__"]

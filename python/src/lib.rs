@@ -9,7 +9,8 @@ use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
+use pyo3::types::{PyDict, PyList, PyType};
+use servo::batch::{self as batches, BatchLaw, BatchOptions};
 use servo::control::{ControlError, Controller, Diagnostics, LawKind, Observation, TwistSource};
 use servo::experiment::{self, RunOptions};
 use servo::geometry::{Pixel, Pose, Twist};
@@ -20,6 +21,7 @@ use servo::world::Frame;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 
 create_exception!(
@@ -266,14 +268,14 @@ impl PyObservation {
 
 /// A law written in Python: `law(observation) -> twist`, the twist `[vx, vy, vz, wx, wy, wz]`
 /// in the current camera frame (m/s, rad/s).
-struct PythonLaw<'a> {
+struct PythonLaw {
     law: Py<PyAny>,
     oracle: bool,
     dt: f64,
     plane_of: Vec<i64>,
     /// Set when the law is interrupted (Ctrl-C in Python): the loop ends `interrupted` at the
     /// next step.
-    interrupt: &'a AtomicBool,
+    interrupt: Arc<AtomicBool>,
 }
 
 /// The text of a Python exception with its traceback, as Python prints it.
@@ -310,7 +312,7 @@ fn twist_of(out: &Bound<'_, PyAny>) -> Result<Twist, ControlError> {
     Ok(Twist::from_column_slice(&values))
 }
 
-impl Controller for PythonLaw<'_> {
+impl Controller for PythonLaw {
     fn compute(
         &mut self,
         obs: &Observation,
@@ -432,6 +434,39 @@ fn log_options(mcap_compression: &str, image_every: u32, log_every: u32) -> PyRe
     })
 }
 
+/// Runs `work` in a thread of its own without the interpreter lock, looking for Ctrl-C every
+/// 10 ms meanwhile (then `interrupt` is set, for `work` to end early); returns as soon as
+/// `work` does.
+fn detached<T: Send>(
+    py: Python<'_>,
+    interrupt: &AtomicBool,
+    work: impl FnOnce(&AtomicBool) -> std::io::Result<T> + Send,
+) -> std::io::Result<T> {
+    std::thread::scope(|threads| {
+        let (done_tx, mut done) = sync_channel::<()>(1);
+        let job = threads.spawn(move || {
+            let out = work(interrupt);
+            let _ = done_tx.send(());
+            out
+        });
+        loop {
+            let (rx, waited) = py.detach(move || {
+                let waited = done.recv_timeout(std::time::Duration::from_millis(10));
+                (done, waited)
+            });
+            done = rx;
+            if !matches!(waited, Err(RecvTimeoutError::Timeout)) {
+                break;
+            }
+            if py.check_signals().is_err() {
+                interrupt.store(true, Ordering::Relaxed);
+            }
+        }
+        job.join()
+            .unwrap_or_else(|_| Err(std::io::Error::other("the run panicked")))
+    })
+}
+
 /// Runs `scene` with `law` (a built-in law's name or a Python callable) and writes the run
 /// folder (`out`, default `runs/<scene>/<law>`); returns its summary (`summary.json`) as a
 /// dict. A Python law's exception ends the run `error` with the traceback as its reason; a
@@ -460,33 +495,10 @@ fn run<'py>(
         logs: log_options(mcap_compression, image_every, log_every)?,
     };
     let scene = &scene.inner;
-    let interrupt = AtomicBool::new(false);
+    let interrupt = Arc::new(AtomicBool::new(false));
     let report = match law_of(law, name, oracle)? {
-        Law::BuiltIn(kind) => std::thread::scope(|threads| {
-            // The loop runs without the interpreter lock; Ctrl-C is looked for every 10 ms
-            // meanwhile, and the wait ends as soon as the run does.
-            let (done_tx, mut done) = sync_channel::<()>(1);
-            let (opts, flag) = (&opts, &interrupt);
-            let run = threads.spawn(move || {
-                let report = experiment::run(scene, kind, opts, Some(flag));
-                let _ = done_tx.send(());
-                report
-            });
-            loop {
-                let (rx, waited) = py.detach(move || {
-                    let waited = done.recv_timeout(std::time::Duration::from_millis(10));
-                    (done, waited)
-                });
-                done = rx;
-                if !matches!(waited, Err(RecvTimeoutError::Timeout)) {
-                    break;
-                }
-                if py.check_signals().is_err() {
-                    interrupt.store(true, Ordering::Relaxed);
-                }
-            }
-            run.join()
-                .unwrap_or_else(|_| Err(std::io::Error::other("the run panicked")))
+        Law::BuiltIn(kind) => detached(py, &interrupt, |flag| {
+            experiment::run(scene, kind, &opts, Some(flag))
         }),
         Law::Python { law, name, oracle } => {
             let mut controller = PythonLaw {
@@ -494,7 +506,7 @@ fn run<'py>(
                 oracle,
                 dt: scene.control().dt,
                 plane_of: scene.features().iter().map(|f| f.plane as i64).collect(),
-                interrupt: &interrupt,
+                interrupt: interrupt.clone(),
             };
             experiment::run_controller(scene, &name, &mut controller, &opts, Some(&interrupt))
         }
@@ -711,6 +723,141 @@ impl Drop for Simulation {
     }
 }
 
+/// A law that fails at its first step (a Python law class that could not be made for a run).
+struct Failing(ControlError);
+
+impl Controller for Failing {
+    fn compute(&mut self, _: &Observation, _: &mut Diagnostics) -> Result<Twist, ControlError> {
+        Err(self.0.clone())
+    }
+}
+
+/// A batch's law from Python: a built-in law's name, a callable (shared by every run), a
+/// class (a fresh instance each run, for a law with state), or `(name, law)`.
+fn batch_law(item: &Bound<'_, PyAny>, interrupt: &Arc<AtomicBool>) -> PyResult<BatchLaw> {
+    let (name, law) = match item.extract::<(String, Bound<'_, PyAny>)>() {
+        Ok((name, law)) => (Some(name), law),
+        Err(_) => (None, item.clone()),
+    };
+    let (law, name, oracle) = match law_of(&law, name, None)? {
+        Law::BuiltIn(kind) => return Ok(BatchLaw::BuiltIn(kind)),
+        Law::Python { law, name, oracle } => (law, name, oracle),
+    };
+    let is_class = law.bind(item.py()).is_instance_of::<PyType>();
+    let interrupt = interrupt.clone();
+    let make = move |setup: &servo::control::Setup| -> Box<dyn Controller> {
+        Python::attach(|py| {
+            let made = if is_class {
+                law.call0(py)
+            } else {
+                Ok(law.clone_ref(py))
+            };
+            match made {
+                Ok(law) => Box::new(PythonLaw {
+                    law,
+                    oracle,
+                    dt: setup.control.dt,
+                    plane_of: setup.features.iter().map(|f| f.plane as i64).collect(),
+                    interrupt: interrupt.clone(),
+                }) as Box<dyn Controller>,
+                Err(e) => Box::new(Failing(ControlError::Failed(traceback_text(py, &e)))),
+            }
+        })
+    };
+    Ok(BatchLaw::External {
+        name,
+        make: Arc::new(make),
+    })
+}
+
+/// `runs` random starts of `scene` (its `[batch]` table, seeded by `seed`) for each of `laws`
+/// (built-in names, Python callables, classes or `(name, law)`), the CLI's batch: `runs.csv`,
+/// `aggregate.csv`, `aggregate.md`, `batch.json` in `out` (default `runs/<scene>/batch`);
+/// returns the aggregate, one dict a law. A built-in law's rows are the CLI's; Python laws run
+/// one step at a time whatever `jobs` (they take the interpreter lock). `logs`: "none",
+/// "summary" or "full".
+#[pyfunction]
+#[pyo3(signature = (scene, runs, seed, laws, out=None, jobs=1, logs="none", force=false,
+                    mcap_compression="none", image_every=10, log_every=1))]
+#[allow(clippy::too_many_arguments)]
+fn batch<'py>(
+    py: Python<'py>,
+    scene: &Scene,
+    runs: u64,
+    seed: u64,
+    laws: Vec<Bound<'py, PyAny>>,
+    out: Option<PathBuf>,
+    jobs: usize,
+    logs: &str,
+    force: bool,
+    mcap_compression: &str,
+    image_every: u32,
+    log_every: u32,
+) -> PyResult<Bound<'py, PyList>> {
+    if runs == 0 || jobs == 0 || laws.is_empty() {
+        return Err(PyValueError::new_err(
+            "a batch needs at least one run, one job and one law",
+        ));
+    }
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let laws = laws
+        .iter()
+        .map(|l| batch_law(l, &interrupt))
+        .collect::<PyResult<Vec<_>>>()?;
+    let mut names: Vec<&str> = laws.iter().map(BatchLaw::name).collect();
+    names.sort_unstable();
+    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+        return Err(PyValueError::new_err(format!(
+            "the law {:?} is named twice: give each law a name of its own",
+            w[0]
+        )));
+    }
+    let logs = match logs {
+        "none" => batches::Logs::None,
+        "summary" => batches::Logs::Summary,
+        "full" => batches::Logs::Full,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "logs must be none, summary or full, not {other:?}"
+            )))
+        }
+    };
+    let s = &scene.inner;
+    let opts = BatchOptions {
+        runs,
+        seed,
+        laws,
+        shard: (1, 1),
+        jobs,
+        out: out.unwrap_or_else(|| batches::default_out(s)),
+        logs,
+        log_options: log_options(mcap_compression, image_every, log_every)?,
+        force,
+        resume: false,
+        progress: false,
+    };
+    let outcome = detached(py, &interrupt, |flag| {
+        batches::run_batch(s, &opts, Some(flag))
+    })
+    .map_err(|e| PyOSError::new_err(e.to_string()))?;
+    if interrupt.load(Ordering::Relaxed) {
+        return Err(PyKeyboardInterrupt::new_err(format!(
+            "the batch was interrupted; its finished runs are in {}",
+            opts.out.display()
+        )));
+    }
+    let table = PyList::empty(py);
+    for row in batches::aggregate(&outcome.rows) {
+        let d = PyDict::new(py);
+        d.set_item("law", &row.law)?;
+        for column in &batches::AGGREGATE_HEADER[1..] {
+            d.set_item(*column, row.get(column))?;
+        }
+        table.append(d)?;
+    }
+    Ok(table)
+}
+
 /// The paper's vision pipeline of a scene (its `[weights]` and `[vision]`), for a Python law
 /// to build on: `update(observation)` runs one step and returns the per-plane homographies
 /// and weights, `H_res`, the motion estimate and the decomposition candidates.
@@ -829,6 +976,7 @@ fn _servo(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Vision>()?;
     m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(batch, m)?)?;
     m.add_function(wrap_pyfunction!(theta_u, m)?)?;
     m.add_function(wrap_pyfunction!(laws, m)?)?;
     m.add("SceneError", m.py().get_type::<SceneError>())?;

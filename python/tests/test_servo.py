@@ -256,3 +256,71 @@ def test_a_changed_scene_is_validated_again():
     with pytest.raises(servo.SceneError) as e:
         scene().changed("[control]\ndt = -1.0")
     assert "control.dt" in str(e.value)
+
+
+def test_a_batch_mixing_built_in_and_python_laws_gives_the_clis_rows_for_the_built_in_one(tmp_path):
+    import csv
+    import subprocess
+
+    s = scene()
+
+    class Stepper:
+        """A law with state (its own step count): a fresh one each run."""
+
+        oracle = True
+
+        def __init__(self):
+            self.calls = 0
+            self.pbvs = oracle_pbvs(s)
+
+        def __call__(self, obs):
+            assert self.calls == obs.step, "a law instance was shared between runs"
+            self.calls += 1
+            return self.pbvs(obs)
+
+    table = servo.batch(s, 6, 7, ["proposed", oracle_pbvs(s), Stepper], out=str(tmp_path / "py"), jobs=2)
+    assert sorted(row["law"] for row in table) == ["Stepper", "proposed", "python_pbvs"]
+    cli = ROOT / "target" / "release" / "servo"
+    assert cli.is_file(), "build the command line first: cargo build --release"
+    done = subprocess.run(
+        [str(cli), "batch", str(CONFIGS / "paper-fig4.toml"), "--runs", "6", "--seed", "7",
+         "--law", "proposed,pbvs-oracle", "--out", str(tmp_path / "cli"), "--quiet"],
+        capture_output=True, text=True,
+    )
+    assert done.returncode == 0, done.stderr
+
+    def rows(folder, law):
+        with open(tmp_path / folder / "runs.csv") as f:
+            return [r for r in csv.DictReader(f) if r["law"] == law]
+
+    assert rows("py", "proposed") == rows("cli", "proposed") and len(rows("cli", "proposed")) == 6
+    # Both Python laws are the oracle: their rows are pbvs-oracle's but for the name.
+    for name in ["python_pbvs", "Stepper"]:
+        mine = [{**r, "law": "pbvs-oracle"} for r in rows("py", name)]
+        assert mine == rows("cli", "pbvs-oracle"), name
+    # The CLI reads the folder: figures, and a baseline naming a Python law.
+    plot = subprocess.run([str(cli), "plot", str(tmp_path / "py")], capture_output=True, text=True)
+    assert plot.returncode == 0, plot.stderr
+    baseline = tmp_path / "baseline.toml"
+    baseline.write_text('[Stepper]\nconvergence_rate = ">= 1.0"\n')
+    check = subprocess.run([str(cli), "check", str(tmp_path / "py"), "--baseline", str(baseline)],
+                           capture_output=True, text=True)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_a_batch_refuses_laws_named_twice_and_a_law_class_that_cannot_be_made_fails_its_runs(tmp_path):
+    s = scene()
+    with pytest.raises(ValueError):
+        servo.batch(s, 2, 1, [oracle_pbvs(s), oracle_pbvs(s)], out=str(tmp_path / "twice"))
+
+    class Broken:
+        def __init__(self):
+            raise RuntimeError("no law today")
+
+    table = servo.batch(s, 2, 1, [Broken], out=str(tmp_path / "broken"))
+    assert table[0]["law"] == "Broken" and table[0]["convergence_rate"] == 0.0
+    import csv
+
+    with open(tmp_path / "broken" / "runs.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert all(r["status"] == "error" and "no law today" in r["reason"] for r in rows)

@@ -3,7 +3,7 @@
 //! The baseline is TOML, one table per law, keys named as the columns of `aggregate.csv`,
 //! values a comparison as a string: `convergence_rate = ">= 0.98"`.
 
-use super::table::{aggregate, read_runs, AggregateRow, RunRow, AGGREGATE_HEADER};
+use super::table::{aggregate, read_runs, AggregateRow, LawName, RunRow, AGGREGATE_HEADER};
 use crate::control::LawKind;
 use crate::log::Summary;
 use std::fmt;
@@ -173,10 +173,11 @@ fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
         )));
     }
     let s = Summary::read(&summary).map_err(CheckError::Results)?;
-    let law = s.law.parse::<LawKind>().map_err(|e| {
+    // A run folder's own law: a built-in one, or one written outside the crate.
+    let law = LawName::parse(&s.law, std::slice::from_ref(&s.law)).ok_or_else(|| {
         CheckError::Results(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
-            format!("{}: law: {e}", summary.display()),
+            format!("{}: law: no law named {:?}", summary.display(), s.law),
         ))
     })?;
     let row = RunRow::from_summary(0, law, None, &s);
@@ -226,8 +227,12 @@ pub fn check(
     let results = results(dir)?;
     let mut verdicts = Vec::new();
     for (law, bounds) in &table {
-        law.parse::<LawKind>()
-            .map_err(|e| malformed(format!("[{law}]: {e}")))?;
+        // A built-in law, or a law of these results (one written outside the crate).
+        if let Err(e) = law.parse::<LawKind>() {
+            if !results.iter().any(|r| &r.law == law) {
+                return Err(malformed(format!("[{law}]: {e}")));
+            }
+        }
         let bounds = bounds
             .as_table()
             .ok_or_else(|| malformed(format!("{law} must be a table of bounds")))?;

@@ -12,11 +12,11 @@ mod table;
 pub use check::{check, CheckError, CheckReport};
 pub use merge::{merge, MergeError};
 pub use table::{
-    aggregate, read_runs, runs_header, write_tables, AggregateRow, RunRow, RunStatus,
+    aggregate, read_runs, runs_header, write_tables, AggregateRow, LawName, RunRow, RunStatus,
     AGGREGATE_HEADER,
 };
 
-use crate::control::{make_controller, LawKind};
+use crate::control::{make_controller, Controller, LawKind, Setup};
 use crate::geometry::{exp_se3, Pose, Twist};
 use crate::log::{Kind, OutputDir};
 use crate::scene::{BatchSpec, Scene};
@@ -53,7 +53,7 @@ pub struct BatchOptions {
     /// The batch seed: run `i` uses `splitmix64(seed, i)`.
     pub seed: u64,
     /// The laws each run is run with.
-    pub laws: Vec<LawKind>,
+    pub laws: Vec<BatchLaw>,
     /// `(k, m)`: the k-th (1-based) of m disjoint slices: runs with `i % m == k - 1`.
     pub shard: (u64, u64),
     /// Worker threads (one run a thread).
@@ -229,9 +229,69 @@ pub fn default_out(scene: &Scene) -> PathBuf {
     PathBuf::from("runs").join(&scene.name).join("batch")
 }
 
-/// The folder of run `run`'s logs for `law` in the batch folder `out` (`--logs summary|full`).
-pub fn run_dir(out: &std::path::Path, run: u64, law: LawKind) -> PathBuf {
-    out.join("runs").join(format!("{run:06}")).join(law.name())
+/// The folder of run `run`'s logs for the law named `law` in the batch folder `out` (`--logs
+/// summary|full`).
+pub fn run_dir(out: &std::path::Path, run: u64, law: &str) -> PathBuf {
+    out.join("runs").join(format!("{run:06}")).join(law)
+}
+
+/// Makes a fresh law for each run of a batch from the scene's [`Setup`].
+pub type LawFactory = std::sync::Arc<dyn Fn(&Setup) -> Box<dyn Controller> + Send + Sync>;
+
+/// A law of a batch: built in, or made for each run by a factory (a law written outside the
+/// crate, such as a Python law) under a name of its own.
+#[derive(Clone)]
+pub enum BatchLaw {
+    /// A built-in law.
+    BuiltIn(LawKind),
+    /// A law made by `make` for each run, named `name` in the tables (never a built-in law's).
+    External {
+        /// Its name in the tables and run folders.
+        name: String,
+        /// Makes the law of one run.
+        make: LawFactory,
+    },
+}
+
+impl BatchLaw {
+    /// The law's name in the tables.
+    pub fn name(&self) -> &str {
+        match self {
+            BatchLaw::BuiltIn(k) => k.name(),
+            BatchLaw::External { name, .. } => name,
+        }
+    }
+
+    /// Its name as a row of `runs.csv` holds it.
+    pub fn law_name(&self) -> LawName {
+        match self {
+            BatchLaw::BuiltIn(k) => LawName::BuiltIn(*k),
+            BatchLaw::External { name, .. } => LawName::External(name.clone()),
+        }
+    }
+
+    /// A fresh law for one run.
+    fn controller(&self, setup: &Setup) -> Box<dyn Controller> {
+        match self {
+            BatchLaw::BuiltIn(k) => make_controller(*k, setup),
+            BatchLaw::External { make, .. } => make(setup),
+        }
+    }
+}
+
+impl From<LawKind> for BatchLaw {
+    fn from(k: LawKind) -> Self {
+        BatchLaw::BuiltIn(k)
+    }
+}
+
+impl std::fmt::Debug for BatchLaw {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BatchLaw::BuiltIn(k) => write!(f, "BuiltIn({})", k.name()),
+            BatchLaw::External { name, .. } => write!(f, "External({name})"),
+        }
+    }
 }
 
 /// One run of a batch, for one law, its logs (with `--logs summary|full`) written into the
@@ -240,7 +300,7 @@ pub fn run_dir(out: &std::path::Path, run: u64, law: LawKind) -> PathBuf {
 /// and a run folder left by an interrupted run of a resumed batch is replaced.
 fn run_one(
     scene: &Scene,
-    law: LawKind,
+    law: &BatchLaw,
     run: u64,
     opts: &BatchOptions,
     work: &Path,
@@ -249,7 +309,7 @@ fn run_one(
     let Some(s) = run_scene(scene, opts.seed, run) else {
         return Ok(RunRow::failed(
             run,
-            law,
+            law.law_name(),
             run_seed(opts.seed, run),
             None,
             RunStatus::InvalidStart,
@@ -260,7 +320,7 @@ fn run_one(
     let outcome = guarded(|| -> Result<crate::log::Summary, String> {
         // The run's folder below `work`; `whole`: created too (else only its parents).
         let folder = |whole: bool| -> Result<PathBuf, String> {
-            let rel = run_dir(Path::new(""), run, law);
+            let rel = run_dir(Path::new(""), run, law.name());
             let make = if whole {
                 rel.as_path()
             } else {
@@ -277,12 +337,13 @@ fn run_one(
                     progress: false,
                     logs: opts.log_options,
                 };
-                crate::experiment::run(&s, law, &o, interrupt)
+                let mut c = law.controller(&s.setup());
+                crate::experiment::run_controller(&s, law.name(), c.as_mut(), &o, interrupt)
                     .map(|r| r.summary)
                     .map_err(|e| e.to_string())
             }
             Logs::None | Logs::Summary => {
-                let mut c = make_controller(law, &s.setup());
+                let mut c = law.controller(&s.setup());
                 let out = sim::run(&s, c.as_mut(), &mut sim::NoRecorder, interrupt)
                     .map_err(|e| e.to_string())?;
                 let summary = crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
@@ -299,7 +360,12 @@ fn run_one(
         }
     });
     match outcome {
-        Ok(Ok(summary)) => Ok(RunRow::from_summary(run, law, Some(&start), &summary)),
+        Ok(Ok(summary)) => Ok(RunRow::from_summary(
+            run,
+            law.law_name(),
+            Some(&start),
+            &summary,
+        )),
         // The run's logs could not be written: the batch's own output failed.
         Ok(Err(why)) => Err(std::io::Error::other(format!(
             "run {run} of {}: {why}",
@@ -307,7 +373,7 @@ fn run_one(
         ))),
         Err(message) => Ok(RunRow::failed(
             run,
-            law,
+            law.law_name(),
             s.noise.seed,
             Some(&start),
             RunStatus::Panicked,
@@ -398,7 +464,7 @@ pub fn run_batch(
         }
         done.extend(table::read_journal(work)?);
         let mut seen = std::collections::HashSet::new();
-        done.retain(|r| seen.insert((r.run, r.law)));
+        done.retain(|r| seen.insert((r.run, r.law.clone())));
     }
     // The shard's runs k-1, k-1+m, ... (stepping, not filtering all of 0..runs: a shard of
     // 2^64 - 1 runs in 2^64 - 1 slices is one run); finished ones found through a set.
@@ -406,8 +472,8 @@ pub fn run_batch(
     let finished: std::collections::HashSet<(u64, &str)> =
         done.iter().map(|r| (r.run, r.law.name())).collect();
     let mut total = 0u64;
-    let jobs: Vec<(u64, LawKind)> = shard_runs
-        .flat_map(|i| opts.laws.iter().map(move |&l| (i, l)))
+    let jobs: Vec<(u64, &BatchLaw)> = shard_runs
+        .flat_map(|i| opts.laws.iter().map(move |l| (i, l)))
         .inspect(|_| total += 1)
         .filter(|(i, l)| !finished.contains(&(*i, l.name())))
         .collect();
@@ -466,7 +532,7 @@ pub fn run_batch(
                         return None;
                     }
                 };
-                counts.add(law, row.status.converged());
+                counts.add(law.name(), row.status.converged());
                 if let Some(b) = &bar {
                     b.inc(1);
                     b.set_message(counts.message());
@@ -522,25 +588,25 @@ fn progress_bar(opts: &BatchOptions, total: u64) -> Option<indicatif::ProgressBa
 
 /// Converged / failed counts per law so far, for the progress bar.
 struct Counts {
-    laws: Vec<LawKind>,
+    laws: Vec<String>,
     ok: Vec<std::sync::atomic::AtomicU64>,
     failed: Vec<std::sync::atomic::AtomicU64>,
 }
 
 impl Counts {
-    fn new(laws: &[LawKind]) -> Self {
+    fn new(laws: &[BatchLaw]) -> Self {
         Self {
-            laws: laws.to_vec(),
+            laws: laws.iter().map(|l| l.name().to_string()).collect(),
             ok: laws.iter().map(|_| 0.into()).collect(),
             failed: laws.iter().map(|_| 0.into()).collect(),
         }
     }
 
-    fn add(&self, law: LawKind, converged: bool) {
+    fn add(&self, law: &str, converged: bool) {
         let i = self
             .laws
             .iter()
-            .position(|&l| l == law)
+            .position(|l| l == law)
             .expect("law of the batch");
         let c = if converged {
             &self.ok[i]
@@ -590,7 +656,7 @@ mod tests {
         let message = guarded(|| -> u32 { panic!("fault injected into run 2") }).unwrap_err();
         let rows = [RunRow::failed(
             2,
-            LawKind::Proposed,
+            LawKind::Proposed.into(),
             9,
             None,
             RunStatus::Panicked,

@@ -113,13 +113,57 @@ impl std::fmt::Display for RunStatus {
     }
 }
 
+/// A law's name in a batch's tables: a built-in law, or a law built outside the crate (a
+/// Python law) under a name of its own.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum LawName {
+    /// A built-in law.
+    BuiltIn(LawKind),
+    /// A law built outside the crate, by its name (never a built-in law's).
+    External(String),
+}
+
+impl LawName {
+    /// The name in `runs.csv`, `aggregate.csv` and the run folders.
+    pub fn name(&self) -> &str {
+        match self {
+            LawName::BuiltIn(k) => k.name(),
+            LawName::External(n) => n,
+        }
+    }
+
+    /// The law named `name` among `known` (a batch's laws, from its `batch.json`): built-in
+    /// names are always known; `None` for any other name not in `known`.
+    pub fn parse(name: &str, known: &[String]) -> Option<LawName> {
+        match name.parse::<LawKind>() {
+            Ok(k) => Some(LawName::BuiltIn(k)),
+            Err(_) => known
+                .iter()
+                .any(|n| n == name)
+                .then(|| LawName::External(name.to_string())),
+        }
+    }
+}
+
+impl From<LawKind> for LawName {
+    fn from(k: LawKind) -> Self {
+        LawName::BuiltIn(k)
+    }
+}
+
+impl std::fmt::Display for LawName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// One run of one law.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRow {
     /// The run's number in the batch.
     pub run: u64,
     /// The law it ran.
-    pub law: LawKind,
+    pub law: LawName,
     /// The run's seed (start pose and noise).
     pub seed: u64,
     /// Start pose `[x, y, z, qw, qx, qy, qz]` (absent when no valid start could be drawn).
@@ -145,7 +189,7 @@ fn pose_cells(p: &Pose) -> [f64; 7] {
 
 impl RunRow {
     /// The row of a run that produced `s`, started at `start` (when known).
-    pub fn from_summary(run: u64, law: LawKind, start: Option<&Pose>, s: &Summary) -> Self {
+    pub fn from_summary(run: u64, law: LawName, start: Option<&Pose>, s: &Summary) -> Self {
         Self {
             run,
             law,
@@ -161,7 +205,7 @@ impl RunRow {
     /// A run that produced no summary: `invalid_start` or `panicked`, and why.
     pub fn failed(
         run: u64,
-        law: LawKind,
+        law: LawName,
         seed: u64,
         start: Option<&Pose>,
         status: RunStatus,
@@ -342,11 +386,22 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
     write_atomic(&dir.join("aggregate.md"), md.as_bytes())
 }
 
-/// Reads the rows of a `runs.csv`.
+/// Reads the rows of a `runs.csv`. Its laws are built-in ones or those its batch's
+/// `batch.json` (beside it) lists.
 pub fn read_runs(path: &Path) -> io::Result<Vec<RunRow>> {
     let file = std::fs::File::open(path)
         .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
-    parse_runs(file, path)
+    let known = known_laws(path.parent().unwrap_or(Path::new(".")))?;
+    parse_runs(file, path, &known)
+}
+
+/// The laws a batch folder's `batch.json` lists (none without one).
+fn known_laws(dir: &Path) -> io::Result<Vec<String>> {
+    if dir.join("batch.json").exists() {
+        Ok(super::BatchState::read(dir)?.laws)
+    } else {
+        Ok(Vec::new())
+    }
 }
 
 /// The file of a running batch that lists its finished runs as they finish (the columns of
@@ -423,10 +478,10 @@ pub fn read_journal(dir: &Path) -> io::Result<Vec<RunRow>> {
         Err(e) => return Err(io::Error::new(e.kind(), format!("{}: {e}", path.display()))),
     };
     let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    parse_runs(&text[..whole], &path)
+    parse_runs(&text[..whole], &path, &known_laws(dir)?)
 }
 
-fn parse_runs(input: impl io::Read, path: &Path) -> io::Result<Vec<RunRow>> {
+fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result<Vec<RunRow>> {
     let bad = |what: String| {
         io::Error::new(
             io::ErrorKind::InvalidData,
@@ -485,9 +540,18 @@ fn parse_runs(input: impl io::Read, path: &Path) -> io::Result<Vec<RunRow>> {
         for (m, (name, _)) in metrics.iter_mut().zip(METRICS) {
             *m = num(name)?;
         }
-        let law = cell("law")
-            .parse::<LawKind>()
-            .map_err(|e| bad(format!("row {}: column law: {e}", line + 2)))?;
+        let law = LawName::parse(cell("law"), known).ok_or_else(|| {
+            let others = if known.is_empty() {
+                String::new()
+            } else {
+                format!(" or one of its batch's ({})", known.join(", "))
+            };
+            bad(format!(
+                "row {}: column law: unknown law {:?}: a built-in law{others}",
+                line + 2,
+                cell("law")
+            ))
+        })?;
         let status = RunStatus::from_name(cell("status")).ok_or_else(|| {
             bad(format!(
                 "row {}: column status: unknown status {:?}",

@@ -10,7 +10,7 @@ pub use error::CliError;
 
 use args::{BatchArgs, BenchArgs, CheckArgs, Command, EstimateArgs, MergeArgs, PlotArgs, RunArgs};
 use error::{io_exit_code, INTERRUPTED, REGRESSED};
-use servo::batch::{self, BatchOptions};
+use servo::batch::{self, BatchLaw, BatchOptions};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
 use servo::plot::PlotError;
@@ -130,7 +130,9 @@ fn run_laws(a: RunArgs) -> Result<ExitCode, CliError> {
         let out = match (&a.out, a.batch_run) {
             (Some(o), _) if laws.len() > 1 => Some(o.join(l.name())),
             (Some(o), _) => Some(o.clone()),
-            (None, Some((_, run))) => Some(batch::run_dir(&batch::default_out(&scene), run, *l)),
+            (None, Some((_, run))) => {
+                Some(batch::run_dir(&batch::default_out(&scene), run, l.name()))
+            }
             (None, None) => None,
         };
         let opts = RunOptions {
@@ -195,7 +197,7 @@ fn run_batch(a: BatchArgs) -> Result<ExitCode, CliError> {
     let opts = BatchOptions {
         runs: a.runs,
         seed: a.seed,
-        laws,
+        laws: laws.into_iter().map(BatchLaw::from).collect(),
         shard: (k, m),
         jobs: jobs_or_cores(a.jobs),
         out: a.out.unwrap_or_else(|| batch::default_out(&scene)),

@@ -651,3 +651,53 @@ fn a_runs_csv_with_an_unknown_law_status_or_number_is_refused_with_its_place() {
         );
     }
 }
+
+/// A law made outside the crate (a Python law) runs in a batch beside built-in ones: the
+/// built-in law's rows are those of a batch without it, the outside law's (here the oracle made
+/// by a factory) are the oracle's but for their name; its name is read back because the
+/// batch's `batch.json` lists it, and a `runs.csv` without one refuses it.
+#[test]
+fn a_law_made_outside_the_crate_runs_in_a_batch_beside_built_in_ones() {
+    use servo::batch::{BatchLaw, LawName};
+    use servo::control::{make_controller, LawKind};
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4.toml");
+    let outside = BatchLaw::External {
+        name: "outside-oracle".into(),
+        make: std::sync::Arc::new(|setup| make_controller(LawKind::PbvsOracle, setup)),
+    };
+    let mut mixed = common::batch_options(tmp.path().join("mixed"));
+    mixed.runs = 4;
+    mixed.laws = vec![LawKind::Proposed.into(), outside];
+    let mut alone = common::batch_options(tmp.path().join("alone"));
+    alone.runs = 4;
+    alone.laws = vec![LawKind::Proposed.into(), LawKind::PbvsOracle.into()];
+    batch::run_batch(&scene, &mixed, None).unwrap();
+    batch::run_batch(&scene, &alone, None).unwrap();
+    let read = |d: &str| batch::read_runs(&tmp.path().join(d).join("runs.csv")).unwrap();
+    let (mixed_rows, alone_rows) = (read("mixed"), read("alone"));
+    assert_eq!(mixed_rows.len(), 8);
+    for (m, a) in mixed_rows.iter().zip(&alone_rows) {
+        match &m.law {
+            LawName::BuiltIn(k) => assert_eq!((m, *k), (a, LawKind::Proposed)),
+            LawName::External(name) => {
+                assert_eq!(
+                    (name.as_str(), &a.law),
+                    ("outside-oracle", &LawKind::PbvsOracle.into())
+                );
+                let renamed = servo::batch::RunRow {
+                    law: a.law.clone(),
+                    ..m.clone()
+                };
+                assert_eq!(&renamed, a);
+            }
+        }
+    }
+    let bare = tmp.path().join("bare");
+    std::fs::create_dir(&bare).unwrap();
+    std::fs::copy(tmp.path().join("mixed/runs.csv"), bare.join("runs.csv")).unwrap();
+    let err = batch::read_runs(&bare.join("runs.csv"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("unknown law \"outside-oracle\""), "{err}");
+}

@@ -51,8 +51,8 @@ pub fn batch_options(out: std::path::PathBuf) -> servo::batch::BatchOptions {
         runs: 12,
         seed: 5,
         laws: vec![
-            servo::control::LawKind::Proposed,
-            servo::control::LawKind::Pbvs,
+            servo::control::LawKind::Proposed.into(),
+            servo::control::LawKind::Pbvs.into(),
         ],
         shard: (1, 1),
         jobs: 2,
