@@ -11,7 +11,9 @@ use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueEr
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyType};
 use servo::batch::{self as batches, BatchLaw, BatchOptions};
-use servo::control::{ControlError, Controller, Diagnostics, LawKind, Observation, TwistSource};
+use servo::control::{
+    make_controller, ControlError, Controller, Diagnostics, LawKind, Observation, TwistSource,
+};
 use servo::experiment::{self, RunOptions};
 use servo::geometry::{Pixel, Pose, Twist};
 use servo::log::{Compression, LogOptions};
@@ -522,12 +524,21 @@ fn run<'py>(
     json_to_py(py, &report.summary.to_json())
 }
 
+/// What Python answers an observation of a [`Simulation`] with.
+enum Answer {
+    /// This twist (or why it is none).
+    Twist(Result<Twist, ControlError>),
+    /// The simulation's own built-in law's twist.
+    Law,
+}
+
 /// The loop's side of a [`Simulation`]: sends each step's observation to Python and waits for
-/// the twist Python applies.
+/// the twist Python applies, or for its built-in law to give it.
 struct Remote {
     observations: SyncSender<Snapshot>,
-    twists: Receiver<Result<Twist, ControlError>>,
+    twists: Receiver<Answer>,
     oracle: bool,
+    law: Option<Box<dyn Controller + Send>>,
 }
 
 impl Controller for Remote {
@@ -536,17 +547,31 @@ impl Controller for Remote {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
-        diag.source = if self.oracle {
-            TwistSource::Truth
-        } else {
-            TwistSource::User
-        };
         let closed =
             || ControlError::Failed("the simulation was closed before its run ended".into());
         self.observations
             .send(Snapshot::of(obs))
             .map_err(|_| closed())?;
-        self.twists.recv().map_err(|_| closed())?
+        match (self.twists.recv().map_err(|_| closed())?, &mut self.law) {
+            (Answer::Law, Some(law)) => law.compute(obs, diag),
+            (Answer::Law, None) => Err(ControlError::NotATwist(
+                "None, and the simulation has no law of its own".into(),
+            )),
+            (Answer::Twist(twist), _) => {
+                diag.source = if self.oracle {
+                    TwistSource::Truth
+                } else {
+                    TwistSource::User
+                };
+                twist
+            }
+        }
+    }
+
+    fn reconstruction(&self) -> Vec<servo::control::PlaneReconstruction> {
+        self.law
+            .as_ref()
+            .map_or_else(Vec::new, |l| l.reconstruction())
     }
 
     fn is_oracle(&self) -> bool {
@@ -561,7 +586,7 @@ impl Controller for Remote {
 #[pyclass(module = "servo", name = "Simulation", unsendable)]
 struct Simulation {
     observations: Option<Receiver<Snapshot>>,
-    twists: Option<SyncSender<Result<Twist, ControlError>>>,
+    twists: Option<SyncSender<Answer>>,
     thread: Option<JoinHandle<std::io::Result<experiment::RunReport>>>,
     summary: Option<String>,
     /// An observation handed out and not yet answered by `apply`.
@@ -590,14 +615,17 @@ impl Simulation {
 #[pymethods]
 impl Simulation {
     /// Starts `scene`'s run named `name` (default output `runs/<scene>/<name>`); `oracle`: its
-    /// observations carry the truth.
+    /// observations carry the truth. With `law` (a built-in law's name), `apply(None)` applies
+    /// that law's own twist (watch or override a built-in law step by step); the run is then
+    /// named after it unless `name` says otherwise.
     #[new]
-    #[pyo3(signature = (scene, name="python", out=None, force=false, oracle=false,
+    #[pyo3(signature = (scene, law=None, name=None, out=None, force=false, oracle=false,
                         mcap_compression="none", image_every=10, log_every=1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         scene: &Scene,
-        name: &str,
+        law: Option<&str>,
+        name: Option<String>,
         out: Option<PathBuf>,
         force: bool,
         oracle: bool,
@@ -605,7 +633,20 @@ impl Simulation {
         image_every: u32,
         log_every: u32,
     ) -> PyResult<Self> {
-        check_law_name(name)?;
+        let kind = law
+            .map(|l| l.parse::<LawKind>())
+            .transpose()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let name = match (name, kind) {
+            (Some(n), k) if k.is_none_or(|k| k.name() != n) => {
+                check_law_name(&n)?;
+                n
+            }
+            (Some(n), _) => n,
+            (None, Some(k)) => k.name().to_string(),
+            (None, None) => "python".to_string(),
+        };
+        let oracle = oracle || kind == Some(LawKind::PbvsOracle);
         let opts = RunOptions {
             out,
             force,
@@ -615,14 +656,14 @@ impl Simulation {
         let (obs_tx, obs_rx) = sync_channel(0);
         let (twist_tx, twist_rx) = sync_channel(0);
         let run_scene = scene.inner.clone();
-        let law = name.to_string();
         let thread = std::thread::spawn(move || {
             let mut remote = Remote {
                 observations: obs_tx,
                 twists: twist_rx,
                 oracle,
+                law: kind.map(|k| make_controller(k, &run_scene.setup())),
             };
-            experiment::run_controller(&run_scene, &law, &mut remote, &opts, None)
+            experiment::run_controller(&run_scene, &name, &mut remote, &opts, None)
         });
         Ok(Simulation {
             observations: Some(obs_rx),
@@ -674,9 +715,11 @@ impl Simulation {
         }
     }
 
-    /// Applies `twist` (`[vx, vy, vz, wx, wy, wz]`, camera frame) for this step; a value that is
-    /// not 6 numbers ends the run `diverged`, as a non-finite one does.
-    fn apply(&mut self, twist: &Bound<'_, PyAny>) -> PyResult<()> {
+    /// Applies `twist` (`[vx, vy, vz, wx, wy, wz]`, camera frame) for this step, or, for None,
+    /// the simulation's built-in law's own; a value that is not 6 numbers ends the run
+    /// `diverged`, as a non-finite one does.
+    #[pyo3(signature = (twist=None))]
+    fn apply(&mut self, twist: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
         if !self.pending {
             return Err(PyRuntimeError::new_err(
                 "observe a step before applying a twist",
@@ -685,7 +728,10 @@ impl Simulation {
         self.pending = false;
         if let Some(tx) = &self.twists {
             // A run that has ended meanwhile is seen by the next `observe`.
-            let _ = tx.send(twist_of(twist));
+            let _ = tx.send(match twist {
+                Some(t) => Answer::Twist(twist_of(t)),
+                None => Answer::Law,
+            });
         }
         Ok(())
     }
@@ -870,14 +916,28 @@ struct Vision {
 
 #[pymethods]
 impl Vision {
+    /// The pipeline of `scene`; `estimator`: "joint" (all planes jointly, the default of
+    /// `[vision]`) or "fused" (the paper's decomposition of `H_res` alone), else the scene's.
     #[new]
-    fn new(scene: &Scene) -> Self {
+    #[pyo3(signature = (scene, estimator=None))]
+    fn new(scene: &Scene, estimator: Option<&str>) -> PyResult<Self> {
         let s = &scene.inner;
-        Vision {
-            pipeline: Pipeline::new(s.vision(), *s.camera(), s.planes()),
+        let mut params = s.vision();
+        match estimator {
+            None => {}
+            Some("joint") => params.joint = true,
+            Some("fused") => params.joint = false,
+            Some(other) => {
+                return Err(PyValueError::new_err(format!(
+                    "estimator must be joint or fused, not {other:?}"
+                )))
+            }
+        }
+        Ok(Vision {
+            pipeline: Pipeline::new(params, *s.camera(), s.planes()),
             planes: s.planes().iter().map(|p| p.name.clone()).collect(),
             dt: s.control().dt,
-        }
+        })
     }
 
     /// One step of the pipeline on `observation`: a dict with `planes` (per plane: `name`,

@@ -324,3 +324,46 @@ def test_a_batch_refuses_laws_named_twice_and_a_law_class_that_cannot_be_made_fa
     with open(tmp_path / "broken" / "runs.csv") as f:
         rows = list(csv.DictReader(f))
     assert all(r["status"] == "error" and "no law today" in r["reason"] for r in rows)
+
+
+def test_a_simulation_of_a_built_in_law_stepped_with_its_own_twists_is_that_laws_run(tmp_path):
+    s = scene()
+    sim = servo.Simulation(s, law="proposed", out=str(tmp_path / "stepped"), image_every=0)
+    seen = 0
+    while (obs := sim.observe()) is not None:
+        assert obs.world_from_camera is None
+        sim.apply()  # the law's own twist
+        seen += 1
+    assert sim.status == "converged" and sim.summary["law"] == "proposed"
+    servo.run(s, "proposed", out=str(tmp_path / "run"), image_every=0)
+    for table in ["steps.csv", "features.csv", "weights.csv"]:
+        assert filecmp.cmp(tmp_path / "stepped" / table, tmp_path / "run" / table, shallow=False), table
+    # Without a law of its own, None is no twist.
+    bare = servo.Simulation(s, name="bare", out=str(tmp_path / "bare"), image_every=0)
+    bare.observe()
+    bare.apply(None)
+    assert bare.observe() is None and bare.status == "diverged"
+    with pytest.raises(ValueError):
+        servo.Simulation(s, law="no-such-law")
+
+
+def test_the_vision_pipeline_runs_either_estimator(tmp_path):
+    s = scene("four-planes.toml")
+    out = {}
+
+    def look(obs):
+        if obs.step == 0:
+            for estimator in ["joint", "fused"]:
+                out[estimator] = servo.Vision(s, estimator=estimator).update(obs)["estimate"]
+        return [0.0] * 6
+
+    servo.run(s, look, out=str(tmp_path / "run"), image_every=0)
+    assert "error" not in out["joint"] and "error" not in out["fused"]
+    assert abs(np.linalg.det(out["joint"]["R"]) - 1.0) < 1e-9
+    # The paper's decomposition of H_res under noise: H_res is not exactly R + t m^T, so its R
+    # is a rotation only to the noise level.
+    assert abs(np.linalg.det(out["fused"]["R"]) - 1.0) < 1e-3
+    # Both near the same motion, by different means.
+    assert np.linalg.norm(out["joint"]["R"] - out["fused"]["R"]) < 0.05
+    with pytest.raises(ValueError):
+        servo.Vision(s, estimator="best")
