@@ -367,3 +367,27 @@ def test_the_vision_pipeline_runs_either_estimator(tmp_path):
     assert np.linalg.norm(out["joint"]["R"] - out["fused"]["R"]) < 0.05
     with pytest.raises(ValueError):
         servo.Vision(s, estimator="best")
+
+
+def test_the_gymnasium_environment_runs_an_episode_to_the_goal(tmp_path):
+    from servo.gym import ServoEnv
+
+    s = scene()
+    env = ServoEnv(s, out=str(tmp_path / "episode"), oracle=True)
+    pbvs = oracle_pbvs(s)
+    obs, info = env.reset(seed=3)
+    assert obs["measured"].shape == (s.features, 2) and env.action_space.shape == (6,)
+    rewards, done, steps = [], False, 0
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(pbvs(info["observation"]))
+        rewards.append(reward)
+        done = terminated or truncated
+        steps += 1
+    assert info["status"] == "converged" and terminated and not truncated
+    assert rewards[0] < rewards[-2] <= 0.0 and rewards[-1] == 0.0
+    assert info["summary"]["steps"] == steps + 1
+    assert json.loads((tmp_path / "episode" / "summary.json").read_text())["seed"] == 3
+    # A second episode replaces the first's folder.
+    env.reset(seed=4)
+    env.close()
+    assert json.loads((tmp_path / "episode" / "summary.json").read_text())["seed"] == 4
