@@ -365,13 +365,10 @@ fn check_law_name(name: &str) -> PyResult<()> {
             "a Python law cannot be named {name:?}, a built-in law's name: pass name=..."
         )));
     }
-    let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
-    if name.is_empty() || name.starts_with(['-', '.']) || !name.chars().all(allowed) {
-        return Err(PyValueError::new_err(format!(
-            "a law's name is its folder's: ASCII letters, digits, '-', '_' or '.', not {name:?}"
-        )));
+    match servo::scene::name_rule(name) {
+        Some(why) => Err(PyValueError::new_err(format!("a law's name: {why}"))),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 fn law_of(law: &Bound<'_, PyAny>, name: Option<String>, oracle: Option<bool>) -> PyResult<Law> {

@@ -391,3 +391,9 @@ def test_the_gymnasium_environment_runs_an_episode_to_the_goal(tmp_path):
     env.reset(seed=4)
     env.close()
     assert json.loads((tmp_path / "episode" / "summary.json").read_text())["seed"] == 4
+
+
+def test_a_python_laws_name_follows_the_scene_name_rule():
+    for bad in ["", "-x", "a b", "x" * 65, "=sum"]:
+        with pytest.raises(ValueError):
+            servo.Simulation(scene(), name=bad)

@@ -388,8 +388,9 @@ pub const MAX_NAME: usize = 64;
 /// Why `name` breaks the name rule, or `None`: 1 to [`MAX_NAME`] ASCII letters, digits, `-`,
 /// `_` or `.`, not beginning with `-` or `.`. The scene's name is a folder name; a plane's goes
 /// raw into CSV cells and MCAP strings (a leading `=`, `+`, `-` or `@` would make a spreadsheet
-/// read a formula).
-fn name_rule(name: &str) -> Option<String> {
+/// read a formula). A law written outside the crate is named by the same rule (its name is its
+/// run folder's and a `runs.csv` cell).
+pub fn name_rule(name: &str) -> Option<String> {
     let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
     if name.is_empty() || name.len() > MAX_NAME {
         Some(format!(
