@@ -23,7 +23,7 @@ use crate::geometry::rotation_angle;
 use crate::log::{Kind, OutputDir};
 use crate::scene::Scene;
 use crate::vision::subspace::{refine_best, start_cost};
-use crate::vision::{Pipeline, Source, VisionParams};
+use crate::vision::{EstimatorKind, Pipeline, PlaneChoice, VisionParams};
 use crate::world::{Frame, Sensor};
 use nalgebra::{Matrix3, Vector3};
 use std::io;
@@ -125,11 +125,36 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
         (err_r, (err_t.is_finite()).then_some(err_t))
     };
     let dt = s.control.dt;
-    let params = |joint: bool| VisionParams { joint, ..s.vision };
+    let params = |estimator: EstimatorKind| VisionParams {
+        estimator,
+        ..s.vision
+    };
+    let pipeline = |estimator: EstimatorKind, choice: PlaneChoice| {
+        Pipeline::with_estimator(
+            params(estimator),
+            s.camera,
+            &s.planes,
+            &s.goal,
+            estimator,
+            choice,
+        )
+    };
+    let all = PlaneChoice::Switching {
+        first: None,
+        switch_det: 0.0,
+    };
+    let motion = |e: Result<&crate::vision::Estimate, crate::vision::VisionError>| {
+        e.map(|e| (e.motion.r, e.motion.t_over_d))
+            .map_err(|e| e.to_string())
+    };
     // The joint estimate, whose plane models give every estimate's cost.
-    let mut joint = Pipeline::new(params(true), s.camera, &s.planes);
-    let joint_est = joint.update(&frame, &goal_px, dt);
-    let models = joint.joint_models().to_vec();
+    let mut joint = pipeline(EstimatorKind::Joint, all);
+    let update = joint.update(&frame, &goal_px, dt);
+    let models = update
+        .estimate()
+        .map(|e| e.joint_models().to_vec())
+        .unwrap_or_default();
+    let joint_est = motion(update.estimate());
     let cost = |r: &Matrix3<f64>, t: &Vector3<f64>| {
         (!models.is_empty() && t.norm() > 0.0).then(|| start_cost(&models, r, &t.normalize()))
     };
@@ -160,18 +185,16 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
         };
         rows.push(r);
     };
-    let motion = |e: Result<crate::vision::Estimate, crate::vision::VisionError>| {
-        e.map(|e| (e.motion.r, e.motion.t_over_d))
-            .map_err(|e| e.to_string())
-    };
-    push("joint", motion(joint_est));
-    let mut fused = Pipeline::new(params(false), s.camera, &s.planes);
-    push("fused", motion(fused.update(&frame, &goal_px, dt)));
+    push("joint", joint_est);
+    let mut fused = pipeline(EstimatorKind::Fused, all);
+    push(
+        "fused",
+        motion(fused.update(&frame, &goal_px, dt).estimate()),
+    );
     let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>)> = None;
     for (i, plane) in s.planes.iter().enumerate() {
-        let mut p = Pipeline::new(params(false), s.camera, &s.planes);
-        let observed = p.observe(&frame, &goal_px, dt);
-        let result = motion(p.estimate(&observed, Source::Plane(i)));
+        let mut p = pipeline(EstimatorKind::SinglePlane, PlaneChoice::Pinned(i));
+        let result = motion(p.update(&frame, &goal_px, dt).estimate());
         if let Ok((r, t)) = &result {
             let (err_r, err_t) = errors(r, t);
             let score = err_r + err_t.unwrap_or(180.0);

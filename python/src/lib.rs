@@ -18,7 +18,7 @@ use servo::experiment::{self, RunOptions};
 use servo::geometry::{Pixel, Pose, Twist};
 use servo::log::{Compression, LogOptions};
 use servo::scene::Scene as RustScene;
-use servo::vision::{Pipeline, Source};
+use servo::vision::{EstimatorKind, Pipeline};
 use servo::world::Frame;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -571,6 +571,12 @@ impl Controller for Remote {
             .map_or_else(Vec::new, |l| l.reconstruction())
     }
 
+    fn applied(&mut self, twist: &Twist) {
+        if let Some(law) = &mut self.law {
+            law.applied(twist);
+        }
+    }
+
     fn is_oracle(&self) -> bool {
         self.oracle
     }
@@ -914,24 +920,20 @@ struct Vision {
 #[pymethods]
 impl Vision {
     /// The pipeline of `scene`; `estimator`: "joint" (all planes jointly, the default of
-    /// `[vision]`) or "fused" (the paper's decomposition of `H_res` alone), else the scene's.
+    /// `[vision]`), "fused" (the paper's decomposition of `H_res` alone) or "single-plane" (one
+    /// plane's homography at a time, switched when it degenerates), else the scene's.
     #[new]
     #[pyo3(signature = (scene, estimator=None))]
     fn new(scene: &Scene, estimator: Option<&str>) -> PyResult<Self> {
         let s = &scene.inner;
         let mut params = s.vision();
-        match estimator {
-            None => {}
-            Some("joint") => params.joint = true,
-            Some("fused") => params.joint = false,
-            Some(other) => {
-                return Err(PyValueError::new_err(format!(
-                    "estimator must be joint or fused, not {other:?}"
-                )))
-            }
+        if let Some(name) = estimator {
+            params.estimator = name
+                .parse::<EstimatorKind>()
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
         }
         Ok(Vision {
-            pipeline: Pipeline::new(params, *s.camera(), s.planes()),
+            pipeline: Pipeline::new(params, *s.camera(), s.planes(), s.goal()),
             planes: s.planes().iter().map(|p| p.name.clone()).collect(),
             dt: s.control().dt,
         })
@@ -946,16 +948,16 @@ impl Vision {
         py: Python<'py>,
         observation: &PyObservation,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let observed = self
+        let step = self
             .pipeline
-            .observe(&observation.frame, &observation.goal_px, self.dt);
-        let estimate = self.pipeline.estimate(&observed, Source::Fused);
+            .update(&observation.frame, &observation.goal_px, self.dt);
+        let observed = step.planes();
         let out = PyDict::new(py);
         let planes = PyList::empty(py);
-        for (i, row) in self.pipeline.rows().enumerate() {
+        for (i, row) in observed.rows().enumerate() {
             let p = PyDict::new(py);
             p.set_item("name", &self.planes[i])?;
-            match self.pipeline.plane_homography(i) {
+            match observed.homography(i) {
                 Some(h) => p.set_item("H", matrix3(py, h.matrix()))?,
                 None => p.set_item("H", py.None())?,
             }
@@ -972,8 +974,10 @@ impl Vision {
         }
         out.set_item("planes", planes)?;
         let e = PyDict::new(py);
-        match estimate {
+        let plane = step.plane_in_use().map(|i| self.planes[i].as_str());
+        match step.estimate() {
             Ok(est) => {
+                e.set_item("plane", plane)?;
                 e.set_item("H_res", matrix3(py, &est.h))?;
                 e.set_item("R", matrix3(py, &est.motion.r))?;
                 e.set_item("t_over_d", vector3(py, &est.motion.t_over_d))?;
@@ -996,15 +1000,15 @@ impl Vision {
         Ok(out)
     }
 
-    /// Tells the pipeline the angular velocity commanded for the next step (camera frame,
-    /// rad/s), as the built-in laws do: it carries its rotation hypotheses with it.
-    fn commanded(&mut self, w: PyReadonlyArray1<f64>) -> PyResult<()> {
+    /// Tells the pipeline the angular velocity applied after the step (camera frame, rad/s),
+    /// as the loop does for the built-in laws: it carries its rotation hypotheses with it.
+    fn applied(&mut self, w: PyReadonlyArray1<f64>) -> PyResult<()> {
         let w = w.as_slice()?;
         if w.len() != 3 {
             return Err(PyValueError::new_err("w must hold 3 numbers"));
         }
         self.pipeline
-            .commanded(&nalgebra::Vector3::new(w[0], w[1], w[2]), self.dt);
+            .applied(&nalgebra::Vector3::new(w[0], w[1], w[2]), self.dt);
         Ok(())
     }
 }

@@ -61,7 +61,7 @@ def test_a_python_law_on_the_joint_estimate_converges_on_paper_fig4(tmp_path):
         r = e["R"]
         t = e["t_over_d"] * s.desired_depth / abs(e["det"])
         w = -lw * servo.theta_u(r)
-        vision.commanded(w)
+        vision.applied(w)
         return np.concatenate([-lv * (r.T @ t), w])
 
     summary = servo.run(s, fused_pbvs, out=str(tmp_path / "run"), image_every=0)
@@ -353,7 +353,7 @@ def test_the_vision_pipeline_runs_either_estimator(tmp_path):
 
     def look(obs):
         if obs.step == 0:
-            for estimator in ["joint", "fused"]:
+            for estimator in ["joint", "fused", "single-plane"]:
                 out[estimator] = servo.Vision(s, estimator=estimator).update(obs)["estimate"]
         return [0.0] * 6
 
@@ -365,7 +365,11 @@ def test_the_vision_pipeline_runs_either_estimator(tmp_path):
     assert abs(np.linalg.det(out["fused"]["R"]) - 1.0) < 1e-3
     # Both near the same motion, by different means.
     assert np.linalg.norm(out["joint"]["R"] - out["fused"]["R"]) < 0.05
-    with pytest.raises(ValueError):
+    # One plane's homography: a rotation to the noise level, and the plane named.
+    assert out["single-plane"]["plane"] in s.planes
+    assert out["joint"]["plane"] is None and out["fused"]["plane"] is None
+    assert abs(np.linalg.det(out["single-plane"]["R"]) - 1.0) < 1e-3
+    with pytest.raises(ValueError, match="single-plane"):
         servo.Vision(s, estimator="best")
 
 

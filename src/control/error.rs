@@ -27,10 +27,9 @@ pub enum ControlError {
 /// What a law is missing at a step.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Lost {
-    /// The vision pipeline has no estimate (no homography, all rejected, not finite).
+    /// The vision pipeline has no estimate (no homography, all rejected, not finite, no
+    /// translation scale).
     Vision(VisionError),
-    /// The single-plane law's switcher finds no plane with a homography.
-    NoPlane,
     /// Virtual parallax finds no triplet and virtual plane.
     Parallax(ParallaxError),
     /// The parallax seen at earlier steps fell below the noise at this one.
@@ -42,19 +41,12 @@ pub enum Lost {
     NoVisibleDecomposition,
     /// The camera is at the virtual plane (`|det H|` below 1e-6).
     AtVirtualPlane,
-    /// The camera is at the plane of the homography in use: `det H`, the ratio of distances.
-    AtPlane {
-        /// `det H`, the ratio of the distances `d*/d` (signed).
-        det: f64,
-    },
     /// The reference point is behind the current or the goal camera (virtual parallax).
     ReferenceBehindCamera,
     /// The reference point is behind the goal camera (2 1/2 D).
     ReferenceBehindGoal,
     /// No feature of the reference plane is measured.
     NoReference,
-    /// No measured feature has a depth at the goal to fix the translation scale.
-    NoGoalDepth,
     /// IBVS has fewer than 3 points with a depth.
     TooFewDepths {
         /// Points with a depth.
@@ -90,7 +82,6 @@ impl fmt::Display for Lost {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Lost::Vision(e) => write!(f, "{e}"),
-            Lost::NoPlane => write!(f, "no plane has a homography"),
             Lost::Parallax(e) => write!(f, "{e}"),
             Lost::ParallaxFaded { step } => write!(
                 f,
@@ -99,16 +90,11 @@ impl fmt::Display for Lost {
             ),
             Lost::NoVisibleDecomposition => write!(f, "no visible decomposition"),
             Lost::AtVirtualPlane => write!(f, "the camera is at the virtual plane"),
-            Lost::AtPlane { det } => write!(
-                f,
-                "det(H) = {det:.3e}: the camera is at the homography's plane"
-            ),
             Lost::ReferenceBehindCamera => write!(f, "the reference point is behind a camera"),
             Lost::ReferenceBehindGoal => {
                 write!(f, "the reference point is behind the goal camera")
             }
             Lost::NoReference => write!(f, "no reference point is measured"),
-            Lost::NoGoalDepth => write!(f, "no measured feature has a goal depth to fix the scale"),
             Lost::TooFewDepths { count } => {
                 write!(f, "{count} points with a depth; IBVS needs 3")
             }

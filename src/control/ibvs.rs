@@ -15,6 +15,7 @@ use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation};
 use crate::geometry::{point_interaction, Twist};
+use crate::vision::GoalPlanes;
 use nalgebra::{Matrix6, Vector3, Vector6};
 
 /// Where IBVS takes each point's goal depth `Z*` from.
@@ -31,13 +32,21 @@ pub enum IbvsDepth {
     DesiredDepth,
 }
 
-#[derive(Debug, Clone)]
 /// Image-based visual servoing on every measured point: `xi = -lambda L^+ (s - s*)`.
+#[derive(Debug)]
 pub struct Ibvs {
     estimator: HomographyEstimator,
     gain: f64,
-    desired_depth: f64,
+    depths: GoalDepths,
+    /// Per feature, its plane.
+    feature_plane: Vec<usize>,
+}
+
+/// Where each point's goal depth comes from.
+#[derive(Debug, Clone)]
+struct GoalDepths {
     mode: IbvsDepth,
+    desired_depth: f64,
     /// Per feature, its true goal depth (`goal-truth`), metres.
     goal_truth: Vec<f64>,
 }
@@ -49,30 +58,37 @@ impl Ibvs {
         Self {
             estimator,
             gain: setup.control.gain,
-            desired_depth: setup.control.desired_depth,
-            mode: setup.control.ibvs_depth,
-            goal_truth: setup
-                .features
-                .iter()
-                .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)
-                .collect(),
+            depths: GoalDepths {
+                mode: setup.control.ibvs_depth,
+                desired_depth: setup.control.desired_depth,
+                goal_truth: setup
+                    .features
+                    .iter()
+                    .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)
+                    .collect(),
+            },
+            feature_plane: setup.features.iter().map(|f| f.plane).collect(),
         }
     }
+}
 
-    /// The goal depth `Z*` of feature `f` at normalised goal point `goal`.
-    fn goal_depth(&self, f: usize, goal: &crate::geometry::Normalized) -> f64 {
+impl GoalDepths {
+    /// The goal depth `Z*` of feature `f`, on `plane`, at normalised goal point `goal`.
+    fn of(
+        &self,
+        goal_planes: &GoalPlanes,
+        f: usize,
+        plane: usize,
+        goal: &crate::geometry::Normalized,
+    ) -> f64 {
         match self.mode {
             IbvsDepth::GoalTruth => self.goal_truth[f],
             IbvsDepth::DesiredDepth => self.desired_depth,
-            IbvsDepth::Estimated => {
-                let plane = self.estimator.plane_of(f);
-                self.estimator
-                    .goal_planes()
-                    .plane(plane)
-                    .map(|pi| 1.0 / pi.dot(&Vector3::new(goal.x, goal.y, 1.0)))
-                    .filter(|z| z.is_finite() && *z > 0.0)
-                    .unwrap_or(self.desired_depth)
-            }
+            IbvsDepth::Estimated => goal_planes
+                .plane(plane)
+                .map(|pi| 1.0 / pi.dot(&Vector3::new(goal.x, goal.y, 1.0)))
+                .filter(|z| z.is_finite() && *z > 0.0)
+                .unwrap_or(self.desired_depth),
         }
     }
 }
@@ -83,27 +99,26 @@ impl Controller for Ibvs {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
-        match self.mode {
+        let seen = match self.depths.mode {
             // The motion estimate reconstructs the planes (its failure near a degeneracy only
             // leaves the last reconstruction in use).
             IbvsDepth::Estimated => {
-                if self.estimator.step(obs, diag).is_err() {
+                let (seen, step) = self.estimator.stepped(obs, diag);
+                if step.is_err() {
                     diag.motion = None;
                 }
+                seen
             }
             _ => self.estimator.observe(obs, diag),
-        }
+        };
         diag.source = TwistSource::AllPoints;
         let (mut ltl, mut lte, mut count) = (Matrix6::zeros(), Vector6::zeros(), 0);
         for f in 0..obs.frame.measured_px.len() {
             let (Some(m), Some(g)) = (obs.frame.measured_px[f], obs.goal_px[f]) else {
                 continue;
             };
-            let Some(h) = self
-                .estimator
-                .pipeline()
-                .plane_homography(self.estimator.plane_of(f))
-            else {
+            let plane = self.feature_plane[f];
+            let Some(h) = seen.planes.homography(plane) else {
                 continue;
             };
             let (x, xg) = (obs.camera.to_normalized(&m), obs.camera.to_normalized(&g));
@@ -111,7 +126,7 @@ impl Controller for Ibvs {
             if ratio.is_nan() || ratio <= 1e-9 {
                 continue;
             }
-            let z = self.goal_depth(f, &xg) / ratio;
+            let z = self.depths.of(seen.goal_planes, f, plane, &xg) / ratio;
             let l = point_interaction(&x, z);
             for (row, e) in l.row_iter().zip([x.x - xg.x, x.y - xg.y]) {
                 let l = row.transpose();
@@ -128,7 +143,10 @@ impl Controller for Ibvs {
             .ok_or_else(|| ControlError::from(Lost::SingularInteraction))?
             .solve(&lte)
             * -self.gain;
-        self.estimator.commanded(&Vector3::new(xi[3], xi[4], xi[5]));
         Ok(xi)
+    }
+
+    fn applied(&mut self, twist: &Twist) {
+        self.estimator.applied(twist);
     }
 }

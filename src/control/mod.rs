@@ -6,26 +6,22 @@ mod estimator;
 mod ibvs;
 mod pbvs;
 mod proposed;
-mod scale;
 mod stages;
-mod switching;
 mod two_half_d;
 mod virtual_parallax;
 
 pub use error::{ControlError, Lost};
-pub use estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
+pub use estimator::{HomographyEstimator, ReferencePoint, Seen, Step};
 pub use ibvs::{Ibvs, IbvsDepth};
 pub use pbvs::{pbvs_twist, Pbvs, PbvsOracle};
 pub use proposed::{point_rotation, Proposed, ProposedGains};
-pub use scale::{GoalPlanes, PlaneSample};
 pub use stages::{Stage, StageClock, StageRow};
-pub use switching::{PlaneSwitcher, SWITCH_BELOW};
 pub use two_half_d::TwoHalfD;
 pub use virtual_parallax::VirtualParallax;
 
 use crate::geometry::{Intrinsics, Pixel, Pose, Twist};
 use crate::model::{Feature, Plane};
-use crate::vision::{Rule, VisionParams, WeightRow};
+use crate::vision::{EstimatorKind, Rule, VisionParams, WeightRow};
 use crate::world::Frame;
 
 use std::fmt;
@@ -294,6 +290,11 @@ pub trait Controller {
     fn is_oracle(&self) -> bool {
         false
     }
+
+    /// The twist the loop applied for the period after this step (camera frame), called once
+    /// the loop accepted it: the laws that carry estimates from step to step predict from it
+    /// (the estimators' rotation hypotheses, `R <- R exp([w]x dt)`). Nothing by default.
+    fn applied(&mut self, _twist: &Twist) {}
 }
 
 /// One plane reconstructed from the homographies (paper section 5, eq. 10), in the GOAL
@@ -323,56 +324,47 @@ pub struct Gains {
 /// The proposed law configured from the scene (the concrete type: `servo bench` runs its
 /// stages one by one).
 pub fn make_proposed(setup: &Setup) -> Proposed {
-    let c = &setup.control;
-    let gains = ProposedGains {
+    Proposed::new(setup, proposed_gains(setup.control), setup.vision.estimator)
+}
+
+fn proposed_gains(c: &ControlParams) -> ProposedGains {
+    ProposedGains {
         v: c.gain_v,
         xy: c.gain_xy,
         z: c.gain_z,
-    };
-    Proposed::new(setup, gains, setup.vision, Mode::Fused)
+    }
 }
 
 /// The controller of a law, configured from the setup.
 pub fn make_controller(law: LawKind, setup: &Setup) -> Box<dyn Controller + Send> {
     let c = &setup.control;
-    let names: Vec<String> = setup.planes.iter().map(|p| p.name.clone()).collect();
-    let single = || Mode::Single(PlaneSwitcher::new(c.plane, names.clone(), c.switch_det));
-    let one_or_fused = || {
-        if c.fused_homography {
-            Mode::Fused
-        } else {
-            single()
-        }
+    // The baselines on one plane's homography at a time unless `[control] homography = "fused"`.
+    let one_or_fused = if c.fused_homography {
+        setup.vision.estimator
+    } else {
+        EstimatorKind::SinglePlane
     };
-    let estimator = |mode| HomographyEstimator::new(setup, setup.vision, mode);
-    let proposed_gains = ProposedGains {
+    let estimator = |kind| HomographyEstimator::new(setup, setup.vision, kind);
+    let gains = Gains {
         v: c.gain_v,
-        xy: c.gain_xy,
-        z: c.gain_z,
+        w: c.gain,
     };
     match law {
-        LawKind::PbvsOracle => Box::new(PbvsOracle::new(Gains {
-            v: c.gain_v,
-            w: c.gain,
-        })),
+        LawKind::PbvsOracle => Box::new(PbvsOracle::new(gains)),
         LawKind::Proposed => Box::new(make_proposed(setup)),
-        LawKind::SinglePlane => {
-            Box::new(Proposed::new(setup, proposed_gains, setup.vision, single()))
-        }
-        LawKind::Pbvs => Box::new(Pbvs::new(
-            estimator(one_or_fused()),
-            Gains {
-                v: c.gain_v,
-                w: c.gain,
-            },
+        LawKind::SinglePlane => Box::new(Proposed::new(
+            setup,
+            proposed_gains(c),
+            EstimatorKind::SinglePlane,
         )),
+        LawKind::Pbvs => Box::new(Pbvs::new(estimator(one_or_fused), gains)),
         LawKind::TwoHalfD => Box::new(TwoHalfD::new(
-            estimator(one_or_fused()),
+            estimator(one_or_fused),
             ReferencePoint::new(c.reference_feature),
             c.gain_v,
             c.gain,
         )),
-        LawKind::Ibvs => Box::new(Ibvs::new(estimator(Mode::Fused).fixed(), setup)),
+        LawKind::Ibvs => Box::new(Ibvs::new(estimator(setup.vision.estimator).fixed(), setup)),
         LawKind::VirtualParallax => Box::new(VirtualParallax::new(setup)),
     }
 }

@@ -3,7 +3,7 @@
 //! `(R, t) = C*TC` is the pose of the current camera in the goal frame (`P* = R P + t`), so
 //! the camera centre seen from the goal is `t` and `dt/dt = R v = -lambda_v t`: a straight
 //! path to the goal. (The paper writes `-lambda_v (t/d) d`; without `R^T` the path bends under
-//! rotation, see DESIGN.md.)
+//! rotation; docs/conventions.md, "The laws' translation".)
 
 use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, Gains, Observation};
@@ -54,7 +54,7 @@ impl Controller for PbvsOracle {
 /// The 3D law from an estimated homography: the fused one (`[control] homography = "fused"`)
 /// or one plane's at a time (default, switched when it degenerates), decomposed as in the
 /// vision pipeline, `t = (t/d) d*/det(H)`.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Pbvs {
     estimator: super::HomographyEstimator,
     gains: Gains,
@@ -74,10 +74,14 @@ impl Controller for Pbvs {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        let m = &step.est.motion;
-        let twist = pbvs_twist(&m.r, &(m.t_over_d * step.d_hat), self.gains);
-        self.estimator
-            .commanded(&Vector3::new(twist[3], twist[4], twist[5]));
-        Ok(twist)
+        Ok(pbvs_twist(
+            &step.est.motion.r,
+            &step.translation(),
+            self.gains,
+        ))
+    }
+
+    fn applied(&mut self, twist: &Twist) {
+        self.estimator.applied(twist);
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! - translation as in the 3D law: `v = -lambda_v R^T t`, `t = (t/d) d_hat`, so the camera
 //!   centre heads straight for the goal (the paper's `-lambda_v (t/d) d` lacks `R^T`;
-//!   DESIGN.md). The paper's `d_hat = d*_hat / det(H_res)` (eq. 7) sets the scale at the first
+//!   docs/conventions.md). The paper's `d_hat = d*_hat / det(H_res)` (eq. 7) sets the scale at the first
 //!   step only; then `|t|` comes from the planes' own motions in that fixed scale (module
 //!   `scale`): the fused virtual plane's distance changes with the weights and collapses when a
 //!   plane seen from its other side is fused;
@@ -27,11 +27,11 @@
 //! It is kept while it is measured, so it does not move when the fused planes change; if it is
 //! lost, the measured feature nearest to its last pixel takes over.
 
-use super::estimator::{HomographyEstimator, Mode, ReferencePoint, Step};
+use super::estimator::{HomographyEstimator, ReferencePoint, Step};
 use super::Setup;
 use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction, Stage};
 use crate::geometry::{theta_u, Normalized, Twist};
-use crate::vision::VisionParams;
+use crate::vision::EstimatorKind;
 use nalgebra::{Matrix2, Vector2, Vector3};
 
 /// Gains of the proposed law.
@@ -46,9 +46,15 @@ pub struct ProposedGains {
 }
 
 /// The proposed law (or, in single-plane mode, the same law on one plane at a time).
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Proposed {
     estimator: HomographyEstimator,
+    law: ProposedLaw,
+}
+
+/// The control half of the proposed law and its state across steps.
+#[derive(Debug, Clone)]
+struct ProposedLaw {
     reference: ReferencePoint,
     gains: ProposedGains,
     /// `[control] translation_gate`: [`gate`] in fused mode.
@@ -91,16 +97,19 @@ pub fn gate(measured: Vector3<f64>, predicted: Option<Vector3<f64>>, floor: f64)
 }
 
 impl Proposed {
-    /// The proposed law on `setup`'s scene, fused or on one plane at a time (`mode`).
-    pub fn new(setup: &Setup, gains: ProposedGains, params: VisionParams, mode: Mode) -> Self {
+    /// The proposed law on `setup`'s scene with the estimator `kind` (fused or joint, or on
+    /// one plane at a time).
+    pub fn new(setup: &Setup, gains: ProposedGains, kind: EstimatorKind) -> Self {
         Self {
-            estimator: HomographyEstimator::new(setup, params, mode),
-            reference: ReferencePoint::new(setup.control.reference_feature),
-            gains,
-            gated: setup.control.translation_gate,
-            predicted: None,
-            dt: setup.control.dt,
-            gate_floor: GATE_FLOOR * setup.control.desired_depth,
+            estimator: HomographyEstimator::new(setup, setup.vision, kind),
+            law: ProposedLaw {
+                reference: ReferencePoint::new(setup.control.reference_feature),
+                gains,
+                gated: setup.control.translation_gate,
+                predicted: None,
+                dt: setup.control.dt,
+                gate_floor: GATE_FLOOR * setup.control.desired_depth,
+            },
         }
     }
 }
@@ -131,7 +140,7 @@ pub fn point_rotation(
 
 impl Controller for Proposed {
     /// Section 5: every plane's goal plane `(n*_i, d*_i)` in the run's scale, from the
-    /// estimator's [`GoalPlanes`](super::GoalPlanes): each step's `(t, m_i)` gives
+    /// estimator's [`GoalPlanes`](crate::vision::GoalPlanes): each step's `(t, m_i)` gives
     /// `pi*_i = n*_i / d*_i`, averaged with the weight `(|t|/d_i)^2` x weight product x points,
     /// whatever the side the plane is seen from (`pi*` does not change when a two-sided plane's
     /// current normal flips).
@@ -156,19 +165,23 @@ impl Controller for Proposed {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        let twist = self.control(obs, &step);
+        let twist = self.law.control(obs, &step);
         diag.lap(Stage::Control);
         twist
     }
+
+    fn applied(&mut self, twist: &Twist) {
+        self.estimator.applied(twist);
+    }
 }
 
-impl Proposed {
+impl ProposedLaw {
     /// The control half of the law (eqs. 4-9) on this step's estimate: the twist from the
     /// motion and the reference point.
-    pub fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {
+    fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {
         let r = step.est.motion.r;
-        let measured = step.est.motion.t_over_d * step.d_hat;
-        let fused = self.gated && step.plane.is_none();
+        let measured = step.translation();
+        let fused = self.gated && step.plane().is_none();
         let t = if fused {
             gate(measured, self.predicted, self.gate_floor)
         } else {
@@ -179,10 +192,9 @@ impl Proposed {
             self.predicted = Some(t + r * v * self.dt);
         }
         let w_z = -self.gains.z * theta_u(&r).z;
-        let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, step)?;
-        let z = self.estimator.depth(f, &x, step);
+        let (f, x, x_goal) = step.reference(&mut self.reference, obs)?;
+        let z = step.depth(f, &x);
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
-        self.estimator.commanded(&Vector3::new(w_xy.x, w_xy.y, w_z));
         Ok(Twist::new(v.x, v.y, v.z, w_xy.x, w_xy.y, w_z))
     }
 }

@@ -1,5 +1,5 @@
-//! 2 1/2 D visual servoing (Malis, Chaumette and Boudet, IEEE TRA 15(2), 1999;
-//! ALGORITHMS.md 1(b)), on one plane's homography at a time (or the fused one).
+//! 2 1/2 D visual servoing (Malis, Chaumette and Boudet, IEEE TRA 15(2), 1999),
+//! on one plane's homography at a time (or the fused one).
 //!
 //! Features `s = (x, y, log(Z/Z*), theta u)` of one reference point and the rotation
 //! `R = c*Rc`. With `e_v = (x - x*, y - y*, log(Z/Z*))`:
@@ -15,7 +15,7 @@ use super::{
 use crate::geometry::{theta_u, Normalized, Twist};
 use nalgebra::{Matrix3, Vector3};
 
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 /// 2 1/2 D visual servoing (Malis, Chaumette and Boudet 1999) on the reference point and the
 /// estimated rotation.
 pub struct TwoHalfD {
@@ -50,19 +50,18 @@ impl Controller for TwoHalfD {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        let (f, x, x_goal) = self.estimator.reference(&mut self.reference, obs, &step)?;
+        let (f, x, x_goal) = step.reference(&mut self.reference, obs)?;
         let p = Vector3::new(x.x, x.y, 1.0);
-        let h = self
-            .estimator
-            .pipeline()
-            .plane_motion(self.estimator.plane_of(f), &step.est)
+        let h = step
+            .est
+            .plane_motion(step.plane_of(f))
             .map_or(step.est.h, |(h, _)| *h);
         let ratio = (h * p).z; // Z*/Z
         if ratio.is_nan() || ratio <= 1e-9 {
             return Err(Lost::ReferenceBehindGoal.into());
         }
-        let z = self.estimator.depth(f, &x, &step);
-        let twist = two_half_d_twist(
+        let z = step.depth(f, &x);
+        Ok(two_half_d_twist(
             &x,
             &x_goal,
             ratio,
@@ -70,10 +69,11 @@ impl Controller for TwoHalfD {
             &step.est.motion.r,
             self.gain_v,
             self.gain_w,
-        );
-        self.estimator
-            .commanded(&Vector3::new(twist[3], twist[4], twist[5]));
-        Ok(twist)
+        ))
+    }
+
+    fn applied(&mut self, twist: &Twist) {
+        self.estimator.applied(twist);
     }
 }
 

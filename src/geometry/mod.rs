@@ -1,7 +1,7 @@
 //! Rigid-body geometry: SE(3) exponential and logarithm, theta-u rotations, the pinhole camera
 //! and convex planar polygons.
 //!
-//! Conventions (see `DESIGN.md`): a pose `aTb` maps coordinates of frame `b` into frame `a`,
+//! Conventions (docs/conventions.md): a pose `aTb` maps coordinates of frame `b` into frame `a`,
 //! `P_a = aRb P_b + atb`; camera frames have x right, y down, z along the optical axis; a twist
 //! `[v, w]` is expressed in the moving (current camera) frame.
 

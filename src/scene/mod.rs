@@ -12,7 +12,7 @@ pub use spec::SceneSpec;
 
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{exp_se3, Intrinsics, Polygon, Pose, Twist};
-use crate::vision::VisionParams;
+use crate::vision::{EstimatorKind, VisionParams};
 use crate::world::World;
 use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -613,7 +613,10 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         smoothing_s: non_negative(at.key("smoothing_s"), w.smoothing_s)?,
         max_bases: w.max_bases as usize,
         robust: spec.vision.robust,
-        joint: spec.vision.estimator == spec::Estimator::Joint,
+        estimator: match spec.vision.estimator {
+            spec::Estimator::Joint => EstimatorKind::Joint,
+            spec::Estimator::Fused => EstimatorKind::Fused,
+        },
         goal_normal: spec.vision.goal_normal,
     };
     let b = &spec.batch;

@@ -158,8 +158,9 @@ pub fn errors(pose: &Pose, goal: &Pose, frame: &Frame, goal_px: &[Option<Pixel>]
 /// Runs the closed loop of `scene` with `controller`, feeding every step to `recorder`.
 ///
 /// Each iteration measures the features at the current pose, checks convergence (both
-/// `[stop]` thresholds), asks the controller for a twist, records the row and integrates the
-/// pose exactly, `wTc <- wTc exp(dt [v, w])`. `interrupt`, when set, ends the run after the
+/// `[stop]` thresholds), asks the controller for a twist, tells the controller the twist it
+/// applies ([`Controller::applied`]), records the row and integrates the pose exactly,
+/// `wTc <- wTc exp(dt [v, w])`. `interrupt`, when set, ends the run after the
 /// current step with status `interrupted`.
 pub fn run(
     scene: &Scene,
@@ -303,6 +304,9 @@ fn run_loop(
             ),
             other => (other, twist),
         };
+        if stop.is_none() {
+            controller.applied(&twist);
+        }
         let rec = StepRecord {
             step,
             t: step as f64 * dt,

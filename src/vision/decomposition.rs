@@ -1,5 +1,5 @@
 //! Decomposition of a metrically normalised homography `H = R + t' n^T` (`t' = t/d`) into its
-//! motion and plane, after Malis and Vargas (INRIA RR-6303, 2007; ALGORITHMS.md section 1(a)),
+//! motion and plane, after Malis and Vargas (INRIA RR-6303, 2007),
 //! with the visibility constraint and disambiguation by a second plane.
 //!
 //! Frames: `H` maps the current view (frame 1) to the goal view (frame 2), so `R = c*Rc`,

@@ -160,7 +160,7 @@ fn svd_null_vector(
     (n.second > DETERMINED * n.largest).then_some(n.v)
 }
 
-/// Metric normalisation and sign (DESIGN.md): divide by the middle singular value (exactly 1
+/// Metric normalisation and sign (docs/conventions.md, "Planes and homographies"): divide by the middle singular value (exactly 1
 /// for `R + t n^T/d`), then make `p*^T H p > 0` summed over the plane's points. `None` when
 /// that singular value is 0 or not finite.
 pub fn normalize(h: &Matrix3<f64>, cur: &[Normalized], goal: &[Normalized]) -> Option<Homography> {
@@ -207,7 +207,7 @@ pub fn singular_values(h: &Matrix3<f64>) -> [f64; 3] {
 }
 
 /// The scale-free determinant `sigma_1 sigma_2 sigma_3 / sigma_1^3 = det(H) / sigma_1^3`
-/// (DESIGN.md), signed: 1 for a pure rotation, tending to 0 when the camera centre nears the
+/// (docs/conventions.md), signed: 1 for a pure rotation, tending to 0 when the camera centre nears the
 /// plane or sees it edge-on.
 pub fn scale_free_det(h: &Matrix3<f64>) -> f64 {
     let s1 = singular_values(h)[0];

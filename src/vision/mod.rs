@@ -2,20 +2,82 @@
 //! from reprojection error, scale-free determinant and area rate, the fused homography
 //! `H_res = sum lambda_i H_i` (eq. 3), and its decomposition.
 
+mod choice;
 pub mod decomposition;
+mod estimator;
+pub mod estimators;
 pub mod goal_normal;
 pub mod gram;
 pub mod homography;
 pub mod nullspace;
 pub mod parallax;
 mod pipeline;
+mod planes;
+pub mod scale;
 pub mod subspace;
 pub mod sym3;
 
 use crate::geometry::Pixel;
 pub use decomposition::{decompose, Motion, Rule, Solutions};
+pub use estimator::{Estimate, Estimator, EstimatorKind, UnknownEstimator, VisionError};
+pub use estimators::{make_estimator, PlaneChoice};
+pub use goal_normal::GoalNormalMode;
 pub use homography::Homography;
-pub use pipeline::{Estimate, ObserveStage, Observed, Pipeline, Source, VisionError, VisionParams};
+pub use pipeline::{Pipeline, Update};
+pub use planes::{ObserveStage, PlaneObserver, PlaneSet, INVALID_DET, MAX_SHARE_STEP};
+pub use scale::{GoalPlanes, PlaneSample, Scale};
+
+/// Parameters of the pipeline (`[weights]` and `[vision]` in the scene file).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionParams {
+    /// Reprojection (RMS transfer) error threshold and sigma, pixels.
+    pub reproj_thres_px: f64,
+    /// Sigma of the reprojection weight beyond its threshold, pixels.
+    pub reproj_sigma_px: f64,
+    /// Scale-free determinant threshold and sigma.
+    pub det_thres: f64,
+    /// Sigma of the determinant weight beyond its threshold.
+    pub det_sigma: f64,
+    /// Relative area rate threshold and sigma, 1/s (negative: shrinking).
+    pub area_rate_thres: f64,
+    /// Sigma of the area-rate weight beyond its threshold, 1/s.
+    pub area_rate_sigma: f64,
+    /// Time constant of the low-pass on the area rate, seconds (0: none).
+    pub area_smoothing_s: f64,
+    /// A region whose feature centroid is closer than this to the image border is not a basis.
+    pub border_margin_px: f64,
+    /// Time constant of the low-pass on the weights, seconds (0: none).
+    pub smoothing_s: f64,
+    /// Most bases fused (the paper: 4).
+    pub max_bases: usize,
+    /// Trimmed refit against outliers in each homography.
+    pub robust: bool,
+    /// The estimator of the laws on the fused homography (`[vision] estimator`: joint or
+    /// fused; the single-homography laws use the single-plane one).
+    pub estimator: EstimatorKind,
+    /// Where the planes' goal normals come from ([`goal_normal::GoalNormal`]).
+    pub goal_normal: GoalNormalMode,
+}
+
+impl Default for VisionParams {
+    fn default() -> Self {
+        Self {
+            reproj_thres_px: 1.0,
+            reproj_sigma_px: 1.0,
+            det_thres: 0.2,
+            det_sigma: 0.06,
+            area_rate_thres: -0.3,
+            area_rate_sigma: 0.3,
+            area_smoothing_s: 0.5,
+            border_margin_px: 20.0,
+            smoothing_s: 0.2,
+            max_bases: 4,
+            robust: false,
+            estimator: EstimatorKind::Joint,
+            goal_normal: GoalNormalMode::Learned,
+        }
+    }
+}
 
 /// Per-plane weight components of one step (the rows of `weights.csv`).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -84,8 +146,8 @@ pub fn one_sided(x: f64, threshold: f64, sigma: f64, large_is_bad: bool) -> f64 
 
 /// Below this weight product the weights reject a plane's homography (a degenerate or garbage
 /// fit can be far from the others, and even a small weight times a large difference would
-/// steer the motion): it takes no part in `H_res` (the weights of [`Pipeline::observe`]), in
-/// the joint estimate, or in the depths of [`Pipeline::plane_motion`].
+/// steer the motion): it takes no part in `H_res` (the weights of [`PlaneObserver::observe`]),
+/// in the joint estimate, or in the depths of [`Estimate::plane_motion`].
 pub const MIN_WEIGHT: f64 = 0.05;
 
 /// Area of the convex hull of pixel points, by Andrew's monotone chain.

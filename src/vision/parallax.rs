@@ -1,6 +1,5 @@
 //! The homography of a virtual plane through three feature points, estimated with the parallax
-//! of the other points (Malis and Chaumette, IJCV 37(1), 2000, after Boufama and Mohr 1995;
-//! ALGORITHMS.md 1(c)).
+//! of the other points (Malis and Chaumette, IJCV 37(1), 2000, after Boufama and Mohr 1995).
 //!
 //! With `A = [p1 p2 p3]^-1` (current view) and `A* = [p1* p2* p3*]^-1` (goal view), the
 //! homography goal -> current of the virtual plane is `G = A^-1 diag(g) A*` and every other

@@ -66,7 +66,7 @@ fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
             LawKind::SinglePlane | LawKind::Pbvs | LawKind::TwoHalfD
                 if !scene.control().fused_homography =>
             {
-                ControlError::Lost(Lost::NoPlane)
+                ControlError::Lost(Lost::Vision(VisionError::NoPlaneToUse))
             }
             // IBVS's depths are fixed ones: it needs points, not a homography.
             LawKind::Ibvs => ControlError::Lost(Lost::TooFewDepths { count: 0 }),

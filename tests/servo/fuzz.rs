@@ -178,8 +178,8 @@ proptest! {
             frame.measured_px[f] = p.map(|(u, v)| Pixel::new(u, v));
             frame.true_px[f] = frame.measured_px[f];
         }
-        let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
-        if let Ok(est) = pipeline.update(&frame, &goal, 0.04) {
+        let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes(), scene.goal());
+        if let Ok(est) = pipeline.update(&frame, &goal, 0.04).estimate() {
             prop_assert!(est.motion.r.iter().all(|v| v.is_finite()));
         }
     }
@@ -218,8 +218,13 @@ fn regression_pipeline_with_absurd_pixels() {
         frame.measured_px[f] = Some(p);
         frame.true_px[f] = Some(p);
     }
-    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
-    match pipeline.update(&frame, &goal, 0.04) {
+    let mut pipeline = Pipeline::new(
+        scene.vision(),
+        *scene.camera(),
+        scene.planes(),
+        scene.goal(),
+    );
+    match pipeline.update(&frame, &goal, 0.04).estimate() {
         Ok(est) => assert!(est.motion.r.iter().all(|v| v.is_finite())),
         Err(e) => assert!(!e.to_string().is_empty()),
     }

@@ -105,7 +105,12 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
     let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
     let start = scene.goal() * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
-    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
+    let mut pipeline = Pipeline::new(
+        scene.vision(),
+        *scene.camera(),
+        scene.planes(),
+        scene.goal(),
+    );
     let b = 1;
     let features = scene.planes()[b].features.clone();
     let (u_min, u_max) = features.clone().fold((f64::MAX, f64::MIN), |(lo, hi), f| {
@@ -124,10 +129,9 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
                 frame.measured_px[f] = None;
             }
         }
-        pipeline
-            .update(&frame, &goal_px, scene.control().dt)
-            .unwrap();
-        lambdas.push(pipeline.row(b).lambda);
+        let step = pipeline.update(&frame, &goal_px, scene.control().dt);
+        step.estimate().unwrap();
+        lambdas.push(step.planes().row(b).lambda);
     }
     eprintln!(
         "occluded plane B: lambda {:?}",
@@ -265,23 +269,32 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
             }
         }
     };
-    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
-    pipeline.update(&frame, &goal_px, dt).unwrap();
-    let before = pipeline.row(0).lambda;
+    let mut pipeline = Pipeline::new(
+        scene.vision(),
+        *scene.camera(),
+        scene.planes(),
+        scene.goal(),
+    );
+    let before = {
+        let step = pipeline.update(&frame, &goal_px, dt);
+        step.estimate().unwrap();
+        step.planes().row(0).lambda
+    };
     assert!(before > 0.2, "plane A's share before: {before}");
     scramble(&mut frame, 0);
     let mut previous = before;
     // 0.25 x 0.8^n falls below the 1% cut in 15 steps (the low-pass: 0.2 s at 40 ms).
     for step in 0..15 {
-        let est = pipeline.update(&frame, &goal_px, dt).unwrap();
-        let lambda = pipeline.row(0).lambda;
-        assert!(pipeline.row(0).product() < 0.05, "{:?}", pipeline.row(0));
-        assert!(!pipeline.left_at_once(0), "a valid fit left at once");
+        let update = pipeline.update(&frame, &goal_px, dt);
+        let (planes, est) = (update.planes(), update.estimate().unwrap());
+        let lambda = planes.row(0).lambda;
+        assert!(planes.row(0).product() < 0.05, "{:?}", planes.row(0));
+        assert!(!planes.left_at_once(0), "a valid fit left at once");
         assert!(
             (lambda < previous || previous == 0.0) && previous - lambda <= 0.05 + 1e-12,
             "step {step}: A's share {previous} -> {lambda}"
         );
-        let shares: f64 = (0..4).map(|i| pipeline.row(i).lambda).sum();
+        let shares: f64 = (0..4).map(|i| planes.row(i).lambda).sum();
         assert!((shares - 1.0).abs() < 1e-12, "the shares sum to {shares}");
         let angle = servo::geometry::rotation_angle(&(r_true.transpose() * est.motion.r));
         let cos = est.motion.t_over_d.normalize().dot(&t_true.normalize());
@@ -295,7 +308,10 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
     for plane in 1..4 {
         scramble(&mut frame, plane);
     }
-    let err = pipeline.update(&frame, &goal_px, dt).unwrap_err();
+    let err = pipeline
+        .update(&frame, &goal_px, dt)
+        .estimate()
+        .unwrap_err();
     assert_eq!(err, VisionError::Rejected);
     assert!(err.to_string().contains("reject every plane"), "{err}");
 }
@@ -375,23 +391,32 @@ fn an_invalid_fit_leaves_the_fused_homography_at_once() {
         ..
     } = view();
     let dt = scene.control().dt;
-    let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes());
-    pipeline.update(&frame, &goal_px, dt).unwrap();
-    assert!(pipeline.row(0).lambda > 0.2 && !pipeline.left_at_once(0));
+    let mut pipeline = Pipeline::new(
+        scene.vision(),
+        *scene.camera(),
+        scene.planes(),
+        scene.goal(),
+    );
+    let step = pipeline.update(&frame, &goal_px, dt);
+    step.estimate().unwrap();
+    assert!(step.planes().row(0).lambda > 0.2 && !step.planes().left_at_once(0));
     for (k, f) in scene.planes()[0].features.clone().enumerate() {
         if let Some(px) = &mut frame.measured_px[f] {
             *px = servo::geometry::Pixel::new(100.0 + 10.0 * k as f64, 200.0 + 3.0 * k as f64);
         }
     }
-    pipeline.update(&frame, &goal_px, dt).unwrap();
-    assert!(pipeline.plane_homography(0).is_none());
-    assert_eq!(pipeline.row(0).lambda, 0.0);
-    assert!(pipeline.left_at_once(0));
-    let shares: f64 = (1..4).map(|i| pipeline.row(i).lambda).sum();
+    let step = pipeline.update(&frame, &goal_px, dt);
+    step.estimate().unwrap();
+    let planes = step.planes();
+    assert!(planes.homography(0).is_none());
+    assert_eq!(planes.row(0).lambda, 0.0);
+    assert!(planes.left_at_once(0));
+    let shares: f64 = (1..4).map(|i| planes.row(i).lambda).sum();
     assert!((shares - 1.0).abs() < 1e-12, "{shares}");
-    pipeline.update(&frame, &goal_px, dt).unwrap();
+    let step = pipeline.update(&frame, &goal_px, dt);
+    step.estimate().unwrap();
     assert!(
-        !pipeline.left_at_once(0),
+        !step.planes().left_at_once(0),
         "it left at the previous step, not again"
     );
 }

@@ -1,12 +1,13 @@
-//! The fused laws' translation scale as a constant of the run (`[control] scale = "fixed"`;
-//! DESIGN.md, "The translation scale is a constant of the run"), and the reconstruction of
-//! section 5 (in either scale).
+//! The translation scale of an estimate ([`Scale`]): the paper's per-step scale (eq. 7), or the
+//! fused estimators' scale as a constant of the run (`[control] scale = "fixed"`;
+//! docs/conventions.md, "The translation scale"), and the reconstruction of section 5 (in
+//! either scale).
 //!
 //! The paper takes `|t| = |t/d| d*/det(H_res)` from the fused virtual plane at every step. That
 //! plane's goal distance changes whenever the weights change, and collapses when a plane seen
 //! from its other side (`det H_i < 0`) is fused: `det(H_res)` heads to 0 while every plane looks
 //! healthy, and the commanded speed grows by the same factor. With the fixed scale, the scale is
-//! set once (the estimator's `distance`: the median goal depth of the measured features is the
+//! set once ([`Scale::distance`]: the median goal depth of the measured features is the
 //! user's `desired_depth`); from then on every plane carries its goal plane in that scale, and
 //! `|t|` comes from the planes' own motions ([`GoalPlanes::scale`]).
 //!
@@ -14,7 +15,7 @@
 //! either orientation of its normal, so a two-sided plane whose current normal flips when the
 //! camera crosses its extension keeps one value. With the shared motion `(R, t = s t^)` and the
 //! plane's `m = s n / d` (current frame;
-//! [`Pipeline::plane_motion`](crate::vision::Pipeline::plane_motion)),
+//! [`Estimate::plane_motion`]),
 //! `q = R m = s pi* / (1 - s pi*^T t^)`, hence
 //! - the scale from a known plane, from the norms: `s = |q| / (sigma |pi*| + |q| pi*^T t^)`,
 //!   `sigma` the sign of `1 - s pi*^T t^` (that of `det H = 1 + q^T t^ = d*/d`);
@@ -24,7 +25,145 @@
 //! scales as `1/s`: those of a small translation carry little) times its weight product and
 //! points, over the steps whose `s` is at least half the largest of the run.
 
+use super::estimator::{Estimate, VisionError};
+use super::planes::PlaneSet;
+use super::MIN_WEIGHT;
 use nalgebra::Vector3;
+
+/// The translation scale of a run's estimates, and every plane's goal plane in it.
+#[derive(Debug, Clone)]
+pub struct Scale {
+    /// Every plane's goal plane in the run's scale (section 5).
+    goal_planes: GoalPlanes,
+    /// `[control] scale = "fixed"`, for the fused estimators.
+    fixed: bool,
+    /// `d*`, metres: `[control] desired_depth`.
+    desired_depth: f64,
+    /// This step's plane samples (reused).
+    samples: Vec<PlaneSample>,
+    /// The features' goal depths at the unit scale, when the scale is fixed (reused).
+    depths: Vec<f64>,
+}
+
+impl Scale {
+    /// The scale of a scene of `planes` planes and `features` features, `desired_depth` the
+    /// goal distance `d*` (metres) of the homography's plane, fixed at the first step for the
+    /// fused estimators when `fixed`.
+    pub fn new(planes: usize, features: usize, desired_depth: f64, fixed: bool) -> Self {
+        Self {
+            goal_planes: GoalPlanes::new(planes),
+            fixed,
+            desired_depth,
+            samples: Vec::with_capacity(planes),
+            depths: Vec::with_capacity(features),
+        }
+    }
+
+    /// The same scale fixed at the first step whatever `[control] scale` says (IBVS's goal
+    /// depths need one scale for every plane).
+    pub fn fixed(mut self) -> Self {
+        self.fixed = true;
+        self
+    }
+
+    /// Every plane's goal plane in the run's scale (section 5).
+    pub fn goal_planes(&self) -> &GoalPlanes {
+        &self.goal_planes
+    }
+
+    /// The current distance `d_hat` of the estimate's plane in the run's scale, metres, so that
+    /// `t = (t/d) d_hat`, and this step's samples of every plane's goal plane. Fixed (`[control]
+    /// scale = "fixed"`, a fused estimate): the fused homography's scale, fixed at the first
+    /// step with a translation estimated from two planes or more so that the median goal depth
+    /// of the features measured then is `desired_depth` ("a coarse distance to the scene in the
+    /// goal view"), then carried by the planes ([`GoalPlanes`]), which also decide the sign of
+    /// the translation (`est` is flipped when they say so); otherwise (and before that step)
+    /// the paper's eq. 7 on the homography in use, `d*_hat / |det H|`.
+    pub fn distance(&mut self, planes: &PlaneSet, est: &mut Estimate) -> Result<f64, VisionError> {
+        let fixed = self.fixed && est.plane_in_use().is_none();
+        let motion = est.motion;
+        let base = motion.t_over_d.norm();
+        let mut t_hat = motion.t_over_d / base;
+        self.samples.clear();
+        if base > 1e-12 {
+            for i in 0..self.goal_planes.planes() {
+                let row = planes.row(i);
+                let Some((_, m)) = est.plane_motion(i) else {
+                    continue;
+                };
+                if row.product() < MIN_WEIGHT {
+                    continue;
+                }
+                self.samples.push(PlaneSample {
+                    plane: i,
+                    q: motion.r * m.n * m.t_over_d.norm(),
+                    weight: row.product() * row.points as f64,
+                });
+            }
+        }
+        // The planes carry the scale only from estimates that two planes or more make (one
+        // plane's two visible decompositions are equally likely: a wrong first choice kept in
+        // memory would steer the whole run); before that, the paper's per-step scale.
+        let several = base > 1e-12 && self.samples.len() >= 2;
+        let paper = !fixed;
+        let fixed = fixed && several;
+        let scale = fixed
+            .then(|| self.goal_planes.scale(&self.samples, &t_hat))
+            .flatten();
+        // The sign of `(t^, m_i)`, a gauge of the homographies, from the known planes.
+        if let Some((_, true)) = scale {
+            t_hat = -t_hat;
+            est.flip_translation();
+            self.samples.iter_mut().for_each(|p| p.q = -p.q);
+        }
+        let scale = scale.map(|(s, _)| s);
+        let d_hat = match scale {
+            Some(s) => s / base,
+            None if fixed => {
+                // The first step: the planes at the unit scale, then the scale that puts the
+                // median goal depth of the measured features at `desired_depth` (depths scale
+                // with `s`; the depth of goal point `p*` on plane `i` is `1 / (pi*_i^T p*)`).
+                self.depths.clear();
+                for i in 0..planes.len() {
+                    let Some(pi) = self
+                        .samples
+                        .iter()
+                        .find(|s| s.plane == i)
+                        .and_then(|s| s.plane_at_unit_scale(&t_hat))
+                    else {
+                        continue;
+                    };
+                    for p in planes.correspondences(i).1 {
+                        let depth = 1.0 / pi.dot(&Vector3::new(p.x, p.y, 1.0));
+                        if depth.is_finite() && depth > 0.0 {
+                            self.depths.push(depth);
+                        }
+                    }
+                }
+                if self.depths.is_empty() {
+                    return Err(VisionError::NoGoalDepth);
+                }
+                self.depths.sort_by(f64::total_cmp);
+                self.desired_depth / self.depths[self.depths.len() / 2] / base
+            }
+            // det(H) = d*/d: negative when the camera and the goal are on opposite sides of
+            // the plane (a two-sided plane); the decomposition's visible solution already has
+            // d > 0, so the distance is d*_hat / |det H|. Zero is the degeneracy.
+            None => {
+                if est.det.is_nan() || est.det.abs() <= 1e-6 {
+                    return Err(VisionError::AtPlane { det: est.det });
+                }
+                self.desired_depth / est.det.abs()
+            }
+        };
+        // The reconstruction of section 5 (in the paper's scale, which changes with the
+        // weights, or in the fixed one).
+        if fixed || (paper && base > 1e-12) {
+            self.goal_planes.update(&self.samples, &t_hat, base * d_hat);
+        }
+        Ok(d_hat)
+    }
+}
 
 /// One plane's evidence at one step: `q = R m` (goal frame) and its weight (weight product x
 /// points).
