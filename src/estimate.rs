@@ -24,7 +24,7 @@ use crate::log::{Kind, OutputDir};
 use crate::scene::Scene;
 use crate::vision::subspace::{refine_best, start_cost};
 use crate::vision::{EstimatorKind, Pipeline, PlaneChoice, VisionParams};
-use crate::world::{Frame, Sensor};
+use crate::world::Frame;
 use nalgebra::{Matrix3, Vector3};
 use std::io;
 use std::path::PathBuf;
@@ -111,7 +111,7 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
         }];
     };
     let world = s.world();
-    let mut sensor = Sensor::new(s.noise, world.features().len());
+    let mut sensor = s.sensor();
     let goal_px = sensor.goal_image(&world, &s.goal);
     let mut frame = Frame::with_features(world.features().len());
     sensor.measure(&world, &s.start, &mut frame);
@@ -132,7 +132,7 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     let pipeline = |estimator: EstimatorKind, choice: PlaneChoice| {
         Pipeline::with_estimator(
             params(estimator),
-            s.camera,
+            s.believed,
             &s.planes,
             &s.goal,
             estimator,
@@ -149,7 +149,7 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     };
     // The joint estimate, whose plane models give every estimate's cost.
     let mut joint = pipeline(EstimatorKind::Joint, all);
-    let update = joint.update(&frame, &goal_px, dt);
+    let update = joint.update(&frame.measured, &goal_px, dt);
     let models = update
         .estimate()
         .map(|e| e.joint_models().to_vec())
@@ -189,12 +189,12 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     let mut fused = pipeline(EstimatorKind::Fused, all);
     push(
         "fused",
-        motion(fused.update(&frame, &goal_px, dt).estimate()),
+        motion(fused.update(&frame.measured, &goal_px, dt).estimate()),
     );
     let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>)> = None;
     for (i, plane) in s.planes.iter().enumerate() {
         let mut p = pipeline(EstimatorKind::SinglePlane, PlaneChoice::Pinned(i));
-        let result = motion(p.update(&frame, &goal_px, dt).estimate());
+        let result = motion(p.update(&frame.measured, &goal_px, dt).estimate());
         if let Ok((r, t)) = &result {
             let (err_r, err_t) = errors(r, t);
             let score = err_r + err_t.unwrap_or(180.0);

@@ -1,11 +1,67 @@
-//! The scene model: the planes, their features and the tracker's noise, in the world frame.
+//! The scene model: the cameras, the planes, their features and the tracker's noise, in the
+//! world frame.
 //!
 //! These are the parts of a scene the world, the vision pipeline and the laws are built from;
 //! they depend on [`crate::geometry`] alone. The scene file that holds them, with the run's
 //! law, gains, stop rule and batch draws, is [`crate::scene`].
 
-use crate::geometry::{Polygon, Pose};
+use crate::geometry::{Intrinsics, Polygon, Pose};
 use nalgebra::Vector3;
+use std::ops::Deref;
+
+/// The camera the simulator projects the world with: the true intrinsics. Only the world (what
+/// the camera sees) and the logs of the truth are given it; no law or estimator takes one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrueCamera(Intrinsics);
+
+/// The camera model the laws and the estimators believe in: every pixel they read is turned
+/// into a ray with it. A scene's believed camera is its true one; they are distinct types so
+/// that a law can be given only this one:
+///
+/// ```compile_fail
+/// # let scene = servo::scene::Scene::load(std::path::Path::new("configs/paper-fig4.toml")).unwrap();
+/// // The vision pipeline takes the believed camera; the true one is refused.
+/// let pipeline = servo::vision::Pipeline::new(
+///     scene.vision(), *scene.true_camera(), scene.planes(), scene.goal());
+/// ```
+///
+/// while the believed one is taken:
+///
+/// ```
+/// # let scene = servo::scene::Scene::load(std::path::Path::new("configs/paper-fig4.toml")).unwrap();
+/// let pipeline = servo::vision::Pipeline::new(
+///     scene.vision(), *scene.believed_camera(), scene.planes(), scene.goal());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BelievedCamera(Intrinsics);
+
+impl TrueCamera {
+    /// The true camera of intrinsics `k`.
+    pub fn new(k: Intrinsics) -> Self {
+        Self(k)
+    }
+}
+
+impl BelievedCamera {
+    /// The believed camera of intrinsics `k`.
+    pub fn new(k: Intrinsics) -> Self {
+        Self(k)
+    }
+}
+
+impl Deref for TrueCamera {
+    type Target = Intrinsics;
+    fn deref(&self) -> &Intrinsics {
+        &self.0
+    }
+}
+
+impl Deref for BelievedCamera {
+    type Target = Intrinsics;
+    fn deref(&self) -> &Intrinsics {
+        &self.0
+    }
+}
 
 /// A planar patch: a convex polygon whose normal faces the goal camera, and its features.
 #[derive(Debug, Clone)]

@@ -17,9 +17,10 @@ use servo::control::{
 use servo::experiment::{self, RunOptions};
 use servo::geometry::{Pixel, Pose, Twist};
 use servo::log::{Compression, LogOptions};
+use servo::model::BelievedCamera;
 use servo::scene::Scene as RustScene;
 use servo::vision::{EstimatorKind, Pipeline};
-use servo::world::Frame;
+use servo::world::Measurement;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
@@ -105,7 +106,7 @@ impl Scene {
     /// The calibration matrix `K` (3 x 3, pixels).
     #[getter]
     fn k<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        matrix3(py, &self.inner.camera().k())
+        matrix3(py, &self.inner.believed_camera().k())
     }
 
     fn __repr__(&self) -> String {
@@ -157,8 +158,8 @@ struct PyObservation {
     /// The current camera in the goal frame, `(R, t) = C*TC` (oracle laws only).
     #[pyo3(get)]
     goal_from_current: Option<Py<PyArray2<f64>>>,
-    /// The tracker's frame and the goal image, for `servo.Vision.update`.
-    frame: Frame,
+    /// The sensor's measurement and the goal image, for `servo.Vision.update`.
+    measurement: Measurement,
     goal_px: Vec<Option<Pixel>>,
 }
 
@@ -201,8 +202,8 @@ fn mask<'py>(py: Python<'py>, px: &[Option<Pixel>]) -> Bound<'py, PyArray1<bool>
 /// [`Simulation`]).
 struct Snapshot {
     step: u32,
-    camera: servo::geometry::Intrinsics,
-    frame: Frame,
+    camera: BelievedCamera,
+    measurement: Measurement,
     goal_px: Vec<Option<Pixel>>,
     /// `(world_from_camera, world_from_goal)` for an oracle law.
     truth: Option<(Pose, Pose)>,
@@ -213,7 +214,7 @@ impl Snapshot {
         Snapshot {
             step: obs.step,
             camera: *obs.camera,
-            frame: obs.frame.clone(),
+            measurement: obs.measured.clone(),
             goal_px: obs.goal_px.to_vec(),
             truth: obs.truth.map(|t| (*t.pose, *t.goal)),
         }
@@ -241,8 +242,8 @@ impl PyObservation {
         PyObservation {
             step: obs.step,
             dt,
-            measured: pixels(py, &obs.frame.measured_px).unbind(),
-            visible: mask(py, &obs.frame.measured_px).unbind(),
+            measured: pixels(py, &obs.measurement.px).unbind(),
+            visible: mask(py, &obs.measurement.px).unbind(),
             goal: pixels(py, &obs.goal_px).unbind(),
             goal_visible: mask(py, &obs.goal_px).unbind(),
             plane_of: PyArray1::from_slice(py, plane_of).unbind(),
@@ -250,7 +251,7 @@ impl PyObservation {
             world_from_camera: pose,
             world_from_goal: goal_pose,
             goal_from_current,
-            frame: obs.frame,
+            measurement: obs.measurement,
             goal_px: obs.goal_px,
         }
     }
@@ -262,7 +263,7 @@ impl PyObservation {
         format!(
             "Observation(step {}, {} of {} features measured)",
             self.step,
-            self.frame.visible,
+            self.measurement.visible,
             self.goal_px.len()
         )
     }
@@ -933,7 +934,7 @@ impl Vision {
                 .map_err(|e| PyValueError::new_err(e.to_string()))?;
         }
         Ok(Vision {
-            pipeline: Pipeline::new(params, *s.camera(), s.planes(), s.goal()),
+            pipeline: Pipeline::new(params, *s.believed_camera(), s.planes(), s.goal()),
             planes: s.planes().iter().map(|p| p.name.clone()).collect(),
             dt: s.control().dt,
         })
@@ -950,7 +951,7 @@ impl Vision {
     ) -> PyResult<Bound<'py, PyDict>> {
         let step = self
             .pipeline
-            .update(&observation.frame, &observation.goal_px, self.dt);
+            .update(&observation.measurement, &observation.goal_px, self.dt);
         let observed = step.planes();
         let out = PyDict::new(py);
         let planes = PyList::empty(py);

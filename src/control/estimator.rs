@@ -76,7 +76,7 @@ impl Step<'_> {
             .ok_or_else(|| ControlError::from(Lost::NoReference))?;
         let x = obs
             .camera
-            .to_normalized(&obs.frame.measured_px[f].expect("the reference is measured"));
+            .to_normalized(&obs.measured.px[f].expect("the reference is measured"));
         let x_goal = obs
             .camera
             .to_normalized(&obs.goal_px[f].expect("the reference is in the goal image"));
@@ -151,7 +151,7 @@ impl HomographyEstimator {
     pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) -> Seen<'_> {
         let planes = self
             .pipeline
-            .observe_staged(obs.frame, obs.goal_px, self.dt, |stage| lap(diag, stage));
+            .observe_staged(obs.measured, obs.goal_px, self.dt, |stage| lap(diag, stage));
         report(&planes, &self.plane_names, diag);
         diag.lap(Stage::Weights);
         Seen {
@@ -180,7 +180,7 @@ impl HomographyEstimator {
     ) -> (Seen<'_>, Result<Step<'_>, ControlError>) {
         let update = self
             .pipeline
-            .update_staged(obs.frame, obs.goal_px, self.dt, |stage| lap(diag, stage));
+            .update_staged(obs.measured, obs.goal_px, self.dt, |stage| lap(diag, stage));
         report(&update.planes(), &self.plane_names, diag);
         if let Some(p) = update.plane_in_use() {
             if let Some(old) = update.switched_from() {
@@ -279,25 +279,24 @@ impl ReferencePoint {
 
     /// The reference feature of this step: `on(f)` filters the candidates (a plane).
     pub fn select(&mut self, obs: &Observation, on: impl Fn(usize) -> bool) -> Option<usize> {
-        let usable =
-            |f: usize| obs.frame.measured_px[f].is_some() && obs.goal_px[f].is_some() && on(f);
+        let usable = |f: usize| obs.measured.px[f].is_some() && obs.goal_px[f].is_some() && on(f);
         if let Some(r) = self.feature.filter(|&r| usable(r)) {
-            self.last_px = obs.frame.measured_px[r];
+            self.last_px = obs.measured.px[r];
             return Some(r);
         }
         if self.pinned && self.last_px.is_none() {
             return None;
         }
         let key = |f: usize| match self.last_px {
-            Some(anchor) => (*obs.frame.measured_px[f].expect("usable") - *anchor).norm(),
+            Some(anchor) => (*obs.measured.px[f].expect("usable") - *anchor).norm(),
             None => (*obs.goal_px[f].expect("usable") - Point2::new(obs.camera.cx, obs.camera.cy))
                 .norm(),
         };
-        let best = (0..obs.frame.measured_px.len())
+        let best = (0..obs.measured.px.len())
             .filter(|&f| usable(f))
             .min_by(|&a, &b| key(a).total_cmp(&key(b)));
         self.feature = best;
-        self.last_px = best.and_then(|f| obs.frame.measured_px[f]);
+        self.last_px = best.and_then(|f| obs.measured.px[f]);
         best
     }
 }

@@ -113,8 +113,8 @@ impl Controller for Ibvs {
         };
         diag.source = TwistSource::AllPoints;
         let (mut ltl, mut lte, mut count) = (Matrix6::zeros(), Vector6::zeros(), 0);
-        for f in 0..obs.frame.measured_px.len() {
-            let (Some(m), Some(g)) = (obs.frame.measured_px[f], obs.goal_px[f]) else {
+        for f in 0..obs.measured.px.len() {
+            let (Some(m), Some(g)) = (obs.measured.px[f], obs.goal_px[f]) else {
                 continue;
             };
             let plane = self.feature_plane[f];

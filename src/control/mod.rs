@@ -19,10 +19,10 @@ pub use stages::{Stage, StageClock, StageRow};
 pub use two_half_d::TwoHalfD;
 pub use virtual_parallax::VirtualParallax;
 
-use crate::geometry::{Intrinsics, Pixel, Pose, Twist};
-use crate::model::{Feature, Plane};
+use crate::geometry::{Pixel, Pose, Twist};
+use crate::model::{BelievedCamera, Feature, Plane};
 use crate::vision::{EstimatorKind, Rule, VisionParams, WeightRow};
-use crate::world::Frame;
+use crate::world::Measurement;
 
 use std::fmt;
 use std::str::FromStr;
@@ -110,10 +110,10 @@ impl FromStr for LawKind {
 pub struct Observation<'a> {
     /// The step number, from 0.
     pub step: u32,
-    /// The camera's intrinsics.
-    pub camera: &'a Intrinsics,
-    /// The tracker's output at this step.
-    pub frame: &'a Frame,
+    /// The camera the law believes in.
+    pub camera: &'a BelievedCamera,
+    /// What the sensor measured at this step (the exact pixels are not the law's to read).
+    pub measured: &'a Measurement,
     /// The goal image (pixels), indexed by feature; `None` for features the goal view misses.
     pub goal_px: &'a [Option<Pixel>],
     /// The simulator's ground truth: given only to a law whose [`Controller::is_oracle`] is
@@ -134,8 +134,8 @@ pub struct Truth<'a> {
 /// `[control]` and `[vision]` parameters ([`crate::scene::Scene::setup`] gives a scene's).
 #[derive(Debug, Clone, Copy)]
 pub struct Setup<'a> {
-    /// The camera's intrinsics.
-    pub camera: Intrinsics,
+    /// The camera the laws believe in.
+    pub camera: BelievedCamera,
     /// Goal camera pose in the world frame, `wTc*`: read by the oracle laws, and for the
     /// planes' goal normals under `[vision] goal_normal = "truth"`.
     pub goal: Pose,

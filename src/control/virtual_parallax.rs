@@ -159,8 +159,8 @@ impl Controller for VirtualParallax {
         seen.cur.clear();
         seen.goal.clear();
         seen.ids.clear();
-        for f in 0..obs.frame.measured_px.len() {
-            if let (Some(m), Some(g)) = (obs.frame.measured_px[f], obs.goal_px[f]) {
+        for f in 0..obs.measured.px.len() {
+            if let (Some(m), Some(g)) = (obs.measured.px[f], obs.goal_px[f]) {
                 seen.cur.push(obs.camera.to_normalized(&m));
                 seen.goal.push(obs.camera.to_normalized(&g));
                 seen.ids.push(f);

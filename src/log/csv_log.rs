@@ -156,7 +156,7 @@ impl CsvLog {
         ];
         write_floats(out, &mut self.floats, &values)?;
         out.write_all(b",")?;
-        out.write_all(self.ints.format(rec.frame.visible).as_bytes())?;
+        out.write_all(self.ints.format(rec.frame.measured.visible).as_bytes())?;
         out.write_all(b",")?;
         let known = self.sources.iter().position(|(s, _)| *s == rec.source);
         let at = match known {
@@ -184,7 +184,7 @@ impl CsvLog {
             } else {
                 b'0'
             });
-            for p in [frame.measured_px[f], frame.true_px[f]] {
+            for p in [frame.measured.px[f], frame.true_px[f]] {
                 out.byte(b',');
                 if let Some(p) = p {
                     out.micro(p.x)?;

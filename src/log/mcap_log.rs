@@ -391,7 +391,7 @@ impl McapLog {
                 translation_m: rec.errors.translation,
                 rotation_deg: rec.errors.rotation_deg,
                 image_px: rec.errors.image_px,
-                visible: rec.frame.visible as u32,
+                visible: rec.frame.measured.visible as u32,
             },
             ns,
         )?;
@@ -496,7 +496,7 @@ impl McapLog {
         (truth.timestamp, measured.timestamp) = (ts, ts);
         self.annotations.log_encoded(&mut self.buf, ns, |b| {
             protobuf::encode_list(b, truth, pixels(&rec.frame.true_px))?;
-            protobuf::encode_list(b, measured, pixels(&rec.frame.measured_px))
+            protobuf::encode_list(b, measured, pixels(&rec.frame.measured.px))
         })?;
         if self.records.is_multiple_of(SCENE_EVERY) {
             let goal = &mut self.goal_head;
@@ -515,7 +515,7 @@ impl McapLog {
         }
         let grows = self.records.is_multiple_of(TRAIL_EVERY);
         for (f, trail) in self.trails.iter_mut().enumerate() {
-            match rec.frame.measured_px[f] {
+            match rec.frame.measured.px[f] {
                 None => trail.clear(),
                 Some(p) if grows => {
                     if trail.len() == TRAIL_LEN {

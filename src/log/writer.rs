@@ -128,9 +128,9 @@ impl Snapshot {
         self.twist = *rec.twist;
         self.errors = rec.errors;
         copy_into(&mut self.frame.true_px, &rec.frame.true_px);
-        copy_into(&mut self.frame.measured_px, &rec.frame.measured_px);
+        copy_into(&mut self.frame.measured.px, &rec.frame.measured.px);
         copy_into(&mut self.frame.out_of_view, &rec.frame.out_of_view);
-        self.frame.visible = rec.frame.visible;
+        self.frame.measured.visible = rec.frame.measured.visible;
         copy_into(&mut self.goal_px, rec.goal_px);
         copy_into(&mut self.weights, rec.weights);
         self.source = rec.source;

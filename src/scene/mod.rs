@@ -12,8 +12,9 @@ pub use spec::SceneSpec;
 
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{exp_se3, Intrinsics, Polygon, Pose, Twist};
+use crate::model::{BelievedCamera, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
-use crate::world::World;
+use crate::world::{Sensor, SyntheticTracker, World};
 use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use spec::{FeatureSpec, PlaneSpec, PoseSpec};
@@ -66,8 +67,10 @@ impl Default for BatchSpec {
 pub struct Scene {
     /// The scene's name (its run folders are `runs/<name>/...`).
     pub(crate) name: String,
-    /// The camera's intrinsics.
-    pub(crate) camera: Intrinsics,
+    /// The camera the world is seen through (`[camera]`).
+    pub(crate) camera: TrueCamera,
+    /// The camera the laws believe in.
+    pub(crate) believed: BelievedCamera,
     /// Goal camera pose in the world frame, `wTc*`.
     pub(crate) goal: Pose,
     /// Start camera pose in the world frame.
@@ -96,9 +99,14 @@ impl Scene {
         &self.name
     }
 
-    /// The camera's intrinsics.
-    pub fn camera(&self) -> &Intrinsics {
+    /// The camera the world is seen through (`[camera]`).
+    pub fn true_camera(&self) -> &TrueCamera {
         &self.camera
+    }
+
+    /// The camera the laws and estimators believe in: today the true one.
+    pub fn believed_camera(&self) -> &BelievedCamera {
+        &self.believed
     }
 
     /// The goal camera pose in the world frame, `world_from_goal`.
@@ -221,10 +229,16 @@ impl Scene {
         World::new(self.camera, &self.planes, &self.features)
     }
 
+    /// The sensor this scene's runs measure with: the synthetic tracker of `[noise]`, seeded
+    /// by `[noise] seed` (a new sensor is one implementation of [`Sensor`] and its arm here).
+    pub fn sensor(&self) -> Box<dyn Sensor> {
+        Box::new(SyntheticTracker::new(self.noise, self.features.len()))
+    }
+
     /// What this scene's laws are built from ([`crate::control::make_controller`]).
     pub fn setup(&self) -> crate::control::Setup<'_> {
         crate::control::Setup {
-            camera: self.camera,
+            camera: self.believed,
             goal: self.goal,
             planes: &self.planes,
             features: &self.features,
@@ -644,7 +658,8 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
     };
     let scene = Scene {
         name,
-        camera,
+        camera: TrueCamera::new(camera),
+        believed: BelievedCamera::new(camera),
         goal,
         start,
         planes,

@@ -99,7 +99,7 @@ impl MetricsAccumulator {
     /// An accumulator for a run of `scene` towards the goal image `goal_px`.
     pub fn new(scene: &Scene, goal_px: &[Option<Pixel>]) -> Self {
         Self {
-            camera: scene.camera,
+            camera: *scene.camera,
             goal_centre: scene.goal.translation.vector,
             start_centre: None,
             last_centre: None,

@@ -13,7 +13,7 @@ use crate::geometry::Pixel;
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
 use crate::vision::WeightRow;
-use crate::world::{Frame, Sensor};
+use crate::world::Frame;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -191,7 +191,7 @@ fn run_loop(
     mut times: Option<&mut Vec<StageRow>>,
 ) -> std::io::Result<Outcome> {
     let world = scene.world();
-    let mut sensor = Sensor::new(scene.noise, world.features().len());
+    let mut sensor = scene.sensor();
     let goal_px = sensor.goal_image(&world, &scene.goal);
     let mut frame = Frame::with_features(world.features().len());
     let mut diag = Diagnostics::for_planes(scene.planes.len());
@@ -239,8 +239,8 @@ fn run_loop(
         } else {
             let obs = Observation {
                 step,
-                camera: &scene.camera,
-                frame: &frame,
+                camera: &scene.believed,
+                measured: &frame.measured,
                 goal_px: &goal_px,
                 truth: controller.is_oracle().then_some(Truth {
                     pose: &pose,

@@ -5,9 +5,9 @@ use super::estimator::{Estimate, Estimator, EstimatorKind, VisionError};
 use super::estimators::{make_estimator, PlaneChoice};
 use super::planes::{ObserveStage, PlaneObserver, PlaneSet};
 use super::VisionParams;
-use crate::geometry::{Intrinsics, Pixel, Pose};
-use crate::model::Plane;
-use crate::world::Frame;
+use crate::geometry::{Pixel, Pose};
+use crate::model::{BelievedCamera, Plane};
+use crate::world::Measurement;
 use nalgebra::Vector3;
 
 /// The per-plane stages and one estimator, with the step's estimate (buffers reused).
@@ -60,7 +60,12 @@ impl Pipeline {
     /// The pipeline of `planes` seen through `camera` with the estimator of `params`
     /// (`[vision] estimator`); `goal` is the goal camera's pose, whose view of the planes gives
     /// their goal normals under `[vision] goal_normal = "truth"`.
-    pub fn new(params: VisionParams, camera: Intrinsics, planes: &[Plane], goal: &Pose) -> Self {
+    pub fn new(
+        params: VisionParams,
+        camera: BelievedCamera,
+        planes: &[Plane],
+        goal: &Pose,
+    ) -> Self {
         Self::with_estimator(
             params,
             camera,
@@ -78,7 +83,7 @@ impl Pipeline {
     /// says) instead of the scene's.
     pub fn with_estimator(
         params: VisionParams,
-        camera: Intrinsics,
+        camera: BelievedCamera,
         planes: &[Plane],
         goal: &Pose,
         kind: EstimatorKind,
@@ -104,21 +109,26 @@ impl Pipeline {
         self.estimator.kind()
     }
 
-    /// One step on the tracker's frame (`goal_px`: the goal image, `dt`: the period since the
+    /// One step on the sensor's measurement (`goal_px`: the goal image, `dt`: the period since the
     /// last step).
-    pub fn update(&mut self, frame: &Frame, goal_px: &[Option<Pixel>], dt: f64) -> Update<'_> {
-        self.update_staged(frame, goal_px, dt, |_| {})
+    pub fn update(
+        &mut self,
+        measured: &Measurement,
+        goal_px: &[Option<Pixel>],
+        dt: f64,
+    ) -> Update<'_> {
+        self.update_staged(measured, goal_px, dt, |_| {})
     }
 
     /// [`Pipeline::update`], calling `done` after each per-plane stage, for a stopwatch.
     pub fn update_staged(
         &mut self,
-        frame: &Frame,
+        measured: &Measurement,
         goal_px: &[Option<Pixel>],
         dt: f64,
         done: impl FnMut(ObserveStage),
     ) -> Update<'_> {
-        let planes = self.observer.observe_staged(frame, goal_px, dt, done);
+        let planes = self.observer.observe_staged(measured, goal_px, dt, done);
         let result = self.estimator.estimate(&planes, &mut self.estimate);
         Update {
             planes,
@@ -131,12 +141,12 @@ impl Pipeline {
     /// decompose no homography.
     pub fn observe_staged(
         &mut self,
-        frame: &Frame,
+        measured: &Measurement,
         goal_px: &[Option<Pixel>],
         dt: f64,
         done: impl FnMut(ObserveStage),
     ) -> PlaneSet<'_> {
-        self.observer.observe_staged(frame, goal_px, dt, done)
+        self.observer.observe_staged(measured, goal_px, dt, done)
     }
 
     /// The angular velocity applied for `dt` seconds after the step (camera frame, rad/s),

@@ -6,9 +6,9 @@
 
 use super::homography::{self, Homography, RobustScratch};
 use super::{hull_area, one_sided, VisionParams, WeightRow, MIN_WEIGHT};
-use crate::geometry::{Intrinsics, Normalized, Pixel};
-use crate::model::Plane;
-use crate::world::Frame;
+use crate::geometry::{Normalized, Pixel};
+use crate::model::{BelievedCamera, Plane};
+use crate::world::Measurement;
 
 /// A fit whose scale-free determinant is below this (in magnitude) is invalid: its features
 /// have collapsed to a line (or a line and one point: 1e-17), a degenerate DLT whose matrix can
@@ -60,7 +60,7 @@ struct PlaneState {
 #[derive(Debug, Clone)]
 pub struct PlaneObserver {
     params: VisionParams,
-    camera: Intrinsics,
+    camera: BelievedCamera,
     planes: Vec<PlaneState>,
     feature_ranges: Vec<std::ops::Range<usize>>,
     cur: Vec<Normalized>,
@@ -78,7 +78,7 @@ pub struct PlaneSet<'a> {
     planes: &'a [PlaneState],
     cur: &'a [Normalized],
     goal: &'a [Normalized],
-    camera: &'a Intrinsics,
+    camera: &'a BelievedCamera,
 }
 
 impl<'a> PlaneSet<'a> {
@@ -125,14 +125,14 @@ impl<'a> PlaneSet<'a> {
     }
 
     /// The camera the correspondences were normalised with.
-    pub fn camera(&self) -> &'a Intrinsics {
+    pub fn camera(&self) -> &'a BelievedCamera {
         self.camera
     }
 }
 
 impl PlaneObserver {
     /// An observer of `planes` seen through `camera`.
-    pub fn new(params: VisionParams, camera: Intrinsics, planes: &[Plane]) -> Self {
+    pub fn new(params: VisionParams, camera: BelievedCamera, planes: &[Plane]) -> Self {
         let n: usize = planes.iter().map(|p| p.features.len()).sum();
         Self {
             params,
@@ -156,22 +156,27 @@ impl PlaneObserver {
         }
     }
 
-    /// One step on the tracker's frame (`goal_px`: the goal image, `dt`: the period since the
+    /// One step on the sensor's measurement (`goal_px`: the goal image, `dt`: the period since the
     /// last step): every plane's homography, measures and weights, the bases.
-    pub fn observe(&mut self, frame: &Frame, goal_px: &[Option<Pixel>], dt: f64) -> PlaneSet<'_> {
-        self.observe_staged(frame, goal_px, dt, |_| {})
+    pub fn observe(
+        &mut self,
+        measured: &Measurement,
+        goal_px: &[Option<Pixel>],
+        dt: f64,
+    ) -> PlaneSet<'_> {
+        self.observe_staged(measured, goal_px, dt, |_| {})
     }
 
     /// [`PlaneObserver::observe`], calling `done` after each of its stages (in this order: the
     /// DLTs, the planes' measures, the weights), for a stopwatch.
     pub fn observe_staged(
         &mut self,
-        frame: &Frame,
+        measured: &Measurement,
         goal_px: &[Option<Pixel>],
         dt: f64,
         mut done: impl FnMut(ObserveStage),
     ) -> PlaneSet<'_> {
-        self.fit_planes(frame, goal_px);
+        self.fit_planes(measured, goal_px);
         done(ObserveStage::Dlts);
         self.plane_measures(dt);
         done(ObserveStage::PlaneMeasures);
@@ -189,7 +194,7 @@ impl PlaneObserver {
     /// Every plane's correspondences (normalised coordinates, measured now and in the goal
     /// image) and, from 4 of them, its homography by the DLT, scaled, signed and with its
     /// scale-free determinant.
-    fn fit_planes(&mut self, frame: &Frame, goal_px: &[Option<Pixel>]) {
+    fn fit_planes(&mut self, measured: &Measurement, goal_px: &[Option<Pixel>]) {
         self.cur.clear();
         self.goal.clear();
         self.px.clear();
@@ -197,7 +202,7 @@ impl PlaneObserver {
         for (i, features) in self.feature_ranges.iter().enumerate() {
             let start = self.cur.len();
             for f in features.clone() {
-                if let (Some(m), Some(g)) = (frame.measured_px[f], goal_px[f]) {
+                if let (Some(m), Some(g)) = (measured.px[f], goal_px[f]) {
                     self.cur.push(cam.to_normalized(&m));
                     self.goal.push(cam.to_normalized(&g));
                     self.px.push(m);

@@ -4,11 +4,11 @@ mod render;
 mod sensor;
 
 pub use render::{Picture, Renderer, PALETTE_LEN, PLANE_COLORS};
-pub use sensor::{Frame, Sensor};
+pub use sensor::{Frame, Measurement, Sensor, SyntheticTracker};
 
 use crate::geometry::Pixel;
-use crate::geometry::{Intrinsics, Pose};
-use crate::model::{Feature, Plane};
+use crate::geometry::Pose;
+use crate::model::{Feature, Plane, TrueCamera};
 use nalgebra::{Matrix3, Point2, Vector3};
 
 /// Whether a feature is measured, and why not.
@@ -25,7 +25,7 @@ pub enum Sight {
 /// The static scene as the simulator sees it: camera model, planar patches and feature points.
 #[derive(Debug, Clone)]
 pub struct World {
-    camera: Intrinsics,
+    camera: TrueCamera,
     planes: Vec<Plane>,
     features: Vec<Feature>,
     /// `side[f * planes + j]`: signed distance of feature `f` to plane `j` (constant: the
@@ -74,7 +74,7 @@ const CONE_MARGIN: f64 = 1e-6;
 impl World {
     /// The world of a camera with intrinsics `camera` looking at `planes` and their `features`
     /// (the scene model: [`crate::scene::Scene::world`] builds it from a scene).
-    pub fn new(camera: Intrinsics, planes: &[Plane], features: &[Feature]) -> Self {
+    pub fn new(camera: TrueCamera, planes: &[Plane], features: &[Feature]) -> Self {
         let side: Vec<f64> = features
             .iter()
             .flat_map(|f| {

@@ -5,8 +5,8 @@
 //! features is drawn darker. For the eye only (`/camera/image` of `run.mcap`): the simulation
 //! never reads it.
 
-use crate::geometry::{Intrinsics, Pose};
-use crate::model::Plane;
+use crate::geometry::Pose;
+use crate::model::{Plane, TrueCamera};
 use nalgebra::Vector3;
 
 /// The planes' colours, in scene order (repeating), also those of `/scene` in `run.mcap`.
@@ -57,7 +57,7 @@ impl Picture<'_> {
 /// Renders the planes of one scene into buffers made once (no allocation a picture).
 #[derive(Debug, Clone)]
 pub struct Renderer {
-    camera: Intrinsics,
+    camera: TrueCamera,
     planes: Vec<Plane>,
     /// Row-major palette indices, `width * height` bytes.
     picture: Vec<u8>,
@@ -72,7 +72,7 @@ pub struct Renderer {
 
 impl Renderer {
     /// A renderer of `planes` seen through `camera`.
-    pub fn new(camera: Intrinsics, planes: &[Plane]) -> Self {
+    pub fn new(camera: TrueCamera, planes: &[Plane]) -> Self {
         let pixels = camera.width as usize * camera.height as usize;
         Self {
             camera,

@@ -1,5 +1,8 @@
-//! The feature tracker: true projection + white pixel noise + per-feature drift (a random walk,
-//! or mean-reverting with `[noise] drift_time_constant_s`).
+//! The seam between the world and vision: a [`Sensor`] turns a camera pose into a [`Frame`],
+//! whose [`Measurement`] is all a law reads of the image; the exact pixels and the out-of-view
+//! flags beside it are the simulator's, for the logs and the metrics. The first sensor is the
+//! synthetic feature tracker ([`SyntheticTracker`]): true projection + white pixel noise +
+//! per-feature drift (a random walk, or mean-reverting with `[noise] drift_time_constant_s`).
 
 use super::{Viewpoint, World};
 use crate::geometry::Pixel;
@@ -10,15 +13,39 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-/// What the tracker reports at one step, indexed by feature.
+/// What the sensor reports at one step, indexed by feature: all a law reads of the image.
+/// A law's [`Observation`](crate::control::Observation) holds this, not the [`Frame`], so the
+/// exact pixels are out of its reach:
+///
+/// ```compile_fail
+/// fn peek(obs: &servo::control::Observation) -> usize {
+///     obs.measured.true_px.len() // no such field: the truth stays with the frame
+/// }
+/// ```
+///
+/// while the measured pixels are:
+///
+/// ```
+/// fn count(obs: &servo::control::Observation) -> usize {
+///     obs.measured.px.len()
+/// }
+/// ```
 #[derive(Debug, Clone, Default)]
-pub struct Frame {
-    /// Exact pixel of each measured feature (`None`: not measured at this step).
-    pub true_px: Vec<Option<Pixel>>,
-    /// Measured pixel: `true_px` + drift + white noise.
-    pub measured_px: Vec<Option<Pixel>>,
+pub struct Measurement {
+    /// Measured pixel of each feature (`None`: not measured at this step).
+    pub px: Vec<Option<Pixel>>,
     /// Number of measured features.
     pub visible: usize,
+}
+
+/// One step of the sensor: its measurement, and the truth beside it that only the simulator
+/// reads (the logs, the metrics).
+#[derive(Debug, Clone, Default)]
+pub struct Frame {
+    /// What the sensor reports.
+    pub measured: Measurement,
+    /// Exact pixel of each measured feature (`None`: not measured at this step).
+    pub true_px: Vec<Option<Pixel>>,
     /// Per feature, whether it is out of view (behind the camera or outside the image).
     pub out_of_view: Vec<bool>,
 }
@@ -27,12 +54,26 @@ impl Frame {
     /// A frame of `n` features, none measured.
     pub fn with_features(n: usize) -> Self {
         Self {
+            measured: Measurement {
+                px: vec![None; n],
+                visible: 0,
+            },
             true_px: vec![None; n],
-            measured_px: vec![None; n],
-            visible: 0,
             out_of_view: vec![false; n],
         }
     }
+}
+
+/// A sensor: from the world and a camera pose to what a law measures. Seeded and stateful
+/// (a track's drift); the same seed gives the same frames.
+pub trait Sensor: std::fmt::Debug + Send {
+    /// The goal image: what the sensor reports at the goal pose `world_from_goal`, taught once
+    /// before the run.
+    fn goal_image(&mut self, world: &World, world_from_goal: &Pose) -> Vec<Option<Pixel>>;
+
+    /// Measures every feature from the camera pose `world_from_camera` into `frame` (no
+    /// allocation).
+    fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame);
 }
 
 /// A seeded tracker. Each measured feature carries a drift `d_k+1 = a d_k + drift_sigma e_k`
@@ -45,7 +86,7 @@ impl Frame {
 /// every machine, and whose four 64-bit words of state make the 400 normal draws of a
 /// 100-feature step cheap (the ziggurat sampler of `rand_distr` on top).
 #[derive(Debug, Clone)]
-pub struct Sensor {
+pub struct SyntheticTracker {
     noise: Noise,
     rng: Xoshiro256PlusPlus,
     drift: Vec<Vector2<f64>>,
@@ -53,7 +94,7 @@ pub struct Sensor {
     view: Viewpoint,
 }
 
-impl Sensor {
+impl SyntheticTracker {
     /// A tracker of `features` features with `noise`, seeded by `noise.seed`.
     pub fn new(noise: Noise, features: usize) -> Self {
         Self {
@@ -72,10 +113,12 @@ impl Sensor {
         let y: f64 = StandardNormal.sample(&mut self.rng);
         Vector2::new(x, y) * sigma
     }
+}
 
-    /// The goal image: exact projection at the goal pose, plus white noise when `goal_noise`.
-    pub fn goal_image(&mut self, world: &World, goal: &Pose) -> Vec<Option<Pixel>> {
-        let view = world.viewpoint(goal);
+impl Sensor for SyntheticTracker {
+    /// The exact projection at the goal pose, plus white noise when `goal_noise`.
+    fn goal_image(&mut self, world: &World, world_from_goal: &Pose) -> Vec<Option<Pixel>> {
+        let view = world.viewpoint(world_from_goal);
         (0..world.features().len())
             .map(|f| {
                 let px = world.observe_from(&view, f)?;
@@ -89,9 +132,9 @@ impl Sensor {
             .collect()
     }
 
-    /// Measures every feature from the camera pose `wTc` into `frame` (no allocation).
-    pub fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame) {
-        frame.visible = 0;
+    /// The exact pixel + the track's drift + white noise of every measured feature.
+    fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame) {
+        frame.measured.visible = 0;
         world.update_viewpoint(world_from_camera, &mut self.view);
         for f in 0..world.features().len() {
             let sight = world.classify_from(&self.view, f);
@@ -101,13 +144,13 @@ impl Sensor {
                 _ => None,
             };
             frame.true_px[f] = truth;
-            frame.measured_px[f] = match truth {
+            frame.measured.px[f] = match truth {
                 None => {
                     self.drift[f] = Vector2::zeros();
                     None
                 }
                 Some(px) => {
-                    frame.visible += 1;
+                    frame.measured.visible += 1;
                     let step = self.gaussian2(self.noise.drift_sigma);
                     self.drift[f] = self.drift[f] * self.noise.drift_decay + step;
                     let white = self.gaussian2(self.noise.pixel_sigma);

@@ -6,7 +6,7 @@ use servo::control::{make_controller, Diagnostics, LawKind};
 use servo::geometry::Pixel;
 use servo::scene::Scene;
 use servo::sim::{self, Outcome, Recorder, Status, StepRecord};
-use servo::world::{Frame, Sensor};
+use servo::world::{Frame, Sensor, SyntheticTracker};
 
 /// Records the twists applied and one feature's true image path.
 #[derive(Default)]
@@ -102,7 +102,7 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
     let scene = common::shipped("paper-fig5.toml");
     // The proposed law's reference point: seen at the start, goal pixel nearest the centre.
     let world = scene.world();
-    let centre = Pixel::new(scene.camera().cx, scene.camera().cy);
+    let centre = Pixel::new(scene.believed_camera().cx, scene.believed_camera().cy);
     let reference = (0..scene.features().len())
         .filter(|&f| world.observe(scene.start(), f).is_some())
         .min_by(|&a, &b| {
@@ -178,7 +178,7 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
             .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
             .unwrap();
         let world = scene.world();
-        let mut sensor = Sensor::new(scene.noise(), world.features().len());
+        let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
         let goal_px = sensor.goal_image(&world, scene.goal());
         let mut frame = Frame::with_features(world.features().len());
         sensor.measure(&world, scene.start(), &mut frame);

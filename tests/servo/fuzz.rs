@@ -175,11 +175,11 @@ proptest! {
         let goal: Vec<Option<Pixel>> = (0..world.features().len()).map(|f| world.observe(scene.goal(), f)).collect();
         let mut frame = Frame::with_features(world.features().len());
         for (f, p) in pixels.iter().enumerate() {
-            frame.measured_px[f] = p.map(|(u, v)| Pixel::new(u, v));
-            frame.true_px[f] = frame.measured_px[f];
+            frame.measured.px[f] = p.map(|(u, v)| Pixel::new(u, v));
+            frame.true_px[f] = frame.measured.px[f];
         }
-        let mut pipeline = Pipeline::new(scene.vision(), *scene.camera(), scene.planes(), scene.goal());
-        if let Ok(est) = pipeline.update(&frame, &goal, 0.04).estimate() {
+        let mut pipeline = Pipeline::new(scene.vision(), *scene.believed_camera(), scene.planes(), scene.goal());
+        if let Ok(est) = pipeline.update(&frame.measured, &goal, 0.04).estimate() {
             prop_assert!(est.motion.r.iter().all(|v| v.is_finite()));
         }
     }
@@ -215,16 +215,16 @@ fn regression_pipeline_with_absurd_pixels() {
             -286813.93791627453 * (1.0 + f as f64 * 1e-3),
             812669.3806319108 - f as f64 * 7.0,
         );
-        frame.measured_px[f] = Some(p);
+        frame.measured.px[f] = Some(p);
         frame.true_px[f] = Some(p);
     }
     let mut pipeline = Pipeline::new(
         scene.vision(),
-        *scene.camera(),
+        *scene.believed_camera(),
         scene.planes(),
         scene.goal(),
     );
-    match pipeline.update(&frame, &goal, 0.04).estimate() {
+    match pipeline.update(&frame.measured, &goal, 0.04).estimate() {
         Ok(est) => assert!(est.motion.r.iter().all(|v| v.is_finite())),
         Err(e) => assert!(!e.to_string().is_empty()),
     }

@@ -104,7 +104,7 @@ fn feature_pixels_have_six_decimals_and_are_the_projections() {
     let tmp = tempfile::tempdir().unwrap();
     let r = run_into(&tmp.path().join("run"), 7);
     let scene = common::shipped("paper-fig4.toml");
-    let k = scene.camera();
+    let k = scene.believed_camera();
     let project = |q: &UnitQuaternion<f64>, c: &Vector3<f64>, f: usize| {
         let p = q.inverse() * (scene.features()[f].position - c);
         (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy)
@@ -294,7 +294,10 @@ fn the_camera_image_is_the_rendered_view_every_n_steps_and_at_the_last() {
             .to_rgb8();
         assert_eq!(
             png.dimensions(),
-            (scene.camera().width, scene.camera().height)
+            (
+                scene.believed_camera().width,
+                scene.believed_camera().height
+            )
         );
         if k == 0 {
             // The first picture is the view from the start pose, pixel for pixel.
@@ -638,7 +641,7 @@ fn the_reference_deviation_follows_one_feature_the_same_for_every_law() {
             .map(|r| r.unwrap().iter().map(String::from).collect())
             .collect();
         let num = |s: &str| s.parse::<f64>().ok();
-        let (cx, cy) = (scene.camera().cx, scene.camera().cy);
+        let (cx, cy) = (scene.believed_camera().cx, scene.believed_camera().cy);
         let first: Vec<&Vec<String>> = rows.iter().filter(|r| r[0] == "0").collect();
         let reference = first
             .iter()
@@ -1004,7 +1007,7 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
             for v in [e.translation, e.rotation_deg, e.image_px] {
                 row.push(shortest(v));
             }
-            row.push(rec.frame.visible.to_string());
+            row.push(rec.frame.measured.visible.to_string());
             row.push(rec.source.text(&self.names));
             self.steps.write_record(&row)?;
             for f in 0..self.plane_of.len() {
@@ -1014,7 +1017,7 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
                     self.names[self.plane_of[f]].clone(),
                     (rec.frame.true_px[f].is_some() as u8).to_string(),
                 ];
-                row.extend(pixel(rec.frame.measured_px[f]));
+                row.extend(pixel(rec.frame.measured.px[f]));
                 row.extend(pixel(rec.frame.true_px[f]));
                 row.extend(pixel(rec.goal_px[f]));
                 self.features.write_record(&row)?;

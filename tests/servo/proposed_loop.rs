@@ -52,7 +52,7 @@ fn run(scene: &Scene, law: LawKind) -> Outcome {
 /// pixel nearest the principal point.
 fn reference_feature(s: &Scene) -> usize {
     let world = s.world();
-    let centre = servo::geometry::Pixel::new(s.camera().cx, s.camera().cy);
+    let centre = servo::geometry::Pixel::new(s.believed_camera().cx, s.believed_camera().cy);
     (0..s.features().len())
         .filter(|&f| world.observe(s.start(), f).is_some())
         .min_by(|&a, &b| {

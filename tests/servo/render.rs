@@ -15,7 +15,7 @@ use servo::world::PLANE_COLORS;
 /// surfaces at depths within 1e-5 of each other).
 fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
     let m = scene
-        .camera()
+        .believed_camera()
         .to_normalized(&servo::geometry::Pixel::new(u, v));
     let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
     let centre = pose.translation.vector;
@@ -67,7 +67,10 @@ fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
     ] {
         let scene = common::shipped(name);
         let mut renderer = scene.renderer();
-        let (w, h) = (scene.camera().width, scene.camera().height);
+        let (w, h) = (
+            scene.believed_camera().width,
+            scene.believed_camera().height,
+        );
         for k in 0..6 {
             // The goal, the start, and poses around the goal (0.3 m, 25 deg).
             let pose = match k {
@@ -133,10 +136,10 @@ fn the_same_view_is_within_its_tolerance_at_every_corner() {
             .iter()
             .map(|v| {
                 let p = scene
-                    .camera()
+                    .believed_camera()
                     .project(&(a.inverse() * nalgebra::Point3::from(*v)).coords);
                 let q = scene
-                    .camera()
+                    .believed_camera()
                     .project(&(b.inverse() * nalgebra::Point3::from(*v)).coords);
                 (p.unwrap() - q.unwrap()).norm()
             })

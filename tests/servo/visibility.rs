@@ -56,9 +56,9 @@ fn a_plane_seen_from_behind_is_not_measured_unless_two_sided() {
     let in_view = (0..s.features().len())
         .filter(|&f| {
             let p = back.inverse_transform_point(&s.features()[f].position.into());
-            s.camera()
+            s.believed_camera()
                 .project(&p.coords)
-                .is_some_and(|px| s.camera().contains(&px))
+                .is_some_and(|px| s.believed_camera().contains(&px))
         })
         .count();
     assert!(in_view > 10);
@@ -71,7 +71,7 @@ fn a_plane_seen_from_behind_is_not_measured_unless_two_sided() {
             ..p.clone()
         })
         .collect();
-    let w2 = World::new(*s2.camera(), &two_sided, s2.features());
+    let w2 = World::new(*s2.true_camera(), &two_sided, s2.features());
     let seen = (0..s2.features().len())
         .filter(|&f| w2.observe(&back, f).is_some())
         .count();
@@ -163,7 +163,7 @@ proptest::proptest! {
         // each (built directly: the scene's own checks would reject many of these layouts).
         let base = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", ""));
         let mut s = Model {
-            camera: *base.camera(),
+            camera: **base.true_camera(),
             planes: base.planes().to_vec(),
             features: base.features().to_vec(),
         };
@@ -186,7 +186,7 @@ proptest::proptest! {
                 features: first..s.features().len(),
             });
         }
-        let w = World::new(s.camera, &s.planes, &s.features);
+        let w = World::new(servo::model::TrueCamera::new(s.camera), &s.planes, &s.features);
         let pose = Pose::from_parts(
             Vector3::new(eye.0, eye.1, eye.2).into(),
             nalgebra::UnitQuaternion::new(Vector3::new(turn.0, turn.1, turn.2)),
@@ -213,13 +213,13 @@ proptest::proptest! {
 /// 20%: 64 samples).
 #[test]
 fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk_does_not() {
-    use servo::world::{Frame, Sensor};
+    use servo::world::{Frame, Sensor, SyntheticTracker};
     for (tau, steps) in [(0.4, 5000usize), (0.0, 4000)] {
         let extra =
             format!("[noise]\ndrift_sigma = 0.1\ndrift_time_constant_s = {tau}\nseed = 9\n");
         let s = common::parse(&common::scene_text("position = [0.0, 0.0, -0.2]", &extra));
         let w = s.world();
-        let mut sensor = Sensor::new(s.noise(), w.features().len());
+        let mut sensor = SyntheticTracker::new(s.noise(), w.features().len());
         let mut frame = Frame::with_features(w.features().len());
         let (mut sum2, mut count) = (0.0, 0usize);
         for k in 0..steps {
@@ -228,7 +228,7 @@ fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk
             if !settled {
                 continue;
             }
-            for (m, t) in frame.measured_px.iter().zip(&frame.true_px) {
+            for (m, t) in frame.measured.px.iter().zip(&frame.true_px) {
                 if let (Some(m), Some(t)) = (m, t) {
                     let d = *m - *t;
                     sum2 += d.x * d.x + d.y * d.y;

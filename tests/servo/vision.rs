@@ -11,6 +11,7 @@ use servo::vision::decomposition::{compatible_pair, decompose, motion_distance, 
 use servo::vision::homography::{
     estimate, rank4_residual, reprojection_error, rms_transfer_px, scale_free_det,
 };
+use servo::world::Sensor as _;
 
 /// A random view pair and plane: `(R, t) = C*TC`, plane `n^T P = d` in the current frame.
 struct Case {
@@ -511,7 +512,7 @@ fn reprojection_errors_vanish_for_the_truth_and_grow_with_noise() {
 #[test]
 fn fusion_beats_the_best_single_plane_under_noise() {
     use servo::vision::Pipeline;
-    use servo::world::{Frame, Sensor};
+    use servo::world::{Frame, Sensor, SyntheticTracker};
     let mut scene = common::shipped("paper-fig4.toml")
         .with("[noise]\ndrift_sigma = 0.0\npixel_sigma = 0.5")
         .unwrap()
@@ -535,21 +536,21 @@ fn fusion_beats_the_best_single_plane_under_noise() {
     let mut single_t = vec![0.0; planes];
     for seed in 0..draws {
         scene = scene.with_seed(seed);
-        let mut sensor = Sensor::new(scene.noise(), world.features().len());
+        let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
         let goal_px = sensor.goal_image(&world, scene.goal());
         let mut frame = Frame::with_features(world.features().len());
         sensor.measure(&world, scene.start(), &mut frame);
         assert!(
-            frame.visible == world.features().len(),
+            frame.measured.visible == world.features().len(),
             "the start must see every feature"
         );
         let mut pipeline = Pipeline::new(
             scene.vision(),
-            *scene.camera(),
+            *scene.believed_camera(),
             scene.planes(),
             scene.goal(),
         );
-        let step = pipeline.update(&frame, &goal_px, scene.control().dt);
+        let step = pipeline.update(&frame.measured, &goal_px, scene.control().dt);
         let est = step.estimate().unwrap();
         fused_r += rot_err_deg(&est.motion.r, &r_true);
         fused_t += dir_err_deg(&est.motion.t_over_d, &t_true);
@@ -557,8 +558,13 @@ fn fusion_beats_the_best_single_plane_under_noise() {
             estimator: servo::vision::EstimatorKind::Fused,
             ..scene.vision()
         };
-        let mut fused = Pipeline::new(paper, *scene.camera(), scene.planes(), scene.goal());
-        let plain = fused.update(&frame, &goal_px, scene.control().dt);
+        let mut fused = Pipeline::new(
+            paper,
+            *scene.believed_camera(),
+            scene.planes(),
+            scene.goal(),
+        );
+        let plain = fused.update(&frame.measured, &goal_px, scene.control().dt);
         let plain = plain.estimate().unwrap();
         paper_r += rot_err_deg(&plain.motion.r, &r_true);
         paper_t += dir_err_deg(&plain.motion.t_over_d, &t_true);
@@ -609,7 +615,7 @@ fn fusion_beats_the_best_single_plane_under_noise() {
 #[test]
 fn near_the_goal_the_joint_translation_points_the_true_way() {
     use servo::vision::Pipeline;
-    use servo::world::{Frame, Sensor};
+    use servo::world::{Frame, Sensor, SyntheticTracker};
     let mut scene = common::shipped("paper-fig4.toml")
         .with("[noise]\ndrift_sigma = 0.0\npixel_sigma = 0.5")
         .unwrap();
@@ -618,12 +624,12 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
     let (mut wrong, mut total) = (0, 0);
     for seed in 0..8 {
         scene = scene.with_seed(seed);
-        let mut sensor = Sensor::new(scene.noise(), world.features().len());
+        let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
         let goal_px = sensor.goal_image(&world, scene.goal());
         let mut frame = Frame::with_features(world.features().len());
         let mut pipeline = Pipeline::new(
             scene.vision(),
-            *scene.camera(),
+            *scene.believed_camera(),
             scene.planes(),
             scene.goal(),
         );
@@ -641,7 +647,7 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
             }
             previous = Some(pose);
             sensor.measure(&world, &pose, &mut frame);
-            let update = pipeline.update(&frame, &goal_px, dt);
+            let update = pipeline.update(&frame.measured, &goal_px, dt);
             let est = update.estimate().unwrap();
             let t_true = (scene.goal().inverse() * pose).translation.vector;
             total += 1;
@@ -667,13 +673,13 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
 #[test]
 fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
     use servo::vision::{Pipeline, Rule};
-    use servo::world::{Frame, Sensor};
+    use servo::world::{Frame, Sensor, SyntheticTracker};
     let scene = common::shipped("paper-fig4.toml")
         .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
         .unwrap();
     let world = scene.world();
     let dt = scene.control().dt;
-    let mut sensor = Sensor::new(scene.noise(), world.features().len());
+    let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
     let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
     let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -701,16 +707,21 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
         (scene.vision(), vec![*scene.goal(), moved]),
         (one_basis, vec![moved]),
     ] {
-        let mut pipeline = Pipeline::new(params, *scene.camera(), scene.planes(), scene.goal());
+        let mut pipeline = Pipeline::new(
+            params,
+            *scene.believed_camera(),
+            scene.planes(),
+            scene.goal(),
+        );
         let mut motions = Vec::new();
         for pose in poses {
             sensor.measure(&world, &pose, &mut frame);
             for (f, o) in scene.planes()[0].features.clone().zip(&offsets) {
-                if let Some(px) = &mut frame.measured_px[f] {
+                if let Some(px) = &mut frame.measured.px[f] {
                     *px += o.xy();
                 }
             }
-            let step = pipeline.update(&frame, &goal_px, dt);
+            let step = pipeline.update(&frame.measured, &goal_px, dt);
             let (planes, est) = (step.planes(), step.estimate().unwrap());
             assert!(planes.row(0).w_reproj < 0.05, "{:?}", planes.row(0));
             motions.push((est.rule, est.plane_motion(0).is_some()));
@@ -745,7 +756,7 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
 fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     use servo::vision::subspace::MAX_JOINT_PLANES;
     use servo::vision::{Pipeline, Rule};
-    use servo::world::{Frame, Sensor};
+    use servo::world::{Frame, Sensor, SyntheticTracker};
     let mut planes = String::new();
     for k in 0..9 {
         let (x0, y0) = (-0.33 + 0.23 * (k % 3) as f64, -0.25 + 0.17 * (k / 3) as f64);
@@ -770,12 +781,12 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     let scene = common::parse(&text);
     assert_eq!(scene.planes().len(), MAX_JOINT_PLANES + 1);
     let world = scene.world();
-    let mut sensor = Sensor::new(scene.noise(), world.features().len());
+    let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
     let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
     let mut pipeline = Pipeline::new(
         scene.vision(),
-        *scene.camera(),
+        *scene.believed_camera(),
         scene.planes(),
         scene.goal(),
     );
@@ -785,8 +796,8 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
             nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015)),
         );
     sensor.measure(&world, &pose, &mut frame);
-    assert_eq!(frame.visible, world.features().len());
-    let step = pipeline.update(&frame, &goal_px, scene.control().dt);
+    assert_eq!(frame.measured.visible, world.features().len());
+    let step = pipeline.update(&frame.measured, &goal_px, scene.control().dt);
     let est = step.estimate().unwrap();
     assert_eq!(est.rule, Rule::Subspace);
     let last = scene.planes().len() - 1;
@@ -796,8 +807,10 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     let h = m.r + m.t_over_d * m.n.transpose();
     for f in scene.planes()[last].features.clone() {
         let (p, q) = (
-            scene.camera().to_normalized(&frame.measured_px[f].unwrap()),
-            scene.camera().to_normalized(&goal_px[f].unwrap()),
+            scene
+                .believed_camera()
+                .to_normalized(&frame.measured.px[f].unwrap()),
+            scene.believed_camera().to_normalized(&goal_px[f].unwrap()),
         );
         let y = h * Vector3::new(p.x, p.y, 1.0);
         let err = (Normalized::new(y.x / y.z, y.y / y.z) - q).norm();
@@ -815,21 +828,21 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
         .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
         .unwrap();
     let world = scene.world();
-    let mut sensor = servo::world::Sensor::new(scene.noise(), world.features().len());
+    let mut sensor = servo::world::SyntheticTracker::new(scene.noise(), world.features().len());
     let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = servo::world::Frame::with_features(world.features().len());
     let dt = scene.control().dt;
     for kind in EstimatorKind::ALL {
         let mut pipeline = Pipeline::with_estimator(
             scene.vision(),
-            *scene.camera(),
+            *scene.believed_camera(),
             scene.planes(),
             scene.goal(),
             kind,
             PlaneChoice::Pinned(0),
         );
         sensor.measure(&world, scene.start(), &mut frame);
-        let step = pipeline.update(&frame, &goal_px, dt);
+        let step = pipeline.update(&frame.measured, &goal_px, dt);
         let est = step.estimate().unwrap();
         for (i, plane) in scene.planes().iter().enumerate() {
             let (h, m) = est
@@ -847,12 +860,12 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
             let h = m.r + m.t_over_d * m.n.transpose();
             let scale = h.svd(false, false).singular_values[1];
             for f in plane.features.clone() {
-                let (Some(p), Some(q)) = (frame.measured_px[f], goal_px[f]) else {
+                let (Some(p), Some(q)) = (frame.measured.px[f], goal_px[f]) else {
                     continue;
                 };
                 let (p, q) = (
-                    scene.camera().to_normalized(&p),
-                    scene.camera().to_normalized(&q),
+                    scene.believed_camera().to_normalized(&p),
+                    scene.believed_camera().to_normalized(&q),
                 );
                 let y = h / scale * Vector3::new(p.x, p.y, 1.0);
                 let err = (Normalized::new(y.x / y.z, y.y / y.z) - q).norm();
@@ -865,10 +878,10 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
         // The next step hides plane 1: its estimate has no motion for it.
         sensor.measure(&world, scene.start(), &mut frame);
         for f in scene.planes()[1].features.clone() {
-            frame.measured_px[f] = None;
+            frame.measured.px[f] = None;
             frame.true_px[f] = None;
         }
-        let step = pipeline.update(&frame, &goal_px, dt);
+        let step = pipeline.update(&frame.measured, &goal_px, dt);
         let est = step.estimate().unwrap();
         assert!(step.planes().homography(1).is_none());
         assert!(
@@ -1573,7 +1586,7 @@ fn the_joint_estimate_reaches_the_optimum_cost_in_95_percent_of_noisy_draws() {
 fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
     use servo::vision::goal_normal::GoalNormalMode;
     use servo::vision::{Pipeline, VisionParams};
-    use servo::world::{Frame, Sensor};
+    use servo::world::{Frame, Sensor, SyntheticTracker};
     let scene = common::shipped("paper-fig4.toml")
         .with("[noise]\ndrift_sigma = 0.0\npixel_sigma = 0.5")
         .unwrap();
@@ -1600,12 +1613,21 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
             };
             let mut noise = scene.noise();
             noise.seed = trial;
-            let mut sensor = Sensor::new(noise, n);
+            let mut sensor = SyntheticTracker::new(noise, n);
             let goal_px = sensor.goal_image(&world, scene.goal());
             let mut frame = Frame::with_features(n);
-            let mut pipeline = Pipeline::new(params, *scene.camera(), scene.planes(), scene.goal());
+            let mut pipeline = Pipeline::new(
+                params,
+                *scene.believed_camera(),
+                scene.planes(),
+                scene.goal(),
+            );
             sensor.measure(&world, &start, &mut frame);
-            if pipeline.update(&frame, &goal_px, dt).estimate().is_err() {
+            if pipeline
+                .update(&frame.measured, &goal_px, dt)
+                .estimate()
+                .is_err()
+            {
                 continue;
             }
             // The comparison is over the trials whose first step taught plane k's normal.
@@ -1628,10 +1650,10 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                 sensor.measure(&world, &pose, &mut frame);
                 for f in 0..n {
                     if !scene.planes()[k].features.contains(&f) {
-                        frame.measured_px[f] = None;
+                        frame.measured.px[f] = None;
                     }
                 }
-                let step = pipeline.update(&frame, &goal_px, dt);
+                let step = pipeline.update(&frame.measured, &goal_px, dt);
                 let Some(h) = step.planes().homography(k).copied() else {
                     continue;
                 };
@@ -1641,13 +1663,13 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                 let range = scene.planes()[k].features.clone();
                 let cur: Vec<_> = range
                     .clone()
-                    .filter_map(|f| frame.measured_px[f])
-                    .map(|p| scene.camera().to_normalized(&p))
+                    .filter_map(|f| frame.measured.px[f])
+                    .map(|p| scene.believed_camera().to_normalized(&p))
                     .collect();
                 let goal: Vec<_> = range
-                    .filter(|&f| frame.measured_px[f].is_some())
+                    .filter(|&f| frame.measured.px[f].is_some())
                     .filter_map(|f| goal_px[f])
-                    .map(|p| scene.camera().to_normalized(&p))
+                    .map(|p| scene.believed_camera().to_normalized(&p))
                     .collect();
                 let visible = decompose(&h).visible(&cur, &goal);
                 let mut it = visible.iter();

@@ -6,7 +6,7 @@ use crate::common;
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, Status, StepRecord};
 use servo::vision::Pipeline;
-use servo::world::{Frame, Sensor};
+use servo::world::{Frame, Sensor, SyntheticTracker};
 
 /// Plane A's weight and the camera's signed distance to A's plane, step by step.
 struct Trace {
@@ -94,7 +94,7 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
     );
     let scene = common::parse(&text);
     let world = scene.world();
-    let mut sensor = Sensor::new(
+    let mut sensor = SyntheticTracker::new(
         servo::scene::Noise {
             pixel_sigma: 0.0,
             drift_sigma: 0.0,
@@ -107,7 +107,7 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
     let start = scene.goal() * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
     let mut pipeline = Pipeline::new(
         scene.vision(),
-        *scene.camera(),
+        *scene.believed_camera(),
         scene.planes(),
         scene.goal(),
     );
@@ -126,10 +126,10 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
         for f in features.clone() {
             if frame.true_px[f].is_some_and(|p| p.x < edge) {
                 frame.true_px[f] = None;
-                frame.measured_px[f] = None;
+                frame.measured.px[f] = None;
             }
         }
-        let step = pipeline.update(&frame, &goal_px, scene.control().dt);
+        let step = pipeline.update(&frame.measured, &goal_px, scene.control().dt);
         step.estimate().unwrap();
         lambdas.push(step.planes().row(b).lambda);
     }
@@ -223,7 +223,7 @@ fn view() -> View {
         .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0")
         .unwrap();
     let world = scene.world();
-    let mut sensor = Sensor::new(scene.noise(), world.features().len());
+    let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
     let goal_px = sensor.goal_image(&world, scene.goal());
     let mut frame = Frame::with_features(world.features().len());
     let pose = scene.goal()
@@ -264,19 +264,19 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
     let scramble = |frame: &mut Frame, plane: usize| {
         for (k, f) in scene.planes()[plane].features.clone().enumerate() {
             let (r, a) = (10.0 + (k * 7 % 21) as f64, 2.4 * k as f64);
-            if let Some(px) = &mut frame.measured_px[f] {
+            if let Some(px) = &mut frame.measured.px[f] {
                 *px += nalgebra::Vector2::new(r * a.cos(), r * a.sin());
             }
         }
     };
     let mut pipeline = Pipeline::new(
         scene.vision(),
-        *scene.camera(),
+        *scene.believed_camera(),
         scene.planes(),
         scene.goal(),
     );
     let before = {
-        let step = pipeline.update(&frame, &goal_px, dt);
+        let step = pipeline.update(&frame.measured, &goal_px, dt);
         step.estimate().unwrap();
         step.planes().row(0).lambda
     };
@@ -285,7 +285,7 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
     let mut previous = before;
     // 0.25 x 0.8^n falls below the 1% cut in 15 steps (the low-pass: 0.2 s at 40 ms).
     for step in 0..15 {
-        let update = pipeline.update(&frame, &goal_px, dt);
+        let update = pipeline.update(&frame.measured, &goal_px, dt);
         let (planes, est) = (update.planes(), update.estimate().unwrap());
         let lambda = planes.row(0).lambda;
         assert!(planes.row(0).product() < 0.05, "{:?}", planes.row(0));
@@ -309,7 +309,7 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
         scramble(&mut frame, plane);
     }
     let err = pipeline
-        .update(&frame, &goal_px, dt)
+        .update(&frame.measured, &goal_px, dt)
         .estimate()
         .unwrap_err();
     assert_eq!(err, VisionError::Rejected);
@@ -393,19 +393,19 @@ fn an_invalid_fit_leaves_the_fused_homography_at_once() {
     let dt = scene.control().dt;
     let mut pipeline = Pipeline::new(
         scene.vision(),
-        *scene.camera(),
+        *scene.believed_camera(),
         scene.planes(),
         scene.goal(),
     );
-    let step = pipeline.update(&frame, &goal_px, dt);
+    let step = pipeline.update(&frame.measured, &goal_px, dt);
     step.estimate().unwrap();
     assert!(step.planes().row(0).lambda > 0.2 && !step.planes().left_at_once(0));
     for (k, f) in scene.planes()[0].features.clone().enumerate() {
-        if let Some(px) = &mut frame.measured_px[f] {
+        if let Some(px) = &mut frame.measured.px[f] {
             *px = servo::geometry::Pixel::new(100.0 + 10.0 * k as f64, 200.0 + 3.0 * k as f64);
         }
     }
-    let step = pipeline.update(&frame, &goal_px, dt);
+    let step = pipeline.update(&frame.measured, &goal_px, dt);
     step.estimate().unwrap();
     let planes = step.planes();
     assert!(planes.homography(0).is_none());
@@ -413,7 +413,7 @@ fn an_invalid_fit_leaves_the_fused_homography_at_once() {
     assert!(planes.left_at_once(0));
     let shares: f64 = (1..4).map(|i| planes.row(i).lambda).sum();
     assert!((shares - 1.0).abs() < 1e-12, "{shares}");
-    let step = pipeline.update(&frame, &goal_px, dt);
+    let step = pipeline.update(&frame.measured, &goal_px, dt);
     step.estimate().unwrap();
     assert!(
         !step.planes().left_at_once(0),

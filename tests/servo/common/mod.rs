@@ -84,8 +84,8 @@ pub fn observation<'a>(
 ) -> servo::control::Observation<'a> {
     servo::control::Observation {
         step: 0,
-        camera: scene.camera(),
-        frame,
+        camera: scene.believed_camera(),
+        measured: &frame.measured,
         goal_px,
         truth: law.is_oracle().then_some(servo::control::Truth {
             pose: scene.start(),
