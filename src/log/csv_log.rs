@@ -11,6 +11,7 @@
 //! formatting made the writer slower than the loop it logs (the MCAP keeps the exact values).
 
 use super::row_block::{micro_text, Piece, RowBlock};
+use super::run_writer::{RunEnd, RunWriter};
 use crate::control::TwistSource;
 use crate::geometry::Pixel;
 use crate::sim::StepRecord;
@@ -120,7 +121,7 @@ impl CsvLog {
         })
     }
 
-    pub fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
+    fn write_step(&mut self, rec: &StepRecord) -> io::Result<()> {
         self.step_row(rec)?;
         self.feature_rows(rec)?;
         self.weight_rows(rec)
@@ -228,9 +229,15 @@ impl CsvLog {
         }
         Ok(())
     }
+}
+
+impl RunWriter for CsvLog {
+    fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
+        self.write_step(rec)
+    }
 
     /// Flushes and closes the three files.
-    pub fn finish(mut self) -> io::Result<()> {
+    fn finish(mut self: Box<Self>, _end: &RunEnd) -> io::Result<()> {
         self.steps.flush()?;
         self.features.flush()?;
         self.weights.flush()?;

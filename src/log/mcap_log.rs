@@ -19,6 +19,7 @@
 //! "Every step" means every logged step ([`LogOptions::log_every`]); the cadences of `/scene`,
 //! `/camera/goal`, `/camera/trails` and `/camera_path` count logged steps.
 
+use super::run_writer::{RunEnd, RunWriter};
 use super::{protobuf, Compression, LogOptions};
 use crate::geometry::{Intrinsics, Pose};
 use crate::scene::Scene;
@@ -356,7 +357,7 @@ impl McapLog {
         })
     }
 
-    pub fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
+    fn write_step(&mut self, rec: &StepRecord) -> io::Result<()> {
         let t = rec.t;
         let ts = Some(stamp(t));
         let ns = stamp(t).total_nanos();
@@ -543,7 +544,7 @@ impl McapLog {
     }
 
     /// Logs how the run ended (or any other event) on `/events`.
-    pub fn event(&mut self, level: log::Level, message: &str) -> io::Result<()> {
+    fn event(&mut self, level: log::Level, message: &str) -> io::Result<()> {
         let msg = Log {
             timestamp: Some(stamp(self.last_t)),
             level: level as i32,
@@ -558,7 +559,7 @@ impl McapLog {
     /// Draws the reconstructed planes (section 5) on `/scene` in the goal camera frame: each
     /// plane's goal-image features back-projected onto its estimated plane (white), beside the
     /// true feature points. They coincide up to the one unknown scale of `desired_depth`.
-    pub fn reconstruction(
+    fn reconstruction(
         &mut self,
         scene: &Scene,
         planes: &[crate::control::PlaneReconstruction],
@@ -617,7 +618,7 @@ impl McapLog {
     }
 
     /// Writes the final path and closes the file (summary and indexes).
-    pub fn finish(mut self) -> io::Result<()> {
+    fn close(mut self) -> io::Result<()> {
         let ns = stamp(self.last_t).total_nanos();
         if self.records > 0 && self.last_image != Some(self.last_step) {
             let (step, pose) = (self.last_step, self.last_pose);
@@ -818,5 +819,19 @@ fn static_scene(scene: &Scene) -> SceneUpdate {
     SceneUpdate {
         deletions: vec![],
         entities,
+    }
+}
+
+impl RunWriter for McapLog {
+    fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
+        self.write_step(rec)
+    }
+
+    /// The reconstructed planes on `/scene`, how the run ended on `/events`, then the final
+    /// path and the file's summary and indexes.
+    fn finish(mut self: Box<Self>, end: &RunEnd) -> io::Result<()> {
+        self.reconstruction(end.scene, end.reconstruction)?;
+        self.event(end.level, end.message)?;
+        self.close()
     }
 }

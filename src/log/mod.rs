@@ -9,6 +9,7 @@ mod output;
 mod protobuf;
 mod provenance;
 mod row_block;
+pub mod run_writer;
 mod summary;
 mod writer;
 

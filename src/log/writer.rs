@@ -4,7 +4,8 @@
 //! batches are a fixed pool made at the start: a loop faster than its writer waits for one to
 //! come back rather than buffering the run.
 
-use super::{CsvLog, LogOptions, McapLog};
+use super::run_writer::{run_writers, RunEnd, RunWriter};
+use super::LogOptions;
 use crate::control::{PlaneReconstruction, TwistSource};
 use crate::geometry::Pixel;
 use crate::geometry::{Pose, Twist};
@@ -170,8 +171,7 @@ impl RunLog {
         law: &str,
         options: &LogOptions,
     ) -> io::Result<Self> {
-        let csv = CsvLog::create(dir, scene)?;
-        let mcap = McapLog::create(&dir.join("run.mcap"), scene, law, options)?;
+        let writers = run_writers(dir, scene, law, options)?;
         let (to_writer, input) = mpsc::sync_channel(POOL);
         let (recycle, recycled) = mpsc::channel();
         for _ in 1..POOL {
@@ -182,7 +182,7 @@ impl RunLog {
             .name("servo-log".into())
             .spawn(move || {
                 // Every error of the writer names the folder it was writing.
-                write(csv, mcap, input, recycle).map_err(|e| {
+                write(writers, input, recycle).map_err(|e| {
                     io::Error::new(
                         e.kind(),
                         format!("cannot write the logs in {}: {e}", folder.display()),
@@ -282,13 +282,12 @@ impl Drop for RunLog {
     }
 }
 
-/// The writer thread: every step in order, then the end of the run. Each batch goes back to
-/// the loop once written. A queue closed without [`Message::Finish`] is a run given up (its
-/// folder is removed): nothing more is written. (One thread for both files: a thread each was
-/// slower on 2 cores, as three busy threads then share them.)
+/// The writer thread: every step in order to every format, then the end of the run. Each
+/// batch goes back to the loop once written. A queue closed without [`Message::Finish`] is a
+/// run given up (its folder is removed): nothing more is written. One thread serves every
+/// format (docs/performance.md, "The log thread").
 fn write(
-    mut csv: CsvLog,
-    mut mcap: McapLog,
+    mut writers: Vec<Box<dyn RunWriter>>,
     input: Receiver<Message>,
     recycle: Sender<Box<Batch>>,
 ) -> io::Result<()> {
@@ -297,17 +296,24 @@ fn write(
             Message::Steps(batch) => {
                 for snapshot in &batch.steps[..batch.len] {
                     let rec = snapshot.record();
-                    csv.record(&rec)?;
-                    mcap.record(&rec)?;
+                    for w in &mut writers {
+                        w.record(&rec)?;
+                    }
                 }
                 // The loop may have finished already; then the buffers are simply dropped.
                 let _ = recycle.send(batch);
             }
             Message::Finish(end) => {
-                csv.finish()?;
-                mcap.reconstruction(&end.scene, &end.reconstruction)?;
-                mcap.event(end.level, &end.message)?;
-                return mcap.finish();
+                let end = RunEnd {
+                    scene: &end.scene,
+                    reconstruction: &end.reconstruction,
+                    level: end.level,
+                    message: &end.message,
+                };
+                for w in writers {
+                    w.finish(&end)?;
+                }
+                return Ok(());
             }
         }
     }
