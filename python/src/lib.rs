@@ -887,7 +887,10 @@ fn batch<'py>(
         progress: false,
     };
     let outcome = detached(py, &interrupt, |flag| {
-        batches::run_batch(s, &opts, Some(flag))
+        batches::run_batch(s, &opts, Some(flag)).map_err(|e| match e {
+            batches::BatchError::Io(e) => e,
+            refused => std::io::Error::other(refused.to_string()),
+        })
     })
     .map_err(|e| PyOSError::new_err(e.to_string()))?;
     if interrupt.load(Ordering::Relaxed) {

@@ -1,6 +1,7 @@
 //! `batch.lock`: one servo process at a time writes a batch folder. The lock holds the pid of
 //! its owner; a lock whose process is gone (a kill) is taken over.
 
+use super::BatchError;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -27,16 +28,18 @@ fn alive(pid: u32) -> bool {
     Path::new("/proc").join(pid.to_string()).exists()
 }
 
+/// The refusal of a batch folder `dir` another live servo (`pid`) is writing.
+pub(super) fn busy(pid: u32, dir: &Path) -> BatchError {
+    BatchError::Refused(format!(
+        "another servo (pid {pid}) is writing {}: wait for it, or stop it first",
+        dir.display()
+    ))
+}
+
 impl BatchLock {
     /// Takes the lock of the batch folder `dir`: refused while another live servo holds it.
-    pub fn acquire(dir: &Path) -> std::io::Result<Self> {
+    pub fn acquire(dir: &Path) -> Result<Self, BatchError> {
         let path = dir.join(LOCK);
-        let busy = |pid: u32| {
-            std::io::Error::other(format!(
-                "another servo (pid {pid}) is writing {}: wait for it, or stop it first",
-                dir.display()
-            ))
-        };
         for _ in 0..2 {
             match std::fs::OpenOptions::new()
                 .write(true)
@@ -49,20 +52,20 @@ impl BatchLock {
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     if let Some(pid) = holder(dir) {
-                        return Err(busy(pid));
+                        return Err(busy(pid, dir));
                     }
                     // Left by a killed servo (never a link: only removed, not followed).
                     std::fs::remove_file(&path)?;
                 }
                 Err(e) => {
-                    return Err(std::io::Error::new(
+                    return Err(BatchError::Io(std::io::Error::new(
                         e.kind(),
                         format!("cannot create {}: {e}", path.display()),
-                    ))
+                    )))
                 }
             }
         }
-        Err(std::io::Error::other(format!(
+        Err(BatchError::Refused(format!(
             "cannot take the lock {}: another servo keeps creating it",
             path.display()
         )))

@@ -5,11 +5,13 @@
 //! noise, so its result depends on `(S, i)` only: not on `--jobs`, nor on the sharding.
 
 mod check;
+mod error;
 mod lock;
 mod merge;
 mod table;
 
 pub use check::{check, CheckError, CheckReport};
+pub use error::BatchError;
 pub use merge::{merge, MergeError};
 pub use table::{
     aggregate, read_runs, runs_header, write_tables, AggregateRow, LawName, RunRow, RunStatus,
@@ -400,7 +402,7 @@ pub fn run_batch(
     scene: &Scene,
     opts: &BatchOptions,
     interrupt: Option<&AtomicBool>,
-) -> std::io::Result<BatchOutcome> {
+) -> Result<BatchOutcome, BatchError> {
     use rayon::prelude::*;
     let (k, m) = opts.shard;
     let mut state = BatchState {
@@ -423,10 +425,7 @@ pub fn run_batch(
     let resuming = opts.resume && std::fs::symlink_metadata(&opts.out).is_ok();
     // A batch folder another live servo is writing is neither replaced nor resumed.
     if let Some(pid) = lock::holder(&opts.out) {
-        return Err(std::io::Error::other(format!(
-            "another servo (pid {pid}) is writing {}: wait for it, or stop it first",
-            opts.out.display()
-        )));
+        return Err(lock::busy(pid, &opts.out));
     }
     let dir = if resuming {
         OutputDir::in_place(&opts.out, Kind::Batch)?
@@ -441,7 +440,7 @@ pub fn run_batch(
             std::io::Error::other(format!("cannot resume {}: {e}", opts.out.display()))
         })?;
         if let Some((field, was, now)) = old.provenance.mismatch(&state.provenance) {
-            return Err(std::io::Error::other(format!(
+            return Err(BatchError::Refused(format!(
                 "{} was run with another {field} ({was}; now {now}): a resumed batch must be run \
                  on the same scene file by the same servo; start a new batch instead",
                 opts.out.display()
@@ -450,7 +449,7 @@ pub fn run_batch(
         if (old.runs, old.seed, &old.laws, &old.shard)
             != (state.runs, state.seed, &state.laws, &state.shard)
         {
-            return Err(std::io::Error::other(format!(
+            return Err(BatchError::Refused(format!(
                 "{} holds another batch ({} runs, seed {}, laws {}, shard {}): resume with the same options",
                 opts.out.display(),
                 old.runs,
@@ -548,7 +547,7 @@ pub fn run_batch(
         .into_inner()
         .unwrap_or_else(|e| e.into_inner())
     {
-        return Err(e);
+        return Err(e.into());
     }
     let mut rows = done;
     rows.extend(fresh);

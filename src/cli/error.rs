@@ -1,5 +1,6 @@
 //! Why a command failed, and the one table of exit statuses (the README's "Exit status").
 
+use servo::batch::BatchError;
 use servo::scene::SceneError;
 use std::fmt;
 use std::io;
@@ -17,7 +18,9 @@ pub enum CliError {
     /// Reading or writing: a missing input or an output folder that exists or is not servo's
     /// (nothing was done), or a failure during the work.
     Io(io::Error),
-    /// The folders to merge are not the shards of one batch, or a baseline is malformed.
+    /// The folders to merge are not the shards of one batch, a baseline is malformed, or a
+    /// batch folder cannot be used as asked (another servo writes it, a resumed batch is not
+    /// the one in it).
     Refused(String),
     /// The work failed for another reason (a figure that cannot be drawn).
     Failed(String),
@@ -37,7 +40,7 @@ impl CliError {
 
 /// The status of an I/O error: 2 for what the command was given (a missing input path, an
 /// output folder that exists or is not servo's, a path naming no folder), 1 otherwise.
-pub fn io_exit_code(e: &io::Error) -> ExitCode {
+fn io_exit_code(e: &io::Error) -> ExitCode {
     use io::ErrorKind::{AlreadyExists, InvalidInput, NotFound};
     match e.kind() {
         AlreadyExists | InvalidInput | NotFound => ExitCode::from(2),
@@ -66,6 +69,15 @@ impl fmt::Display for CliError {
 impl From<io::Error> for CliError {
     fn from(e: io::Error) -> Self {
         CliError::Io(e)
+    }
+}
+
+impl From<BatchError> for CliError {
+    fn from(e: BatchError) -> Self {
+        match e {
+            BatchError::Refused(why) => CliError::Refused(why),
+            BatchError::Io(e) => CliError::Io(e),
+        }
     }
 }
 

@@ -9,7 +9,7 @@ pub use args::Cli;
 pub use error::CliError;
 
 use args::{BatchArgs, BenchArgs, CheckArgs, Command, EstimateArgs, MergeArgs, PlotArgs, RunArgs};
-use error::{io_exit_code, INTERRUPTED, REGRESSED};
+use error::{INTERRUPTED, REGRESSED};
 use servo::batch::{self, BatchLaw, BatchOptions};
 use servo::control::LawKind;
 use servo::experiment::{self, RunOptions};
@@ -160,8 +160,10 @@ fn run_laws(a: RunArgs) -> Result<ExitCode, CliError> {
             // One law's failure does not stop the others: it is reported, and the status is
             // the last failure's.
             Err(e) => {
-                code = io_exit_code(&e);
-                report(&CliError::Usage(format!("{}: {e}", l.name())));
+                let failed =
+                    CliError::Io(std::io::Error::new(e.kind(), format!("{}: {e}", l.name())));
+                code = failed.exit_code();
+                report(&failed);
             }
         }
         if INTERRUPT.load(Ordering::SeqCst) {

@@ -579,7 +579,7 @@ fn merge_and_resume_refuse_what_is_not_one_batch() {
         "--quiet",
         "--resume",
     ]);
-    assert_ne!(code, 0);
+    assert_eq!(code, 2, "a refused resume is exit 2: {err}");
     assert!(err.contains("scene_sha256"), "{err}");
 }
 
@@ -700,4 +700,45 @@ fn a_law_made_outside_the_crate_runs_in_a_batch_beside_built_in_ones() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("unknown law \"outside-oracle\""), "{err}");
+}
+
+/// A batch folder another live servo holds (its lock names a live process) is refused, with
+/// exit 2 and the holder named, whether resumed or replaced; the folder is left as it was.
+#[test]
+fn a_batch_folder_another_servo_holds_is_refused_with_exit_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scene = root.join("configs/planar.toml");
+    let out = tmp.path().join("b");
+    let args = |extra: &str| {
+        let mut a = vec![
+            "batch".to_string(),
+            scene.to_string_lossy().into_owned(),
+            "--runs".into(),
+            "2".into(),
+            "--out".into(),
+            out.to_string_lossy().into_owned(),
+            "--quiet".into(),
+        ];
+        a.push(extra.into());
+        a
+    };
+    let run = |a: &[String]| servo(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(run(&args("--force")).0, 0);
+    let before = std::fs::read(out.join("runs.csv")).unwrap();
+    // This test's own process: alive, and not the servo that reads the lock.
+    std::fs::write(out.join("batch.lock"), format!("{}\n", std::process::id())).unwrap();
+    for extra in ["--resume", "--force"] {
+        let (code, err) = run(&args(extra));
+        assert_eq!(code, 2, "{extra}: {err}");
+        assert!(
+            err.contains(&format!("another servo (pid {})", std::process::id())),
+            "{extra}: {err}"
+        );
+        assert_eq!(
+            std::fs::read(out.join("runs.csv")).unwrap(),
+            before,
+            "{extra}"
+        );
+    }
 }
