@@ -133,8 +133,8 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
         Pipeline::with_estimator(
             params(estimator),
             s.believed,
-            &s.planes,
-            &s.goal,
+            s.plane_labels(),
+            s.taught().goal_normals,
             estimator,
             choice,
         )

@@ -22,7 +22,7 @@ pub struct TrueCamera(Intrinsics);
 /// # let scene = servo::scene::Scene::load(std::path::Path::new("configs/paper-fig4.toml")).unwrap();
 /// // The vision pipeline takes the believed camera; the true one is refused.
 /// let pipeline = servo::vision::Pipeline::new(
-///     scene.vision(), *scene.true_camera(), scene.planes(), scene.goal());
+///     scene.vision(), *scene.true_camera(), scene.plane_labels(), None);
 /// ```
 ///
 /// while the believed one is taken:
@@ -30,7 +30,7 @@ pub struct TrueCamera(Intrinsics);
 /// ```
 /// # let scene = servo::scene::Scene::load(std::path::Path::new("configs/paper-fig4.toml")).unwrap();
 /// let pipeline = servo::vision::Pipeline::new(
-///     scene.vision(), *scene.believed_camera(), scene.planes(), scene.goal());
+///     scene.vision(), *scene.believed_camera(), scene.plane_labels(), None);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BelievedCamera(Intrinsics);
@@ -87,6 +87,39 @@ impl Plane {
             n_w.dot(&world_from_camera.translation.vector) - self.polygon.offset(),
         )
     }
+}
+
+/// What a law knows of a plane without the truth: its name and which features the tracker
+/// assigns to it (the image's segmentation into planes), not where the plane is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlaneLabel {
+    /// The plane's name.
+    pub name: String,
+    /// Indices of its features in the scene's feature list.
+    pub features: std::ops::Range<usize>,
+}
+
+impl PlaneLabel {
+    /// The plane of each of the `labels`' features, by feature index.
+    pub fn feature_planes(labels: &[PlaneLabel]) -> Vec<usize> {
+        let n = labels.last().map_or(0, |l| l.features.end);
+        let mut plane = vec![0; n];
+        for (i, l) in labels.iter().enumerate() {
+            plane[l.features.clone()].fill(i);
+        }
+        plane
+    }
+}
+
+/// The truth a run's options hand to its law, each only when an option asks for it (a law
+/// sees nothing else of the truth, unless it is an oracle). Derived from the goal pose.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Taught<'a> {
+    /// Every plane's unit normal in the goal camera frame (`[vision] goal_normal = "truth"`).
+    pub goal_normals: Option<&'a [Vector3<f64>]>,
+    /// Every feature's depth in the goal camera frame, metres (`[control] ibvs_depth =
+    /// "goal-truth"`).
+    pub goal_depths: Option<&'a [f64]>,
 }
 
 /// A 3D feature point (world frame) on one plane.

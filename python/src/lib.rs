@@ -807,7 +807,10 @@ fn batch_law(item: &Bound<'_, PyAny>, interrupt: &Arc<AtomicBool>) -> PyResult<B
                     law,
                     oracle,
                     dt: setup.control.dt,
-                    plane_of: setup.features.iter().map(|f| f.plane as i64).collect(),
+                    plane_of: servo::model::PlaneLabel::feature_planes(setup.planes)
+                        .into_iter()
+                        .map(|p| p as i64)
+                        .collect(),
                     interrupt: interrupt.clone(),
                 }) as Box<dyn Controller>,
                 Err(e) => Box::new(Failing(ControlError::Failed(traceback_text(py, &e)))),
@@ -937,7 +940,12 @@ impl Vision {
                 .map_err(|e| PyValueError::new_err(e.to_string()))?;
         }
         Ok(Vision {
-            pipeline: Pipeline::new(params, *s.believed_camera(), s.planes(), s.goal()),
+            pipeline: Pipeline::new(
+                params,
+                *s.believed_camera(),
+                s.plane_labels(),
+                s.taught().goal_normals,
+            ),
             planes: s.planes().iter().map(|p| p.name.clone()).collect(),
             dt: s.control().dt,
         })

@@ -6,6 +6,7 @@ use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Diagnostics, Lost, Observation, Stage};
 use crate::geometry::{Normalized, Pixel, Twist};
+use crate::model::PlaneLabel;
 use crate::vision::{
     Estimate, EstimatorKind, GoalPlanes, ObserveStage, Pipeline, PlaneChoice, PlaneSet, Scale,
     VisionParams,
@@ -118,18 +119,18 @@ impl HomographyEstimator {
                 params,
                 setup.camera,
                 setup.planes,
-                &setup.goal,
+                setup.taught.goal_normals,
                 kind,
                 choice,
             ),
             scale: Scale::new(
                 setup.planes.len(),
-                setup.features.len(),
+                setup.planes.iter().map(|p| p.features.len()).sum(),
                 c.desired_depth,
                 c.fixed_scale,
             ),
             dt: c.dt,
-            feature_plane: setup.features.iter().map(|f| f.plane).collect(),
+            feature_plane: PlaneLabel::feature_planes(setup.planes),
             plane_names: setup.planes.iter().map(|p| p.name.clone()).collect(),
         }
     }

@@ -15,6 +15,7 @@ use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Controller, Diagnostics, HomographyEstimator, Lost, Observation};
 use crate::geometry::{point_interaction, Twist};
+use crate::model::PlaneLabel;
 use crate::vision::GoalPlanes;
 use nalgebra::{Matrix6, Vector3, Vector6};
 
@@ -54,20 +55,15 @@ struct GoalDepths {
 impl Ibvs {
     /// `estimator` must fix its scale (`HomographyEstimator::fixed`) for `estimated` depths.
     pub fn new(estimator: HomographyEstimator, setup: &Setup) -> Self {
-        let goal_from_world = setup.goal.inverse();
         Self {
             estimator,
             gain: setup.control.gain,
             depths: GoalDepths {
                 mode: setup.control.ibvs_depth,
                 desired_depth: setup.control.desired_depth,
-                goal_truth: setup
-                    .features
-                    .iter()
-                    .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)
-                    .collect(),
+                goal_truth: setup.taught.goal_depths.unwrap_or_default().to_vec(),
             },
-            feature_plane: setup.features.iter().map(|f| f.plane).collect(),
+            feature_plane: PlaneLabel::feature_planes(setup.planes),
         }
     }
 }

@@ -20,7 +20,7 @@ pub use two_half_d::TwoHalfD;
 pub use virtual_parallax::VirtualParallax;
 
 use crate::geometry::{Pixel, Pose, Twist};
-use crate::model::{BelievedCamera, Feature, Plane};
+use crate::model::{BelievedCamera, PlaneLabel, Taught};
 use crate::vision::{EstimatorKind, Rule, VisionParams, WeightRow};
 use crate::world::Measurement;
 
@@ -130,23 +130,42 @@ pub struct Truth<'a> {
     pub goal: &'a Pose,
 }
 
-/// What a law is built from: the scene model (camera, goal, planes, features) and the run's
-/// `[control]` and `[vision]` parameters ([`crate::scene::Scene::setup`] gives a scene's).
+/// What a law is built from: what it believes of the scene (the camera, the planes' names and
+/// features) and the run's `[control]` and `[vision]` parameters, with the truth the options
+/// teach it ([`Taught`]); never the scene's true geometry ([`crate::scene::Scene::setup`]
+/// gives a scene's). A law cannot read the goal pose or the features' positions from it:
+///
+/// ```compile_fail
+/// fn peek(setup: &servo::control::Setup) -> servo::geometry::Pose {
+///     setup.goal // no such field
+/// }
+/// ```
+///
+/// ```compile_fail
+/// fn peek(setup: &servo::control::Setup) -> nalgebra::Vector3<f64> {
+///     setup.planes[0].polygon.normal() // a label has no geometry
+/// }
+/// ```
+///
+/// while what it believes is there:
+///
+/// ```
+/// fn features(setup: &servo::control::Setup) -> usize {
+///     setup.planes.iter().map(|p| p.features.len()).sum::<usize>() + setup.camera.width as usize
+/// }
+/// ```
 #[derive(Debug, Clone, Copy)]
 pub struct Setup<'a> {
     /// The camera the laws believe in.
     pub camera: BelievedCamera,
-    /// Goal camera pose in the world frame, `wTc*`: read by the oracle laws, and for the
-    /// planes' goal normals under `[vision] goal_normal = "truth"`.
-    pub goal: Pose,
-    /// The scene's planes.
-    pub planes: &'a [Plane],
-    /// All features, plane by plane.
-    pub features: &'a [Feature],
+    /// The planes, by name and features.
+    pub planes: &'a [PlaneLabel],
     /// The `[control]` parameters.
     pub control: &'a ControlParams,
     /// The `[vision]` and `[weights]` parameters.
     pub vision: VisionParams,
+    /// The truth the options hand over (goal normals, goal depths), each only when asked.
+    pub taught: Taught<'a>,
 }
 
 /// The `[control]` table, validated: the law, its gains and the loop's period and limits.

@@ -80,7 +80,7 @@ impl VirtualParallax {
     /// The law on `setup`'s scene.
     pub fn new(setup: &Setup) -> Self {
         let c = &setup.control;
-        let n = setup.features.len();
+        let n: usize = setup.planes.iter().map(|p| p.features.len()).sum();
         Self {
             triplet: c.triplet,
             gain_v: c.gain_v,

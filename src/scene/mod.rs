@@ -12,7 +12,7 @@ pub use spec::SceneSpec;
 
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{exp_se3, Intrinsics, Polygon, Pose, Twist};
-use crate::model::{BelievedCamera, TrueCamera};
+use crate::model::{BelievedCamera, PlaneLabel, Taught, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
 use crate::world::{Sensor, SyntheticTracker, World};
 use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
@@ -79,6 +79,12 @@ pub struct Scene {
     pub(crate) planes: Vec<Plane>,
     /// All features, plane by plane in file order.
     pub(crate) features: Vec<Feature>,
+    /// What the laws know of the planes: names and features.
+    pub(crate) labels: Vec<PlaneLabel>,
+    /// Every plane's normal in the goal frame (taught under `goal_normal = "truth"`).
+    pub(crate) goal_normals: Vec<Vector3<f64>>,
+    /// Every feature's depth in the goal frame (taught under `ibvs_depth = "goal-truth"`).
+    pub(crate) goal_depths: Vec<f64>,
     /// The tracker's noise (`[noise]`).
     pub(crate) noise: Noise,
     /// `[control]`.
@@ -127,6 +133,22 @@ impl Scene {
     /// All features, plane by plane in file order.
     pub fn features(&self) -> &[Feature] {
         &self.features
+    }
+
+    /// What the laws know of the planes: their names and features, not their geometry.
+    pub fn plane_labels(&self) -> &[PlaneLabel] {
+        &self.labels
+    }
+
+    /// The truth this scene's options hand to its laws ([`Taught`]).
+    pub fn taught(&self) -> Taught<'_> {
+        use crate::vision::goal_normal::GoalNormalMode;
+        Taught {
+            goal_normals: (self.vision.goal_normal == GoalNormalMode::Truth)
+                .then_some(&self.goal_normals[..]),
+            goal_depths: (self.control.ibvs_depth == crate::control::IbvsDepth::GoalTruth)
+                .then_some(&self.goal_depths[..]),
+        }
     }
 
     /// The tracker's noise (`[noise]`).
@@ -239,11 +261,10 @@ impl Scene {
     pub fn setup(&self) -> crate::control::Setup<'_> {
         crate::control::Setup {
             camera: self.believed,
-            goal: self.goal,
-            planes: &self.planes,
-            features: &self.features,
+            planes: &self.labels,
             control: &self.control,
             vision: self.vision,
+            taught: self.taught(),
         }
     }
 
@@ -656,12 +677,25 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         around_start: b.around == spec::Around::Start,
         all_planes_visible: b.all_planes_visible,
     };
+    let goal_from_world = goal.inverse();
     let scene = Scene {
         name,
         camera: TrueCamera::new(camera),
         believed: BelievedCamera::new(camera),
         goal,
         start,
+        labels: planes
+            .iter()
+            .map(|p| PlaneLabel {
+                name: p.name.clone(),
+                features: p.features.clone(),
+            })
+            .collect(),
+        goal_normals: planes.iter().map(|p| p.in_camera(&goal).0).collect(),
+        goal_depths: features
+            .iter()
+            .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)
+            .collect(),
         planes,
         features,
         noise,

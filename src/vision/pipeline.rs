@@ -5,8 +5,8 @@ use super::estimator::{Estimate, Estimator, EstimatorKind, VisionError};
 use super::estimators::{make_estimator, PlaneChoice};
 use super::planes::{ObserveStage, PlaneObserver, PlaneSet};
 use super::VisionParams;
-use crate::geometry::{Pixel, Pose};
-use crate::model::{BelievedCamera, Plane};
+use crate::geometry::Pixel;
+use crate::model::{BelievedCamera, PlaneLabel};
 use crate::world::Measurement;
 use nalgebra::Vector3;
 
@@ -58,19 +58,19 @@ impl<'a> Update<'a> {
 
 impl Pipeline {
     /// The pipeline of `planes` seen through `camera` with the estimator of `params`
-    /// (`[vision] estimator`); `goal` is the goal camera's pose, whose view of the planes gives
-    /// their goal normals under `[vision] goal_normal = "truth"`.
+    /// (`[vision] estimator`); `goal_normals` are the planes' normals in the goal frame when
+    /// taught (`[vision] goal_normal = "truth"`, [`Taught`](crate::model::Taught)).
     pub fn new(
         params: VisionParams,
         camera: BelievedCamera,
-        planes: &[Plane],
-        goal: &Pose,
+        planes: &[PlaneLabel],
+        goal_normals: Option<&[Vector3<f64>]>,
     ) -> Self {
         Self::with_estimator(
             params,
             camera,
             planes,
-            goal,
+            goal_normals,
             params.estimator,
             PlaneChoice::Switching {
                 first: None,
@@ -84,12 +84,11 @@ impl Pipeline {
     pub fn with_estimator(
         params: VisionParams,
         camera: BelievedCamera,
-        planes: &[Plane],
-        goal: &Pose,
+        planes: &[PlaneLabel],
+        goal_normals: Option<&[Vector3<f64>]>,
         kind: EstimatorKind,
         choice: PlaneChoice,
     ) -> Self {
-        let given: Vec<Vector3<f64>> = planes.iter().map(|p| p.in_camera(goal).0).collect();
         Self {
             observer: PlaneObserver::new(params, camera, planes),
             estimator: make_estimator(
@@ -97,7 +96,7 @@ impl Pipeline {
                 planes.len(),
                 planes.iter().map(|p| p.features.len()).sum(),
                 params.goal_normal,
-                &given,
+                goal_normals.unwrap_or(&[]),
                 choice,
             ),
             estimate: Estimate::new(planes.len()),

@@ -7,7 +7,7 @@
 use super::homography::{self, Homography, RobustScratch};
 use super::{hull_area, one_sided, VisionParams, WeightRow, MIN_WEIGHT};
 use crate::geometry::{Normalized, Pixel};
-use crate::model::{BelievedCamera, Plane};
+use crate::model::{BelievedCamera, PlaneLabel};
 use crate::world::Measurement;
 
 /// A fit whose scale-free determinant is below this (in magnitude) is invalid: its features
@@ -132,7 +132,7 @@ impl<'a> PlaneSet<'a> {
 
 impl PlaneObserver {
     /// An observer of `planes` seen through `camera`.
-    pub fn new(params: VisionParams, camera: BelievedCamera, planes: &[Plane]) -> Self {
+    pub fn new(params: VisionParams, camera: BelievedCamera, planes: &[PlaneLabel]) -> Self {
         let n: usize = planes.iter().map(|p| p.features.len()).sum();
         Self {
             params,

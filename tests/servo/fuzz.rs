@@ -178,7 +178,7 @@ proptest! {
             frame.measured.px[f] = p.map(|(u, v)| Pixel::new(u, v));
             frame.true_px[f] = frame.measured.px[f];
         }
-        let mut pipeline = Pipeline::new(scene.vision(), *scene.believed_camera(), scene.planes(), scene.goal());
+        let mut pipeline = Pipeline::new(scene.vision(), *scene.believed_camera(), scene.plane_labels(), scene.taught().goal_normals);
         if let Ok(est) = pipeline.update(&frame.measured, &goal, 0.04).estimate() {
             prop_assert!(est.motion.r.iter().all(|v| v.is_finite()));
         }
@@ -221,8 +221,8 @@ fn regression_pipeline_with_absurd_pixels() {
     let mut pipeline = Pipeline::new(
         scene.vision(),
         *scene.believed_camera(),
-        scene.planes(),
-        scene.goal(),
+        scene.plane_labels(),
+        scene.taught().goal_normals,
     );
     match pipeline.update(&frame.measured, &goal, 0.04).estimate() {
         Ok(est) => assert!(est.motion.r.iter().all(|v| v.is_finite())),

@@ -547,8 +547,8 @@ fn fusion_beats_the_best_single_plane_under_noise() {
         let mut pipeline = Pipeline::new(
             scene.vision(),
             *scene.believed_camera(),
-            scene.planes(),
-            scene.goal(),
+            scene.plane_labels(),
+            scene.taught().goal_normals,
         );
         let step = pipeline.update(&frame.measured, &goal_px, scene.control().dt);
         let est = step.estimate().unwrap();
@@ -561,8 +561,8 @@ fn fusion_beats_the_best_single_plane_under_noise() {
         let mut fused = Pipeline::new(
             paper,
             *scene.believed_camera(),
-            scene.planes(),
-            scene.goal(),
+            scene.plane_labels(),
+            scene.taught().goal_normals,
         );
         let plain = fused.update(&frame.measured, &goal_px, scene.control().dt);
         let plain = plain.estimate().unwrap();
@@ -630,8 +630,8 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
         let mut pipeline = Pipeline::new(
             scene.vision(),
             *scene.believed_camera(),
-            scene.planes(),
-            scene.goal(),
+            scene.plane_labels(),
+            scene.taught().goal_normals,
         );
         let tilt = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.004, -0.006, 0.002));
         let mut previous: Option<nalgebra::Isometry3<f64>> = None;
@@ -710,8 +710,8 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
         let mut pipeline = Pipeline::new(
             params,
             *scene.believed_camera(),
-            scene.planes(),
-            scene.goal(),
+            scene.plane_labels(),
+            scene.taught().goal_normals,
         );
         let mut motions = Vec::new();
         for pose in poses {
@@ -787,8 +787,8 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     let mut pipeline = Pipeline::new(
         scene.vision(),
         *scene.believed_camera(),
-        scene.planes(),
-        scene.goal(),
+        scene.plane_labels(),
+        scene.taught().goal_normals,
     );
     let pose = scene.goal()
         * nalgebra::Isometry3::from_parts(
@@ -836,8 +836,8 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
         let mut pipeline = Pipeline::with_estimator(
             scene.vision(),
             *scene.believed_camera(),
-            scene.planes(),
-            scene.goal(),
+            scene.plane_labels(),
+            scene.taught().goal_normals,
             kind,
             PlaneChoice::Pinned(0),
         );
@@ -1616,11 +1616,18 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
             let mut sensor = SyntheticTracker::new(noise, n);
             let goal_px = sensor.goal_image(&world, scene.goal());
             let mut frame = Frame::with_features(n);
+            // The true goal normals, taught under `truth`.
+            let normals: Vec<Vector3<f64>> = scene
+                .planes()
+                .iter()
+                .map(|p| p.in_camera(scene.goal()).0)
+                .collect();
+            let taught = (*mode == GoalNormalMode::Truth).then_some(&normals[..]);
             let mut pipeline = Pipeline::new(
                 params,
                 *scene.believed_camera(),
-                scene.planes(),
-                scene.goal(),
+                scene.plane_labels(),
+                taught,
             );
             sensor.measure(&world, &start, &mut frame);
             if pipeline

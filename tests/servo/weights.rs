@@ -108,8 +108,8 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
     let mut pipeline = Pipeline::new(
         scene.vision(),
         *scene.believed_camera(),
-        scene.planes(),
-        scene.goal(),
+        scene.plane_labels(),
+        scene.taught().goal_normals,
     );
     let b = 1;
     let features = scene.planes()[b].features.clone();
@@ -272,8 +272,8 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
     let mut pipeline = Pipeline::new(
         scene.vision(),
         *scene.believed_camera(),
-        scene.planes(),
-        scene.goal(),
+        scene.plane_labels(),
+        scene.taught().goal_normals,
     );
     let before = {
         let step = pipeline.update(&frame.measured, &goal_px, dt);
@@ -394,8 +394,8 @@ fn an_invalid_fit_leaves_the_fused_homography_at_once() {
     let mut pipeline = Pipeline::new(
         scene.vision(),
         *scene.believed_camera(),
-        scene.planes(),
-        scene.goal(),
+        scene.plane_labels(),
+        scene.taught().goal_normals,
     );
     let step = pipeline.update(&frame.measured, &goal_px, dt);
     step.estimate().unwrap();
