@@ -1,7 +1,25 @@
 //! `servo compare`: a table of the runs of one scene, one row a law.
 
+use crate::log::Metric;
 use std::io;
 use std::path::{Path, PathBuf};
+
+/// The metrics of the comparison, in its column order (after `law`, `status` and `steps`):
+/// named as in a batch's `runs.csv`.
+pub const METRICS: [Metric; 9] = [
+    Metric::ErrT,
+    Metric::ErrRDeg,
+    Metric::MaxPathDeviation,
+    Metric::PathLengthRatio,
+    Metric::MeanImageDeviationPx,
+    Metric::MaxReferenceDeviationPx,
+    Metric::MinBorderDistancePx,
+    Metric::ViewExits,
+    Metric::MaxTwistJump,
+];
+
+/// The number of columns: `law`, `status`, `steps`, then [`METRICS`].
+const COLUMNS: usize = 3 + METRICS.len();
 
 /// One row of the comparison.
 #[derive(Debug, Clone, PartialEq)]
@@ -12,86 +30,51 @@ pub struct Row {
     pub status: String,
     /// Steps of the run.
     pub steps: u64,
-    /// Final translation error, metres.
-    pub err_t: Option<f64>,
-    /// Final rotation error, degrees.
-    pub err_r_deg: Option<f64>,
-    /// Largest distance of the camera centre from the straight path, metres (the path's
-    /// measure: `path_length_ratio` also counts the noise's jitter).
-    pub max_path_deviation: Option<f64>,
-    /// Path length over the straight distance.
-    pub path_length_ratio: Option<f64>,
-    /// Mean over all features of their distance to their straight image lines, pixels.
-    pub image_deviation_px: Option<f64>,
-    /// Largest distance of the reference point from its straight image line, pixels.
-    pub reference_deviation_px: Option<f64>,
-    /// Smallest distance of a measured feature to the image border, pixels.
-    pub min_border_px: Option<f64>,
-    /// Times a feature left the view.
-    pub view_exits: Option<u64>,
-    /// Largest step-to-step change of the twist.
-    pub max_twist_jump: Option<f64>,
+    /// The run's value of each of [`METRICS`], `None` when undefined.
+    pub metrics: [Option<f64>; METRICS.len()],
 }
 
 /// The columns of `compare.csv` and of the printed table.
-pub const HEADER: [&str; 12] = [
-    "law",
-    "status",
-    "steps",
-    "err_t",
-    "err_r_deg",
-    "max_path_deviation",
-    "path_length_ratio",
-    "image_deviation_px",
-    "reference_deviation_px",
-    "min_border_px",
-    "view_exits",
-    "max_twist_jump",
-];
-
-fn cell(v: Option<f64>) -> String {
-    v.map_or_else(|| "-".into(), |x| format!("{x:.4}"))
+pub fn header() -> [&'static str; COLUMNS] {
+    let mut h = ["law", "status", "steps"]
+        .into_iter()
+        .chain(METRICS.map(Metric::name));
+    std::array::from_fn(|_| h.next().expect("one name a column"))
 }
 
 impl Row {
-    /// The row at full precision for `compare.csv` (the shortest text that reads back as the
-    /// same `f64`, as in `summary.json`), empty cells for undefined values.
-    fn csv_cells(&self) -> [String; HEADER.len()] {
-        let full = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
-        [
-            self.law.clone(),
-            self.status.clone(),
-            self.steps.to_string(),
-            full(self.err_t),
-            full(self.err_r_deg),
-            full(self.max_path_deviation),
-            full(self.path_length_ratio),
-            full(self.image_deviation_px),
-            full(self.reference_deviation_px),
-            full(self.min_border_px),
-            self.view_exits.map_or_else(String::new, |x| x.to_string()),
-            full(self.max_twist_jump),
-        ]
+    /// The run's value of `metric` (`None` when undefined or not a column).
+    pub fn get(&self, metric: Metric) -> Option<f64> {
+        let i = METRICS.iter().position(|&m| m == metric)?;
+        self.metrics[i]
     }
 
-    /// The row rounded for reading (the terminal and `compare.md`), `-` for undefined values.
-    fn cells(&self) -> [String; HEADER.len()] {
-        [
+    fn with_metrics(&self, cell: impl Fn(Metric, Option<f64>) -> String) -> [String; COLUMNS] {
+        let mut cells = [
             self.law.clone(),
             self.status.clone(),
             self.steps.to_string(),
-            self.err_t
-                .map_or_else(|| "-".into(), |x| format!("{x:.3e}")),
-            cell(self.err_r_deg),
-            cell(self.max_path_deviation),
-            cell(self.path_length_ratio),
-            cell(self.image_deviation_px),
-            cell(self.reference_deviation_px),
-            cell(self.min_border_px),
-            self.view_exits
-                .map_or_else(|| "-".into(), |x| x.to_string()),
-            cell(self.max_twist_jump),
         ]
+        .into_iter()
+        .chain(METRICS.iter().zip(self.metrics).map(|(&m, v)| cell(m, v)));
+        std::array::from_fn(|_| cells.next().expect("one cell a column"))
+    }
+
+    /// The row at full precision for `compare.csv` (the shortest text that reads back as the
+    /// same `f64`, as in `summary.json`), empty cells for undefined values.
+    fn csv_cells(&self) -> [String; COLUMNS] {
+        self.with_metrics(|_, v| v.map_or_else(String::new, |x| x.to_string()))
+    }
+
+    /// The row rounded for reading (the terminal and `compare.md`), `-` for undefined values:
+    /// the translation error in scientific notation, counts whole.
+    fn cells(&self) -> [String; COLUMNS] {
+        self.with_metrics(|m, v| match v {
+            None => "-".into(),
+            Some(x) if m == Metric::ErrT => format!("{x:.3e}"),
+            Some(x) if m.is_count() => x.to_string(),
+            Some(x) => format!("{x:.4}"),
+        })
     }
 }
 
@@ -111,21 +94,11 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
             continue;
         }
         let s = crate::log::Summary::read(&path)?;
-        let (e, m) = (&s.final_errors, &s.metrics);
-        let defined = |x: f64| x.is_finite().then_some(x);
         rows.push(Row {
             law: s.law.clone(),
             status: s.status.name().to_string(),
             steps: s.steps.into(),
-            err_t: defined(e.translation),
-            err_r_deg: defined(e.rotation_deg),
-            max_path_deviation: defined(m.max_path_deviation),
-            path_length_ratio: defined(m.path_length_ratio),
-            image_deviation_px: defined(m.mean_image_deviation_px),
-            reference_deviation_px: defined(m.max_reference_deviation_px),
-            min_border_px: defined(m.min_border_distance_px),
-            view_exits: Some(m.view_exits),
-            max_twist_jump: defined(m.max_twist_jump),
+            metrics: METRICS.map(|m| m.of(&s)),
         });
     }
     if rows.is_empty() {
@@ -140,13 +113,14 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
 
 /// The table as aligned text (for the terminal).
 pub fn text_table(rows: &[Row]) -> String {
-    let cells: Vec<[String; HEADER.len()]> = rows.iter().map(Row::cells).collect();
-    let widths: Vec<usize> = (0..HEADER.len())
+    let header = header();
+    let cells: Vec<[String; COLUMNS]> = rows.iter().map(Row::cells).collect();
+    let widths: Vec<usize> = (0..COLUMNS)
         .map(|c| {
             cells
                 .iter()
                 .map(|r| r[c].len())
-                .chain([HEADER[c].len()])
+                .chain([header[c].len()])
                 .max()
                 .unwrap_or(0)
         })
@@ -161,7 +135,7 @@ pub fn text_table(rows: &[Row]) -> String {
             .to_string()
             + "\n"
     };
-    let mut out = line(&HEADER.map(String::from));
+    let mut out = line(&header.map(String::from));
     for r in &cells {
         out += &line(r);
     }
@@ -170,14 +144,14 @@ pub fn text_table(rows: &[Row]) -> String {
 
 /// The table in Markdown.
 pub fn markdown(rows: &[Row]) -> String {
-    crate::log::markdown::table(&HEADER, rows.iter().map(Row::cells))
+    crate::log::markdown::table(&header(), rows.iter().map(Row::cells))
 }
 
 /// Writes `compare.csv` (full precision) and `compare.md` (rounded, for reading) into `dir`
 /// (each through a temporary file renamed into place) and returns their paths.
 pub fn write(dir: &Path, rows: &[Row]) -> io::Result<[PathBuf; 2]> {
     let mut csv = csv::Writer::from_writer(Vec::new());
-    csv.write_record(HEADER)?;
+    csv.write_record(header())?;
     for r in rows {
         csv.write_record(r.csv_cells())?;
     }

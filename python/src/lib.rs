@@ -19,7 +19,7 @@ use servo::geometry::{Pixel, Pose, Twist};
 use servo::log::{Compression, LogOptions};
 use servo::model::BelievedCamera;
 use servo::scene::Scene as RustScene;
-use servo::vision::{EstimatorKind, Pipeline};
+use servo::vision::{EstimatorKind, Pipeline, WeightRow};
 use servo::world::Measurement;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -906,7 +906,7 @@ fn batch<'py>(
     for row in batches::aggregate(&outcome.rows) {
         let d = PyDict::new(py);
         d.set_item("law", &row.law)?;
-        for column in &batches::AGGREGATE_HEADER[1..] {
+        for column in &batches::aggregate_header()[1..] {
             d.set_item(*column, row.get(column))?;
         }
         table.append(d)?;
@@ -973,15 +973,13 @@ impl Vision {
                 Some(h) => p.set_item("H", matrix3(py, h.matrix()))?,
                 None => p.set_item("H", py.None())?,
             }
-            p.set_item("lambda", row.lambda)?;
-            p.set_item("w_reproj", row.w_reproj)?;
-            p.set_item("w_det", row.w_det)?;
-            p.set_item("w_area", row.w_area)?;
-            p.set_item("reproj_err", row.reproj_err)?;
-            p.set_item("det", row.det)?;
-            p.set_item("area_rate", row.area_rate)?;
-            p.set_item("points", row.points)?;
-            p.set_item("selected", row.selected)?;
+            // The columns of `weights.csv`, by the one list of them.
+            let [_, numbers @ .., points, selected] = WeightRow::COLUMNS;
+            for (column, value) in numbers.iter().zip(row.numbers()) {
+                p.set_item(*column, value)?;
+            }
+            p.set_item(points, row.points)?;
+            p.set_item(selected, row.selected)?;
             planes.append(p)?;
         }
         out.set_item("planes", planes)?;

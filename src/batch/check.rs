@@ -3,7 +3,7 @@
 //! The baseline is TOML, one table per law, keys named as the columns of `aggregate.csv`,
 //! values a comparison as a string: `convergence_rate = ">= 0.98"`.
 
-use super::table::{aggregate, read_runs, AggregateRow, LawName, RunRow, AGGREGATE_HEADER};
+use super::table::{aggregate, aggregate_header, read_runs, AggregateRow, LawName, RunRow};
 use crate::control::LawKind;
 use crate::log::Summary;
 use std::fmt;
@@ -238,10 +238,10 @@ pub fn check(
             .ok_or_else(|| malformed(format!("{law} must be a table of bounds")))?;
         let row = results.iter().find(|r| &r.law == law);
         for (metric, bound) in bounds {
-            if metric == "law" || !AGGREGATE_HEADER.contains(&metric.as_str()) {
+            if metric == "law" || !aggregate_header().contains(&metric.as_str()) {
                 return Err(malformed(format!(
                     "[{law}] {metric}: unknown metric; expected one of: {}",
-                    AGGREGATE_HEADER[1..].join(", ")
+                    aggregate_header()[1..].join(", ")
                 )));
             }
             let text = bound.as_str().ok_or_else(|| {

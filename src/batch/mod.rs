@@ -14,8 +14,8 @@ pub use check::{check, CheckError, CheckReport};
 pub use error::BatchError;
 pub use merge::{merge, MergeError};
 pub use table::{
-    aggregate, read_runs, runs_header, write_tables, AggregateRow, LawName, RunRow, RunStatus,
-    AGGREGATE_HEADER,
+    aggregate, aggregate_header, read_runs, runs_header, write_tables, AggregateRow, LawName,
+    RunRow, RunStatus,
 };
 
 use crate::control::{make_controller, Controller, LawKind, Setup};

@@ -3,50 +3,10 @@
 
 use crate::control::LawKind;
 use crate::geometry::Pose;
-use crate::log::{write_atomic, Summary};
+use crate::log::{write_atomic, Metric, Summary};
 use crate::sim::Status;
 use std::io;
 use std::path::Path;
-
-/// A metric of `runs.csv` read from a run's summary (`None` when undefined).
-type Metric = fn(&Summary) -> Option<f64>;
-
-/// The metric columns of `runs.csv` (after the start pose, status and steps), each with how
-/// its value comes from the run's summary: one list, so a column's name and its value cannot
-/// drift apart.
-const METRICS: [(&str, Metric); 17] = [
-    ("err_t", |s| finite(s.final_errors.translation)),
-    ("err_r_deg", |s| finite(s.final_errors.rotation_deg)),
-    ("err_px", |s| finite(s.final_errors.image_px)),
-    ("path_length", |s| finite(s.metrics.path_length)),
-    ("straight_distance", |s| finite(s.metrics.straight_distance)),
-    ("path_length_ratio", |s| finite(s.metrics.path_length_ratio)),
-    ("max_path_deviation", |s| {
-        finite(s.metrics.max_path_deviation)
-    }),
-    ("mean_image_deviation_px", |s| {
-        finite(s.metrics.mean_image_deviation_px)
-    }),
-    ("max_image_deviation_px", |s| {
-        finite(s.metrics.max_image_deviation_px)
-    }),
-    ("max_reference_deviation_px", |s| {
-        finite(s.metrics.max_reference_deviation_px)
-    }),
-    ("min_border_distance_px", |s| {
-        finite(s.metrics.min_border_distance_px)
-    }),
-    ("lost_feature_steps", |s| {
-        Some(s.metrics.lost_feature_steps as f64)
-    }),
-    ("out_of_view_feature_steps", |s| {
-        Some(s.metrics.out_of_view_feature_steps as f64)
-    }),
-    ("view_exits", |s| Some(s.metrics.view_exits as f64)),
-    ("max_twist_jump", |s| finite(s.metrics.max_twist_jump)),
-    ("max_twist_jump_v", |s| finite(s.metrics.max_twist_jump_v)),
-    ("max_twist_jump_w", |s| finite(s.metrics.max_twist_jump_w)),
-];
 
 /// The columns of the start pose, `[x, y, z, qw, qx, qy, qz]`.
 const POSE: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
@@ -60,13 +20,13 @@ const RUNS_PREFIX: [&str; 12] = [
 /// a run without a summary, why).
 const REASON: &str = "reason";
 
-/// The columns of `runs.csv`: [`RUNS_PREFIX`], [`METRICS`], then [`REASON`].
+/// The columns of `runs.csv`: [`RUNS_PREFIX`], every [`Metric`], then [`REASON`].
 pub fn runs_header() -> Vec<&'static str> {
     RUNS_PREFIX
         .iter()
-        .chain(METRICS.iter().map(|(name, _)| name))
-        .chain(std::iter::once(&REASON))
         .copied()
+        .chain(Metric::ALL.iter().map(|m| m.name()))
+        .chain(std::iter::once(REASON))
         .collect()
 }
 
@@ -172,14 +132,10 @@ pub struct RunRow {
     pub status: RunStatus,
     /// Steps it ran (rows its `steps.csv` would have).
     pub steps: u64,
-    /// The [`METRICS`] columns, `None` when undefined.
-    pub metrics: [Option<f64>; METRICS.len()],
+    /// Every [`Metric`] by [`Metric::index`], `None` when undefined.
+    pub metrics: [Option<f64>; Metric::ALL.len()],
     /// What ended the run, in words.
     pub reason: String,
-}
-
-fn finite(x: f64) -> Option<f64> {
-    x.is_finite().then_some(x)
 }
 
 fn pose_cells(p: &Pose) -> [f64; 7] {
@@ -197,7 +153,7 @@ impl RunRow {
             start: start.map(pose_cells),
             status: RunStatus::Ended(s.status),
             steps: s.steps as u64,
-            metrics: METRICS.map(|(_, value)| value(s)),
+            metrics: Metric::ALL.map(|m| m.of(s)),
             reason: s.reason.clone(),
         }
     }
@@ -218,7 +174,7 @@ impl RunRow {
             start: start.map(pose_cells),
             status,
             steps: 0,
-            metrics: [None; METRICS.len()],
+            metrics: [None; Metric::ALL.len()],
             reason,
         }
     }
@@ -241,58 +197,114 @@ impl RunRow {
         c
     }
 
-    /// The value of a [`METRICS`] column (`None` when undefined or not a metric).
-    pub fn metric(&self, name: &str) -> Option<f64> {
-        METRICS
-            .iter()
-            .position(|&(m, _)| m == name)
-            .and_then(|i| self.metrics[i])
+    /// The run's value of `metric` (`None` when undefined).
+    pub fn metric(&self, metric: Metric) -> Option<f64> {
+        self.metrics[metric.index()]
     }
 }
 
-/// The columns of `aggregate.csv`: `law`, then one a statistic (the bounds `servo check` reads).
-pub const AGGREGATE_HEADER: [&str; 16] = [
-    "law",
-    "runs",
-    "converged",
-    "convergence_rate",
-    "median_steps",
-    "p95_steps",
-    "median_err_t",
-    "p95_err_t",
-    "median_err_r_deg",
-    "p95_err_r_deg",
-    "median_max_path_deviation",
-    "median_path_length_ratio",
-    "median_image_deviation_px",
-    "median_reference_deviation_px",
-    "view_exits",
-    "max_twist_jump",
+/// A statistic of one law's runs.
+#[derive(Debug, Clone, Copy)]
+enum Stat {
+    /// The number of runs.
+    Runs,
+    /// The number of converged runs.
+    Converged,
+    /// Converged runs over runs.
+    ConvergenceRate,
+    /// The nearest-rank quantile of the converged runs' steps.
+    Steps(f64),
+    /// The nearest-rank quantile of a metric over the runs that have it.
+    Quantile(Metric, f64),
+    /// The sum of a metric over the runs.
+    Sum(Metric),
+    /// The largest value of a metric.
+    Max(Metric),
+}
+
+/// The statistics of `aggregate.csv`, each with its column (the bounds `servo check` reads):
+/// one list, so a column's name and its value cannot drift apart.
+const AGGREGATES: [(&str, Stat); 15] = [
+    ("runs", Stat::Runs),
+    ("converged", Stat::Converged),
+    ("convergence_rate", Stat::ConvergenceRate),
+    ("median_steps", Stat::Steps(0.5)),
+    ("p95_steps", Stat::Steps(0.95)),
+    ("median_err_t", Stat::Quantile(Metric::ErrT, 0.5)),
+    ("p95_err_t", Stat::Quantile(Metric::ErrT, 0.95)),
+    ("median_err_r_deg", Stat::Quantile(Metric::ErrRDeg, 0.5)),
+    ("p95_err_r_deg", Stat::Quantile(Metric::ErrRDeg, 0.95)),
+    (
+        "median_max_path_deviation",
+        Stat::Quantile(Metric::MaxPathDeviation, 0.5),
+    ),
+    (
+        "median_path_length_ratio",
+        Stat::Quantile(Metric::PathLengthRatio, 0.5),
+    ),
+    (
+        "median_image_deviation_px",
+        Stat::Quantile(Metric::MeanImageDeviationPx, 0.5),
+    ),
+    (
+        "median_reference_deviation_px",
+        Stat::Quantile(Metric::MaxReferenceDeviationPx, 0.5),
+    ),
+    ("view_exits", Stat::Sum(Metric::ViewExits)),
+    ("max_twist_jump", Stat::Max(Metric::MaxTwistJump)),
 ];
 
-/// One law's aggregate: the [`AGGREGATE_HEADER`] columns after `law`.
+/// The columns of `aggregate.csv`: `law`, then one a statistic.
+pub fn aggregate_header() -> [&'static str; AGGREGATES.len() + 1] {
+    let mut names = std::iter::once("law").chain(AGGREGATES.iter().map(|&(name, _)| name));
+    std::array::from_fn(|_| names.next().expect("one name a column"))
+}
+
+/// One law's aggregate: the [`aggregate_header`] columns after `law`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AggregateRow {
     /// The law, by name.
     pub law: String,
     /// The values of the columns after `law`, `None` where undefined.
-    pub values: [Option<f64>; AGGREGATE_HEADER.len() - 1],
+    pub values: [Option<f64>; AGGREGATES.len()],
 }
 
 impl AggregateRow {
     /// The value of an aggregate column.
     pub fn get(&self, column: &str) -> Option<f64> {
-        AGGREGATE_HEADER[1..]
+        AGGREGATES
             .iter()
-            .position(|&c| c == column)
+            .position(|&(c, _)| c == column)
             .and_then(|i| self.values[i])
     }
 }
 
-/// Per-law aggregates of run rows, in the order the laws first appear. Steps statistics are
-/// over converged runs; error statistics over every run that has them.
+impl Stat {
+    /// The statistic over one law's runs `rs` (not empty).
+    fn of(self, rs: &[&RunRow]) -> Option<f64> {
+        use crate::stats::percentile;
+        let sorted = |f: &dyn Fn(&RunRow) -> Option<f64>| {
+            crate::stats::sorted(rs.iter().filter_map(|r| f(r)).collect())
+        };
+        let converged = rs.iter().filter(|r| r.status.converged()).count();
+        match self {
+            Stat::Runs => Some(rs.len() as f64),
+            Stat::Converged => Some(converged as f64),
+            Stat::ConvergenceRate => Some(converged as f64 / rs.len() as f64),
+            Stat::Steps(q) => percentile(
+                &sorted(&|r: &RunRow| r.status.converged().then_some(r.steps as f64)),
+                q,
+            ),
+            Stat::Quantile(m, q) => percentile(&sorted(&|r: &RunRow| r.metric(m)), q),
+            Stat::Sum(m) => Some(rs.iter().filter_map(|r| r.metric(m)).sum()),
+            Stat::Max(m) => sorted(&|r: &RunRow| r.metric(m)).last().copied(),
+        }
+    }
+}
+
+/// Per-law aggregates of run rows, by law name. Steps statistics are over converged runs;
+/// error statistics over every run that has them.
 pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
-    use crate::stats::percentile;
     let mut laws: Vec<&str> = Vec::new();
     for r in rows {
         if !laws.contains(&r.law.name()) {
@@ -303,40 +315,9 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
     laws.iter()
         .map(|&law| {
             let rs: Vec<&RunRow> = rows.iter().filter(|r| r.law.name() == law).collect();
-            let sorted = |f: &dyn Fn(&RunRow) -> Option<f64>| {
-                crate::stats::sorted(rs.iter().filter_map(|r| f(r)).collect())
-            };
-            let converged = rs.iter().filter(|r| r.status.converged()).count();
-            let steps = sorted(&|r: &RunRow| r.status.converged().then_some(r.steps as f64));
-            let err_t = sorted(&|r: &RunRow| r.metric("err_t"));
-            let err_r = sorted(&|r: &RunRow| r.metric("err_r_deg"));
-            let deviation = sorted(&|r: &RunRow| r.metric("max_path_deviation"));
-            let ratio = sorted(&|r: &RunRow| r.metric("path_length_ratio"));
-            let image = sorted(&|r: &RunRow| r.metric("mean_image_deviation_px"));
-            let reference = sorted(&|r: &RunRow| r.metric("max_reference_deviation_px"));
-            let exits: f64 = rs.iter().filter_map(|r| r.metric("view_exits")).sum();
-            let jump = sorted(&|r: &RunRow| r.metric("max_twist_jump"))
-                .last()
-                .copied();
             AggregateRow {
                 law: law.to_string(),
-                values: [
-                    Some(rs.len() as f64),
-                    Some(converged as f64),
-                    Some(converged as f64 / rs.len() as f64),
-                    percentile(&steps, 0.5),
-                    percentile(&steps, 0.95),
-                    percentile(&err_t, 0.5),
-                    percentile(&err_t, 0.95),
-                    percentile(&err_r, 0.5),
-                    percentile(&err_r, 0.95),
-                    percentile(&deviation, 0.5),
-                    percentile(&ratio, 0.5),
-                    percentile(&image, 0.5),
-                    percentile(&reference, 0.5),
-                    Some(exits),
-                    jump,
-                ],
+                values: AGGREGATES.map(|(_, stat)| stat.of(&rs)),
             }
         })
         .collect()
@@ -357,7 +338,7 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
     let agg = aggregate(rows);
     let cell = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(AGGREGATE_HEADER)?;
+    w.write_record(aggregate_header())?;
     for a in &agg {
         w.write_record(std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| cell(v))))?;
     }
@@ -379,7 +360,7 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
         )
     };
     let md = crate::log::markdown::table(
-        &AGGREGATE_HEADER,
+        &aggregate_header(),
         agg.iter()
             .map(|a| std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| short(v)))),
     );
@@ -536,9 +517,9 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
             .iter()
             .all(Option::is_some)
             .then(|| pose.map(|p| p.unwrap_or_default()));
-        let mut metrics = [None; METRICS.len()];
-        for (m, (name, _)) in metrics.iter_mut().zip(METRICS) {
-            *m = num(name)?;
+        let mut metrics = [None; Metric::ALL.len()];
+        for (value, m) in metrics.iter_mut().zip(Metric::ALL) {
+            *value = num(m.name())?;
         }
         let law = LawName::parse(cell("law"), known).ok_or_else(|| {
             let others = if known.is_empty() {

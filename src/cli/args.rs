@@ -90,9 +90,8 @@ impl LogArgs {
 pub struct RunArgs {
     /// Scene file (TOML).
     pub scene: PathBuf,
-    /// Law(s) to run instead of the scene's `[control] law`, comma-separated: pbvs-oracle,
-    /// proposed, pbvs, 2.5d, single-plane, ibvs, virtual-parallax.
-    #[arg(long, value_delimiter = ',', value_parser = law)]
+    #[arg(long, value_delimiter = ',', value_parser = law,
+          help = laws_help("Law(s) to run instead of the scene's `[control] law`"))]
     pub law: Vec<LawKind>,
     /// Output folder (default `runs/<scene>/<law>`; with several laws, `DIR/<law>`).
     #[arg(long)]
@@ -143,9 +142,8 @@ pub struct BatchArgs {
     /// Batch seed: run i uses a seed derived from (seed, i) only.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Law(s), comma-separated (default: the scene's): pbvs-oracle, proposed, pbvs, 2.5d,
-    /// single-plane, ibvs, virtual-parallax.
-    #[arg(long, value_delimiter = ',', value_parser = law)]
+    #[arg(long, value_delimiter = ',', value_parser = law,
+          help = laws_help("Law(s) (default: the scene's)"))]
     pub law: Vec<LawKind>,
     /// K/M: run only the K-th of M disjoint slices (K from 1).
     #[arg(long, default_value = "1/1", value_parser = shard)]
@@ -259,6 +257,12 @@ pub struct BenchArgs {
 }
 
 /// A law by its name (`--law`).
+/// The help of a `--law` option: `what`, then every law's name (from [`LawKind::ALL`]).
+fn laws_help(what: &str) -> String {
+    let names: Vec<&str> = LawKind::ALL.iter().map(|l| l.name()).collect();
+    format!("{what}, comma-separated: {}", names.join(", "))
+}
+
 fn law(name: &str) -> Result<LawKind, servo::control::UnknownLaw> {
     name.trim().parse()
 }

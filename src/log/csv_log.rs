@@ -15,6 +15,7 @@ use super::run_writer::{RunEnd, RunWriter};
 use crate::control::TwistSource;
 use crate::geometry::Pixel;
 use crate::sim::StepRecord;
+use crate::vision::WeightRow;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
@@ -22,8 +23,6 @@ use std::path::Path;
 const STEPS_HEADER: &str = "step,t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,err_t,err_r_deg,err_px,\
                             visible,source\n";
 const FEATURES_HEADER: &str = "step,feature,plane,visible,u,v,u_true,v_true,u_goal,v_goal\n";
-const WEIGHTS_HEADER: &str =
-    "step,plane,lambda,w_reproj,w_det,w_area,reproj_err,det,area_rate,points,selected\n";
 
 /// Writers of the three CSV tables.
 pub struct CsvLog {
@@ -110,7 +109,11 @@ impl CsvLog {
         Ok(Self {
             steps: create(dir, "steps.csv", STEPS_HEADER)?,
             features: RowBlock::new(create_file(dir, "features.csv", FEATURES_HEADER)?),
-            weights: create(dir, "weights.csv", WEIGHTS_HEADER)?,
+            weights: create(
+                dir,
+                "weights.csv",
+                &format!("step,{}\n", WeightRow::COLUMNS.join(",")),
+            )?,
             plane_fields,
             feature_prefix,
             goal_suffix: vec![(None, Piece::new(b",,\n")); scene.features.len()],

@@ -5,6 +5,7 @@ mod csv_log;
 pub mod layout;
 pub mod markdown;
 mod mcap_log;
+mod metric;
 mod output;
 mod protobuf;
 mod provenance;
@@ -15,6 +16,7 @@ mod writer;
 
 use csv_log::CsvLog;
 use mcap_log::McapLog;
+pub use metric::Metric;
 pub use output::{
     create_dirs_within, create_new, write_atomic, Kind, OutputDir, FIGURES, FIGURES_FOLDER,
     RUN_FILES,

@@ -287,3 +287,41 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod schema_tests {
+    use crate::vision::WeightRow;
+
+    /// The field names of a protobuf message in its descriptor, in field order: the message's
+    /// `DescriptorProto` starts with its name (tag 1, length-delimited: `0a`, length, name),
+    /// then each field is a `FieldDescriptorProto` (tag 2) whose first entry is its name.
+    fn field_names(descriptor: &[u8], message: &str) -> Vec<String> {
+        let mut key = vec![0x0a, message.len() as u8];
+        key.extend_from_slice(message.as_bytes());
+        key.push(0x12);
+        let at = descriptor
+            .windows(key.len())
+            .position(|w| w == key)
+            .expect("the message is in its descriptor");
+        let mut names = Vec::new();
+        let mut i = at + key.len() - 1;
+        // Fields: tag 2 of DescriptorProto, length-delimited (0x12), then the field's bytes.
+        while i + 1 < descriptor.len() && descriptor[i] == 0x12 {
+            let len = descriptor[i + 1] as usize;
+            let field = &descriptor[i + 2..i + 2 + len];
+            assert_eq!(field[0], 0x0a, "a field starts with its name");
+            let name_len = field[1] as usize;
+            names.push(String::from_utf8(field[2..2 + name_len].to_vec()).unwrap());
+            i += 2 + len;
+        }
+        names
+    }
+
+    /// `/weights`' schema names its fields as `weights.csv` names its columns, in that order.
+    #[test]
+    fn the_weights_schema_has_the_columns_of_weights_csv() {
+        use foxglove::Encode;
+        let schema = crate::log::mcap_log::PlaneWeight::get_schema().expect("a schema");
+        assert_eq!(field_names(&schema.data, "PlaneWeight"), WeightRow::COLUMNS);
+    }
+}

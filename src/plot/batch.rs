@@ -5,6 +5,7 @@ use super::chart::{self, Axis, Corner, Line, Panel};
 use super::style::{color, figure, Dash, Style};
 use super::Result;
 use crate::batch::{read_runs, RunRow};
+use crate::log::Metric;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -42,7 +43,7 @@ fn laws(runs: &[RunRow]) -> Vec<Law> {
         .into_iter()
         .map(|name| {
             let rows: Vec<&RunRow> = runs.iter().filter(|r| r.law.name() == name).collect();
-            let metric = |m: &str| -> Vec<f64> {
+            let metric = |m: Metric| -> Vec<f64> {
                 rows.iter()
                     .map(|r| r.metric(m).unwrap_or(f64::NAN))
                     .collect()
@@ -55,8 +56,8 @@ fn laws(runs: &[RunRow]) -> Vec<Law> {
                     .filter(|r| r.status.converged())
                     .map(|r| r.steps as f64)
                     .collect(),
-                err_t: metric("err_t"),
-                err_r: metric("err_r_deg"),
+                err_t: metric(Metric::ErrT),
+                err_r: metric(Metric::ErrRDeg),
                 name: name.to_string(),
             }
         })

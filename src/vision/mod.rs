@@ -105,14 +105,29 @@ pub struct WeightRow {
 }
 
 impl WeightRow {
+    /// The row's columns, by name, in the order of `weights.csv` (after `step`), of `/weights`
+    /// and of `servo.Vision`'s dict: the plane, the seven [`WeightRow::numbers`], `points`,
+    /// `selected`.
+    pub const COLUMNS: [&'static str; 10] = [
+        "plane",
+        "lambda",
+        "w_reproj",
+        "w_det",
+        "w_area",
+        "reproj_err",
+        "det",
+        "area_rate",
+        "points",
+        "selected",
+    ];
+
     /// The plane's weight before normalisation, `w_reproj w_det w_area`: 1 when all three
     /// constraints of section 3.1 accept its homography.
     pub fn product(&self) -> f64 {
         self.w_reproj * self.w_det * self.w_area
     }
 
-    /// The seven numbers of the row, in the order of `weights.csv` and of `/weights`
-    /// (`lambda` to `area_rate`).
+    /// The seven numbers of the row, `lambda` to `area_rate` ([`WeightRow::COLUMNS`] 1 to 7).
     pub fn numbers(&self) -> [f64; 7] {
         [
             self.lambda,

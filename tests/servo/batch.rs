@@ -605,7 +605,7 @@ fn the_help_names_every_law_and_every_metric() {
         }
     }
     let help = words(&["check", "--help"]);
-    for metric in &batch::AGGREGATE_HEADER[1..] {
+    for metric in &batch::aggregate_header()[1..] {
         assert!(
             help.contains(*metric),
             "`servo check --help` does not name {metric}"

@@ -446,8 +446,13 @@ fn compare_tabulates_every_law_of_a_scene() {
     let mut rd = csv::Reader::from_path(csv_path).unwrap();
     assert_eq!(
         rd.headers().unwrap().iter().collect::<Vec<_>>(),
-        servo::compare::HEADER
+        servo::compare::header()
     );
+    // The metric columns are named as in a batch's runs.csv.
+    let runs = servo::batch::runs_header();
+    for column in &servo::compare::header()[3..] {
+        assert!(runs.contains(column), "{column} is not a runs.csv column");
+    }
     assert_eq!(rd.records().count(), 3);
     let md = std::fs::read_to_string(md_path).unwrap();
     assert_eq!(md.lines().count(), 5, "{md}");
@@ -929,13 +934,10 @@ fn compare_csv_keeps_the_summaries_full_precision() {
         let value = |column: &str| match column {
             "err_t" => summary["final_errors"]["translation"].as_f64(),
             "err_r_deg" => summary["final_errors"]["rotation_deg"].as_f64(),
-            "image_deviation_px" => summary["metrics"]["mean_image_deviation_px"].as_f64(),
-            "reference_deviation_px" => summary["metrics"]["max_reference_deviation_px"].as_f64(),
-            "min_border_px" => summary["metrics"]["min_border_distance_px"].as_f64(),
             other => summary["metrics"][other].as_f64(),
         };
         // Every real-valued column (after law, status, steps; view_exits is a count).
-        for column in servo::compare::HEADER[3..]
+        for column in servo::compare::header()[3..]
             .iter()
             .filter(|&&c| c != "view_exits")
         {
