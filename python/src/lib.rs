@@ -306,13 +306,13 @@ fn twist_of(out: &Bound<'_, PyAny>) -> Result<Twist, ControlError> {
             .map_or_else(|_| "?".to_string(), |r| r.to_string());
         ControlError::NotATwist(format!("{repr} is not a sequence of 6 numbers"))
     })?;
-    if values.len() != 6 {
-        return Err(ControlError::NotATwist(format!(
+    let values: [f64; 6] = values.try_into().map_err(|v: Vec<f64>| {
+        ControlError::NotATwist(format!(
             "{} numbers, not 6 (vx, vy, vz, wx, wy, wz)",
-            values.len()
-        )));
-    }
-    Ok(Twist::from_column_slice(&values))
+            v.len()
+        ))
+    })?;
+    Ok(Twist::from_array(values))
 }
 
 impl Controller for PythonLaw {

@@ -198,8 +198,8 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
         };
         let angle: f64 = rng.gen_range(0.0..=spec.max_rotation_deg.to_radians());
         let w = axis * angle;
-        let step = exp_se3(&Twist::new(offset[0], offset[1], offset[2], 0.0, 0.0, 0.0))
-            * exp_se3(&Twist::new(0.0, 0.0, 0.0, w.x, w.y, w.z));
+        let step = exp_se3(&Twist::translation(nalgebra::Vector3::from(offset)))
+            * exp_se3(&Twist::rotation(w));
         let start = centre * step;
         let view = world.viewpoint(&start);
         let seen = scene

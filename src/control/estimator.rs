@@ -226,8 +226,7 @@ impl HomographyEstimator {
     /// The twist the loop applied after this step: the estimator carries its rotations by its
     /// angular velocity over the period.
     pub fn applied(&mut self, twist: &Twist) {
-        self.pipeline
-            .applied(&twist.fixed_rows::<3>(3).into_owned(), self.dt);
+        self.pipeline.applied(&twist.angular(), self.dt);
     }
 }
 

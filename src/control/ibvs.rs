@@ -134,11 +134,12 @@ impl Controller for Ibvs {
         if count < 3 {
             return Err(Lost::TooFewDepths { count }.into());
         }
-        let xi: Twist = ltl
+        let xi = ltl
             .cholesky()
             .ok_or_else(|| ControlError::from(Lost::SingularInteraction))?
             .solve(&lte)
             * -self.gain;
+        let xi = Twist::from_array(xi.into());
         Ok(xi)
     }
 

@@ -14,7 +14,7 @@ use nalgebra::{Matrix3, Vector3};
 pub fn pbvs_twist(r: &Matrix3<f64>, t: &Vector3<f64>, gains: Gains) -> Twist {
     let v = -gains.v * (r.transpose() * t);
     let w = -gains.w * theta_u(r);
-    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+    Twist::new(v, w)
 }
 
 /// The 3D law fed with the true pose: exact, noise-free, the reference for every other law.

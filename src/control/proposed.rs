@@ -195,6 +195,6 @@ impl ProposedLaw {
         let (f, x, x_goal) = step.reference(&mut self.reference, obs)?;
         let z = step.depth(f, &x);
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
-        Ok(Twist::new(v.x, v.y, v.z, w_xy.x, w_xy.y, w_z))
+        Ok(Twist::new(v, Vector3::new(w_xy.x, w_xy.y, w_z)))
     }
 }

@@ -100,5 +100,5 @@ pub fn two_half_d_twist(
     l_vw.fixed_view_mut::<2, 3>(0, 0).copy_from(&l_w);
     l_vw.set_row(2, &nalgebra::RowVector3::new(-x.y, x.x, 0.0));
     let v = -(l_v_inv * (e_v * gain_v + l_vw * w)) * z;
-    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+    Twist::new(v, w)
 }

@@ -8,7 +8,9 @@
 mod camera;
 mod polygon;
 mod se3;
+mod twist;
 
 pub use camera::{point_interaction, Intrinsics, Normalized, Pixel};
 pub use polygon::{Polygon, PolygonError};
-pub use se3::{exp_se3, log_se3, rotation_angle, skew, theta_u, Pose, Twist};
+pub use se3::{exp_se3, log_se3, rotation_angle, skew, theta_u, Pose};
+pub use twist::Twist;

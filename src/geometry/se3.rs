@@ -1,13 +1,11 @@
 //! SE(3) exponential/logarithm and the theta-u (axis-angle) parameterisation of rotations.
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
+use super::Twist;
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 /// A rigid transform `aTb`, `P_a = R P_b + t`: named `a_from_b` in the code (`world_from_camera`
 /// is `wTc`, the camera pose in the world frame; `goal_from_current` is `c*Tc`).
 pub type Pose = Isometry3<f64>;
-
-/// A twist `[v; w]`: linear velocity (m/s) then angular velocity (rad/s), in the moving frame.
-pub type Twist = Vector6<f64>;
 
 /// The skew-symmetric matrix `[a]x` with `[a]x b = a x b`.
 pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
@@ -37,8 +35,7 @@ fn exp_coefficients(theta: f64) -> (f64, f64, f64) {
 /// unit time, `exp([v, w]) = (exp([w]x), V v)` with
 /// `V = I + (1 - cos t)/t^2 [w]x + (t - sin t)/t^3 [w]x^2`, `t = |w|`.
 pub fn exp_se3(xi: &Twist) -> Pose {
-    let v = xi.fixed_rows::<3>(0).into_owned();
-    let w = xi.fixed_rows::<3>(3).into_owned();
+    let (v, w) = (xi.linear(), xi.angular());
     let theta = w.norm();
     let (a, b, c) = exp_coefficients(theta);
     let k = skew(&w);
@@ -66,7 +63,7 @@ pub fn log_se3(pose: &Pose) -> Twist {
     };
     let v_inv = Matrix3::identity() - k * 0.5 + k * k * coeff;
     let v = v_inv * pose.translation.vector;
-    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+    Twist::new(v, w)
 }
 
 /// The theta-u vector (rotation axis times angle, angle in `[0, pi]`) of a rotation matrix.

@@ -134,7 +134,7 @@ impl CsvLog {
         let (p, q, tw, e) = (
             rec.pose.translation.vector,
             rec.pose.rotation,
-            rec.twist,
+            rec.twist.to_array(),
             rec.errors,
         );
         let out = &mut self.steps;

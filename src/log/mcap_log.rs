@@ -373,7 +373,7 @@ impl McapLog {
         self.calibration
             .log(&mut self.buf, &self.calibration_message, ns)?;
         self.log_annotations(rec, ns)?;
-        let tw = rec.twist;
+        let tw = rec.twist.to_array();
         self.twist.log(
             &mut self.buf,
             &ServoTwist {

@@ -729,7 +729,7 @@ fn pose(spec: &PoseSpec, at: FieldPath) -> Result<Pose, Invalid> {
                 ));
             }
             let w = Vector3::from(tu) * std::f64::consts::PI / 180.0;
-            exp_se3(&Twist::new(0.0, 0.0, 0.0, w.x, w.y, w.z)).rotation
+            exp_se3(&Twist::rotation(w)).rotation
         }
         (None, Some(target)) => {
             finite(at.key("look_at"), &target)?;

@@ -1,7 +1,7 @@
 //! Run metrics, accumulated step by step in constant memory (no per-step allocation).
 
 use super::StepRecord;
-use crate::geometry::{Intrinsics, Pixel};
+use crate::geometry::{Intrinsics, Pixel, Twist};
 use crate::scene::Scene;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -69,7 +69,7 @@ pub struct MetricsAccumulator {
     segments: Vec<Option<(Pixel, Pixel)>>,
     goal_seen: Vec<bool>,
     measured: Vec<bool>,
-    last_twist: Option<nalgebra::Vector6<f64>>,
+    last_twist: Option<Twist>,
     /// `[control] reference_feature`, then the feature [`Metrics::max_reference_deviation_px`]
     /// follows (set at the first step).
     pinned_reference: Option<usize>,
@@ -193,10 +193,10 @@ impl MetricsAccumulator {
         }
         if applied {
             if let Some(last) = self.last_twist {
-                let d = rec.twist - last;
+                let d = *rec.twist - last;
                 m.max_twist_jump = m.max_twist_jump.max(d.norm());
-                m.max_twist_jump_v = m.max_twist_jump_v.max(d.fixed_rows::<3>(0).norm());
-                m.max_twist_jump_w = m.max_twist_jump_w.max(d.fixed_rows::<3>(3).norm());
+                m.max_twist_jump_v = m.max_twist_jump_v.max(d.linear().norm());
+                m.max_twist_jump_w = m.max_twist_jump_w.max(d.angular().norm());
             }
             self.last_twist = Some(*rec.twist);
         }

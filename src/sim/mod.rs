@@ -261,7 +261,7 @@ fn run_loop(
                 Err(e @ ControlError::NotATwist(_)) => {
                     (Some((Status::Diverged, e.to_string())), zero)
                 }
-                Ok(xi) if !xi.iter().all(|c| c.is_finite()) => (
+                Ok(xi) if !xi.is_finite() => (
                     Some((
                         Status::Diverged,
                         "the law returned a non-finite twist".to_string(),
@@ -269,14 +269,14 @@ fn run_loop(
                     zero,
                 ),
                 Ok(xi)
-                    if xi.fixed_rows::<3>(0).norm() > scene.control.max_linear_speed
-                        || xi.fixed_rows::<3>(3).norm() > scene.control.max_angular_speed =>
+                    if xi.linear().norm() > scene.control.max_linear_speed
+                        || xi.angular().norm() > scene.control.max_angular_speed =>
                 {
                     let why = format!(
                         "twist |v| = {:.3e} m/s, |w| = {:.3e} rad/s exceeds max_linear_speed = \
                          {} m/s or max_angular_speed = {} rad/s",
-                        xi.fixed_rows::<3>(0).norm(),
-                        xi.fixed_rows::<3>(3).norm(),
+                        xi.linear().norm(),
+                        xi.angular().norm(),
                         scene.control.max_linear_speed,
                         scene.control.max_angular_speed
                     );

@@ -11,7 +11,7 @@ use servo::world::{Frame, Sensor, SyntheticTracker};
 /// Records the twists applied and one feature's true image path.
 #[derive(Default)]
 struct Log {
-    twists: Vec<nalgebra::Vector6<f64>>,
+    twists: Vec<servo::geometry::Twist>,
     feature: usize,
     path: Vec<(Pixel, Pixel)>,
 }
@@ -116,7 +116,7 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
         (p_out.status, b_out.status),
         (Status::Converged, Status::Converged)
     );
-    let axis = |log: &Log, k: usize| log.twists.iter().map(|t| t[k]).collect::<Vec<_>>();
+    let axis = |log: &Log, k: usize| log.twists.iter().map(|t| t.linear()[k]).collect::<Vec<_>>();
     for k in 0..3 {
         let c = correlation(&axis(&p, k), &axis(&b, k));
         eprintln!(
@@ -128,7 +128,7 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
     let all = |log: &Log| {
         log.twists
             .iter()
-            .flat_map(|t| t.fixed_rows::<3>(0).iter().copied().collect::<Vec<_>>())
+            .flat_map(|t| t.linear().iter().copied().collect::<Vec<_>>())
             .collect::<Vec<_>>()
     };
     let c = correlation(&all(&p), &all(&b));
@@ -269,7 +269,7 @@ fn a_crossed_two_sided_plane_with_a_real_share_does_not_make_the_fused_law_jump(
 /// Records the twists and the first share of plane 0.
 #[derive(Default)]
 struct Share {
-    twists: Vec<nalgebra::Vector6<f64>>,
+    twists: Vec<servo::geometry::Twist>,
     errors: Vec<f64>,
     first_share: f64,
 }
@@ -437,7 +437,7 @@ fn the_translation_gate_bounds_the_near_goal_speed_of_the_fused_law() {
                     .iter()
                     .zip(&log.errors)
                     .filter(|(_, e)| (0.003..0.006).contains(*e))
-                    .map(|(t, _)| t.fixed_rows::<3>(0).norm()),
+                    .map(|(t, _)| t.linear().norm()),
             );
         }
         speeds.sort_by(f64::total_cmp);

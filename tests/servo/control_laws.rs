@@ -25,7 +25,7 @@ fn point_rotation_moves_the_point_straight_to_its_goal() {
         let w_z = rng.gen_range(-1.0..1.0);
         let gain = rng.gen_range(0.1..2.0);
         let w = point_rotation(&x, &goal, p.z, &v, w_z, gain);
-        let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w_z);
+        let xi = Twist::new(v, Vector3::new(w.x, w.y, w_z));
         let got = crate::common::image_velocity(&p, &xi);
         let want = -(x - goal) * gain;
         assert!(

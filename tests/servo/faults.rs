@@ -10,10 +10,7 @@ struct Finite;
 
 impl Recorder for Finite {
     fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
-        assert!(
-            rec.twist.iter().all(|v| v.is_finite()),
-            "a non-finite twist was applied"
-        );
+        assert!(rec.twist.is_finite(), "a non-finite twist was applied");
         Ok(())
     }
 }

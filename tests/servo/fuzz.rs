@@ -132,7 +132,7 @@ proptest! {
                 struct Finite;
                 impl servo::sim::Recorder for Finite {
                     fn record(&mut self, rec: &servo::sim::StepRecord) -> std::io::Result<()> {
-                        assert!(rec.twist.iter().all(|v| v.is_finite()), "non-finite twist recorded");
+                        assert!(rec.twist.is_finite(), "non-finite twist recorded");
                         Ok(())
                     }
                 }

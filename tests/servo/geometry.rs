@@ -19,7 +19,7 @@ proptest! {
     ) {
         let p = Vector3::new(p.0 * p.2, p.1 * p.2, p.2);
         let x = servo::geometry::Normalized::new(p.x / p.z, p.y / p.z);
-        let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w.z);
+        let xi = Twist::new(v, w);
         let want = crate::common::image_velocity(&p, &xi);
         let got = servo::geometry::point_interaction(&x, p.z) * xi;
         prop_assert!((got - want).norm() < 1e-6 * (1.0 + want.norm()), "{got} vs {want}");
@@ -30,7 +30,7 @@ proptest! {
     fn exp_log_round_trip(v in vec3(3.0), axis in vec3(1.0), angle in 0.0..3.1f64) {
         prop_assume!(axis.norm() > 1e-3);
         let w = axis.normalize() * angle;
-        let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w.z);
+        let xi = Twist::new(v, w);
         let back = log_se3(&exp_se3(&xi));
         prop_assert!((back - xi).norm() < 1e-9 * (1.0 + xi.norm()), "{xi} -> {back}");
     }
@@ -39,7 +39,7 @@ proptest! {
     /// translation with integrating the screw motion numerically.
     #[test]
     fn exp_matches_screw_integration(v in vec3(1.0), w in vec3(2.0)) {
-        let xi = Twist::new(v.x, v.y, v.z, w.x, w.y, w.z);
+        let xi = Twist::new(v, w);
         let pose = exp_se3(&xi);
         let r = Rotation3::new(w);
         prop_assert!((pose.rotation.to_rotation_matrix().matrix() - r.matrix()).norm() < 1e-12);

@@ -1005,7 +1005,7 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
             for v in [rec.t, p.x, p.y, p.z, q.w, q.i, q.j, q.k] {
                 row.push(shortest(v));
             }
-            row.extend(tw.iter().map(|&v| shortest(v)));
+            row.extend(tw.to_array().iter().map(|&v| shortest(v)));
             for v in [e.translation, e.rotation_deg, e.image_px] {
                 row.push(shortest(v));
             }

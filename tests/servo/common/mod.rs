@@ -102,7 +102,7 @@ pub fn image_velocity(
 ) -> nalgebra::Vector2<f64> {
     let h = 1e-6;
     let at = |s: f64| {
-        let cam: servo::geometry::Pose = servo::geometry::exp_se3(&(xi * s));
+        let cam: servo::geometry::Pose = servo::geometry::exp_se3(&(*xi * s));
         let q = cam.inverse_transform_point(&(*p).into());
         nalgebra::Vector2::new(q.x / q.z, q.y / q.z)
     };
