@@ -112,10 +112,10 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     };
     let world = s.world();
     let mut sensor = s.sensor();
-    let goal_px = sensor.goal_image(&world, &s.goal);
+    let goal_px = sensor.goal_image(&world, &s.world_from_goal);
     let mut frame = Frame::with_features(world.features().len());
-    sensor.measure(&world, &s.start, &mut frame);
-    let truth = s.goal.inverse() * s.start;
+    sensor.measure(&world, &s.world_from_start, &mut frame);
+    let truth = s.world_from_goal.inverse() * s.world_from_start;
     let r_true = *truth.rotation.to_rotation_matrix().matrix();
     let t_true = truth.translation.vector;
     let errors = |r: &Matrix3<f64>, t: &Vector3<f64>| {

@@ -216,7 +216,9 @@ impl Snapshot {
             camera: *obs.camera,
             measurement: obs.measured.clone(),
             goal_px: obs.goal_px.to_vec(),
-            truth: obs.truth.map(|t| (*t.pose, *t.goal)),
+            truth: obs
+                .truth
+                .map(|t| (*t.world_from_camera, *t.world_from_goal)),
         }
     }
 }

@@ -151,7 +151,7 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(1);
     let world = scene.world();
-    let goal_view = world.viewpoint(&scene.goal);
+    let goal_view = world.viewpoint(&scene.world_from_goal);
     let (mut cur, mut goal) = (Vec::new(), Vec::new());
     let mut in_view = |view: &crate::world::Viewpoint, features: std::ops::Range<usize>| {
         cur.clear();
@@ -168,9 +168,9 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
         crate::vision::homography::estimate(&cur, &goal).is_some()
     };
     let centre = if spec.around_start {
-        scene.start
+        scene.world_from_start
     } else {
-        scene.goal
+        scene.world_from_goal
     };
     let need = if spec.all_planes_visible {
         scene.planes.len()
@@ -221,7 +221,7 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
 pub fn run_scene(scene: &Scene, seed: u64, run: u64) -> Option<Scene> {
     let seed = run_seed(seed, run);
     let mut s = scene.clone();
-    s.start = draw_start(scene, &scene.batch, seed)?;
+    s.world_from_start = draw_start(scene, &scene.batch, seed)?;
     s.noise.seed = seed;
     Some(s)
 }
@@ -318,7 +318,7 @@ fn run_one(
             "no start in view could be drawn".into(),
         ));
     };
-    let start = s.start;
+    let start = s.world_from_start;
     let outcome = guarded(|| -> Result<crate::log::Summary, String> {
         // The run's folder below `work`; `whole`: created too (else only its parents).
         let folder = |whole: bool| -> Result<PathBuf, String> {

@@ -6,13 +6,16 @@ use servo::scene::Scene;
 pub fn describe(s: &Scene) -> String {
     let world = s.world();
     // One viewpoint each for the start and the goal (not one per plane).
-    let (from_start, from_goal) = (world.viewpoint(s.start()), world.viewpoint(s.goal()));
+    let (from_start, from_goal) = (
+        world.viewpoint(s.world_from_start()),
+        world.viewpoint(s.world_from_goal()),
+    );
     let seen = |view, range: std::ops::Range<usize>| {
         range
             .filter(|&f| world.observe_from(view, f).is_some())
             .count()
     };
-    let rel = s.goal().inverse() * s.start();
+    let rel = s.world_from_goal().inverse() * s.world_from_start();
     let mut out = format!(
         "scene {:?}: valid\n  camera {}x{} px, f = ({}, {}), c = ({}, {})\n  start -> goal: {:.3} m, {:.1} deg\n  law {}, gain {}, dt {} s, max_steps {}\n  noise: pixel {} px, drift {} px/step, seed {}\n  planes:\n",
         s.name(),

@@ -124,10 +124,10 @@ pub struct Observation<'a> {
 /// The simulator's ground truth at a step, which only an oracle law is given.
 #[derive(Debug, Clone, Copy)]
 pub struct Truth<'a> {
-    /// The camera pose in the world frame, `wTc`.
-    pub pose: &'a Pose,
-    /// The goal camera pose in the world frame, `wTc*`.
-    pub goal: &'a Pose,
+    /// The camera pose in the world frame.
+    pub world_from_camera: &'a Pose,
+    /// The goal camera pose in the world frame.
+    pub world_from_goal: &'a Pose,
 }
 
 /// What a law is built from: what it believes of the scene (the camera, the planes' names and

@@ -37,7 +37,7 @@ impl Controller for PbvsOracle {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let truth = obs.truth.ok_or(ControlError::NoTruth)?;
-        let goal_from_current = truth.goal.inverse() * truth.pose;
+        let goal_from_current = truth.world_from_goal.inverse() * truth.world_from_camera;
         diag.source = TwistSource::Truth;
         Ok(pbvs_twist(
             goal_from_current.rotation.to_rotation_matrix().matrix(),

@@ -132,8 +132,8 @@ impl CsvLog {
 
     fn step_row(&mut self, rec: &StepRecord) -> io::Result<()> {
         let (p, q, tw, e) = (
-            rec.pose.translation.vector,
-            rec.pose.rotation,
+            rec.world_from_camera.translation.vector,
+            rec.world_from_camera.rotation,
             rec.twist.to_array(),
             rec.errors,
         );

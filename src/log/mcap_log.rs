@@ -323,7 +323,7 @@ impl McapLog {
             last_image: None,
             last_picture: None,
             last_step: 0,
-            last_pose: scene.start,
+            last_pose: scene.world_from_start,
             records: 0,
             _context: context,
             handle: Some(handle),
@@ -331,7 +331,7 @@ impl McapLog {
             tf_message: FrameTransforms {
                 transforms: vec![
                     transform(0.0, "camera", &Pose::identity()),
-                    transform(0.0, "goal_camera", &scene.goal),
+                    transform(0.0, "goal_camera", &scene.world_from_goal),
                 ],
             },
             calibration_message: calibration(&scene.camera),
@@ -362,7 +362,7 @@ impl McapLog {
         let ts = Some(stamp(t));
         let ns = stamp(t).total_nanos();
         self.last_t = t;
-        let camera = fx_pose(rec.pose);
+        let camera = fx_pose(rec.world_from_camera);
         let [moving, goal] = &mut self.tf_message.transforms[..] else {
             unreachable!("world -> camera and world -> goal_camera")
         };
@@ -405,7 +405,7 @@ impl McapLog {
             self.scene_channel.log_bytes(&self.scene_bytes, ns);
         }
         if k.is_multiple_of(self.path_stride) {
-            let at = point3(&rec.pose.translation.vector);
+            let at = point3(&rec.world_from_camera.translation.vector);
             let path = self.path();
             path.push(at);
             if path.len() >= PATH_CAP {
@@ -421,10 +421,10 @@ impl McapLog {
             self.log_path(ns)?;
         }
         if self.renderer.is_some() && rec.step >= self.next_image {
-            self.log_image(rec.step, rec.pose, rec.t)?;
+            self.log_image(rec.step, rec.world_from_camera, rec.t)?;
             self.next_image = (rec.step / self.image_every + 1) * self.image_every;
         }
-        (self.last_step, self.last_pose) = (rec.step, *rec.pose);
+        (self.last_step, self.last_pose) = (rec.step, *rec.world_from_camera);
         self.records += 1;
         Ok(())
     }
@@ -568,7 +568,7 @@ impl McapLog {
             return Ok(());
         }
         let world = scene.world();
-        let goal = world.viewpoint(&scene.goal);
+        let goal = world.viewpoint(&scene.world_from_goal);
         let entities = planes
             .iter()
             .map(|r| {
@@ -747,7 +747,7 @@ fn static_scene(scene: &Scene) -> SceneUpdate {
     let extent = scene
         .features
         .iter()
-        .map(|f| (f.position - scene.goal.translation.vector).norm())
+        .map(|f| (f.position - scene.world_from_goal.translation.vector).norm())
         .fold(0.0, f64::max);
     for (i, plane) in scene.planes.iter().enumerate() {
         let [r, g, b] = PLANE_COLORS[i % PLANE_COLORS.len()].map(|c| c as f64 / 255.0);

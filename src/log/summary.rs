@@ -64,7 +64,7 @@ impl ReconstructedPlane {
     /// The entry of the reconstruction `r` of `scene`'s plane.
     pub fn new(scene: &crate::scene::Scene, r: &crate::control::PlaneReconstruction) -> Self {
         let plane = &scene.planes[r.plane];
-        let (n_true, d_true) = plane.in_camera(&scene.goal);
+        let (n_true, d_true) = plane.in_camera(&scene.world_from_goal);
         let cos = r.normal.dot(&n_true).clamp(-1.0, 1.0);
         Self {
             plane: plane.name.clone(),

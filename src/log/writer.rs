@@ -125,7 +125,7 @@ impl Snapshot {
     fn fill(&mut self, rec: &StepRecord) {
         self.step = rec.step;
         self.t = rec.t;
-        self.pose = *rec.pose;
+        self.pose = *rec.world_from_camera;
         self.twist = *rec.twist;
         self.errors = rec.errors;
         copy_into(&mut self.frame.true_px, &rec.frame.true_px);
@@ -142,7 +142,7 @@ impl Snapshot {
         StepRecord {
             step: self.step,
             t: self.t,
-            pose: &self.pose,
+            world_from_camera: &self.pose,
             twist: &self.twist,
             errors: self.errors,
             frame: &self.frame,

@@ -382,7 +382,7 @@ pub fn draw_paths<DB: DrawingBackend>(
                 });
                 if k == 0 {
                     if let Some(s) = scene {
-                        let g = s.goal.translation.vector;
+                        let g = s.world_from_goal.translation.vector;
                         marks.push(Mark {
                             at: (g[h], g[v]),
                             shape: Shape::Circle,

@@ -71,10 +71,10 @@ pub struct Scene {
     pub(crate) camera: TrueCamera,
     /// The camera the laws believe in.
     pub(crate) believed: BelievedCamera,
-    /// Goal camera pose in the world frame, `wTc*`.
-    pub(crate) goal: Pose,
+    /// Goal camera pose in the world frame.
+    pub(crate) world_from_goal: Pose,
     /// Start camera pose in the world frame.
-    pub(crate) start: Pose,
+    pub(crate) world_from_start: Pose,
     /// The planes, in file order.
     pub(crate) planes: Vec<Plane>,
     /// All features, plane by plane in file order.
@@ -116,13 +116,13 @@ impl Scene {
     }
 
     /// The goal camera pose in the world frame, `world_from_goal`.
-    pub fn goal(&self) -> &Pose {
-        &self.goal
+    pub fn world_from_goal(&self) -> &Pose {
+        &self.world_from_goal
     }
 
     /// The start camera pose in the world frame.
-    pub fn start(&self) -> &Pose {
-        &self.start
+    pub fn world_from_start(&self) -> &Pose {
+        &self.world_from_start
     }
 
     /// The planes, in file order.
@@ -195,7 +195,7 @@ impl Scene {
             ));
         }
         Ok(Scene {
-            start,
+            world_from_start: start,
             ..self.clone()
         })
     }
@@ -238,7 +238,7 @@ impl Scene {
                 .is_some_and(|t| t.contains_key(key) || key.is_empty())
         };
         if !set("start", "") {
-            scene.start = self.start;
+            scene.world_from_start = self.world_from_start;
         }
         if !set("noise", "seed") {
             scene.noise.seed = self.noise.seed;
@@ -682,8 +682,8 @@ fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
         name,
         camera: TrueCamera::new(camera),
         believed: BelievedCamera::new(camera),
-        goal,
-        start,
+        world_from_goal: goal,
+        world_from_start: start,
         labels: planes
             .iter()
             .map(|p| PlaneLabel {
@@ -920,7 +920,7 @@ fn plane_features(
 fn check_views(scene: &Scene) -> Result<(), Invalid> {
     let world = scene.world();
     for (i, plane) in scene.planes.iter().enumerate() {
-        let seen = world.seen_features(&scene.goal, i);
+        let seen = world.seen_features(&scene.world_from_goal, i);
         if seen < MIN_PLANE_FEATURES {
             return Err((
                 root("plane").index(i),
@@ -934,7 +934,7 @@ fn check_views(scene: &Scene) -> Result<(), Invalid> {
         }
     }
     let best = (0..scene.planes.len())
-        .map(|i| world.seen_features(&scene.start, i))
+        .map(|i| world.seen_features(&scene.world_from_start, i))
         .max()
         .unwrap_or(0);
     if best < MIN_PLANE_FEATURES {

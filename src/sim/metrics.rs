@@ -100,7 +100,7 @@ impl MetricsAccumulator {
     pub fn new(scene: &Scene, goal_px: &[Option<Pixel>]) -> Self {
         Self {
             camera: *scene.camera,
-            goal_centre: scene.goal.translation.vector,
+            goal_centre: scene.world_from_goal.translation.vector,
             start_centre: None,
             last_centre: None,
             segments: vec![None; goal_px.len()],
@@ -132,7 +132,7 @@ impl MetricsAccumulator {
 
     /// Adds one step; `applied` says whether its twist was applied (not a final row).
     pub fn record(&mut self, rec: &StepRecord, applied: bool) {
-        let c = rec.pose.translation.vector;
+        let c = rec.world_from_camera.translation.vector;
         let start = *self.start_centre.get_or_insert(c);
         if rec.step == 0 {
             for (f, seg) in self.segments.iter_mut().enumerate() {

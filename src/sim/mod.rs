@@ -75,8 +75,8 @@ pub struct StepRecord<'a> {
     pub step: u32,
     /// Simulated time, seconds.
     pub t: f64,
-    /// Camera pose in the world frame, `wTc`, before the twist is applied.
-    pub pose: &'a Pose,
+    /// Camera pose in the world frame, before the twist is applied.
+    pub world_from_camera: &'a Pose,
     /// The twist applied at this step (zero at a final row where the run stops).
     pub twist: &'a Twist,
     /// Errors at this step.
@@ -192,7 +192,7 @@ fn run_loop(
 ) -> std::io::Result<Outcome> {
     let world = scene.world();
     let mut sensor = scene.sensor();
-    let goal_px = sensor.goal_image(&world, &scene.goal);
+    let goal_px = sensor.goal_image(&world, &scene.world_from_goal);
     let mut frame = Frame::with_features(world.features().len());
     let mut diag = Diagnostics::for_planes(scene.planes.len());
     if times.is_some() {
@@ -200,7 +200,7 @@ fn run_loop(
     }
     let mut metrics = MetricsAccumulator::new(scene, &goal_px);
     let dt = scene.control.dt;
-    let mut pose = scene.start;
+    let mut pose = scene.world_from_start;
     let zero = Twist::zeros();
     let mut step = 0u32;
     loop {
@@ -209,7 +209,7 @@ fn run_loop(
         }
         sensor.measure(&world, &pose, &mut frame);
         diag.lap(Stage::Measure);
-        let errors = errors(&pose, &scene.goal, &frame, &goal_px);
+        let errors = errors(&pose, &scene.world_from_goal, &frame, &goal_px);
         diag.weights.clear();
         diag.source = TwistSource::None;
         diag.events.clear();
@@ -243,8 +243,8 @@ fn run_loop(
                 measured: &frame.measured,
                 goal_px: &goal_px,
                 truth: controller.is_oracle().then_some(Truth {
-                    pose: &pose,
-                    goal: &scene.goal,
+                    world_from_camera: &pose,
+                    world_from_goal: &scene.world_from_goal,
                 }),
             };
             if let Some(clock) = &mut diag.clock {
@@ -310,7 +310,7 @@ fn run_loop(
         let rec = StepRecord {
             step,
             t: step as f64 * dt,
-            pose: &pose,
+            world_from_camera: &pose,
             twist: &twist,
             errors,
             frame: &frame,

@@ -223,7 +223,7 @@ fn general_position(pairs: &[(Pixel, Pixel)]) -> bool {
 fn every_drawn_start_has_a_plane_in_general_position() {
     let scene = common::shipped("paper-fig4.toml");
     let world = scene.world();
-    let goal_view = world.viewpoint(scene.goal());
+    let goal_view = world.viewpoint(scene.world_from_goal());
     for i in 0..64 {
         let start = batch::draw_start(&scene, scene.batch(), batch::run_seed(2026, i))
             .unwrap_or_else(|| panic!("run {i}: no start"));

@@ -104,9 +104,9 @@ fn the_proposed_twist_follows_the_3d_law_and_keeps_its_point_straight() {
     let world = scene.world();
     let centre = Pixel::new(scene.believed_camera().cx, scene.believed_camera().cy);
     let reference = (0..scene.features().len())
-        .filter(|&f| world.observe(scene.start(), f).is_some())
+        .filter(|&f| world.observe(scene.world_from_start(), f).is_some())
         .min_by(|&a, &b| {
-            let d = |f| (world.observe(scene.goal(), f).unwrap() - centre).norm();
+            let d = |f| (world.observe(scene.world_from_goal(), f).unwrap() - centre).norm();
             d(a).total_cmp(&d(b))
         })
         .unwrap();
@@ -179,10 +179,10 @@ fn noise_free_every_law_estimates_the_true_motion_at_the_start() {
             .unwrap();
         let world = scene.world();
         let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
-        let goal_px = sensor.goal_image(&world, scene.goal());
+        let goal_px = sensor.goal_image(&world, scene.world_from_goal());
         let mut frame = Frame::with_features(world.features().len());
-        sensor.measure(&world, scene.start(), &mut frame);
-        let truth = scene.goal().inverse() * scene.start();
+        sensor.measure(&world, scene.world_from_start(), &mut frame);
+        let truth = scene.world_from_goal().inverse() * scene.world_from_start();
         let (r_true, t_true) = (
             *truth.rotation.to_rotation_matrix().matrix(),
             truth.translation.vector,
@@ -391,7 +391,7 @@ fn a_run_held_at_the_goal_holds_with_the_mean_reverting_drift() {
         .with("[stop]\ntranslation = 1e-12\nrotation_deg = 1e-12\n[control]\nmax_steps = 30_000")
         .unwrap();
     let base = base
-        .with_start(base.goal() * nalgebra::Isometry3::translation(0.002, 0.0, 0.0))
+        .with_start(base.world_from_goal() * nalgebra::Isometry3::translation(0.002, 0.0, 0.0))
         .unwrap();
     let mut outcomes = Vec::new();
     for tau in [0.0f64, 2.0] {

@@ -47,7 +47,7 @@ fn with_no_feature_measured_every_law_is_lost_for_its_own_reason() {
     let frame = Frame::with_features(scene.features().len());
     let goal_px: Vec<_> = {
         let world = scene.world();
-        let view = world.viewpoint(scene.goal());
+        let view = world.viewpoint(scene.world_from_goal());
         (0..scene.features().len())
             .map(|f| world.observe_from(&view, f))
             .collect()

@@ -172,7 +172,7 @@ proptest! {
     fn arbitrary_frames_never_panic(pixels in prop::collection::vec(prop::option::of((-1e6..1e6f64, -1e6..1e6f64)), 79)) {
         let scene = common::shipped("paper-fig4.toml");
         let world = scene.world();
-        let goal: Vec<Option<Pixel>> = (0..world.features().len()).map(|f| world.observe(scene.goal(), f)).collect();
+        let goal: Vec<Option<Pixel>> = (0..world.features().len()).map(|f| world.observe(scene.world_from_goal(), f)).collect();
         let mut frame = Frame::with_features(world.features().len());
         for (f, p) in pixels.iter().enumerate() {
             frame.measured.px[f] = p.map(|(u, v)| Pixel::new(u, v));
@@ -207,7 +207,7 @@ fn regression_pipeline_with_absurd_pixels() {
     let scene = common::shipped("paper-fig4.toml");
     let world = scene.world();
     let goal: Vec<Option<Pixel>> = (0..world.features().len())
-        .map(|f| world.observe(scene.goal(), f))
+        .map(|f| world.observe(scene.world_from_goal(), f))
         .collect();
     let mut frame = Frame::with_features(world.features().len());
     for f in 0..world.features().len() {

@@ -123,7 +123,10 @@ fn feature_pixels_have_six_decimals_and_are_the_projections() {
             )
         })
         .collect();
-    let goal = (scene.goal().rotation, scene.goal().translation.vector);
+    let goal = (
+        scene.world_from_goal().rotation,
+        scene.world_from_goal().translation.vector,
+    );
     let mut features = csv::Reader::from_path(r.dir.join("features.csv")).unwrap();
     let (mut checked, mut worst) = (0, 0.0f64);
     for row in features.records() {
@@ -301,7 +304,7 @@ fn the_camera_image_is_the_rendered_view_every_n_steps_and_at_the_last() {
         );
         if k == 0 {
             // The first picture is the view from the start pose, pixel for pixel.
-            let view = renderer.render(scene.start());
+            let view = renderer.render(scene.world_from_start());
             let want: Vec<u8> = (0..view.height)
                 .flat_map(|j| (0..view.width).flat_map(move |i| view.rgb(i, j)))
                 .collect();
@@ -996,8 +999,8 @@ fn the_csv_tables_are_the_bytes_of_a_plain_csv_writer() {
         fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
             self.log.record(rec)?;
             let (p, q, tw, e) = (
-                rec.pose.translation.vector,
-                rec.pose.rotation,
+                rec.world_from_camera.translation.vector,
+                rec.world_from_camera.rotation,
                 rec.twist,
                 rec.errors,
             );
@@ -1129,7 +1132,7 @@ fn a_summary_reads_back_to_the_same_bytes() {
     ] {
         let mut scene = common::shipped(file);
         if at_goal {
-            scene = scene.with_start(*scene.goal()).unwrap();
+            scene = scene.with_start(*scene.world_from_goal()).unwrap();
         }
         let r = experiment::run(
             &scene,

@@ -17,7 +17,7 @@ struct Trace {
 
 impl Recorder for Trace {
     fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
-        self.centres.push(rec.pose.translation.vector);
+        self.centres.push(rec.world_from_camera.translation.vector);
         self.err_t.push(rec.errors.translation);
         self.err_r.push(rec.errors.rotation_deg);
         Ok(())
@@ -34,7 +34,7 @@ fn run(scene: &Scene) -> (sim::Outcome, Trace) {
 /// Largest distance of the path from the segment start -> goal, relative to its length.
 fn relative_deviation(trace: &Trace, scene: &Scene) -> f64 {
     let a = trace.centres[0];
-    let b = scene.goal().translation.vector;
+    let b = scene.world_from_goal().translation.vector;
     let len = (b - a).norm();
     let dir = (b - a) / len;
     trace

@@ -54,9 +54,9 @@ fn reference_feature(s: &Scene) -> usize {
     let world = s.world();
     let centre = servo::geometry::Pixel::new(s.believed_camera().cx, s.believed_camera().cy);
     (0..s.features().len())
-        .filter(|&f| world.observe(s.start(), f).is_some())
+        .filter(|&f| world.observe(s.world_from_start(), f).is_some())
         .min_by(|&a, &b| {
-            let d = |f| (world.observe(s.goal(), f).unwrap() - centre).norm();
+            let d = |f| (world.observe(s.world_from_goal(), f).unwrap() - centre).norm();
             d(a).total_cmp(&d(b))
         })
         .unwrap()
@@ -203,7 +203,7 @@ fn with_the_exact_goal_distance_the_reference_point_moves_on_a_straight_image_li
             Status::Converged,
             "{} from {:?}",
             p.reason,
-            s.start()
+            s.world_from_start()
         );
         worst = worst.max(dev);
         worst_oracle = worst_oracle.max(run_tracking(&s, LawKind::PbvsOracle, f).1);

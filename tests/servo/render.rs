@@ -74,10 +74,10 @@ fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
         for k in 0..6 {
             // The goal, the start, and poses around the goal (0.3 m, 25 deg).
             let pose = match k {
-                0 => *scene.goal(),
-                1 => *scene.start(),
+                0 => *scene.world_from_goal(),
+                1 => *scene.world_from_start(),
                 _ => {
-                    let mut p = *scene.goal();
+                    let mut p = *scene.world_from_goal();
                     p.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3));
                     let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0));
                     p.rotation =
@@ -126,7 +126,7 @@ fn the_same_view_is_within_its_tolerance_at_every_corner() {
         .collect();
     let (mut same, mut differ) = (0, 0);
     for _ in 0..400 {
-        let a = *scene.goal();
+        let a = *scene.world_from_goal();
         let mut b = a;
         let size = 10f64.powf(rng.gen_range(-5.0..-2.0));
         b.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-size..size));

@@ -205,7 +205,7 @@ fn the_shipped_scenes_are_valid() {
 #[test]
 fn a_scene_changes_only_into_another_valid_scene() {
     let scene = common::shipped("paper-fig4.toml");
-    let moved = *scene.goal() * nalgebra::Isometry3::translation(0.01, 0.0, 0.0);
+    let moved = *scene.world_from_goal() * nalgebra::Isometry3::translation(0.01, 0.0, 0.0);
     let base = scene.with_start(moved).unwrap().with_seed(77);
     let quiet = base
         .with("[noise]\npixel_sigma = 0.0\n[control]\nmax_steps = 12")
@@ -213,7 +213,7 @@ fn a_scene_changes_only_into_another_valid_scene() {
     assert_eq!(quiet.noise().pixel_sigma, 0.0);
     assert_eq!(quiet.noise().drift_sigma, scene.noise().drift_sigma);
     assert_eq!(quiet.control().max_steps, 12);
-    assert_eq!((*quiet.start(), quiet.noise().seed), (moved, 77));
+    assert_eq!((*quiet.world_from_start(), quiet.noise().seed), (moved, 77));
     assert_eq!(quiet.name(), scene.name());
     let reparsed = servo::scene::Scene::parse(Path::new("x.toml"), quiet.source()).unwrap();
     assert_eq!(reparsed.noise().pixel_sigma, 0.0);
@@ -223,7 +223,7 @@ fn a_scene_changes_only_into_another_valid_scene() {
         .with("[noise]\nseed = 5\n[start]\nposition = [0.0, 0.0, -0.1]")
         .unwrap();
     assert_eq!(set.noise().seed, 5);
-    assert_ne!(*set.start(), moved);
+    assert_ne!(*set.world_from_start(), moved);
     // Refused values, located in the changed text; the scene is unchanged.
     for (change, words) in [
         (

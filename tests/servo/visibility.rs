@@ -30,7 +30,7 @@ two_sided = true"#,
         let hit = p * (0.5 / p.z);
         let behind = (-0.2..=-0.1).contains(&hit.x) && hit.y.abs() <= 0.2;
         assert_eq!(
-            w.observe(s.goal(), f).is_none(),
+            w.observe(s.world_from_goal(), f).is_none(),
             behind,
             "feature {f} at {p}"
         );
@@ -223,7 +223,7 @@ fn the_mean_reverting_drift_settles_at_its_stationary_spread_and_the_random_walk
         let mut frame = Frame::with_features(w.features().len());
         let (mut sum2, mut count) = (0.0, 0usize);
         for k in 0..steps {
-            sensor.measure(&w, s.start(), &mut frame);
+            sensor.measure(&w, s.world_from_start(), &mut frame);
             let settled = if tau > 0.0 { k >= 1000 } else { k + 1 == steps };
             if !settled {
                 continue;

@@ -523,7 +523,7 @@ fn fusion_beats_the_best_single_plane_under_noise() {
         ))
         .unwrap();
     let world = scene.world();
-    let truth = scene.goal().inverse() * scene.start();
+    let truth = scene.world_from_goal().inverse() * scene.world_from_start();
     let (r_true, t_true) = (
         *truth.rotation.to_rotation_matrix().matrix(),
         truth.translation.vector,
@@ -537,9 +537,9 @@ fn fusion_beats_the_best_single_plane_under_noise() {
     for seed in 0..draws {
         scene = scene.with_seed(seed);
         let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
-        let goal_px = sensor.goal_image(&world, scene.goal());
+        let goal_px = sensor.goal_image(&world, scene.world_from_goal());
         let mut frame = Frame::with_features(world.features().len());
-        sensor.measure(&world, scene.start(), &mut frame);
+        sensor.measure(&world, scene.world_from_start(), &mut frame);
         assert!(
             frame.measured.visible == world.features().len(),
             "the start must see every feature"
@@ -625,7 +625,7 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
     for seed in 0..8 {
         scene = scene.with_seed(seed);
         let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
-        let goal_px = sensor.goal_image(&world, scene.goal());
+        let goal_px = sensor.goal_image(&world, scene.world_from_goal());
         let mut frame = Frame::with_features(world.features().len());
         let mut pipeline = Pipeline::new(
             scene.vision(),
@@ -638,7 +638,7 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
         for k in 0..150 {
             let a = 0.03 * k as f64 + seed as f64;
             let offset = Vector3::new(a.cos(), a.sin(), 0.5 * (2.0 * a).sin()) * 0.02;
-            let pose = scene.goal()
+            let pose = scene.world_from_goal()
                 * nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(offset), tilt);
             if let Some(p) = previous {
                 // The rotation the loop would have commanded to get here.
@@ -649,7 +649,9 @@ fn near_the_goal_the_joint_translation_points_the_true_way() {
             sensor.measure(&world, &pose, &mut frame);
             let update = pipeline.update(&frame.measured, &goal_px, dt);
             let est = update.estimate().unwrap();
-            let t_true = (scene.goal().inverse() * pose).translation.vector;
+            let t_true = (scene.world_from_goal().inverse() * pose)
+                .translation
+                .vector;
             total += 1;
             if est.motion.t_over_d.dot(&t_true) < 0.0 {
                 wrong += 1;
@@ -680,7 +682,7 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
     let world = scene.world();
     let dt = scene.control().dt;
     let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
-    let goal_px = sensor.goal_image(&world, scene.goal());
+    let goal_px = sensor.goal_image(&world, scene.world_from_goal());
     let mut frame = Frame::with_features(world.features().len());
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let offsets: Vec<Vector3<f64>> = scene.planes()[0]
@@ -694,7 +696,7 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
             Vector3::new(r * a.cos(), r * a.sin(), 0.0)
         })
         .collect();
-    let moved = scene.goal()
+    let moved = scene.world_from_goal()
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.06, -0.04, 0.05),
             nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.02, 0.03, -0.01)),
@@ -704,7 +706,7 @@ fn a_plane_rejected_by_its_weights_has_no_motion_beside_the_joint_estimate() {
         ..scene.vision()
     };
     for (params, poses) in [
-        (scene.vision(), vec![*scene.goal(), moved]),
+        (scene.vision(), vec![*scene.world_from_goal(), moved]),
         (one_basis, vec![moved]),
     ] {
         let mut pipeline = Pipeline::new(
@@ -782,7 +784,7 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
     assert_eq!(scene.planes().len(), MAX_JOINT_PLANES + 1);
     let world = scene.world();
     let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
-    let goal_px = sensor.goal_image(&world, scene.goal());
+    let goal_px = sensor.goal_image(&world, scene.world_from_goal());
     let mut frame = Frame::with_features(world.features().len());
     let mut pipeline = Pipeline::new(
         scene.vision(),
@@ -790,7 +792,7 @@ fn a_plane_beyond_the_joint_estimates_cap_has_its_own_motion_of_this_step() {
         scene.plane_labels(),
         scene.taught().goal_normals,
     );
-    let pose = scene.goal()
+    let pose = scene.world_from_goal()
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.03, -0.02, 0.04),
             nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.01, -0.02, 0.015)),
@@ -829,7 +831,7 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
         .unwrap();
     let world = scene.world();
     let mut sensor = servo::world::SyntheticTracker::new(scene.noise(), world.features().len());
-    let goal_px = sensor.goal_image(&world, scene.goal());
+    let goal_px = sensor.goal_image(&world, scene.world_from_goal());
     let mut frame = servo::world::Frame::with_features(world.features().len());
     let dt = scene.control().dt;
     for kind in EstimatorKind::ALL {
@@ -841,7 +843,7 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
             kind,
             PlaneChoice::Pinned(0),
         );
-        sensor.measure(&world, scene.start(), &mut frame);
+        sensor.measure(&world, scene.world_from_start(), &mut frame);
         let step = pipeline.update(&frame.measured, &goal_px, dt);
         let est = step.estimate().unwrap();
         for (i, plane) in scene.planes().iter().enumerate() {
@@ -876,7 +878,7 @@ fn an_estimate_carries_the_plane_motions_of_its_own_step() {
             }
         }
         // The next step hides plane 1: its estimate has no motion for it.
-        sensor.measure(&world, scene.start(), &mut frame);
+        sensor.measure(&world, scene.world_from_start(), &mut frame);
         for f in scene.planes()[1].features.clone() {
             frame.measured.px[f] = None;
             frame.true_px[f] = None;
@@ -1614,13 +1616,13 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
             let mut noise = scene.noise();
             noise.seed = trial;
             let mut sensor = SyntheticTracker::new(noise, n);
-            let goal_px = sensor.goal_image(&world, scene.goal());
+            let goal_px = sensor.goal_image(&world, scene.world_from_goal());
             let mut frame = Frame::with_features(n);
             // The true goal normals, taught under `truth`.
             let normals: Vec<Vector3<f64>> = scene
                 .planes()
                 .iter()
-                .map(|p| p.in_camera(scene.goal()).0)
+                .map(|p| p.in_camera(scene.world_from_goal()).0)
                 .collect();
             let taught = (*mode == GoalNormalMode::Truth).then_some(&normals[..]);
             let mut pipeline = Pipeline::new(
@@ -1641,7 +1643,7 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
             if *mode == GoalNormalMode::Learned && pipeline.goal_normal(k).is_none() {
                 continue 'trials;
             }
-            let displacement = scene.goal().inverse() * start;
+            let displacement = scene.world_from_goal().inverse() * start;
             let mut previous = start;
             for s in 1..=40 {
                 // Halfway to the goal along the straight path, rotation interpolated.
@@ -1650,7 +1652,7 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
                     nalgebra::Translation3::from(displacement.translation.vector * (1.0 - f)),
                     nalgebra::UnitQuaternion::identity().slerp(&displacement.rotation, 1.0 - f),
                 );
-                let pose = scene.goal() * step;
+                let pose = scene.world_from_goal() * step;
                 let w = (previous.inverse() * pose).rotation.scaled_axis() / dt;
                 pipeline.applied(&w, dt);
                 previous = pose;

@@ -25,7 +25,7 @@ impl Recorder for Trace {
         self.lambda.push(w.lambda);
         let polygon = &self.scene.planes()[self.plane].polygon;
         self.side
-            .push(polygon.signed_distance(&rec.pose.translation.vector));
+            .push(polygon.signed_distance(&rec.world_from_camera.translation.vector));
         Ok(())
     }
 }
@@ -102,9 +102,9 @@ fn an_occluded_plane_fades_as_its_area_shrinks() {
         },
         world.features().len(),
     );
-    let goal_px = sensor.goal_image(&world, scene.goal());
+    let goal_px = sensor.goal_image(&world, scene.world_from_goal());
     let mut frame = Frame::with_features(world.features().len());
-    let start = scene.goal() * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
+    let start = scene.world_from_goal() * nalgebra::Isometry3::translation(0.05, 0.02, -0.2);
     let mut pipeline = Pipeline::new(
         scene.vision(),
         *scene.believed_camera(),
@@ -224,9 +224,9 @@ fn view() -> View {
         .unwrap();
     let world = scene.world();
     let mut sensor = SyntheticTracker::new(scene.noise(), world.features().len());
-    let goal_px = sensor.goal_image(&world, scene.goal());
+    let goal_px = sensor.goal_image(&world, scene.world_from_goal());
     let mut frame = Frame::with_features(world.features().len());
-    let pose = scene.goal()
+    let pose = scene.world_from_goal()
         * nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(0.05, -0.03, -0.08),
             nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::new(0.03, -0.04, 0.06)),
@@ -255,7 +255,7 @@ fn a_plane_whose_weights_reject_its_homography_fades_out_and_leaves_the_joint_es
         pose,
     } = view();
     let dt = scene.control().dt;
-    let truth = scene.goal().inverse() * pose;
+    let truth = scene.world_from_goal().inverse() * pose;
     let (r_true, t_true) = (
         *truth.rotation.to_rotation_matrix().matrix(),
         truth.translation.vector,

@@ -88,8 +88,8 @@ pub fn observation<'a>(
         measured: &frame.measured,
         goal_px,
         truth: law.is_oracle().then_some(servo::control::Truth {
-            pose: scene.start(),
-            goal: scene.goal(),
+            world_from_camera: scene.world_from_start(),
+            world_from_goal: scene.world_from_goal(),
         }),
     }
 }
