@@ -19,17 +19,19 @@
 //! "Every step" means every logged step ([`LogOptions::log_every`]); the cadences of `/scene`,
 //! `/camera/goal`, `/camera/trails` and `/camera_path` count logged steps.
 
+use super::mcap_scene::{
+    calibration, color, encoded_scene, fx_pose, path_update, point3, reconstruction_entities,
+    stamp, transform,
+};
 use super::run_writer::{RunEnd, RunWriter};
 use super::{protobuf, Compression, LogOptions};
-use crate::geometry::{Intrinsics, Pose};
+use crate::geometry::Pose;
 use crate::scene::Scene;
 use crate::sim::StepRecord;
-use crate::world::{Renderer, PLANE_COLORS};
+use crate::world::Renderer;
 use foxglove::schemas::{
-    line_primitive, log, points_annotation, CameraCalibration, Color, CompressedImage,
-    FrameTransform, FrameTransforms, ImageAnnotations, LinePrimitive, Log, Point2, Point3,
-    PointsAnnotation, Pose as FxPose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
-    TextPrimitive, Timestamp, TriangleListPrimitive, Vector3,
+    log, points_annotation, CameraCalibration, Color, CompressedImage, FrameTransforms,
+    ImageAnnotations, Log, Point2, Point3, PointsAnnotation, SceneUpdate,
 };
 use foxglove::{
     Context, Encode, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata,
@@ -90,54 +92,9 @@ const SAME_VIEW_PX: f64 = 0.5;
 const SCENE_EVERY: u32 = 50;
 const PATH_EVERY: u32 = 5;
 /// The stored path is halved (every other point kept) when it reaches this many points.
-const PATH_CAP: usize = 1024;
+pub(super) const PATH_CAP: usize = 1024;
 const TRAIL_LEN: usize = 8;
 const TRAIL_EVERY: u32 = 5;
-
-fn color(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
-    Some(Color { r, g, b, a })
-}
-
-fn stamp(t: f64) -> Timestamp {
-    let ns = (t * 1e9).round().max(0.0) as u64;
-    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
-}
-
-fn fx_pose(p: &Pose) -> FxPose {
-    let (t, q) = (p.translation.vector, p.rotation);
-    FxPose {
-        position: Some(Vector3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-        }),
-        orientation: Some(Quaternion {
-            x: q.i,
-            y: q.j,
-            z: q.k,
-            w: q.w,
-        }),
-    }
-}
-
-fn point3(v: &nalgebra::Vector3<f64>) -> Point3 {
-    Point3 {
-        x: v.x,
-        y: v.y,
-        z: v.z,
-    }
-}
-
-fn transform(t: f64, child: &str, p: &Pose) -> FrameTransform {
-    let pose = fx_pose(p);
-    FrameTransform {
-        timestamp: Some(stamp(t)),
-        parent_frame_id: "world".into(),
-        child_frame_id: child.into(),
-        translation: pose.position,
-        rotation: pose.orientation,
-    }
-}
 
 /// A channel whose messages are encoded into the log's one reusable buffer and handed to the
 /// writer as bytes. (Logging through a typed `Channel` encodes into a fresh small-vector buffer
@@ -567,45 +524,7 @@ impl McapLog {
         if planes.is_empty() {
             return Ok(());
         }
-        let world = scene.world();
-        let goal = world.viewpoint(&scene.world_from_goal);
-        let entities = planes
-            .iter()
-            .map(|r| {
-                let plane = &scene.planes[r.plane];
-                let spheres = plane
-                    .features
-                    .clone()
-                    .filter_map(|f| world.observe_from(&goal, f))
-                    .filter_map(|px| {
-                        let m = scene.camera.to_normalized(&px);
-                        let ray = nalgebra::Vector3::new(m.x, m.y, 1.0);
-                        let along = r.normal.dot(&ray);
-                        (along > 1e-9).then(|| ray * (r.distance / along))
-                    })
-                    .map(|p| {
-                        let mut at = Pose::identity();
-                        at.translation.vector = p;
-                        SpherePrimitive {
-                            pose: Some(fx_pose(&at)),
-                            size: Some(Vector3 {
-                                x: 0.012,
-                                y: 0.012,
-                                z: 0.012,
-                            }),
-                            color: color(1.0, 1.0, 1.0, 0.9),
-                        }
-                    })
-                    .collect();
-                SceneEntity {
-                    frame_id: "goal_camera".into(),
-                    id: format!("reconstruction/{}", plane.name),
-                    frame_locked: true,
-                    spheres,
-                    ..Default::default()
-                }
-            })
-            .collect();
+        let entities = reconstruction_entities(scene, planes);
         let ns = stamp(self.last_t).total_nanos();
         self.scene_channel.log(
             &mut self.buf,
@@ -646,179 +565,12 @@ fn finish_error(e: &(dyn std::error::Error + 'static)) -> io::Error {
     io::Error::other(format!("cannot finish run.mcap: {e}"))
 }
 
-/// The bytes of the static scene's message.
-fn encoded_scene(scene: &Scene) -> io::Result<Vec<u8>> {
-    let mut bytes = Vec::new();
-    static_scene(scene)
-        .encode(&mut bytes)
-        .map_err(|e| io::Error::other(format!("cannot encode the static scene: {e}")))?;
-    Ok(bytes)
-}
-
 /// The measured pixels of `v`, as Foxglove points.
 fn pixels(v: &[Option<crate::geometry::Pixel>]) -> impl FnOnce(&mut protobuf::Points) + '_ {
     move |out| {
         for p in v.iter().flatten() {
             out.push(p.x, p.y);
         }
-    }
-}
-
-/// The path entity of `/camera_path`, empty.
-fn path_update() -> SceneUpdate {
-    SceneUpdate {
-        deletions: vec![],
-        entities: vec![SceneEntity {
-            frame_id: "world".into(),
-            id: "camera_path".into(),
-            lines: vec![LinePrimitive {
-                r#type: line_primitive::Type::LineStrip as i32,
-                pose: Some(fx_pose(&Pose::identity())),
-                thickness: 2.0,
-                scale_invariant: true,
-                points: Vec::with_capacity(PATH_CAP),
-                color: color(1.0, 0.6, 0.0, 1.0),
-                ..Default::default()
-            }],
-            ..Default::default()
-        }],
-    }
-}
-
-/// The camera's calibration (its timestamp set at each step).
-fn calibration(c: &Intrinsics) -> CameraCalibration {
-    CameraCalibration {
-        timestamp: None,
-        frame_id: "camera".into(),
-        width: c.width,
-        height: c.height,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
-        k: vec![c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
-        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: vec![
-            c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-        ],
-    }
-}
-
-/// A camera frustum (image corners at depth `depth`) as a line list in the camera frame.
-fn frustum(c: &Intrinsics, depth: f64, id: &str, frame: &str, rgb: (f64, f64, f64)) -> SceneEntity {
-    let corner = |u: f64, v: f64| {
-        point3(&(nalgebra::Vector3::new((u - c.cx) / c.fx, (v - c.cy) / c.fy, 1.0) * depth))
-    };
-    let (w, h) = (c.width as f64, c.height as f64);
-    let corners = [
-        corner(0.0, 0.0),
-        corner(w, 0.0),
-        corner(w, h),
-        corner(0.0, h),
-    ];
-    let o = Point3 {
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-    };
-    let mut points = Vec::new();
-    for i in 0..4 {
-        points.extend([o, corners[i], corners[i], corners[(i + 1) % 4]]);
-    }
-    SceneEntity {
-        frame_id: frame.into(),
-        id: id.into(),
-        frame_locked: true,
-        lines: vec![LinePrimitive {
-            r#type: line_primitive::Type::LineList as i32,
-            pose: Some(fx_pose(&Pose::identity())),
-            thickness: 2.0,
-            scale_invariant: true,
-            points,
-            color: color(rgb.0, rgb.1, rgb.2, 1.0),
-            ..Default::default()
-        }],
-        ..Default::default()
-    }
-}
-
-/// The static scene: each plane as a translucent triangle fan with its outline and name, the
-/// feature points as small spheres, and both camera frusta.
-fn static_scene(scene: &Scene) -> SceneUpdate {
-    let mut entities = Vec::new();
-    let extent = scene
-        .features
-        .iter()
-        .map(|f| (f.position - scene.world_from_goal.translation.vector).norm())
-        .fold(0.0, f64::max);
-    for (i, plane) in scene.planes.iter().enumerate() {
-        let [r, g, b] = PLANE_COLORS[i % PLANE_COLORS.len()].map(|c| c as f64 / 255.0);
-        let v = plane.polygon.vertices();
-        let mut tri = Vec::new();
-        for k in 1..v.len() - 1 {
-            tri.extend([point3(&v[0]), point3(&v[k]), point3(&v[k + 1])]);
-        }
-        let centroid = v.iter().sum::<nalgebra::Vector3<f64>>() / v.len() as f64;
-        let mut label = Pose::identity();
-        label.translation.vector = centroid;
-        entities.push(SceneEntity {
-            frame_id: "world".into(),
-            id: format!("plane/{}", plane.name),
-            triangles: vec![TriangleListPrimitive {
-                pose: Some(fx_pose(&Pose::identity())),
-                points: tri,
-                color: color(r, g, b, 0.35),
-                ..Default::default()
-            }],
-            lines: vec![LinePrimitive {
-                r#type: line_primitive::Type::LineLoop as i32,
-                pose: Some(fx_pose(&Pose::identity())),
-                thickness: 2.0,
-                scale_invariant: true,
-                points: v.iter().map(point3).collect(),
-                color: color(r, g, b, 1.0),
-                ..Default::default()
-            }],
-            texts: vec![TextPrimitive {
-                pose: Some(fx_pose(&label)),
-                billboard: true,
-                font_size: 14.0,
-                scale_invariant: true,
-                color: color(1.0, 1.0, 1.0, 1.0),
-                text: plane.name.clone(),
-            }],
-            spheres: scene.features[plane.features.clone()]
-                .iter()
-                .map(|f| {
-                    let mut at = Pose::identity();
-                    at.translation.vector = f.position;
-                    let s = 0.01 * extent.max(0.1);
-                    SpherePrimitive {
-                        pose: Some(fx_pose(&at)),
-                        size: Some(Vector3 { x: s, y: s, z: s }),
-                        color: color(r, g, b, 1.0),
-                    }
-                })
-                .collect(),
-            ..Default::default()
-        });
-    }
-    let depth = 0.15 * extent.max(0.1);
-    entities.push(frustum(
-        &scene.camera,
-        depth,
-        "frustum/camera",
-        "camera",
-        (1.0, 0.6, 0.0),
-    ));
-    entities.push(frustum(
-        &scene.camera,
-        depth,
-        "frustum/goal",
-        "goal_camera",
-        (0.2, 0.5, 1.0),
-    ));
-    SceneUpdate {
-        deletions: vec![],
-        entities,
     }
 }
 

@@ -5,6 +5,7 @@ mod csv_log;
 pub mod layout;
 pub mod markdown;
 mod mcap_log;
+mod mcap_scene;
 mod metric;
 mod output;
 mod protobuf;

@@ -2,6 +2,7 @@
 //! same scene and noise): every law on shared axes.
 
 use super::chart::{self, Line, Panel};
+use super::image;
 use super::run::{self, CameraPath, RunData};
 use super::style::{color, figure, Dash, Style};
 use super::Result;
@@ -75,18 +76,18 @@ fn draw_reference<DB: DrawingBackend>(
     let size = first.scene.as_ref().map_or((640.0, 480.0), |s| {
         (s.camera.width as f64, s.camera.height as f64)
     });
-    let (frame, x, y) = run::image_frame(size);
+    let (frame, x, y) = image::image_frame(size);
     let mut lines = vec![frame];
     let reference = first
         .features
         .as_ref()
-        .and_then(|f| run::reference_feature(f, first.scene.as_ref()));
+        .and_then(|f| image::reference_feature(f, first.scene.as_ref()));
     let mut straight = None;
     for (r, c) in runs {
         let Some((features, k)) = r.features.as_ref().zip(reference) else {
             continue;
         };
-        let (path, goal) = run::feature_path(features, k);
+        let (path, goal) = image::feature_path(features, k);
         if straight.is_none() {
             if let (Some(start), Some(g)) = (path.iter().find(|p| p.0.is_finite()).copied(), goal) {
                 straight = Some(vec![start, g]);

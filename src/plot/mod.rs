@@ -16,6 +16,7 @@
 
 mod batch;
 mod chart;
+mod image;
 mod laws;
 mod run;
 pub(crate) mod style;

@@ -1,0 +1,417 @@
+//! Running a batch: its folder (new, or resumed and checked), its runs in parallel, each
+//! journaled as it finishes, then its tables.
+
+use super::error::BatchError;
+use super::starts::{run_scene, run_seed};
+use super::table::{read_runs, write_tables, RunRow, RunStatus};
+use super::MAX_JOBS;
+use super::{lock, run_dir, table, BatchLaw, BatchOptions, BatchOutcome, BatchState, Logs};
+use crate::log::{Kind, OutputDir};
+use crate::scene::Scene;
+use crate::sim;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// One run of a batch, for one law, its logs (with `--logs summary|full`) written into the
+/// batch folder being written, `work`; never panics (a panic inside is caught and recorded).
+/// The run's folders are created only as real folders below `work` (never through a link),
+/// and a run folder left by an interrupted run of a resumed batch is replaced.
+fn run_one(
+    scene: &Scene,
+    law: &BatchLaw,
+    run: u64,
+    opts: &BatchOptions,
+    work: &Path,
+    interrupt: Option<&AtomicBool>,
+) -> std::io::Result<RunRow> {
+    let Some(s) = run_scene(scene, opts.seed, run) else {
+        return Ok(RunRow::failed(
+            run,
+            law.law_name(),
+            run_seed(opts.seed, run),
+            None,
+            RunStatus::InvalidStart,
+            "no start in view could be drawn".into(),
+        ));
+    };
+    let start = s.world_from_start;
+    let outcome = guarded(|| -> Result<crate::log::Summary, String> {
+        // The run's folder below `work`; `whole`: created too (else only its parents).
+        let folder = |whole: bool| -> Result<PathBuf, String> {
+            let rel = run_dir(Path::new(""), run, law.name());
+            let make = if whole {
+                rel.as_path()
+            } else {
+                rel.parent().expect("runs/NNNNNN")
+            };
+            crate::log::create_dirs_within(work, make).map_err(|e| e.to_string())?;
+            Ok(work.join(rel))
+        };
+        match opts.logs {
+            Logs::Full => {
+                let o = crate::experiment::RunOptions {
+                    out: Some(folder(false)?),
+                    force: opts.resume,
+                    progress: false,
+                    logs: opts.log_options,
+                };
+                let mut c = law.controller(&s.setup());
+                crate::experiment::run_controller(&s, law.name(), c.as_mut(), &o, interrupt)
+                    .map(|r| r.summary)
+                    .map_err(|e| e.to_string())
+            }
+            Logs::None | Logs::Summary => {
+                let mut c = law.controller(&s.setup());
+                let out = sim::run(&s, c.as_mut(), &mut sim::NoRecorder, interrupt)
+                    .map_err(|e| e.to_string())?;
+                let summary = crate::log::Summary::new(&s, law.name(), &out, &c.reconstruction());
+                if opts.logs == Logs::Summary {
+                    let dir = folder(true)?;
+                    crate::log::write_atomic(
+                        &dir.join("summary.json"),
+                        summary.to_json().as_bytes(),
+                    )
+                    .map_err(|e| e.to_string())?;
+                }
+                Ok(summary)
+            }
+        }
+    });
+    match outcome {
+        Ok(Ok(summary)) => Ok(RunRow::from_summary(
+            run,
+            law.law_name(),
+            Some(&start),
+            &summary,
+        )),
+        // The run's logs could not be written: the batch's own output failed.
+        Ok(Err(why)) => Err(std::io::Error::other(format!(
+            "run {run} of {}: {why}",
+            law.name()
+        ))),
+        Err(message) => Ok(RunRow::failed(
+            run,
+            law.law_name(),
+            s.noise.seed,
+            Some(&start),
+            RunStatus::Panicked,
+            message,
+        )),
+    }
+}
+
+/// Runs one run's `body`, a panic caught as its message (`Err`): a bug that panics in one run
+/// ends that run as `panicked`, with the message in its `reason`, and the batch goes on.
+fn guarded<T>(body: impl FnOnce() -> T) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(body)).map_err(|panic| {
+        panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "a panic without a message".into())
+    })
+}
+
+/// The rows a resumed batch folder `work` already holds (its `runs.csv` and journal, each run
+/// and law once), refused unless it holds this batch: the same scene file and servo, runs,
+/// seed, laws and shard as `state`.
+fn resumed_rows(
+    work: &Path,
+    opts: &BatchOptions,
+    state: &BatchState,
+) -> Result<Vec<RunRow>, BatchError> {
+    let old = BatchState::read(work)
+        .map_err(|e| std::io::Error::other(format!("cannot resume {}: {e}", opts.out.display())))?;
+    if let Some((field, was, now)) = old.provenance.mismatch(&state.provenance) {
+        return Err(BatchError::Refused(format!(
+            "{} was run with another {field} ({was}; now {now}): a resumed batch must be run \
+             on the same scene file by the same servo; start a new batch instead",
+            opts.out.display()
+        )));
+    }
+    if (old.runs, old.seed, &old.laws, &old.shard)
+        != (state.runs, state.seed, &state.laws, &state.shard)
+    {
+        return Err(BatchError::Refused(format!(
+            "{} holds another batch ({} runs, seed {}, laws {}, shard {}): resume with the same options",
+            opts.out.display(),
+            old.runs,
+            old.seed,
+            old.laws.join(","),
+            old.shard
+        )));
+    }
+    let mut done = Vec::new();
+    if work.join("runs.csv").exists() {
+        done = read_runs(&work.join("runs.csv"))?;
+    }
+    done.extend(table::read_journal(work)?);
+    let mut seen = std::collections::HashSet::new();
+    done.retain(|r| seen.insert((r.run, r.law.clone())));
+    Ok(done)
+}
+
+/// The shard's runs and laws not in `done`, and how many the shard has in all. The shard
+/// `k/m` runs `k-1, k-1+m, ...` (stepping, not filtering all of `0..runs`: a shard of 2^64 - 1
+/// runs in 2^64 - 1 slices is one run).
+fn shard_jobs<'a>(opts: &'a BatchOptions, done: &[RunRow]) -> (Vec<(u64, &'a BatchLaw)>, u64) {
+    let (k, m) = opts.shard;
+    let shard_runs = (k - 1..opts.runs).step_by(usize::try_from(m).unwrap_or(usize::MAX));
+    let finished: std::collections::HashSet<(u64, &str)> =
+        done.iter().map(|r| (r.run, r.law.name())).collect();
+    let mut total = 0u64;
+    let jobs = shard_runs
+        .flat_map(|i| opts.laws.iter().map(move |l| (i, l)))
+        .inspect(|_| total += 1)
+        .filter(|(i, l)| !finished.contains(&(*i, l.name())))
+        .collect();
+    (jobs, total)
+}
+
+/// Runs a batch (or its shard) and writes `runs.csv`, `aggregate.csv` and `aggregate.md` into
+/// `opts.out`. Returns the rows, sorted by run then law.
+pub fn run_batch(
+    scene: &Scene,
+    opts: &BatchOptions,
+    interrupt: Option<&AtomicBool>,
+) -> Result<BatchOutcome, BatchError> {
+    let (k, m) = opts.shard;
+    let mut state = BatchState {
+        provenance: crate::log::Provenance::of(scene),
+        runs: opts.runs,
+        seed: opts.seed,
+        laws: opts.laws.iter().map(|l| l.name().to_string()).collect(),
+        shard: format!("{k}/{m}"),
+        done: 0,
+        total: 0,
+        complete: false,
+        partial: false,
+    };
+    let mut done: Vec<RunRow> = Vec::new();
+    // A new batch is created under a temporary name and, once its batch.json says what it is
+    // and that it is not complete, renamed to its final name (`--force` replacing a batch
+    // folder servo wrote, whole); from then on it is written in place, like a resumed one.
+    // Every finished run is appended to its journal at once, so that `--resume` after any
+    // kill keeps it.
+    let resuming = opts.resume && std::fs::symlink_metadata(&opts.out).is_ok();
+    // A batch folder another live servo is writing is neither replaced nor resumed.
+    if let Some(pid) = lock::holder(&opts.out) {
+        return Err(lock::busy(pid, &opts.out));
+    }
+    let dir = if resuming {
+        OutputDir::in_place(&opts.out, Kind::Batch)?
+    } else {
+        OutputDir::create(&opts.out, opts.force, Kind::Batch)?
+    };
+    let mut held = None;
+    if resuming {
+        held = Some(lock::BatchLock::acquire(dir.path())?);
+        done = resumed_rows(dir.path(), opts, &state)?;
+    }
+    let (jobs, total) = shard_jobs(opts, &done);
+    state.total = total;
+    state.done = done.len() as u64;
+    let dir = if resuming {
+        dir
+    } else {
+        // Locked before it takes its final name.
+        held = Some(lock::BatchLock::acquire(dir.path())?);
+        crate::log::write_atomic(&dir.file("scene.toml"), scene.source.as_bytes())?;
+        state.write(dir.path())?;
+        let target = dir.commit()?;
+        if let Some(l) = held.as_mut() {
+            l.moved_to(&target);
+        }
+        OutputDir::in_place(&target, Kind::Batch)?
+    };
+    let work = dir.path().to_path_buf();
+    let journal = table::Journal::open(&work)?;
+    let fresh = run_jobs(scene, opts, &jobs, &work, &journal, interrupt)?;
+    let mut rows = done;
+    rows.extend(fresh);
+    rows.sort_by(|a, b| (a.run, a.law.name()).cmp(&(b.run, b.law.name())));
+    state.done = rows.len() as u64;
+    state.complete = state.done == state.total;
+    write_tables(&work, &rows)?;
+    crate::log::write_atomic(&work.join("scene.toml"), scene.source.as_bytes())?;
+    state.write(&work)?;
+    // Every journaled run is in runs.csv now.
+    drop(journal);
+    std::fs::remove_file(work.join(table::JOURNAL)).map_err(|e| {
+        std::io::Error::new(
+            e.kind(),
+            format!("cannot remove {}: {e}", work.join(table::JOURNAL).display()),
+        )
+    })?;
+    dir.commit()?;
+    drop(held);
+    Ok(BatchOutcome { rows, state })
+}
+
+/// Runs `jobs` (run, law) in parallel on `opts.jobs` threads, each finished run appended to
+/// `journal` at once. The first failure of the batch's own output (a run's logs, the journal)
+/// starts no run after it and is returned (exit 1), the finished runs kept for `--resume`; a
+/// run cut short by `interrupt` is not finished (it is redone on resume).
+fn run_jobs(
+    scene: &Scene,
+    opts: &BatchOptions,
+    jobs: &[(u64, &BatchLaw)],
+    work: &Path,
+    journal: &table::Journal,
+    interrupt: Option<&AtomicBool>,
+) -> Result<Vec<RunRow>, BatchError> {
+    use rayon::prelude::*;
+    let journal_error: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
+    let stop = AtomicBool::new(false);
+    let bar = progress_bar(opts, jobs.len() as u64);
+    let counts = Counts::new(&opts.laws);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs.clamp(1, MAX_JOBS))
+        .build()
+        .map_err(|e| std::io::Error::other(e.to_string()))?;
+    let fresh: Vec<RunRow> = pool.install(|| {
+        jobs.par_iter()
+            .filter_map(|&(i, law)| {
+                if stop.load(Ordering::Relaxed)
+                    || interrupt.is_some_and(|f| f.load(Ordering::Relaxed))
+                {
+                    return None;
+                }
+                let row = match run_one(scene, law, i, opts, work, interrupt) {
+                    Ok(row) if row.status == RunStatus::Ended(sim::Status::Interrupted) => {
+                        return None
+                    }
+                    Ok(row) => journal.append(&row).map(|()| row),
+                    Err(e) => Err(e),
+                };
+                let row = match row {
+                    Ok(row) => row,
+                    Err(e) => {
+                        stop.store(true, Ordering::Relaxed);
+                        journal_error
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .get_or_insert(e);
+                        return None;
+                    }
+                };
+                counts.add(law.name(), row.status.converged());
+                if let Some(b) = &bar {
+                    b.inc(1);
+                    b.set_message(counts.message());
+                }
+                Some(row)
+            })
+            .collect()
+    });
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    match journal_error
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+    {
+        Some(e) => Err(e.into()),
+        None => Ok(fresh),
+    }
+}
+
+fn progress_bar(opts: &BatchOptions, total: u64) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if !opts.progress || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} runs  {per_sec}  eta {eta}  {msg}",
+        )
+        .expect("valid template"),
+    );
+    Some(bar)
+}
+
+/// Converged / failed counts per law so far, for the progress bar.
+struct Counts {
+    laws: Vec<String>,
+    ok: Vec<std::sync::atomic::AtomicU64>,
+    failed: Vec<std::sync::atomic::AtomicU64>,
+}
+
+impl Counts {
+    fn new(laws: &[BatchLaw]) -> Self {
+        Self {
+            laws: laws.iter().map(|l| l.name().to_string()).collect(),
+            ok: laws.iter().map(|_| 0.into()).collect(),
+            failed: laws.iter().map(|_| 0.into()).collect(),
+        }
+    }
+
+    fn add(&self, law: &str, converged: bool) {
+        let i = self
+            .laws
+            .iter()
+            .position(|l| l == law)
+            .expect("law of the batch");
+        let c = if converged {
+            &self.ok[i]
+        } else {
+            &self.failed[i]
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn message(&self) -> String {
+        self.laws
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                format!(
+                    "{l}: {} ok {} failed",
+                    self.ok[i].load(Ordering::Relaxed),
+                    self.failed[i].load(Ordering::Relaxed)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(" | ")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::LawKind;
+
+    #[test]
+    fn a_panicking_run_is_caught_with_its_message() {
+        assert_eq!(guarded(|| 7), Ok(7));
+        let run = 2;
+        let caught = guarded(|| -> u32 { panic!("fault injected into run {run}") });
+        assert_eq!(caught, Err("fault injected into run 2".to_string()));
+        assert_eq!(
+            guarded(|| -> u32 { panic!("static") }),
+            Err("static".into())
+        );
+        let odd = guarded(|| -> u32 { std::panic::panic_any(42u8) });
+        assert_eq!(odd, Err("a panic without a message".into()));
+    }
+
+    #[test]
+    fn a_panicked_run_is_a_row_of_runs_csv_with_its_reason() {
+        let tmp = tempfile::tempdir().unwrap();
+        let message = guarded(|| -> u32 { panic!("fault injected into run 2") }).unwrap_err();
+        let rows = [RunRow::failed(
+            2,
+            LawKind::Proposed.into(),
+            9,
+            None,
+            RunStatus::Panicked,
+            message,
+        )];
+        write_tables(tmp.path(), &rows).unwrap();
+        let read = read_runs(&tmp.path().join("runs.csv")).unwrap();
+        assert_eq!(read.len(), 1);
+        assert_eq!((read[0].run, read[0].status), (2, RunStatus::Panicked));
+        assert_eq!(read[0].reason, "fault injected into run 2");
+    }
+}

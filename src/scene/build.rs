@@ -1,0 +1,348 @@
+//! From a parsed scene file to a validated [`Scene`]: every field checked where it is read
+//! (its located error otherwise), the planes and features built, and the goal's and the
+//! start's views checked.
+
+use super::error::FieldPath;
+use super::layout::{plane_features, polygon, pose};
+use super::spec::{self, SceneSpec};
+use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
+use crate::control::{ControlParams, LawKind};
+use crate::geometry::Intrinsics;
+use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, TrueCamera};
+use crate::vision::{EstimatorKind, VisionParams};
+
+/// A field and what is wrong with it.
+pub(super) type Invalid = (FieldPath, String);
+
+pub(super) fn root(key: &'static str) -> FieldPath {
+    FieldPath::default().key(key)
+}
+
+pub(super) fn finite(path: FieldPath, values: &[f64]) -> Result<(), Invalid> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) if values.len() > 1 => Err((
+            path.index(i),
+            format!("expected a finite number, got {}", values[i]),
+        )),
+        Some(i) => Err((path, format!("expected a finite number, got {}", values[i]))),
+    }
+}
+
+pub(super) fn positive(path: FieldPath, value: f64) -> Result<f64, Invalid> {
+    finite(path.clone(), &[value])?;
+    if value > 0.0 {
+        Ok(value)
+    } else {
+        Err((path, format!("must be positive, got {value}")))
+    }
+}
+
+pub(super) fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> {
+    finite(path.clone(), &[value])?;
+    if value >= 0.0 {
+        Ok(value)
+    } else {
+        Err((path, format!("must be zero or positive, got {value}")))
+    }
+}
+
+pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
+    let named = spec.name.is_some();
+    let name = spec.name.unwrap_or(default_name);
+    if let Some(why) = name_rule(&name) {
+        let hint = if named {
+            String::new()
+        } else {
+            " (the file's name; set `name = ...` in the scene)".to_string()
+        };
+        return Err((root("name"), format!("{why}{hint}")));
+    }
+    let c = &spec.camera;
+    let cam = root("camera");
+    for (key, v) in [("width", c.width), ("height", c.height)] {
+        if v == 0 {
+            return Err((cam.key(key), "must be a positive number of pixels".into()));
+        }
+    }
+    let camera = Intrinsics {
+        width: c.width,
+        height: c.height,
+        fx: positive(cam.key("fx"), c.fx)?,
+        fy: positive(cam.key("fy"), c.fy)?,
+        cx: {
+            finite(cam.key("cx"), &[c.cx])?;
+            c.cx
+        },
+        cy: {
+            finite(cam.key("cy"), &[c.cy])?;
+            c.cy
+        },
+    };
+    let goal = pose(&spec.goal, root("goal"))?;
+    let start = pose(&spec.start, root("start"))?;
+    if spec.planes.is_empty() {
+        return Err((
+            FieldPath::default(),
+            "a scene needs at least one [[plane]]".into(),
+        ));
+    }
+    let mut planes = Vec::with_capacity(spec.planes.len());
+    let mut features = Vec::new();
+    for (i, p) in spec.planes.iter().enumerate() {
+        let at = root("plane").index(i);
+        if let Some(why) = name_rule(&p.name) {
+            return Err((at.key("name"), why));
+        }
+        if let Some(j) = spec.planes[..i].iter().position(|q| q.name == p.name) {
+            return Err((
+                at.key("name"),
+                format!("plane name {:?} is already used by plane[{j}]", p.name),
+            ));
+        }
+        let polygon = polygon(p, &at, &goal)?;
+        let first = features.len();
+        plane_features(p, &polygon, i, &at, &mut features)?;
+        let count = features.len() - first;
+        if count < MIN_PLANE_FEATURES {
+            return Err((
+                at.key("features"),
+                format!("plane {:?} has {count} feature(s); a homography needs at least {MIN_PLANE_FEATURES}", p.name),
+            ));
+        }
+        planes.push(Plane {
+            name: p.name.clone(),
+            polygon,
+            two_sided: p.two_sided,
+            features: first..features.len(),
+        });
+    }
+    let n = &spec.noise;
+    let tau = non_negative(
+        root("noise").key("drift_time_constant_s"),
+        n.drift_time_constant_s,
+    )?;
+    let noise = Noise {
+        pixel_sigma: non_negative(root("noise").key("pixel_sigma"), n.pixel_sigma)?,
+        drift_sigma: non_negative(root("noise").key("drift_sigma"), n.drift_sigma)?,
+        // The control period is validated below; a non-positive one is refused there.
+        drift_decay: if tau > 0.0 {
+            (-spec.control.dt.max(0.0) / tau).exp()
+        } else {
+            1.0
+        },
+        seed: n.seed,
+        goal_noise: n.goal_noise,
+    };
+    let k = &spec.control;
+    let ctl = root("control");
+    let law = k
+        .law
+        .parse::<LawKind>()
+        .map_err(|e| (ctl.key("law"), e.to_string()))?;
+    if k.max_steps == 0 {
+        return Err((ctl.key("max_steps"), "must be at least 1".into()));
+    }
+    let gain = positive(ctl.key("gain"), k.gain)?;
+    let optional_gain =
+        |key: &'static str, v: Option<f64>| v.map_or(Ok(gain), |v| positive(ctl.key(key), v));
+    if let Some(r) = k.reference_feature {
+        if r >= features.len() {
+            return Err((
+                ctl.key("reference_feature"),
+                format!(
+                    "feature {r} does not exist: the scene has {} (indices from 0)",
+                    features.len()
+                ),
+            ));
+        }
+    }
+    let control = ControlParams {
+        law,
+        gain,
+        gain_v: optional_gain("gain_v", k.gain_v)?,
+        gain_xy: optional_gain("gain_xy", k.gain_xy)?,
+        gain_z: optional_gain("gain_z", k.gain_z)?,
+        reference_feature: k.reference_feature,
+        plane: match &k.plane {
+            None => None,
+            Some(name) => Some(planes.iter().position(|p| &p.name == name).ok_or_else(|| {
+                let names: Vec<&str> = planes.iter().map(|p| p.name.as_str()).collect();
+                (
+                    ctl.key("plane"),
+                    format!(
+                        "no plane is named {name:?}; the planes are: {}",
+                        names.join(", ")
+                    ),
+                )
+            })?),
+        },
+        fused_homography: k.homography == spec::HomographySpec::Fused,
+        fixed_scale: k.scale == spec::ScaleSpec::Fixed,
+        ibvs_depth: k.ibvs_depth,
+        translation_gate: k.translation_gate,
+        switch_det: non_negative(ctl.key("switch_det"), k.switch_det)?,
+        triplet: match k.triplet {
+            None => None,
+            Some(t) => {
+                if let Some(&bad) = t.iter().find(|&&i| i >= features.len()) {
+                    return Err((
+                        ctl.key("triplet"),
+                        format!(
+                            "feature {bad} does not exist: the scene has {} (indices from 0)",
+                            features.len()
+                        ),
+                    ));
+                }
+                if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                    return Err((
+                        ctl.key("triplet"),
+                        "the triplet needs three different features".into(),
+                    ));
+                }
+                Some(t)
+            }
+        },
+        dt: {
+            let dt = positive(ctl.key("dt"), k.dt)?;
+            if dt > MAX_DT {
+                return Err((
+                    ctl.key("dt"),
+                    format!("a control period of at most {MAX_DT} s, got {dt:e} s"),
+                ));
+            }
+            dt
+        },
+        max_steps: k.max_steps,
+        desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,
+        max_linear_speed: match k.max_linear_speed {
+            Some(v) => positive(ctl.key("max_linear_speed"), v)?,
+            None => spec::DEFAULT_LINEAR_SPEED * k.desired_depth,
+        },
+        max_angular_speed: positive(ctl.key("max_angular_speed"), k.max_angular_speed)?,
+    };
+    if k.max_speed.is_some() {
+        return Err((
+            ctl.key("max_speed"),
+            "max_speed is now two limits: max_linear_speed (m/s, default 5 x desired_depth) \
+             and max_angular_speed (rad/s, default pi); write those instead"
+                .into(),
+        ));
+    }
+    let stop = Stop {
+        // 0: never met (a run to `max_steps`, as benchmarks want).
+        translation: non_negative(root("stop").key("translation"), spec.stop.translation)?,
+        rotation_deg: non_negative(root("stop").key("rotation_deg"), spec.stop.rotation_deg)?,
+    };
+    let w = &spec.weights;
+    let at = root("weights");
+    if w.max_bases == 0 {
+        return Err((at.key("max_bases"), "must be at least 1".into()));
+    }
+    finite(at.key("area_rate_thres"), &[w.area_rate_thres])?;
+    let vision = VisionParams {
+        reproj_thres_px: non_negative(at.key("reproj_thres_px"), w.reproj_thres_px)?,
+        reproj_sigma_px: positive(at.key("reproj_sigma_px"), w.reproj_sigma_px)?,
+        det_thres: non_negative(at.key("det_thres"), w.det_thres)?,
+        det_sigma: positive(at.key("det_sigma"), w.det_sigma)?,
+        area_rate_thres: w.area_rate_thres,
+        area_rate_sigma: positive(at.key("area_rate_sigma"), w.area_rate_sigma)?,
+        area_smoothing_s: non_negative(at.key("area_smoothing_s"), w.area_smoothing_s)?,
+        border_margin_px: non_negative(at.key("border_margin_px"), w.border_margin_px)?,
+        smoothing_s: non_negative(at.key("smoothing_s"), w.smoothing_s)?,
+        max_bases: w.max_bases as usize,
+        robust: spec.vision.robust,
+        estimator: match spec.vision.estimator {
+            spec::Estimator::Joint => EstimatorKind::Joint,
+            spec::Estimator::Fused => EstimatorKind::Fused,
+        },
+        goal_normal: spec.vision.goal_normal,
+    };
+    let b = &spec.batch;
+    let at = root("batch");
+    for (i, v) in b.position_box.iter().enumerate() {
+        if !v.is_finite() || *v < 0.0 {
+            return Err((
+                at.key("position_box").index(i),
+                format!("must be zero or positive, got {v}"),
+            ));
+        }
+    }
+    let max_rotation_deg = non_negative(at.key("max_rotation_deg"), b.max_rotation_deg)?;
+    if max_rotation_deg > 180.0 {
+        return Err((
+            at.key("max_rotation_deg"),
+            format!("at most 180 degrees, got {max_rotation_deg}"),
+        ));
+    }
+    let batch = BatchSpec {
+        position_box: b.position_box,
+        max_rotation_deg,
+        around_start: b.around == spec::Around::Start,
+        all_planes_visible: b.all_planes_visible,
+    };
+    let goal_from_world = goal.inverse();
+    let scene = Scene {
+        name,
+        camera: TrueCamera::new(camera),
+        believed: BelievedCamera::new(camera),
+        world_from_goal: goal,
+        world_from_start: start,
+        labels: planes
+            .iter()
+            .map(|p| PlaneLabel {
+                name: p.name.clone(),
+                features: p.features.clone(),
+            })
+            .collect(),
+        goal_normals: planes.iter().map(|p| p.in_camera(&goal).0).collect(),
+        goal_depths: features
+            .iter()
+            .map(|f| (goal_from_world * nalgebra::Point3::from(f.position)).z)
+            .collect(),
+        planes,
+        features,
+        noise,
+        control,
+        stop,
+        vision,
+        batch,
+        source: String::new(),
+    };
+    check_views(&scene)?;
+    Ok(scene)
+}
+
+/// The goal camera must see at least 4 features of every plane (it defines the goal image) and
+/// the start camera at least 4 features of some plane.
+fn check_views(scene: &Scene) -> Result<(), Invalid> {
+    let world = scene.world();
+    for (i, plane) in scene.planes.iter().enumerate() {
+        let seen = world.seen_features(&scene.world_from_goal, i);
+        if seen < MIN_PLANE_FEATURES {
+            return Err((
+                root("plane").index(i),
+                format!(
+                    "the goal camera sees {seen} of the {} features of plane {:?}; every plane needs at \
+                     least {MIN_PLANE_FEATURES} in the goal image (move the goal or the plane)",
+                    plane.features.len(),
+                    plane.name
+                ),
+            ));
+        }
+    }
+    let best = (0..scene.planes.len())
+        .map(|i| world.seen_features(&scene.world_from_start, i))
+        .max()
+        .unwrap_or(0);
+    if best < MIN_PLANE_FEATURES {
+        return Err((
+            root("start"),
+            format!(
+                "the start camera sees no plane (at most {best} features of one plane are in view, \
+                 {MIN_PLANE_FEATURES} needed): turn it towards the scene"
+            ),
+        ));
+    }
+    Ok(())
+}
