@@ -8,7 +8,8 @@
 //! `features.csv` is most of the log, a row a feature a step: its rows are assembled in place
 //! ([`RowBlock`]) and its pixel columns have six decimals. A micro-pixel is far below any
 //! image noise, and the shortest exact form of a pixel coordinate has 17 digits, whose
-//! formatting made the writer slower than the loop it logs (the MCAP keeps the exact values).
+//! formatting would make the writer slower than the loop it logs (the MCAP keeps the exact
+//! values).
 
 use super::row_block::{micro_text, Piece, RowBlock};
 use super::run_writer::{RunEnd, RunWriter};

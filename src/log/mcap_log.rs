@@ -97,8 +97,8 @@ const TRAIL_LEN: usize = 8;
 const TRAIL_EVERY: u32 = 5;
 
 /// A channel whose messages are encoded into the log's one reusable buffer and handed to the
-/// writer as bytes. (Logging through a typed `Channel` encodes into a fresh small-vector buffer
-/// byte by byte: that was more than half of the MCAP cost.)
+/// writer as bytes: a typed `Channel` encodes into a fresh small-vector buffer byte by byte,
+/// which costs more than the rest of the MCAP log (docs/performance.md, "The log thread").
 struct Topic<T> {
     raw: Arc<RawChannel>,
     _message: PhantomData<fn(&T)>,
@@ -446,7 +446,8 @@ impl McapLog {
 
     /// The image annotations: measured and true points every step; the goal points (which do
     /// not move) with the static scene; the trails when they grow, as one line list. Splitting
-    /// them keeps the per-step message small: the trails were half the cost of the log.
+    /// them keeps the per-step message small: the trails resent with every step's points would
+    /// be half the cost of the log.
     fn log_annotations(&mut self, rec: &StepRecord, ns: u64) -> io::Result<()> {
         let ts = Some(stamp(rec.t));
         // Encoded straight from the frame's pixels.

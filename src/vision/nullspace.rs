@@ -178,7 +178,8 @@ mod tests {
     /// dense matrix itself, a second implementation: rotate pairs of columns until every pair is
     /// orthogonal to rounding; the column norms are then the singular values, each to a few
     /// units in its own last place whatever the columns' scales (nalgebra's bidiagonal SVD is
-    /// not: on column scales over 8 decades its second smallest value was 1% off).
+    /// not: on column scales over 8 decades its second smallest value is 1% off, the case
+    /// below).
     fn dense_jacobi_singular_values(a: &DMatrix<f64>) -> Vec<f64> {
         let mut a = a.clone();
         let n = a.ncols();
@@ -213,7 +214,7 @@ mod tests {
         sv
     }
 
-    /// The case where nalgebra's SVD was 1% off: ours against a 50-digit reference
+    /// A case where nalgebra's SVD is 1% off: ours against a 50-digit reference
     /// (mpmath's `svd_r` of the same f64 matrix), to 1e-13 of each value.
     #[test]
     fn singular_values_of_an_ill_scaled_case_match_a_50_digit_reference() {
