@@ -146,4 +146,8 @@ pub struct Noise {
     pub seed: u64,
     /// Whether the goal image is measured with the same white noise.
     pub goal_noise: bool,
+    /// Probability that a measurement is replaced, for one step, by an outlier.
+    pub outlier_rate: f64,
+    /// An outlier lies uniformly in the disc of this radius about the true pixel, pixels.
+    pub outlier_radius_px: f64,
 }

@@ -34,7 +34,7 @@ pub(crate) struct PyObservation {
     /// Each feature's plane index, `(N,)`.
     #[pyo3(get)]
     plane_of: Py<PyArray1<i64>>,
-    /// The calibration matrix, 3 x 3.
+    /// The calibration matrix the law believes in (`[calibration]`, else `[camera]`'s), 3 x 3.
     #[pyo3(get, name = "K")]
     k: Py<PyArray2<f64>>,
     /// The camera pose in the world frame (oracle laws only; otherwise None).

@@ -75,7 +75,8 @@ impl Scene {
         self.inner.control().desired_depth
     }
 
-    /// The calibration matrix `K` (3 x 3, pixels).
+    /// The calibration matrix `K` the laws believe in (3 x 3, pixels; `[calibration]`, else
+    /// `[camera]`'s).
     #[getter]
     fn k<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         matrix3(py, &self.inner.believed_camera().k())

@@ -401,3 +401,17 @@ def test_a_python_laws_name_follows_the_scene_name_rule():
     for bad in ["", "-x", "a b", "x" * 65, "=sum"]:
         with pytest.raises(ValueError):
             servo.Simulation(scene(), name=bad)
+
+
+def test_a_law_sees_the_believed_camera(tmp_path):
+    s = scene().changed("[calibration]\nfx_error = 0.25\ncx_error = 40.0")
+    truth = scene().k
+    assert abs(s.k[0, 0] - 1.25 * truth[0, 0]) < 1e-9 and abs(s.k[0, 2] - truth[0, 2] - 40.0) < 1e-9
+    seen = []
+
+    def look(obs):
+        seen.append(np.array(obs.K))
+        return [0.0] * 6
+
+    servo.run(s, look, out=str(tmp_path / "run"), image_every=0)
+    assert np.array_equal(seen[0], s.k)

@@ -45,5 +45,19 @@ pub fn describe(s: &Scene) -> String {
             if p.two_sided { ", two-sided" } else { "" }
         );
     }
+    let (b, t) = (s.believed_camera(), s.true_camera());
+    if **b != **t {
+        out += &format!(
+            "  the laws believe f = ({}, {}), c = ({}, {})\n",
+            b.fx, b.fy, b.cx, b.cy
+        );
+    }
+    if let Some(x) = s.hand_eye() {
+        out += &format!(
+            "  the camera is mounted {:.4} m and {:.2} deg off the commanded frame\n",
+            x.translation.vector.norm(),
+            x.rotation.angle().to_degrees()
+        );
+    }
     out
 }

@@ -7,7 +7,7 @@ use super::layout::{plane_features, polygon, pose};
 use super::spec::{self, SceneSpec};
 use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
 use crate::control::{ControlParams, LawKind};
-use crate::geometry::Intrinsics;
+use crate::geometry::{Intrinsics, Pose};
 use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
 
@@ -79,6 +79,7 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             c.cy
         },
     };
+    let (believed, hand_eye) = calibration(spec.calibration.as_ref(), &camera)?;
     let goal = pose(&spec.goal, root("goal"))?;
     let start = pose(&spec.start, root("start"))?;
     if spec.planes.is_empty() {
@@ -133,6 +134,15 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         },
         seed: n.seed,
         goal_noise: n.goal_noise,
+        outlier_rate: {
+            let at = root("noise").key("outlier_rate");
+            let rate = non_negative(at.clone(), n.outlier_rate)?;
+            if rate > 1.0 {
+                return Err((at, format!("a probability, at most 1, got {rate}")));
+            }
+            rate
+        },
+        outlier_radius_px: positive(root("noise").key("outlier_radius_px"), n.outlier_radius_px)?,
     };
     let k = &spec.control;
     let ctl = root("control");
@@ -285,7 +295,8 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
     let scene = Scene {
         name,
         camera: TrueCamera::new(camera),
-        believed: BelievedCamera::new(camera),
+        believed,
+        hand_eye,
         world_from_goal: goal,
         world_from_start: start,
         labels: planes
@@ -311,6 +322,77 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
     };
     check_views(&scene)?;
     Ok(scene)
+}
+
+/// The believed camera of `[calibration]` (the true `camera` when absent) and the camera's
+/// mounting on the commanded frame (`tool_from_camera`), `None` when the two coincide.
+fn calibration(
+    spec: Option<&spec::CalibrationSpec>,
+    camera: &Intrinsics,
+) -> Result<(BelievedCamera, Option<Pose>), Invalid> {
+    let Some(c) = spec else {
+        return Ok((BelievedCamera::new(*camera), None));
+    };
+    let at = root("calibration");
+    // A believed value, or the true one changed by its error; not both.
+    let believed = |name: &'static str,
+                    error: &'static str,
+                    value: Option<f64>,
+                    err: Option<f64>,
+                    truth: f64,
+                    relative: bool|
+     -> Result<f64, Invalid> {
+        match (value, err) {
+            (Some(_), Some(_)) => Err((
+                at.key(error),
+                format!("give either {name} or {error}, not both"),
+            )),
+            (Some(v), None) => {
+                finite(at.key(name), &[v])?;
+                Ok(v)
+            }
+            (None, Some(e)) => {
+                finite(at.key(error), &[e])?;
+                Ok(if relative {
+                    truth * (1.0 + e)
+                } else {
+                    truth + e
+                })
+            }
+            (None, None) => Ok(truth),
+        }
+    };
+    let fx = believed("fx", "fx_error", c.fx, c.fx_error, camera.fx, true)?;
+    let fy = believed("fy", "fy_error", c.fy, c.fy_error, camera.fy, true)?;
+    for (key, v) in [("fx", fx), ("fy", fy)] {
+        if v <= 0.0 {
+            return Err((
+                at.key(key),
+                format!("the believed {key} must be positive, got {v}"),
+            ));
+        }
+    }
+    let k = Intrinsics {
+        fx,
+        fy,
+        cx: believed("cx", "cx_error", c.cx, c.cx_error, camera.cx, false)?,
+        cy: believed("cy", "cy_error", c.cy, c.cy_error, camera.cy, false)?,
+        ..*camera
+    };
+    let hand_eye = match &c.hand_eye {
+        None => None,
+        Some(h) => {
+            let he = at.key("hand_eye");
+            finite(he.key("translation"), &h.translation)?;
+            finite(he.key("theta_u_deg"), &h.theta_u_deg)?;
+            let w = nalgebra::Vector3::from(h.theta_u_deg) * std::f64::consts::PI / 180.0;
+            Some(Pose::from_parts(
+                nalgebra::Translation3::from(nalgebra::Vector3::from(h.translation)),
+                nalgebra::UnitQuaternion::from_scaled_axis(w),
+            ))
+        }
+    };
+    Ok((BelievedCamera::new(k), hand_eye))
 }
 
 /// The goal camera must see at least 4 features of every plane (it defines the goal image) and

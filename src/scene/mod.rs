@@ -69,8 +69,11 @@ pub struct Scene {
     pub(crate) name: String,
     /// The camera the world is seen through (`[camera]`).
     pub(crate) camera: TrueCamera,
-    /// The camera the laws believe in.
+    /// The camera the laws believe in (`[calibration]`; the true one without).
     pub(crate) believed: BelievedCamera,
+    /// The camera's pose in the frame the laws command (`[calibration] hand_eye`,
+    /// `tool_from_camera`); `None` when they coincide.
+    pub(crate) hand_eye: Option<Pose>,
     /// Goal camera pose in the world frame.
     pub(crate) world_from_goal: Pose,
     /// Start camera pose in the world frame.
@@ -110,9 +113,15 @@ impl Scene {
         &self.camera
     }
 
-    /// The camera the laws and estimators believe in: today the true one.
+    /// The camera the laws and estimators believe in (`[calibration]`; the true one without).
     pub fn believed_camera(&self) -> &BelievedCamera {
         &self.believed
+    }
+
+    /// The camera's pose in the frame the laws command (`tool_from_camera`, `[calibration]
+    /// hand_eye`), `None` when they coincide.
+    pub fn hand_eye(&self) -> Option<&Pose> {
+        self.hand_eye.as_ref()
     }
 
     /// The goal camera pose in the world frame, `world_from_goal`.

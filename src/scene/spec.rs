@@ -38,6 +38,40 @@ pub struct SceneSpec {
     #[serde(default)]
     /// `[batch]`.
     pub batch: BatchTable,
+    /// `[calibration]`: what the laws believe of the camera (absent: the truth).
+    pub calibration: Option<CalibrationSpec>,
+}
+
+/// `[calibration]`: the camera the laws believe in, as errors from `[camera]` or believed
+/// values, and the camera's mounting on the frame the laws command (the hand-eye calibration).
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSpec {
+    /// Believed focal lengths and principal point, pixels (default: `[camera]`'s, changed by the
+    /// errors below).
+    pub fx: Option<f64>,
+    pub fy: Option<f64>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+    /// Relative errors of the believed focal lengths: `fx_believed = fx (1 + fx_error)`.
+    pub fx_error: Option<f64>,
+    pub fy_error: Option<f64>,
+    /// Errors of the believed principal point, pixels: `cx_believed = cx + cx_error`.
+    pub cx_error: Option<f64>,
+    pub cy_error: Option<f64>,
+    /// The camera's pose in the frame the laws command (`tool_from_camera`): the twist a law
+    /// commands moves that frame, and the camera with it.
+    pub hand_eye: Option<HandEyeSpec>,
+}
+
+/// A rigid offset: a translation (metres) and a theta-u rotation (degrees).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandEyeSpec {
+    #[serde(default)]
+    pub translation: [f64; 3],
+    #[serde(default)]
+    pub theta_u_deg: [f64; 3],
 }
 
 /// `[batch]`: how `servo batch` draws random starts.
@@ -200,6 +234,10 @@ pub struct NoiseSpec {
     pub seed: u64,
     /// Add pixel noise to the goal image too (default: the goal image is exact).
     pub goal_noise: bool,
+    /// Probability that a measurement is, for one step, an outlier (default 0).
+    pub outlier_rate: f64,
+    /// An outlier's distance from the true pixel: uniform in a disc of this radius, pixels.
+    pub outlier_radius_px: f64,
 }
 
 impl Default for NoiseSpec {
@@ -210,6 +248,8 @@ impl Default for NoiseSpec {
             drift_time_constant_s: 0.0,
             seed: 0,
             goal_noise: false,
+            outlier_rate: 0.0,
+            outlier_radius_px: 20.0,
         }
     }
 }

@@ -290,7 +290,12 @@ fn run_loop(
         if let Some(clock) = &mut diag.clock {
             clock.skip();
         }
-        let next = pose * exp_se3(&(twist * dt));
+        // The twist moves the commanded frame; a camera mounted on it at `tool_from_camera`
+        // moves by that motion seen from the camera.
+        let next = match &scene.hand_eye {
+            None => pose * exp_se3(&(twist * dt)),
+            Some(x) => pose * x.inverse() * exp_se3(&(twist * dt)) * x,
+        };
         diag.lap(Stage::Integrate);
         let finite_pose = next.translation.vector.iter().all(|c| c.is_finite())
             && next.rotation.coords.iter().all(|c| c.is_finite());

@@ -9,7 +9,7 @@ use crate::geometry::Pixel;
 use crate::geometry::Pose;
 use crate::model::Noise;
 use nalgebra::Vector2;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -105,6 +105,18 @@ impl SyntheticTracker {
         }
     }
 
+    /// With probability `outlier_rate`, an outlier's offset from the true pixel, uniform in the
+    /// disc of radius `outlier_radius_px` (`r = R sqrt(u)`); no draw at a zero rate, so the
+    /// stream of the other draws is the same as without outliers.
+    fn outlier(&mut self) -> Option<Vector2<f64>> {
+        if self.noise.outlier_rate == 0.0 || self.rng.gen::<f64>() >= self.noise.outlier_rate {
+            return None;
+        }
+        let r = self.noise.outlier_radius_px * self.rng.gen::<f64>().sqrt();
+        let a = std::f64::consts::TAU * self.rng.gen::<f64>();
+        Some(Vector2::new(r * a.cos(), r * a.sin()))
+    }
+
     fn gaussian2(&mut self, sigma: f64) -> Vector2<f64> {
         if sigma == 0.0 {
             return Vector2::zeros();
@@ -154,7 +166,10 @@ impl Sensor for SyntheticTracker {
                     let step = self.gaussian2(self.noise.drift_sigma);
                     self.drift[f] = self.drift[f] * self.noise.drift_decay + step;
                     let white = self.gaussian2(self.noise.pixel_sigma);
-                    Some(px + self.drift[f] + white)
+                    Some(match self.outlier() {
+                        Some(offset) => px + offset,
+                        None => px + self.drift[f] + white,
+                    })
                 }
             };
         }

@@ -1,0 +1,94 @@
+//! The synthetic tracker's gross errors: outliers at their set rate and radius.
+
+use crate::common;
+use servo::world::{Frame, Sensor, SyntheticTracker};
+
+/// With `outlier_rate = p`, the share of measurements replaced by an outlier is `p` within
+/// its binomial 99% interval, and every outlier lies in the disc of `outlier_radius_px` about
+/// the true pixel, uniformly (mean squared distance `R^2 / 2`, within 4 standard errors).
+#[test]
+fn outliers_come_at_their_rate_within_their_radius() {
+    let (p, radius) = (0.1, 15.0);
+    let s = common::parse(&common::scene_text("position = [0.1, 0.0, -0.3]", "")).with(&format!(
+        "[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\noutlier_rate = {p}\noutlier_radius_px = {radius}"
+    ))
+    .unwrap();
+    let world = s.world();
+    let mut sensor = SyntheticTracker::new(s.noise(), world.features().len());
+    let mut frame = Frame::with_features(world.features().len());
+    let (mut n, mut outliers, mut r2) = (0usize, 0usize, Vec::new());
+    for _ in 0..400 {
+        sensor.measure(&world, s.world_from_start(), &mut frame);
+        for (m, t) in frame.measured.px.iter().zip(&frame.true_px) {
+            let (Some(m), Some(t)) = (m, t) else { continue };
+            n += 1;
+            let d = (*m - *t).norm();
+            assert!(d <= radius, "an outlier {d} px away");
+            if d > 0.0 {
+                outliers += 1;
+                r2.push(d * d);
+            }
+        }
+    }
+    let half_width = 2.576 * (n as f64 * p * (1.0 - p)).sqrt();
+    assert!(
+        (outliers as f64 - n as f64 * p).abs() <= half_width,
+        "{outliers} outliers of {n} measurements (expected {} +- {half_width:.0})",
+        n as f64 * p
+    );
+    let mean = r2.iter().sum::<f64>() / r2.len() as f64;
+    let se = radius * radius / 12f64.sqrt() / (r2.len() as f64).sqrt();
+    assert!(
+        (mean - radius * radius / 2.0).abs() < 4.0 * se,
+        "mean squared distance {mean} against {}",
+        radius * radius / 2.0
+    );
+}
+
+/// Without outliers (the default) no draw is made for them: the measurements are those of
+/// a scene that does not name the field.
+#[test]
+fn a_zero_outlier_rate_changes_nothing() {
+    let base = common::parse(&common::scene_text("position = [0.1, 0.0, -0.3]", ""))
+        .with("[noise]\npixel_sigma = 0.5\ndrift_sigma = 0.02")
+        .unwrap();
+    let zero = base.with("[noise]\noutlier_rate = 0.0").unwrap();
+    let world = base.world();
+    let measure = |s: &servo::scene::Scene| {
+        let mut sensor = SyntheticTracker::new(s.noise(), world.features().len());
+        let mut frame = Frame::with_features(world.features().len());
+        let mut all = Vec::new();
+        for _ in 0..20 {
+            sensor.measure(&world, s.world_from_start(), &mut frame);
+            all.extend(frame.measured.px.iter().copied());
+        }
+        all
+    };
+    assert_eq!(measure(&base), measure(&zero));
+}
+
+#[test]
+fn a_broken_outlier_field_gives_its_located_error() {
+    let base = common::scene_text("position = [0.1, 0.0, -0.3]", "");
+    for (table, want) in [
+        (
+            "outlier_rate = 1.5",
+            "noise.outlier_rate: a probability, at most 1, got 1.5",
+        ),
+        (
+            "outlier_rate = -0.1",
+            "noise.outlier_rate: must be zero or positive, got -0.1",
+        ),
+        (
+            "outlier_radius_px = 0.0",
+            "noise.outlier_radius_px: must be positive, got 0",
+        ),
+    ] {
+        let text = format!("{base}\n[noise]\n{table}\n");
+        let err = servo::scene::Scene::parse(std::path::Path::new("bad.toml"), &text)
+            .err()
+            .unwrap_or_else(|| panic!("{table}: accepted"))
+            .to_string();
+        assert!(err.contains(want), "{table}: {err}");
+    }
+}
