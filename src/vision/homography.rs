@@ -259,8 +259,9 @@ fn squared_transfer_px(h: &Matrix3<f64>, p: &Normalized, q: &Normalized, fx: f64
 }
 
 /// Robust estimate: fit, then refit up to three times on the correspondences whose transfer
-/// error is below `max(threshold_px, 3 * 1.4826 * MAD)`, keeping at least 4. Survives a
-/// minority of grossly drifting features. `inliers` is a reusable buffer of flags.
+/// error is below `max(threshold_px, median + 3 * 1.4826 * MAD)`, keeping at least 4. Survives
+/// a minority of grossly drifting features. Afterwards [`RobustScratch::inliers`] flags the
+/// correspondences within that cut of the returned fit (all of them when fewer than 4 are).
 pub fn estimate_robust(
     cur: &[Normalized],
     goal: &[Normalized],
@@ -277,17 +278,7 @@ pub fn estimate_robust(
                 .zip(goal)
                 .map(|(p, q)| transfer_px(&fit.h, p, q, fx, fy)),
         );
-        scratch.sorted.clear();
-        scratch.sorted.extend_from_slice(&scratch.errors);
-        scratch.sorted.sort_by(f64::total_cmp);
-        let median = scratch.sorted[scratch.sorted.len() / 2];
-        scratch
-            .sorted
-            .iter_mut()
-            .for_each(|e| *e = (*e - median).abs());
-        scratch.sorted.sort_by(f64::total_cmp);
-        let mad = scratch.sorted[scratch.sorted.len() / 2];
-        let cut = threshold_px.max(median + 3.0 * 1.4826 * mad);
+        let cut = scratch.cut(threshold_px);
         scratch.cur.clear();
         scratch.goal.clear();
         for ((p, q), e) in cur.iter().zip(goal).zip(&scratch.errors) {
@@ -301,6 +292,20 @@ pub fn estimate_robust(
         }
         fit = estimate_fit(&scratch.cur, &scratch.goal)?;
     }
+    scratch.errors.clear();
+    scratch.errors.extend(
+        cur.iter()
+            .zip(goal)
+            .map(|(p, q)| transfer_px(&fit.h, p, q, fx, fy)),
+    );
+    let cut = scratch.cut(threshold_px);
+    scratch.inliers.clear();
+    scratch
+        .inliers
+        .extend(scratch.errors.iter().map(|e| *e <= cut));
+    if scratch.inliers.iter().filter(|&&i| i).count() < 4 {
+        scratch.inliers.fill(true);
+    }
     Some(fit)
 }
 
@@ -311,6 +316,29 @@ pub struct RobustScratch {
     sorted: Vec<f64>,
     cur: Vec<Normalized>,
     goal: Vec<Normalized>,
+    inliers: Vec<bool>,
+}
+
+impl RobustScratch {
+    /// The inlier cut of the transfer errors in `errors`: `max(threshold_px, median + 3 *
+    /// 1.4826 * MAD)`, pixels.
+    fn cut(&mut self, threshold_px: f64) -> f64 {
+        self.sorted.clear();
+        self.sorted.extend_from_slice(&self.errors);
+        self.sorted.sort_by(f64::total_cmp);
+        let median = self.sorted[self.sorted.len() / 2];
+        self.sorted
+            .iter_mut()
+            .for_each(|e| *e = (*e - median).abs());
+        self.sorted.sort_by(f64::total_cmp);
+        let mad = self.sorted[self.sorted.len() / 2];
+        threshold_px.max(median + 3.0 * 1.4826 * mad)
+    }
+
+    /// Per correspondence of the last [`estimate_robust`], whether it is an inlier of its fit.
+    pub fn inliers(&self) -> &[bool] {
+        &self.inliers
+    }
 }
 
 /// Ratio `sigma_5 / sigma_1` of the 9 x k matrix of stacked `vec(H_i)` (0 for fewer than 5):

@@ -229,6 +229,24 @@ impl PlaneObserver {
             } else {
                 homography::estimate_fit(cur, goal)
             };
+            // A robust fit's outliers take no further part: neither in the plane's measures
+            // (its reprojection weight) nor in the estimate.
+            if self.params.robust && fit.is_some() {
+                let mut kept = start;
+                for (k, &inlier) in self.robust.inliers().iter().enumerate() {
+                    if inlier {
+                        self.cur[kept] = self.cur[start + k];
+                        self.goal[kept] = self.goal[start + k];
+                        self.px[kept] = self.px[start + k];
+                        kept += 1;
+                    }
+                }
+                self.cur.truncate(kept);
+                self.goal.truncate(kept);
+                self.px.truncate(kept);
+                state.range = start..kept;
+                state.row.points = kept - start;
+            }
             state.h = fit.map(|f| f.h);
             state.row.det = fit.map_or(f64::NAN, |f| f.det);
         }

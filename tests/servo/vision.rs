@@ -1715,3 +1715,79 @@ fn the_goal_normal_picks_one_planes_decomposition_the_rules_cannot_decide() {
         wrong[2]
     );
 }
+
+/// The robust fit (`[vision] robust = true`) against real outliers: noise-free measurements, 5%
+/// of them outliers up to 20 px for one step. Every plane's correspondences after the robust
+/// fit are its measurements within the inlier threshold (2 px) of the truth at 80% of the
+/// plane-steps or more (measured: 101 of 111; a plane of few points can absorb an outlier
+/// into its fit), and then
+/// its reprojection error is below that threshold; without `robust` a plane with an outlier
+/// has an RMS error of pixels.
+#[test]
+fn the_robust_fit_leaves_the_outliers_out_of_the_planes_measures() {
+    use servo::vision::Pipeline;
+    use servo::world::{Frame, SyntheticTracker};
+    let scene = common::shipped("paper-fig4.toml")
+        .with("[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\noutlier_rate = 0.05\noutlier_radius_px = 20.0")
+        .unwrap();
+    let world = scene.world();
+    let n = world.features().len();
+    let (mut checked, mut total, mut spoiled) = (0, 0, 0);
+    for robust in [true, false] {
+        let params = servo::vision::VisionParams {
+            robust,
+            ..scene.vision()
+        };
+        let mut sensor = SyntheticTracker::new(scene.noise(), n);
+        let goal_px = sensor.goal_image(&world, scene.world_from_goal());
+        let mut frame = Frame::with_features(n);
+        let mut pipeline =
+            Pipeline::new(params, *scene.believed_camera(), scene.plane_labels(), None);
+        for _ in 0..30 {
+            sensor.measure(&world, scene.world_from_start(), &mut frame);
+            let step = pipeline.update(&frame.measured, &goal_px, scene.control().dt);
+            let planes = step.planes();
+            for (i, label) in scene.plane_labels().iter().enumerate() {
+                if planes.homography(i).is_none() {
+                    continue;
+                }
+                let clean: Vec<usize> = label
+                    .features
+                    .clone()
+                    .filter(|&f| frame.measured.px[f].is_some() && goal_px[f].is_some())
+                    .filter(|&f| {
+                        (frame.measured.px[f].unwrap() - frame.true_px[f].unwrap()).norm() <= 2.0
+                    })
+                    .collect();
+                if clean.len() < 4 {
+                    continue;
+                }
+                let outliers = planes.row(i).points.max(clean.len()) - clean.len();
+                let err = planes.row(i).reproj_err;
+                if robust {
+                    total += 1;
+                    if planes.row(i).points != clean.len() {
+                        continue;
+                    }
+                    let (cur, _) = planes.correspondences(i);
+                    for (p, &f) in cur.iter().zip(&clean) {
+                        let want = scene
+                            .believed_camera()
+                            .to_normalized(&frame.measured.px[f].unwrap());
+                        assert_eq!(*p, want, "plane {i}, feature {f}");
+                    }
+                    assert!(err < 2.0, "plane {i}: {err} px");
+                    checked += 1;
+                } else if outliers > 0 {
+                    assert!(err > 0.1, "plane {i}: an outlier, {err} px");
+                    spoiled += 1;
+                }
+            }
+        }
+    }
+    eprintln!("robust fit: the clean measurements exactly at {checked} of {total} plane-steps; {spoiled} spoiled without it");
+    assert!(
+        checked * 5 >= total * 4 && total >= 100 && spoiled >= 10,
+        "{checked} of {total} robust, {spoiled} spoiled"
+    );
+}
