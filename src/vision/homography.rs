@@ -272,13 +272,7 @@ pub fn estimate_robust(
 ) -> Option<Fit> {
     let mut fit = estimate_fit(cur, goal)?;
     for _ in 0..3 {
-        scratch.errors.clear();
-        scratch.errors.extend(
-            cur.iter()
-                .zip(goal)
-                .map(|(p, q)| transfer_px(&fit.h, p, q, fx, fy)),
-        );
-        let cut = scratch.cut(threshold_px);
+        let cut = scratch.cut(&fit.h, cur, goal, (fx, fy), threshold_px);
         scratch.cur.clear();
         scratch.goal.clear();
         for ((p, q), e) in cur.iter().zip(goal).zip(&scratch.errors) {
@@ -292,13 +286,7 @@ pub fn estimate_robust(
         }
         fit = estimate_fit(&scratch.cur, &scratch.goal)?;
     }
-    scratch.errors.clear();
-    scratch.errors.extend(
-        cur.iter()
-            .zip(goal)
-            .map(|(p, q)| transfer_px(&fit.h, p, q, fx, fy)),
-    );
-    let cut = scratch.cut(threshold_px);
+    let cut = scratch.cut(&fit.h, cur, goal, (fx, fy), threshold_px);
     scratch.inliers.clear();
     scratch
         .inliers
@@ -320,9 +308,22 @@ pub struct RobustScratch {
 }
 
 impl RobustScratch {
-    /// The inlier cut of the transfer errors in `errors`: `max(threshold_px, median + 3 *
-    /// 1.4826 * MAD)`, pixels.
-    fn cut(&mut self, threshold_px: f64) -> f64 {
+    /// The transfer errors of `h` on the correspondences into `errors`, and their inlier cut
+    /// `max(threshold_px, median + 3 * 1.4826 * MAD)`, pixels (`f`: the focal lengths).
+    fn cut(
+        &mut self,
+        h: &Matrix3<f64>,
+        cur: &[Normalized],
+        goal: &[Normalized],
+        f: (f64, f64),
+        threshold_px: f64,
+    ) -> f64 {
+        self.errors.clear();
+        self.errors.extend(
+            cur.iter()
+                .zip(goal)
+                .map(|(p, q)| transfer_px(h, p, q, f.0, f.1)),
+        );
         self.sorted.clear();
         self.sorted.extend_from_slice(&self.errors);
         self.sorted.sort_by(f64::total_cmp);
