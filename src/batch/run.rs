@@ -2,7 +2,7 @@
 //! journaled as it finishes, then its tables.
 
 use super::error::BatchError;
-use super::starts::{run_scene, run_seed};
+use super::starts::{run_scene, run_seed, run_values};
 use super::table::{read_runs, write_tables, RunRow, RunStatus};
 use super::MAX_JOBS;
 use super::{lock, run_dir, table, BatchLaw, BatchOptions, BatchOutcome, BatchState, Logs};
@@ -24,6 +24,8 @@ fn run_one(
     work: &Path,
     interrupt: Option<&AtomicBool>,
 ) -> std::io::Result<RunRow> {
+    let values = run_values(scene, opts.seed, run);
+    let vary = &scene.batch.vary;
     let Some(s) = run_scene(scene, opts.seed, run) else {
         return Ok(RunRow::failed(
             run,
@@ -32,7 +34,8 @@ fn run_one(
             None,
             RunStatus::InvalidStart,
             "no start in view could be drawn".into(),
-        ));
+        )
+        .with_varied(vary, &values));
     };
     let start = s.world_from_start;
     let outcome = guarded(|| -> Result<crate::log::Summary, String> {
@@ -78,12 +81,10 @@ fn run_one(
         }
     });
     match outcome {
-        Ok(Ok(summary)) => Ok(RunRow::from_summary(
-            run,
-            law.law_name(),
-            Some(&start),
-            &summary,
-        )),
+        Ok(Ok(summary)) => Ok(
+            RunRow::from_summary(run, law.law_name(), Some(&start), &summary)
+                .with_varied(vary, &values),
+        ),
         // The run's logs could not be written: the batch's own output failed.
         Ok(Err(why)) => Err(std::io::Error::other(format!(
             "run {run} of {}: {why}",
@@ -96,7 +97,8 @@ fn run_one(
             Some(&start),
             RunStatus::Panicked,
             message,
-        )),
+        )
+        .with_varied(vary, &values)),
     }
 }
 
@@ -225,7 +227,8 @@ pub fn run_batch(
         OutputDir::in_place(&target, Kind::Batch)?
     };
     let work = dir.path().to_path_buf();
-    let journal = table::Journal::open(&work)?;
+    let varied: Vec<&'static str> = scene.batch.vary.iter().map(|v| v.variable.name).collect();
+    let journal = table::Journal::open(&work, &varied)?;
     let fresh = run_jobs(scene, opts, &jobs, &work, &journal, interrupt)?;
     let mut rows = done;
     rows.extend(fresh);

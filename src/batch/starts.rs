@@ -2,7 +2,7 @@
 //! from `[batch]` with it.
 
 use crate::geometry::{exp_se3, Pose, Twist};
-use crate::scene::{BatchSpec, Scene};
+use crate::scene::{vary, BatchSpec, Scene};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -88,14 +88,27 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
     None
 }
 
-/// The scene of run `run` of a batch seeded `seed`, as [`run_one`] runs it: the start drawn
-/// from `[batch]` with the run's seed, and that seed for the noise (`servo run --batch-run`
-/// replays a run of a batch with it). `None` when no start can be drawn (the run's status is
-/// `invalid_start`).
+/// The values of `[batch.vary]` for run `run` of a batch seeded `seed` (empty without).
+pub fn run_values(scene: &Scene, seed: u64, run: u64) -> Vec<f64> {
+    vary::draw(&scene.batch.vary, run_seed(seed, run))
+}
+
+/// The scene of run `run` of a batch seeded `seed`, as the batch runs it: the start drawn from
+/// `[batch]` with the run's seed, that seed for the noise, and the run's values of `[batch.vary]`
+/// (`servo run --batch-run` replays a run of a batch with it). `None` when no start can be
+/// drawn (the run's status is `invalid_start`).
 pub fn run_scene(scene: &Scene, seed: u64, run: u64) -> Option<Scene> {
-    let seed = run_seed(seed, run);
-    let mut s = scene.clone();
-    s.world_from_start = draw_start(scene, &scene.batch, seed)?;
-    s.noise.seed = seed;
+    let start = draw_start(scene, &scene.batch, run_seed(seed, run))?;
+    let mut s = if scene.batch.vary.is_empty() {
+        scene.clone()
+    } else {
+        let values = run_values(scene, seed, run);
+        // The ranges were validated with the scene: a drawn value is a valid one.
+        scene
+            .with(&vary::overlay(&scene.batch.vary, &values))
+            .unwrap_or_else(|e| panic!("a value of [batch.vary] the scene refuses: {e}"))
+    };
+    s.world_from_start = start;
+    s.noise.seed = run_seed(seed, run);
     Some(s)
 }

@@ -4,6 +4,7 @@
 use crate::control::LawKind;
 use crate::geometry::Pose;
 use crate::log::{write_atomic, Metric, Summary};
+use crate::scene::vary::{self, Varied};
 use crate::sim::Status;
 use std::io;
 use std::path::Path;
@@ -20,14 +21,22 @@ const RUNS_PREFIX: [&str; 12] = [
 /// a run without a summary, why).
 const REASON: &str = "reason";
 
-/// The columns of `runs.csv`: [`RUNS_PREFIX`], every [`Metric`], then [`REASON`].
-pub fn runs_header() -> Vec<&'static str> {
+/// The columns of `runs.csv`: [`RUNS_PREFIX`], every [`Metric`], the parameters of
+/// `[batch.vary]` (`varied`, none without), then [`REASON`].
+pub fn runs_header(varied: &[&'static str]) -> Vec<&'static str> {
     RUNS_PREFIX
         .iter()
         .copied()
         .chain(Metric::ALL.iter().map(|m| m.name()))
+        .chain(varied.iter().copied())
         .chain(std::iter::once(REASON))
         .collect()
+}
+
+/// The varied parameters of rows (those of the first: every row of a batch has the same).
+fn varied_names(rows: &[RunRow]) -> Vec<&'static str> {
+    rows.first()
+        .map_or(Vec::new(), |r| r.varied.iter().map(|&(n, _)| n).collect())
 }
 
 /// How a run of a batch ended (the `status` column of `runs.csv`): the closed loop's status,
@@ -134,6 +143,8 @@ pub struct RunRow {
     pub steps: u64,
     /// Every [`Metric`] by [`Metric::index`], `None` when undefined.
     pub metrics: [Option<f64>; Metric::ALL.len()],
+    /// The run's values of `[batch.vary]`, by parameter (empty without).
+    pub varied: Vec<(&'static str, f64)>,
     /// What ended the run, in words.
     pub reason: String,
 }
@@ -154,6 +165,7 @@ impl RunRow {
             status: RunStatus::Ended(s.status),
             steps: s.steps as u64,
             metrics: Metric::ALL.map(|m| m.of(s)),
+            varied: Vec::new(),
             reason: s.reason.clone(),
         }
     }
@@ -175,6 +187,7 @@ impl RunRow {
             status,
             steps: 0,
             metrics: [None; Metric::ALL.len()],
+            varied: Vec::new(),
             reason,
         }
     }
@@ -193,8 +206,19 @@ impl RunRow {
         c.push(self.status.name().to_string());
         c.push(self.steps.to_string());
         c.extend(self.metrics.iter().map(|&m| num(m)));
+        c.extend(self.varied.iter().map(|&(_, v)| v.to_string()));
         c.push(self.reason.clone());
         c
+    }
+
+    /// The row with the run's values of `[batch.vary]`.
+    pub fn with_varied(mut self, vary: &[Varied], values: &[f64]) -> Self {
+        self.varied = vary
+            .iter()
+            .zip(values)
+            .map(|(v, &x)| (v.variable.name, x))
+            .collect();
+        self
     }
 
     /// The run's value of `metric` (`None` when undefined).
@@ -326,7 +350,7 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
 /// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`.
 pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(runs_header())?;
+    w.write_record(runs_header(&varied_names(rows)))?;
     for r in rows {
         w.write_record(r.cells())?;
     }
@@ -398,9 +422,10 @@ pub struct Journal {
 }
 
 impl Journal {
-    /// Opens the journal of the batch folder `dir` for appending (created with its header
-    /// when absent); a symbolic link there is refused, never followed.
-    pub fn open(dir: &Path) -> io::Result<Self> {
+    /// Opens the journal of the batch folder `dir` for appending (created with its header, the
+    /// `varied` parameters among its columns, when absent); a symbolic link there is refused,
+    /// never followed.
+    pub fn open(dir: &Path, varied: &[&'static str]) -> io::Result<Self> {
         let path = dir.join(JOURNAL);
         let failed = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
         let exists = match std::fs::symlink_metadata(&path) {
@@ -422,7 +447,7 @@ impl Journal {
             .map_err(failed)?;
         if !exists {
             use std::io::Write;
-            file.write_all((runs_header().join(",") + "\n").as_bytes())
+            file.write_all((runs_header(varied).join(",") + "\n").as_bytes())
                 .map_err(failed)?;
         }
         Ok(Self {
@@ -476,19 +501,28 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
         .iter()
         .map(String::from)
         .collect();
-    let columns = runs_header();
+    // The varied parameters are the columns between the metrics and the reason.
+    let fixed = RUNS_PREFIX.len() + Metric::ALL.len();
+    let varied: Option<Vec<&'static str>> = header
+        .get(fixed..header.len().saturating_sub(1))
+        .unwrap_or_default()
+        .iter()
+        .map(|c| vary::variable(c).map(|v| v.name))
+        .collect();
+    let columns = runs_header(varied.as_deref().unwrap_or_default());
     if header != columns {
         return Err(bad(
             "not a runs.csv of this version (its columns differ)".into()
         ));
     }
+    let varied = varied.unwrap_or_default();
     let mut rows = Vec::new();
     for (line, rec) in rd.records().enumerate() {
         let rec = rec.map_err(|e| bad(e.to_string()))?;
-        // The cells by column name (the header is `runs_header()`, checked above).
+        // The cells by column name (the header is `runs_header(varied)`, checked above).
         let cell = |name: &str| -> &str {
             let at = columns.iter().position(|c| *c == name);
-            &rec[at.expect("a column of runs_header()")]
+            &rec[at.expect("a column of the header")]
         };
         let num = |name: &str| -> io::Result<Option<f64>> {
             let s = cell(name);
@@ -548,6 +582,14 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
             status,
             steps: int("steps")?,
             metrics,
+            varied: varied
+                .iter()
+                .map(|&name| {
+                    num(name)?
+                        .map(|v| (name, v))
+                        .ok_or_else(|| bad(format!("row {}: column {name} is empty", line + 2)))
+                })
+                .collect::<io::Result<_>>()?,
             reason: cell(REASON).to_string(),
         });
     }
@@ -561,7 +603,7 @@ mod tests {
     #[test]
     fn the_pose_columns_are_those_of_the_header_and_each_metric_is_named_once() {
         assert_eq!(RUNS_PREFIX[3..10], POSE);
-        let header = runs_header();
+        let header = runs_header(&[]);
         let unique: std::collections::BTreeSet<&&str> = header.iter().collect();
         assert_eq!(unique.len(), header.len(), "{header:?}");
     }

@@ -285,11 +285,18 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             format!("at most 180 degrees, got {max_rotation_deg}"),
         ));
     }
+    let set: Vec<&str> = spec.calibration.as_ref().map_or(Vec::new(), |c| {
+        [("fx", c.fx), ("fy", c.fy), ("cx", c.cx), ("cy", c.cy)]
+            .into_iter()
+            .filter_map(|(k, v)| v.map(|_| k))
+            .collect()
+    });
     let batch = BatchSpec {
         position_box: b.position_box,
         max_rotation_deg,
         around_start: b.around == spec::Around::Start,
         all_planes_visible: b.all_planes_visible,
+        vary: super::vary::parse(&b.vary, &at.key("vary"), &set)?,
     };
     let goal_from_world = goal.inverse();
     let scene = Scene {

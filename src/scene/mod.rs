@@ -7,10 +7,12 @@ mod build;
 mod error;
 mod layout;
 mod spec;
+pub mod vary;
 
 pub use crate::model::{Feature, Noise, Plane};
 pub use error::{FieldPath, SceneError, Seg};
 pub use spec::SceneSpec;
+pub use vary::Varied;
 
 use crate::control::ControlParams;
 use crate::geometry::Pose;
@@ -47,6 +49,8 @@ pub struct BatchSpec {
     /// Every plane must be in view at the start (`servo batch` draws again until it is);
     /// otherwise one suffices.
     pub all_planes_visible: bool,
+    /// `[batch.vary]`: the parameters drawn anew for every run.
+    pub vary: Vec<Varied>,
 }
 
 impl Default for BatchSpec {
@@ -56,6 +60,7 @@ impl Default for BatchSpec {
             max_rotation_deg: 30.0,
             around_start: false,
             all_planes_visible: false,
+            vary: Vec::new(),
         }
     }
 }

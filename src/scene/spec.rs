@@ -86,6 +86,8 @@ pub struct BatchTable {
     pub around: Around,
     /// Require every plane (4+ features) in view at the start; default: one plane.
     pub all_planes_visible: bool,
+    /// `[batch.vary]`: parameters drawn per run, each `[lo, hi]`.
+    pub vary: std::collections::BTreeMap<String, [f64; 2]>,
 }
 
 impl Default for BatchTable {
@@ -96,6 +98,7 @@ impl Default for BatchTable {
             max_rotation_deg: d.max_rotation_deg,
             around: Around::Goal,
             all_planes_visible: d.all_planes_visible,
+            vary: Default::default(),
         }
     }
 }

@@ -742,3 +742,117 @@ fn a_batch_folder_another_servo_holds_is_refused_with_exit_2() {
         );
     }
 }
+
+/// `[batch.vary]`: every run draws its values from its own seed, uniform in the ranges; they
+/// are columns of `runs.csv` (the metrics before, the reason after), the same whole or
+/// sharded, and the run's scene is the scene with them (its summary's image noise follows
+/// `pixel_sigma`); `servo run --batch-run` replays a run with its values. The start poses are
+/// those of the batch without `[batch.vary]`.
+#[test]
+fn a_varied_batch_draws_each_runs_values_from_its_seed() {
+    let base = common::shipped("paper-fig4.toml");
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-fig4.toml"),
+    )
+    .unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("varied.toml");
+    std::fs::write(
+        &file,
+        text + "\n[batch.vary]\nfx_error = [-0.3, 0.3]\npixel_sigma = [0.0, 2.0]\n",
+    )
+    .unwrap();
+    let scene = servo::scene::Scene::load(&file).unwrap();
+    let whole = tmp.path().join("whole");
+    let rows = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None)
+        .unwrap()
+        .rows;
+    let plain = batch::run_batch(&base, &options(tmp.path().join("plain"), (1, 1), 2), None)
+        .unwrap()
+        .rows;
+    let csv = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.ends_with(",max_twist_jump_w,fx_error,pixel_sigma,reason"),
+        "{header}"
+    );
+    let mut values = Vec::new();
+    for (r, p) in rows.iter().zip(&plain) {
+        assert_eq!(
+            (r.run, r.law.name(), r.start),
+            (p.run, p.law.name(), p.start)
+        );
+        let v: Vec<(&str, f64)> = r.varied.clone();
+        assert_eq!(
+            v.iter().map(|x| x.0).collect::<Vec<_>>(),
+            ["fx_error", "pixel_sigma"]
+        );
+        assert!(
+            (-0.3..=0.3).contains(&v[0].1) && (0.0..=2.0).contains(&v[1].1),
+            "{v:?}"
+        );
+        // The run's scene is the varied one: its believed camera and its noise.
+        let s = batch::run_scene(&scene, common::batch_options(whole.clone()).seed, r.run).unwrap();
+        let fx = s.true_camera().fx * (1.0 + v[0].1);
+        assert!((s.believed_camera().fx - fx).abs() < 1e-9);
+        assert_eq!(s.noise().pixel_sigma, v[1].1);
+        values.push(v[1].1);
+    }
+    values.dedup();
+    assert!(
+        values.len() > 4,
+        "the values do not change from run to run: {values:?}"
+    );
+    // Read back, and sharded, the same tables.
+    assert_eq!(batch::read_runs(&whole.join("runs.csv")).unwrap(), rows);
+    let shards: Vec<PathBuf> = (1..=2).map(|k| tmp.path().join(format!("s{k}"))).collect();
+    for (k, dir) in shards.iter().enumerate() {
+        batch::run_batch(&scene, &options(dir.clone(), (k as u64 + 1, 2), 1), None).unwrap();
+    }
+    let merged = tmp.path().join("merged");
+    batch::merge(&shards, &merged, false, false).unwrap();
+    assert_eq!(tables(&whole), tables(&merged));
+}
+
+#[test]
+fn a_broken_vary_table_gives_its_located_error() {
+    let base = common::scene_text("position = [0.1, 0.0, -0.3]", "");
+    for (table, want) in [
+        (
+            "fx_err = [0.0, 1.0]",
+            "batch.vary: \"fx_err\" is not a parameter a batch varies; one of: fx_error,",
+        ),
+        (
+            "fx_error = [0.3, -0.3]",
+            "batch.vary.fx_error: expected [lo, hi], finite, lo <= hi, got [0.3, -0.3]",
+        ),
+        (
+            "fx_error = [-1.0, 0.3]",
+            "batch.vary.fx_error: the range [-1, 0.3] must be above -1",
+        ),
+        (
+            "outlier_rate = [0.0, 1.5]",
+            "batch.vary.outlier_rate: the range [0, 1.5] must be in [0, 1]",
+        ),
+        (
+            "gain = [0.0, 1.0]",
+            "batch.vary.gain: the range [0, 1] must be positive",
+        ),
+    ] {
+        let text = format!("{base}\n[batch.vary]\n{table}\n");
+        let err = servo::scene::Scene::parse(Path::new("bad.toml"), &text)
+            .err()
+            .unwrap_or_else(|| panic!("{table}: accepted"))
+            .to_string();
+        assert!(err.contains(want), "{table}: {err}");
+    }
+    let text = format!("{base}\n[calibration]\nfx = 700.0\n[batch.vary]\nfx_error = [0.0, 0.1]\n");
+    let err = servo::scene::Scene::parse(Path::new("bad.toml"), &text)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("[calibration] sets fx: vary fx_error with fx unset"),
+        "{err}"
+    );
+}

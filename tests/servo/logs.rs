@@ -452,7 +452,7 @@ fn compare_tabulates_every_law_of_a_scene() {
         servo::compare::header()
     );
     // The metric columns are named as in a batch's runs.csv.
-    let runs = servo::batch::runs_header();
+    let runs = servo::batch::runs_header(&[]);
     for column in &servo::compare::header()[3..] {
         assert!(runs.contains(column), "{column} is not a runs.csv column");
     }
