@@ -55,6 +55,19 @@ pub const FIGURES: [&str; 10] = [
     "final-rotation-error",
 ];
 
+/// Whether `stem` names a figure servo writes: one of [`FIGURES`], or a robustness curve of
+/// a batch with `[batch.vary]`, `vary-<parameter>-convergence` or `vary-<parameter>-error`.
+pub fn is_figure(stem: &str) -> bool {
+    FIGURES.contains(&stem)
+        || stem
+            .strip_prefix("vary-")
+            .and_then(|s| {
+                s.strip_suffix("-convergence")
+                    .or_else(|| s.strip_suffix("-error"))
+            })
+            .is_some_and(|p| crate::scene::vary::variable(p).is_some())
+}
+
 /// The folder of [`FIGURES`].
 pub const FIGURES_FOLDER: &str = "figures";
 
@@ -287,8 +300,8 @@ fn servos_entry(path: &Path, name: &str, kind: Kind) -> bool {
     meta.is_file() && (files.contains(&name) || figure || temporary)
 }
 
-/// Whether the `figures` folder `dir` holds nothing but [`FIGURES`] (real files) and their
-/// temporary files.
+/// Whether the `figures` folder `dir` holds nothing but figures servo writes ([`is_figure`],
+/// real files) and their temporary files.
 fn figures_folder_is_servos(dir: &Path) -> bool {
     std::fs::read_dir(dir).is_ok_and(|entries| {
         entries.flatten().all(|e| {
@@ -300,7 +313,7 @@ fn figures_folder_is_servos(dir: &Path) -> bool {
             let figure = file
                 .strip_suffix(".svg")
                 .or_else(|| file.strip_suffix(".png"))
-                .is_some_and(|stem| FIGURES.contains(&stem));
+                .is_some_and(is_figure);
             figure && std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_file())
         })
     })

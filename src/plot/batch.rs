@@ -166,6 +166,7 @@ pub fn figures(dir: &Path, out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
             root, st, spec, &laws
         ))?);
     }
+    files.extend(super::vary::figures(&name, &runs, out, st)?);
     Ok(files)
 }
 

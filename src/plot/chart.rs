@@ -128,6 +128,13 @@ pub fn draw<DB: DrawingBackend>(
 ) -> Result<()> {
     let ((x0, x1), log_x) = panel.axis_range(0);
     let ((y0, y1), log_y) = panel.axis_range(1);
+    // On a linear axis a tick within rounding of zero (`-5.6e-17` from summed steps) is 0.
+    let snapped = |span: f64, log: bool| {
+        let tiny = if log { 0.0 } else { 1e-9 * span.abs() };
+        move |v: &f64| tick(&if v.abs() < tiny { 0.0 } else { *v })
+    };
+    let (x_tick, y_tick) = (snapped(x1 - x0, log_x), snapped(y1 - y0, log_y));
+    let ticks: Ticks = (&x_tick, &y_tick);
     let mut builder = ChartBuilder::on(area);
     builder
         .margin(st.px(8.0))
@@ -141,30 +148,34 @@ pub fn draw<DB: DrawingBackend>(
             let mut chart = builder
                 .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(super::drawing)?;
-            mesh(&mut chart.configure_mesh(), st, panel)?;
+            mesh(&mut chart.configure_mesh(), st, panel, ticks)?;
             populate(&mut chart, st, panel, (x0, x1), (y0, y1))
         }
         (false, true) => {
             let mut chart = builder
                 .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
                 .map_err(super::drawing)?;
-            mesh(&mut chart.configure_mesh(), st, panel)?;
+            mesh(&mut chart.configure_mesh(), st, panel, ticks)?;
             populate(&mut chart, st, panel, (x0, x1), (y0, y1))
         }
         (true, _) => {
             let mut chart = builder
                 .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
                 .map_err(super::drawing)?;
-            mesh(&mut chart.configure_mesh(), st, panel)?;
+            mesh(&mut chart.configure_mesh(), st, panel, ticks)?;
             populate(&mut chart, st, panel, (x0, x1), (y0, y1))
         }
     }
 }
 
-fn mesh<DB, X, Y>(
-    m: &mut plotters::chart::MeshStyle<'_, '_, X, Y, DB>,
+/// A tick labeller: the value's text.
+type Ticks<'a> = (&'a dyn Fn(&f64) -> String, &'a dyn Fn(&f64) -> String);
+
+fn mesh<'b, DB, X, Y>(
+    m: &mut plotters::chart::MeshStyle<'_, 'b, X, Y, DB>,
     st: &Style,
     panel: &Panel,
+    ticks: Ticks<'b>,
 ) -> Result<()>
 where
     DB: DrawingBackend,
@@ -175,8 +186,8 @@ where
 {
     m.x_desc(panel.x_desc)
         .y_desc(panel.y_desc)
-        .x_label_formatter(&tick)
-        .y_label_formatter(&tick)
+        .x_label_formatter(ticks.0)
+        .y_label_formatter(ticks.1)
         .label_style(st.font(8.0))
         .axis_desc_style(st.font(9.0))
         .light_line_style(RGBColor(235, 235, 235))

@@ -21,6 +21,7 @@ mod laws;
 mod run;
 pub(crate) mod style;
 mod table;
+mod vary;
 
 use std::path::{Path, PathBuf};
 

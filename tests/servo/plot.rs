@@ -14,8 +14,8 @@ fn check_files(dir: &Path, files: &[PathBuf], expected: &[&str], dpi: Option<u32
     assert_eq!(files.len(), 2 * expected.len(), "{files:?}");
     for name in expected {
         assert!(
-            servo::log::FIGURES.contains(name),
-            "{name} is not in log::FIGURES (--force would refuse the folder)"
+            servo::log::is_figure(name),
+            "{name} is not a figure servo writes (--force would refuse the folder)"
         );
         for ext in ["svg", "png"] {
             let path = dir.join("figures").join(format!("{name}.{ext}"));
@@ -163,6 +163,37 @@ fn runs_laws_and_batches_get_their_figures() {
         "the failures are not counted"
     );
     assert!(svg(&out, "final-translation-error").contains("stop threshold"));
+    // A batch with [batch.vary]: the robustness curves of each varied parameter besides.
+    let varied = common::shipped("paper-fig4.toml")
+        .with("[batch.vary]\nfx_error = [-0.2, 0.2]\noutlier_rate = [0.0, 0.1]")
+        .unwrap();
+    let out = tmp.path().join("varied");
+    batch::run_batch(
+        &varied,
+        &BatchOptions {
+            runs: 16,
+            ..common::batch_options(out.clone())
+        },
+        None,
+    )
+    .unwrap();
+    let files = servo::plot::plot(&out, &PlotOptions::default()).unwrap();
+    check_files(
+        &out,
+        &files,
+        &[
+            "steps-to-converge",
+            "final-translation-error",
+            "final-rotation-error",
+            "vary-fx_error-convergence",
+            "vary-fx_error-error",
+            "vary-outlier_rate-convergence",
+            "vary-outlier_rate-error",
+        ],
+        None,
+    );
+    let curve = svg(&out, "vary-outlier_rate-convergence");
+    assert!(curve.contains("against outlier_rate") && curve.contains("95% interval"));
 }
 
 /// A folder that is neither a run, a multi-law nor a batch folder, a `--dpi` out of range and
