@@ -151,3 +151,21 @@ pub struct Noise {
     /// An outlier lies uniformly in the disc of this radius about the true pixel, pixels.
     pub outlier_radius_px: f64,
 }
+
+/// The arm between a law and its camera (`[robot]`), validated: how the commanded twist is
+/// executed (`sim::Robot`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotParams {
+    /// The twist is executed this many control periods after the image it was computed from.
+    pub latency_steps: usize,
+    /// Time constant of the first-order lag the executed twist follows, seconds (0: none).
+    pub time_constant_s: f64,
+    /// Largest executed linear speed, m/s (infinite: none).
+    pub linear_speed_limit: f64,
+    /// Largest executed angular speed, rad/s.
+    pub angular_speed_limit: f64,
+    /// Largest change of the executed linear velocity, m/s^2.
+    pub linear_accel_limit: f64,
+    /// Largest change of the executed angular velocity, rad/s^2.
+    pub angular_accel_limit: f64,
+}

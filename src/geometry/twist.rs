@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix2x6, Vector2, Vector3, Vector6};
 use std::fmt;
-use std::ops::{Mul, Sub};
+use std::ops::{Add, Mul, Sub};
 
 /// A twist: linear velocity `v` (m/s) then angular velocity `w` (rad/s), both in the moving
 /// (current camera) frame (docs/conventions.md, "Twists and the loop").
@@ -70,6 +70,14 @@ impl Mul<f64> for Twist {
     /// The twist scaled by `k` (by a period: the screw of one step).
     fn mul(self, k: f64) -> Twist {
         Twist(self.0 * k)
+    }
+}
+
+impl Add for Twist {
+    type Output = Twist;
+
+    fn add(self, other: Twist) -> Twist {
+        Twist(self.0 + other.0)
     }
 }
 

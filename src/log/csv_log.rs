@@ -23,6 +23,9 @@ use std::path::Path;
 
 const STEPS_HEADER: &str = "step,t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,err_t,err_r_deg,err_px,\
                             visible,source\n";
+/// The columns `steps.csv` adds with `[robot]`: the commanded twist (`vx` to `wz` are then the
+/// executed one).
+const COMMANDED_COLUMNS: &str = ",vx_cmd,vy_cmd,vz_cmd,wx_cmd,wy_cmd,wz_cmd";
 const FEATURES_HEADER: &str = "step,feature,plane,visible,u,v,u_true,v_true,u_goal,v_goal\n";
 
 /// Writers of the three CSV tables.
@@ -42,6 +45,8 @@ pub struct CsvLog {
     sources: Vec<(TwistSource, Vec<u8>)>,
     floats: zmij::Buffer,
     ints: itoa::Buffer,
+    /// Whether `steps.csv` has the commanded twist's columns (`[robot]`).
+    commanded: bool,
 }
 
 /// Creates `dir/name` for writing and writes its header (so that even an empty table has its
@@ -108,7 +113,15 @@ impl CsvLog {
             })
             .collect();
         Ok(Self {
-            steps: create(dir, "steps.csv", STEPS_HEADER)?,
+            steps: create(
+                dir,
+                "steps.csv",
+                &if scene.robot.is_some() {
+                    STEPS_HEADER.replace('\n', &format!("{COMMANDED_COLUMNS}\n"))
+                } else {
+                    STEPS_HEADER.to_string()
+                },
+            )?,
             features: RowBlock::new(create_file(dir, "features.csv", FEATURES_HEADER)?),
             weights: create(
                 dir,
@@ -122,6 +135,7 @@ impl CsvLog {
             sources: Vec::new(),
             floats: zmij::Buffer::new(),
             ints: itoa::Buffer::new(),
+            commanded: scene.robot.is_some(),
         })
     }
 
@@ -173,6 +187,9 @@ impl CsvLog {
             }
         };
         out.write_all(&self.sources[at].1)?;
+        if self.commanded {
+            write_floats(out, &mut self.floats, &rec.commanded.to_array())?;
+        }
         out.write_all(b"\n")
     }
 

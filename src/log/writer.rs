@@ -90,6 +90,7 @@ struct Snapshot {
     t: f64,
     pose: Pose,
     twist: Twist,
+    commanded: Twist,
     errors: Errors,
     frame: Frame,
     goal_px: Vec<Option<Pixel>>,
@@ -107,6 +108,7 @@ impl Snapshot {
             t: 0.0,
             pose: Pose::identity(),
             twist: Twist::zeros(),
+            commanded: Twist::zeros(),
             errors: Errors {
                 translation: f64::NAN,
                 rotation_deg: f64::NAN,
@@ -127,6 +129,7 @@ impl Snapshot {
         self.t = rec.t;
         self.pose = *rec.world_from_camera;
         self.twist = *rec.twist;
+        self.commanded = *rec.commanded;
         self.errors = rec.errors;
         copy_into(&mut self.frame.true_px, &rec.frame.true_px);
         copy_into(&mut self.frame.measured.px, &rec.frame.measured.px);
@@ -144,6 +147,7 @@ impl Snapshot {
             t: self.t,
             world_from_camera: &self.pose,
             twist: &self.twist,
+            commanded: &self.commanded,
             errors: self.errors,
             frame: &self.frame,
             goal_px: &self.goal_px,

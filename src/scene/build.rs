@@ -8,7 +8,7 @@ use super::spec::{self, SceneSpec};
 use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{Intrinsics, Pose};
-use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, TrueCamera};
+use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, RobotParams, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
 
 /// A field and what is wrong with it.
@@ -80,6 +80,7 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         },
     };
     let (believed, hand_eye) = calibration(spec.calibration.as_ref(), &camera)?;
+    let robot = robot(spec.robot.as_ref())?;
     let goal = pose(&spec.goal, root("goal"))?;
     let start = pose(&spec.start, root("start"))?;
     if spec.planes.is_empty() {
@@ -304,6 +305,7 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         camera: TrueCamera::new(camera),
         believed,
         hand_eye,
+        robot,
         world_from_goal: goal,
         world_from_start: start,
         labels: planes
@@ -400,6 +402,37 @@ fn calibration(
         }
     };
     Ok((BelievedCamera::new(k), hand_eye))
+}
+
+/// Most control periods of latency: a bound on the commands held in flight.
+pub const MAX_LATENCY_STEPS: u32 = 1000;
+
+/// `[robot]`, validated (`None` when absent).
+fn robot(spec: Option<&spec::RobotSpec>) -> Result<Option<RobotParams>, Invalid> {
+    let Some(r) = spec else {
+        return Ok(None);
+    };
+    let at = root("robot");
+    if r.latency_steps > MAX_LATENCY_STEPS {
+        return Err((
+            at.key("latency_steps"),
+            format!(
+                "at most {MAX_LATENCY_STEPS} control periods, got {}",
+                r.latency_steps
+            ),
+        ));
+    }
+    let limit = |key: &'static str, v: Option<f64>| -> Result<f64, Invalid> {
+        v.map_or(Ok(f64::INFINITY), |v| positive(at.key(key), v))
+    };
+    Ok(Some(RobotParams {
+        latency_steps: r.latency_steps as usize,
+        time_constant_s: non_negative(at.key("time_constant_s"), r.time_constant_s)?,
+        linear_speed_limit: limit("linear_speed_limit", r.linear_speed_limit)?,
+        angular_speed_limit: limit("angular_speed_limit", r.angular_speed_limit)?,
+        linear_accel_limit: limit("linear_accel_limit", r.linear_accel_limit)?,
+        angular_accel_limit: limit("angular_accel_limit", r.angular_accel_limit)?,
+    }))
 }
 
 /// The goal camera must see at least 4 features of every plane (it defines the goal image) and

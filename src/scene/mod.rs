@@ -16,7 +16,7 @@ pub use vary::Varied;
 
 use crate::control::ControlParams;
 use crate::geometry::Pose;
-use crate::model::{BelievedCamera, PlaneLabel, Taught, TrueCamera};
+use crate::model::{BelievedCamera, PlaneLabel, RobotParams, Taught, TrueCamera};
 use crate::vision::VisionParams;
 use crate::world::{Sensor, SyntheticTracker, World};
 use nalgebra::Vector3;
@@ -79,6 +79,8 @@ pub struct Scene {
     /// The camera's pose in the frame the laws command (`[calibration] hand_eye`,
     /// `tool_from_camera`); `None` when they coincide.
     pub(crate) hand_eye: Option<Pose>,
+    /// How the commanded twist is executed (`[robot]`); `None`: at once, exactly.
+    pub(crate) robot: Option<RobotParams>,
     /// Goal camera pose in the world frame.
     pub(crate) world_from_goal: Pose,
     /// Start camera pose in the world frame.
@@ -127,6 +129,11 @@ impl Scene {
     /// hand_eye`), `None` when they coincide.
     pub fn hand_eye(&self) -> Option<&Pose> {
         self.hand_eye.as_ref()
+    }
+
+    /// How the commanded twist is executed (`[robot]`), `None` when at once and exactly.
+    pub fn robot(&self) -> Option<&RobotParams> {
+        self.robot.as_ref()
     }
 
     /// The goal camera pose in the world frame, `world_from_goal`.

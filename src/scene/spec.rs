@@ -40,6 +40,23 @@ pub struct SceneSpec {
     pub batch: BatchTable,
     /// `[calibration]`: what the laws believe of the camera (absent: the truth).
     pub calibration: Option<CalibrationSpec>,
+    /// `[robot]`: how the commanded twist is executed (absent: at once, exactly).
+    pub robot: Option<RobotSpec>,
+}
+
+/// `[robot]`: the arm between the law and the camera.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotSpec {
+    /// Control periods between an image and the execution of the twist computed from it.
+    pub latency_steps: u32,
+    /// Time constant of the first-order lag of the executed twist, seconds (0: none).
+    pub time_constant_s: f64,
+    /// Speed and acceleration limits of the executed twist (absent: none).
+    pub linear_speed_limit: Option<f64>,
+    pub angular_speed_limit: Option<f64>,
+    pub linear_accel_limit: Option<f64>,
+    pub angular_accel_limit: Option<f64>,
 }
 
 /// `[calibration]`: the camera the laws believe in, as errors from `[camera]` or believed

@@ -20,6 +20,9 @@ enum Domain {
     Positive,
     /// A probability, in [0, 1].
     Probability,
+    /// A whole number of control periods, from 0 to [`super::build::MAX_LATENCY_STEPS`],
+    /// drawn uniform among the whole numbers of the range.
+    Periods,
 }
 
 /// A parameter `[batch.vary]` can draw: its key, the table it is written into, its domain.
@@ -32,7 +35,7 @@ pub struct Variable {
 }
 
 /// Every parameter `[batch.vary]` can draw.
-pub const VARIABLES: [Variable; 12] = [
+pub const VARIABLES: [Variable; 14] = [
     Variable {
         name: "fx_error",
         table: "calibration",
@@ -93,6 +96,16 @@ pub const VARIABLES: [Variable; 12] = [
         table: "control",
         domain: Domain::Positive,
     },
+    Variable {
+        name: "latency_steps",
+        table: "robot",
+        domain: Domain::Periods,
+    },
+    Variable {
+        name: "time_constant_s",
+        table: "robot",
+        domain: Domain::NonNegative,
+    },
 ];
 
 /// One varied parameter and its range `[lo, hi]`.
@@ -150,6 +163,12 @@ pub(super) fn parse(
             Domain::NonNegative => lo >= 0.0,
             Domain::Positive => lo > 0.0,
             Domain::Probability => lo >= 0.0 && hi <= 1.0,
+            Domain::Periods => {
+                lo >= 0.0
+                    && hi <= super::build::MAX_LATENCY_STEPS as f64
+                    && lo.fract() == 0.0
+                    && hi.fract() == 0.0
+            }
         };
         if !ok {
             let domain = match variable.domain {
@@ -158,6 +177,7 @@ pub(super) fn parse(
                 Domain::NonNegative => "zero or positive",
                 Domain::Positive => "positive",
                 Domain::Probability => "in [0, 1]",
+                Domain::Periods => "whole numbers from 0 to 1000",
             };
             return Err((here, format!("the range [{lo}, {hi}] must be {domain}")));
         }
@@ -177,7 +197,10 @@ pub(super) fn parse(
 pub fn draw(vary: &[Varied], run_seed: u64) -> Vec<f64> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(run_seed ^ 0x7661_7279_2062_6174);
     vary.iter()
-        .map(|v| v.lo + (v.hi - v.lo) * rng.gen::<f64>())
+        .map(|v| match v.variable.domain {
+            Domain::Periods => (v.lo + ((v.hi - v.lo + 1.0) * rng.gen::<f64>()).floor()).min(v.hi),
+            _ => v.lo + (v.hi - v.lo) * rng.gen::<f64>(),
+        })
         .collect()
 }
 
@@ -186,11 +209,55 @@ pub fn overlay(vary: &[Varied], values: &[f64]) -> String {
     let mut tables: BTreeMap<&str, String> = BTreeMap::new();
     for (v, x) in vary.iter().zip(values) {
         let text = tables.entry(v.variable.table).or_default();
-        // `{:?}` writes a float TOML reads back as the same value (`0.5`, `1e-5`, `3.0`).
-        *text += &format!("{} = {x:?}\n", v.variable.name);
+        // `{:?}` writes a float TOML reads back as the same value (`0.5`, `1e-5`, `3.0`); a
+        // number of periods is written whole.
+        *text += &match v.variable.domain {
+            Domain::Periods => format!("{} = {}\n", v.variable.name, *x as u64),
+            _ => format!("{} = {x:?}\n", v.variable.name),
+        };
     }
     tables
         .iter()
         .map(|(t, body)| format!("[{t}]\n{body}"))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A number of periods is drawn among the whole numbers of its range, each about as
+    /// often, and written whole; a real parameter anywhere in its range.
+    #[test]
+    fn periods_are_drawn_whole_and_reals_within_their_range() {
+        let vary = [
+            Varied {
+                variable: variable("latency_steps").unwrap(),
+                lo: 1.0,
+                hi: 4.0,
+            },
+            Varied {
+                variable: variable("pixel_sigma").unwrap(),
+                lo: 0.1,
+                hi: 0.2,
+            },
+        ];
+        let mut counts = [0usize; 4];
+        for seed in 0..4000 {
+            let v = draw(&vary, seed);
+            assert_eq!(v[0].fract(), 0.0);
+            counts[v[0] as usize - 1] += 1;
+            assert!((0.1..=0.2).contains(&v[1]), "{v:?}");
+        }
+        // 1000 expected each; 4 standard deviations of a binomial(4000, 1/4) is 110.
+        assert!(
+            counts.iter().all(|&c| (890..=1110).contains(&c)),
+            "{counts:?}"
+        );
+        let text = overlay(&vary, &[3.0, 0.15]);
+        assert_eq!(
+            text,
+            "[noise]\npixel_sigma = 0.15\n[robot]\nlatency_steps = 3\n"
+        );
+    }
 }

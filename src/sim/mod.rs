@@ -2,8 +2,10 @@
 
 pub mod json;
 mod metrics;
+mod robot;
 
 pub use metrics::{Metrics, MetricsAccumulator};
+pub use robot::Robot;
 
 use crate::control::{
     ControlError, Controller, Diagnostics, Observation, Stage, StageClock, StageRow, Truth,
@@ -77,8 +79,11 @@ pub struct StepRecord<'a> {
     pub t: f64,
     /// Camera pose in the world frame, before the twist is applied.
     pub world_from_camera: &'a Pose,
-    /// The twist applied at this step (zero at a final row where the run stops).
+    /// The twist applied at this step (zero at a final row where the run stops): the one the
+    /// arm executed.
     pub twist: &'a Twist,
+    /// The twist the law commanded at this step (the applied one without `[robot]`).
+    pub commanded: &'a Twist,
     /// Errors at this step.
     pub errors: Errors,
     /// The tracker's output.
@@ -202,6 +207,7 @@ fn run_loop(
     let dt = scene.control.dt;
     let mut pose = scene.world_from_start;
     let zero = Twist::zeros();
+    let mut robot = scene.robot.map(|p| Robot::new(p, dt));
     let mut step = 0u32;
     loop {
         if let Some(clock) = &mut diag.clock {
@@ -285,6 +291,12 @@ fn run_loop(
                 Ok(xi) => (None, xi),
             }
         };
+        // The arm executes the command (delayed, lagged, limited) while the run goes on.
+        let commanded = twist;
+        let twist = match (&mut robot, &stop) {
+            (Some(r), None) => r.execute(commanded),
+            _ => commanded,
+        };
         // A finite twist whose integration over dt is not (dt x twist overflows): a
         // divergence, named, instead of a pose of NaN that every law would call lost.
         if let Some(clock) = &mut diag.clock {
@@ -317,6 +329,7 @@ fn run_loop(
             t: step as f64 * dt,
             world_from_camera: &pose,
             twist: &twist,
+            commanded: &commanded,
             errors,
             frame: &frame,
             goal_px: &goal_px,

@@ -21,6 +21,7 @@ mod output;
 mod plot;
 mod proposed_loop;
 mod render;
+mod robot;
 mod scene_errors;
 mod sensor;
 mod visibility;
