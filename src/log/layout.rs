@@ -37,7 +37,11 @@ pub fn for_scene(scene: &Scene) -> String {
         .collect();
     let weights = &mut layout["configById"]["Plot!weights"];
     weights["paths"] = Value::Array(paths);
-    weights["foxglovePanelTitle"] = json!(format!("Normalised weights lambda ({})", scene.name));
+    // Foxglove reads a panel's title from `foxglovePanelTitle`, Lichtblick from
+    // `lichtblickPanelTitle`: both are written.
+    let title = json!(format!("Normalised weights lambda ({})", scene.name));
+    weights["foxglovePanelTitle"] = title.clone();
+    weights["lichtblickPanelTitle"] = title;
     let mut text = serde_json::to_string_pretty(&layout).expect("a JSON value");
     text.push('\n');
     text

@@ -113,9 +113,9 @@ pub(super) fn calibration(c: &Intrinsics) -> CameraCalibration {
 pub(super) fn frustum(
     c: &Intrinsics,
     depth: f64,
-    id: &str,
-    frame: &str,
+    (id, frame, label): (&str, &str, &str),
     rgb: (f64, f64, f64),
+    label_corner: usize,
 ) -> SceneEntity {
     let corner = |u: f64, v: f64| {
         point3(&(nalgebra::Vector3::new((u - c.cx) / c.fx, (v - c.cy) / c.fy, 1.0) * depth))
@@ -136,10 +136,23 @@ pub(super) fn frustum(
     for i in 0..4 {
         points.extend([o, corners[i], corners[i], corners[(i + 1) % 4]]);
     }
+    // The label at a corner of its own, so that the two cameras' labels stay apart when the
+    // frusta coincide (at the goal).
+    let at = corners[label_corner % 4];
+    let mut label_pose = Pose::identity();
+    label_pose.translation.vector = nalgebra::Vector3::new(at.x, at.y, at.z);
     SceneEntity {
         frame_id: frame.into(),
         id: id.into(),
         frame_locked: true,
+        texts: vec![TextPrimitive {
+            pose: Some(fx_pose(&label_pose)),
+            billboard: true,
+            font_size: 13.0,
+            scale_invariant: true,
+            color: color(rgb.0, rgb.1, rgb.2, 1.0),
+            text: label.into(),
+        }],
         lines: vec![LinePrimitive {
             r#type: line_primitive::Type::LineList as i32,
             pose: Some(fx_pose(&Pose::identity())),
@@ -218,16 +231,16 @@ pub(super) fn static_scene(scene: &Scene) -> SceneUpdate {
     entities.push(frustum(
         &scene.camera,
         depth,
-        "frustum/camera",
-        "camera",
+        ("frustum/camera", "camera", "camera"),
         (1.0, 0.6, 0.0),
+        2,
     ));
     entities.push(frustum(
         &scene.camera,
         depth,
-        "frustum/goal",
-        "goal_camera",
+        ("frustum/goal", "goal_camera", "goal"),
         (0.2, 0.5, 1.0),
+        0,
     ));
     SceneUpdate {
         deletions: vec![],
