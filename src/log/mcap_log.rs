@@ -5,8 +5,8 @@
 //! |---|---|---|
 //! | `/tf` | `foxglove.FrameTransforms` (world -> camera, world -> goal_camera) | every step |
 //! | `/camera/calibration` | `foxglove.CameraCalibration` (frame `camera`) | every step |
-//! | `/camera/annotations` | `foxglove.ImageAnnotations` (measured and true points) | every step |
-//! | `/camera/goal` | `foxglove.ImageAnnotations` (goal points, the image frame) | first step, then every 50 |
+//! | `/camera/annotations` | `foxglove.ImageAnnotations` (measured dots, true crosses) | every step |
+//! | `/camera/goal` | `foxglove.ImageAnnotations` (goal squares, the image frame) | first step, then every 50 |
 //! | `/camera/trails` | `foxglove.ImageAnnotations` (short trails of the measured points) | every 5 steps |
 //! | `/twist` | `servotwist.ServoTwist` | every step |
 //! | `/errors` | `servoerrors.ServoErrors` | every step |
@@ -144,7 +144,9 @@ impl<T: Encode> Topic<T> {
 /// allocates nothing.
 pub struct McapLog {
     _context: Arc<Context>,
-    handle: Option<McapWriterHandle<BufWriter<File>>>,
+    handle: Option<McapWriterHandle<BufWriter<FirstError<File>>>>,
+    /// The first write error of the file, which the MCAP writer reports only as a failed write.
+    write_error: Arc<std::sync::Mutex<Option<io::Error>>>,
     buf: Vec<u8>,
     tf: Topic<FrameTransforms>,
     calibration: Topic<CameraCalibration>,
@@ -211,7 +213,11 @@ impl McapLog {
             // The fastest levels; zstd on its own worker threads.
             .compression_level(1)
             .chunk_size(Some(1 << 20));
-        let file = super::create_new(path)?;
+        let write_error = Arc::new(std::sync::Mutex::new(None));
+        let file = FirstError {
+            inner: super::create_new(path)?,
+            error: Arc::clone(&write_error),
+        };
         let handle = context
             .mcap_writer_with_options(options)
             // Chunks go straight to the file: a buffer of a chunk's size makes that a few large
@@ -255,12 +261,13 @@ impl McapLog {
             thickness: size,
             ..Default::default()
         };
-        let trails = PointsAnnotation {
+        let lines = |c: Option<Color>, width: f64| PointsAnnotation {
             r#type: points_annotation::Type::LineList as i32,
-            outline_color: color(1.0, 0.5, 0.5, 0.8),
-            thickness: 1.0,
+            outline_color: c,
+            thickness: width,
             ..Default::default()
         };
+        let trails = lines(color(1.0, 0.45, 0.45, 0.9), 2.0);
         Ok(Self {
             tf: Topic::new(&context, "/tf"),
             calibration: Topic::new(&context, "/camera/calibration"),
@@ -284,6 +291,7 @@ impl McapLog {
             records: 0,
             _context: context,
             handle: Some(handle),
+            write_error,
             buf: Vec::with_capacity(1 << 16),
             tf_message: FrameTransforms {
                 transforms: vec![
@@ -292,11 +300,13 @@ impl McapLog {
                 ],
             },
             calibration_message: calibration(&scene.camera),
+            // Told apart by shape as well as colour (and from the planes' fills): measured red
+            // dots, true white crosses drawn over them, goal blue hollow squares.
             point_heads: [
-                dots(color(0.2, 0.9, 0.2, 1.0), 4.0),
-                dots(color(1.0, 0.2, 0.2, 1.0), 4.0),
+                lines(color(1.0, 1.0, 1.0, 1.0), 1.5),
+                dots(color(1.0, 0.2, 0.2, 1.0), 5.0),
             ],
-            goal_head: dots(color(0.2, 0.5, 1.0, 1.0), 6.0),
+            goal_head: lines(color(0.25, 0.55, 1.0, 1.0), 1.5),
             frame_head: PointsAnnotation {
                 r#type: points_annotation::Type::LineLoop as i32,
                 outline_color: color(0.9, 0.9, 0.9, 1.0),
@@ -454,8 +464,8 @@ impl McapLog {
         let [truth, measured] = &mut self.point_heads;
         (truth.timestamp, measured.timestamp) = (ts, ts);
         self.annotations.log_encoded(&mut self.buf, ns, |b| {
-            protobuf::encode_list(b, truth, pixels(&rec.frame.true_px))?;
-            protobuf::encode_list(b, measured, pixels(&rec.frame.measured.px))
+            protobuf::encode_list(b, measured, pixels(&rec.frame.measured.px))?;
+            protobuf::encode_list(b, truth, crosses(&rec.frame.true_px))
         })?;
         if self.records.is_multiple_of(SCENE_EVERY) {
             let goal = &mut self.goal_head;
@@ -464,7 +474,7 @@ impl McapLog {
             frame.timestamp = ts;
             let (w, h) = self.image_size;
             self.goal_annotations.log_encoded(&mut self.buf, ns, |b| {
-                protobuf::encode_list(b, goal, pixels(rec.goal_px))?;
+                protobuf::encode_list(b, goal, squares(rec.goal_px))?;
                 protobuf::encode_list(b, frame, |out| {
                     for (x, y) in [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)] {
                         out.push(x, y);
@@ -546,10 +556,63 @@ impl McapLog {
         }
         self.log_path(ns)?;
         if let Some(h) = self.handle.take() {
-            let w = h.close().map_err(|e| finish_error(&e))?;
-            w.into_inner().map_err(|e| e.into_error())?;
+            let closed = h
+                .close()
+                .map_err(|e| finish_error(&e))
+                .and_then(|w| w.into_inner().map(drop).map_err(|e| e.into_error()));
+            // The file's own first write error names the cause better than the writer's.
+            let first = self
+                .write_error
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .take();
+            if let Some(e) = first {
+                return Err(io::Error::new(
+                    e.kind(),
+                    format!("cannot write run.mcap: {e}"),
+                ));
+            }
+            closed?;
         }
         Ok(())
+    }
+}
+
+/// A file that keeps its first write error for the report, which the MCAP writer replaces by
+/// its own ("attempted another write after a write method failed").
+struct FirstError<W> {
+    inner: W,
+    error: Arc<std::sync::Mutex<Option<io::Error>>>,
+}
+
+impl<W> FirstError<W> {
+    fn keep<T>(&self, r: io::Result<T>) -> io::Result<T> {
+        if let Err(e) = &r {
+            let mut first = self.error.lock().unwrap_or_else(|e| e.into_inner());
+            if first.is_none() {
+                *first = Some(io::Error::new(e.kind(), e.to_string()));
+            }
+        }
+        r
+    }
+}
+
+impl<W: io::Write> io::Write for FirstError<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let r = self.inner.write(buf);
+        self.keep(r)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        let r = self.inner.flush();
+        self.keep(r)
+    }
+}
+
+impl<W: io::Seek> io::Seek for FirstError<W> {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        let r = self.inner.seek(pos);
+        self.keep(r)
     }
 }
 
@@ -571,6 +634,37 @@ fn pixels(v: &[Option<crate::geometry::Pixel>]) -> impl FnOnce(&mut protobuf::Po
     move |out| {
         for p in v.iter().flatten() {
             out.push(p.x, p.y);
+        }
+    }
+}
+
+/// Half the size of a true point's cross and of a goal point's square, pixels.
+const MARK_HALF_PX: f64 = 5.0;
+
+/// A cross on every pixel of `v`, as the two segments of a line list.
+fn crosses(v: &[Option<crate::geometry::Pixel>]) -> impl FnOnce(&mut protobuf::Points) + '_ {
+    move |out| {
+        let r = MARK_HALF_PX;
+        for p in v.iter().flatten() {
+            out.push(p.x - r, p.y - r);
+            out.push(p.x + r, p.y + r);
+            out.push(p.x - r, p.y + r);
+            out.push(p.x + r, p.y - r);
+        }
+    }
+}
+
+/// A hollow square about every pixel of `v`, as the four sides of a line list.
+fn squares(v: &[Option<crate::geometry::Pixel>]) -> impl FnOnce(&mut protobuf::Points) + '_ {
+    move |out| {
+        let r = MARK_HALF_PX;
+        for p in v.iter().flatten() {
+            let c = [(-r, -r), (r, -r), (r, r), (-r, r)];
+            for k in 0..4 {
+                let (a, b) = (c[k], c[(k + 1) % 4]);
+                out.push(p.x + a.0, p.y + a.1);
+                out.push(p.x + b.0, p.y + b.1);
+            }
         }
     }
 }
