@@ -525,7 +525,7 @@ impl McapLog {
     }
 
     /// Draws the reconstructed planes (section 5) on `/scene` in the goal camera frame: each
-    /// plane's goal-image features back-projected onto its estimated plane (white), beside the
+    /// plane's goal-image features back-projected onto its estimated plane (magenta), beside the
     /// true feature points. They coincide up to the one unknown scale of `desired_depth`.
     fn reconstruction(
         &mut self,

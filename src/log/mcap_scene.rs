@@ -275,12 +275,14 @@ pub(super) fn reconstruction_entities(
                     at.translation.vector = p;
                     SpherePrimitive {
                         pose: Some(fx_pose(&at)),
+                        // Magenta, unlike any plane's colour, and seen on a light background
+                        // as on a dark one.
                         size: Some(Vector3 {
-                            x: 0.012,
-                            y: 0.012,
-                            z: 0.012,
+                            x: 0.016,
+                            y: 0.016,
+                            z: 0.016,
                         }),
-                        color: color(1.0, 1.0, 1.0, 0.9),
+                        color: color(0.85, 0.1, 0.65, 1.0),
                     }
                 })
                 .collect();
