@@ -148,8 +148,11 @@ pub struct Noise {
     pub goal_noise: bool,
     /// Probability that a measurement is replaced, for one step, by an outlier.
     pub outlier_rate: f64,
-    /// An outlier lies uniformly in the disc of this radius about the true pixel, pixels.
+    /// An outlier (and the wrong point of a stuck track) lies uniformly in the disc of this
+    /// radius about the true pixel, pixels.
     pub outlier_radius_px: f64,
+    /// Probability, a step, that a track starts to follow a wrong point until it leaves view.
+    pub stuck_rate: f64,
 }
 
 /// The arm between a law and its camera (`[robot]`), validated: how the commanded twist is

@@ -144,6 +144,14 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             rate
         },
         outlier_radius_px: positive(root("noise").key("outlier_radius_px"), n.outlier_radius_px)?,
+        stuck_rate: {
+            let at = root("noise").key("stuck_rate");
+            let rate = non_negative(at.clone(), n.stuck_rate)?;
+            if rate > 1.0 {
+                return Err((at, format!("a probability, at most 1, got {rate}")));
+            }
+            rate
+        },
     };
     let k = &spec.control;
     let ctl = root("control");

@@ -258,6 +258,8 @@ pub struct NoiseSpec {
     pub outlier_rate: f64,
     /// An outlier's distance from the true pixel: uniform in a disc of this radius, pixels.
     pub outlier_radius_px: f64,
+    /// Probability, a step, that a track starts to follow a wrong point (default 0).
+    pub stuck_rate: f64,
 }
 
 impl Default for NoiseSpec {
@@ -270,6 +272,7 @@ impl Default for NoiseSpec {
             goal_noise: false,
             outlier_rate: 0.0,
             outlier_radius_px: 20.0,
+            stuck_rate: 0.0,
         }
     }
 }

@@ -35,7 +35,7 @@ pub struct Variable {
 }
 
 /// Every parameter `[batch.vary]` can draw.
-pub const VARIABLES: [Variable; 14] = [
+pub const VARIABLES: [Variable; 15] = [
     Variable {
         name: "fx_error",
         table: "calibration",
@@ -68,6 +68,11 @@ pub const VARIABLES: [Variable; 14] = [
     },
     Variable {
         name: "outlier_rate",
+        table: "noise",
+        domain: Domain::Probability,
+    },
+    Variable {
+        name: "stuck_rate",
         table: "noise",
         domain: Domain::Probability,
     },

@@ -90,6 +90,8 @@ pub struct SyntheticTracker {
     noise: Noise,
     rng: Xoshiro256PlusPlus,
     drift: Vec<Vector2<f64>>,
+    /// Per feature, the offset of the wrong point its track follows once stuck.
+    stuck: Vec<Option<Vector2<f64>>>,
     /// The camera pose of the current step, prepared for classifying ([`World::update_viewpoint`]).
     view: Viewpoint,
 }
@@ -101,6 +103,7 @@ impl SyntheticTracker {
             noise,
             rng: Xoshiro256PlusPlus::seed_from_u64(noise.seed),
             drift: vec![Vector2::zeros(); features],
+            stuck: vec![None; features],
             view: Viewpoint::default(),
         }
     }
@@ -112,9 +115,24 @@ impl SyntheticTracker {
         if self.noise.outlier_rate == 0.0 || self.rng.gen::<f64>() >= self.noise.outlier_rate {
             return None;
         }
+        Some(self.in_disc())
+    }
+
+    /// With probability `stuck_rate`, the offset of the wrong point a track starts to follow
+    /// for good (until it leaves view): uniform in the disc of `outlier_radius_px`. No draw at
+    /// a zero rate.
+    fn sticks(&mut self) -> Option<Vector2<f64>> {
+        if self.noise.stuck_rate == 0.0 || self.rng.gen::<f64>() >= self.noise.stuck_rate {
+            return None;
+        }
+        Some(self.in_disc())
+    }
+
+    /// A point uniform in the disc of radius `outlier_radius_px` (`r = R sqrt(u)`).
+    fn in_disc(&mut self) -> Vector2<f64> {
         let r = self.noise.outlier_radius_px * self.rng.gen::<f64>().sqrt();
         let a = std::f64::consts::TAU * self.rng.gen::<f64>();
-        Some(Vector2::new(r * a.cos(), r * a.sin()))
+        Vector2::new(r * a.cos(), r * a.sin())
     }
 
     fn gaussian2(&mut self, sigma: f64) -> Vector2<f64> {
@@ -159,6 +177,7 @@ impl Sensor for SyntheticTracker {
             frame.measured.px[f] = match truth {
                 None => {
                     self.drift[f] = Vector2::zeros();
+                    self.stuck[f] = None;
                     None
                 }
                 Some(px) => {
@@ -166,9 +185,13 @@ impl Sensor for SyntheticTracker {
                     let step = self.gaussian2(self.noise.drift_sigma);
                     self.drift[f] = self.drift[f] * self.noise.drift_decay + step;
                     let white = self.gaussian2(self.noise.pixel_sigma);
-                    Some(match self.outlier() {
-                        Some(offset) => px + offset,
-                        None => px + self.drift[f] + white,
+                    if self.stuck[f].is_none() {
+                        self.stuck[f] = self.sticks();
+                    }
+                    Some(match (self.stuck[f], self.outlier()) {
+                        (_, Some(offset)) => px + offset,
+                        (Some(wrong), None) => px + wrong + white,
+                        (None, None) => px + self.drift[f] + white,
                     })
                 }
             };

@@ -83,6 +83,10 @@ fn a_broken_outlier_field_gives_its_located_error() {
             "outlier_radius_px = 0.0",
             "noise.outlier_radius_px: must be positive, got 0",
         ),
+        (
+            "stuck_rate = 2.0",
+            "noise.stuck_rate: a probability, at most 1, got 2",
+        ),
     ] {
         let text = format!("{base}\n[noise]\n{table}\n");
         let err = servo::scene::Scene::parse(std::path::Path::new("bad.toml"), &text)
@@ -91,4 +95,52 @@ fn a_broken_outlier_field_gives_its_located_error() {
             .to_string();
         assert!(err.contains(want), "{table}: {err}");
     }
+}
+
+/// With `stuck_rate = p`, each step a track not yet stuck starts, with probability `p`, to
+/// follow a wrong point for good: its measurement then keeps one offset from the truth (noise
+/// off), within `outlier_radius_px`. The onsets over the steps tracks were exposed match `p`
+/// within their binomial 99% interval.
+#[test]
+fn stuck_tracks_start_at_their_rate_and_keep_their_wrong_point() {
+    let (p, radius) = (0.01, 12.0);
+    let s = common::parse(&common::scene_text("position = [0.1, 0.0, -0.3]", ""))
+        .with(&format!(
+            "[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\nstuck_rate = {p}\noutlier_radius_px = {radius}"
+        ))
+        .unwrap();
+    let world = s.world();
+    let n = world.features().len();
+    let mut sensor = SyntheticTracker::new(s.noise(), n);
+    let mut frame = Frame::with_features(n);
+    let mut offset: Vec<Option<nalgebra::Vector2<f64>>> = vec![None; n];
+    let (mut exposed, mut onsets) = (0usize, 0usize);
+    for _ in 0..300 {
+        sensor.measure(&world, s.world_from_start(), &mut frame);
+        let seen = frame.measured.px.iter().zip(&frame.true_px);
+        for (f, (held, (m, t))) in offset.iter_mut().zip(seen).enumerate() {
+            let (Some(m), Some(t)) = (m, t) else {
+                continue;
+            };
+            let d = *m - *t;
+            match held {
+                Some(o) => assert_eq!(d, *o, "feature {f}: a stuck track moved off its point"),
+                None => {
+                    exposed += 1;
+                    if d.norm() > 0.0 {
+                        assert!(d.norm() <= radius);
+                        *held = Some(d);
+                        onsets += 1;
+                    }
+                }
+            }
+        }
+    }
+    let half_width = 2.576 * (exposed as f64 * p * (1.0 - p)).sqrt();
+    assert!(
+        (onsets as f64 - exposed as f64 * p).abs() <= half_width,
+        "{onsets} onsets in {exposed} exposures (expected {} +- {half_width:.1})",
+        exposed as f64 * p
+    );
+    assert!(onsets >= 10, "{onsets}");
 }
