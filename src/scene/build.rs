@@ -38,6 +38,15 @@ pub(super) fn positive(path: FieldPath, value: f64) -> Result<f64, Invalid> {
     }
 }
 
+/// `value` as a probability, in [0, 1].
+fn probability(path: FieldPath, value: f64) -> Result<f64, Invalid> {
+    let p = non_negative(path.clone(), value)?;
+    if p > 1.0 {
+        return Err((path, format!("a probability, at most 1, got {p}")));
+    }
+    Ok(p)
+}
+
 pub(super) fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> {
     finite(path.clone(), &[value])?;
     if value >= 0.0 {
@@ -135,23 +144,9 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         },
         seed: n.seed,
         goal_noise: n.goal_noise,
-        outlier_rate: {
-            let at = root("noise").key("outlier_rate");
-            let rate = non_negative(at.clone(), n.outlier_rate)?;
-            if rate > 1.0 {
-                return Err((at, format!("a probability, at most 1, got {rate}")));
-            }
-            rate
-        },
+        outlier_rate: probability(root("noise").key("outlier_rate"), n.outlier_rate)?,
         outlier_radius_px: positive(root("noise").key("outlier_radius_px"), n.outlier_radius_px)?,
-        stuck_rate: {
-            let at = root("noise").key("stuck_rate");
-            let rate = non_negative(at.clone(), n.stuck_rate)?;
-            if rate > 1.0 {
-                return Err((at, format!("a probability, at most 1, got {rate}")));
-            }
-            rate
-        },
+        stuck_rate: probability(root("noise").key("stuck_rate"), n.stuck_rate)?,
     };
     let k = &spec.control;
     let ctl = root("control");
