@@ -26,16 +26,28 @@ fn run_one(
 ) -> std::io::Result<RunRow> {
     let values = run_values(scene, opts.seed, run);
     let vary = &scene.batch.vary;
-    let Some(s) = run_scene(scene, opts.seed, run) else {
-        return Ok(RunRow::failed(
+    // Drawing the run's scene is guarded like the run: a bug there ends this run `panicked`,
+    // not the batch.
+    let failed = |status, reason: String| {
+        RunRow::failed(
             run,
             law.law_name(),
             run_seed(opts.seed, run),
             None,
-            RunStatus::InvalidStart,
-            "no start in view could be drawn".into(),
+            status,
+            reason,
         )
-        .with_varied(vary, &values));
+        .with_varied(vary, &values)
+    };
+    let s = match guarded(|| run_scene(scene, opts.seed, run)) {
+        Ok(Some(s)) => s,
+        Ok(None) => {
+            return Ok(failed(
+                RunStatus::InvalidStart,
+                "no start in view could be drawn".into(),
+            ))
+        }
+        Err(message) => return Ok(failed(RunStatus::Panicked, message)),
     };
     let start = s.world_from_start;
     let outcome = guarded(|| -> Result<crate::log::Summary, String> {
