@@ -23,7 +23,7 @@ use crate::geometry::rotation_angle;
 use crate::log::{Kind, OutputDir};
 use crate::scene::Scene;
 use crate::vision::subspace::{refine_best, start_cost};
-use crate::vision::{EstimatorKind, Pipeline, PlaneChoice, VisionParams};
+use crate::vision::{EstimatorKind, Pipeline, PlaneChoice, Undistorter, VisionParams};
 use crate::world::Frame;
 use nalgebra::{Matrix3, Vector3};
 use std::io;
@@ -115,6 +115,11 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     let goal_px = sensor.goal_image(&world, &s.world_from_goal);
     let mut frame = Frame::with_features(world.features().len());
     sensor.measure(&world, &s.world_from_start, &mut frame);
+    // The estimators read the pixels corrected for the believed lens, if any.
+    let (goal_px, measured) = match Undistorter::new(&s.believed, world.features().len()) {
+        None => (goal_px, frame.measured),
+        Some(mut u) => (u.image(&goal_px), u.correct(&frame.measured).clone()),
+    };
     let truth = s.world_from_goal.inverse() * s.world_from_start;
     let r_true = *truth.rotation.to_rotation_matrix().matrix();
     let t_true = truth.translation.vector;
@@ -149,7 +154,7 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     };
     // The joint estimate, whose plane models give every estimate's cost.
     let mut joint = pipeline(EstimatorKind::Joint, all);
-    let update = joint.update(&frame.measured, &goal_px, dt);
+    let update = joint.update(&measured, &goal_px, dt);
     let models = update
         .estimate()
         .map(|e| e.joint_models().to_vec())
@@ -189,12 +194,12 @@ pub fn draw_rows(scene: &Scene, seed: u64, draw: u64) -> Vec<EstimateRow> {
     let mut fused = pipeline(EstimatorKind::Fused, all);
     push(
         "fused",
-        motion(fused.update(&frame.measured, &goal_px, dt).estimate()),
+        motion(fused.update(&measured, &goal_px, dt).estimate()),
     );
     let mut best: Option<(f64, Matrix3<f64>, Vector3<f64>)> = None;
     for (i, plane) in s.planes.iter().enumerate() {
         let mut p = pipeline(EstimatorKind::SinglePlane, PlaneChoice::Pinned(i));
-        let result = motion(p.update(&frame.measured, &goal_px, dt).estimate());
+        let result = motion(p.update(&measured, &goal_px, dt).estimate());
         if let Ok((r, t)) = &result {
             let (err_r, err_t) = errors(r, t);
             let score = err_r + err_t.unwrap_or(180.0);

@@ -5,18 +5,22 @@
 //! they depend on [`crate::geometry`] alone. The scene file that holds them, with the run's
 //! law, gains, stop rule and batch draws, is [`crate::scene`].
 
-use crate::geometry::{Intrinsics, Polygon, Pose};
+use crate::geometry::{Distortion, Intrinsics, Normalized, Pixel, Polygon, Pose};
 use nalgebra::Vector3;
 use std::ops::Deref;
 
-/// The camera the simulator projects the world with: the true intrinsics. Only the world (what
-/// the camera sees) and the logs of the truth are given it; no law or estimator takes one.
+/// The camera the simulator projects the world with: the true intrinsics and lens. Only the
+/// world (what the camera sees) and the logs of the truth are given it; no law or estimator
+/// takes one.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrueCamera(Intrinsics);
+pub struct TrueCamera {
+    intrinsics: Intrinsics,
+    lens: Option<Distortion>,
+}
 
 /// The camera model the laws and the estimators believe in: every pixel they read is turned
-/// into a ray with it. A scene's believed camera is its true one; they are distinct types so
-/// that a law can be given only this one:
+/// into a ray with it. A scene's believed camera is its true one unless `[calibration]` says
+/// otherwise; they are distinct types so that a law can be given only this one:
 ///
 /// ```compile_fail
 /// # let scene = servo::scene::Scene::load(std::path::Path::new("configs/paper-fig4.toml")).unwrap();
@@ -32,34 +36,73 @@ pub struct TrueCamera(Intrinsics);
 /// let pipeline = servo::vision::Pipeline::new(
 ///     scene.vision(), *scene.believed_camera(), scene.plane_labels(), None);
 /// ```
+///
+/// Its intrinsics (what it dereferences to) are those of the pinhole image the laws read:
+/// the measurements reach a law corrected for the believed lens ([`crate::vision::Undistorter`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BelievedCamera(Intrinsics);
+pub struct BelievedCamera {
+    intrinsics: Intrinsics,
+    lens: Option<Distortion>,
+}
+
+/// The constructors, the lens and the intrinsics (what it dereferences to) of a camera type.
+macro_rules! camera {
+    ($t:ident, $which:literal) => {
+        impl $t {
+            #[doc = concat!("The ", $which, " pinhole camera of intrinsics `k`.")]
+            pub fn new(k: Intrinsics) -> Self {
+                Self::with_lens(k, None)
+            }
+
+            #[doc = concat!("The ", $which, " camera of intrinsics `k` and lens distortion `lens` (`None`: a pinhole).")]
+            pub fn with_lens(k: Intrinsics, lens: Option<Distortion>) -> Self {
+                Self {
+                    intrinsics: k,
+                    lens,
+                }
+            }
+
+            /// Its lens distortion (`None`: a pinhole).
+            pub fn lens(&self) -> Option<&Distortion> {
+                self.lens.as_ref()
+            }
+        }
+
+        impl Deref for $t {
+            type Target = Intrinsics;
+            fn deref(&self) -> &Intrinsics {
+                &self.intrinsics
+            }
+        }
+    };
+}
+
+camera!(TrueCamera, "true");
+camera!(BelievedCamera, "believed");
 
 impl TrueCamera {
-    /// The true camera of intrinsics `k`.
-    pub fn new(k: Intrinsics) -> Self {
-        Self(k)
+    /// The pixel where the camera images a point `p` of its frame, `K D(p / z)` (the lens's
+    /// distortion `D`, the identity for a pinhole), or `None` when it is not in front of the
+    /// camera. Whether it is in view is then decided on this pixel.
+    pub fn image_of(&self, p: &Vector3<f64>) -> Option<Pixel> {
+        match &self.lens {
+            None => self.intrinsics.project(p),
+            Some(lens) => {
+                let ideal = self.intrinsics.project_normalized(p)?;
+                Some(self.intrinsics.to_pixel(&lens.distort(&ideal)))
+            }
+        }
     }
-}
 
-impl BelievedCamera {
-    /// The believed camera of intrinsics `k`.
-    pub fn new(k: Intrinsics) -> Self {
-        Self(k)
-    }
-}
-
-impl Deref for TrueCamera {
-    type Target = Intrinsics;
-    fn deref(&self) -> &Intrinsics {
-        &self.0
-    }
-}
-
-impl Deref for BelievedCamera {
-    type Target = Intrinsics;
-    fn deref(&self) -> &Intrinsics {
-        &self.0
+    /// The pinhole (normalised) coordinates of the ray the camera images at pixel `px`,
+    /// `D^-1(K^-1 px)`; `None` where the lens cannot be inverted (outside the image, beyond
+    /// its fold).
+    pub fn ray_of(&self, px: &Pixel) -> Option<Normalized> {
+        let distorted = self.intrinsics.to_normalized(px);
+        match &self.lens {
+            None => Some(distorted),
+            Some(lens) => lens.undistort(&distorted, &distorted),
+        }
     }
 }
 
@@ -153,6 +196,9 @@ pub struct Noise {
     pub outlier_radius_px: f64,
     /// Probability, a step, that a track starts to follow a wrong point until it leaves view.
     pub stuck_rate: f64,
+    /// Probability, a step, that a track swaps with the track of its nearest neighbour in the
+    /// image: each then reports the other's point, until one of them leaves view.
+    pub swap_rate: f64,
 }
 
 /// The arm between a law and its camera (`[robot]`), validated: how the commanded twist is
@@ -161,6 +207,9 @@ pub struct Noise {
 pub struct RobotParams {
     /// The twist is executed this many control periods after the image it was computed from.
     pub latency_steps: usize,
+    /// A new image every this many control periods (1: every period); the law runs on each
+    /// image and its twist is held in between.
+    pub camera_every: usize,
     /// Time constant of the first-order lag the executed twist follows, seconds (0: none).
     pub time_constant_s: f64,
     /// Largest executed linear speed, m/s (infinite: none).

@@ -9,6 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyType};
 use servo::batch::{self as batches, BatchLaw, BatchOptions};
 use servo::control::{ControlError, Controller};
+use servo::geometry::Twist;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -41,6 +42,8 @@ pub(crate) fn batch_law(
                     law,
                     oracle,
                     dt: setup.control.dt,
+                    image_period: setup.image_period_s,
+                    executed: Twist::zeros(),
                     plane_of: servo::model::PlaneLabel::feature_planes(setup.planes)
                         .into_iter()
                         .map(|p| p as i64)

@@ -1,6 +1,6 @@
 //! A law written in Python: a callable called once a step, behind the library's `Controller`.
 
-use crate::observation::PyObservation;
+use crate::observation::{PyObservation, Snapshot};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use servo::control::{ControlError, Controller, Diagnostics, LawKind, Observation, TwistSource};
@@ -14,6 +14,10 @@ pub(crate) struct PythonLaw {
     pub(crate) law: Py<PyAny>,
     pub(crate) oracle: bool,
     pub(crate) dt: f64,
+    /// The time between two images, seconds.
+    pub(crate) image_period: f64,
+    /// The twist the arm executed over the last control period.
+    pub(crate) executed: Twist,
     pub(crate) plane_of: Vec<i64>,
     /// Set when the law is interrupted (Ctrl-C in Python): the loop ends `interrupted` at the
     /// next step.
@@ -66,8 +70,12 @@ impl Controller for PythonLaw {
             TwistSource::User
         };
         Python::attach(|py| {
-            let o = Py::new(py, PyObservation::new(py, obs, self.dt, &self.plane_of))
-                .map_err(|e| ControlError::Failed(traceback_text(py, &e)))?;
+            let snapshot = Snapshot::of(obs, self.executed, self.image_period);
+            let o = Py::new(
+                py,
+                PyObservation::from_snapshot(py, snapshot, self.dt, &self.plane_of),
+            )
+            .map_err(|e| ControlError::Failed(traceback_text(py, &e)))?;
             let out = match self.law.call1(py, (o,)) {
                 Ok(out) => out,
                 Err(e) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
@@ -79,6 +87,10 @@ impl Controller for PythonLaw {
             };
             twist_of(out.bind(py))
         })
+    }
+
+    fn applied(&mut self, twist: &Twist) {
+        self.executed = *twist;
     }
 
     fn is_oracle(&self) -> bool {

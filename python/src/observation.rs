@@ -4,7 +4,7 @@
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use servo::control::Observation;
-use servo::geometry::{Pixel, Pose};
+use servo::geometry::{Pixel, Pose, Twist};
 use servo::model::BelievedCamera;
 use servo::world::Measurement;
 
@@ -19,6 +19,14 @@ pub(crate) struct PyObservation {
     /// The control period, seconds.
     #[pyo3(get)]
     dt: f64,
+    /// The time between two images, seconds (`dt` times `[robot] camera_every`): the time
+    /// until the law is called again.
+    #[pyo3(get)]
+    image_period: f64,
+    /// The twist the arm executed over the last control period `[vx, vy, vz, wx, wy, wz]`
+    /// (zeros at the first step): the law's command but for `[robot]`'s latency, lag and limits.
+    #[pyo3(get)]
+    executed: Py<PyArray1<f64>>,
     /// Measured pixels `(u, v)`, `(N, 2)`, NaN where not measured.
     #[pyo3(get)]
     measured: Py<PyArray2<f64>>,
@@ -101,11 +109,18 @@ pub(crate) struct Snapshot {
     goal_px: Vec<Option<Pixel>>,
     /// `(world_from_camera, world_from_goal)` for an oracle law.
     truth: Option<(Pose, Pose)>,
+    /// The twist executed over the last control period, and the time between images.
+    executed: Twist,
+    image_period: f64,
 }
 
 impl Snapshot {
-    pub(crate) fn of(obs: &Observation) -> Self {
+    /// The snapshot of `obs`, after the arm executed `executed` over the last period, with
+    /// `image_period` seconds between images.
+    pub(crate) fn of(obs: &Observation, executed: Twist, image_period: f64) -> Self {
         Snapshot {
+            executed,
+            image_period,
             step: obs.step,
             camera: *obs.camera,
             measurement: obs.measured.clone(),
@@ -118,10 +133,6 @@ impl Snapshot {
 }
 
 impl PyObservation {
-    pub(crate) fn new(py: Python<'_>, obs: &Observation, dt: f64, plane_of: &[i64]) -> Self {
-        Self::from_snapshot(py, Snapshot::of(obs), dt, plane_of)
-    }
-
     pub(crate) fn from_snapshot(py: Python<'_>, obs: Snapshot, dt: f64, plane_of: &[i64]) -> Self {
         let truth = obs.truth.map(|(pose, goal)| {
             let goal_from_current = goal.inverse() * pose;
@@ -138,6 +149,8 @@ impl PyObservation {
         PyObservation {
             step: obs.step,
             dt,
+            image_period: obs.image_period,
+            executed: PyArray1::from_slice(py, &obs.executed.to_array()).unbind(),
             measured: pixels(py, &obs.measurement.px).unbind(),
             visible: mask(py, &obs.measurement.px).unbind(),
             goal: pixels(py, &obs.goal_px).unbind(),

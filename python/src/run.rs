@@ -6,6 +6,7 @@ use crate::scene::Scene;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyValueError};
 use pyo3::prelude::*;
 use servo::experiment::{self, RunOptions};
+use servo::geometry::Twist;
 use servo::log::{Compression, LogOptions};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -112,6 +113,8 @@ pub(crate) fn run<'py>(
                 law,
                 oracle,
                 dt: scene.control().dt,
+                image_period: scene.setup().image_period_s,
+                executed: Twist::zeros(),
                 plane_of: scene.features().iter().map(|f| f.plane as i64).collect(),
                 interrupt: interrupt.clone(),
             };

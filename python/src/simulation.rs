@@ -31,6 +31,9 @@ pub(crate) struct Remote {
     twists: Receiver<Answer>,
     oracle: bool,
     law: Option<Box<dyn Controller + Send>>,
+    /// The twist the arm executed over the last control period, and the time between images.
+    executed: Twist,
+    image_period: f64,
 }
 
 impl Controller for Remote {
@@ -42,7 +45,7 @@ impl Controller for Remote {
         let closed =
             || ControlError::Failed("the simulation was closed before its run ended".into());
         self.observations
-            .send(Snapshot::of(obs))
+            .send(Snapshot::of(obs, self.executed, self.image_period))
             .map_err(|_| closed())?;
         match (self.twists.recv().map_err(|_| closed())?, &mut self.law) {
             (Answer::Law, Some(law)) => law.compute(obs, diag),
@@ -67,6 +70,7 @@ impl Controller for Remote {
     }
 
     fn applied(&mut self, twist: &Twist) {
+        self.executed = *twist;
         if let Some(law) = &mut self.law {
             law.applied(twist);
         }
@@ -160,6 +164,8 @@ impl Simulation {
                 twists: twist_rx,
                 oracle,
                 law: kind.map(|k| make_controller(k, &run_scene.setup())),
+                executed: Twist::zeros(),
+                image_period: run_scene.setup().image_period_s,
             };
             experiment::run_controller(&run_scene, &name, &mut remote, &opts, None)
         });

@@ -415,3 +415,26 @@ def test_a_law_sees_the_believed_camera(tmp_path):
 
     servo.run(s, look, out=str(tmp_path / "run"), image_every=0)
     assert np.array_equal(seen[0], s.k)
+
+
+def test_a_law_sees_the_twist_the_arm_executed_and_when_it_is_called_again(tmp_path):
+    # Two periods of latency and a new image every third period: the law is called at steps
+    # 0, 3, 6, ...; what the arm executed over the period before a call is the command of
+    # three periods earlier (the command of the image before, held and delayed).
+    s = scene().changed("[robot]\nlatency_steps = 2\ncamera_every = 3\n[control]\nmax_steps = 40")
+    seen = []
+
+    def law(obs):
+        seen.append((obs.step, np.array(obs.executed), obs.image_period, obs.dt))
+        return [0.01 * (len(seen)), 0.0, 0.0, 0.0, 0.0, 0.02]
+
+    servo.run(s, law, out=str(tmp_path / "run"), image_every=0)
+    steps = [k for k, _, _, _ in seen]
+    assert steps[:5] == [0, 3, 6, 9, 12]
+    assert all(abs(p - 3 * dt) < 1e-12 for _, _, p, dt in seen)
+    assert np.array_equal(seen[0][1], np.zeros(6))
+    for i in range(1, len(seen)):
+        # Over step 3 i - 1 the arm executed the command of step 3 i - 3, the one call i - 1
+        # returned (0.01 i).
+        want = [0.01 * i, 0.0, 0.0, 0.0, 0.0, 0.02]
+        assert np.allclose(seen[i][1], want), (i, seen[i][1])

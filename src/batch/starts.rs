@@ -31,12 +31,13 @@ pub fn draw_start(scene: &Scene, spec: &BatchSpec, seed: u64) -> Option<Pose> {
         cur.clear();
         goal.clear();
         for f in features {
+            let ray = |px: Option<crate::geometry::Pixel>| scene.camera.ray_of(&px?);
             if let (Some(p), Some(q)) = (
-                world.observe_from(view, f),
-                world.observe_from(&goal_view, f),
+                ray(world.observe_from(view, f)),
+                ray(world.observe_from(&goal_view, f)),
             ) {
-                cur.push(scene.camera.to_normalized(&p));
-                goal.push(scene.camera.to_normalized(&q));
+                cur.push(p);
+                goal.push(q);
             }
         }
         crate::vision::homography::estimate(&cur, &goal).is_some()

@@ -52,6 +52,30 @@ pub fn describe(s: &Scene) -> String {
             b.fx, b.fy, b.cx, b.cy
         );
     }
+    let lens = |l: Option<&servo::geometry::Distortion>| match l {
+        None => "none (a pinhole)".to_string(),
+        Some(servo::geometry::Distortion::Brown(b)) => format!(
+            "brown, k = ({}, {}, {}), p = ({}, {})",
+            b.k1, b.k2, b.k3, b.p1, b.p2
+        ),
+        Some(servo::geometry::Distortion::Fisheye(f)) => {
+            format!("fisheye, k = ({}, {}, {}, {})", f.k1, f.k2, f.k3, f.k4)
+        }
+    };
+    if t.lens().is_some() {
+        out += &format!(
+            "  lens distortion: {}
+",
+            lens(t.lens())
+        );
+    }
+    if b.lens() != t.lens() {
+        out += &format!(
+            "  the laws correct for lens distortion {}
+",
+            lens(b.lens())
+        );
+    }
     if let Some(x) = s.hand_eye() {
         out += &format!(
             "  the camera is mounted {:.4} m and {:.2} deg off the commanded frame\n",

@@ -99,7 +99,9 @@ pub struct Seen<'a> {
 pub struct HomographyEstimator {
     pipeline: Pipeline,
     scale: Scale,
+    /// The control period (the applied twists' duration) and the time between images.
     dt: f64,
+    image_dt: f64,
     feature_plane: Vec<usize>,
     /// The planes' names, for events.
     plane_names: Vec<String>,
@@ -130,6 +132,7 @@ impl HomographyEstimator {
                 c.fixed_scale,
             ),
             dt: c.dt,
+            image_dt: setup.image_period_s,
             feature_plane: PlaneLabel::feature_planes(setup.planes),
             plane_names: setup.planes.iter().map(|p| p.name.clone()).collect(),
         }
@@ -150,9 +153,11 @@ impl HomographyEstimator {
     /// Runs only the per-plane part of the pipeline (homographies and weights), filling the
     /// weights of `diag`: for laws that do not decompose a homography.
     pub fn observe(&mut self, obs: &Observation, diag: &mut Diagnostics) -> Seen<'_> {
-        let planes = self
-            .pipeline
-            .observe_staged(obs.measured, obs.goal_px, self.dt, |stage| lap(diag, stage));
+        let planes =
+            self.pipeline
+                .observe_staged(obs.measured, obs.goal_px, self.image_dt, |stage| {
+                    lap(diag, stage)
+                });
         report(&planes, &self.plane_names, diag);
         diag.lap(Stage::Weights);
         Seen {
@@ -179,9 +184,11 @@ impl HomographyEstimator {
         obs: &Observation,
         diag: &mut Diagnostics,
     ) -> (Seen<'_>, Result<Step<'_>, ControlError>) {
-        let update = self
-            .pipeline
-            .update_staged(obs.measured, obs.goal_px, self.dt, |stage| lap(diag, stage));
+        let update =
+            self.pipeline
+                .update_staged(obs.measured, obs.goal_px, self.image_dt, |stage| {
+                    lap(diag, stage)
+                });
         report(&update.planes(), &self.plane_names, diag);
         if let Some(p) = update.plane_in_use() {
             if let Some(old) = update.switched_from() {

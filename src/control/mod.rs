@@ -166,6 +166,9 @@ pub struct Setup<'a> {
     pub vision: VisionParams,
     /// The truth the options hand over (goal normals, goal depths), each only when asked.
     pub taught: Taught<'a>,
+    /// Time between two images, seconds: the control period times `[robot] camera_every` (a
+    /// law runs once an image; its twist is applied, one control period at a time, in between).
+    pub image_period_s: f64,
 }
 
 /// The `[control]` table, validated: the law, its gains and the loop's period and limits.

@@ -62,6 +62,7 @@ struct ProposedLaw {
     /// The translation this step should measure, from the last one and the twist commanded
     /// then: [`gate`].
     predicted: Option<Vector3<f64>>,
+    /// Time between two images, seconds (the prediction's horizon).
     dt: f64,
     /// [`gate`]'s least radius: [`GATE_FLOOR`] x `desired_depth`.
     gate_floor: f64,
@@ -107,7 +108,7 @@ impl Proposed {
                 gains,
                 gated: setup.control.translation_gate,
                 predicted: None,
-                dt: setup.control.dt,
+                dt: setup.image_period_s,
                 gate_floor: GATE_FLOOR * setup.control.desired_depth,
             },
         }

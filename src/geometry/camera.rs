@@ -106,6 +106,12 @@ impl Intrinsics {
         Some(self.to_pixel(&Normalized::new(p.x / p.z, p.y / p.z)))
     }
 
+    /// Normalised coordinates `(x/z, y/z)` of a point in the camera frame, or `None` when it
+    /// is not in front of the camera.
+    pub fn project_normalized(&self, p: &Vector3<f64>) -> Option<Normalized> {
+        (p.z > 1e-9).then(|| Normalized::new(p.x / p.z, p.y / p.z))
+    }
+
     /// Normalised coordinates `K^-1 (u, v, 1)` of a pixel.
     pub fn to_normalized(&self, px: &Pixel) -> Normalized {
         Normalized::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy)

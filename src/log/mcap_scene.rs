@@ -265,7 +265,7 @@ pub(super) fn reconstruction_entities(
                 .clone()
                 .filter_map(|f| world.observe_from(&goal, f))
                 .filter_map(|px| {
-                    let m = scene.camera.to_normalized(&px);
+                    let m = scene.camera.ray_of(&px)?;
                     let ray = nalgebra::Vector3::new(m.x, m.y, 1.0);
                     let along = r.normal.dot(&ray);
                     (along > 1e-9).then(|| ray * (r.distance / along))

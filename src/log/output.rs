@@ -42,7 +42,7 @@ pub const RUN_FILES: [&str; 7] = [
 
 /// Figures `servo plot` writes into the `figures` folder of a run, multi-law or batch folder
 /// (each as `.svg` and `.png`).
-pub const FIGURES: [&str; 10] = [
+pub const FIGURES: [&str; 12] = [
     "errors",
     "twist",
     "weights",
@@ -53,6 +53,8 @@ pub const FIGURES: [&str; 10] = [
     "steps-to-converge",
     "final-translation-error",
     "final-rotation-error",
+    "domain-rotation-convergence",
+    "domain-distance-convergence",
 ];
 
 /// Whether `stem` names a figure servo writes: one of [`FIGURES`], or a robustness curve of

@@ -166,6 +166,15 @@ pub fn figures(dir: &Path, out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
             root, st, spec, &laws
         ))?);
     }
+    if let Some(scene) = &scene {
+        files.extend(super::vary::domain_figures(
+            &name,
+            &runs,
+            scene.world_from_goal(),
+            out,
+            st,
+        )?);
+    }
     files.extend(super::vary::figures(&name, &runs, out, st)?);
     Ok(files)
 }

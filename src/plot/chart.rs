@@ -89,6 +89,10 @@ pub enum Corner {
     Upper,
     Middle,
     Lower,
+    /// The lower left corner.
+    LowerLeft,
+    /// The upper left corner.
+    UpperLeft,
 }
 
 impl Panel<'_> {
@@ -306,6 +310,8 @@ where
                 Corner::Upper => SeriesLabelPosition::UpperRight,
                 Corner::Middle => SeriesLabelPosition::MiddleRight,
                 Corner::Lower => SeriesLabelPosition::LowerRight,
+                Corner::LowerLeft => SeriesLabelPosition::LowerLeft,
+                Corner::UpperLeft => SeriesLabelPosition::UpperLeft,
             })
             .draw()
             .map_err(e)?;

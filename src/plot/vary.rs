@@ -1,6 +1,8 @@
-//! The robustness curves of a batch with `[batch.vary]`: for each varied parameter, the
-//! convergence rate (with its Wilson 95% band) and the median final translation error against
-//! the parameter, one line a law, over equal-width bins of the drawn values.
+//! The robustness curves of a batch: the convergence rate (with its Wilson 95% band) against a
+//! quantity of each run, one line a law, over equal-width bins of its values. For every batch,
+//! the convergence domain: the rate against the start's rotation angle and distance to the
+//! goal; with `[batch.vary]`, for each varied parameter, the rate and the median final
+//! translation error against the parameter.
 
 use super::chart::{self, Axis, Corner, Line, Mark, Panel, Shape};
 use super::style::{color, figure, Dash, Style};
@@ -32,9 +34,9 @@ struct Bin {
     median_err_t: Option<f64>,
 }
 
-/// The bins of `law`'s runs over the drawn values of the parameter at `column` of their
-/// `varied`, `[lo, hi]` cut into [`BINS`] equal bins (empty bins left out).
-fn bins(rows: &[&RunRow], column: usize, lo: f64, hi: f64) -> Vec<Bin> {
+/// The bins of `law`'s runs over their values `value` (runs without one left out), `[lo, hi]`
+/// cut into [`BINS`] equal bins (empty bins left out).
+fn bins(rows: &[&RunRow], value: &dyn Fn(&RunRow) -> Option<f64>, lo: f64, hi: f64) -> Vec<Bin> {
     let width = (hi - lo) / BINS as f64;
     (0..BINS)
         .filter_map(|b| {
@@ -42,8 +44,7 @@ fn bins(rows: &[&RunRow], column: usize, lo: f64, hi: f64) -> Vec<Bin> {
             let inside: Vec<&&RunRow> = rows
                 .iter()
                 .filter(|r| {
-                    let v = r.varied[column].1;
-                    v >= a && (v < z || (b + 1 == BINS && v <= z))
+                    value(r).is_some_and(|v| v >= a && (v < z || (b + 1 == BINS && v <= z)))
                 })
                 .collect();
             if inside.is_empty() {
@@ -65,102 +66,234 @@ fn bins(rows: &[&RunRow], column: usize, lo: f64, hi: f64) -> Vec<Bin> {
         .collect()
 }
 
+/// What the rate is drawn against: a quantity of each run (`None`: the run has none).
+struct Against<'a> {
+    /// The axis's label.
+    label: &'a str,
+    /// The figures' names: `<stem>-convergence`, `<stem>-error`.
+    stem: String,
+    value: &'a dyn Fn(&RunRow) -> Option<f64>,
+    /// Whether to draw the median final error too.
+    error: bool,
+}
+
+/// The corner of a rate figure (`y` in [0, 1]) whose third of the width and of the height
+/// holds the fewest points of `lines`, for its legend (the lower right on a tie).
+fn emptiest_corner(lines: &[Line]) -> Corner {
+    let points: Vec<(f64, f64)> = lines
+        .iter()
+        .flat_map(|l| l.points.iter().copied())
+        .collect();
+    let (lo, hi) = points
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let span = (hi - lo).max(f64::MIN_POSITIVE);
+    let count = |right: bool, upper: bool| {
+        points
+            .iter()
+            .filter(|(x, y)| {
+                let u = (x - lo) / span;
+                (if right { u > 2.0 / 3.0 } else { u < 1.0 / 3.0 })
+                    && (if upper {
+                        *y > 2.0 / 3.0
+                    } else {
+                        *y < 1.0 / 3.0
+                    })
+            })
+            .count()
+    };
+    [
+        (Corner::Lower, count(true, false)),
+        (Corner::LowerLeft, count(false, false)),
+        (Corner::Upper, count(true, true)),
+        (Corner::UpperLeft, count(false, true)),
+    ]
+    .into_iter()
+    .min_by_key(|c| c.1)
+    .map_or(Corner::Lower, |c| c.0)
+}
+
+/// The laws of `runs`, by name, sorted.
+fn law_names(runs: &[RunRow]) -> Vec<&str> {
+    let mut laws: Vec<&str> = runs.iter().map(|r| r.law.name()).collect();
+    laws.sort();
+    laws.dedup();
+    laws
+}
+
 /// Writes `vary-<parameter>-convergence` and `vary-<parameter>-error` for every varied
 /// parameter of the batch's `runs` into `out` (none without `[batch.vary]`).
 pub fn figures(name: &str, runs: &[RunRow], out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
     let Some(first) = runs.first() else {
         return Ok(Vec::new());
     };
-    let mut laws: Vec<&str> = runs.iter().map(|r| r.law.name()).collect();
-    laws.sort();
-    laws.dedup();
-    let size = st.size((8.0, 5.0));
     let mut files = Vec::new();
     for (column, &(parameter, _)) in first.varied.iter().enumerate() {
-        let values = runs.iter().map(|r| r.varied[column].1);
-        let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
-        let hi = if hi > lo { hi } else { lo + 1.0 };
-        let per_law: Vec<(&str, Vec<Bin>)> = laws
+        let value = move |r: &RunRow| Some(r.varied[column].1);
+        files.extend(rate_figures(
+            name,
+            runs,
+            &Against {
+                label: parameter,
+                stem: format!("vary-{parameter}"),
+                value: &value,
+                error: true,
+            },
+            out,
+            st,
+        )?);
+    }
+    Ok(files)
+}
+
+/// The convergence domain of a batch whose goal is `world_from_goal`: `domain-rotation-
+/// convergence` and `domain-distance-convergence`, the rate against the start's rotation angle
+/// to the goal (degrees) and its distance to it (metres).
+pub fn domain_figures(
+    name: &str,
+    runs: &[RunRow],
+    world_from_goal: &crate::geometry::Pose,
+    out: &Path,
+    st: &Style,
+) -> Result<Vec<PathBuf>> {
+    let from_goal = |r: &RunRow| {
+        let [x, y, z, qw, qx, qy, qz] = r.start?;
+        let start = crate::geometry::Pose::from_parts(
+            nalgebra::Translation3::new(x, y, z),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
+        );
+        Some(world_from_goal.inverse() * start)
+    };
+    let angle = |r: &RunRow| Some(from_goal(r)?.rotation.angle().to_degrees());
+    let distance = |r: &RunRow| Some(from_goal(r)?.translation.vector.norm());
+    let mut files = rate_figures(
+        name,
+        runs,
+        &Against {
+            label: "initial rotation to the goal (deg)",
+            stem: "domain-rotation".into(),
+            value: &angle,
+            error: false,
+        },
+        out,
+        st,
+    )?;
+    files.extend(rate_figures(
+        name,
+        runs,
+        &Against {
+            label: "initial distance to the goal (m)",
+            stem: "domain-distance".into(),
+            value: &distance,
+            error: false,
+        },
+        out,
+        st,
+    )?);
+    Ok(files)
+}
+
+/// The rate figure (and the error figure) of `runs` against `against`.
+fn rate_figures(
+    name: &str,
+    runs: &[RunRow],
+    against: &Against,
+    out: &Path,
+    st: &Style,
+) -> Result<Vec<PathBuf>> {
+    let values = runs.iter().filter_map(|r| (against.value)(r));
+    let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    if lo > hi {
+        return Ok(Vec::new()); // no run has a value
+    }
+    let hi = if hi > lo { hi } else { lo + 1.0 };
+    let size = st.size((8.0, 5.0));
+    let per_law: Vec<(&str, Vec<Bin>)> = law_names(runs)
+        .into_iter()
+        .map(|law| {
+            let rows: Vec<&RunRow> = runs.iter().filter(|r| r.law.name() == law).collect();
+            (law, bins(&rows, against.value, lo, hi))
+        })
+        .collect();
+    let mut rate_lines = Vec::new();
+    let mut error_lines = Vec::new();
+    let mut marks = Vec::new();
+    for (i, (law, bins)) in per_law.iter().enumerate() {
+        let rate: Vec<(f64, f64)> = bins
             .iter()
-            .map(|&law| {
-                let rows: Vec<&RunRow> = runs.iter().filter(|r| r.law.name() == law).collect();
-                (law, bins(&rows, column, lo, hi))
-            })
+            .map(|b| (b.centre, b.converged as f64 / b.runs as f64))
             .collect();
-        let mut rate_lines = Vec::new();
-        let mut error_lines = Vec::new();
-        let mut marks = Vec::new();
-        for (i, (law, bins)) in per_law.iter().enumerate() {
-            let rate: Vec<(f64, f64)> = bins
-                .iter()
-                .map(|b| (b.centre, b.converged as f64 / b.runs as f64))
-                .collect();
-            let band = |edge: fn((f64, f64)) -> f64| -> Vec<(f64, f64)> {
-                bins.iter()
-                    .map(|b| (b.centre, edge(wilson(b.converged, b.runs))))
-                    .collect()
-            };
-            let runs_of: usize = bins.iter().map(|b| b.runs).sum();
+        let band = |edge: fn((f64, f64)) -> f64| -> Vec<(f64, f64)> {
+            bins.iter()
+                .map(|b| (b.centre, edge(wilson(b.converged, b.runs))))
+                .collect()
+        };
+        let runs_of: usize = bins.iter().map(|b| b.runs).sum();
+        rate_lines.push(Line {
+            label: Some(format!("{law} ({runs_of} runs)")),
+            color: color(i),
+            dash: Dash::Solid,
+            width: 1.8,
+            points: rate,
+        });
+        for (edge, points) in [band(|w| w.0), band(|w| w.1)].into_iter().enumerate() {
             rate_lines.push(Line {
-                label: Some(format!("{law} ({runs_of} runs)")),
+                label: (edge == 0).then(|| format!("{law}: 95% interval")),
                 color: color(i),
-                dash: Dash::Solid,
-                width: 1.8,
-                points: rate,
-            });
-            for (edge, points) in [band(|w| w.0), band(|w| w.1)].into_iter().enumerate() {
-                rate_lines.push(Line {
-                    label: (edge == 0).then(|| format!("{law}: 95% interval")),
-                    color: color(i),
-                    dash: Dash::Dashed(3.0, 3.0),
-                    width: 0.8,
-                    points,
-                });
-            }
-            let errors: Vec<(f64, f64)> = bins
-                .iter()
-                .filter_map(|b| Some((b.centre, b.median_err_t?)))
-                .collect();
-            marks.extend(errors.iter().map(|&at| Mark {
-                at,
-                shape: Shape::Circle,
-                color: color(i),
-                size: 3.0,
-                label: None,
-            }));
-            error_lines.push(Line {
-                label: Some(law.to_string()),
-                color: color(i),
-                dash: Dash::Solid,
-                width: 1.6,
-                points: errors,
+                dash: Dash::Dashed(3.0, 3.0),
+                width: 0.8,
+                points,
             });
         }
-        let file = format!("vary-{parameter}-convergence");
-        let title = format!("{name}: convergence rate against {parameter}");
-        files.extend(figure!(out, &file, size, |root| chart::draw(
-            root,
-            st,
-            &Panel {
+        let errors: Vec<(f64, f64)> = bins
+            .iter()
+            .filter_map(|b| Some((b.centre, b.median_err_t?)))
+            .collect();
+        marks.extend(errors.iter().map(|&at| Mark {
+            at,
+            shape: Shape::Circle,
+            color: color(i),
+            size: 3.0,
+            label: None,
+        }));
+        error_lines.push(Line {
+            label: Some(law.to_string()),
+            color: color(i),
+            dash: Dash::Solid,
+            width: 1.6,
+            points: errors,
+        });
+    }
+    // One figure a panel, named `<stem>-<suffix>`, against the runs' values.
+    let draw = |suffix: &str, panel: Panel| -> Result<[PathBuf; 2]> {
+        let file = format!("{}-{suffix}", against.stem);
+        figure!(out, &file, size, |root| chart::draw(root, st, &panel))
+    };
+    let title = format!("{name}: convergence rate against {}", against.label);
+    let mut files = Vec::from(draw(
+        "convergence",
+        Panel {
+            title: &title,
+            x_desc: against.label,
+            y_desc: "converged runs (fraction)",
+            x: Axis::LINEAR,
+            y: Axis::fixed(0.0, 1.02),
+            legend_at: emptiest_corner(&rate_lines),
+            lines: &rate_lines,
+            legend: true,
+            ..Panel::default()
+        },
+    )?);
+    if against.error {
+        let title = format!(
+            "{name}: median final translation error against {}",
+            against.label
+        );
+        files.extend(draw(
+            "error",
+            Panel {
                 title: &title,
-                x_desc: parameter,
-                y_desc: "converged runs (fraction)",
-                x: Axis::LINEAR,
-                y: Axis::fixed(0.0, 1.02),
-                lines: &rate_lines,
-                legend: true,
-                legend_at: Corner::Lower,
-                ..Panel::default()
-            },
-        ))?);
-        let file = format!("vary-{parameter}-error");
-        let title = format!("{name}: median final translation error against {parameter}");
-        files.extend(figure!(out, &file, size, |root| chart::draw(
-            root,
-            st,
-            &Panel {
-                title: &title,
-                x_desc: parameter,
+                x_desc: against.label,
                 y_desc: "median final translation error (m)",
                 x: Axis::LINEAR,
                 y: Axis::LOG,
@@ -170,7 +303,7 @@ pub fn figures(name: &str, runs: &[RunRow], out: &Path, st: &Style) -> Result<Ve
                 legend_at: Corner::Upper,
                 ..Panel::default()
             },
-        ))?);
+        )?);
     }
     Ok(files)
 }

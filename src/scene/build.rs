@@ -7,7 +7,7 @@ use super::layout::{plane_features, polygon, pose};
 use super::spec::{self, SceneSpec};
 use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
 use crate::control::{ControlParams, LawKind};
-use crate::geometry::{Intrinsics, Pose};
+use crate::geometry::{Brown, Distortion, Fisheye, Intrinsics, Pixel, Pose};
 use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, RobotParams, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
 
@@ -88,7 +88,8 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             c.cy
         },
     };
-    let (believed, hand_eye) = calibration(spec.calibration.as_ref(), &camera)?;
+    let true_lens = lens(c.distortion.as_ref(), cam.key("distortion"), &camera)?;
+    let (believed, hand_eye) = calibration(spec.calibration.as_ref(), &camera, true_lens)?;
     let robot = robot(spec.robot.as_ref())?;
     let goal = pose(&spec.goal, root("goal"))?;
     let start = pose(&spec.start, root("start"))?;
@@ -147,6 +148,7 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         outlier_rate: probability(root("noise").key("outlier_rate"), n.outlier_rate)?,
         outlier_radius_px: positive(root("noise").key("outlier_radius_px"), n.outlier_radius_px)?,
         stuck_rate: probability(root("noise").key("stuck_rate"), n.stuck_rate)?,
+        swap_rate: probability(root("noise").key("swap_rate"), n.swap_rate)?,
     };
     let k = &spec.control;
     let ctl = root("control");
@@ -300,12 +302,12 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         max_rotation_deg,
         around_start: b.around == spec::Around::Start,
         all_planes_visible: b.all_planes_visible,
-        vary: super::vary::parse(&b.vary, &at.key("vary"), &set)?,
+        vary: super::vary::parse(&b.vary, &at.key("vary"), &set, true_lens.is_some())?,
     };
     let goal_from_world = goal.inverse();
     let scene = Scene {
         name,
-        camera: TrueCamera::new(camera),
+        camera: TrueCamera::with_lens(camera, true_lens),
         believed,
         hand_eye,
         robot,
@@ -341,9 +343,10 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
 fn calibration(
     spec: Option<&spec::CalibrationSpec>,
     camera: &Intrinsics,
+    true_lens: Option<Distortion>,
 ) -> Result<(BelievedCamera, Option<Pose>), Invalid> {
     let Some(c) = spec else {
-        return Ok((BelievedCamera::new(*camera), None));
+        return Ok((BelievedCamera::with_lens(*camera, true_lens), None));
     };
     let at = root("calibration");
     // A believed value, or the true one changed by its error; not both.
@@ -404,7 +407,127 @@ fn calibration(
             ))
         }
     };
-    Ok((BelievedCamera::new(k), hand_eye))
+    let believed_lens = match &c.distortion {
+        None => true_lens,
+        Some(d) => lens(Some(d), at.key("distortion"), &k)?,
+    };
+    Ok((BelievedCamera::with_lens(k, believed_lens), hand_eye))
+}
+
+/// A `distortion` table, validated: the model's own coefficients only, finite, and a lens
+/// that is invertible over the whole image of `camera` (`None`: absent or `model = "none"`).
+fn lens(
+    spec: Option<&spec::DistortionSpec>,
+    at: FieldPath,
+    camera: &Intrinsics,
+) -> Result<Option<Distortion>, Invalid> {
+    let Some(d) = spec else {
+        return Ok(None);
+    };
+    let given = [
+        ("k1", d.k1),
+        ("k2", d.k2),
+        ("k3", d.k3),
+        ("k4", d.k4),
+        ("p1", d.p1),
+        ("p2", d.p2),
+    ];
+    let takes: &[&str] = match d.model.as_str() {
+        "brown" => &["k1", "k2", "k3", "p1", "p2"],
+        "fisheye" => &["k1", "k2", "k3", "k4"],
+        "none" => &[],
+        other => {
+            return Err((
+                at.key("model"),
+                format!("expected \"brown\", \"fisheye\" or \"none\", got {other:?}"),
+            ))
+        }
+    };
+    for (key, value) in given {
+        if let Some(v) = value {
+            if !takes.contains(&key) {
+                return Err((
+                    at.key(key),
+                    format!(
+                        "model {:?} has no coefficient {key} (it takes {})",
+                        d.model,
+                        if takes.is_empty() {
+                            "none".to_string()
+                        } else {
+                            takes.join(", ")
+                        }
+                    ),
+                ));
+            }
+            finite(at.key(key), &[v])?;
+        }
+    }
+    let c = |v: Option<f64>| v.unwrap_or(0.0);
+    let lens = match d.model.as_str() {
+        "brown" => Distortion::Brown(Brown {
+            k1: c(d.k1),
+            k2: c(d.k2),
+            k3: c(d.k3),
+            p1: c(d.p1),
+            p2: c(d.p2),
+        }),
+        "fisheye" => Distortion::Fisheye(Fisheye {
+            k1: c(d.k1),
+            k2: c(d.k2),
+            k3: c(d.k3),
+            k4: c(d.k4),
+        }),
+        _ => return Ok(None),
+    };
+    invertible_over_image(&lens, camera).map_err(|why| (at, why))?;
+    Ok(Some(lens))
+}
+
+/// Largest round-trip error of the inversion accepted at validation, pixels.
+const ROUND_TRIP_PX: f64 = 1e-6;
+
+/// Whether every pixel of `camera`'s image has one pinhole point under `lens`: the image's
+/// farthest corner inside the radius where the lens folds over, and the inversion converging
+/// and round-tripping on a 33 x 33 grid of the image (its border included).
+fn invertible_over_image(lens: &Distortion, camera: &Intrinsics) -> Result<(), String> {
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let corner = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+        .into_iter()
+        .map(|(u, v)| camera.to_normalized(&Pixel::new(u, v)))
+        .map(|x| x.x.hypot(x.y))
+        .fold(0.0, f64::max);
+    if let Some((_, folds_at)) = lens.fold() {
+        if folds_at <= corner {
+            return Err(format!(
+                "this {} lens folds over inside the image: its distorted radius stops growing \
+                 at {folds_at:.4} (normalised), and the image's corners reach {corner:.4}; no \
+                 pinhole point is imaged there. Check the coefficients' signs and scale \
+                 (OpenCV's convention, normalised coordinates), or use a smaller image",
+                lens.name()
+            ));
+        }
+    }
+    const GRID: usize = 32;
+    for i in 0..=GRID {
+        for j in 0..=GRID {
+            let px = Pixel::new(w * i as f64 / GRID as f64, h * j as f64 / GRID as f64);
+            let distorted = camera.to_normalized(&px);
+            let back = lens
+                .undistort(&distorted, &distorted)
+                .map(|x| camera.to_pixel(&lens.distort(&x)));
+            if !back.is_some_and(|b| (b - px).norm() <= ROUND_TRIP_PX) {
+                return Err(format!(
+                    "this {} lens cannot be inverted at pixel ({:.1}, {:.1}) of the image (the \
+                     tangential terms fold it over there); check the coefficients (OpenCV's \
+                     convention, normalised coordinates)",
+                    lens.name(),
+                    px.x,
+                    px.y
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Most control periods of latency: a bound on the commands held in flight.
@@ -428,8 +551,16 @@ fn robot(spec: Option<&spec::RobotSpec>) -> Result<Option<RobotParams>, Invalid>
     let limit = |key: &'static str, v: Option<f64>| -> Result<f64, Invalid> {
         v.map_or(Ok(f64::INFINITY), |v| positive(at.key(key), v))
     };
+    let camera_every = r.camera_every.unwrap_or(1);
+    if !(1..=MAX_LATENCY_STEPS).contains(&camera_every) {
+        return Err((
+            at.key("camera_every"),
+            format!("a whole number of control periods from 1 to {MAX_LATENCY_STEPS}, got {camera_every}"),
+        ));
+    }
     Ok(Some(RobotParams {
         latency_steps: r.latency_steps as usize,
+        camera_every: camera_every as usize,
         time_constant_s: non_negative(at.key("time_constant_s"), r.time_constant_s)?,
         linear_speed_limit: limit("linear_speed_limit", r.linear_speed_limit)?,
         angular_speed_limit: limit("angular_speed_limit", r.angular_speed_limit)?,

@@ -286,6 +286,7 @@ impl Scene {
             control: &self.control,
             vision: self.vision,
             taught: self.taught(),
+            image_period_s: self.control.dt * self.robot.map_or(1, |r| r.camera_every) as f64,
         }
     }
 
@@ -382,6 +383,18 @@ fn merge(base: &mut toml_edit::Table, overlay: &toml_edit::Table) {
     for (key, item) in overlay.iter() {
         match (base.get_mut(key), item) {
             (Some(toml_edit::Item::Table(b)), toml_edit::Item::Table(o)) => merge(b, o),
+            // A table written over an inline one (`[camera.distortion]` over `distortion =
+            // { ... }`) sets its keys one by one too.
+            (
+                Some(toml_edit::Item::Value(toml_edit::Value::InlineTable(b))),
+                toml_edit::Item::Table(o),
+            ) => {
+                for (k, v) in o.iter() {
+                    if let Some(v) = v.as_value() {
+                        b.insert(k, v.clone());
+                    }
+                }
+            }
             _ => {
                 base.insert(key, item.clone());
             }

@@ -50,6 +50,8 @@ pub struct SceneSpec {
 pub struct RobotSpec {
     /// Control periods between an image and the execution of the twist computed from it.
     pub latency_steps: u32,
+    /// A new image every this many control periods (default 1).
+    pub camera_every: Option<u32>,
     /// Time constant of the first-order lag of the executed twist, seconds (0: none).
     pub time_constant_s: f64,
     /// Speed and acceleration limits of the executed twist (absent: none).
@@ -76,6 +78,8 @@ pub struct CalibrationSpec {
     /// Errors of the believed principal point, pixels: `cx_believed = cx + cx_error`.
     pub cx_error: Option<f64>,
     pub cy_error: Option<f64>,
+    /// The believed lens distortion (absent: `[camera]`'s; `{ model = "none" }`: none).
+    pub distortion: Option<DistortionSpec>,
     /// The camera's pose in the frame the laws command (`tool_from_camera`): the twist a law
     /// commands moves that frame, and the camera with it.
     pub hand_eye: Option<HandEyeSpec>,
@@ -204,6 +208,22 @@ pub struct CameraSpec {
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
+    /// The lens's distortion (absent: a pinhole).
+    pub distortion: Option<DistortionSpec>,
+}
+
+/// A lens distortion in OpenCV's convention: `model = "brown"` (k1, k2, k3, p1, p2),
+/// `"fisheye"` (k1..k4), or `"none"`; absent coefficients are 0.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistortionSpec {
+    pub model: String,
+    pub k1: Option<f64>,
+    pub k2: Option<f64>,
+    pub k3: Option<f64>,
+    pub k4: Option<f64>,
+    pub p1: Option<f64>,
+    pub p2: Option<f64>,
 }
 
 /// A camera pose in the world frame: a position and either a theta-u orientation or a target.
@@ -260,6 +280,8 @@ pub struct NoiseSpec {
     pub outlier_radius_px: f64,
     /// Probability, a step, that a track starts to follow a wrong point (default 0).
     pub stuck_rate: f64,
+    /// Probability, a step, that a track swaps with its nearest neighbour's (default 0).
+    pub swap_rate: f64,
 }
 
 impl Default for NoiseSpec {
@@ -273,6 +295,7 @@ impl Default for NoiseSpec {
             outlier_rate: 0.0,
             outlier_radius_px: 20.0,
             stuck_rate: 0.0,
+            swap_rate: 0.0,
         }
     }
 }

@@ -23,6 +23,8 @@ enum Domain {
     /// A whole number of control periods, from 0 to [`super::build::MAX_LATENCY_STEPS`],
     /// drawn uniform among the whole numbers of the range.
     Periods,
+    /// As [`Domain::Periods`], from 1.
+    Every,
 }
 
 /// A parameter `[batch.vary]` can draw: its key, the table it is written into, its domain.
@@ -35,7 +37,7 @@ pub struct Variable {
 }
 
 /// Every parameter `[batch.vary]` can draw.
-pub const VARIABLES: [Variable; 15] = [
+pub const VARIABLES: [Variable; 19] = [
     Variable {
         name: "fx_error",
         table: "calibration",
@@ -57,6 +59,16 @@ pub const VARIABLES: [Variable; 15] = [
         domain: Domain::Real,
     },
     Variable {
+        name: "k1",
+        table: "camera.distortion",
+        domain: Domain::Real,
+    },
+    Variable {
+        name: "k2",
+        table: "camera.distortion",
+        domain: Domain::Real,
+    },
+    Variable {
         name: "pixel_sigma",
         table: "noise",
         domain: Domain::NonNegative,
@@ -73,6 +85,11 @@ pub const VARIABLES: [Variable; 15] = [
     },
     Variable {
         name: "stuck_rate",
+        table: "noise",
+        domain: Domain::Probability,
+    },
+    Variable {
+        name: "swap_rate",
         table: "noise",
         domain: Domain::Probability,
     },
@@ -107,6 +124,11 @@ pub const VARIABLES: [Variable; 15] = [
         domain: Domain::Periods,
     },
     Variable {
+        name: "camera_every",
+        table: "robot",
+        domain: Domain::Every,
+    },
+    Variable {
         name: "time_constant_s",
         table: "robot",
         domain: Domain::NonNegative,
@@ -136,12 +158,14 @@ pub fn variable(name: &str) -> Option<&'static Variable> {
 }
 
 /// The varied parameters of `[batch.vary]` (by name), validated: a known parameter, a finite
-/// range `[lo, hi]` with `lo <= hi` within its domain, and no believed value of `[calibration]`
-/// given for an error it varies (`set`: the keys `[calibration]` sets).
+/// range `[lo, hi]` with `lo <= hi` within its domain, no believed value of `[calibration]`
+/// given for an error it varies (`set`: the keys `[calibration]` sets), and a lens's
+/// coefficient varied only when `[camera]` has a lens (`lens`).
 pub(super) fn parse(
     table: &BTreeMap<String, [f64; 2]>,
     at: &FieldPath,
     set: &[&str],
+    lens: bool,
 ) -> Result<Vec<Varied>, Invalid> {
     let mut out = Vec::with_capacity(table.len());
     for (name, &[lo, hi]) in table {
@@ -168,8 +192,8 @@ pub(super) fn parse(
             Domain::NonNegative => lo >= 0.0,
             Domain::Positive => lo > 0.0,
             Domain::Probability => lo >= 0.0 && hi <= 1.0,
-            Domain::Periods => {
-                lo >= 0.0
+            Domain::Periods | Domain::Every => {
+                lo >= f64::from(u8::from(variable.domain == Domain::Every))
                     && hi <= super::build::MAX_LATENCY_STEPS as f64
                     && lo.fract() == 0.0
                     && hi.fract() == 0.0
@@ -183,8 +207,18 @@ pub(super) fn parse(
                 Domain::Positive => "positive",
                 Domain::Probability => "in [0, 1]",
                 Domain::Periods => "whole numbers from 0 to 1000",
+                Domain::Every => "whole numbers from 1 to 1000",
             };
             return Err((here, format!("the range [{lo}, {hi}] must be {domain}")));
+        }
+        if variable.table == "camera.distortion" && !lens {
+            return Err((
+                here,
+                format!(
+                    "{name} is a coefficient of [camera] distortion, which this scene does not \
+                     set: give the lens (e.g. distortion = {{ model = \"brown\" }})"
+                ),
+            ));
         }
         if let Some(value) = name.strip_suffix("_error").filter(|v| set.contains(v)) {
             return Err((
@@ -203,7 +237,9 @@ pub fn draw(vary: &[Varied], run_seed: u64) -> Vec<f64> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(run_seed ^ 0x7661_7279_2062_6174);
     vary.iter()
         .map(|v| match v.variable.domain {
-            Domain::Periods => (v.lo + ((v.hi - v.lo + 1.0) * rng.gen::<f64>()).floor()).min(v.hi),
+            Domain::Periods | Domain::Every => {
+                (v.lo + ((v.hi - v.lo + 1.0) * rng.gen::<f64>()).floor()).min(v.hi)
+            }
             _ => v.lo + (v.hi - v.lo) * rng.gen::<f64>(),
         })
         .collect()
@@ -217,7 +253,7 @@ pub fn overlay(vary: &[Varied], values: &[f64]) -> String {
         // `{:?}` writes a float TOML reads back as the same value (`0.5`, `1e-5`, `3.0`); a
         // number of periods is written whole.
         *text += &match v.variable.domain {
-            Domain::Periods => format!("{} = {}\n", v.variable.name, *x as u64),
+            Domain::Periods | Domain::Every => format!("{} = {}\n", v.variable.name, *x as u64),
             _ => format!("{} = {x:?}\n", v.variable.name),
         };
     }

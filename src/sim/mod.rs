@@ -14,7 +14,7 @@ use crate::control::{
 use crate::geometry::Pixel;
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
-use crate::vision::WeightRow;
+use crate::vision::{Undistorter, WeightRow};
 use crate::world::Frame;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -199,6 +199,10 @@ fn run_loop(
     let mut sensor = scene.sensor();
     let goal_px = sensor.goal_image(&world, &scene.world_from_goal);
     let mut frame = Frame::with_features(world.features().len());
+    // What the law reads: the sensor's pixels corrected for the believed lens, if any.
+    let mut undistorter = Undistorter::new(&scene.believed, world.features().len());
+    let law_goal_px = undistorter.as_ref().map(|u| u.image(&goal_px));
+    let law_goal_px = law_goal_px.as_deref().unwrap_or(&goal_px);
     let mut diag = Diagnostics::for_planes(scene.planes.len());
     if times.is_some() {
         diag.clock = Some(StageClock::default());
@@ -208,18 +212,32 @@ fn run_loop(
     let mut pose = scene.world_from_start;
     let zero = Twist::zeros();
     let mut robot = scene.robot.map(|p| Robot::new(p, dt));
+    let camera_every = scene.robot.map_or(1, |r| r.camera_every);
+    let mut held = zero;
     let mut step = 0u32;
     loop {
         if let Some(clock) = &mut diag.clock {
             clock.start();
         }
-        sensor.measure(&world, &pose, &mut frame);
+        // A new image every `camera_every` periods; in between, the frame and what the law
+        // last read are held, and so is its twist.
+        let image = (step as usize).is_multiple_of(camera_every);
+        if image {
+            sensor.measure(&world, &pose, &mut frame);
+        }
+        let measured = match &mut undistorter {
+            None => &frame.measured,
+            Some(u) if image => u.correct(&frame.measured),
+            Some(u) => u.corrected(),
+        };
         diag.lap(Stage::Measure);
         let errors = errors(&pose, &scene.world_from_goal, &frame, &goal_px);
-        diag.weights.clear();
-        diag.source = TwistSource::None;
         diag.events.clear();
-        diag.motion = None;
+        if image {
+            diag.weights.clear();
+            diag.source = TwistSource::None;
+            diag.motion = None;
+        }
         let (stop, twist) = if errors.translation < scene.stop.translation
             && errors.rotation_deg < scene.stop.rotation_deg
         {
@@ -242,12 +260,14 @@ fn run_loop(
                 )),
                 zero,
             )
+        } else if !image {
+            (None, held)
         } else {
             let obs = Observation {
                 step,
                 camera: &scene.believed,
-                measured: &frame.measured,
-                goal_px: &goal_px,
+                measured,
+                goal_px: law_goal_px,
                 truth: controller.is_oracle().then_some(Truth {
                     world_from_camera: &pose,
                     world_from_goal: &scene.world_from_goal,
@@ -293,6 +313,7 @@ fn run_loop(
         };
         // The arm executes the command (delayed, lagged, limited) while the run goes on.
         let commanded = twist;
+        held = commanded;
         let twist = match (&mut robot, &stop) {
             (Some(r), None) => r.execute(commanded),
             _ => commanded,

@@ -90,6 +90,7 @@ mod tests {
     fn params() -> RobotParams {
         RobotParams {
             latency_steps: 0,
+            camera_every: 1,
             time_constant_s: 0.0,
             linear_speed_limit: f64::INFINITY,
             angular_speed_limit: f64::INFINITY,
@@ -104,6 +105,7 @@ mod tests {
         let mut r = Robot::new(
             RobotParams {
                 latency_steps: 3,
+                camera_every: 1,
                 ..params()
             },
             0.04,

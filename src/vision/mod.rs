@@ -16,6 +16,7 @@ mod planes;
 pub mod scale;
 pub mod subspace;
 pub mod sym3;
+mod undistort;
 
 use crate::geometry::Pixel;
 pub use decomposition::{decompose, Motion, Rule, Solutions};
@@ -26,6 +27,7 @@ pub use homography::Homography;
 pub use pipeline::{Pipeline, Update};
 pub use planes::{ObserveStage, PlaneObserver, PlaneSet, INVALID_DET, MAX_SHARE_STEP};
 pub use scale::{GoalPlanes, PlaneSample, Scale};
+pub use undistort::Undistorter;
 
 /// Parameters of the pipeline (`[weights]` and `[vision]` in the scene file).
 #[derive(Debug, Clone, Copy, PartialEq)]

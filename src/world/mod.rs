@@ -216,7 +216,7 @@ impl World {
             view.rotation_camera_from_world * feature.position + view.translation_camera_from_world;
         let in_view = self
             .camera
-            .project(&in_camera)
+            .image_of(&in_camera)
             .filter(|px| self.camera.contains(px));
         let Some(px) = in_view else {
             return Sight::OutOfView;

@@ -68,6 +68,25 @@ pub struct Renderer {
     /// The clipped polygon in the camera frame, then its pixels.
     clipped: Vec<Vector3<f64>>,
     projected: Vec<(f64, f64)>,
+    /// The inward unit normals of a polygon's cone faces (a distorting lens's picture).
+    faces: Vec<Vector3<f64>>,
+    /// Through a distorting lens: the ray of every pixel and the tiles' bounds (empty for a
+    /// pinhole, drawn by spans).
+    rays: Rays,
+}
+
+/// Side of the square tiles a distorted picture is cast in, pixels.
+const TILE: usize = 16;
+
+/// The unit ray (camera frame) through every pixel's centre of a distorting lens, and per
+/// [`TILE`] x [`TILE`] tile the unit ray through its middle and the largest distance of its
+/// pixels' rays to it: a polygon's cone that clears the middle ray by more contains, or misses,
+/// the whole tile.
+#[derive(Debug, Clone, Default)]
+struct Rays {
+    pixel: Vec<Vector3<f64>>,
+    tile: Vec<(Vector3<f64>, f64)>,
+    tiles_across: usize,
 }
 
 impl Renderer {
@@ -89,6 +108,8 @@ impl Renderer {
             inverse_depth: vec![0.0; pixels],
             clipped: Vec::new(),
             projected: Vec::new(),
+            faces: Vec::new(),
+            rays: Rays::of(&camera),
         }
     }
 
@@ -97,6 +118,101 @@ impl Renderer {
     pub fn render(&mut self, world_from_camera: &Pose) -> Picture<'_> {
         self.picture.fill(0);
         self.inverse_depth.fill(0.0);
+        if self.rays.pixel.is_empty() {
+            self.draw_spans(world_from_camera);
+        } else {
+            self.cast_rays(world_from_camera);
+        }
+        Picture {
+            indices: &self.picture,
+            palette: &self.palette,
+            width: self.camera.width,
+            height: self.camera.height,
+        }
+    }
+
+    /// Through a distorting lens, where straight edges are imaged as curves: every pixel the
+    /// nearest polygon its ray meets. A ray `r` (unit, from the centre) meets the convex
+    /// polygon of vertices `V_k` (camera frame) iff it lies inside the cone of faces
+    /// `f_k = V_k x V_k+1` (all `s f_k . r >= 0`, `s` the sign that makes the centroid inside)
+    /// and hits the plane `n . P = d` in front, at the distance `d / (n . r)`, past the near
+    /// plane. Tiles wholly inside or outside a cone (by [`Rays`]' bound) skip the face tests.
+    fn cast_rays(&mut self, world_from_camera: &Pose) {
+        let c_from_w = world_from_camera.inverse();
+        let width = self.camera.width as usize;
+        let height = self.camera.height as usize;
+        for i in 0..self.planes.len() {
+            let (normal, d) = self.planes[i].in_camera(world_from_camera);
+            if d.abs() < 1e-12 {
+                continue; // seen edge-on
+            }
+            let front = d > 0.0 || self.planes[i].two_sided;
+            let colour = (1 + 2 * (i % PLANE_COLORS.len()) + usize::from(!front)) as u8;
+            self.clipped.clear();
+            self.clipped.extend(
+                self.planes[i]
+                    .polygon
+                    .vertices()
+                    .iter()
+                    .map(|v| (c_from_w * nalgebra::Point3::from(*v)).coords),
+            );
+            let vertices = &self.clipped;
+            let centroid = vertices.iter().sum::<Vector3<f64>>() / vertices.len() as f64;
+            self.faces.clear();
+            self.faces.extend(
+                (0..vertices.len())
+                    .map(|k| vertices[k].cross(&vertices[(k + 1) % vertices.len()]))
+                    .map(|f| {
+                        let (len, s) = (f.norm(), f.dot(&centroid).signum());
+                        if len > 0.0 {
+                            f * (s / len)
+                        } else {
+                            f
+                        }
+                    }),
+            );
+            let (rays, faces, inverse_depth, picture) = (
+                &self.rays,
+                &self.faces,
+                &mut self.inverse_depth,
+                &mut self.picture,
+            );
+            for (t, (middle, spread)) in rays.tile.iter().enumerate() {
+                let (ti, tj) = (t % rays.tiles_across, t / rays.tiles_across);
+                let clear = faces
+                    .iter()
+                    .map(|f| f.dot(middle))
+                    .fold(f64::INFINITY, f64::min);
+                if clear < -spread {
+                    continue; // the whole tile misses the polygon
+                }
+                let inside = clear > *spread;
+                for j in tj * TILE..((tj + 1) * TILE).min(height) {
+                    for i in ti * TILE..((ti + 1) * TILE).min(width) {
+                        let at = j * width + i;
+                        let r = &rays.pixel[at];
+                        if !inside && faces.iter().any(|f| f.dot(r) < 0.0) {
+                            continue;
+                        }
+                        let along = normal.dot(r);
+                        let distance = d / along;
+                        if !(distance > 0.0 && distance * r.z >= NEAR_M) {
+                            continue;
+                        }
+                        let here = (1.0 / distance) as f32;
+                        if here > inverse_depth[at] {
+                            inverse_depth[at] = here;
+                            picture[at] = colour;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Through a pinhole: every polygon clipped at the near plane, projected, and filled row
+    /// by row, the inverse depth interpolated affinely.
+    fn draw_spans(&mut self, world_from_camera: &Pose) {
         let c_from_w = world_from_camera.inverse();
         for i in 0..self.planes.len() {
             let (normal, d) = self.planes[i].in_camera(world_from_camera);
@@ -144,12 +260,6 @@ impl Renderer {
                 }
             });
         }
-        Picture {
-            indices: &self.picture,
-            palette: &self.palette,
-            width: self.camera.width,
-            height: self.camera.height,
-        }
     }
 }
 
@@ -174,6 +284,57 @@ impl Renderer {
                     _ => false,
                 }
             })
+    }
+}
+
+impl Rays {
+    /// The rays of `camera`'s pixels when its lens distorts (none for a pinhole): each pixel's
+    /// inversion started from its left neighbour's.
+    fn of(camera: &TrueCamera) -> Self {
+        let Some(lens) = camera.lens() else {
+            return Self::default();
+        };
+        let (width, height) = (camera.width as usize, camera.height as usize);
+        let mut pixel = Vec::with_capacity(width * height);
+        for j in 0..height {
+            let mut last: Option<crate::geometry::Normalized> = None;
+            for i in 0..width {
+                let px = crate::geometry::Pixel::new(i as f64 + 0.5, j as f64 + 0.5);
+                let distorted = camera.to_normalized(&px);
+                let x = lens.undistort(&distorted, &last.unwrap_or(distorted));
+                last = x;
+                // A pixel the lens cannot invert (validation keeps them out of the image)
+                // sees nothing: a zero ray meets no cone.
+                pixel.push(x.map_or(Vector3::zeros(), |x| {
+                    Vector3::new(x.x, x.y, 1.0).normalize()
+                }));
+            }
+        }
+        let tiles_across = width.div_ceil(TILE);
+        let tile = (0..height.div_ceil(TILE))
+            .flat_map(|tj| (0..tiles_across).map(move |ti| (ti, tj)))
+            .map(|(ti, tj)| {
+                let rows = tj * TILE..((tj + 1) * TILE).min(height);
+                let columns = ti * TILE..((ti + 1) * TILE).min(width);
+                let of = |j: usize, i: usize| pixel[j * width + i];
+                let middle = (of(rows.start, columns.start)
+                    + of(rows.end - 1, columns.end - 1)
+                    + of(rows.start, columns.end - 1)
+                    + of(rows.end - 1, columns.start))
+                .normalize();
+                let spread = rows
+                    .flat_map(|j| columns.clone().map(move |i| (j, i)))
+                    .map(|(j, i)| (of(j, i) - middle).norm())
+                    .fold(0.0, f64::max);
+                // Margin for rounding, and for faces (unit) tested against unit rays.
+                (middle, spread * (1.0 + 1e-9) + 1e-12)
+            })
+            .collect();
+        Self {
+            pixel,
+            tile,
+            tiles_across,
+        }
     }
 }
 

@@ -92,6 +92,10 @@ pub struct SyntheticTracker {
     drift: Vec<Vector2<f64>>,
     /// Per feature, the offset of the wrong point its track follows once stuck.
     stuck: Vec<Option<Vector2<f64>>>,
+    /// Per feature, the feature whose track it has swapped with (`[noise] swap_rate`).
+    swapped: Vec<Option<usize>>,
+    /// Per feature, whether its swap draw succeeded this step.
+    swaps: Vec<bool>,
     /// The camera pose of the current step, prepared for classifying ([`World::update_viewpoint`]).
     view: Viewpoint,
 }
@@ -104,6 +108,8 @@ impl SyntheticTracker {
             rng: Xoshiro256PlusPlus::seed_from_u64(noise.seed),
             drift: vec![Vector2::zeros(); features],
             stuck: vec![None; features],
+            swapped: vec![None; features],
+            swaps: vec![false; features],
             view: Viewpoint::default(),
         }
     }
@@ -126,6 +132,48 @@ impl SyntheticTracker {
             return None;
         }
         Some(self.in_disc())
+    }
+
+    /// Track swaps, after every feature is measured: a swapped pair reports each other's
+    /// points until one of them is not measured; then every measured track not swapped draws,
+    /// with probability `swap_rate` (in feature order, no draw at a zero rate), and each that
+    /// drew a swap, if still free, swaps with the nearest free measured track in the image.
+    fn swap(&mut self, frame: &mut Frame) {
+        if self.noise.swap_rate == 0.0 {
+            return;
+        }
+        let px = &mut frame.measured.px;
+        for f in 0..px.len() {
+            if let Some(g) = self.swapped[f] {
+                if px[f].is_none() || px[g].is_none() {
+                    (self.swapped[f], self.swapped[g]) = (None, None);
+                }
+            }
+        }
+        for ((draws, m), swapped) in self.swaps.iter_mut().zip(px.iter()).zip(&self.swapped) {
+            *draws =
+                m.is_some() && swapped.is_none() && self.rng.gen::<f64>() < self.noise.swap_rate;
+        }
+        for f in 0..px.len() {
+            if !self.swaps[f] || self.swapped[f].is_some() {
+                continue;
+            }
+            let Some(at) = frame.true_px[f] else {
+                continue; // (a measured feature always has its true pixel)
+            };
+            let nearest = (0..px.len())
+                .filter(|&g| g != f && px[g].is_some() && self.swapped[g].is_none())
+                .filter_map(|g| Some((g, (frame.true_px[g]? - at).norm_squared())))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((g, _)) = nearest {
+                (self.swapped[f], self.swapped[g]) = (Some(g), Some(f));
+            }
+        }
+        for f in 0..px.len() {
+            if let Some(g) = self.swapped[f].filter(|&g| g > f) {
+                px.swap(f, g);
+            }
+        }
     }
 
     /// A point uniform in the disc of radius `outlier_radius_px` (`r = R sqrt(u)`).
@@ -196,5 +244,6 @@ impl Sensor for SyntheticTracker {
                 }
             };
         }
+        self.swap(frame);
     }
 }

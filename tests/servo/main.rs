@@ -15,6 +15,7 @@ mod fuzz;
 mod geometry;
 mod interrupt;
 mod layers;
+mod lens;
 mod logs;
 mod oracle_loop;
 mod output;

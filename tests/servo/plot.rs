@@ -153,9 +153,15 @@ fn runs_laws_and_batches_get_their_figures() {
             "steps-to-converge",
             "final-translation-error",
             "final-rotation-error",
+            "domain-rotation-convergence",
+            "domain-distance-convergence",
         ],
         None,
     );
+    // The convergence domain of every batch: the rate against the start's offset from the goal.
+    let domain = svg(&out, "domain-rotation-convergence");
+    assert!(domain.contains("against initial rotation to the goal (deg)"));
+    assert!(svg(&out, "domain-distance-convergence").contains("initial distance to the goal (m)"));
     let steps = svg(&out, "steps-to-converge");
     assert!(steps.contains("paper-fig4"), "untitled");
     assert!(
@@ -185,6 +191,8 @@ fn runs_laws_and_batches_get_their_figures() {
             "steps-to-converge",
             "final-translation-error",
             "final-rotation-error",
+            "domain-rotation-convergence",
+            "domain-distance-convergence",
             "vary-fx_error-convergence",
             "vary-fx_error-error",
             "vary-outlier_rate-convergence",

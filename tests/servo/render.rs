@@ -15,8 +15,9 @@ use servo::world::PLANE_COLORS;
 /// surfaces at depths within 1e-5 of each other).
 fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
     let m = scene
-        .believed_camera()
-        .to_normalized(&servo::geometry::Pixel::new(u, v));
+        .true_camera()
+        .ray_of(&servo::geometry::Pixel::new(u, v))
+        .expect("a lens the scene accepts is invertible over its image");
     let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
     let centre = pose.translation.vector;
     let mut hits = vec![];
@@ -58,56 +59,83 @@ fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
 
 #[test]
 fn the_view_is_the_nearest_polygon_at_every_pixel_centre() {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     for name in [
         "paper-fig4.toml",
         "four-planes.toml",
         "wall-crossing.toml",
         "paper-fig3.toml",
     ] {
-        let scene = common::shipped(name);
-        let mut renderer = scene.renderer();
-        let (w, h) = (
-            scene.believed_camera().width,
-            scene.believed_camera().height,
-        );
-        for k in 0..6 {
-            // The goal, the start, and poses around the goal (0.3 m, 25 deg).
-            let pose = match k {
-                0 => *scene.world_from_goal(),
-                1 => *scene.world_from_start(),
-                _ => {
-                    let mut p = *scene.world_from_goal();
-                    p.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3));
-                    let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0));
-                    p.rotation =
-                        UnitQuaternion::new(axis.normalize() * 25f64.to_radians()) * p.rotation;
-                    p
-                }
-            };
-            let picture = renderer.render(&pose);
-            let (mut checked, mut undecided, mut colours) =
-                (0, 0, std::collections::BTreeSet::new());
-            for j in 0..h {
-                for i in 0..w {
-                    let got = picture.rgb(i, j);
-                    colours.insert(got);
-                    let Some(want) = ray_cast(&scene, &pose, i as f64 + 0.5, j as f64 + 0.5) else {
-                        undecided += 1;
-                        continue;
-                    };
-                    assert_eq!(got, want, "{name} pose {k}: pixel ({i}, {j})");
-                    checked += 1;
-                }
-            }
-            assert!(
-                undecided * 1000 < checked,
-                "{name} pose {k}: {undecided} pixels undecided"
+        check_views(&common::shipped(name), name);
+    }
+}
+
+/// Through a distorting lens (each model), where edges are imaged as curves and the picture
+/// is ray cast: the nearest polygon at every pixel centre still.
+#[test]
+fn the_view_through_a_lens_is_the_nearest_polygon_at_every_pixel_centre() {
+    for lens in [
+        "{ model = \"brown\", k1 = -0.4, k2 = 0.25, k3 = -0.08, p1 = -0.002, p2 = 0.003 }",
+        "{ model = \"fisheye\", k1 = -0.3, k2 = 0.1 }",
+    ] {
+        for name in ["four-planes.toml", "wall-crossing.toml"] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("configs")
+                .join(name);
+            let text = std::fs::read_to_string(&path).unwrap().replacen(
+                "[camera]\n",
+                &format!("[camera]\ndistortion = {lens}\n"),
+                1,
             );
-            if k == 0 {
-                // The goal view shows every plane.
-                assert!(colours.len() > scene.planes().len(), "{name}: {colours:?}");
+            let scene = common::parse(&text);
+            assert!(scene.true_camera().lens().is_some());
+            check_views(&scene, &format!("{name} {lens}"));
+        }
+    }
+}
+
+/// The picture at the goal, the start and four poses around the goal against [`ray_cast`].
+fn check_views(scene: &Scene, name: &str) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut renderer = scene.renderer();
+    let (w, h) = (
+        scene.believed_camera().width,
+        scene.believed_camera().height,
+    );
+    for k in 0..6 {
+        // The goal, the start, and poses around the goal (0.3 m, 25 deg).
+        let pose = match k {
+            0 => *scene.world_from_goal(),
+            1 => *scene.world_from_start(),
+            _ => {
+                let mut p = *scene.world_from_goal();
+                p.translation.vector += Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3));
+                let axis = Vector3::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+                p.rotation =
+                    UnitQuaternion::new(axis.normalize() * 25f64.to_radians()) * p.rotation;
+                p
             }
+        };
+        let picture = renderer.render(&pose);
+        let (mut checked, mut undecided, mut colours) = (0, 0, std::collections::BTreeSet::new());
+        for j in 0..h {
+            for i in 0..w {
+                let got = picture.rgb(i, j);
+                colours.insert(got);
+                let Some(want) = ray_cast(scene, &pose, i as f64 + 0.5, j as f64 + 0.5) else {
+                    undecided += 1;
+                    continue;
+                };
+                assert_eq!(got, want, "{name} pose {k}: pixel ({i}, {j})");
+                checked += 1;
+            }
+        }
+        assert!(
+            undecided * 1000 < checked,
+            "{name} pose {k}: {undecided} pixels undecided"
+        );
+        if k == 0 {
+            // The goal view shows every plane.
+            assert!(colours.len() > scene.planes().len(), "{name}: {colours:?}");
         }
     }
 }

@@ -151,3 +151,102 @@ fn a_broken_robot_table_gives_its_located_error() {
         assert!(err.contains(want), "{table}: {err}");
     }
 }
+
+/// A new image every `m` control periods, the twist held in between: the oracle 3D law from a
+/// pure translation then obeys `e_n+m = (1 - m g) e_n` from image to image (`g = lambda dt`),
+/// stable exactly below `g = 2 / m`; within a block of `m` periods the command is the one of
+/// the block's image.
+#[test]
+fn a_slow_camera_holds_the_twist_between_images() {
+    let dt = 0.04;
+    for m in [2usize, 3, 5] {
+        let g = 0.3 / m as f64;
+        let (_, rows) = run(&format!("camera_every = {m}"), g / dt, 60);
+        for n in (0..rows.errors.len() - m).step_by(m) {
+            let ratio = rows.errors[n + m] / rows.errors[n];
+            assert!(
+                (ratio - (1.0 - m as f64 * g)).abs() < 1e-9,
+                "m = {m}, image at {n}: {ratio}"
+            );
+            for j in 1..m {
+                assert_eq!(
+                    rows.commanded[n + j],
+                    rows.commanded[n],
+                    "m = {m}, step {}",
+                    n + j
+                );
+            }
+        }
+        let bound = 2.0 / m as f64 / dt;
+        for (factor, stable) in [(0.98, true), (1.02, false)] {
+            let (_, rows) = run(&format!("camera_every = {m}"), bound * factor, 3000);
+            let (first, last) = (rows.errors[0], *rows.errors.last().unwrap());
+            assert_eq!(
+                last < first / 10.0,
+                stable,
+                "m = {m}, {factor} x bound: {first} -> {last}"
+            );
+        }
+    }
+}
+
+/// The delay's stability boundary found by a batch, as a researcher would: for `d` = 1, 2, 3,
+/// `servo batch` of the oracle 3D law under `latency_steps = d`, the gain drawn per run
+/// (`[batch.vary] gain`) within 10% of the theoretical bound `2 sin(pi / (2 (2d + 1))) / dt`;
+/// a run is stable when its final error is below its start's distance after 3000 steps. The
+/// boundary between the largest stable and the smallest unstable gain is the theory's within
+/// 2%.
+#[test]
+fn a_gain_sweep_in_a_batch_finds_the_delay_boundary() {
+    let dt = 0.04;
+    let tmp = tempfile::tempdir().unwrap();
+    for d in 1..=3u32 {
+        let bound = 2.0 * (std::f64::consts::PI / (2.0 * (2 * d + 1) as f64)).sin() / dt;
+        let scene = common::parse(&common::scene_text(
+            "position = [0.02, -0.01, 0.03]",
+            &format!(
+                "[control]\nlaw = \"pbvs-oracle\"\ndt = {dt}\nmax_steps = 3000\n\
+                 [stop]\ntranslation = 0.0\n[robot]\nlatency_steps = {d}\n\
+                 [batch]\nposition_box = [0.03, 0.03, 0.03]\nmax_rotation_deg = 0.0\n\
+                 [batch.vary]\ngain = [{}, {}]\n",
+                0.9 * bound,
+                1.1 * bound
+            ),
+        ));
+        let out = tmp.path().join(format!("d{d}"));
+        servo::batch::run_batch(
+            &scene,
+            &servo::batch::BatchOptions {
+                runs: 60,
+                laws: vec![servo::control::LawKind::PbvsOracle.into()],
+                ..common::batch_options(out.clone())
+            },
+            None,
+        )
+        .unwrap();
+        let rows = servo::batch::read_runs(&out.join("runs.csv")).unwrap();
+        assert_eq!(rows.len(), 60);
+        let (mut stable, mut unstable) = (0.0f64, f64::INFINITY);
+        for r in &rows {
+            let gain = r.varied[0].1;
+            let start = r.metric(servo::log::Metric::StraightDistance).unwrap();
+            let settled = r
+                .metric(servo::log::Metric::ErrT)
+                .is_some_and(|e| e < start);
+            if settled {
+                stable = stable.max(gain);
+            } else {
+                unstable = unstable.min(gain);
+            }
+        }
+        assert!(
+            stable < unstable,
+            "d = {d}: stable up to {stable}, unstable from {unstable}"
+        );
+        let found = 0.5 * (stable + unstable);
+        assert!(
+            (found / bound - 1.0).abs() < 0.02,
+            "d = {d}: boundary {found} against {bound}"
+        );
+    }
+}

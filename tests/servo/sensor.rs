@@ -87,6 +87,10 @@ fn a_broken_outlier_field_gives_its_located_error() {
             "stuck_rate = 2.0",
             "noise.stuck_rate: a probability, at most 1, got 2",
         ),
+        (
+            "swap_rate = -0.5",
+            "noise.swap_rate: must be zero or positive, got -0.5",
+        ),
     ] {
         let text = format!("{base}\n[noise]\n{table}\n");
         let err = servo::scene::Scene::parse(std::path::Path::new("bad.toml"), &text)
@@ -143,4 +147,74 @@ fn stuck_tracks_start_at_their_rate_and_keep_their_wrong_point() {
         exposed as f64 * p
     );
     assert!(onsets >= 10, "{onsets}");
+}
+
+/// With `swap_rate = p`, each step a measured track not yet swapped draws a swap with
+/// probability `p`; the pair then report each other's points (noise off: exactly) for good,
+/// the partner the nearest track in the image. Onsets over exposures match `p` within their
+/// binomial 99% interval (a draw voided because its track was taken as another's partner the
+/// same step is of order `p^2`, far inside it).
+#[test]
+fn tracks_swap_with_their_nearest_neighbour_at_their_rate() {
+    let p = 0.01;
+    let s = common::parse(&common::scene_text("position = [0.1, 0.0, -0.3]", ""))
+        .with(&format!(
+            "[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\nswap_rate = {p}"
+        ))
+        .unwrap();
+    let world = s.world();
+    let n = world.features().len();
+    let mut sensor = SyntheticTracker::new(s.noise(), n);
+    let mut frame = Frame::with_features(n);
+    let mut partner: Vec<Option<usize>> = vec![None; n];
+    let (mut exposed, mut onsets) = (0usize, 0usize);
+    for _ in 0..400 {
+        sensor.measure(&world, s.world_from_start(), &mut frame);
+        let now: Vec<Option<usize>> = (0..n)
+            .map(|f| {
+                let m = frame.measured.px[f]?;
+                let g = (0..n).find(|&g| frame.true_px[g] == Some(m))?;
+                (g != f).then_some(g)
+            })
+            .collect();
+        for f in 0..n {
+            if frame.measured.px[f].is_none() {
+                continue;
+            }
+            match (partner[f], now[f]) {
+                (Some(g), got) => assert_eq!(got, Some(g), "feature {f}: a swap undone"),
+                (None, None) => exposed += 1,
+                (None, Some(g)) => {
+                    assert_eq!(now[g], Some(f), "a swap is mutual");
+                    // One of the pair (the one that drew) has the other as its nearest track
+                    // in the image of those free then (all not swapped before or after).
+                    let free = |h: usize| partner[h].is_none() && now[h].is_none();
+                    let nearest = |a: usize, b: usize| {
+                        let at = frame.true_px[a].unwrap();
+                        let d = (frame.true_px[b].unwrap() - at).norm();
+                        (0..n)
+                            .filter(|&h| h != a && free(h))
+                            .all(|h| frame.true_px[h].is_none_or(|q| (q - at).norm() >= d - 1e-12))
+                    };
+                    assert!(
+                        nearest(f, g) || nearest(g, f),
+                        "{f} and {g} are not neighbours"
+                    );
+                    if f < g {
+                        exposed += 2;
+                        onsets += 1;
+                    }
+                }
+            }
+        }
+        partner = now;
+    }
+    let draws = exposed as f64;
+    let half_width = 2.576 * (draws * p * (1.0 - p)).sqrt();
+    assert!(
+        (onsets as f64 - draws * p).abs() <= half_width + 1.0,
+        "{onsets} onsets in {exposed} draws (expected {} +- {half_width:.1})",
+        draws * p
+    );
+    assert!(onsets >= 5, "{onsets}");
 }
