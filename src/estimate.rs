@@ -63,6 +63,10 @@ pub struct EstimateRow {
     pub error: String,
 }
 
+/// Most draws of one `servo estimate`: its rows (one an estimator and a plane) are held until
+/// the tables are written, 2.1 KB a draw on four-planes (8 rows), 210 MB at the cap.
+pub const MAX_DRAWS: u64 = 100_000;
+
 /// Header of `estimates.csv`.
 pub const ESTIMATES_HEADER: [&str; 7] = [
     "draw",

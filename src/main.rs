@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     cli::ignore_file_size_signal();
-    match cli::run(cli::Cli::parse()) {
+    match cli::run(cli::Cli::parse()).and_then(|code| cli::stdout_written().map(|()| code)) {
         Ok(code) => code,
         Err(e) => {
             cli::report(&e);

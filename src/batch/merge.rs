@@ -101,13 +101,13 @@ pub fn merge(
             )));
         }
         let differs = [
-            ("seed", first.seed != s.seed),
-            ("laws", first.laws != s.laws),
-            ("runs", first.runs != s.runs),
+            ("seeds differ", first.seed != s.seed),
+            ("laws differ", first.laws != s.laws),
+            ("numbers of runs differ", first.runs != s.runs),
         ];
         if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
             return Err(MergeError::Refused(format!(
-                "{} and {} are shards of different batches: their {what} differ \
+                "{} and {} are shards of different batches: their {what} \
                  (seed {} / {}, laws {} / {}, runs {} / {})",
                 first_dir.display(),
                 d.display(),

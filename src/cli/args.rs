@@ -289,10 +289,16 @@ fn runs(text: &str) -> Result<u64, String> {
     }
 }
 
-/// `--draws`: at least one.
+/// `--draws`: from one to [`servo::estimate::MAX_DRAWS`] (every row is held until the tables
+/// are written).
 fn draws(text: &str) -> Result<u64, String> {
+    let most = servo::estimate::MAX_DRAWS;
     match text.trim().parse::<u64>() {
         Ok(0) => Err("expected at least 1 pose".into()),
+        Ok(n) if n > most => Err(format!(
+            "at most {most} poses a call (their rows are held in memory): run several with \
+             other --seed values"
+        )),
         Ok(n) => Ok(n),
         Err(_) => Err("expected a number of poses".into()),
     }

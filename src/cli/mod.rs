@@ -20,20 +20,53 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// `print!` that treats a closed stdout (`servo ... | head`) as the end of the output instead
-/// of a panic: the work goes on, and what it writes to files is complete.
+/// of a panic: the work goes on, and what it writes to files is complete. Any other failure
+/// to write (a full device) is kept for [`stdout_written`].
 macro_rules! out {
     ($($arg:tt)*) => {{
         use std::io::Write;
-        let _ = write!(std::io::stdout(), $($arg)*);
+        $crate::cli::note_stdout(write!(std::io::stdout(), $($arg)*));
     }};
 }
 
-/// `println!`, with [`out!`]'s treatment of a closed stdout.
+/// `println!`, with [`out!`]'s treatment of stdout.
 macro_rules! outln {
     ($($arg:tt)*) => {{
         use std::io::Write;
-        let _ = writeln!(std::io::stdout(), $($arg)*);
+        $crate::cli::note_stdout(writeln!(std::io::stdout(), $($arg)*));
     }};
+}
+
+/// The first failure to write stdout other than a closed pipe.
+static STDOUT_ERROR: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
+
+/// Keeps the first failure of a write to stdout, a closed pipe (the reader has what it wanted)
+/// excepted.
+pub fn note_stdout(written: std::io::Result<()>) {
+    if let Err(e) = written {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            let mut first = STDOUT_ERROR.lock().unwrap_or_else(|p| p.into_inner());
+            first.get_or_insert(e);
+        }
+    }
+}
+
+/// Whether everything printed reached stdout: flushed, and no write failed but on a closed
+/// pipe; otherwise the error that is the command's (exit 1: the output is lost).
+pub fn stdout_written() -> Result<(), CliError> {
+    use std::io::Write;
+    note_stdout(std::io::stdout().flush());
+    match STDOUT_ERROR
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .take()
+    {
+        None => Ok(()),
+        Some(e) => Err(CliError::Io(std::io::Error::new(
+            e.kind(),
+            format!("cannot write to standard output: {e}"),
+        ))),
+    }
 }
 
 /// Prints a command's error on stderr, the one way every error is shown.

@@ -137,8 +137,10 @@ fn normalized(target: &Path) -> io::Result<PathBuf> {
     )
 }
 
-/// Why `dir` is not a folder servo wrote of `kind`, or `None` when it is.
-fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
+/// Why `dir` is not a folder servo wrote of `kind`, or `None` when it is. With `whole`, the
+/// folder is to be replaced, and every run folder of a batch's `runs` is checked too (a resume
+/// deletes nothing there: it writes only runs not yet done, each file created new).
+fn not_written_by_servo(dir: &Path, kind: Kind, whole: bool) -> Option<String> {
     let entries = match std::fs::read_dir(dir) {
         Ok(e) => e,
         Err(e) => return Some(format!("it cannot be read ({e})")),
@@ -166,14 +168,119 @@ fn not_written_by_servo(dir: &Path, kind: Kind) -> Option<String> {
     if !marked {
         return Some(format!("it has no {}", marker.join(" or ")));
     }
-    if kind == Kind::Run {
-        let text = std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default();
+    contents_are_servos(dir, kind, whole)
+}
+
+/// The fields servo's JSON files carry, by file: a file of that name without them is not
+/// servo's.
+const JSON_FIELDS: [(&str, &[&str]); 2] = [
+    ("summary.json", &["scene", "law", "status"]),
+    (
+        "batch.json",
+        &["scene", "scene_sha256", "runs", "seed", "laws", "complete"],
+    ),
+];
+
+/// The first columns of servo's tables, by file (`batch::runs_header`,
+/// `batch::aggregate_header`, `estimate::ESTIMATES_HEADER`, `estimate::SUMMARY_HEADER`;
+/// `output::force_recognises_servos_folders_by_their_contents_not_their_names` checks that
+/// servo's own folders pass): a table of that name that begins otherwise is not servo's.
+const TABLE_STARTS: [(&str, &str); 4] = [
+    ("runs.csv", "run,law,seed,"),
+    ("aggregate.csv", "law,runs,converged,"),
+    ("estimates.csv", "draw,seed,estimator,"),
+    ("estimate.csv", "estimator,draws,failed,"),
+];
+
+/// Why the files by which servo recognises a folder of `kind` are not servo's (a user's own
+/// `runs.csv`, a `batch.json` of other fields), or `None`: each JSON file and table present
+/// must be servo's by its content, and every run folder of a batch's `runs` too.
+fn contents_are_servos(dir: &Path, kind: Kind, runs: bool) -> Option<String> {
+    for (file, fields) in JSON_FIELDS {
+        let Ok(text) = std::fs::read_to_string(dir.join(file)) else {
+            continue;
+        };
         let json: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-        if !["scene", "law", "status"]
-            .iter()
-            .all(|k| json.get(k).is_some())
-        {
-            return Some("its summary.json is not a servo summary".into());
+        if !fields.iter().all(|k| json.get(k).is_some()) {
+            return Some(format!(
+                "its {file} is not servo's: it lacks the fields {}",
+                fields.join(", ")
+            ));
+        }
+    }
+    for (file, start) in TABLE_STARTS {
+        let Ok(file_handle) = File::open(dir.join(file)) else {
+            continue;
+        };
+        let mut first = String::new();
+        let _ = io::BufRead::read_line(&mut io::BufReader::new(file_handle), &mut first);
+        if !first.starts_with(start) {
+            return Some(format!(
+                "its {file} is not servo's: its header does not begin {start}"
+            ));
+        }
+    }
+    if kind == Kind::Batch && runs {
+        // (A batch stopped before its batch.json, journal only, names no laws.)
+        let json: Option<serde_json::Value> = std::fs::read_to_string(dir.join("batch.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
+        let laws: Option<Vec<&str>> = json.as_ref().and_then(|j| {
+            j.get("laws")?
+                .as_array()
+                .map(|l| l.iter().filter_map(|n| n.as_str()).collect())
+        });
+        return runs_contents_are_servos(&dir.join("runs"), laws.as_deref());
+    }
+    None
+}
+
+/// Why a batch's `runs` folder holds something servo did not write, or `None`: under each
+/// run-number folder only folders of the batch's laws (`laws_of_batch`; any law's name when
+/// unknown) and their temporary folders (`.LAW.partial-PID`, `.LAW.old-PID`, left by a killed
+/// run), each holding only what servo writes in a run folder, its summary servo's.
+fn runs_contents_are_servos(runs: &Path, laws_of_batch: Option<&[&str]>) -> Option<String> {
+    let Ok(entries) = std::fs::read_dir(runs) else {
+        return None; // no runs folder (a batch without per-run logs)
+    };
+    for run in entries.flatten() {
+        let Ok(laws) = std::fs::read_dir(run.path()) else {
+            return Some(format!(
+                "runs/{} cannot be read",
+                run.file_name().to_string_lossy()
+            ));
+        };
+        for law in laws.flatten() {
+            let name = law.file_name().to_string_lossy().into_owned();
+            let at = format!("runs/{}/{name}", run.file_name().to_string_lossy());
+            let real = std::fs::symlink_metadata(law.path()).is_ok_and(|m| m.is_dir());
+            // A run's temporary folder: `.LAW.partial-PID[-k]` or `.LAW.old-PID[-k]`.
+            let law_name = name
+                .strip_prefix('.')
+                .and_then(|n| n.split_once(".partial-").or_else(|| n.split_once(".old-")))
+                .filter(|(_, pid)| pid.split('-').all(|p| p.parse::<u32>().is_ok()))
+                .map_or(name.as_str(), |(law, _)| law);
+            let known = match laws_of_batch {
+                Some(laws) => laws.contains(&law_name),
+                None => crate::scene::name_rule(law_name).is_none(),
+            };
+            if !real || !known {
+                return Some(format!("it holds {at}, which servo does not write there"));
+            }
+            let Ok(files) = std::fs::read_dir(law.path()) else {
+                return Some(format!("{at} cannot be read"));
+            };
+            for f in files.flatten() {
+                let file = f.file_name().to_string_lossy().into_owned();
+                if !servos_entry(&f.path(), &file, Kind::Run) {
+                    return Some(format!(
+                        "it holds {at}/{file}, which servo does not write there"
+                    ));
+                }
+            }
+            if let Some(why) = contents_are_servos(&law.path(), Kind::Run, false) {
+                return Some(format!("{at}: {why}"));
+            }
         }
     }
     None
@@ -194,8 +301,9 @@ fn runs_folder_is_servos(dir: &Path) -> bool {
     })
 }
 
-/// Checks that `target` may be written: absent, or (with `force`) a real folder servo wrote.
-fn check_replaceable(target: &Path, force: bool, kind: Kind) -> io::Result<bool> {
+/// Checks that `target` may be written: absent, or (with `force`) a real folder servo wrote,
+/// every run of a batch included when it is to be replaced `whole` (not resumed).
+fn check_replaceable(target: &Path, force: bool, kind: Kind, whole: bool) -> io::Result<bool> {
     let meta = match std::fs::symlink_metadata(target) {
         Ok(m) => m,
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(false),
@@ -220,31 +328,30 @@ fn check_replaceable(target: &Path, force: bool, kind: Kind) -> io::Result<bool>
     } else if !meta.is_dir() {
         Some("it is not a folder".to_string())
     } else {
-        not_written_by_servo(target, kind)
+        not_written_by_servo(target, kind, whole)
     };
     match why {
         None => Ok(true),
         Some(why) => Err(error(
             io::ErrorKind::AlreadyExists,
             format!(
-                "{} is not a {} folder servo wrote ({why}): servo replaces or resumes only its \
+                "{} is not {} folder servo wrote ({why}): servo replaces or resumes only its \
                  own folders; remove it yourself or --out another folder",
                 target.display(),
                 match kind {
-                    Kind::Run => "run",
-                    Kind::Batch => "batch",
-                    Kind::Estimate => "estimate",
+                    Kind::Run => "a run",
+                    Kind::Batch => "a batch",
+                    Kind::Estimate => "an estimate",
                 }
             ),
         )),
     }
 }
 
-/// A fresh sibling `.NAME.TAG-PID` (then `-1`, `-2`, ...) of `parent/name` that did not exist,
-/// made by `make` (which must fail when the path exists).
 /// Removes the temporary folders `.NAME.partial-PID[-k]` and `.NAME.old-PID[-k]` that a killed
 /// servo left beside `parent/NAME` (their process is gone: no `/proc/PID`). Only real folders
-/// (never links) of that exact pattern, holding nothing but servo's own files, are removed.
+/// (never links) of that exact pattern, holding nothing but servo's own files (by name and
+/// content, a batch's runs included), are removed.
 fn remove_stale_siblings(parent: &Path, name: &OsString, kind: Kind) {
     let Ok(entries) = std::fs::read_dir(parent) else {
         return;
@@ -267,7 +374,11 @@ fn remove_stale_siblings(parent: &Path, name: &OsString, kind: Kind) {
         let path = entry.path();
         let alive = Path::new("/proc").join(pid.to_string()).exists();
         let folder = std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_dir());
-        if !alive && folder && only_servo_files(&path, kind) {
+        if !alive
+            && folder
+            && only_servo_files(&path, kind)
+            && contents_are_servos(&path, kind, true).is_none()
+        {
             let _ = std::fs::remove_dir_all(&path);
         }
     }
@@ -331,6 +442,8 @@ fn only_servo_files(dir: &Path, kind: Kind) -> bool {
     })
 }
 
+/// A fresh sibling `.NAME.TAG-PID` (then `-1`, `-2`, ...) of `parent/name` that did not exist,
+/// made by `make` (which must fail when the path exists; its error is named with the path).
 fn fresh_sibling<T>(
     parent: &Path,
     name: &OsString,
@@ -379,7 +492,9 @@ pub fn create_new(path: &Path) -> io::Result<File> {
 /// it was and removes the temporary file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let (parent, name) = split(path)?;
-    let (tmp, mut file) = fresh_sibling(&parent, &name, "partial", create_new)?;
+    let (tmp, mut file) = fresh_sibling(&parent, &name, "partial", |p| {
+        OpenOptions::new().write(true).create_new(true).open(p)
+    })?;
     let written = file
         .write_all(bytes)
         .and_then(|()| file.sync_data())
@@ -451,7 +566,7 @@ impl OutputDir {
     pub fn create(target: &Path, force: bool, kind: Kind) -> io::Result<Self> {
         let (parent, name) = split(target)?;
         let target = normalized(target)?;
-        let replace = check_replaceable(&target, force, kind)?;
+        let replace = check_replaceable(&target, force, kind, true)?;
         std::fs::create_dir_all(&parent)
             .map_err(|e| error(e.kind(), format!("cannot create {}: {e}", parent.display())))?;
         remove_stale_siblings(&parent, &name, kind);
@@ -469,7 +584,7 @@ impl OutputDir {
     /// An existing folder servo wrote of `kind`, written into where it is (a batch resumed).
     pub fn in_place(target: &Path, kind: Kind) -> io::Result<Self> {
         let target = normalized(target)?;
-        check_replaceable(&target, true, kind)?;
+        check_replaceable(&target, true, kind, false)?;
         Ok(Self {
             work: target.clone(),
             target,
@@ -504,7 +619,7 @@ impl OutputDir {
             return Ok(self.target.clone());
         }
         let (parent, name) = split(&self.target)?;
-        let old = if self.replace && check_replaceable(&self.target, true, self.kind)? {
+        let old = if self.replace && check_replaceable(&self.target, true, self.kind, true)? {
             let (old, ()) = fresh_sibling(&parent, &name, "old", |p| {
                 // Claim the name, then move the old folder onto it (rename replaces an empty
                 // folder).

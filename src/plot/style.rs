@@ -150,14 +150,25 @@ pub fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The smallest and largest ends of a logarithmic axis.
+const LOG_LIMITS: (f64, f64) = (1e-100, 1e100);
+
 /// The range of the positive `values` for a log axis, widened to whole factors of ten below
-/// and above when it spans less than one; `None` when no value is positive.
+/// and above when it spans less than one, within [`LOG_LIMITS`]; `None` when no value is
+/// positive.
 pub fn log_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     let (lo, hi) = values
         .filter(|v| v.is_finite() && *v > 0.0)
         .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
     (lo <= hi).then(|| {
-        let (lo, hi) = (lo / 1.5, hi * 1.5);
+        // Held within LOG_LIMITS: the plotting library's search for a logarithmic axis's
+        // ticks does not end on a range of 400 decades, or on a subnormal or infinite end
+        // (200 decades take milliseconds); values outside are clipped.
+        let (lo, hi) = (
+            (lo / 1.5).clamp(LOG_LIMITS.0, LOG_LIMITS.1),
+            (hi * 1.5).clamp(LOG_LIMITS.0, LOG_LIMITS.1),
+        );
+        let hi = if hi > lo { hi } else { lo * 10.0 };
         if hi / lo < 10.0 {
             (
                 10f64.powf(lo.log10().floor()),
@@ -253,5 +264,10 @@ mod tests {
         let (lo, hi) = log_range([0.02, 0.05, -1.0, f64::NAN].into_iter()).unwrap();
         assert!(lo <= 0.02 && hi >= 0.05 && hi / lo >= 10.0, "{lo} {hi}");
         assert!(log_range([0.0, -1.0].into_iter()).is_none());
+        // Extreme values: ends a logarithmic axis can tick (audit item 12).
+        for v in [5e-324, 1e-310, 1e308, f64::MAX] {
+            let (lo, hi) = log_range([v, 1.0].into_iter()).unwrap();
+            assert!(lo >= 1e-100 && hi <= 1e100 && lo < hi, "{v}: {lo} {hi}");
+        }
     }
 }

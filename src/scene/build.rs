@@ -73,6 +73,26 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         if v == 0 {
             return Err((cam.key(key), "must be a positive number of pixels".into()));
         }
+        if v > super::MAX_IMAGE_SIDE {
+            return Err((
+                cam.key(key),
+                format!("at most {} pixels, got {v}", super::MAX_IMAGE_SIDE),
+            ));
+        }
+    }
+    let pixels = u64::from(c.width) * u64::from(c.height);
+    if pixels > super::MAX_IMAGE_PIXELS {
+        return Err((
+            cam.key("height"),
+            format!(
+                "{} x {} = {pixels} pixels, more than the {} servo renders (its views \
+                 are drawn at the camera's size): use a smaller camera, scaling fx, fy, cx, cy \
+                 with it",
+                c.width,
+                c.height,
+                super::MAX_IMAGE_PIXELS
+            ),
+        ));
     }
     let camera = Intrinsics {
         width: c.width,
@@ -230,7 +250,15 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             dt
         },
         max_steps: k.max_steps,
-        desired_depth: positive(ctl.key("desired_depth"), k.desired_depth)?,
+        desired_depth: match positive(ctl.key("desired_depth"), k.desired_depth)? {
+            d if d > super::MAX_DISTANCE_M => {
+                return Err((
+                    ctl.key("desired_depth"),
+                    format!("at most {} m, got {d:?}", super::MAX_DISTANCE_M),
+                ))
+            }
+            d => d,
+        },
         max_linear_speed: match k.max_linear_speed {
             Some(v) => positive(ctl.key("max_linear_speed"), v)?,
             None => spec::DEFAULT_LINEAR_SPEED * k.desired_depth,
@@ -281,6 +309,12 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             return Err((
                 at.key("position_box").index(i),
                 format!("must be zero or positive, got {v}"),
+            ));
+        }
+        if *v > super::MAX_DISTANCE_M {
+            return Err((
+                at.key("position_box").index(i),
+                format!("at most {} m, got {v:?}", super::MAX_DISTANCE_M),
             ));
         }
     }

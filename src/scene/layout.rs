@@ -11,8 +11,24 @@ use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 
 /// A camera pose from a position and either theta-u (degrees) or a look-at target.
+/// A point `v` within [`super::MAX_DISTANCE_M`] of the world's origin on every axis (beyond,
+/// the geometry's products overflow and a polygon would be reported with the wrong fault).
+fn within_reach(at: FieldPath, v: &[f64; 3]) -> Result<(), Invalid> {
+    match v.iter().find(|c| c.abs() > super::MAX_DISTANCE_M) {
+        None => Ok(()),
+        Some(c) => Err((
+            at,
+            format!(
+                "coordinates within {} m of the origin, got {c:?}",
+                super::MAX_DISTANCE_M
+            ),
+        )),
+    }
+}
+
 pub(super) fn pose(spec: &PoseSpec, at: FieldPath) -> Result<Pose, Invalid> {
     finite(at.key("position"), &spec.position)?;
+    within_reach(at.key("position"), &spec.position)?;
     let position = Vector3::from(spec.position);
     let rotation = match (spec.theta_u_deg, spec.look_at) {
         (Some(_), Some(_)) => {
@@ -78,6 +94,7 @@ fn look_at(
 pub(super) fn polygon(p: &PlaneSpec, at: &FieldPath, goal: &Pose) -> Result<Polygon, Invalid> {
     for (j, v) in p.vertices.iter().enumerate() {
         finite(at.key("vertices").index(j), v)?;
+        within_reach(at.key("vertices").index(j), v)?;
     }
     let vertices = p.vertices.iter().map(|v| Vector3::from(*v)).collect();
     let mut polygon = Polygon::new(vertices).map_err(|e| (at.key("vertices"), e.to_string()))?;

@@ -413,6 +413,17 @@ pub const MAX_PLANE_FEATURES: usize = 10_000;
 /// Most features a scene may have.
 pub const MAX_FEATURES: usize = 100_000;
 
+/// Largest distance a scene's draws and depths may span, metres (1000 km: beyond any servo
+/// task, and far from where sampling ranges and the speed limits derived from it overflow).
+pub const MAX_DISTANCE_M: f64 = 1e6;
+
+/// Largest image side, pixels.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
+/// Most pixels of an image (4096 x 4096): the rendered view holds 5 bytes a pixel, and 24 more
+/// through a distorting lens (each pixel's ray), 470 MB at the cap.
+pub const MAX_IMAGE_PIXELS: u64 = 4096 * 4096;
+
 /// Longest control period, seconds: a servo loop runs at a few Hz or faster.
 pub const MAX_DT: f64 = 1.0;
 

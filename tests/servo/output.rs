@@ -177,6 +177,102 @@ fn batch_force_replaces_the_whole_batch_and_refuses_other_folders() {
     assert_eq!(read(&tmp.path().join("merged/runs.csv")), seeds);
 }
 
+/// Audit item 1: `batch --force` refuses, before any work, a batch folder where a user put a
+/// file or a folder inside `runs/NNNNNN/` or `runs/NNNNNN/LAW/`, and leaves every byte of it.
+#[test]
+fn batch_force_refuses_a_batch_holding_a_users_file_inside_its_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let batch = |extra: &[&str]| {
+        let mut args = vec![
+            "batch", &s, "--runs", "2", "--out", "b", "--quiet", "--logs", "summary",
+        ];
+        args.extend_from_slice(extra);
+        servo(tmp.path(), &args)
+    };
+    assert_eq!(batch(&[]).0, 0);
+    let runs = tmp.path().join("b/runs/000001");
+    for (planted, is_dir) in [
+        (runs.join("notes.txt"), false),
+        (runs.join("proposed/analysis.ipynb"), false),
+        (runs.join("proposed/plots"), true),
+        (runs.join("mine"), true),
+    ] {
+        if is_dir {
+            std::fs::create_dir(&planted).unwrap();
+        } else {
+            std::fs::write(&planted, "mine").unwrap();
+        }
+        let before = read(&tmp.path().join("b/runs.csv"));
+        let (code, err) = batch(&["--force"]);
+        assert_eq!(code, 2, "{}: {err}", planted.display());
+        let name = planted.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(
+            err.contains("not a batch folder servo wrote") && err.contains(&name),
+            "{err}"
+        );
+        assert!(planted.exists(), "{} deleted", planted.display());
+        assert_eq!(read(&tmp.path().join("b/runs.csv")), before);
+        if is_dir {
+            std::fs::remove_dir(&planted).unwrap();
+        } else {
+            std::fs::remove_file(&planted).unwrap();
+        }
+    }
+    // Once servo's own again, --force replaces it.
+    let (code, err) = batch(&["--force"]);
+    assert_eq!(code, 0, "{err}");
+}
+
+/// Audit item 2: a folder is recognised as servo's batch or estimate folder by its files'
+/// contents, not their names: a user's `runs.csv`, a `batch.json` of `{"mine": 1}`, or an
+/// `estimates.csv` of their own are never replaced by `--force`.
+#[test]
+fn force_recognises_servos_folders_by_their_contents_not_their_names() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let cases: [(&str, &[(&str, &str)]); 4] = [
+        ("batch", &[("runs.csv", "name,score\nalice,3\n")]),
+        ("batch", &[("batch.json", "{\"mine\": 1}")]),
+        (
+            "batch",
+            &[("batch.json", "{\"mine\": 1}"), ("runs.csv", "a,b\n")],
+        ),
+        ("estimate", &[("estimates.csv", "x,y\n1,2\n")]),
+    ];
+    for (k, (command, files)) in cases.iter().enumerate() {
+        let dir = tmp.path().join(format!("user{k}"));
+        std::fs::create_dir(&dir).unwrap();
+        for (name, text) in *files {
+            std::fs::write(dir.join(name), text).unwrap();
+        }
+        let o = dir.to_str().unwrap();
+        let args: Vec<&str> = match *command {
+            "batch" => vec!["batch", &s, "--runs", "2", "--out", o, "--quiet", "--force"],
+            _ => vec![
+                "estimate", &s, "--draws", "2", "--out", o, "--quiet", "--force",
+            ],
+        };
+        let (code, err) = servo(tmp.path(), &args);
+        assert_eq!(code, 2, "{command} {files:?}: {err}");
+        assert!(err.contains("is not servo's"), "{err}");
+        for (name, text) in *files {
+            assert_eq!(read(&dir.join(name)), *text, "{name} changed");
+        }
+    }
+    // servo's own tables begin as the recogniser expects: its folders are replaced.
+    for args in [
+        ["batch", &s, "--runs", "2", "--out", "mine", "--quiet"],
+        ["estimate", &s, "--draws", "2", "--out", "est", "--quiet"],
+    ] {
+        assert_eq!(servo(tmp.path(), &args).0, 0);
+        let mut forced = args.to_vec();
+        forced.push("--force");
+        let (code, err) = servo(tmp.path(), &forced);
+        assert_eq!(code, 0, "{err}");
+    }
+}
+
 #[test]
 fn planted_links_are_never_written_through() {
     let tmp = tempfile::tempdir().unwrap();
@@ -218,8 +314,8 @@ fn planted_links_are_never_written_through() {
     assert_ne!(code, 0);
     assert!(err.contains("servo"), "{err}");
     assert_eq!(read(&victim), "victim");
-    // A run's summary.json replaced by a link, inside an otherwise genuine batch: --force
-    // builds a fresh folder and never opens the link.
+    // A run's summary.json replaced by a link, inside an otherwise genuine batch: not what
+    // servo writes there, so --force refuses the folder, and never opens the link.
     for name in [
         "batch.partial",
         "runs.partial",
@@ -234,9 +330,10 @@ fn planted_links_are_never_written_through() {
     std::fs::remove_file(&summary).unwrap();
     symlink(&victim, &summary).unwrap();
     let (code, err) = run(args(&["--force"]));
-    assert_eq!(code, 0, "{err}");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("runs/000000/proposed/summary.json"), "{err}");
     assert_eq!(read(&victim), "victim");
-    assert!(!std::fs::symlink_metadata(&summary).unwrap().is_symlink());
+    assert!(std::fs::symlink_metadata(&summary).unwrap().is_symlink());
     // A link as the runs folder of a batch being resumed: refused, nothing written through it.
     let elsewhere = tmp.path().join("elsewhere");
     std::fs::create_dir(&elsewhere).unwrap();
@@ -531,4 +628,55 @@ fn every_command_exits_2_for_what_it_was_given() {
         std::fs::read_to_string(user.join("notes.txt")).unwrap(),
         "mine"
     );
+}
+
+/// Audit item 11: `--draws` beyond its cap, or beyond 2^64, is refused before any work (exit 2),
+/// with the cap in the message, and nothing is left behind.
+#[test]
+fn estimate_draws_are_capped_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    for draws in ["4294967296", "18446744073709551615", "100001"] {
+        let (code, err) = servo(
+            tmp.path(),
+            &["estimate", &s, "--draws", draws, "--out", "e", "--quiet"],
+        );
+        assert_eq!(code, 2, "{draws}: {err}");
+        assert!(err.contains("at most 100000"), "{err}");
+        assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0, "{draws}");
+    }
+}
+
+/// Audit item 17: with stdout on a full device, `validate`, `run` and `bench --json` fail (exit
+/// 1, the cause named) instead of exiting 0 with their output lost; a closed pipe stays the end
+/// of the output (`a_closed_stdout_is_the_end_of_the_output_not_a_panic`).
+#[test]
+fn a_full_stdout_is_an_error() {
+    if !Path::new("/dev/full").exists() {
+        return; // (Linux's device of a full disk; elsewhere nothing to test)
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    for args in [
+        vec!["validate", &s],
+        vec!["run", &s, "--out", "r", "--image-every", "0"],
+        vec!["bench", &s, "--json", "--steps", "200"],
+    ] {
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_servo"))
+            .current_dir(tmp.path())
+            .args(&args)
+            .stdout(full)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("cannot write to standard output"),
+            "{args:?}: {err}"
+        );
+    }
 }

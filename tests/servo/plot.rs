@@ -256,3 +256,62 @@ fn a_missing_servo_font_is_an_error_that_names_it() {
     assert!(err.contains("SERVO_FONT=/nope.ttf: no such file"), "{err}");
     assert!(!run.join("figures").exists());
 }
+
+/// Audit item 12: a run's `steps.csv` or a batch's `runs.csv` holding an extreme error (a
+/// subnormal 5e-324, or 1e308) is plotted in bounded time (the logarithmic axes are held within
+/// 1e-100..1e100), not hung on: the `servo plot` process is given 60 s.
+#[test]
+fn extreme_values_are_plotted_in_bounded_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    run_law(&common::shipped("planar.toml"), LawKind::PbvsOracle, &run);
+    let batch = tmp.path().join("batch");
+    batch::run_batch(
+        &common::shipped("planar.toml"),
+        &BatchOptions {
+            runs: 3,
+            ..common::batch_options(batch.clone())
+        },
+        None,
+    )
+    .unwrap();
+    // One value of err_t, in its column, replaced in each table.
+    let edit = |file: &Path, rows: &[usize], values: &[&str]| {
+        let text = std::fs::read_to_string(file).unwrap();
+        let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+        let column = lines[0].split(',').position(|c| c == "err_t").unwrap();
+        for (&r, v) in rows.iter().zip(values) {
+            let mut cells: Vec<String> = lines[r].split(',').map(str::to_string).collect();
+            cells[column] = v.to_string();
+            lines[r] = cells.join(",");
+        }
+        std::fs::write(file, lines.join("\n") + "\n").unwrap();
+    };
+    edit(&run.join("steps.csv"), &[5, 9], &["5e-324", "1e308"]);
+    edit(&batch.join("runs.csv"), &[1, 2], &["5e-324", "1e308"]);
+    for dir in [&run, &batch] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_servo"))
+            .arg("plot")
+            .arg(dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if start.elapsed() > std::time::Duration::from_secs(60) {
+                let _ = child.kill();
+                panic!("servo plot {} still running after 60 s", dir.display());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        };
+        assert!(status.success(), "{}", dir.display());
+        assert!(
+            dir.join("figures/errors.svg").exists()
+                || dir.join("figures/final-translation-error.svg").exists()
+        );
+    }
+}

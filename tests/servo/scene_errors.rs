@@ -40,6 +40,15 @@ fn each_broken_scene_gives_its_error() {
         (edit("fx = 800.0", "fx = nan"), "bad.toml:6:6: camera.fx: expected a finite number, got NaN"),
         (edit("cx = 320.0", "cx = inf"), "bad.toml:8:6: camera.cx: expected a finite number, got inf"),
         (edit("width = 640", "width = 0"), "bad.toml:4:9: camera.width: must be a positive number of pixels"),
+        // Audit items 13 and 14: ranges whose sampling, or whose derived speed limit, overflows.
+        (format!("{}\n[batch]\nposition_box = [1e308, 1e308, 1e308]\n", edit("fx = 800.0", "fx = 800.0")), "bad.toml:25:17: batch.position_box[0]: at most 1000000 m, got 1e308"),
+        (format!("{}\n[control]\ndesired_depth = 1e308\n", edit("fx = 800.0", "fx = 800.0")), "bad.toml:25:17: control.desired_depth: at most 1000000 m, got 1e308"),
+        // Audit item 19: a polygon too far away to compute with is named for that, not "not convex".
+        (edit("[-0.3, -0.2, 1.0], [0.0, -0.2, 1.1]", "[-0.3, -0.2, 1e150], [0.0, -0.2, 1.1]"), "bad.toml:16:13: plane[0].vertices[0]: coordinates within 1000000 m of the origin, got 1e150"),
+        // Audit item 9: a camera servo cannot render is refused, not run into an abort.
+        (edit("width = 640", "width = 4294967295"), "bad.toml:4:9: camera.width: at most 8192 pixels, got 4294967295"),
+        (edit("width = 640", "width = 40000"), "bad.toml:4:9: camera.width: at most 8192 pixels, got 40000"),
+        (edit("width = 640\nheight = 480", "width = 8000\nheight = 8000"), "bad.toml:5:10: camera.height: 8000 x 8000 = 64000000 pixels, more than the 16777216 servo renders"),
         (
             edit("[0.0, -0.2, 1.1], [0.0, 0.2, 1.1]", "[0.0, -0.2, 1.1], [-0.15, 0.0, 1.05], [0.0, 0.2, 1.1]"),
             "bad.toml:16:12: plane[0].vertices: the polygon is not convex",
