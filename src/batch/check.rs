@@ -142,25 +142,56 @@ fn parse_bound(s: &str) -> Option<(Op, f64)> {
 
 /// The aggregates of a batch folder (`runs.csv`) or of one run folder (`summary.json`).
 /// Whether the batch in `dir` is incomplete (its `batch.json` says so): `done of total`.
+/// A batch killed before it wrote its tables holds only its journal: incomplete, with the
+/// rows the journal has.
 fn incomplete(dir: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(dir.join("batch.json")).ok()?;
-    let state: super::BatchState = serde_json::from_str(&text).ok()?;
-    (!state.complete).then(|| {
-        format!(
-            "{} is an incomplete batch: {} of {} runs",
+    let state: Option<super::BatchState> = std::fs::read_to_string(dir.join("batch.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    match state {
+        Some(state) if state.partial => Some(format!(
+            "{} is a partial merge: shards {} only ({} rows)",
             dir.display(),
-            state.done,
-            state.total
-        )
-    })
+            state.shard,
+            state.done
+        )),
+        Some(state) => (!state.complete).then(|| {
+            format!(
+                "{} is an incomplete batch: {} of {} runs",
+                dir.display(),
+                state.done,
+                state.total
+            )
+        }),
+        None => {
+            let journal = super::table::read_journal(dir).unwrap_or_default();
+            (!journal.is_empty()).then(|| {
+                format!(
+                    "{} is an incomplete batch: its journal holds {} finished runs, and it \
+                     has no batch.json",
+                    dir.display(),
+                    journal.len()
+                )
+            })
+        }
+    }
 }
 
 fn results(dir: &Path) -> Result<Vec<AggregateRow>, CheckError> {
     let runs = dir.join("runs.csv");
-    if runs.is_file() {
-        return read_runs(&runs)
-            .map(|rows| aggregate(&rows))
-            .map_err(CheckError::Results);
+    // The rows of runs.csv and of the journal of the runs finished since (a batch stopped or
+    // killed), each run and law once.
+    let journal = super::table::read_journal(dir).map_err(CheckError::Results)?;
+    if runs.is_file() || !journal.is_empty() {
+        let mut rows = if runs.is_file() {
+            read_runs(&runs).map_err(CheckError::Results)?
+        } else {
+            Vec::new()
+        };
+        rows.extend(journal);
+        let mut seen = std::collections::HashSet::new();
+        rows.retain(|r| seen.insert((r.run, r.law.clone())));
+        return Ok(aggregate(&rows));
     }
     let summary = dir.join("summary.json");
     if !summary.is_file() {

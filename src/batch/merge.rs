@@ -104,6 +104,7 @@ pub fn merge(
             ("seeds differ", first.seed != s.seed),
             ("laws differ", first.laws != s.laws),
             ("numbers of runs differ", first.runs != s.runs),
+            ("log options differ", first.logs != s.logs),
         ];
         if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
             return Err(MergeError::Refused(format!(
@@ -155,6 +156,22 @@ pub fn merge(
             if missing.len() > 20 { ", ..." } else { "" }
         )));
     }
+    // Every shard's scene.toml is the scene its batch.json names: an edited one would go into
+    // the merged batch under the original hash.
+    let mut scene = Vec::new();
+    for (d, s) in &states {
+        let path = d.join("scene.toml");
+        let text = std::fs::read(&path)
+            .map_err(|e| MergeError::Refused(format!("cannot read {}: {e}", path.display())))?;
+        if crate::log::scene_sha256(&text) != s.provenance.scene_sha256 {
+            return Err(MergeError::Refused(format!(
+                "{} is not the scene of its batch (its SHA-256 is not batch.json's \
+                 scene_sha256: it was edited): restore it, or run the shard again",
+                path.display()
+            )));
+        }
+        scene = text;
+    }
     let dir = OutputDir::create(out, force, Kind::Batch)?;
     let mut rows = Vec::new();
     for (d, _) in &states {
@@ -185,11 +202,10 @@ pub fn merge(
         total: states.iter().map(|(_, s)| s.total).sum(),
         complete: missing.is_empty(),
         partial: !missing.is_empty(),
+        logs: first.logs.clone(),
     };
     write_tables(dir.path(), &rows)?;
-    if let Ok(scene) = std::fs::read(first_dir.join("scene.toml")) {
-        crate::log::write_atomic(&dir.path().join("scene.toml"), &scene)?;
-    }
+    crate::log::write_atomic(&dir.path().join("scene.toml"), &scene)?;
     state.write(dir.path())?;
     dir.commit()?;
     Ok((rows, state))

@@ -96,6 +96,60 @@ pub struct BatchState {
     /// A merge of only some of the shards (`servo merge --partial`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub partial: bool,
+    /// What the batch keeps of each run beyond the tables (absent: nothing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub logs: Option<LogsRecord>,
+}
+
+/// What a batch keeps of each run, as `batch.json` records it: `--logs` (`summary` or `full`)
+/// and, for full logs, their options. A resumed batch must keep the same.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct LogsRecord {
+    /// `--logs`.
+    pub logs: String,
+    /// `--mcap-compression` of full logs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mcap_compression: Option<String>,
+    /// `--image-every` of full logs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_every: Option<u32>,
+    /// `--log-every` of full logs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_every: Option<u32>,
+}
+
+impl LogsRecord {
+    /// The record of `logs` with `options` (`None` for tables only).
+    pub fn of(logs: Logs, options: &crate::log::LogOptions) -> Option<Self> {
+        let full = logs == Logs::Full;
+        let mode = match logs {
+            Logs::None => return None,
+            Logs::Summary => "summary",
+            Logs::Full => "full",
+        };
+        Some(Self {
+            logs: mode.into(),
+            mcap_compression: full.then(|| options.compression.name().to_string()),
+            image_every: full.then_some(options.image_every),
+            log_every: full.then_some(options.log_every),
+        })
+    }
+
+    /// In words, for a message (`none` for tables only).
+    pub fn describe(record: Option<&Self>) -> String {
+        match record {
+            None => "--logs none".into(),
+            Some(r) => {
+                let mut s = format!("--logs {}", r.logs);
+                if let (Some(c), Some(i), Some(l)) =
+                    (&r.mcap_compression, r.image_every, r.log_every)
+                {
+                    s += &format!(" --mcap-compression {c} --image-every {i} --log-every {l}");
+                }
+                s
+            }
+        }
+    }
 }
 
 impl BatchState {
@@ -140,4 +194,23 @@ pub fn default_out(scene: &Scene) -> PathBuf {
 /// summary|full`).
 pub fn run_dir(out: &std::path::Path, run: u64, law: &str) -> PathBuf {
     out.join("runs").join(format!("{run:06}")).join(law)
+}
+
+/// Prepares the batch folder `out` for a replay of its run `run` (`servo run --batch-run`
+/// without `--out`): refused while another live servo holds its lock (the batch would trip
+/// over the replayed run), and its `runs/NNNNNN` made only of real folders (a link planted on
+/// the way is refused, never written through). Returns the folder the run's law folders go in.
+pub fn replay_dir(out: &std::path::Path, run: u64) -> Result<PathBuf, BatchError> {
+    if let Some(pid) = lock::holder(out) {
+        return Err(lock::busy(pid, out));
+    }
+    if std::fs::symlink_metadata(out).is_ok_and(|m| !m.is_dir()) {
+        return Err(BatchError::Refused(format!(
+            "{} is not a batch folder (a link or a file): replay into --out another folder",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out)?;
+    let rel = std::path::Path::new("runs").join(format!("{run:06}"));
+    Ok(crate::log::create_dirs_within(out, &rel)?)
 }

@@ -5,7 +5,9 @@ use super::error::BatchError;
 use super::starts::{run_scene, run_seed, run_values};
 use super::table::{read_runs, write_tables, RunRow, RunStatus};
 use super::MAX_JOBS;
-use super::{lock, run_dir, table, BatchLaw, BatchOptions, BatchOutcome, BatchState, Logs};
+use super::{
+    lock, run_dir, table, BatchLaw, BatchOptions, BatchOutcome, BatchState, Logs, LogsRecord,
+};
 use crate::log::{Kind, OutputDir};
 use crate::scene::Scene;
 use crate::sim;
@@ -143,6 +145,15 @@ fn resumed_rows(
             opts.out.display()
         )));
     }
+    if old.logs != state.logs {
+        return Err(BatchError::Refused(format!(
+            "{} was run with {}, and this resume asks for {}: resume with the same log options \
+             (its runs would hold different logs)",
+            opts.out.display(),
+            LogsRecord::describe(old.logs.as_ref()),
+            LogsRecord::describe(state.logs.as_ref())
+        )));
+    }
     if (old.runs, old.seed, &old.laws, &old.shard)
         != (state.runs, state.seed, &state.laws, &state.shard)
     {
@@ -200,6 +211,7 @@ pub fn run_batch(
         total: 0,
         complete: false,
         partial: false,
+        logs: LogsRecord::of(opts.logs, &opts.log_options),
     };
     let mut done: Vec<RunRow> = Vec::new();
     // A new batch is created under a temporary name and, once its batch.json says what it is

@@ -164,7 +164,7 @@ fn run_laws(a: RunArgs) -> Result<ExitCode, CliError> {
             (Some(o), _) if laws.len() > 1 => Some(o.join(l.name())),
             (Some(o), _) => Some(o.clone()),
             (None, Some((_, run))) => {
-                Some(batch::run_dir(&batch::default_out(&scene), run, l.name()))
+                Some(batch::replay_dir(&batch::default_out(&scene), run)?.join(l.name()))
             }
             (None, None) => None,
         };

@@ -22,7 +22,7 @@ pub use output::{
     create_dirs_within, create_new, is_figure, write_atomic, Kind, OutputDir, FIGURES,
     FIGURES_FOLDER, RUN_FILES,
 };
-pub use provenance::Provenance;
+pub use provenance::{scene_sha256, Provenance};
 pub use summary::{ReconstructedPlane, Summary};
 pub use writer::RunLog;
 
@@ -71,6 +71,15 @@ impl Default for LogOptions {
 impl Compression {
     /// The values of `--mcap-compression`, in words.
     pub const CHOICES: &str = "none, lz4 or zstd";
+
+    /// Its `--mcap-compression` name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Lz4 => "lz4",
+            Self::Zstd => "zstd",
+        }
+    }
 
     /// The compression by its `--mcap-compression` name.
     pub fn parse(name: &str) -> Option<Self> {

@@ -6,6 +6,14 @@
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+/// The SHA-256 of a scene file's text, in hex (a provenance's `scene_sha256`).
+pub fn scene_sha256(text: &[u8]) -> String {
+    Sha256::digest(text)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 /// The provenance of an output.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Provenance {
@@ -22,10 +30,9 @@ pub struct Provenance {
 impl Provenance {
     /// What produced a run of `scene`: its name, the hash of its text, servo's version and commit.
     pub fn of(scene: &crate::scene::Scene) -> Self {
-        let digest = Sha256::digest(scene.source.as_bytes());
         Self {
             scene: scene.name.clone(),
-            scene_sha256: digest.iter().map(|b| format!("{b:02x}")).collect(),
+            scene_sha256: scene_sha256(scene.source.as_bytes()),
             servo_version: env!("CARGO_PKG_VERSION").into(),
             git_commit: env!("SERVO_GIT_COMMIT").into(),
         }

@@ -58,6 +58,31 @@ fn jobs_and_shards_do_not_change_the_results() {
             "{f} of the merge differs from the whole batch's"
         );
     }
+    // Audit item 5: a shard whose scene.toml was edited (gain 9.9) is refused, nothing written.
+    let edited = tmp.path().join("edited");
+    copy_dir(&shards[1], &edited);
+    let text = std::fs::read_to_string(edited.join("scene.toml")).unwrap();
+    std::fs::write(
+        edited.join("scene.toml"),
+        text.replacen("gain = ", "gain = 9.9\n# was: gain = ", 1),
+    )
+    .unwrap();
+    let out = tmp.path().join("merged-edited");
+    match batch::merge(
+        &[shards[0].clone(), edited.clone(), shards[2].clone()],
+        &out,
+        false,
+        false,
+    ) {
+        Err(batch::MergeError::Refused(why)) => {
+            assert!(
+                why.contains("scene.toml") && why.contains("edited"),
+                "{why}"
+            )
+        }
+        other => panic!("an edited scene.toml merged: {other:?}"),
+    }
+    assert!(!out.exists());
     // Merging a shard twice is refused.
     let twice = [shards[0].clone(), shards[0].clone()];
     assert!(matches!(
@@ -555,6 +580,17 @@ fn merge_and_resume_refuse_what_is_not_one_batch() {
     assert_eq!(j["partial"], true);
     assert_eq!(j["complete"], false);
     assert_eq!(j["shard"], "1/2");
+    // Audit item 19: `check` calls it a partial merge, not "incomplete: 2 of 2 runs".
+    let baseline = tmp.path().join("baseline.toml");
+    std::fs::write(&baseline, "[proposed]\nruns = \">= 1\"\n").unwrap();
+    let (code, out) = servo(&[
+        "check",
+        &p("part"),
+        "--baseline",
+        baseline.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("is a partial merge: shards 1/2 only"), "{out}");
     let (code, err) = merge(&["s1", "s2"], "whole", &[]);
     assert_eq!(code, 0, "{err}");
     // --resume into a batch of the scene file after it was edited is refused.
@@ -855,4 +891,103 @@ fn a_broken_vary_table_gives_its_located_error() {
         err.contains("[calibration] sets fx: vary fx_error with fx unset"),
         "{err}"
     );
+}
+
+/// Copies the files of `from` (a shard without per-run logs) into the new folder `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+/// Audit item 6: `batch.json` records the per-run logs (`--logs`, and for full logs
+/// `--mcap-compression`, `--image-every`, `--log-every`); a resume asking for other logs, or a
+/// merge of shards with other logs, is refused before any work (exit 2), so a batch never ends
+/// complete with runs logged two ways. Without per-run logs nothing is recorded.
+#[test]
+fn resume_and_merge_refuse_other_log_options() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/planar.toml");
+    let s = scene.to_str().unwrap();
+    let p = |name: &str| tmp.path().join(name).to_string_lossy().into_owned();
+    let batch = |out: &str, shard: &str, extra: &[&str]| {
+        let mut args = vec![
+            "batch",
+            s,
+            "--runs",
+            "4",
+            "--shard",
+            shard,
+            "--out",
+            &p(out),
+            "--quiet",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        args.extend(extra.iter().map(|a| a.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        servo(&args)
+    };
+    let full = ["--logs", "full", "--image-every", "5"];
+    let (code, err) = batch("b", "1/2", &full);
+    assert_eq!(code, 0, "{err}");
+    let state = tmp.path().join("b/batch.json");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    assert_eq!(j["logs"]["logs"], "full");
+    assert_eq!(j["logs"]["image_every"], 5);
+    assert_eq!(j["logs"]["mcap_compression"], "none");
+    assert_eq!(j["logs"]["log_every"], 1);
+    // Made resumable (as an interrupt leaves it), then resumed with other logs.
+    let text = std::fs::read_to_string(&state).unwrap();
+    std::fs::write(
+        &state,
+        text.replace("\"complete\": true", "\"complete\": false"),
+    )
+    .unwrap();
+    let before = std::fs::read(tmp.path().join("b/runs.csv")).unwrap();
+    for other in [
+        &["--logs", "summary"][..],
+        &["--logs", "none"][..],
+        &["--logs", "full"][..],
+        &[
+            "--logs",
+            "full",
+            "--image-every",
+            "5",
+            "--mcap-compression",
+            "zstd",
+        ][..],
+        &["--logs", "full", "--image-every", "5", "--log-every", "3"][..],
+    ] {
+        let mut args = other.to_vec();
+        args.push("--resume");
+        let (code, err) = batch("b", "1/2", &args);
+        assert_eq!(code, 2, "{other:?}: {err}");
+        assert!(err.contains("same log options"), "{other:?}: {err}");
+        assert_eq!(
+            std::fs::read(tmp.path().join("b/runs.csv")).unwrap(),
+            before
+        );
+    }
+    let mut same = full.to_vec();
+    same.push("--resume");
+    let (code, err) = batch("b", "1/2", &same);
+    assert_eq!(code, 0, "{err}");
+    // Shards of other logs do not merge.
+    let (code, err) = batch("c", "2/2", &["--logs", "summary"]);
+    assert_eq!(code, 0, "{err}");
+    let (code, err) = servo(&["merge", &p("b"), &p("c"), "--out", &p("m")]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("log options differ"), "{err}");
+    // Without per-run logs, batch.json is as it was: no record.
+    let (code, err) = batch("plain", "1/1", &[]);
+    assert_eq!(code, 0, "{err}");
+    let plain = std::fs::read_to_string(tmp.path().join("plain/batch.json")).unwrap();
+    assert!(!plain.contains("\"logs\""), "{plain}");
 }

@@ -265,7 +265,32 @@ fn a_killed_batch_resumes_to_the_same_tables_in_every_logs_mode() {
         }
         cut_short += 1;
         match signal {
-            "KILL" => assert_eq!(status.code(), None, "{logs}: killed"),
+            "KILL" => {
+                assert_eq!(status.code(), None, "{logs}: killed");
+                // Audit item 16: `check --allow-incomplete` checks the journaled runs, with
+                // the warning; without it, the incomplete batch is refused.
+                let journaled = std::fs::read_to_string(&journal).unwrap().lines().count();
+                let baseline = tmp.path().join("baseline.toml");
+                std::fs::write(&baseline, "[proposed]\nruns = \">= 1\"\n").unwrap();
+                let check = |extra: &[&str]| {
+                    let out = servo()
+                        .arg("check")
+                        .arg(&cut)
+                        .arg("--baseline")
+                        .arg(&baseline)
+                        .args(extra)
+                        .output()
+                        .unwrap();
+                    let text = String::from_utf8_lossy(&out.stdout).into_owned()
+                        + &String::from_utf8_lossy(&out.stderr);
+                    (out.status.code(), text)
+                };
+                let (code, text) = check(&["--allow-incomplete"]);
+                assert_eq!(code, Some(0), "{logs}: {journaled} journaled: {text}");
+                assert!(text.contains("incomplete"), "{logs}: {text}");
+                let (code, text) = check(&[]);
+                assert_eq!(code, Some(2), "{logs}: {text}");
+            }
             _ => {
                 assert_eq!(
                     status.code(),

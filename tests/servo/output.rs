@@ -680,3 +680,63 @@ fn a_full_stdout_is_an_error() {
         );
     }
 }
+
+/// Audit item 3: `servo run --batch-run SEED:RUN` into its batch folder never writes through a
+/// link planted at the folder's `runs/` or `runs/NNNNNN` (refused, exit 2, nothing written
+/// there), and refuses a batch folder another live servo holds the lock of.
+#[test]
+fn a_replayed_batch_run_refuses_links_and_a_held_lock() {
+    let s = scene();
+    let replay = |cwd: &Path| {
+        servo(
+            cwd,
+            &[
+                "run",
+                &s,
+                "--law",
+                "pbvs",
+                "--batch-run",
+                "7:3",
+                "--quiet",
+                "--image-every",
+                "0",
+            ],
+        )
+    };
+    for planted in ["runs", "runs/000003"] {
+        let tmp = tempfile::tempdir().unwrap();
+        let batch = tmp.path().join("runs/planar/batch");
+        let elsewhere = tmp.path().join("elsewhere");
+        std::fs::create_dir_all(&elsewhere).unwrap();
+        let link = batch.join(planted);
+        std::fs::create_dir_all(link.parent().unwrap()).unwrap();
+        symlink(&elsewhere, &link).unwrap();
+        let (code, err) = replay(tmp.path());
+        assert_eq!(code, 2, "{planted}: {err}");
+        assert!(err.contains("not a folder servo made"), "{planted}: {err}");
+        assert_eq!(
+            std::fs::read_dir(&elsewhere).unwrap().count(),
+            0,
+            "{planted}"
+        );
+    }
+    // A live holder of batch.lock (here a sleeping process standing for a running batch).
+    let tmp = tempfile::tempdir().unwrap();
+    let batch = tmp.path().join("runs/planar/batch");
+    std::fs::create_dir_all(&batch).unwrap();
+    let mut holder = Command::new("sleep").arg("30").spawn().unwrap();
+    std::fs::write(batch.join("batch.lock"), holder.id().to_string()).unwrap();
+    let (code, err) = replay(tmp.path());
+    let _ = holder.kill();
+    let _ = holder.wait();
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains(&format!("pid {}", holder.id())), "{err}");
+    assert!(
+        !batch.join("runs").exists(),
+        "the replay wrote into a locked batch"
+    );
+    // Once the holder is gone, the replay writes where the batch's full logs go.
+    let (code, err) = replay(tmp.path());
+    assert_eq!(code, 0, "{err}");
+    assert!(batch.join("runs/000003/pbvs/summary.json").exists());
+}
