@@ -227,6 +227,19 @@ pub fn check(
     if let (Some(why), false) = (&incomplete, allow_incomplete) {
         return Err(CheckError::Incomplete(why.clone()));
     }
+    // A complete batch's table is the one its batch.json records: not edited, no row lost.
+    let state: Option<super::BatchState> = std::fs::read_to_string(dir.join("batch.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    if let Some(why) = state
+        .filter(|s| s.complete)
+        .and_then(|s| s.tables_differ(dir))
+    {
+        return Err(CheckError::Results(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            why,
+        )));
+    }
     let text =
         std::fs::read_to_string(baseline).map_err(|source| CheckError::BaselineUnreadable {
             path: baseline.to_path_buf(),

@@ -77,6 +77,9 @@ pub fn merge(
                 s.total
             )));
         }
+        if let Some(why) = s.tables_differ(d) {
+            return Err(MergeError::Refused(why));
+        }
         states.push((d, s));
     }
     let (first_dir, first) = states
@@ -172,11 +175,39 @@ pub fn merge(
         }
         scene = text;
     }
-    let dir = OutputDir::create(out, force, Kind::Batch)?;
+    // Every row is a run of its shard under its law, of the seed its index says.
     let mut rows = Vec::new();
-    for (d, _) in &states {
-        rows.extend(read_runs(&d.join("runs.csv"))?);
+    for (d, s) in &states {
+        let (k, m) = shard_of(d, s)?;
+        let shard_rows = read_runs(&d.join("runs.csv"))?;
+        // Runs k-1, k-1+m, ... below s.runs, each under every law.
+        let share = s.runs.saturating_sub(k - 1).div_ceil(m) * s.laws.len() as u64;
+        if shard_rows.len() as u64 != share {
+            return Err(MergeError::Refused(format!(
+                "{} holds {} rows, and shard {k}/{m} of {} runs of {} laws has {share}: rows \
+                 were lost; run the shard again",
+                d.display(),
+                shard_rows.len(),
+                s.runs,
+                s.laws.len()
+            )));
+        }
+        if let Some(r) = shard_rows.iter().find(|r| {
+            (r.run % m) + 1 != k
+                || r.seed != super::run_seed(s.seed, r.run)
+                || !s.laws.iter().any(|l| l == r.law.name())
+        }) {
+            return Err(MergeError::Refused(format!(
+                "{}: the row of run {} ({}) is not a run of this shard (its run number, seed \
+                 or law is not the batch's)",
+                d.display(),
+                r.run,
+                r.law.name()
+            )));
+        }
+        rows.extend(shard_rows);
     }
+    let dir = OutputDir::create(out, force, Kind::Batch)?;
     rows.sort_by(|a, b| (a.run, a.law.name()).cmp(&(b.run, b.law.name())));
     if let Some(w) = rows
         .windows(2)
@@ -202,9 +233,13 @@ pub fn merge(
         total: states.iter().map(|(_, s)| s.total).sum(),
         complete: missing.is_empty(),
         partial: !missing.is_empty(),
+        runs_sha256: None,
         logs: first.logs.clone(),
     };
-    write_tables(dir.path(), &rows)?;
+    let state = BatchState {
+        runs_sha256: Some(write_tables(dir.path(), &rows)?),
+        ..state
+    };
     crate::log::write_atomic(&dir.path().join("scene.toml"), &scene)?;
     state.write(dir.path())?;
     dir.commit()?;

@@ -96,6 +96,10 @@ pub struct BatchState {
     /// A merge of only some of the shards (`servo merge --partial`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub partial: bool,
+    /// SHA-256 of `runs.csv` as written (hex; absent before the tables are): an edited table
+    /// is refused by `merge` and `check`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub runs_sha256: Option<String>,
     /// What the batch keeps of each run beyond the tables (absent: nothing).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub logs: Option<LogsRecord>,
@@ -153,6 +157,45 @@ impl LogsRecord {
 }
 
 impl BatchState {
+    /// Why the tables of the batch in `dir` are not the ones this state describes, or `None`:
+    /// `runs.csv` must hash to [`BatchState::runs_sha256`] (not edited), hold `done` rows, and,
+    /// when `complete`, every row of the shard (`done == total`).
+    pub fn tables_differ(&self, dir: &Path) -> Option<String> {
+        let runs = dir.join("runs.csv");
+        let bytes = match std::fs::read(&runs) {
+            Ok(b) => b,
+            Err(e) => return Some(format!("cannot read {}: {e}", runs.display())),
+        };
+        match &self.runs_sha256 {
+            None => {
+                return Some(format!(
+                    "{}/batch.json records no digest of its runs.csv: run the batch again",
+                    dir.display()
+                ))
+            }
+            Some(d) if *d != crate::log::scene_sha256(&bytes) => {
+                return Some(format!(
+                    "{} is not the table its batch.json records (its SHA-256 differs: it was \
+                     edited): run the batch again, or restore it",
+                    runs.display()
+                ))
+            }
+            Some(_) => {}
+        }
+        // (Records, not lines: a reason may hold a quoted line break.)
+        let rows = csv::Reader::from_reader(&bytes[..]).records().count() as u64;
+        if rows != self.done || (self.complete && self.done != self.total) {
+            return Some(format!(
+                "{} holds {rows} rows, and its batch.json says {} of {}{}",
+                runs.display(),
+                self.done,
+                self.total,
+                if self.complete { ", complete" } else { "" }
+            ));
+        }
+        None
+    }
+
     /// Reads `DIR/batch.json`.
     pub fn read(dir: &Path) -> std::io::Result<Self> {
         let path = dir.join("batch.json");

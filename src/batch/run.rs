@@ -211,6 +211,7 @@ pub fn run_batch(
         total: 0,
         complete: false,
         partial: false,
+        runs_sha256: None,
         logs: LogsRecord::of(opts.logs, &opts.log_options),
     };
     let mut done: Vec<RunRow> = Vec::new();
@@ -259,7 +260,7 @@ pub fn run_batch(
     rows.sort_by(|a, b| (a.run, a.law.name()).cmp(&(b.run, b.law.name())));
     state.done = rows.len() as u64;
     state.complete = state.done == state.total;
-    write_tables(&work, &rows)?;
+    state.runs_sha256 = Some(write_tables(&work, &rows)?);
     crate::log::write_atomic(&work.join("scene.toml"), scene.source.as_bytes())?;
     state.write(&work)?;
     // Every journaled run is in runs.csv now.

@@ -347,18 +347,19 @@ pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
         .collect()
 }
 
-/// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`.
-pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
+/// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`; returns the SHA-256 of
+/// `runs.csv` (hex), which `batch.json` records.
+pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<String> {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(runs_header(&varied_names(rows)))?;
     for r in rows {
         w.write_record(r.cells())?;
     }
-    write_atomic(
-        &dir.join("runs.csv"),
-        &w.into_inner()
-            .map_err(|e| io::Error::other(e.to_string()))?,
-    )?;
+    let runs = w
+        .into_inner()
+        .map_err(|e| io::Error::other(e.to_string()))?;
+    write_atomic(&dir.join("runs.csv"), &runs)?;
+    let digest = crate::log::scene_sha256(&runs);
     let agg = aggregate(rows);
     let cell = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
     let mut w = csv::Writer::from_writer(Vec::new());
@@ -388,7 +389,8 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<()> {
         agg.iter()
             .map(|a| std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| short(v)))),
     );
-    write_atomic(&dir.join("aggregate.md"), md.as_bytes())
+    write_atomic(&dir.join("aggregate.md"), md.as_bytes())?;
+    Ok(digest)
 }
 
 /// Reads the rows of a `runs.csv`. Its laws are built-in ones or those its batch's

@@ -58,31 +58,6 @@ fn jobs_and_shards_do_not_change_the_results() {
             "{f} of the merge differs from the whole batch's"
         );
     }
-    // Audit item 5: a shard whose scene.toml was edited (gain 9.9) is refused, nothing written.
-    let edited = tmp.path().join("edited");
-    copy_dir(&shards[1], &edited);
-    let text = std::fs::read_to_string(edited.join("scene.toml")).unwrap();
-    std::fs::write(
-        edited.join("scene.toml"),
-        text.replacen("gain = ", "gain = 9.9\n# was: gain = ", 1),
-    )
-    .unwrap();
-    let out = tmp.path().join("merged-edited");
-    match batch::merge(
-        &[shards[0].clone(), edited.clone(), shards[2].clone()],
-        &out,
-        false,
-        false,
-    ) {
-        Err(batch::MergeError::Refused(why)) => {
-            assert!(
-                why.contains("scene.toml") && why.contains("edited"),
-                "{why}"
-            )
-        }
-        other => panic!("an edited scene.toml merged: {other:?}"),
-    }
-    assert!(!out.exists());
     // Merging a shard twice is refused.
     let twice = [shards[0].clone(), shards[0].clone()];
     assert!(matches!(
@@ -990,4 +965,123 @@ fn resume_and_merge_refuse_other_log_options() {
     assert_eq!(code, 0, "{err}");
     let plain = std::fs::read_to_string(tmp.path().join("plain/batch.json")).unwrap();
     assert!(!plain.contains("\"logs\""), "{plain}");
+}
+
+/// Audit item 4: `merge` and `check` accept only the tables a batch wrote: a shard whose
+/// `runs.csv` lost a row or had a value edited (its SHA-256 is not `batch.json`'s
+/// `runs_sha256`), whose `batch.json` claims rows it does not hold, or whose rows (digest
+/// recomputed) are not the runs of its shard (a seed that is not the run's), is refused, and
+/// nothing is written.
+#[test]
+fn merge_and_check_refuse_tables_that_lost_or_changed_rows() {
+    let scene = common::shipped("planar.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let shards: Vec<PathBuf> = (1..=2)
+        .map(|k| tmp.path().join(format!("shard{k}")))
+        .collect();
+    for (k, dir) in shards.iter().enumerate() {
+        batch::run_batch(&scene, &options(dir.clone(), (k as u64 + 1, 2), 2), None).unwrap();
+    }
+    let baseline = tmp.path().join("baseline.toml");
+    std::fs::write(&baseline, "[proposed]\nruns = \">= 1\"\n").unwrap();
+    assert!(batch::check(&shards[0], &baseline, false).is_ok());
+    let runs = shards[1].join("runs.csv");
+    let state = shards[1].join("batch.json");
+    let (runs_text, state_text) = (
+        std::fs::read_to_string(&runs).unwrap(),
+        std::fs::read_to_string(&state).unwrap(),
+    );
+    let sha = |text: &str| servo::log::scene_sha256(text.as_bytes());
+    let with_digest = |table: &str| state_text.replace(&sha(&runs_text), &sha(table));
+    let lines: Vec<&str> = runs_text.lines().collect();
+    let truncated = lines[..lines.len() - 1].join("\n") + "\n";
+    let edited = runs_text.replacen(",converged,", ",max_steps,", 1);
+    // A row whose seed is not its run's, the digest recomputed to match.
+    let mut cells: Vec<String> = lines[1].split(',').map(str::to_string).collect();
+    cells[2] = "12345".into();
+    let forged = [lines[0].to_string(), cells.join(",")]
+        .into_iter()
+        .chain(lines[2..].iter().map(|l| l.to_string()))
+        .collect::<Vec<_>>()
+        .join("\n")
+        + "\n";
+    for (case, table, json, says) in [
+        (
+            "truncated",
+            truncated.clone(),
+            state_text.clone(),
+            "SHA-256 differs",
+        ),
+        ("edited", edited, state_text.clone(), "SHA-256 differs"),
+        (
+            "truncated, digest recomputed",
+            truncated.clone(),
+            with_digest(&truncated),
+            "rows",
+        ),
+        (
+            "forged seed",
+            forged.clone(),
+            with_digest(&forged),
+            "not a run of this shard",
+        ),
+    ] {
+        std::fs::write(&runs, &table).unwrap();
+        std::fs::write(&state, &json).unwrap();
+        let out = tmp.path().join("merged");
+        match batch::merge(&shards, &out, false, false) {
+            Err(batch::MergeError::Refused(why)) => assert!(why.contains(says), "{case}: {why}"),
+            other => panic!("{case}: merged: {other:?}"),
+        }
+        assert!(!out.exists(), "{case}: wrote a merge");
+        if case != "forged seed" {
+            assert!(
+                batch::check(&shards[1], &baseline, false).is_err(),
+                "{case}: checked"
+            );
+        }
+    }
+    std::fs::write(&runs, &runs_text).unwrap();
+    std::fs::write(&state, &state_text).unwrap();
+    batch::merge(&shards, &tmp.path().join("merged"), false, false).unwrap();
+}
+
+/// Audit item 5: `merge` refuses a shard whose `scene.toml` was edited (gain 9.9: it no longer
+/// hashes to its `batch.json`'s `scene_sha256`), and writes nothing.
+#[test]
+fn merge_refuses_a_shard_whose_scene_toml_was_edited() {
+    let scene = common::shipped("planar.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let shards: Vec<PathBuf> = (1..=3)
+        .map(|k| tmp.path().join(format!("shard{k}")))
+        .collect();
+    for (k, dir) in shards.iter().enumerate() {
+        batch::run_batch(&scene, &options(dir.clone(), (k as u64 + 1, 3), 2), None).unwrap();
+    }
+    let edited = tmp.path().join("edited");
+    copy_dir(&shards[1], &edited);
+    let text = std::fs::read_to_string(edited.join("scene.toml")).unwrap();
+    std::fs::write(
+        edited.join("scene.toml"),
+        text.replacen("[control]\n", "[control]\ngain = 9.9\n", 1),
+    )
+    .unwrap();
+    let out = tmp.path().join("merged-edited");
+    match batch::merge(
+        &[shards[0].clone(), edited.clone(), shards[2].clone()],
+        &out,
+        false,
+        false,
+    ) {
+        Err(batch::MergeError::Refused(why)) => {
+            assert!(
+                why.contains("scene.toml") && why.contains("edited"),
+                "{why}"
+            )
+        }
+        Err(other) => panic!("refused for another reason: {other:?}"),
+        Ok(_) => panic!("an edited scene.toml merged"),
+    }
+    assert!(!out.exists());
+    batch::merge(&shards, &tmp.path().join("merged"), false, false).unwrap();
 }
