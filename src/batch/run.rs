@@ -234,6 +234,7 @@ pub fn run_batch(
     if resuming {
         held = Some(lock::BatchLock::acquire(dir.path())?);
         done = resumed_rows(dir.path(), opts, &state)?;
+        crate::log::remove_stale_run_files(&dir.path().join("runs"));
     }
     let (jobs, total) = shard_jobs(opts, &done);
     state.total = total;

@@ -348,6 +348,42 @@ fn check_replaceable(target: &Path, force: bool, kind: Kind, whole: bool) -> io:
     }
 }
 
+/// Removes from every run folder of a batch's `runs` folder the temporary files a killed servo
+/// left there (`.summary.json.partial-PID` of a write cut short: a file servo writes in a run
+/// folder, its process gone), so that a resumed batch ends with nothing half-written. Nothing
+/// else is touched.
+pub fn remove_stale_run_files(runs: &Path) {
+    let Ok(entries) = std::fs::read_dir(runs) else {
+        return;
+    };
+    for run in entries.flatten() {
+        let Ok(laws) = std::fs::read_dir(run.path()) else {
+            continue;
+        };
+        for law in laws.flatten() {
+            let real = std::fs::symlink_metadata(law.path()).is_ok_and(|m| m.is_dir());
+            let Ok(files) = std::fs::read_dir(law.path()) else {
+                continue;
+            };
+            for f in files.flatten().filter(|_| real) {
+                let name = f.file_name().to_string_lossy().into_owned();
+                let Some((file, pid)) = name
+                    .strip_prefix('.')
+                    .and_then(|n| n.split_once(".partial-"))
+                else {
+                    continue;
+                };
+                let pid = pid.split('-').next().and_then(|p| p.parse::<u32>().ok());
+                let dead = pid.is_some_and(|p| !Path::new("/proc").join(p.to_string()).exists());
+                let regular = std::fs::symlink_metadata(f.path()).is_ok_and(|m| m.is_file());
+                if dead && regular && RUN_FILES.contains(&file) {
+                    let _ = std::fs::remove_file(f.path());
+                }
+            }
+        }
+    }
+}
+
 /// Removes the temporary folders `.NAME.partial-PID[-k]` and `.NAME.old-PID[-k]` that a killed
 /// servo left beside `parent/NAME` (their process is gone: no `/proc/PID`). Only real folders
 /// (never links) of that exact pattern, holding nothing but servo's own files (by name and

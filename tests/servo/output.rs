@@ -740,3 +740,34 @@ fn a_replayed_batch_run_refuses_links_and_a_held_lock() {
     assert_eq!(code, 0, "{err}");
     assert!(batch.join("runs/000003/pbvs/summary.json").exists());
 }
+
+/// Audit item 15: a resumed batch removes the temporary files a killed servo left in its run
+/// folders (`.summary.json.partial-PID` of a process gone), and only those: one of a live
+/// process stays.
+#[test]
+fn a_resumed_batch_removes_what_a_killed_servo_left_in_its_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scene();
+    let batch = |extra: &[&str]| {
+        let mut args = vec![
+            "batch", &s, "--runs", "2", "--out", "b", "--quiet", "--logs", "summary",
+        ];
+        args.extend_from_slice(extra);
+        servo(tmp.path(), &args)
+    };
+    assert_eq!(batch(&[]).0, 0);
+    let mut gone = Command::new("true").spawn().unwrap();
+    gone.wait().unwrap();
+    let law = tmp.path().join("b/runs/000001/proposed");
+    let stale = law.join(format!(".summary.json.partial-{}", gone.id()));
+    let live = law.join(format!(".summary.json.partial-{}", std::process::id()));
+    std::fs::write(&stale, "half").unwrap();
+    std::fs::write(&live, "being written").unwrap();
+    let state = tmp.path().join("b/batch.json");
+    let text = std::fs::read_to_string(&state).unwrap();
+    std::fs::write(&state, text.replace("\"complete\": true", "\"complete\": false")).unwrap();
+    let (code, err) = batch(&["--resume"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!stale.exists(), "the killed write's file is left");
+    assert_eq!(read(&live), "being written");
+}
