@@ -157,8 +157,14 @@ fn not_written_by_servo(dir: &Path, kind: Kind, whole: bool) -> Option<String> {
         };
         let name = entry.file_name();
         let name = name.to_string_lossy();
-        if std::fs::symlink_metadata(entry.path()).is_err() {
-            return Some(format!("{name} cannot be read"));
+        match std::fs::symlink_metadata(entry.path()) {
+            Err(_) => return Some(format!("{name} cannot be read")),
+            Ok(m) if m.file_type().is_symlink() => {
+                return Some(format!(
+                    "{name} is a symbolic link, which servo never writes"
+                ))
+            }
+            Ok(_) => {}
         }
         if !servos_entry(&entry.path(), &name, kind) {
             return Some(format!("it holds {name}, which servo does not write there"));

@@ -309,10 +309,11 @@ fn planted_links_are_never_written_through() {
     }
     std::fs::remove_file(out.join("runs.csv")).unwrap();
     symlink(&victim, out.join("runs.csv")).unwrap();
-    // A resume refuses a folder with entries servo did not write.
+    // A resume refuses a folder with entries servo did not write, naming a link as one
+    // (audit item 19).
     let (code, err) = run(args(&["--resume"]));
     assert_ne!(code, 0);
-    assert!(err.contains("servo"), "{err}");
+    assert!(err.contains("is a symbolic link"), "{err}");
     assert_eq!(read(&victim), "victim");
     // A run's summary.json replaced by a link, inside an otherwise genuine batch: not what
     // servo writes there, so --force refuses the folder, and never opens the link.
@@ -765,7 +766,11 @@ fn a_resumed_batch_removes_what_a_killed_servo_left_in_its_runs() {
     std::fs::write(&live, "being written").unwrap();
     let state = tmp.path().join("b/batch.json");
     let text = std::fs::read_to_string(&state).unwrap();
-    std::fs::write(&state, text.replace("\"complete\": true", "\"complete\": false")).unwrap();
+    std::fs::write(
+        &state,
+        text.replace("\"complete\": true", "\"complete\": false"),
+    )
+    .unwrap();
     let (code, err) = batch(&["--resume"]);
     assert_eq!(code, 0, "{err}");
     assert!(!stale.exists(), "the killed write's file is left");
