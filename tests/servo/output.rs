@@ -177,19 +177,22 @@ fn batch_force_replaces_the_whole_batch_and_refuses_other_folders() {
     assert_eq!(read(&tmp.path().join("merged/runs.csv")), seeds);
 }
 
+/// `servo batch` of 2 runs with `--logs summary` into `cwd/b`, with `extra` options.
+fn summary_batch(cwd: &Path, extra: &[&str]) -> (i32, String) {
+    let s = scene();
+    let mut args = vec![
+        "batch", &s, "--runs", "2", "--out", "b", "--quiet", "--logs", "summary",
+    ];
+    args.extend_from_slice(extra);
+    servo(cwd, &args)
+}
+
 /// Audit item 1: `batch --force` refuses, before any work, a batch folder where a user put a
 /// file or a folder inside `runs/NNNNNN/` or `runs/NNNNNN/LAW/`, and leaves every byte of it.
 #[test]
 fn batch_force_refuses_a_batch_holding_a_users_file_inside_its_runs() {
     let tmp = tempfile::tempdir().unwrap();
-    let s = scene();
-    let batch = |extra: &[&str]| {
-        let mut args = vec![
-            "batch", &s, "--runs", "2", "--out", "b", "--quiet", "--logs", "summary",
-        ];
-        args.extend_from_slice(extra);
-        servo(tmp.path(), &args)
-    };
+    let batch = |extra: &[&str]| summary_batch(tmp.path(), extra);
     assert_eq!(batch(&[]).0, 0);
     let runs = tmp.path().join("b/runs/000001");
     for (planted, is_dir) in [
@@ -748,14 +751,7 @@ fn a_replayed_batch_run_refuses_links_and_a_held_lock() {
 #[test]
 fn a_resumed_batch_removes_what_a_killed_servo_left_in_its_runs() {
     let tmp = tempfile::tempdir().unwrap();
-    let s = scene();
-    let batch = |extra: &[&str]| {
-        let mut args = vec![
-            "batch", &s, "--runs", "2", "--out", "b", "--quiet", "--logs", "summary",
-        ];
-        args.extend_from_slice(extra);
-        servo(tmp.path(), &args)
-    };
+    let batch = |extra: &[&str]| summary_batch(tmp.path(), extra);
     assert_eq!(batch(&[]).0, 0);
     let mut gone = Command::new("true").spawn().unwrap();
     gone.wait().unwrap();
