@@ -268,8 +268,12 @@ impl Brown {
         let target = distorted.point().coords;
         let mut x = start.point().coords;
         for _ in 0..MAX_ITERATIONS {
-            let (d, j) = self.with_jacobian(x.x, x.y);
-            let step = j.try_inverse()? * (target - d);
+            let (d, [a, b, c, e], det) = invert_local(self.with_jacobian(x.x, x.y));
+            if det.abs() <= 1e-12 {
+                return None;
+            }
+            let r = target - d;
+            let step = Vector2::new(a * r.x + b * r.y, c * r.x + e * r.y);
             x += step;
             if !x.iter().all(|c| c.is_finite()) {
                 return None;

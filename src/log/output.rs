@@ -202,11 +202,20 @@ const TABLE_STARTS: [(&str, &str); 4] = [
 /// `runs.csv`, a `batch.json` of other fields), or `None`: each JSON file and table present
 /// must be servo's by its content, and every run folder of a batch's `runs` too.
 fn contents_are_servos(dir: &Path, kind: Kind, runs: bool) -> Option<String> {
+    // The batch's laws, from its batch.json (read once, with the fields' check).
+    let mut laws: Option<Vec<String>> = None;
     for (file, fields) in JSON_FIELDS {
         let Ok(text) = std::fs::read_to_string(dir.join(file)) else {
             continue;
         };
         let json: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+        if file == "batch.json" {
+            laws = json.get("laws").and_then(|l| l.as_array()).map(|l| {
+                l.iter()
+                    .filter_map(|n| n.as_str().map(str::to_string))
+                    .collect()
+            });
+        }
         if !fields.iter().all(|k| json.get(k).is_some()) {
             return Some(format!(
                 "its {file} is not servo's: it lacks the fields {}",
@@ -228,14 +237,6 @@ fn contents_are_servos(dir: &Path, kind: Kind, runs: bool) -> Option<String> {
     }
     if kind == Kind::Batch && runs {
         // (A batch stopped before its batch.json, journal only, names no laws.)
-        let json: Option<serde_json::Value> = std::fs::read_to_string(dir.join("batch.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
-        let laws: Option<Vec<&str>> = json.as_ref().and_then(|j| {
-            j.get("laws")?
-                .as_array()
-                .map(|l| l.iter().filter_map(|n| n.as_str()).collect())
-        });
         return runs_contents_are_servos(&dir.join("runs"), laws.as_deref());
     }
     None
@@ -245,7 +246,7 @@ fn contents_are_servos(dir: &Path, kind: Kind, runs: bool) -> Option<String> {
 /// run-number folder only folders of the batch's laws (`laws_of_batch`; any law's name when
 /// unknown) and their temporary folders (`.LAW.partial-PID`, `.LAW.old-PID`, left by a killed
 /// run), each holding only what servo writes in a run folder, its summary servo's.
-fn runs_contents_are_servos(runs: &Path, laws_of_batch: Option<&[&str]>) -> Option<String> {
+fn runs_contents_are_servos(runs: &Path, laws_of_batch: Option<&[String]>) -> Option<String> {
     let Ok(entries) = std::fs::read_dir(runs) else {
         return None; // no runs folder (a batch without per-run logs)
     };
@@ -267,7 +268,7 @@ fn runs_contents_are_servos(runs: &Path, laws_of_batch: Option<&[&str]>) -> Opti
                 .filter(|(_, pid)| pid.split('-').all(|p| p.parse::<u32>().is_ok()))
                 .map_or(name.as_str(), |(law, _)| law);
             let known = match laws_of_batch {
-                Some(laws) => laws.contains(&law_name),
+                Some(laws) => laws.iter().any(|l| l == law_name),
                 None => crate::scene::name_rule(law_name).is_none(),
             };
             if !real || !known {

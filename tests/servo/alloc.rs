@@ -87,6 +87,7 @@ fn the_servo_step_allocates_nothing_after_the_first() {
     let mut report = Vec::new();
     let scenes = [
         "four-planes.toml",
+        "four-planes-lens.toml", // every measurement corrected for the lens
         "paper-fig3.toml",
         "paper-fig4.toml",
         "planar.toml",

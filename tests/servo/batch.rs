@@ -851,17 +851,11 @@ fn a_broken_vary_table_gives_its_located_error() {
         ),
     ] {
         let text = format!("{base}\n[batch.vary]\n{table}\n");
-        let err = servo::scene::Scene::parse(Path::new("bad.toml"), &text)
-            .err()
-            .unwrap_or_else(|| panic!("{table}: accepted"))
-            .to_string();
+        let err = common::refusal(&text);
         assert!(err.contains(want), "{table}: {err}");
     }
     let text = format!("{base}\n[calibration]\nfx = 700.0\n[batch.vary]\nfx_error = [0.0, 0.1]\n");
-    let err = servo::scene::Scene::parse(Path::new("bad.toml"), &text)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = common::refusal(&text);
     assert!(
         err.contains("[calibration] sets fx: vary fx_error with fx unset"),
         "{err}"

@@ -5,17 +5,8 @@ use crate::common;
 use nalgebra::{UnitQuaternion, Vector3};
 use servo::control::{ControlError, Controller, Diagnostics, Observation};
 use servo::geometry::{Pose, Twist};
-use servo::scene::Scene;
 use servo::vision::Pipeline;
 use servo::world::{Frame, Sensor, SyntheticTracker};
-use std::path::Path;
-
-fn error(text: &str) -> String {
-    match Scene::parse(Path::new("bad.toml"), text) {
-        Ok(_) => panic!("scene accepted:\n{text}"),
-        Err(e) => e.to_string().lines().next().unwrap().to_string(),
-    }
-}
 
 fn with(table: &str) -> String {
     common::scene_text("position = [0.1, 0.0, -0.3]", "") + "\n[calibration]\n" + table + "\n"
@@ -61,7 +52,7 @@ fn a_broken_calibration_gives_its_located_error() {
         ),
         ("fxx = 1.0", "unknown field `fxx`"),
     ] {
-        let got = error(&with(table));
+        let got = common::refusal(&with(table));
         assert!(got.contains(want), "{table}: {got}");
     }
 }

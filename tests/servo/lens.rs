@@ -8,7 +8,6 @@ use servo::control::{ControlError, Controller, Diagnostics, Observation};
 use servo::geometry::{Brown, Distortion, Fisheye, Intrinsics, Normalized, Pixel, Pose, Twist};
 use servo::model::TrueCamera;
 use servo::scene::Scene;
-use std::path::Path;
 
 fn intrinsics(fx: f64, fy: f64, cx: f64, cy: f64) -> Intrinsics {
     Intrinsics {
@@ -134,13 +133,6 @@ fn the_inversion_round_trips_within_a_nanopixel_over_the_image() {
     }
 }
 
-fn error(text: &str) -> String {
-    match Scene::parse(Path::new("bad.toml"), text) {
-        Ok(_) => panic!("scene accepted:\n{text}"),
-        Err(e) => e.to_string().lines().next().unwrap().to_string(),
-    }
-}
-
 #[test]
 fn a_broken_lens_gives_its_located_error() {
     let camera = |lens: &str| {
@@ -186,7 +178,7 @@ fn a_broken_lens_gives_its_located_error() {
         ),
         (camera("k1 = 0.1"), "missing field `model`"),
     ] {
-        let got = error(&text);
+        let got = common::refusal(&text);
         assert!(got.contains(want), "{got}\n  wanted {want}");
     }
 }

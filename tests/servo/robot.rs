@@ -138,16 +138,17 @@ fn a_broken_robot_table_gives_its_located_error() {
             "linear_speed_limit = 0.0",
             "robot.linear_speed_limit: must be positive, got 0",
         ),
+        (
+            "camera_every = 0",
+            "robot.camera_every: a whole number of control periods from 1 to 1000, got 0",
+        ),
         ("latency = 2", "unknown field `latency`"),
     ] {
         let text = common::scene_text(
             "position = [0.1, 0.0, -0.3]",
             &format!("[robot]\n{table}\n"),
         );
-        let err = servo::scene::Scene::parse(std::path::Path::new("bad.toml"), &text)
-            .err()
-            .unwrap_or_else(|| panic!("{table}: accepted"))
-            .to_string();
+        let err = common::refusal(&text);
         assert!(err.contains(want), "{table}: {err}");
     }
 }

@@ -93,10 +93,7 @@ fn a_broken_outlier_field_gives_its_located_error() {
         ),
     ] {
         let text = format!("{base}\n[noise]\n{table}\n");
-        let err = servo::scene::Scene::parse(std::path::Path::new("bad.toml"), &text)
-            .err()
-            .unwrap_or_else(|| panic!("{table}: accepted"))
-            .to_string();
+        let err = common::refusal(&text);
         assert!(err.contains(want), "{table}: {err}");
     }
 }

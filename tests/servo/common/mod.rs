@@ -33,6 +33,15 @@ features = {{ grid = [4, 4] }}
     )
 }
 
+/// The first line of the error a scene file `text` is refused with (its file, line, field and
+/// what is wrong); panics when it is accepted.
+pub fn refusal(text: &str) -> String {
+    match Scene::parse(Path::new("bad.toml"), text) {
+        Ok(_) => panic!("scene accepted:\n{text}"),
+        Err(e) => e.to_string().lines().next().unwrap_or_default().to_string(),
+    }
+}
+
 pub fn parse(text: &str) -> Scene {
     Scene::parse(Path::new("test.toml"), text).unwrap_or_else(|e| panic!("{e}"))
 }
