@@ -117,6 +117,46 @@ pub struct Plane {
     pub two_sided: bool,
     /// Indices of this plane's features in the scene's feature list.
     pub features: std::ops::Range<usize>,
+    /// How its surface looks in the camera's images (`texture`).
+    pub texture: Texture,
+}
+
+/// A procedural texture's pattern (`[[plane]] texture = { pattern = ... }`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pattern {
+    /// Smooth value noise at two scales.
+    Noise,
+    /// Black and white squares.
+    Checker,
+    /// Dark and bright discs on grey.
+    Blobs,
+}
+
+/// How a plane's surface looks (its conventions: [`crate::world::MipMap`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Texture {
+    /// A seeded procedural pattern of period `scale_m` metres and `contrast` in `(0, 1]`.
+    Pattern {
+        /// The pattern.
+        pattern: Pattern,
+        /// Its period, metres.
+        scale_m: f64,
+        /// Its contrast: the swing about mid grey, as a share of the full swing.
+        contrast: f64,
+        /// The seed of its random draws.
+        seed: u64,
+    },
+    /// A grey image of `width x height` pixels (row-major), repeated every `size_m` metres.
+    Image {
+        /// Grey levels, row by row.
+        luma: std::sync::Arc<[u8]>,
+        /// Width, pixels.
+        width: u32,
+        /// Height, pixels.
+        height: u32,
+        /// The width and height it covers on the plane, metres.
+        size_m: [f64; 2],
+    },
 }
 
 impl Plane {
@@ -199,6 +239,70 @@ pub struct Noise {
     /// Probability, a step, that a track swaps with the track of its nearest neighbour in the
     /// image: each then reports the other's point, until one of them leaves view.
     pub swap_rate: f64,
+}
+
+/// The photometric effects of the camera's images (`[sensor]`, the image sensor's): each off at
+/// zero (their chain: [`crate::world::Camera`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Photometric {
+    /// Read noise, standard deviation in grey levels.
+    pub read_noise: f64,
+    /// Electrons a pixel collects at grey level 255 (shot noise; 0: none).
+    pub full_well: f64,
+    /// Relative amplitude of the gain's sinusoidal change over time.
+    pub gain_amplitude: f64,
+    /// Period of the gain's change, seconds.
+    pub gain_period_s: f64,
+    /// Standard deviation of the defocus blur, pixels.
+    pub defocus_sigma_px: f64,
+    /// Exposure time, seconds (motion blur over the last `exposure_s` of the motion).
+    pub exposure_s: f64,
+    /// Renders averaged over the exposure.
+    pub blur_samples: usize,
+}
+
+/// Where an image tracker's features come from (`[sensor] features`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FeatureSource {
+    /// The scene's feature points.
+    Scene,
+    /// Shi-Tomasi corners of the goal image (`features_per_plane`, `min_spacing_px`).
+    Detected {
+        /// Most features a plane.
+        per_plane: usize,
+        /// Least distance between two features, pixels.
+        min_spacing_px: u32,
+    },
+}
+
+/// The image tracker's parameters (`[sensor] kind = "klt"`), validated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KltParams {
+    /// Where the features come from.
+    pub features: FeatureSource,
+    /// Side of the tracking window, pixels (odd).
+    pub window_px: usize,
+    /// Pyramid levels.
+    pub levels: usize,
+    /// Most Lucas-Kanade iterations a level.
+    pub iterations: usize,
+    /// Largest forward-backward round-trip error of a kept track, pixels.
+    pub fb_threshold_px: f64,
+    /// Least mean minimum eigenvalue of a window's gradient matrix, (grey levels / pixel)^2.
+    pub min_eigen: f64,
+    /// Whether a lost feature back in view starts a new track.
+    pub redetect: bool,
+    /// The image's photometric effects.
+    pub photometric: Photometric,
+}
+
+/// What measures the features (`[sensor] kind`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SensorKind {
+    /// Exact projections with the synthetic errors of `[noise]` (the default).
+    Points,
+    /// Lucas-Kanade tracking on rendered images of the textured planes.
+    Klt(KltParams),
 }
 
 /// The arm between a law and its camera (`[robot]`), validated: how the commanded twist is

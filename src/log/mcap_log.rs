@@ -25,10 +25,12 @@ use super::mcap_scene::{
 };
 use super::run_writer::{RunEnd, RunWriter};
 use super::{protobuf, Compression, LogOptions};
+use crate::geometry::Pixel;
 use crate::geometry::Pose;
 use crate::scene::Scene;
 use crate::sim::StepRecord;
 use crate::world::Renderer;
+use crate::world::{Frame, SensorImage};
 use foxglove::schemas::{
     log, points_annotation, CameraCalibration, Color, CompressedImage, FrameTransforms,
     ImageAnnotations, Log, Point2, Point3, PointsAnnotation, SceneUpdate,
@@ -169,6 +171,9 @@ pub struct McapLog {
     /// The last picture rendered and the pose it was rendered from: sent again while no
     /// polygon corner moves by [`SAME_VIEW_PX`] from it.
     last_picture: Option<(Pose, CompressedImage)>,
+    /// A sensor image with its tracks drawn, and each feature's last measured pixel.
+    marked: Vec<u8>,
+    last_measured: Vec<Option<Pixel>>,
     /// The last step logged and its camera pose (the last picture is of it).
     last_step: u32,
     last_pose: Pose,
@@ -286,6 +291,8 @@ impl McapLog {
             next_image: 0,
             last_image: None,
             last_picture: None,
+            marked: Vec::new(),
+            last_measured: vec![None; scene.features().len()],
             last_step: 0,
             last_pose: scene.world_from_start,
             records: 0,
@@ -388,7 +395,10 @@ impl McapLog {
             self.log_path(ns)?;
         }
         if self.renderer.is_some() && rec.step >= self.next_image {
-            self.log_image(rec.step, rec.world_from_camera, rec.t)?;
+            match rec.image {
+                Some(image) => self.log_sensor_image(rec.step, &image, rec.frame, rec.t)?,
+                None => self.log_image(rec.step, rec.world_from_camera, rec.t)?,
+            }
             self.next_image = (rec.step / self.image_every + 1) * self.image_every;
         }
         (self.last_step, self.last_pose) = (rec.step, *rec.world_from_camera);
@@ -411,20 +421,14 @@ impl McapLog {
             }
         }
         let picture = renderer.render(pose);
-        let mut png = Vec::with_capacity(1 << 16);
-        let failed = |e: png::EncodingError| {
-            io::Error::other(format!("cannot encode the view at step {step}: {e}"))
-        };
         // An indexed PNG: a byte a pixel to filter and compress, not three.
-        let mut encoder = png::Encoder::new(&mut png, picture.width, picture.height);
-        encoder.set_color(png::ColorType::Indexed);
-        encoder.set_depth(png::BitDepth::Eight);
-        encoder.set_palette(picture.palette);
-        encoder.set_compression(png::Compression::Fast);
-        encoder.set_filter(png::FilterType::Sub);
-        let mut writer = encoder.write_header().map_err(failed)?;
-        writer.write_image_data(picture.indices).map_err(failed)?;
-        writer.finish().map_err(failed)?;
+        let png = encode_png(
+            picture.width,
+            picture.height,
+            Some(picture.palette),
+            picture.indices,
+        )
+        .map_err(|e| io::Error::other(format!("cannot encode the view at step {step}: {e}")))?;
         let message = CompressedImage {
             timestamp: ts,
             frame_id: "camera".into(),
@@ -433,6 +437,65 @@ impl McapLog {
         };
         let (_, message) = self.last_picture.insert((*pose, message));
         self.image.log(&mut self.buf, message, ns)
+    }
+
+    /// `/camera/image` of a sensor that measures on images: the frame it measured on, as a
+    /// grey PNG, each track drawn on it (a white cross ringed in black where it is tracked, a
+    /// black cross where it was lost on this frame, at its feature's last measured pixel).
+    fn log_sensor_image(
+        &mut self,
+        step: u32,
+        image: &SensorImage,
+        frame: &Frame,
+        t: f64,
+    ) -> io::Result<()> {
+        self.last_image = Some(step);
+        let (ts, ns) = (Some(stamp(t)), stamp(t).total_nanos());
+        self.marked.clear();
+        self.marked.extend_from_slice(image.luma);
+        let (w, h) = (image.width as i64, image.height as i64);
+        let mut plot = |x: i64, y: i64, v: u8| {
+            if (0..w).contains(&x) && (0..h).contains(&y) {
+                self.marked[(y * w + x) as usize] = v;
+            }
+        };
+        for (f, px) in frame.measured.px.iter().enumerate() {
+            if let Some(px) = px {
+                self.last_measured[f] = Some(*px);
+            }
+            let (value, at) = match (px, image.lost.get(f).copied().unwrap_or(false)) {
+                (Some(px), _) => (255, *px),
+                (None, true) => match self.last_measured[f] {
+                    Some(px) => (0, px),
+                    None => continue,
+                },
+                (None, false) => continue,
+            };
+            // The pixel whose square holds the point (centres at + 0.5).
+            let (x, y) = (at.x.floor() as i64, at.y.floor() as i64);
+            for d in -4i64..=4 {
+                if value == 255 {
+                    for s in [-1, 1] {
+                        plot(x + d, y + s, 0);
+                        plot(x + s, y + d, 0);
+                    }
+                }
+            }
+            for d in -4i64..=4 {
+                plot(x + d, y, value);
+                plot(x, y + d, value);
+            }
+        }
+        let png = encode_png(image.width, image.height, None, &self.marked).map_err(|e| {
+            io::Error::other(format!("cannot encode the image at step {step}: {e}"))
+        })?;
+        let message = CompressedImage {
+            timestamp: ts,
+            frame_id: "camera".into(),
+            data: png.into(),
+            format: "png".into(),
+        };
+        self.image.log(&mut self.buf, &message, ns)
     }
 
     /// `/weights`: a row for each plane weighed at this step, in their order.
@@ -681,4 +744,30 @@ impl RunWriter for McapLog {
         self.event(end.level, end.message)?;
         self.close()
     }
+}
+
+/// An 8-bit PNG of `width x height` bytes `data`: palette indices into `palette` (RGB triples),
+/// or grey levels without one; fast compression, `Sub` filter.
+fn encode_png(
+    width: u32,
+    height: u32,
+    palette: Option<&[u8]>,
+    data: &[u8],
+) -> Result<Vec<u8>, png::EncodingError> {
+    let mut png = Vec::with_capacity(1 << 16);
+    let mut encoder = png::Encoder::new(&mut png, width, height);
+    match palette {
+        Some(palette) => {
+            encoder.set_color(png::ColorType::Indexed);
+            encoder.set_palette(palette);
+        }
+        None => encoder.set_color(png::ColorType::Grayscale),
+    }
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_compression(png::Compression::Fast);
+    encoder.set_filter(png::FilterType::Sub);
+    let mut writer = encoder.write_header()?;
+    writer.write_image_data(data)?;
+    writer.finish()?;
+    Ok(png)
 }

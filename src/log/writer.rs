@@ -12,7 +12,7 @@ use crate::geometry::{Pose, Twist};
 use crate::scene::Scene;
 use crate::sim::{Errors, Recorder, StepRecord};
 use crate::vision::WeightRow;
-use crate::world::Frame;
+use crate::world::{Frame, SensorImage};
 use foxglove::schemas::log::Level;
 use std::io;
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender};
@@ -97,6 +97,8 @@ struct Snapshot {
     weights: Vec<WeightRow>,
     source: TwistSource,
     events: Vec<String>,
+    /// The sensor's image of the step, when it measures on images.
+    image: Option<OwnedImage>,
 }
 
 impl Snapshot {
@@ -119,6 +121,7 @@ impl Snapshot {
             weights: Vec::with_capacity(scene.planes.len()),
             source: TwistSource::None,
             events: Vec::new(),
+            image: None,
         }
     }
 
@@ -139,6 +142,10 @@ impl Snapshot {
         copy_into(&mut self.weights, rec.weights);
         self.source = rec.source;
         copy_into(&mut self.events, rec.events);
+        match (&mut self.image, rec.image) {
+            (Some(own), Some(image)) => own.fill(&image),
+            (own, image) => *own = image.map(|i| OwnedImage::of(&i)),
+        }
     }
 
     fn record(&self) -> StepRecord<'_> {
@@ -154,6 +161,42 @@ impl Snapshot {
             weights: &self.weights,
             source: self.source,
             events: &self.events,
+            image: self.image.as_ref().map(OwnedImage::view),
+        }
+    }
+}
+
+/// A copy of a [`SensorImage`] for the writer thread.
+#[derive(Debug, Clone)]
+struct OwnedImage {
+    luma: Vec<u8>,
+    width: u32,
+    height: u32,
+    lost: Vec<bool>,
+}
+
+impl OwnedImage {
+    fn of(image: &SensorImage) -> Self {
+        Self {
+            luma: image.luma.to_vec(),
+            width: image.width,
+            height: image.height,
+            lost: image.lost.to_vec(),
+        }
+    }
+
+    fn fill(&mut self, image: &SensorImage) {
+        copy_into(&mut self.luma, image.luma);
+        copy_into(&mut self.lost, image.lost);
+        (self.width, self.height) = (image.width, image.height);
+    }
+
+    fn view(&self) -> SensorImage<'_> {
+        SensorImage {
+            luma: &self.luma,
+            width: self.width,
+            height: self.height,
+            lost: &self.lost,
         }
     }
 }

@@ -8,7 +8,9 @@ use super::spec::{self, SceneSpec};
 use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{Brown, Distortion, Fisheye, Intrinsics, Pixel, Pose};
-use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, RobotParams, TrueCamera};
+use crate::model::{
+    BelievedCamera, FeatureSource, Noise, Plane, PlaneLabel, RobotParams, SensorKind, TrueCamera,
+};
 use crate::vision::{EstimatorKind, VisionParams};
 
 /// A field and what is wrong with it.
@@ -56,7 +58,11 @@ pub(super) fn non_negative(path: FieldPath, value: f64) -> Result<f64, Invalid> 
     }
 }
 
-pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Invalid> {
+pub(super) fn build(
+    spec: SceneSpec,
+    default_name: String,
+    dir: &std::path::Path,
+) -> Result<Scene, Invalid> {
     let named = spec.name.is_some();
     let name = spec.name.unwrap_or(default_name);
     if let Some(why) = name_rule(&name) {
@@ -119,6 +125,17 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             "a scene needs at least one [[plane]]".into(),
         ));
     }
+    let sensor = super::imaging::sensor(spec.sensor.as_ref())?;
+    let detected = match sensor {
+        SensorKind::Klt(k) => match k.features {
+            FeatureSource::Detected {
+                per_plane,
+                min_spacing_px,
+            } => Some((k, per_plane, min_spacing_px)),
+            FeatureSource::Scene => None,
+        },
+        SensorKind::Points => None,
+    };
     let mut planes = Vec::with_capacity(spec.planes.len());
     let mut features = Vec::new();
     for (i, p) in spec.planes.iter().enumerate() {
@@ -133,10 +150,31 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             ));
         }
         let polygon = polygon(p, &at, &goal)?;
+        let texture = super::imaging::texture(p.texture.as_ref(), &at, i, &polygon, dir)?;
         let first = features.len();
-        plane_features(p, &polygon, i, &at, &mut features)?;
+        match (&p.features, detected) {
+            (Some(_), Some(_)) => {
+                return Err((
+                    at.key("features"),
+                    "the features are detected in the goal image ([sensor] features = \
+                     \"detected\"): remove this plane's features, or track them with \
+                     features = \"scene\""
+                        .into(),
+                ))
+            }
+            (None, None) => {
+                return Err((
+                    at.key("features"),
+                    "missing field `features`: a plane lists its feature points (grid, random \
+                     or points), unless [sensor] features = \"detected\""
+                        .into(),
+                ))
+            }
+            (Some(f), None) => plane_features(f, &p.name, &polygon, i, &at, &mut features)?,
+            (None, Some(_)) => {}
+        }
         let count = features.len() - first;
-        if count < MIN_PLANE_FEATURES {
+        if detected.is_none() && count < MIN_PLANE_FEATURES {
             return Err((
                 at.key("features"),
                 format!("plane {:?} has {count} feature(s); a homography needs at least {MIN_PLANE_FEATURES}", p.name),
@@ -147,7 +185,37 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
             polygon,
             two_sided: p.two_sided,
             features: first..features.len(),
+            texture,
         });
+    }
+    if let Some((k, per_plane, spacing)) = detected {
+        let camera = TrueCamera::with_lens(camera, true_lens);
+        let found = crate::world::detect_features(
+            camera,
+            &planes,
+            &goal,
+            &k,
+            per_plane,
+            spacing,
+            MIN_PLANE_FEATURES,
+        )
+        .map_err(|e| {
+            (
+                root("plane").index(e.plane).key("texture"),
+                format!(
+                    "plane {:?} shows {} corner(s) of its texture in the goal image, whose \
+                     tracking windows ({} px) lie on it; a homography needs at least \
+                     {MIN_PLANE_FEATURES}: give it more texture or contrast, or lower \
+                     [sensor] min_spacing_px or window_px",
+                    planes[e.plane].name, e.found, k.window_px
+                ),
+            )
+        })?;
+        for (plane, on) in planes.iter_mut().zip(found) {
+            let first = features.len();
+            features.extend(on);
+            plane.features = first..features.len();
+        }
     }
     let n = &spec.noise;
     let tau = non_negative(
@@ -170,6 +238,28 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         stuck_rate: probability(root("noise").key("stuck_rate"), n.stuck_rate)?,
         swap_rate: probability(root("noise").key("swap_rate"), n.swap_rate)?,
     };
+    if let SensorKind::Klt(_) = sensor {
+        // The image tracker's errors come from its images, not from these.
+        let synthetic = [
+            ("pixel_sigma", noise.pixel_sigma > 0.0),
+            ("drift_sigma", noise.drift_sigma > 0.0),
+            ("drift_time_constant_s", tau > 0.0),
+            ("goal_noise", noise.goal_noise),
+            ("outlier_rate", noise.outlier_rate > 0.0),
+            ("stuck_rate", noise.stuck_rate > 0.0),
+            ("swap_rate", noise.swap_rate > 0.0),
+        ];
+        if let Some((key, _)) = synthetic.iter().find(|(_, set)| *set) {
+            return Err((
+                root("noise").key(key),
+                format!(
+                    "[noise] {key} is the synthetic tracker's; the klt sensor's errors come from \
+                     its images (their noise: [sensor] read_noise, full_well): remove it, or \
+                     use [sensor] kind = \"points\""
+                ),
+            ));
+        }
+    }
     let k = &spec.control;
     let ctl = root("control");
     let law = k
@@ -366,6 +456,8 @@ pub(super) fn build(spec: SceneSpec, default_name: String) -> Result<Scene, Inva
         stop,
         vision,
         batch,
+        sensor,
+        dir: dir.to_path_buf(),
         source: String::new(),
     };
     check_views(&scene)?;

@@ -115,7 +115,8 @@ pub(super) fn polygon(p: &PlaneSpec, at: &FieldPath, goal: &Pose) -> Result<Poly
 }
 
 pub(super) fn plane_features(
-    p: &PlaneSpec,
+    spec: &FeatureSpec,
+    name: &str,
     polygon: &Polygon,
     plane: usize,
     at: &FieldPath,
@@ -124,7 +125,7 @@ pub(super) fn plane_features(
     let at = at.key("features");
     // Sizes are checked before anything is allocated: a grid of 100000 x 100000 is a typo,
     // not 1e10 features.
-    let (asked, key) = match &p.features {
+    let (asked, key) = match spec {
         FeatureSpec::Grid([nx, ny]) => (*nx as u64 * *ny as u64, "grid"),
         FeatureSpec::Random(count) => (*count as u64, "random"),
         FeatureSpec::Points(points) => (points.len() as u64, "points"),
@@ -166,7 +167,7 @@ pub(super) fn plane_features(
             plane,
         })
     };
-    match &p.features {
+    match spec {
         FeatureSpec::Grid([nx, ny]) => {
             if *nx == 0 || *ny == 0 {
                 return Err((
@@ -216,14 +217,14 @@ pub(super) fn plane_features(
                 if off > 1e-6 * extent {
                     return Err((
                         at,
-                        format!("the point lies {off:.3e} m off the plane of {:?}", p.name),
+                        format!("the point lies {off:.3e} m off the plane of {:?}", name),
                     ));
                 }
                 let q = polygon.to_flat(&v);
                 if !polygon.contains_flat(&q, -1e-9 * extent) {
                     return Err((
                         at,
-                        format!("the point is outside the polygon of {:?}", p.name),
+                        format!("the point is outside the polygon of {:?}", name),
                     ));
                 }
                 push(q);

@@ -5,6 +5,7 @@
 
 mod build;
 mod error;
+mod imaging;
 mod layout;
 mod spec;
 pub mod vary;
@@ -16,9 +17,9 @@ pub use vary::Varied;
 
 use crate::control::ControlParams;
 use crate::geometry::Pose;
-use crate::model::{BelievedCamera, PlaneLabel, RobotParams, Taught, TrueCamera};
+use crate::model::{BelievedCamera, PlaneLabel, RobotParams, SensorKind, Taught, TrueCamera};
 use crate::vision::VisionParams;
-use crate::world::{Sensor, SyntheticTracker, World};
+use crate::world::{KltTracker, Sensor, SyntheticTracker, World};
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
 
@@ -105,6 +106,10 @@ pub struct Scene {
     pub(crate) vision: VisionParams,
     /// `[batch]`: how `servo batch` draws its random starts.
     pub(crate) batch: BatchSpec,
+    /// What measures the features (`[sensor]`).
+    pub(crate) sensor: SensorKind,
+    /// The folder the scene file is in (its texture files are found from there).
+    pub(crate) dir: PathBuf,
     /// The TOML text the scene was read from (copied into each run folder as `scene.toml`).
     pub(crate) source: String,
 }
@@ -251,7 +256,7 @@ impl Scene {
             })?;
         merge(doc.as_table_mut(), overlay.as_table());
         let text = doc.to_string();
-        let mut scene = Scene::parse_named(&path, &text, self.name.clone())?;
+        let mut scene = Scene::parse_named(&path, &text, self.name.clone(), &self.dir)?;
         let set = |table: &str, key: &str| {
             overlay
                 .get(table)
@@ -272,10 +277,26 @@ impl Scene {
         World::new(self.camera, &self.planes, &self.features)
     }
 
-    /// The sensor this scene's runs measure with: the synthetic tracker of `[noise]`, seeded
-    /// by `[noise] seed` (a new sensor is one implementation of [`Sensor`] and its arm here).
+    /// What measures this scene's features (`[sensor]`).
+    pub fn sensor_kind(&self) -> &SensorKind {
+        &self.sensor
+    }
+
+    /// The sensor this scene's runs measure with, seeded by `[noise] seed`: the synthetic
+    /// tracker of `[noise]`, or the image tracker of `[sensor] kind = "klt"` (a new sensor is
+    /// one implementation of [`Sensor`] and its arm here).
     pub fn sensor(&self) -> Box<dyn Sensor> {
-        Box::new(SyntheticTracker::new(self.noise, self.features.len()))
+        match self.sensor {
+            SensorKind::Points => Box::new(SyntheticTracker::new(self.noise, self.features.len())),
+            SensorKind::Klt(params) => Box::new(KltTracker::new(
+                self.camera,
+                &self.planes,
+                self.features.len(),
+                params,
+                self.setup().image_period_s,
+                self.noise.seed,
+            )),
+        }
     }
 
     /// What this scene's laws are built from ([`crate::control::make_controller`]).
@@ -336,11 +357,18 @@ impl Scene {
         let default_name = path
             .file_stem()
             .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
-        Self::parse_named(path, text, default_name)
+        let dir = path.parent().unwrap_or(Path::new(""));
+        Self::parse_named(path, text, default_name, dir)
     }
 
-    /// [`Scene::parse`] with `default_name` for a text without `name`.
-    fn parse_named(path: &Path, text: &str, default_name: String) -> Result<Self, SceneError> {
+    /// [`Scene::parse`] with `default_name` for a text without `name`, its files found in
+    /// `dir`.
+    fn parse_named(
+        path: &Path,
+        text: &str,
+        default_name: String,
+        dir: &Path,
+    ) -> Result<Self, SceneError> {
         let doc = toml_edit::ImDocument::parse(text).map_err(|e| {
             SceneError::at(
                 path,
@@ -370,8 +398,8 @@ impl Scene {
                 message,
             )
         };
-        let mut scene =
-            build::build(spec, default_name).map_err(|(field, message)| fail(field, message))?;
+        let mut scene = build::build(spec, default_name, dir)
+            .map_err(|(field, message)| fail(field, message))?;
         scene.source = text.to_string();
         Ok(scene)
     }

@@ -42,6 +42,8 @@ pub struct SceneSpec {
     pub calibration: Option<CalibrationSpec>,
     /// `[robot]`: how the commanded twist is executed (absent: at once, exactly).
     pub robot: Option<RobotSpec>,
+    /// `[sensor]`: what measures the features (absent: exact projections + `[noise]`).
+    pub sensor: Option<SensorSpec>,
 }
 
 /// `[robot]`: the arm between the law and the camera.
@@ -244,10 +246,80 @@ pub struct PoseSpec {
 pub struct PlaneSpec {
     pub name: String,
     pub vertices: Vec<[f64; 3]>,
-    pub features: FeatureSpec,
+    /// Required unless `[sensor] features = "detected"`.
+    pub features: Option<FeatureSpec>,
+    /// How the surface looks in images (default: a noise pattern of the plane's size / 20).
+    pub texture: Option<TextureSpec>,
     /// Both sides visible (a plane normally shows only the side that faces the goal camera).
     #[serde(default)]
     pub two_sided: bool,
+}
+
+/// `[[plane]] texture`: an image file, or a procedural pattern.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TextureSpec {
+    /// A PNG file (relative to the scene file), with `size_m`.
+    pub image: Option<String>,
+    /// The width and height the image covers on the plane, metres.
+    pub size_m: Option<[f64; 2]>,
+    /// `"noise"`, `"checker"` or `"blobs"`.
+    pub pattern: Option<String>,
+    /// The pattern's period, metres.
+    pub scale_m: Option<f64>,
+    /// Its contrast, in (0, 1] (default 0.8).
+    pub contrast: Option<f64>,
+    /// Its seed (default: the plane's index).
+    pub seed: Option<u64>,
+}
+
+/// `[sensor]`: what measures the features.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorSpec {
+    /// `"points"` (exact projections + `[noise]`) or `"klt"` (tracking on images).
+    pub kind: String,
+    /// `"scene"` (the planes' feature points) or `"detected"` (corners of the goal image).
+    pub features: String,
+    pub features_per_plane: u32,
+    pub min_spacing_px: u32,
+    pub window_px: u32,
+    pub levels: u32,
+    pub iterations: u32,
+    pub fb_threshold_px: f64,
+    pub min_eigen: f64,
+    pub redetect: bool,
+    pub read_noise: f64,
+    pub full_well: f64,
+    pub gain_amplitude: f64,
+    pub gain_period_s: f64,
+    pub defocus_sigma_px: f64,
+    pub exposure_s: f64,
+    pub blur_samples: u32,
+}
+
+impl Default for SensorSpec {
+    fn default() -> Self {
+        Self {
+            kind: "points".into(),
+            features: "scene".into(),
+            features_per_plane: 25,
+            min_spacing_px: 10,
+            window_px: 21,
+            levels: 3,
+            iterations: 30,
+            fb_threshold_px: 0.5,
+            min_eigen: 1e-3,
+            redetect: false,
+            read_noise: 0.0,
+            full_well: 0.0,
+            gain_amplitude: 0.0,
+            gain_period_s: 10.0,
+            defocus_sigma_px: 0.0,
+            exposure_s: 0.0,
+            blur_samples: 5,
+        }
+    }
 }
 
 /// How the feature points of a plane are laid out.

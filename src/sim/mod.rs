@@ -15,7 +15,7 @@ use crate::geometry::Pixel;
 use crate::geometry::{exp_se3, rotation_angle, Pose, Twist};
 use crate::scene::Scene;
 use crate::vision::{Undistorter, WeightRow};
-use crate::world::Frame;
+use crate::world::{Frame, SensorImage};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -96,6 +96,8 @@ pub struct StepRecord<'a> {
     pub source: TwistSource,
     /// Events of the step (switches), in words.
     pub events: &'a [String],
+    /// The image the sensor measured this step on, for a sensor that measures on images.
+    pub image: Option<SensorImage<'a>>,
 }
 
 /// Errors to the goal at one step.
@@ -357,6 +359,7 @@ fn run_loop(
             weights: &diag.weights,
             source: diag.source,
             events: &diag.events,
+            image: sensor.image(),
         };
         metrics.record(&rec, stop.is_none());
         recorder.record(&rec)?;

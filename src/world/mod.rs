@@ -1,10 +1,17 @@
-//! The simulated world: which features a camera sees, and the noisy tracker that measures them.
+//! The simulated world: which features a camera sees, what its images show, and the trackers
+//! that measure them (synthetic noise on exact projections, or Lucas-Kanade on rendered images).
 
+mod klt;
+mod photo;
 mod render;
 mod sensor;
+mod texture;
 
+pub use klt::{detect_features, KltTracker, TooFewCorners};
+pub use photo::{Camera, BACKGROUND_GREY};
 pub use render::{Picture, Renderer, PALETTE_LEN, PLANE_COLORS};
-pub use sensor::{Frame, Measurement, Sensor, SyntheticTracker};
+pub use sensor::{Frame, Measurement, Sensor, SensorImage, SyntheticTracker};
+pub use texture::{MipMap, MAX_TEXELS_ACROSS};
 
 use crate::geometry::Pixel;
 use crate::geometry::Pose;

@@ -65,6 +65,8 @@ pub struct Renderer {
     palette: Vec<u8>,
     /// Inverse depth `1/z` of the surface drawn at each pixel (0: none).
     inverse_depth: Vec<f32>,
+    /// The plane drawn at each pixel, its index + 1 (0: none).
+    plane: Vec<u16>,
     /// The clipped polygon in the camera frame, then its pixels.
     clipped: Vec<Vector3<f64>>,
     projected: Vec<(f64, f64)>,
@@ -106,6 +108,7 @@ impl Renderer {
                 .flatten()
                 .collect(),
             inverse_depth: vec![0.0; pixels],
+            plane: vec![0; pixels],
             clipped: Vec::new(),
             projected: Vec::new(),
             faces: Vec::new(),
@@ -116,19 +119,43 @@ impl Renderer {
     /// The picture seen from the camera pose `wTc`. A pixel `(i, j)` is the surface met by the
     /// ray through its centre `(i + 0.5, j + 0.5)`.
     pub fn render(&mut self, world_from_camera: &Pose) -> Picture<'_> {
-        self.picture.fill(0);
-        self.inverse_depth.fill(0.0);
-        if self.rays.pixel.is_empty() {
-            self.draw_spans(world_from_camera);
-        } else {
-            self.cast_rays(world_from_camera);
-        }
+        self.cover(world_from_camera);
         Picture {
             indices: &self.picture,
             palette: &self.palette,
             width: self.camera.width,
             height: self.camera.height,
         }
+    }
+
+    /// Fills the buffers of the view from `wTc`: each pixel's nearest surface, its plane and
+    /// its palette colour.
+    pub(super) fn cover(&mut self, world_from_camera: &Pose) {
+        self.picture.fill(0);
+        self.inverse_depth.fill(0.0);
+        self.plane.fill(0);
+        if self.rays.pixel.is_empty() {
+            self.draw_spans(world_from_camera);
+        } else {
+            self.cast_rays(world_from_camera);
+        }
+    }
+
+    /// The plane each pixel of the view from `wTc` sees, its index + 1 (0: none), row by row.
+    pub fn planes_seen(&mut self, world_from_camera: &Pose) -> &[u16] {
+        self.cover(world_from_camera);
+        &self.plane
+    }
+
+    /// The plane of each pixel of the last view covered, as [`Renderer::planes_seen`].
+    pub(super) fn seen(&self) -> &[u16] {
+        &self.plane
+    }
+
+    /// The unit ray (camera frame) through each pixel's centre, row by row, when the lens
+    /// distorts; empty for a pinhole.
+    pub(super) fn pixel_rays(&self) -> &[Vector3<f64>] {
+        &self.rays.pixel
     }
 
     /// Through a distorting lens, where straight edges are imaged as curves: every pixel the
@@ -148,6 +175,7 @@ impl Renderer {
             }
             let front = d > 0.0 || self.planes[i].two_sided;
             let colour = (1 + 2 * (i % PLANE_COLORS.len()) + usize::from(!front)) as u8;
+            let id = i as u16 + 1;
             self.clipped.clear();
             self.clipped.extend(
                 self.planes[i]
@@ -171,11 +199,12 @@ impl Renderer {
                         }
                     }),
             );
-            let (rays, faces, inverse_depth, picture) = (
+            let (rays, faces, inverse_depth, picture, seen) = (
                 &self.rays,
                 &self.faces,
                 &mut self.inverse_depth,
                 &mut self.picture,
+                &mut self.plane,
             );
             for (t, (middle, spread)) in rays.tile.iter().enumerate() {
                 let (ti, tj) = (t % rays.tiles_across, t / rays.tiles_across);
@@ -203,6 +232,7 @@ impl Renderer {
                         if here > inverse_depth[at] {
                             inverse_depth[at] = here;
                             picture[at] = colour;
+                            seen[at] = id;
                         }
                     }
                 }
@@ -248,13 +278,15 @@ impl Renderer {
                 let row = j * width;
                 let depth = &mut self.inverse_depth[row + columns.start..row + columns.end];
                 let picture = &mut self.picture[row + columns.start..row + columns.end];
+                let seen = &mut self.plane[row + columns.start..row + columns.end];
                 let v = j as f64 + 0.5;
                 let mut z = a * (columns.start as f64 + 0.5) + b * v + c;
-                for (at, px) in depth.iter_mut().zip(picture) {
+                for ((at, px), seen) in depth.iter_mut().zip(picture).zip(seen) {
                     let here = z as f32;
                     if here > *at {
                         *at = here;
                         *px = colour;
+                        *seen = i as u16 + 1;
                     }
                     z += a;
                 }

@@ -64,6 +64,20 @@ impl Frame {
     }
 }
 
+/// The picture a sensor measured its last frame on, for the logs: grey levels row by row,
+/// and which tracks it lost on it.
+#[derive(Debug, Clone, Copy)]
+pub struct SensorImage<'a> {
+    /// `width x height` grey levels, row by row.
+    pub luma: &'a [u8],
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// Per feature, whether its track was lost on this frame.
+    pub lost: &'a [bool],
+}
+
 /// A sensor: from the world and a camera pose to what a law measures. Seeded and stateful
 /// (a track's drift); the same seed gives the same frames.
 pub trait Sensor: std::fmt::Debug + Send {
@@ -74,6 +88,11 @@ pub trait Sensor: std::fmt::Debug + Send {
     /// Measures every feature from the camera pose `world_from_camera` into `frame` (no
     /// allocation).
     fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame);
+
+    /// The image the last frame was measured on, for a sensor that measures on images.
+    fn image(&self) -> Option<SensorImage<'_>> {
+        None
+    }
 }
 
 /// A seeded tracker. Each measured feature carries a drift `d_k+1 = a d_k + drift_sigma e_k`

@@ -13,6 +13,7 @@ mod estimate;
 mod faults;
 mod fuzz;
 mod geometry;
+mod images;
 mod interrupt;
 mod layers;
 mod lens;

@@ -184,6 +184,12 @@ proptest::proptest! {
                 polygon: servo::geometry::Polygon::new(corners).expect("a rectangle"),
                 two_sided: *two_sided,
                 features: first..s.features().len(),
+                texture: servo::model::Texture::Pattern {
+                    pattern: servo::model::Pattern::Noise,
+                    scale_m: 0.1,
+                    contrast: 0.8,
+                    seed: 0,
+                },
             });
         }
         let w = World::new(servo::model::TrueCamera::new(s.camera), &s.planes, &s.features);

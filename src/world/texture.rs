@@ -1,0 +1,428 @@
+//! What a plane's surface looks like: its texture as a mip-mapped grid of grey levels in the
+//! plane's own coordinates, and its trilinear sampling.
+//!
+//! A plane's texel `(i, j)` of level 0 covers the square `[x0 + i s, x0 + (i + 1) s] x
+//! [y0 + j s, y0 + (j + 1) s]` of its flat coordinates ([`crate::geometry::Polygon::to_flat`]:
+//! `x` along `e1`, from its first vertex towards its second, `y` along `e2 = n x e1`), `s` the
+//! texel side, `(x0, y0)` the lower corner of the polygon's flat bounding box. A procedural
+//! pattern fills that box; an image of `size_m` repeats over the plane from that corner, its
+//! columns along `x` and its rows along `y`. Level `L` halves level `L - 1` (texel side
+//! `s 2^L`, each texel the mean of its 2 x 2 parents, clamped at an odd edge) down to one
+//! texel. A sample of footprint `f` metres reads level `log2(f / s)` (clamped), bilinearly in
+//! the two levels about it and linearly between them: a grazing plane is blurred, not
+//! aliased.
+
+use crate::geometry::Polygon;
+use crate::model::{Pattern, Texture};
+use nalgebra::Point2;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Most texels along a side of a procedural texture's level 0.
+pub const MAX_TEXELS_ACROSS: usize = 2048;
+
+/// Texels of level 0 across one period of a procedural pattern (`scale_m`), at most.
+const TEXELS_PER_SCALE: f64 = 8.0;
+
+/// The grey level of a pattern's mid tone, and of its full swing at contrast 1.
+const MID_GREY: f32 = 128.0;
+const SWING: f32 = 127.0;
+
+/// One level of a [`MipMap`]: `width x height` grey levels, row-major.
+#[derive(Debug, Clone)]
+struct Level {
+    width: usize,
+    height: usize,
+    texels: Vec<f32>,
+}
+
+/// A plane's texture, ready to sample (see the module's conventions).
+#[derive(Debug, Clone)]
+pub struct MipMap {
+    levels: Vec<Level>,
+    /// `(x0, y0)`: the flat coordinates of level 0's lower corner, metres.
+    origin: Point2<f64>,
+    /// Level 0's texel side `s`, metres.
+    texel_m: f64,
+    /// `1 / s` and `1 / s^2`.
+    per_texel: f64,
+    per_texel2: f64,
+    /// Whether the texture repeats (an image) or holds its edge (a pattern over the polygon).
+    repeats: bool,
+}
+
+/// `log2(x)` for `x >= 1`, exact at powers of two and linear in between (the float's exponent
+/// plus its mantissa's fraction; at most 0.086 below the logarithm): a mip level needs no more,
+/// and integer arithmetic gives the same level on every machine.
+#[inline]
+pub fn log2_approx(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let exponent = ((bits >> 23) & 0xff) as i32 - 127;
+    let fraction = (bits & 0x7f_ffff) as f32 / (1u32 << 23) as f32;
+    exponent as f32 + fraction
+}
+
+impl MipMap {
+    /// The mip map of `texture` on `polygon`.
+    pub fn bake(texture: &Texture, polygon: &Polygon) -> Self {
+        let flat = polygon.flat_vertices();
+        let (lo, hi) = flat.iter().fold(
+            (
+                Point2::new(f64::INFINITY, f64::INFINITY),
+                Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+            ),
+            |(lo, hi), p| {
+                (
+                    Point2::new(lo.x.min(p.x), lo.y.min(p.y)),
+                    Point2::new(hi.x.max(p.x), hi.y.max(p.y)),
+                )
+            },
+        );
+        let (base, texel_m, repeats) = match texture {
+            Texture::Image {
+                luma,
+                width,
+                height,
+                size_m,
+            } => {
+                let (w, h) = (*width as usize, *height as usize);
+                let texels = luma.iter().map(|&v| v as f32).collect();
+                // Square texels: the image's own aspect is kept along x, its rows stretched to
+                // `size_m[1]` (a `size_m` of another aspect squeezes the image).
+                let texel_m = size_m[0] / w as f64;
+                let level = Level {
+                    width: w,
+                    height: h,
+                    texels,
+                };
+                let level = stretch_rows(level, (size_m[1] / texel_m).round().max(1.0) as usize);
+                (level, texel_m, true)
+            }
+            Texture::Pattern {
+                pattern,
+                scale_m,
+                contrast,
+                seed,
+            } => {
+                let extent = (hi.x - lo.x).max(hi.y - lo.y);
+                let texel_m = (scale_m / TEXELS_PER_SCALE).max(extent / MAX_TEXELS_ACROSS as f64);
+                let width = (((hi.x - lo.x) / texel_m).ceil() as usize).clamp(1, MAX_TEXELS_ACROSS);
+                let height =
+                    (((hi.y - lo.y) / texel_m).ceil() as usize).clamp(1, MAX_TEXELS_ACROSS);
+                let texels = paint(*pattern, width, height, texel_m, *scale_m, *contrast, *seed);
+                (
+                    Level {
+                        width,
+                        height,
+                        texels,
+                    },
+                    texel_m,
+                    false,
+                )
+            }
+        };
+        let mut levels = vec![base];
+        while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
+            levels.push(halve(last));
+        }
+        Self {
+            levels,
+            origin: lo,
+            texel_m,
+            per_texel: 1.0 / texel_m,
+            per_texel2: 1.0 / (texel_m * texel_m),
+            repeats,
+        }
+    }
+
+    /// Level 0's texel side, metres.
+    pub fn texel_m(&self) -> f64 {
+        self.texel_m
+    }
+
+    /// The grey level at flat coordinates `(x, y)` (metres) for a pixel whose footprint on the
+    /// plane is `sqrt(footprint2_m2)` metres: trilinear, level `log2(footprint / s)` clamped to
+    /// the pyramid ([`log2_approx`]).
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64, footprint2_m2: f64) -> f32 {
+        let u = ((x - self.origin.x) * self.per_texel) as f32;
+        let v = ((y - self.origin.y) * self.per_texel) as f32;
+        let lod = 0.5 * log2_approx(((footprint2_m2 * self.per_texel2) as f32).max(1.0));
+        let top = (self.levels.len() - 1) as f32;
+        if lod >= top {
+            return self.bilinear(self.levels.len() - 1, u, v);
+        }
+        let level = lod as usize;
+        let t = lod - level as f32;
+        let a = self.bilinear(level, u, v);
+        if t == 0.0 {
+            return a;
+        }
+        let b = self.bilinear(level + 1, u, v);
+        a + (b - a) * t
+    }
+
+    /// Bilinear grey level of `level` at level-0 texel coordinates `(u, v)` (texel `(i, j)`'s
+    /// centre at `(i + 0.5, j + 0.5)`).
+    #[inline]
+    fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
+        let l = &self.levels[level];
+        let scale = 1.0 / (1u32 << level) as f32;
+        let (fu, fv) = (u * scale - 0.5, v * scale - 0.5);
+        let (iu, iv) = (floor(fu), floor(fv));
+        let (tu, tv) = (fu - iu as f32, fv - iv as f32);
+        let (u0, u1) = (self.index(iu, l.width), self.index(iu + 1, l.width));
+        let (v0, v1) = (self.index(iv, l.height), self.index(iv + 1, l.height));
+        let row0 = &l.texels[v0 * l.width..][..l.width];
+        let row1 = &l.texels[v1 * l.width..][..l.width];
+        let top = row0[u0] + (row0[u1] - row0[u0]) * tu;
+        let bottom = row1[u0] + (row1[u1] - row1[u0]) * tu;
+        top + (bottom - top) * tv
+    }
+
+    /// The texel index `i` along a side of `n` texels: repeated or clamped.
+    #[inline]
+    fn index(&self, i: i64, n: usize) -> usize {
+        if self.repeats {
+            i.rem_euclid(n as i64) as usize
+        } else {
+            i.clamp(0, n as i64 - 1) as usize
+        }
+    }
+}
+
+/// `floor(x)` as an integer (saturating far outside `i64`), without a call into libm.
+#[inline]
+fn floor(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
+/// Level `l` resampled to `rows` rows (nearest row), for an image whose `size_m` is not its
+/// pixel aspect.
+fn stretch_rows(l: Level, rows: usize) -> Level {
+    if rows == l.height {
+        return l;
+    }
+    let texels = (0..rows)
+        .flat_map(|j| {
+            let from = ((j as f64 + 0.5) * l.height as f64 / rows as f64) as usize;
+            l.texels[from.min(l.height - 1) * l.width..][..l.width].to_vec()
+        })
+        .collect();
+    Level {
+        width: l.width,
+        height: rows,
+        texels,
+    }
+}
+
+/// The next level: each texel the mean of its 2 x 2 parents (an odd edge's last texel repeated).
+fn halve(l: &Level) -> Level {
+    let (width, height) = (l.width.div_ceil(2), l.height.div_ceil(2));
+    let at = |i: usize, j: usize| l.texels[j.min(l.height - 1) * l.width + i.min(l.width - 1)];
+    let texels = (0..height)
+        .flat_map(|j| {
+            (0..width).map(move |i| {
+                0.25 * (at(2 * i, 2 * j)
+                    + at(2 * i + 1, 2 * j)
+                    + at(2 * i, 2 * j + 1)
+                    + at(2 * i + 1, 2 * j + 1))
+            })
+        })
+        .collect();
+    Level {
+        width,
+        height,
+        texels,
+    }
+}
+
+/// The grey levels of a procedural `pattern` of period `scale_m` over `width x height` texels of
+/// side `texel_m`, each sampled at its centre: `128 + 127 contrast p`, `p` in `[-1, 1]`.
+/// - `noise`: value noise, uniform values on a lattice of spacing `scale_m` blended by the
+///   quintic `6t^5 - 15t^4 + 10t^3`, plus a second octave of half the spacing and half the
+///   amplitude (corners at two scales for a tracker's pyramid);
+/// - `checker`: squares of side `scale_m`, `p = +-1`;
+/// - `blobs`: on a mid-grey ground, discs of radius 0.25 to 0.5 `scale_m`, as many as
+///   `area / scale_m^2`, each `p = +-1` at random, with an edge one texel wide.
+fn paint(
+    pattern: Pattern,
+    width: usize,
+    height: usize,
+    texel_m: f64,
+    scale_m: f64,
+    contrast: f64,
+    seed: u64,
+) -> Vec<f32> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let amplitude = SWING * contrast as f32;
+    let centre = |i: usize| (i as f64 + 0.5) * texel_m;
+    match pattern {
+        Pattern::Checker => (0..height)
+            .flat_map(|j| {
+                (0..width).map(move |i| {
+                    let cell =
+                        (centre(i) / scale_m).floor() as i64 + (centre(j) / scale_m).floor() as i64;
+                    MID_GREY
+                        + if cell.rem_euclid(2) == 0 {
+                            amplitude
+                        } else {
+                            -amplitude
+                        }
+                })
+            })
+            .collect(),
+        Pattern::Noise => {
+            let fine = Lattice::new(
+                &mut rng,
+                width as f64 * texel_m,
+                height as f64 * texel_m,
+                scale_m / 2.0,
+            );
+            let coarse = Lattice::new(
+                &mut rng,
+                width as f64 * texel_m,
+                height as f64 * texel_m,
+                scale_m,
+            );
+            (0..height)
+                .flat_map(|j| {
+                    let (coarse, fine) = (&coarse, &fine);
+                    (0..width).map(move |i| {
+                        let (x, y) = (centre(i), centre(j));
+                        let p = (coarse.at(x, y) + 0.5 * fine.at(x, y)) / 1.5;
+                        MID_GREY + amplitude * p as f32
+                    })
+                })
+                .collect()
+        }
+        Pattern::Blobs => {
+            let mut texels = vec![MID_GREY; width * height];
+            let (w_m, h_m) = (width as f64 * texel_m, height as f64 * texel_m);
+            let count = ((w_m * h_m) / (scale_m * scale_m)).ceil() as usize;
+            for _ in 0..count {
+                let (cx, cy) = (rng.gen::<f64>() * w_m, rng.gen::<f64>() * h_m);
+                let r = scale_m * (0.25 + 0.25 * rng.gen::<f64>());
+                let value = MID_GREY
+                    + if rng.gen::<bool>() {
+                        amplitude
+                    } else {
+                        -amplitude
+                    };
+                let span = |c: f64, n: usize| {
+                    let lo = ((c - r) / texel_m - 1.0).floor().max(0.0) as usize;
+                    let hi = (((c + r) / texel_m + 1.0).ceil() as usize).min(n);
+                    lo..hi
+                };
+                for j in span(cy, height) {
+                    for i in span(cx, width) {
+                        let d = ((centre(i) - cx).hypot(centre(j) - cy) - r) / texel_m;
+                        // Inside at d <= -0.5, outside at d >= 0.5: a one-texel ramp.
+                        let cover = (0.5 - d).clamp(0.0, 1.0) as f32;
+                        let t = &mut texels[j * width + i];
+                        *t += (value - *t) * cover;
+                    }
+                }
+            }
+            texels
+        }
+    }
+}
+
+/// Uniform values in `[-1, 1]` on a square lattice of spacing `spacing_m` covering
+/// `width_m x height_m`, and their quintic blend.
+struct Lattice {
+    values: Vec<f64>,
+    across: usize,
+    spacing_m: f64,
+}
+
+impl Lattice {
+    fn new(rng: &mut Xoshiro256PlusPlus, width_m: f64, height_m: f64, spacing_m: f64) -> Self {
+        let across = (width_m / spacing_m).ceil() as usize + 2;
+        let down = (height_m / spacing_m).ceil() as usize + 2;
+        let values = (0..across * down)
+            .map(|_| 2.0 * rng.gen::<f64>() - 1.0)
+            .collect();
+        Self {
+            values,
+            across,
+            spacing_m,
+        }
+    }
+
+    fn at(&self, x: f64, y: f64) -> f64 {
+        let (u, v) = (x / self.spacing_m, y / self.spacing_m);
+        let (i, j) = (u.floor() as usize, v.floor() as usize);
+        let (s, t) = (quintic(u - i as f64), quintic(v - j as f64));
+        let value = |i: usize, j: usize| self.values[j * self.across + i];
+        let top = value(i, j) + (value(i + 1, j) - value(i, j)) * s;
+        let bottom = value(i, j + 1) + (value(i + 1, j + 1) - value(i, j + 1)) * s;
+        top + (bottom - top) * t
+    }
+}
+
+/// `6t^5 - 15t^4 + 10t^3`: 0 and 1 at the ends with zero first and second derivatives.
+fn quintic(t: f64) -> f64 {
+    t * t * t * (t * (6.0 * t - 15.0) + 10.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(side: f64) -> Polygon {
+        Polygon::new(vec![
+            nalgebra::Vector3::new(0.0, 0.0, 1.0),
+            nalgebra::Vector3::new(side, 0.0, 1.0),
+            nalgebra::Vector3::new(side, side, 1.0),
+            nalgebra::Vector3::new(0.0, side, 1.0),
+        ])
+        .unwrap()
+    }
+
+    #[test]
+    fn each_level_keeps_the_mean_of_a_power_of_two_texture() {
+        let t = Texture::Pattern {
+            pattern: Pattern::Noise,
+            scale_m: 0.05,
+            contrast: 0.8,
+            seed: 3,
+        };
+        let m = MipMap::bake(&t, &square(0.4));
+        assert_eq!(m.levels[0].width, 64);
+        let mean =
+            |l: &Level| l.texels.iter().map(|&v| v as f64).sum::<f64>() / l.texels.len() as f64;
+        let m0 = mean(&m.levels[0]);
+        for l in &m.levels {
+            assert!((mean(l) - m0).abs() < 1e-3, "{} vs {m0}", mean(l));
+        }
+        assert_eq!(m.levels.last().unwrap().texels.len(), 1);
+    }
+
+    #[test]
+    fn a_sample_at_a_texel_centre_is_that_texel() {
+        let t = Texture::Pattern {
+            pattern: Pattern::Checker,
+            scale_m: 0.1,
+            contrast: 0.5,
+            seed: 0,
+        };
+        let m = MipMap::bake(&t, &square(0.4));
+        let s = m.texel_m();
+        for (i, j) in [(0, 0), (3, 9), (20, 17), (31, 31)] {
+            let want = m.levels[0].texels[j * m.levels[0].width + i];
+            let got = m.sample(
+                m.origin.x + (i as f64 + 0.5) * s,
+                m.origin.y + (j as f64 + 0.5) * s,
+                0.25 * s * s,
+            );
+            assert!((got - want).abs() < 1e-3, "({i}, {j}): {got} vs {want}");
+        }
+    }
+}

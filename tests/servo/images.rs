@@ -1,0 +1,439 @@
+//! The image mode against ground truth: the grey renderer against an independent ray cast and
+//! the texture it samples, the Lucas-Kanade tracker on frames of known motion, and a closed
+//! loop on images whose logged tracking error is measured minus true.
+
+use crate::common;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use servo::geometry::{exp_se3, Pixel, Pose, Twist};
+use servo::model::Photometric;
+use servo::scene::Scene;
+use servo::world::{Camera, Frame, MipMap};
+
+/// The nearest plane the ray through pixel centre `(u, v)` from `pose` meets, and the hit's
+/// flat coordinates on it; `None` for the background or where rounding could decide (within
+/// 1e-6 of a polygon edge or of another surface).
+fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<Option<(usize, f64, f64, f64)>> {
+    let m = scene.true_camera().ray_of(&Pixel::new(u, v))?;
+    let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
+    let centre = pose.translation.vector;
+    let mut hits = vec![];
+    for (i, plane) in scene.planes().iter().enumerate() {
+        let (n, offset) = (plane.polygon.normal(), plane.polygon.offset());
+        let along = n.dot(&dir);
+        if along.abs() < 1e-12 {
+            continue;
+        }
+        let depth = (offset - n.dot(&centre)) / along;
+        if depth <= 1e-3 {
+            continue;
+        }
+        let q = plane.polygon.to_flat(&(centre + dir * depth));
+        let eps = 1e-6 * depth;
+        match (
+            plane.polygon.contains_flat(&q, eps),
+            plane.polygon.contains_flat(&q, -eps),
+        ) {
+            (true, _) => hits.push((depth, i, q.x, q.y)),
+            (false, true) => return None,
+            _ => {}
+        }
+    }
+    hits.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if hits.len() > 1 && hits[1].0 - hits[0].0 < 1e-5 {
+        return None;
+    }
+    Some(hits.first().map(|&(depth, i, x, y)| (i, x, y, depth)))
+}
+
+/// The scene text of one fronto-parallel textured square at `z = 1` seen by a camera of focal
+/// `f` pixels.
+fn fronto_parallel(f: f64, texture: &str) -> String {
+    format!(
+        r#"
+name = "flat"
+[camera]
+width = 160
+height = 120
+fx = {f}
+fy = {f}
+cx = 80.0
+cy = 60.0
+[goal]
+position = [0.0, 0.0, 0.0]
+[start]
+position = [0.0, 0.0, 0.0]
+[[plane]]
+name = "A"
+vertices = [[-0.05, -0.04, 1.0], [0.05, -0.04, 1.0], [0.05, 0.04, 1.0], [-0.05, 0.04, 1.0]]
+features = {{ grid = [3, 3] }}
+texture = {texture}
+"#
+    )
+}
+
+/// A fronto-parallel plane seen one texel a pixel renders as the texture resampled: at every
+/// pixel the grey level of the texture at the ray's hit, at level 0, to the rounding of 8 bits,
+/// and, the pixel centres on the texel centres, the texels themselves.
+#[test]
+fn a_fronto_parallel_texture_renders_as_the_texture_resampled() {
+    // scale 0.01 m: texels of 1.25 mm; at z = 1 a pixel of focal 800 covers 1.25 mm.
+    for texture in [
+        r#"{ pattern = "noise", scale_m = 0.01, seed = 3 }"#,
+        r#"{ pattern = "checker", scale_m = 0.01 }"#,
+        r#"{ pattern = "blobs", scale_m = 0.01, seed = 4 }"#,
+    ] {
+        let scene = common::parse(&fronto_parallel(800.0, texture));
+        let plane = &scene.planes()[0];
+        let mip = MipMap::bake(&plane.texture, &plane.polygon);
+        assert!((mip.texel_m() - 1.25e-3).abs() < 1e-15);
+        let mut camera = Camera::new(
+            *scene.true_camera(),
+            scene.planes(),
+            Photometric::default(),
+            0,
+        );
+        let mut image = vec![0u8; 160 * 120];
+        camera.shoot(scene.world_from_goal(), None, 0.0, 0.04, &mut image);
+        let (mut checked, mut off) = (0, 0);
+        for j in 0..120 {
+            for i in 0..160 {
+                let Some(hit) = ray_cast(
+                    &scene,
+                    scene.world_from_goal(),
+                    i as f64 + 0.5,
+                    j as f64 + 0.5,
+                ) else {
+                    continue;
+                };
+                let Some((_, x, y, _)) = hit else {
+                    assert_eq!(image[j * 160 + i] as f32, servo::world::BACKGROUND_GREY);
+                    continue;
+                };
+                let texel = mip.texel_m();
+                let want = mip.sample(x, y, texel * texel);
+                checked += 1;
+                // Rounding of the 8-bit output, and of a hit computed another way.
+                if (image[j * 160 + i] as f32 - want).abs() > 0.5 + 1e-3 {
+                    off += 1;
+                }
+            }
+        }
+        assert!(checked > 4000, "{checked}");
+        assert_eq!(
+            off, 0,
+            "{texture}: {off} of {checked} pixels differ from the texture"
+        );
+    }
+}
+
+/// Each pixel's plane and grey level against an independent ray cast, over random poses and
+/// through a pinhole and a distorting lens: the plane the nearest hit is on, and the texture
+/// sampled at that hit with the footprint measured from the neighbouring pixels' hits (within
+/// 2 grey levels in 99% of the pixels: the two footprints differ by their approximations).
+#[test]
+fn each_pixel_shows_the_texture_where_an_independent_ray_cast_meets_it() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    for (name, lens) in [
+        ("paper-fig4.toml", ""),
+        (
+            "paper-fig4.toml",
+            "[camera.distortion]\nmodel = \"brown\"\nk1 = -0.2\nk2 = 0.05\n",
+        ),
+    ] {
+        let base = common::shipped(name);
+        let scene = if lens.is_empty() {
+            base
+        } else {
+            base.with(lens).unwrap()
+        };
+        let mut camera = Camera::new(
+            *scene.true_camera(),
+            scene.planes(),
+            Photometric::default(),
+            0,
+        );
+        let mips: Vec<MipMap> = scene
+            .planes()
+            .iter()
+            .map(|p| MipMap::bake(&p.texture, &p.polygon))
+            .collect();
+        let (w, h) = (640usize, 480usize);
+        let mut image = vec![0u8; w * h];
+        for _ in 0..4 {
+            let axis = Vector3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
+            let pose = *scene.world_from_goal()
+                * Pose::from_parts(
+                    Vector3::new(
+                        rng.gen_range(-0.1..0.1),
+                        rng.gen_range(-0.1..0.1),
+                        rng.gen_range(-0.3..0.1),
+                    )
+                    .into(),
+                    UnitQuaternion::from_scaled_axis(axis.normalize() * rng.gen_range(0.0..0.4)),
+                );
+            camera.shoot(&pose, None, 0.0, 0.04, &mut image);
+            let seen = camera.planes_seen(&pose).to_vec();
+            let (mut checked, mut plane_off, mut grey_off) = (0, 0, 0);
+            for j in (1..h - 1).step_by(5) {
+                for i in (1..w - 1).step_by(5) {
+                    let c = |di: f64, dj: f64| {
+                        ray_cast(&scene, &pose, i as f64 + 0.5 + di, j as f64 + 0.5 + dj)
+                    };
+                    let Some(hit) = c(0.0, 0.0) else { continue };
+                    checked += 1;
+                    let want_plane = hit.map_or(0, |(p, ..)| p as u16 + 1);
+                    if seen[j * w + i] != want_plane {
+                        plane_off += 1;
+                        continue;
+                    }
+                    let Some((p, x, y, _)) = hit else { continue };
+                    // The footprint from the hits of the pixels beside: the longer step.
+                    let step = |other: Option<Option<(usize, f64, f64, f64)>>| match other {
+                        Some(Some((q, x2, y2, _))) if q == p => Some((x2 - x).hypot(y2 - y)),
+                        _ => None,
+                    };
+                    let (Some(du), Some(dv)) = (step(c(1.0, 0.0)), step(c(0.0, 1.0))) else {
+                        continue;
+                    };
+                    let footprint = du.max(dv);
+                    let want = mips[p].sample(x, y, footprint * footprint);
+                    if (image[j * w + i] as f32 - want).abs() > 2.0 {
+                        grey_off += 1;
+                    }
+                }
+            }
+            assert!(checked > 5000, "{checked}");
+            assert!(
+                plane_off * 2000 <= checked,
+                "{name} {lens}: {plane_off} of {checked} pixels on another plane"
+            );
+            assert!(
+                grey_off * 100 <= checked,
+                "{name} {lens}: {grey_off} of {checked} grey levels off by more than 2"
+            );
+        }
+    }
+}
+
+/// Tracked positions on noise-free frames of known motion (random small twists from random
+/// poses about the goal of two shipped scenes, each feature's truth its exact projection):
+/// median error below 0.05 px and 95th percentile below 0.2 px, the issue's accuracy target.
+#[test]
+fn the_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let mut errors = vec![];
+    for name in ["paper-fig4-images.toml", "four-planes.toml"] {
+        let scene = common::shipped(name)
+            .with("[sensor]\nkind = \"klt\"\nread_noise = 0.0\nfull_well = 0.0\n[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n")
+            .unwrap();
+        let world = scene.world();
+        for _ in 0..6 {
+            let mut sensor = scene.sensor();
+            let start = *scene.world_from_goal()
+                * exp_se3(&Twist::from_array(std::array::from_fn(|k| {
+                    rng.gen_range(-1.0..1.0) * if k < 3 { 0.05 } else { 0.1 }
+                })));
+            // One control period of a twist of up to 0.15 m/s and 0.3 rad/s.
+            let motion = Twist::from_array(std::array::from_fn(|k| {
+                rng.gen_range(-1.0..1.0) * if k < 3 { 0.15 } else { 0.3 }
+            }));
+            let next = start * exp_se3(&(motion * 0.04));
+            let mut frame = Frame::with_features(world.features().len());
+            sensor.measure(&world, &start, &mut frame);
+            sensor.measure(&world, &next, &mut frame);
+            for (m, t) in frame.measured.px.iter().zip(&frame.true_px) {
+                if let (Some(m), Some(t)) = (m, t) {
+                    errors.push((*m - *t).norm());
+                }
+            }
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let (median, p95) = (errors[errors.len() / 2], errors[errors.len() * 95 / 100]);
+    assert!(errors.len() > 300, "{} tracks", errors.len());
+    assert!(
+        median < 0.05 && p95 < 0.2,
+        "median {median:.4} px, p95 {p95:.4} px"
+    );
+}
+
+/// The shipped scene on images: proposed converges, the same seed gives the same bytes, and
+/// every logged tracking error (features.csv) is the measured pixel minus the true one the
+/// sensor reported, while the tracks do drift.
+#[test]
+fn a_textured_run_converges_and_logs_its_tracking_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4-images.toml");
+    let law = servo::control::LawKind::Proposed;
+    for d in ["a", "b"] {
+        let options = common::run_options(dir.path().join(d));
+        let report = servo::experiment::run(&scene, law, &options, None).unwrap();
+        assert_eq!(
+            report.summary.status,
+            servo::sim::Status::Converged,
+            "{}",
+            report.summary.reason
+        );
+    }
+    let read = |d: &str| std::fs::read(dir.path().join(d).join("features.csv")).unwrap();
+    assert_eq!(
+        read("a"),
+        read("b"),
+        "the same scene and seed gave other bytes"
+    );
+    // The frames the sensor reports, step by step, against the table.
+    let world = scene.world();
+    let mut sensor = scene.sensor();
+    let text = String::from_utf8(read("a")).unwrap();
+    let mut rows = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>());
+    let mut frame = Frame::with_features(world.features().len());
+    let mut drift: f64 = 0.0;
+    let steps = std::fs::read_to_string(dir.path().join("a/steps.csv")).unwrap();
+    for line in steps.lines().skip(1).take(40) {
+        let c: Vec<f64> = line
+            .split(',')
+            .take(9)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        let pose = Pose::from_parts(
+            Vector3::new(c[2], c[3], c[4]).into(),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(c[5], c[6], c[7], c[8])),
+        );
+        sensor.measure(&world, &pose, &mut frame);
+        for f in 0..world.features().len() {
+            let row = rows.next().unwrap();
+            let cell = |k: usize| row[k].parse::<f64>().ok();
+            match (frame.measured.px[f], frame.true_px[f]) {
+                (Some(m), Some(t)) => {
+                    let (u, v, ut, vt) = (
+                        cell(4).unwrap(),
+                        cell(5).unwrap(),
+                        cell(6).unwrap(),
+                        cell(7).unwrap(),
+                    );
+                    let logged = nalgebra::Vector2::new(u - ut, v - vt);
+                    assert!(
+                        (logged - (m - t)).norm() < 2e-6,
+                        "step {}, feature {f}",
+                        c[0]
+                    );
+                    drift = drift.max((m - t).norm());
+                }
+                _ => assert!(
+                    cell(4).is_none(),
+                    "step {}, feature {f}: logged but not measured",
+                    c[0]
+                ),
+            }
+        }
+    }
+    assert!(drift > 0.2, "the tracks did not drift ({drift} px)");
+}
+
+/// The image mode's fields, each refused with its location and what to do.
+#[test]
+fn the_image_fields_are_refused_where_they_are_wrong() {
+    let base = |extra: &str| common::scene_text("position = [0.0, 0.0, -0.1]", extra);
+    let cases = [
+        ("[sensor]\nkind = \"cameras\"\n", "unknown sensor"),
+        (
+            "[sensor]\nkind = \"klt\"\nwindow_px = 20\n",
+            "sensor.window_px",
+        ),
+        ("[sensor]\nkind = \"klt\"\nlevels = 0\n", "sensor.levels"),
+        (
+            "[sensor]\nkind = \"klt\"\nfeatures = \"sift\"\n",
+            "unknown feature source",
+        ),
+        (
+            "[sensor]\nkind = \"klt\"\n[noise]\npixel_sigma = 0.5\n",
+            "noise.pixel_sigma",
+        ),
+        (
+            "[sensor]\nkind = \"klt\"\ngain_amplitude = 1.5\n",
+            "sensor.gain_amplitude",
+        ),
+        (
+            "[sensor]\nkind = \"klt\"\nfeatures = \"detected\"\n",
+            "remove this plane's features",
+        ),
+    ];
+    for (extra, want) in cases {
+        let why = common::refusal(&base(extra));
+        assert!(why.contains(want), "{extra}: {why}");
+    }
+    let texture = |t: &str| {
+        common::scene_text("position = [0.0, 0.0, -0.1]", "").replacen(
+            "features = { grid = [4, 4] }",
+            &format!("features = {{ grid = [4, 4] }}\ntexture = {t}"),
+            1,
+        )
+    };
+    for (t, want) in [
+        (
+            r#"{ pattern = "stripes", scale_m = 0.01 }"#,
+            "unknown pattern",
+        ),
+        (r#"{ pattern = "noise" }"#, "needs scale_m"),
+        (
+            r#"{ pattern = "noise", scale_m = 0.01, contrast = 2.0 }"#,
+            "plane[0].texture.contrast",
+        ),
+        (r#"{ image = "x.png", pattern = "noise" }"#, "not both"),
+        (r#"{ image = "x.png" }"#, "needs size_m"),
+        (
+            r#"{ image = "missing.png", size_m = [0.1, 0.1] }"#,
+            "cannot read the texture",
+        ),
+    ] {
+        let why = common::refusal(&texture(t));
+        assert!(why.contains(want), "{t}: {why}");
+    }
+}
+
+/// An image texture read from a PNG next to the scene file: its grey levels on the plane.
+#[test]
+fn an_image_texture_is_read_relative_to_the_scene_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (40u32, 32u32);
+    let luma: Vec<u8> = (0..w * h).map(|k| ((k * 37) % 251) as u8).collect();
+    {
+        let file = std::fs::File::create(dir.path().join("wall.png")).unwrap();
+        let mut e = png::Encoder::new(file, w, h);
+        e.set_color(png::ColorType::Grayscale);
+        e.write_header().unwrap().write_image_data(&luma).unwrap();
+    }
+    let text = fronto_parallel(800.0, r#"{ image = "wall.png", size_m = [0.05, 0.04] }"#);
+    std::fs::write(dir.path().join("flat.toml"), &text).unwrap();
+    let scene = Scene::load(&dir.path().join("flat.toml")).unwrap();
+    match &scene.planes()[0].texture {
+        servo::model::Texture::Image {
+            luma: read,
+            width,
+            height,
+            ..
+        } => {
+            assert_eq!((*width, *height), (w, h));
+            assert_eq!(&read[..], &luma[..]);
+        }
+        other => panic!("{other:?}"),
+    }
+    // A file that is not a PNG is refused where it is named.
+    std::fs::write(dir.path().join("wall.png"), b"not a png").unwrap();
+    let why = Scene::load(&dir.path().join("flat.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        why.contains("plane[0].texture.image") && why.contains("not a PNG"),
+        "{why}"
+    );
+}
