@@ -400,6 +400,9 @@ impl McapLog {
                 None => self.log_image(rec.step, rec.world_from_camera, rec.t)?,
             }
             self.next_image = (rec.step / self.image_every + 1) * self.image_every;
+        } else if let (true, true, Some(image)) = (self.renderer.is_some(), rec.last, rec.image) {
+            // The last frame the sensor saw (the view of a points scene is drawn at `close`).
+            self.log_sensor_image(rec.step, &image, rec.frame, rec.t)?;
         }
         (self.last_step, self.last_pose) = (rec.step, *rec.world_from_camera);
         self.records += 1;

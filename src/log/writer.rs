@@ -39,6 +39,11 @@ pub struct RunLog {
     /// Whether the step after the batch's last (`steps[len]`) holds the latest step, not
     /// logged (yet): logged at the end if it was the last.
     staged: bool,
+    /// `/camera/image`'s period, steps (0: none), and the first step of the next period: a
+    /// sensor image is copied for the writer only for the steps it shows (the first kept step
+    /// of each period, and the last).
+    image_every: u32,
+    next_image: u32,
 }
 
 enum Message {
@@ -55,10 +60,13 @@ struct End {
     message: String,
 }
 
-/// Consecutive steps: the first `len` of `steps`.
+/// Consecutive steps: the first `len` of `steps`, and the first `images_used` of `images`,
+/// the sensor images of the steps that carry one (those `/camera/image` shows), in step order.
 struct Batch {
     steps: Vec<Snapshot>,
     len: usize,
+    images: Vec<OwnedImage>,
+    images_used: usize,
 }
 
 impl Batch {
@@ -66,6 +74,17 @@ impl Batch {
         Self {
             steps: (0..BATCH).map(|_| Snapshot::new(scene)).collect(),
             len: 0,
+            images: Vec::new(),
+            images_used: 0,
+        }
+    }
+
+    /// Empties the batch for the next steps.
+    fn clear(&mut self) {
+        self.len = 0;
+        self.images_used = 0;
+        for step in &mut self.steps {
+            step.image = None;
         }
     }
 
@@ -73,9 +92,24 @@ impl Batch {
         self.len == self.steps.len()
     }
 
-    /// Copies `rec` into the slot after the batch's steps, not counted in yet.
-    fn stage(&mut self, rec: &StepRecord) {
-        self.steps[self.len].fill(rec);
+    /// Copies `rec` into the slot after the batch's steps, not counted in yet, with its sensor
+    /// image when `with_image` (the images' buffers are kept from batch to batch).
+    fn stage(&mut self, rec: &StepRecord, with_image: bool) {
+        let slot = &mut self.steps[self.len];
+        slot.fill(rec);
+        // A step staged there before and not kept gives its image back: it was the last taken.
+        if slot.image.take().is_some() {
+            self.images_used -= 1;
+        }
+        if let (true, Some(image)) = (with_image, rec.image) {
+            let i = self.images_used;
+            match self.images.get_mut(i) {
+                Some(own) => own.fill(&image),
+                None => self.images.push(OwnedImage::of(&image)),
+            }
+            slot.image = Some(i);
+            self.images_used += 1;
+        }
     }
 
     /// Counts the staged step in.
@@ -97,8 +131,10 @@ struct Snapshot {
     weights: Vec<WeightRow>,
     source: TwistSource,
     events: Vec<String>,
-    /// The sensor's image of the step, when it measures on images.
-    image: Option<OwnedImage>,
+    /// Whether this is the run's final row.
+    last: bool,
+    /// Its sensor image, when it carries one: an index into its batch's images.
+    image: Option<usize>,
 }
 
 impl Snapshot {
@@ -121,6 +157,7 @@ impl Snapshot {
             weights: Vec::with_capacity(scene.planes.len()),
             source: TwistSource::None,
             events: Vec::new(),
+            last: false,
             image: None,
         }
     }
@@ -142,13 +179,11 @@ impl Snapshot {
         copy_into(&mut self.weights, rec.weights);
         self.source = rec.source;
         copy_into(&mut self.events, rec.events);
-        match (&mut self.image, rec.image) {
-            (Some(own), Some(image)) => own.fill(&image),
-            (own, image) => *own = image.map(|i| OwnedImage::of(&i)),
-        }
+        self.last = rec.last;
     }
 
-    fn record(&self) -> StepRecord<'_> {
+    /// The step, its image (if any) from its batch's `images`.
+    fn record<'a>(&'a self, images: &'a [OwnedImage]) -> StepRecord<'a> {
         StepRecord {
             step: self.step,
             t: self.t,
@@ -161,7 +196,8 @@ impl Snapshot {
             weights: &self.weights,
             source: self.source,
             events: &self.events,
-            image: self.image.as_ref().map(OwnedImage::view),
+            last: self.last,
+            image: self.image.map(|i| images[i].view()),
         }
     }
 }
@@ -243,6 +279,8 @@ impl RunLog {
             batch: Box::new(Batch::new(scene)),
             log_every: options.log_every.max(1),
             staged: false,
+            image_every: options.image_every,
+            next_image: 0,
         })
     }
 
@@ -281,7 +319,7 @@ impl RunLog {
             self.stop()?;
             return Err(io::Error::other("the log writer stopped early"));
         };
-        next.len = 0;
+        next.clear();
         let full = std::mem::replace(&mut self.batch, next);
         self.send(Message::Steps(full))
     }
@@ -311,8 +349,14 @@ impl RunLog {
 
 impl Recorder for RunLog {
     fn record(&mut self, rec: &StepRecord) -> io::Result<()> {
-        self.batch.stage(rec);
-        self.staged = !rec.step.is_multiple_of(self.log_every) && rec.events.is_empty();
+        let kept = rec.step.is_multiple_of(self.log_every) || !rec.events.is_empty();
+        let shown = self.image_every > 0 && kept && rec.step >= self.next_image;
+        if shown {
+            self.next_image = (rec.step / self.image_every + 1) * self.image_every;
+        }
+        self.batch
+            .stage(rec, self.image_every > 0 && (shown || rec.last));
+        self.staged = !kept;
         if !self.staged {
             self.batch.keep();
             if self.batch.is_full() {
@@ -342,7 +386,7 @@ fn write(
         match msg {
             Message::Steps(batch) => {
                 for snapshot in &batch.steps[..batch.len] {
-                    let rec = snapshot.record();
+                    let rec = snapshot.record(&batch.images);
                     for w in &mut writers {
                         w.record(&rec)?;
                     }

@@ -96,6 +96,8 @@ pub struct StepRecord<'a> {
     pub source: TwistSource,
     /// Events of the step (switches), in words.
     pub events: &'a [String],
+    /// Whether this is the run's final row.
+    pub last: bool,
     /// The image the sensor measured this step on, for a sensor that measures on images.
     pub image: Option<SensorImage<'a>>,
 }
@@ -359,6 +361,7 @@ fn run_loop(
             weights: &diag.weights,
             source: diag.source,
             events: &diag.events,
+            last: stop.is_some(),
             image: sensor.image(),
         };
         metrics.record(&rec, stop.is_none());

@@ -37,7 +37,6 @@ pub const BACKGROUND_GREY: f32 = 40.0;
 pub struct Camera {
     renderer: Renderer,
     camera: TrueCamera,
-    planes: Vec<Plane>,
     textures: Vec<MipMap>,
     photometric: Photometric,
     /// Per pixel, the angular size of its footprint (radians), through a distorting lens.
@@ -97,7 +96,6 @@ impl Camera {
         Self {
             renderer,
             camera,
-            planes: planes.to_vec(),
             textures: planes
                 .iter()
                 .map(|p| MipMap::bake(&p.texture, &p.polygon))
@@ -192,7 +190,8 @@ impl Camera {
         let (width, height) = (self.camera.width as usize, self.camera.height as usize);
         self.maps.clear();
         self.maps.extend(
-            self.planes
+            self.renderer
+                .planes()
                 .iter()
                 .map(|plane| plane_map(plane, world_from_camera)),
         );

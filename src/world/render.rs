@@ -147,6 +147,11 @@ impl Renderer {
         &self.plane
     }
 
+    /// The planes it draws, in scene order.
+    pub(super) fn planes(&self) -> &[Plane] {
+        &self.planes
+    }
+
     /// The plane of each pixel of the last view covered, as [`Renderer::planes_seen`].
     pub(super) fn seen(&self) -> &[u16] {
         &self.plane

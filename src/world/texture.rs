@@ -406,6 +406,19 @@ mod tests {
     }
 
     #[test]
+    fn the_level_logarithm_is_exact_at_powers_of_two_and_at_most_0_086_below() {
+        for k in 0..40 {
+            assert_eq!(log2_approx((1u64 << k) as f32), k as f32);
+        }
+        let mut x = 1.0f32;
+        while x < 1e9 {
+            let below = x.log2() - log2_approx(x);
+            assert!((-1e-6..=0.0861).contains(&below), "{x}: {below}");
+            x *= 1.0137;
+        }
+    }
+
+    #[test]
     fn a_sample_at_a_texel_centre_is_that_texel() {
         let t = Texture::Pattern {
             pattern: Pattern::Checker,

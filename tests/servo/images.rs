@@ -6,46 +6,10 @@ use crate::common;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
-use servo::geometry::{exp_se3, Pixel, Pose, Twist};
+use servo::geometry::{exp_se3, Pose, Twist};
 use servo::model::Photometric;
 use servo::scene::Scene;
 use servo::world::{Camera, Frame, MipMap};
-
-/// The nearest plane the ray through pixel centre `(u, v)` from `pose` meets, and the hit's
-/// flat coordinates on it; `None` for the background or where rounding could decide (within
-/// 1e-6 of a polygon edge or of another surface).
-fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<Option<(usize, f64, f64, f64)>> {
-    let m = scene.true_camera().ray_of(&Pixel::new(u, v))?;
-    let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
-    let centre = pose.translation.vector;
-    let mut hits = vec![];
-    for (i, plane) in scene.planes().iter().enumerate() {
-        let (n, offset) = (plane.polygon.normal(), plane.polygon.offset());
-        let along = n.dot(&dir);
-        if along.abs() < 1e-12 {
-            continue;
-        }
-        let depth = (offset - n.dot(&centre)) / along;
-        if depth <= 1e-3 {
-            continue;
-        }
-        let q = plane.polygon.to_flat(&(centre + dir * depth));
-        let eps = 1e-6 * depth;
-        match (
-            plane.polygon.contains_flat(&q, eps),
-            plane.polygon.contains_flat(&q, -eps),
-        ) {
-            (true, _) => hits.push((depth, i, q.x, q.y)),
-            (false, true) => return None,
-            _ => {}
-        }
-    }
-    hits.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if hits.len() > 1 && hits[1].0 - hits[0].0 < 1e-5 {
-        return None;
-    }
-    Some(hits.first().map(|&(depth, i, x, y)| (i, x, y, depth)))
-}
 
 /// The scene text of one fronto-parallel textured square at `z = 1` seen by a camera of focal
 /// `f` pixels.
@@ -99,7 +63,7 @@ fn a_fronto_parallel_texture_renders_as_the_texture_resampled() {
         let (mut checked, mut off) = (0, 0);
         for j in 0..120 {
             for i in 0..160 {
-                let Some(hit) = ray_cast(
+                let Some(hit) = common::nearest_hit(
                     &scene,
                     scene.world_from_goal(),
                     i as f64 + 0.5,
@@ -107,12 +71,12 @@ fn a_fronto_parallel_texture_renders_as_the_texture_resampled() {
                 ) else {
                     continue;
                 };
-                let Some((_, x, y, _)) = hit else {
+                let Some((_, _, q)) = hit else {
                     assert_eq!(image[j * 160 + i] as f32, servo::world::BACKGROUND_GREY);
                     continue;
                 };
                 let texel = mip.texel_m();
-                let want = mip.sample(x, y, texel * texel);
+                let want = mip.sample(q.x, q.y, texel * texel);
                 checked += 1;
                 // Rounding of the 8-bit output, and of a hit computed another way.
                 if (image[j * 160 + i] as f32 - want).abs() > 0.5 + 1e-3 {
@@ -183,7 +147,7 @@ fn each_pixel_shows_the_texture_where_an_independent_ray_cast_meets_it() {
             for j in (1..h - 1).step_by(5) {
                 for i in (1..w - 1).step_by(5) {
                     let c = |di: f64, dj: f64| {
-                        ray_cast(&scene, &pose, i as f64 + 0.5 + di, j as f64 + 0.5 + dj)
+                        common::nearest_hit(&scene, &pose, i as f64 + 0.5 + di, j as f64 + 0.5 + dj)
                     };
                     let Some(hit) = c(0.0, 0.0) else { continue };
                     checked += 1;
@@ -192,17 +156,18 @@ fn each_pixel_shows_the_texture_where_an_independent_ray_cast_meets_it() {
                         plane_off += 1;
                         continue;
                     }
-                    let Some((p, x, y, _)) = hit else { continue };
+                    let Some((p, _, q)) = hit else { continue };
                     // The footprint from the hits of the pixels beside: the longer step.
-                    let step = |other: Option<Option<(usize, f64, f64, f64)>>| match other {
-                        Some(Some((q, x2, y2, _))) if q == p => Some((x2 - x).hypot(y2 - y)),
-                        _ => None,
-                    };
+                    let step =
+                        |other: Option<Option<(usize, f64, nalgebra::Point2<f64>)>>| match other {
+                            Some(Some((other, _, r))) if other == p => Some((r - q).norm()),
+                            _ => None,
+                        };
                     let (Some(du), Some(dv)) = (step(c(1.0, 0.0)), step(c(0.0, 1.0))) else {
                         continue;
                     };
                     let footprint = du.max(dv);
-                    let want = mips[p].sample(x, y, footprint * footprint);
+                    let want = mips[p].sample(q.x, q.y, footprint * footprint);
                     if (image[j * w + i] as f32 - want).abs() > 2.0 {
                         grey_off += 1;
                     }
@@ -286,6 +251,39 @@ fn a_textured_run_converges_and_logs_its_tracking_error() {
         read("a"),
         read("b"),
         "the same scene and seed gave other bytes"
+    );
+    // `/camera/image` shows the tracker's grey frames (PNG colour type 0), the last one at
+    // the final step, never the coloured view of a points scene (type 3, indexed).
+    let bytes = std::fs::read(dir.path().join("a/run.mcap")).unwrap();
+    let images: Vec<(u64, u8)> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == "/camera/image")
+        .map(|m| {
+            let png = m
+                .data
+                .windows(4)
+                .position(|w| w == b"\x89PNG")
+                .expect("a PNG");
+            (m.log_time, m.data[png + 25])
+        })
+        .collect();
+    let steps = std::fs::read_to_string(dir.path().join("a/steps.csv")).unwrap();
+    let final_t: f64 = steps
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(images.len() > 10, "{} images", images.len());
+    assert!(images.iter().all(|&(_, colour)| colour == 0), "{images:?}");
+    let last_ns = images.last().unwrap().0 as f64;
+    assert!(
+        (last_ns * 1e-9 - final_t).abs() < 1e-6,
+        "last image at {last_ns} ns, run ends at {final_t} s"
     );
     // The frames the sensor reports, step by step, against the table.
     let world = scene.world();
@@ -435,5 +433,142 @@ fn an_image_texture_is_read_relative_to_the_scene_file() {
     assert!(
         why.contains("plane[0].texture.image") && why.contains("not a PNG"),
         "{why}"
+    );
+}
+
+/// The photometric chain, each effect against its own definition on `paper-fig4`'s view:
+/// the gain scales every pixel, read and shot noise have their variances, the defocus is the
+/// Gaussian convolution, and motion blur is the mean of the renders along the motion.
+#[test]
+fn each_photometric_effect_is_what_it_says() {
+    let scene = common::shipped("paper-fig4.toml");
+    let (w, h) = (640usize, 480usize);
+    let pose = *scene.world_from_goal();
+    let shoot = |p: Photometric, pose: &Pose, previous: Option<&Pose>, t: f64| {
+        let mut camera = Camera::new(*scene.true_camera(), scene.planes(), p, 9);
+        let mut out = vec![0u8; w * h];
+        camera.shoot(pose, previous, t, 0.04, &mut out);
+        out
+    };
+    let clean = shoot(Photometric::default(), &pose, None, 0.0);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    // Gain 1 + a sin(2 pi t / T) at t = T / 4: 1 + a.
+    let gain = Photometric {
+        gain_amplitude: 0.3,
+        gain_period_s: 2.0,
+        ..Default::default()
+    };
+    let bright = shoot(gain, &pose, None, 0.5);
+    for (b, c) in bright.iter().zip(&clean) {
+        let want = (*c as f64 * 1.3).min(255.0);
+        assert!(
+            (*b as f64 - want).abs() <= 0.5 * 1.3 + 0.5 + 1e-9,
+            "{b} vs {want}"
+        );
+    }
+    // Read noise alone: the differences' standard deviation is read_noise (within 2% over
+    // 300,000 pixels, away from the clamps); with shot noise, the variance grows by E 255 / N.
+    let spread = |p: Photometric| {
+        let noisy = shoot(p, &pose, None, 0.0);
+        let d: Vec<(f64, f64)> = noisy
+            .iter()
+            .zip(&clean)
+            .filter(|(_, &c)| (20..=235).contains(&c))
+            .map(|(&n, &c)| (n as f64 - c as f64, c as f64))
+            .collect();
+        let m = mean(&d.iter().map(|x| x.0).collect::<Vec<_>>());
+        let var = mean(&d.iter().map(|x| (x.0 - m) * (x.0 - m)).collect::<Vec<_>>());
+        (m, var, mean(&d.iter().map(|x| x.1).collect::<Vec<_>>()))
+    };
+    let read = Photometric {
+        read_noise: 3.0,
+        ..Default::default()
+    };
+    let (m, var, _) = spread(read);
+    // The 8-bit rounding of both adds 1/12 + 1/12 at most; the noise's variance is 9.
+    assert!(
+        m.abs() < 0.05 && (var - 9.0).abs() < 0.03 * 9.0 + 1.0 / 6.0,
+        "{m} {var}"
+    );
+    let shot = Photometric {
+        full_well: 2000.0,
+        ..Default::default()
+    };
+    let (m, var, signal) = spread(shot);
+    let want = signal * 255.0 / 2000.0;
+    assert!(
+        m.abs() < 0.05 && (var - want).abs() < 0.04 * want + 1.0 / 6.0,
+        "{var} vs {want}"
+    );
+    // Defocus: the separable Gaussian of sigma 1.5 px (radius 5), at pixels away from the
+    // image border, against a direct 2D convolution of the clean irradiance's 8-bit image.
+    let sigma = 1.5;
+    let blurred = shoot(
+        Photometric {
+            defocus_sigma_px: sigma,
+            ..Default::default()
+        },
+        &pose,
+        None,
+        0.0,
+    );
+    let weights: Vec<f64> = (-5i64..=5)
+        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let total: f64 = weights.iter().sum();
+    for (i, j) in [
+        (100usize, 100usize),
+        (320, 240),
+        (200, 300),
+        (500, 150),
+        (420, 400),
+    ] {
+        let mut sum = 0.0;
+        for (a, wa) in weights.iter().enumerate() {
+            for (b, wb) in weights.iter().enumerate() {
+                sum += wa * wb * clean[(j + b - 5) * w + i + a - 5] as f64;
+            }
+        }
+        let want = sum / (total * total);
+        assert!(
+            (blurred[j * w + i] as f64 - want).abs() <= 1.0,
+            "({i}, {j}): {} vs {want}",
+            blurred[j * w + i]
+        );
+    }
+    // Motion blur over the whole period, 4 samples: the mean of the renders at the poses
+    // 0, 1/3, 2/3 and all of the way along the twist (both ends of the exposure).
+    let twist = Twist::from_array([0.2, -0.1, 0.1, 0.3, 0.2, -0.4]);
+    let next = pose * exp_se3(&(twist * 0.04));
+    let smeared = shoot(
+        Photometric {
+            exposure_s: 0.04,
+            blur_samples: 4,
+            ..Default::default()
+        },
+        &next,
+        Some(&pose),
+        0.0,
+    );
+    let renders: Vec<Vec<u8>> = [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0]
+        .iter()
+        .map(|s| {
+            shoot(
+                Photometric::default(),
+                &(pose * exp_se3(&(twist * (0.04 * s)))),
+                None,
+                0.0,
+            )
+        })
+        .collect();
+    let off = (0..w * h)
+        .filter(|&k| {
+            let want = renders.iter().map(|r| r[k] as f64).sum::<f64>() / 4.0;
+            (smeared[k] as f64 - want).abs() > 1.0
+        })
+        .count();
+    assert_eq!(
+        off, 0,
+        "{off} pixels are not the mean of the renders along the motion"
     );
 }

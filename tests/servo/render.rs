@@ -14,41 +14,7 @@ use servo::world::PLANE_COLORS;
 /// rounding could decide it (the ray within 1e-7 of the depth of a polygon edge, or two
 /// surfaces at depths within 1e-5 of each other).
 fn ray_cast(scene: &Scene, pose: &Pose, u: f64, v: f64) -> Option<[u8; 3]> {
-    let m = scene
-        .true_camera()
-        .ray_of(&servo::geometry::Pixel::new(u, v))
-        .expect("a lens the scene accepts is invertible over its image");
-    let dir = pose.rotation * Vector3::new(m.x, m.y, 1.0);
-    let centre = pose.translation.vector;
-    let mut hits = vec![];
-    for (i, plane) in scene.planes().iter().enumerate() {
-        let (n, offset) = (plane.polygon.normal(), plane.polygon.offset());
-        let along = n.dot(&dir);
-        if along.abs() < 1e-12 {
-            continue;
-        }
-        let depth = (offset - n.dot(&centre)) / along; // the camera frame's z of the hit
-        if depth <= 1e-3 {
-            continue;
-        }
-        let q = plane.polygon.to_flat(&(centre + dir * depth));
-        let eps = 1e-7 * depth;
-        match (
-            plane.polygon.contains_flat(&q, eps),
-            plane.polygon.contains_flat(&q, -eps),
-        ) {
-            (true, _) => hits.push((depth, i)),
-            (false, true) => return None,
-            (false, false) => {}
-        }
-    }
-    hits.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if let [(d0, _), (d1, _), ..] = hits[..] {
-        if (d1 - d0) < 1e-5 * d0 {
-            return None;
-        }
-    }
-    let Some(&(_, i)) = hits.first() else {
+    let Some((i, ..)) = common::nearest_hit(scene, pose, u, v)? else {
         return Some([38, 38, 42]);
     };
     let plane = &scene.planes()[i];

@@ -117,3 +117,50 @@ pub fn image_velocity(
     };
     (at(h) - at(-h)) / (2.0 * h)
 }
+
+/// The nearest plane the ray through pixel centre `(u, v)` from `pose` meets, independently of
+/// the renderer: its index, the hit's depth along the ray and its flat coordinates on the
+/// plane; `Some(None)` for the background, `None` where rounding could decide (the ray within
+/// 1e-7 of the depth of a polygon edge, or two surfaces at depths within 1e-5 of each other).
+pub fn nearest_hit(
+    scene: &Scene,
+    pose: &servo::geometry::Pose,
+    u: f64,
+    v: f64,
+) -> Option<Option<(usize, f64, nalgebra::Point2<f64>)>> {
+    let m = scene
+        .true_camera()
+        .ray_of(&servo::geometry::Pixel::new(u, v))
+        .expect("a lens the scene accepts is invertible over its image");
+    let dir = pose.rotation * nalgebra::Vector3::new(m.x, m.y, 1.0);
+    let centre = pose.translation.vector;
+    let mut hits = vec![];
+    for (i, plane) in scene.planes().iter().enumerate() {
+        let (n, offset) = (plane.polygon.normal(), plane.polygon.offset());
+        let along = n.dot(&dir);
+        if along.abs() < 1e-12 {
+            continue;
+        }
+        let depth = (offset - n.dot(&centre)) / along; // the camera frame's z of the hit
+        if depth <= 1e-3 {
+            continue;
+        }
+        let q = plane.polygon.to_flat(&(centre + dir * depth));
+        let eps = 1e-7 * depth;
+        match (
+            plane.polygon.contains_flat(&q, eps),
+            plane.polygon.contains_flat(&q, -eps),
+        ) {
+            (true, _) => hits.push((i, depth, q)),
+            (false, true) => return None,
+            (false, false) => {}
+        }
+    }
+    hits.sort_by(|a, b| a.1.total_cmp(&b.1));
+    if let [(_, d0, _), (_, d1, _), ..] = hits[..] {
+        if (d1 - d0) < 1e-5 * d0 {
+            return None;
+        }
+    }
+    Some(hits.first().copied())
+}
