@@ -100,7 +100,7 @@ pub const PROPOSED_STAGES: [ReportedStage; 7] = [
     (
         "measure",
         "project, visibility, occlusion, noise and drift of every feature",
-        &[Stage::Measure],
+        &[Stage::Render, Stage::Measure],
     ),
     (
         "dlts",
@@ -148,6 +148,35 @@ pub const LAW_STAGES: [ReportedStage; 3] = [
     PROPOSED_STAGES[6],
 ];
 
+/// The sensor's stages on images (`[sensor] kind = "klt"`), in place of `measure`.
+pub const IMAGE_STAGES: [ReportedStage; 2] = [
+    (
+        "render",
+        "the image of the textured planes, its photometric effects",
+        &[Stage::Render],
+    ),
+    (
+        "track",
+        "Lucas-Kanade forward and back of every track, visibility of every feature",
+        &[Stage::Measure],
+    ),
+];
+
+/// The stages reported for `law` on a scene whose sensor is on images (`images`) or not: the
+/// law's table, its `measure` split into [`IMAGE_STAGES`] on images.
+pub fn reported_stages(law: LawKind, images: bool) -> Vec<ReportedStage> {
+    let table: &[ReportedStage] = if law == LawKind::Proposed {
+        &PROPOSED_STAGES
+    } else {
+        &LAW_STAGES
+    };
+    if images {
+        IMAGE_STAGES.iter().chain(&table[1..]).copied().collect()
+    } else {
+        table.to_vec()
+    }
+}
+
 /// The timed rows of `steps` steps of `law`'s closed loop on `scene`: [`sim::run_timed`],
 /// the loop users run, its runs restarted with the next noise seed whenever one ends
 /// (converged, last step, failed). Returns the rows and the runs started.
@@ -171,11 +200,8 @@ pub fn step_times(scene: &Scene, law: LawKind, steps: usize) -> (Vec<StageRow>, 
 
 /// Times the stages of `law` on `scene`.
 pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
-    let stages: &[ReportedStage] = if law == LawKind::Proposed {
-        &PROPOSED_STAGES
-    } else {
-        &LAW_STAGES
-    };
+    let images = matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_));
+    let stages = reported_stages(law, images);
     let (rows, runs) = step_times(scene, law, options.warmup + options.steps);
     let timed = &rows[options.warmup.min(rows.len())..];
     let column = |parts: &[Stage]| -> Vec<u64> {

@@ -6,7 +6,11 @@ use std::time::Instant;
 /// A stage of one servo step, in the order the loop runs them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
-    /// Projection, visibility, occlusion, noise and drift of every feature (`sim`).
+    /// The image a sensor on images measures on (`world::Camera`; zero for the synthetic
+    /// tracker).
+    Render,
+    /// Projection, visibility, occlusion, noise and drift of every feature, or an image
+    /// sensor's tracking (`sim`).
     Measure,
     /// Per plane: correspondences, DLT, scale, sign and determinant of `H_i`.
     Dlts,
@@ -26,7 +30,8 @@ pub enum Stage {
 
 impl Stage {
     /// Every stage, in order.
-    pub const ALL: [Stage; 8] = [
+    pub const ALL: [Stage; 9] = [
+        Stage::Render,
         Stage::Measure,
         Stage::Dlts,
         Stage::PlaneMeasures,
@@ -81,6 +86,14 @@ impl StageClock {
         let now = Instant::now();
         self.row[stage.index()] += (now - self.last).as_nanos() as u64;
         self.last = now;
+    }
+
+    /// Moves `ns` nanoseconds of the step from stage `from` to stage `to` (a part of a lap
+    /// timed inside it: the render inside the sensor's measure).
+    pub fn moves(&mut self, from: Stage, to: Stage, ns: u64) {
+        let ns = ns.min(self.row[from.index()]);
+        self.row[from.index()] -= ns;
+        self.row[to.index()] += ns;
     }
 
     /// The step's nanoseconds, stage by stage.

@@ -1,5 +1,5 @@
 //! The figures of one run folder: errors against time, the twist, the weights plane by plane,
-//! the camera path in two views, the image trajectories.
+//! the camera path in two views, the image trajectories, and on images the tracking error.
 
 use super::chart::{self, Axis, Corner, Line, Mark, Panel, Shape};
 use super::image::draw_image;
@@ -273,6 +273,79 @@ fn draw_weights<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The tracking error of an image sensor's run, plane by plane: at each step the median and
+/// the largest distance between the measured and the true pixel (`features.csv`'s `u, v` and
+/// `u_true, v_true`) of the plane's tracked features, against time.
+fn draw_tracking<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    st: &Style,
+    run: &RunData,
+    features: &Table,
+) -> Result<()> {
+    let (step, plane) = (features.col("step"), features.text("plane"));
+    let [u, v, ut, vt] = ["u", "v", "u_true", "v_true"].map(|c| features.col(c));
+    let names = plane_names(features);
+    // Per plane, per step (in order), the errors of its tracked features.
+    let mut errors: Vec<Vec<(f64, Vec<f64>)>> = vec![Vec::new(); names.len()];
+    for i in 0..features.len() {
+        let e = (u[i] - ut[i]).hypot(v[i] - vt[i]);
+        if !e.is_finite() {
+            continue; // not measured at this step
+        }
+        let Some(k) = names.iter().position(|n| n == &plane[i]) else {
+            continue;
+        };
+        let t = step[i] * run.dt;
+        match errors[k].last_mut() {
+            Some((at, list)) if *at == t => list.push(e),
+            _ => errors[k].push((t, vec![e])),
+        }
+    }
+    let mut lines = Vec::new();
+    // (A plane none of whose features was ever tracked draws nothing.)
+    for (k, (name, steps)) in names.iter().zip(&errors).enumerate() {
+        if steps.is_empty() {
+            continue;
+        }
+        let summary = |pick: fn(&[f64]) -> f64| -> Vec<(f64, f64)> {
+            steps
+                .iter()
+                .map(|(t, list)| {
+                    let sorted = crate::stats::sorted(list.clone());
+                    (*t, pick(&sorted))
+                })
+                .collect()
+        };
+        lines.push(Line {
+            label: Some(format!("{name}: median")),
+            color: color(k),
+            dash: Dash::Solid,
+            width: 1.6,
+            points: summary(|s| crate::stats::percentile(s, 0.5).unwrap_or(f64::NAN)),
+        });
+        lines.push(Line {
+            label: Some(format!("{name}: largest")),
+            color: color(k),
+            dash: dash(1),
+            width: 0.9,
+            points: summary(|s| s.last().copied().unwrap_or(f64::NAN)),
+        });
+    }
+    chart::draw(
+        root,
+        st,
+        &Panel {
+            title: &format!("{}: tracking error, plane by plane", run.title),
+            x_desc: "time (s)",
+            y_desc: "|measured - true| (px)",
+            lines: &lines,
+            legend: true,
+            legend_at: Corner::UpperLeft,
+            ..Panel::default()
+        },
+    )
+}
+
 /// The optical axis of the camera of unit quaternion `(w, x, y, z)` (world from camera), in
 /// the world frame.
 fn optical_axis(q: [f64; 4]) -> [f64; 3] {
@@ -455,6 +528,18 @@ pub fn figures(dir: &Path, out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
     files.extend(figure!(out, "camera-path", st.size((11.0, 5.8)), |root| {
         draw_paths(root, st, &path_title, &paths, run.scene.as_ref())
     })?);
+    let images = run
+        .scene
+        .as_ref()
+        .is_some_and(|s| matches!(s.sensor_kind(), crate::model::SensorKind::Klt(_)));
+    if let (true, Some(features)) = (images, &run.features) {
+        files.extend(figure!(
+            out,
+            "tracking-error",
+            st.size((9.0, 5.5)),
+            |root| { draw_tracking(root, st, &run, features) }
+        )?);
+    }
     if let Some(features) = &run.features {
         files.extend(figure!(
             out,

@@ -235,6 +235,9 @@ fn run_loop(
             Some(u) => u.corrected(),
         };
         diag.lap(Stage::Measure);
+        if let (true, Some(clock)) = (image, &mut diag.clock) {
+            clock.moves(Stage::Measure, Stage::Render, sensor.render_ns());
+        }
         let errors = errors(&pose, &scene.world_from_goal, &frame, &goal_px);
         diag.events.clear();
         if image {

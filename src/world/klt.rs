@@ -47,6 +47,8 @@ pub struct KltTracker {
     frames: u64,
     /// Seconds between two images.
     period_s: f64,
+    /// Nanoseconds the last frame took to render.
+    render_ns: u64,
 }
 
 impl std::fmt::Debug for KltTracker {
@@ -83,6 +85,7 @@ impl KltTracker {
             last_pose: None,
             frames: 0,
             period_s,
+            render_ns: 0,
         }
     }
 
@@ -106,6 +109,7 @@ impl Sensor for KltTracker {
 
     fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame) {
         let t = self.frames as f64 * self.period_s;
+        let started = std::time::Instant::now();
         self.camera.shoot(
             world_from_camera,
             self.last_pose.as_ref(),
@@ -113,6 +117,7 @@ impl Sensor for KltTracker {
             self.period_s,
             &mut self.frame,
         );
+        self.render_ns = started.elapsed().as_nanos() as u64;
         self.context.advance(&self.frame, self.params.levels);
         self.points.clear();
         self.index.clear();
@@ -170,6 +175,10 @@ impl Sensor for KltTracker {
         }
         self.last_pose = Some(*world_from_camera);
         self.frames += 1;
+    }
+
+    fn render_ns(&self) -> u64 {
+        self.render_ns
     }
 
     fn image(&self) -> Option<SensorImage<'_>> {

@@ -16,16 +16,17 @@
 //! `exposure_s` of the motion since the previous image), a Gaussian defocus of standard
 //! deviation `defocus_sigma_px`, a gain `1 + a sin(2 pi t / T)`, then shot noise (Gaussian of
 //! variance `E 255 / full_well` grey levels^2 for a signal `E`, Poisson's in the limit) and read
-//! noise (`read_noise` grey levels), rounded and clamped to `[0, 255]`. The noise is drawn from
-//! one xoshiro256++ stream seeded by `[noise] seed`, in pixel order: the same scene and seed
-//! give the same bytes.
+//! noise (`read_noise` grey levels), rounded and clamped to `[0, 255]`. Each pixel's standard
+//! normal is one of a fixed table of 65,536 normal draws (mean 0 and variance 1 exactly), picked
+//! by 16 bits of one xoshiro256++ stream seeded by `[noise] seed`, in pixel order: the same
+//! scene and seed give the same bytes.
 
 use super::render::Renderer;
 use super::texture::MipMap;
 use crate::geometry::{exp_se3, log_se3, Pose};
 use crate::model::{Photometric, Plane, TrueCamera};
 use nalgebra::Matrix3;
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -51,6 +52,30 @@ pub struct Camera {
     maps: Vec<PlaneMap>,
     pixel_maps: Vec<Matrix3<f64>>,
     rng: Xoshiro256PlusPlus,
+    /// [`NORMALS`] standard normal draws, scaled to mean 0 and variance 1 exactly.
+    normals: Vec<f32>,
+}
+
+/// Size of the table the pixel noise is picked from, 2^16: a pixel's standard normal is one of
+/// its values, picked uniformly by 16 random bits (a quarter of a draw of the generator,
+/// against a ziggurat sample a pixel: the noise of a 640 x 480 frame in a fifth of the time).
+const NORMALS: usize = 1 << 16;
+
+/// The seed of the table's draws (fixed: the scene's seed picks from it).
+const NORMALS_SEED: u64 = 0x5e7f_00a1;
+
+/// The noise table: [`NORMALS`] standard normal draws, moved to mean 0 and scaled to variance 1.
+fn normal_table() -> Vec<f32> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(NORMALS_SEED);
+    let draws: Vec<f64> = (0..NORMALS)
+        .map(|_| StandardNormal.sample(&mut rng))
+        .collect();
+    let mean = draws.iter().sum::<f64>() / NORMALS as f64;
+    let var = draws.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / NORMALS as f64;
+    draws
+        .iter()
+        .map(|d| ((d - mean) / var.sqrt()) as f32)
+        .collect()
 }
 
 /// Per plane, what maps a pixel to the plane's flat coordinates (see the module).
@@ -109,6 +134,11 @@ impl Camera {
             maps: Vec::with_capacity(planes.len()),
             pixel_maps: Vec::with_capacity(planes.len()),
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            normals: if photometric.read_noise > 0.0 || photometric.full_well > 0.0 {
+                normal_table()
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -171,17 +201,21 @@ impl Camera {
         } else {
             0.0
         };
-        let read = p.read_noise as f32;
-        let noisy = shot > 0.0 || read > 0.0;
-        for (o, e) in out.iter_mut().zip(&self.irradiance) {
-            let mut v = e * gain;
-            if noisy {
-                let sigma = (v.max(0.0) * shot + read * read).sqrt();
-                let z: f64 = StandardNormal.sample(&mut self.rng);
-                v += sigma * z as f32;
+        let read2 = (p.read_noise * p.read_noise) as f32;
+        let noisy = shot > 0.0 || read2 > 0.0;
+        // Four pixels a draw: each takes 16 of its bits to pick its normal from the table.
+        for (o, e) in out.chunks_mut(4).zip(self.irradiance.chunks(4)) {
+            let mut bits = if noisy { self.rng.next_u64() } else { 0 };
+            for (o, e) in o.iter_mut().zip(e) {
+                let mut v = e * gain;
+                if noisy {
+                    let sigma = (v.max(0.0) * shot + read2).sqrt();
+                    v += sigma * self.normals[(bits & 0xffff) as usize];
+                    bits >>= 16;
+                }
+                // Rounded half up (the value clamped first: no call into libm).
+                *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
             }
-            // Rounded half up (the value clamped first: no call into libm).
-            *o = (v.clamp(0.0, 255.0) + 0.5) as u8;
         }
     }
 

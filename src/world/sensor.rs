@@ -93,6 +93,12 @@ pub trait Sensor: std::fmt::Debug + Send {
     fn image(&self) -> Option<SensorImage<'_>> {
         None
     }
+
+    /// Nanoseconds the last [`Sensor::measure`] spent rendering its image (`servo bench`'s
+    /// render stage; 0 for a sensor without images).
+    fn render_ns(&self) -> u64 {
+        0
+    }
 }
 
 /// A seeded tracker. Each measured feature carries a drift `d_k+1 = a d_k + drift_sigma e_k`

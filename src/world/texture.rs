@@ -143,7 +143,7 @@ impl MipMap {
     /// The grey level at flat coordinates `(x, y)` (metres) for a pixel whose footprint on the
     /// plane is `sqrt(footprint2_m2)` metres: trilinear, level `log2(footprint / s)` clamped to
     /// the pyramid ([`log2_approx`]).
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, x: f64, y: f64, footprint2_m2: f64) -> f32 {
         let u = ((x - self.origin.x) * self.per_texel) as f32;
         let v = ((y - self.origin.y) * self.per_texel) as f32;
@@ -164,30 +164,35 @@ impl MipMap {
 
     /// Bilinear grey level of `level` at level-0 texel coordinates `(u, v)` (texel `(i, j)`'s
     /// centre at `(i + 0.5, j + 0.5)`).
-    #[inline]
+    #[inline(always)]
     fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
         let l = &self.levels[level];
         let scale = 1.0 / (1u32 << level) as f32;
-        let (fu, fv) = (u * scale - 0.5, v * scale - 0.5);
-        let (iu, iv) = (floor(fu), floor(fv));
-        let (tu, tv) = (fu - iu as f32, fv - iv as f32);
-        let (u0, u1) = (self.index(iu, l.width), self.index(iu + 1, l.width));
-        let (v0, v1) = (self.index(iv, l.height), self.index(iv + 1, l.height));
-        let row0 = &l.texels[v0 * l.width..][..l.width];
-        let row1 = &l.texels[v1 * l.width..][..l.width];
-        let top = row0[u0] + (row0[u1] - row0[u0]) * tu;
-        let bottom = row1[u0] + (row1[u1] - row1[u0]) * tu;
+        let (u0, u1, tu) = axis(u * scale - 0.5, l.width, self.repeats);
+        let (v0, v1, tv) = axis(v * scale - 0.5, l.height, self.repeats);
+        let (row0, row1) = (v0 * l.width, v1 * l.width);
+        let t = &l.texels;
+        let top = t[row0 + u0] + (t[row0 + u1] - t[row0 + u0]) * tu;
+        let bottom = t[row1 + u0] + (t[row1 + u1] - t[row1 + u0]) * tu;
         top + (bottom - top) * tv
     }
+}
 
-    /// The texel index `i` along a side of `n` texels: repeated or clamped.
-    #[inline]
-    fn index(&self, i: i64, n: usize) -> usize {
-        if self.repeats {
-            i.rem_euclid(n as i64) as usize
-        } else {
-            i.clamp(0, n as i64 - 1) as usize
-        }
+/// The two texels about coordinate `f` along a side of `n` texels (texel `i`'s centre at `i`)
+/// and the second one's weight: repeated, or clamped to the edge texels (the coordinate held
+/// in `[0, n - 1]`, which gives the edge texel's value beyond it).
+#[inline(always)]
+fn axis(f: f32, n: usize, repeats: bool) -> (usize, usize, f32) {
+    if repeats {
+        let side = n as f32;
+        let f = (f - floor(f / side) as f32 * side).clamp(0.0, side);
+        let i = (f as usize).min(n - 1);
+        (i, if i + 1 == n { 0 } else { i + 1 }, f - i as f32)
+    } else {
+        // (NaN, from a degenerate footprint, is held at 0.)
+        let f = f.clamp(0.0, (n - 1) as f32);
+        let i = f as i32 as usize;
+        (i, (i + 1).min(n - 1), f - i as f32)
     }
 }
 

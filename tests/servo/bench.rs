@@ -167,9 +167,15 @@ fn the_timed_loop_is_the_loop_users_run() {
 /// Each table of reported stages counts every stage of the step once: their sum is the step.
 #[test]
 fn the_reported_stages_partition_the_step() {
-    use servo::bench::{LAW_STAGES, PROPOSED_STAGES};
+    use servo::bench::reported_stages;
     use servo::control::Stage;
-    for table in [&PROPOSED_STAGES[..], &LAW_STAGES[..]] {
+    for (law, images) in [
+        (LawKind::Proposed, false),
+        (LawKind::Pbvs, false),
+        (LawKind::Proposed, true),
+        (LawKind::Pbvs, true),
+    ] {
+        let table = reported_stages(law, images);
         let mut parts: Vec<usize> = table
             .iter()
             .flat_map(|(_, _, parts)| parts.iter().map(|p| p.index()))

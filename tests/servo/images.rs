@@ -285,6 +285,16 @@ fn a_textured_run_converges_and_logs_its_tracking_error() {
         (last_ns * 1e-9 - final_t).abs() < 1e-6,
         "last image at {last_ns} ns, run ends at {final_t} s"
     );
+    // `servo plot` adds the tracking error, plane by plane, to a run on images.
+    let files = servo::plot::plot(&dir.path().join("a"), &Default::default()).unwrap();
+    let svg = files
+        .iter()
+        .find(|f| f.ends_with("tracking-error.svg"))
+        .unwrap_or_else(|| panic!("no tracking-error figure in {files:?}"));
+    let svg = std::fs::read_to_string(svg).unwrap();
+    for text in ["tracking error, plane by plane", "A: median", "E: largest"] {
+        assert!(svg.contains(text), "the figure lacks {text:?}");
+    }
     // The frames the sensor reports, step by step, against the table.
     let world = scene.world();
     let mut sensor = scene.sensor();
