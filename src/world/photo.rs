@@ -57,8 +57,8 @@ pub struct Camera {
 }
 
 /// Size of the table the pixel noise is picked from, 2^16: a pixel's standard normal is one of
-/// its values, picked uniformly by 16 random bits (a quarter of a draw of the generator,
-/// against a ziggurat sample a pixel: the noise of a 640 x 480 frame in a fifth of the time).
+/// its values, picked uniformly by 16 random bits (a quarter of a draw of the generator, where a
+/// ziggurat sample takes at least one draw and a table lookup of its own).
 const NORMALS: usize = 1 << 16;
 
 /// The seed of the table's draws (fixed: the scene's seed picks from it).
