@@ -27,6 +27,9 @@ pub struct BenchOptions {
     pub loop_steps: usize,
     /// Also time the loop with full logs (CSV + MCAP written to a temporary folder).
     pub logs: bool,
+    /// Set (Ctrl-C) to stop: the run under way ends at its step, no other starts, and the
+    /// temporary logs are removed ([`bench`] then reports what was timed).
+    pub interrupt: Option<&'static std::sync::atomic::AtomicBool>,
 }
 
 impl Default for BenchOptions {
@@ -36,6 +39,7 @@ impl Default for BenchOptions {
             warmup: 500,
             loop_steps: 20_000,
             logs: false,
+            interrupt: None,
         }
     }
 }
@@ -181,9 +185,21 @@ pub fn reported_stages(law: LawKind, images: bool) -> Vec<ReportedStage> {
 /// the loop users run, its runs restarted with the next noise seed whenever one ends
 /// (converged, last step, failed). Returns the rows and the runs started.
 pub fn step_times(scene: &Scene, law: LawKind, steps: usize) -> (Vec<StageRow>, u64) {
+    step_times_until(scene, law, steps, None)
+}
+
+/// [`step_times`], starting no run once `interrupt` is set.
+fn step_times_until(
+    scene: &Scene,
+    law: LawKind,
+    steps: usize,
+    interrupt: Option<&std::sync::atomic::AtomicBool>,
+) -> (Vec<StageRow>, u64) {
     let mut times = Vec::with_capacity(steps.max(1));
     let mut runs = 0u64;
-    while times.len() < steps.max(1) {
+    while times.len() < steps.max(1)
+        && !interrupt.is_some_and(|i| i.load(std::sync::atomic::Ordering::Relaxed))
+    {
         let mut s = scene.clone();
         s.noise.seed = s.noise.seed.wrapping_add(runs);
         let mut c = make_controller(law, &s.setup());
@@ -202,7 +218,12 @@ pub fn step_times(scene: &Scene, law: LawKind, steps: usize) -> (Vec<StageRow>, 
 pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
     let images = matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_));
     let stages = reported_stages(law, images);
-    let (rows, runs) = step_times(scene, law, options.warmup + options.steps);
+    let (rows, runs) = step_times_until(
+        scene,
+        law,
+        options.warmup + options.steps,
+        options.interrupt,
+    );
     let timed = &rows[options.warmup.min(rows.len())..];
     let column = |parts: &[Stage]| -> Vec<u64> {
         timed
@@ -216,8 +237,8 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         // in turns, and the overhead is the median of each pair's.
         let pairs: Vec<(f64, f64)> = (0..LOG_ROUNDS)
             .map(|_| {
-                let bare = time_loop(scene, law, options.loop_steps, false).0;
-                (bare, time_loop(scene, law, options.loop_steps, true).0)
+                let bare = time_loop(scene, law, options, false).0;
+                (bare, time_loop(scene, law, options, true).0)
             })
             .collect();
         let bare = median(pairs.iter().map(|p| p.0).collect());
@@ -225,7 +246,7 @@ pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport
         let overhead = median(pairs.iter().map(|p| p.1 / p.0 - 1.0).collect());
         (bare, 1e9 / bare, Some(logged), Some(overhead))
     } else {
-        let (ns, rate) = time_loop(scene, law, options.loop_steps, false);
+        let (ns, rate) = time_loop(scene, law, options, false);
         (ns, rate, None, None)
     };
     BenchReport {
@@ -259,13 +280,19 @@ fn median(v: Vec<f64>) -> f64 {
 /// Runs the whole loop until `steps` steps have run (runs of at most `steps` steps that stop
 /// only at `max_steps` or on a failure, restarted with the next seed); returns (ns a step,
 /// steps/s). With `logs`, every run writes its full logs (CSV + MCAP) into a temporary folder.
-fn time_loop(scene: &Scene, law: LawKind, steps: usize, logs: bool) -> (f64, f64) {
+fn time_loop(scene: &Scene, law: LawKind, options: &BenchOptions, logs: bool) -> (f64, f64) {
+    let steps = options.loop_steps;
+    let interrupted = || {
+        options
+            .interrupt
+            .is_some_and(|i| i.load(std::sync::atomic::Ordering::Relaxed))
+    };
     static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let scratch = std::env::temp_dir().join(format!("servo-bench-{}-{call}", std::process::id()));
     let (mut done, mut restart) = (0usize, 0u64);
     let start = Instant::now();
-    while done < steps.max(1) {
+    while done < steps.max(1) && !interrupted() {
         let mut s = scene.clone();
         s.noise.seed = s.noise.seed.wrapping_add(restart);
         s.control.max_steps = (steps - done).max(2) as u32;
@@ -276,10 +303,10 @@ fn time_loop(scene: &Scene, law: LawKind, steps: usize, logs: bool) -> (f64, f64
                 force: true,
                 ..Default::default()
             };
-            crate::experiment::run(&s, law, &opts, None).map(|r| r.summary.steps)
+            crate::experiment::run(&s, law, &opts, options.interrupt).map(|r| r.summary.steps)
         } else {
             let mut c = make_controller(law, &s.setup());
-            sim::run(&s, c.as_mut(), &mut NoRecorder, None).map(|o| o.steps)
+            sim::run(&s, c.as_mut(), &mut NoRecorder, options.interrupt).map(|o| o.steps)
         };
         done += ran.map(|n| n as usize).unwrap_or(steps);
         restart += 1;

@@ -351,13 +351,20 @@ fn bench(a: BenchArgs) -> Result<ExitCode, CliError> {
         )?,
     };
     let law = a.law.unwrap_or(scene.control().law);
+    install_interrupt_handler();
     let options = servo::bench::BenchOptions {
         steps: a.steps,
         loop_steps: a.steps,
         logs: a.logs,
+        interrupt: Some(&INTERRUPT),
         ..Default::default()
     };
     let report = servo::bench::bench(&scene, law, &options);
+    if INTERRUPT.load(Ordering::SeqCst) {
+        // Its temporary logs are gone; its figures are of a cut loop: not printed.
+        eprintln!("servo: bench interrupted; nothing reported, its temporary logs removed");
+        return Ok(ExitCode::from(INTERRUPTED));
+    }
     if a.json {
         let text =
             serde_json::to_string_pretty(&report).map_err(|e| CliError::Failed(e.to_string()))?;

@@ -77,6 +77,7 @@ fn bench_times_any_law_and_the_loop_with_logs() {
         warmup: 10,
         loop_steps: 200,
         logs: true,
+        interrupt: None,
     };
     let r = bench(&scene, LawKind::Pbvs, &options);
     let stages: Vec<&str> = r.stages.iter().map(|s| s.stage).collect();

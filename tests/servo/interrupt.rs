@@ -513,3 +513,40 @@ fn an_interrupted_multi_law_run_says_which_laws_it_did_not_run() {
     assert!(summary.contains("\"interrupted\""));
     assert!(!out.join("pbvs").exists() && !out.join("2.5d").exists());
 }
+
+/// Issue 34.15: `servo bench --logs` stopped by Ctrl-C while it writes its timed logs exits
+/// 130 and leaves nothing in the temporary folder (it left up to 830 MB of logs).
+#[test]
+fn an_interrupted_bench_removes_its_temporary_logs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scratch = tmp.path().join("tmp");
+    std::fs::create_dir(&scratch).unwrap();
+    let child = servo()
+        .args(["bench", "--logs", "--steps", "50000"])
+        .env("TMPDIR", &scratch)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while std::fs::read_dir(&scratch).unwrap().next().is_none() {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the bench never wrote its logs"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    sigint(child.id());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let left: Vec<_> = std::fs::read_dir(&scratch)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
