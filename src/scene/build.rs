@@ -136,6 +136,17 @@ pub(super) fn build(
         },
         SensorKind::Points => None,
     };
+    if spec.planes.len() > super::MAX_PLANES {
+        return Err((
+            root("plane").index(super::MAX_PLANES),
+            format!(
+                "{} planes; a scene has at most {} (a servo scene is a few planar regions: \
+                 model a curved surface by a few facets, not by thousands)",
+                spec.planes.len(),
+                super::MAX_PLANES
+            ),
+        ));
+    }
     let mut planes = Vec::with_capacity(spec.planes.len());
     let mut features = Vec::new();
     for (i, p) in spec.planes.iter().enumerate() {
@@ -699,8 +710,8 @@ fn robot(spec: Option<&spec::RobotSpec>) -> Result<Option<RobotParams>, Invalid>
 /// the start camera at least 4 features of some plane.
 fn check_views(scene: &Scene) -> Result<(), Invalid> {
     let world = scene.world();
-    for (i, plane) in scene.planes.iter().enumerate() {
-        let seen = world.seen_features(&scene.world_from_goal, i);
+    let from_goal = world.seen_per_plane(&scene.world_from_goal);
+    for (i, (plane, &seen)) in scene.planes.iter().zip(&from_goal).enumerate() {
         if seen < MIN_PLANE_FEATURES {
             return Err((
                 root("plane").index(i),
@@ -713,8 +724,9 @@ fn check_views(scene: &Scene) -> Result<(), Invalid> {
             ));
         }
     }
-    let best = (0..scene.planes.len())
-        .map(|i| world.seen_features(&scene.world_from_start, i))
+    let best = world
+        .seen_per_plane(&scene.world_from_start)
+        .into_iter()
         .max()
         .unwrap_or(0);
     if best < MIN_PLANE_FEATURES {

@@ -441,6 +441,10 @@ pub const MAX_PLANE_FEATURES: usize = 10_000;
 /// Most features a scene may have.
 pub const MAX_FEATURES: usize = 100_000;
 
+/// Most planes a scene may have: the visibility test prepares every pair of planes once a
+/// step (which polygon may hide which plane's features), so a step grows with their square.
+pub const MAX_PLANES: usize = 1024;
+
 /// Largest distance a scene's draws and depths may span, metres (1000 km: beyond any servo
 /// task, and far from where sampling ranges and the speed limits derived from it overflow).
 pub const MAX_DISTANCE_M: f64 = 1e6;

@@ -28,6 +28,11 @@ const CLEAR_MARGIN: f64 = 2.0;
 /// in [`Decider::reference_motion`] and `clearly_closest`.
 const CLEAR_MARGIN_FLOOR: f64 = 1e-3;
 
+/// Most planes whose solutions are compared pair by pair for the reference motion (496 pairs):
+/// a scene of more keeps those fitted on the most points, and a step stays near-linear in
+/// the planes.
+const MOST_PAIRED: usize = 32;
+
 /// Which homography an estimate decomposes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Source {
@@ -306,8 +311,9 @@ impl Decider {
         Ok(())
     }
 
-    /// The motion the planes agree on: over every pair of planes with a homography, the
-    /// compatible pair of visible solutions whose margin over the next-best pair is largest.
+    /// The motion the planes agree on: over every pair of planes with a homography (among the
+    /// [`MOST_PAIRED`] fitted on the most points, when more have one), the compatible pair of
+    /// visible solutions whose margin over the next-best pair is largest.
     /// It is used when the margin is clear (> 2 x its own mismatch + 1e-3), and at the first
     /// step whatever the margin (there is no previous rotation to fall back on); returned
     /// with whether the margin is clear. Every plane's own solutions are left in `out`.
@@ -319,9 +325,29 @@ impl Decider {
         for k in 0..planes.len() {
             out.planes[k].solutions = own_solutions(planes, k);
         }
+        // The planes with solutions, at most MOST_PAIRED of most points (ties: the first), in
+        // plane order, on the stack.
+        let (mut paired, mut count) = ([0usize; MOST_PAIRED], 0);
+        for k in (0..out.planes.len()).filter(|&k| out.planes[k].solutions.is_some()) {
+            if count < MOST_PAIRED {
+                paired[count] = k;
+                count += 1;
+                continue;
+            }
+            let points = |i: usize| planes.row(paired[i]).points;
+            let weakest = (0..count)
+                .rev()
+                .min_by_key(|&i| points(i))
+                .expect("MOST_PAIRED planes are held");
+            if planes.row(k).points > points(weakest) {
+                paired.copy_within(weakest + 1..count, weakest);
+                paired[count - 1] = k;
+            }
+        }
+        let paired = &paired[..count];
         let mut best: Option<(Motion, f64, f64)> = None;
-        for a in 0..out.planes.len() {
-            for b in a + 1..out.planes.len() {
+        for (i, &a) in paired.iter().enumerate() {
+            for &b in &paired[i + 1..] {
                 let (Some(sa), Some(sb)) = (&out.planes[a].solutions, &out.planes[b].solutions)
                 else {
                     continue;

@@ -35,9 +35,6 @@ pub struct World {
     camera: TrueCamera,
     planes: Vec<Plane>,
     features: Vec<Feature>,
-    /// `side[f * planes + j]`: signed distance of feature `f` to plane `j` (constant: the
-    /// scene does not move), for the occlusion test.
-    side: Vec<f64>,
     /// `side_range[i * planes + j]`: the least and greatest `side` of plane `i`'s features to
     /// plane `j` (whether any of them lies on a given side of `j`).
     side_range: Vec<(f64, f64)>,
@@ -82,19 +79,13 @@ impl World {
     /// The world of a camera with intrinsics `camera` looking at `planes` and their `features`
     /// (the scene model: [`crate::scene::Scene::world`] builds it from a scene).
     pub fn new(camera: TrueCamera, planes: &[Plane], features: &[Feature]) -> Self {
-        let side: Vec<f64> = features
-            .iter()
-            .flat_map(|f| {
-                planes
-                    .iter()
-                    .map(|p| p.polygon.signed_distance(&f.position))
-            })
-            .collect();
         let n = planes.len();
         let mut side_range = Vec::with_capacity(n * n);
         for plane in planes {
-            for j in 0..n {
-                let range = plane.features.clone().map(|f| side[f * n + j]);
+            for other in planes {
+                let range = features[plane.features.clone()]
+                    .iter()
+                    .map(|f| other.polygon.signed_distance(&f.position));
                 side_range.push(range.fold((f64::INFINITY, f64::NEG_INFINITY), |r, d| {
                     (r.0.min(d), r.1.max(d))
                 }));
@@ -116,7 +107,6 @@ impl World {
             camera,
             planes: planes.to_vec(),
             features: features.to_vec(),
-            side,
             side_range,
             reach,
             face_start,
@@ -196,15 +186,20 @@ impl World {
         self.observe_from(&self.viewpoint(world_from_camera), f)
     }
 
-    /// How many features of plane `plane` a camera at `wTc` measures (in view and not hidden):
-    /// the scene's view checks ask this of the goal and the start.
-    pub fn seen_features(&self, world_from_camera: &Pose, plane: usize) -> usize {
+    /// How many features of each plane a camera at `wTc` measures (in view and not hidden),
+    /// from one viewpoint: the scene's view checks ask this of the goal and the start.
+    pub fn seen_per_plane(&self, world_from_camera: &Pose) -> Vec<usize> {
         let view = self.viewpoint(world_from_camera);
-        self.planes[plane]
-            .features
-            .clone()
-            .filter(|&f| self.observe_from(&view, f).is_some())
-            .count()
+        self.planes
+            .iter()
+            .map(|plane| {
+                plane
+                    .features
+                    .clone()
+                    .filter(|&f| self.observe_from(&view, f).is_some())
+                    .count()
+            })
+            .collect()
     }
 
     /// [`World::observe`] from a prepared viewpoint.
@@ -232,7 +227,6 @@ impl World {
         if !plane.two_sided && view.centre_side[feature.plane] <= 0.0 {
             return Sight::Hidden;
         }
-        let sides = &self.side[f * n..(f + 1) * n];
         let may_hide = &view.may_hide[feature.plane * n..(feature.plane + 1) * n];
         let occluded = view.hideable[feature.plane]
             && (0..n).any(|j| {
@@ -241,7 +235,7 @@ impl World {
                         &view.centre,
                         &feature.position,
                         view.centre_side[j],
-                        sides[j],
+                        self.planes[j].polygon.signed_distance(&feature.position),
                     )
             });
         if occluded {

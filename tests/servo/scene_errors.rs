@@ -257,3 +257,40 @@ fn a_scene_changes_only_into_another_valid_scene() {
     let e = scene.with_start(nan).unwrap_err().to_string();
     assert!(e.contains("start") && e.contains("finite"), "{e}");
 }
+
+/// Issue 34.8: a scene of more than [`servo::scene::MAX_PLANES`] planes is refused at the first
+/// plane past the cap, before any plane is built (20,000 planes took 5.3 GB and aborted); one
+/// of 1,000 planes validates, every plane's 4 features seen from the goal (the view checks,
+/// from one viewpoint a pose now, not one a plane). The occlusion test these scenes rely on is
+/// checked against an independent segment test in `visibility::`.
+#[test]
+fn a_scene_of_too_many_planes_is_refused_and_one_of_a_thousand_validates() {
+    let plane = |i: usize, z: f64| {
+        let (x, y) = (
+            (i % 40) as f64 * 0.019 - 0.38,
+            (i / 40) as f64 * 0.019 - 0.24,
+        );
+        format!(
+            "[[plane]]\nname = \"P{i}\"\nvertices = [[{x}, {y}, {z}], [{}, {y}, {z}], [{}, {}, {z}], [{x}, {}, {z}]]\nfeatures = {{ grid = [2, 2] }}\n",
+            x + 0.015,
+            x + 0.015,
+            y + 0.015,
+            y + 0.015
+        )
+    };
+    let head = "[camera]\nwidth = 640\nheight = 480\nfx = 800.0\nfy = 800.0\ncx = 320.0\ncy = 240.0\n[goal]\nposition = [0.0, 0.0, 0.0]\n[start]\nposition = [0.005, 0.0, -0.01]\n";
+    let many: String = (0..1025)
+        .map(|i| plane(i % 1000, 1.0 + 0.001 * i as f64))
+        .collect();
+    let why = common::refusal(&format!("{head}{many}"));
+    assert!(
+        why.contains("plane[1024]") && why.contains("at most 1024"),
+        "{why}"
+    );
+    let planes: String = (0..1000)
+        .map(|i| plane(i, 1.0 + 0.001 * (i % 7) as f64))
+        .collect();
+    let scene = common::parse(&format!("{head}{planes}"));
+    let seen = scene.world().seen_per_plane(scene.world_from_goal());
+    assert_eq!(seen, vec![4; 1000]);
+}
