@@ -74,6 +74,19 @@ pub fn report(e: &CliError) {
     eprintln!("error: {e}");
 }
 
+/// Refuses an output path under a file (`--out notes.txt/run`): what the command was given,
+/// exit 2 before any work, where creating it would fail with "Not a directory".
+fn folder_path(out: &Path) -> Result<(), CliError> {
+    match out.ancestors().skip(1).find(|a| a.exists()) {
+        Some(file) if !file.is_dir() => Err(CliError::Usage(format!(
+            "--out {}: {} is a file, not a folder: give --out a path of folders",
+            out.display(),
+            file.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 static INTERRUPT: AtomicBool = AtomicBool::new(false);
 static INTERRUPTS: AtomicUsize = AtomicUsize::new(0);
 
@@ -113,6 +126,12 @@ pub fn run(cli: Cli) -> Result<ExitCode, CliError> {
         Command::Plot(a) => plot(a),
         Command::Bench(a) => bench(a),
         Command::Compare { dir } => {
+            if dir.exists() && !dir.is_dir() {
+                return Err(CliError::Usage(format!(
+                    "{} is a file: compare takes a folder of runs (runs/<scene>)",
+                    dir.display()
+                )));
+            }
             let rows = servo::compare::collect(&dir)?;
             out!("{}", servo::compare::text_table(&rows));
             let paths = servo::compare::write(&dir, &rows)?;
@@ -155,6 +174,9 @@ fn run_laws(a: RunArgs) -> Result<ExitCode, CliError> {
                  runs.csv is invalid_start)"
             ))
         })?;
+    }
+    if let Some(out) = &a.out {
+        folder_path(out)?;
     }
     install_interrupt_handler();
     let mut code = ExitCode::SUCCESS;
@@ -219,6 +241,9 @@ fn run_laws(a: RunArgs) -> Result<ExitCode, CliError> {
 fn run_batch(a: BatchArgs) -> Result<ExitCode, CliError> {
     let scene = Scene::load(&a.scene)?;
     let laws = laws_of(&scene, &a.law)?;
+    if let Some(out) = &a.out {
+        folder_path(out)?;
+    }
     let (k, m) = a.shard;
     let shard_runs = a.runs.saturating_sub(k - 1).div_ceil(m);
     if shard_runs > batch::MAX_SHARD_RUNS {
@@ -266,6 +291,9 @@ fn run_batch(a: BatchArgs) -> Result<ExitCode, CliError> {
 
 fn estimate(a: EstimateArgs) -> Result<ExitCode, CliError> {
     let scene = Scene::load(&a.scene)?;
+    if let Some(out) = &a.out {
+        folder_path(out)?;
+    }
     let opts = servo::estimate::EstimateOptions {
         draws: a.draws,
         seed: a.seed,
@@ -287,6 +315,7 @@ fn estimate(a: EstimateArgs) -> Result<ExitCode, CliError> {
 }
 
 fn merge(a: MergeArgs) -> Result<ExitCode, CliError> {
+    folder_path(&a.out)?;
     let (rows, state) = batch::merge(&a.dirs, &a.out, a.force, a.partial).map_err(|e| match e {
         batch::MergeError::Refused(why) => CliError::Refused(why),
         batch::MergeError::Io(e) => CliError::Io(e),

@@ -675,15 +675,25 @@ impl OutputDir {
         } else {
             None
         };
-        std::fs::rename(&self.work, &self.target).map_err(|e| {
-            error(
+        std::fs::rename(&self.work, &self.target).map_err(|e| match e.kind() {
+            // Another servo took the name since `create` found it free (two started at once):
+            // the folder is theirs, what this one wrote is dropped.
+            io::ErrorKind::DirectoryNotEmpty | io::ErrorKind::AlreadyExists => error(
+                io::ErrorKind::AlreadyExists,
+                format!(
+                    "{} appeared while this servo was preparing it: another servo writes there; \
+                     --out another folder",
+                    self.target.display()
+                ),
+            ),
+            _ => error(
                 e.kind(),
                 format!(
                     "cannot move {} to {}: {e}",
                     self.work.display(),
                     self.target.display()
                 ),
-            )
+            ),
         })?;
         self.committed = true;
         if let Some(old) = old {

@@ -772,3 +772,80 @@ fn a_resumed_batch_removes_what_a_killed_servo_left_in_its_runs() {
     assert!(!stale.exists(), "the killed write's file is left");
     assert_eq!(read(&live), "being written");
 }
+
+/// Issue 34.18: an output path under a file, `compare` of a file, and the second of two
+/// batches started at once into one folder are refusals (exit 2, before any work or with
+/// nothing kept), each with what to do; they exited 1, the last with a raw "Directory not
+/// empty".
+#[test]
+fn an_output_under_a_file_and_a_folder_taken_meanwhile_are_refusals() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+    let s = scene();
+    for args in [
+        vec!["run", &s, "--out", "notes.txt/run", "--quiet"],
+        vec![
+            "batch",
+            &s,
+            "--runs",
+            "2",
+            "--out",
+            "notes.txt/b",
+            "--quiet",
+        ],
+        vec![
+            "estimate",
+            &s,
+            "--draws",
+            "2",
+            "--out",
+            "notes.txt/e",
+            "--quiet",
+        ],
+        vec!["merge", "x", "y", "--out", "notes.txt/m", "--quiet"],
+    ] {
+        let (code, err) = servo(dir, &args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(
+            err.contains("notes.txt is a file, not a folder"),
+            "{args:?}: {err}"
+        );
+    }
+    let (code, err) = servo(dir, &["compare", "notes.txt"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("compare takes a folder"), "{err}");
+    assert_eq!(read(&dir.join("notes.txt")), "mine");
+    // Two batches into one folder at once: one writes it, the other is refused and keeps
+    // nothing (whichever order they reach it in).
+    for _ in 0..3 {
+        let _ = std::fs::remove_dir_all(dir.join("two"));
+        let start = || {
+            Command::new(env!("CARGO_BIN_EXE_servo"))
+                .current_dir(dir)
+                .args(["batch", &s, "--runs", "40", "--out", "two", "--quiet"])
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        let (a, b) = (start(), start());
+        let outs = [a.wait_with_output().unwrap(), b.wait_with_output().unwrap()];
+        let mut codes: Vec<i32> = outs.iter().map(|o| o.status.code().unwrap_or(-1)).collect();
+        codes.sort();
+        let errs: Vec<String> = outs
+            .iter()
+            .map(|o| String::from_utf8_lossy(&o.stderr).into_owned())
+            .collect();
+        assert_eq!(codes, [0, 2], "{errs:?}");
+        assert!(
+            errs.iter().all(|e| !e.contains("Directory not empty")),
+            "{errs:?}"
+        );
+        assert!(dir.join("two/runs.csv").is_file());
+        let partial = std::fs::read_dir(dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .any(|e| e.file_name().to_string_lossy().contains(".partial"));
+        assert!(!partial, "a temporary folder was left");
+    }
+}
