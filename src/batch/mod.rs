@@ -244,8 +244,8 @@ pub fn run_dir(out: &std::path::Path, run: u64, law: &str) -> PathBuf {
 /// over the replayed run), and its `runs/NNNNNN` made only of real folders (a link planted on
 /// the way is refused, never written through). Returns the folder the run's law folders go in.
 pub fn replay_dir(out: &std::path::Path, run: u64) -> Result<PathBuf, BatchError> {
-    if let Some(pid) = lock::holder(out) {
-        return Err(lock::busy(pid, out));
+    if let Some(who) = lock::holder(out) {
+        return Err(lock::busy(&who, out));
     }
     if std::fs::symlink_metadata(out).is_ok_and(|m| !m.is_dir()) {
         return Err(BatchError::Refused(format!(

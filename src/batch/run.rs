@@ -222,8 +222,8 @@ pub fn run_batch(
     // kill keeps it.
     let resuming = opts.resume && std::fs::symlink_metadata(&opts.out).is_ok();
     // A batch folder another live servo is writing is neither replaced nor resumed.
-    if let Some(pid) = lock::holder(&opts.out) {
-        return Err(lock::busy(pid, &opts.out));
+    if let Some(who) = lock::holder(&opts.out) {
+        return Err(lock::busy(&who, &opts.out));
     }
     let dir = if resuming {
         OutputDir::in_place(&opts.out, Kind::Batch)?

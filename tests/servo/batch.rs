@@ -713,8 +713,10 @@ fn a_law_made_outside_the_crate_runs_in_a_batch_beside_built_in_ones() {
     assert!(err.contains("unknown law \"outside-oracle\""), "{err}");
 }
 
-/// A batch folder another live servo holds (its lock names a live process) is refused, with
-/// exit 2 and the holder named, whether resumed or replaced; the folder is left as it was.
+/// A batch folder another servo holds (the kernel's lock on its `batch.lock`) is refused, with
+/// exit 2 and the holder named by its pid and host, whether resumed or replaced; the folder is
+/// left as it was. Issue 34.7: a lock file naming a live but unrelated process, and no lock
+/// held on it (a stale pid reused), is taken over.
 #[test]
 fn a_batch_folder_another_servo_holds_is_refused_with_exit_2() {
     let tmp = tempfile::tempdir().unwrap();
@@ -737,13 +739,35 @@ fn a_batch_folder_another_servo_holds_is_refused_with_exit_2() {
     let run = |a: &[String]| servo(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(run(&args("--force")).0, 0);
     let before = std::fs::read(out.join("runs.csv")).unwrap();
-    // This test's own process: alive, and not the servo that reads the lock.
-    std::fs::write(out.join("batch.lock"), format!("{}\n", std::process::id())).unwrap();
+    // A stale lock: the text names this live test process, but no lock is held on the file.
+    std::fs::write(
+        out.join("batch.lock"),
+        format!("{} elsewhere\n", std::process::id()),
+    )
+    .unwrap();
+    let (code, err) = run(&args("--resume"));
+    assert_eq!(code, 0, "a stale lock was not taken over: {err}");
+    assert!(!out.join("batch.lock").exists());
+    // A held lock: this process holds the kernel's lock on the file, as a running servo does.
+    let held = std::fs::File::create(out.join("batch.lock")).unwrap();
+    held.lock().unwrap();
+    std::fs::write(
+        out.join("batch.lock"),
+        format!("{} node7\n", std::process::id()),
+    )
+    .unwrap();
     for extra in ["--resume", "--force"] {
         let (code, err) = run(&args(extra));
         assert_eq!(code, 2, "{extra}: {err}");
         assert!(
-            err.contains(&format!("another servo (pid {})", std::process::id())),
+            err.contains(&format!(
+                "another servo (pid {} on node7)",
+                std::process::id()
+            )),
+            "{extra}: {err}"
+        );
+        assert!(
+            err.contains("remove") && err.contains("by hand"),
             "{extra}: {err}"
         );
         assert_eq!(

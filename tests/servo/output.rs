@@ -724,17 +724,24 @@ fn a_replayed_batch_run_refuses_links_and_a_held_lock() {
             "{planted}"
         );
     }
-    // A live holder of batch.lock (here a sleeping process standing for a running batch).
+    // A holder of batch.lock's kernel lock (here this test, standing for a running batch).
     let tmp = tempfile::tempdir().unwrap();
     let batch = tmp.path().join("runs/planar/batch");
     std::fs::create_dir_all(&batch).unwrap();
-    let mut holder = Command::new("sleep").arg("30").spawn().unwrap();
-    std::fs::write(batch.join("batch.lock"), holder.id().to_string()).unwrap();
+    let holder = std::fs::File::create(batch.join("batch.lock")).unwrap();
+    holder.lock().unwrap();
+    std::fs::write(
+        batch.join("batch.lock"),
+        format!("{} here", std::process::id()),
+    )
+    .unwrap();
     let (code, err) = replay(tmp.path());
-    let _ = holder.kill();
-    let _ = holder.wait();
+    drop(holder);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains(&format!("pid {}", holder.id())), "{err}");
+    assert!(
+        err.contains(&format!("pid {} on here", std::process::id())),
+        "{err}"
+    );
     assert!(
         !batch.join("runs").exists(),
         "the replay wrote into a locked batch"
