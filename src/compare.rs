@@ -1,6 +1,7 @@
 //! `servo compare`: a table of the runs of one scene, one row a law.
 
 use crate::log::Metric;
+use crate::sim::TrackingErrors;
 use std::io;
 use std::path::{Path, PathBuf};
 
@@ -18,8 +19,13 @@ pub const METRICS: [Metric; 9] = [
     Metric::MaxTwistJump,
 ];
 
-/// The number of columns: `law`, `status`, `steps`, then [`METRICS`].
-const COLUMNS: usize = 3 + METRICS.len();
+/// The columns of a run on images (`[sensor] kind = "klt"`), after [`METRICS`]: its tracking
+/// errors ([`TrackingErrors`]), present when any compared run has them.
+pub const TRACKING: [&str; 3] = [
+    "mean_tracking_error_px",
+    "max_tracking_error_px",
+    "final_tracking_error_px",
+];
 
 /// One row of the comparison.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,14 +38,24 @@ pub struct Row {
     pub steps: u64,
     /// The run's value of each of [`METRICS`], `None` when undefined.
     pub metrics: [Option<f64>; METRICS.len()],
+    /// The run's tracking errors, for a run on images.
+    pub tracking: Option<TrackingErrors>,
 }
 
-/// The columns of `compare.csv` and of the printed table.
-pub fn header() -> [&'static str; COLUMNS] {
-    let mut h = ["law", "status", "steps"]
+/// Whether the table of `rows` has the [`TRACKING`] columns.
+fn tracked(rows: &[Row]) -> bool {
+    rows.iter().any(|r| r.tracking.is_some())
+}
+
+/// The columns of `compare.csv` and of the printed table of `rows`: `law`, `status`, `steps`,
+/// [`METRICS`], then [`TRACKING`] when a run is on images.
+pub fn header(rows: &[Row]) -> Vec<&'static str> {
+    let tracking = if tracked(rows) { &TRACKING[..] } else { &[] };
+    ["law", "status", "steps"]
         .into_iter()
-        .chain(METRICS.map(Metric::name));
-    std::array::from_fn(|_| h.next().expect("one name a column"))
+        .chain(METRICS.map(Metric::name))
+        .chain(tracking.iter().copied())
+        .collect()
 }
 
 impl Row {
@@ -49,31 +65,56 @@ impl Row {
         self.metrics[i]
     }
 
-    fn with_metrics(&self, cell: impl Fn(Metric, Option<f64>) -> String) -> [String; COLUMNS] {
-        let mut cells = [
+    /// The cells of the row, `tracked` saying whether the table has the [`TRACKING`] columns;
+    /// `cell` writes a value, `None` when undefined, with the metric it is of (`None` for the
+    /// tracking errors, which are pixels).
+    fn with_metrics(
+        &self,
+        tracked: bool,
+        cell: impl Fn(Option<Metric>, Option<f64>) -> String,
+    ) -> Vec<String> {
+        let tracking = self
+            .tracking
+            .as_ref()
+            .map(|t| [t.mean_px, t.max_px, t.final_mean_px].map(|x| x.is_finite().then_some(x)));
+        let tracking = tracking.unwrap_or([None; TRACKING.len()]);
+        [
             self.law.clone(),
             self.status.clone(),
             self.steps.to_string(),
         ]
         .into_iter()
-        .chain(METRICS.iter().zip(self.metrics).map(|(&m, v)| cell(m, v)));
-        std::array::from_fn(|_| cells.next().expect("one cell a column"))
+        .chain(
+            METRICS
+                .iter()
+                .zip(self.metrics)
+                .map(|(&m, v)| cell(Some(m), v)),
+        )
+        .chain(
+            tracking
+                .into_iter()
+                .take(if tracked { TRACKING.len() } else { 0 })
+                .map(|v| cell(None, v)),
+        )
+        .collect()
     }
 
     /// The row at full precision for `compare.csv` (the shortest text that reads back as the
     /// same `f64`, as in `summary.json`), empty cells for undefined values.
-    fn csv_cells(&self) -> [String; COLUMNS] {
-        self.with_metrics(|_, v| v.map_or_else(String::new, |x| x.to_string()))
+    fn csv_cells(&self, tracked: bool) -> Vec<String> {
+        self.with_metrics(tracked, |_, v| {
+            v.map_or_else(String::new, |x| x.to_string())
+        })
     }
 
     /// The row rounded for reading (the terminal and `compare.md`), `-` for undefined values:
     /// the translation error in scientific notation, counts whole.
-    fn cells(&self) -> [String; COLUMNS] {
-        self.with_metrics(|m, v| match v {
-            None => "-".into(),
-            Some(x) if m == Metric::ErrT => format!("{x:.3e}"),
-            Some(x) if m.is_count() => x.to_string(),
-            Some(x) => format!("{x:.4}"),
+    fn cells(&self, tracked: bool) -> Vec<String> {
+        self.with_metrics(tracked, |m, v| match (m, v) {
+            (_, None) => "-".into(),
+            (Some(Metric::ErrT), Some(x)) => format!("{x:.3e}"),
+            (Some(m), Some(x)) if m.is_count() => x.to_string(),
+            (_, Some(x)) => format!("{x:.4}"),
         })
     }
 }
@@ -99,6 +140,7 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
             status: s.status.name().to_string(),
             steps: s.steps.into(),
             metrics: METRICS.map(|m| m.of(&s)),
+            tracking: s.metrics.tracking.clone(),
         });
     }
     if rows.is_empty() {
@@ -113,9 +155,9 @@ pub fn collect(dir: &Path) -> io::Result<Vec<Row>> {
 
 /// The table as aligned text (for the terminal).
 pub fn text_table(rows: &[Row]) -> String {
-    let header = header();
-    let cells: Vec<[String; COLUMNS]> = rows.iter().map(Row::cells).collect();
-    let widths: Vec<usize> = (0..COLUMNS)
+    let header = header(rows);
+    let cells: Vec<Vec<String>> = rows.iter().map(|r| r.cells(tracked(rows))).collect();
+    let widths: Vec<usize> = (0..header.len())
         .map(|c| {
             cells
                 .iter()
@@ -135,7 +177,7 @@ pub fn text_table(rows: &[Row]) -> String {
             .to_string()
             + "\n"
     };
-    let mut out = line(&header.map(String::from));
+    let mut out = line(&header.iter().map(|h| h.to_string()).collect::<Vec<_>>());
     for r in &cells {
         out += &line(r);
     }
@@ -144,16 +186,17 @@ pub fn text_table(rows: &[Row]) -> String {
 
 /// The table in Markdown.
 pub fn markdown(rows: &[Row]) -> String {
-    crate::log::markdown::table(&header(), rows.iter().map(Row::cells))
+    let tracked = tracked(rows);
+    crate::log::markdown::table(&header(rows), rows.iter().map(|r| r.cells(tracked)))
 }
 
 /// Writes `compare.csv` (full precision) and `compare.md` (rounded, for reading) into `dir`
 /// (each through a temporary file renamed into place) and returns their paths.
 pub fn write(dir: &Path, rows: &[Row]) -> io::Result<[PathBuf; 2]> {
     let mut csv = csv::Writer::from_writer(Vec::new());
-    csv.write_record(header())?;
+    csv.write_record(header(rows))?;
     for r in rows {
-        csv.write_record(r.csv_cells())?;
+        csv.write_record(r.csv_cells(tracked(rows)))?;
     }
     let csv = csv
         .into_inner()

@@ -56,6 +56,36 @@ pub struct Metrics {
     /// Largest change of the angular part, rad/s.
     #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
     pub max_twist_jump_w: f64,
+    /// The image tracker's errors, for runs on images (`[sensor] kind = "klt"`); absent for
+    /// the synthetic tracker, whose errors are the ones `[noise]` injects.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<TrackingErrors>,
+}
+
+/// The tracking error of a run on images: the distance between a tracked feature's measured
+/// pixel and its true one (`|(u, v) - (u_true, v_true)|` of `features.csv`), over the
+/// feature-steps it is measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackingErrors {
+    /// Mean over every measured feature-step, pixels (NaN when none is measured).
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
+    pub mean_px: f64,
+    /// Largest, pixels.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
+    pub max_px: f64,
+    /// Mean over the features measured at the last step: the drift the run ends with, pixels.
+    #[serde(deserialize_with = "crate::sim::json::f64_or_nan")]
+    pub final_mean_px: f64,
+}
+
+/// Sums of [`TrackingErrors`] over the steps.
+#[derive(Debug, Clone, Default)]
+struct TrackingSums {
+    sum: f64,
+    count: u64,
+    max: f64,
+    last_sum: f64,
+    last_count: u64,
 }
 
 /// Accumulates [`Metrics`] over the steps of a run.
@@ -77,6 +107,8 @@ pub struct MetricsAccumulator {
     m: Metrics,
     image_dev_sum: f64,
     image_dev_count: u64,
+    /// Kept for runs on images only.
+    tracking: Option<TrackingSums>,
 }
 
 /// Distance from `p` to the segment `a -> b` in any dimension.
@@ -124,9 +156,12 @@ impl MetricsAccumulator {
                 max_twist_jump: 0.0,
                 max_twist_jump_v: 0.0,
                 max_twist_jump_w: 0.0,
+                tracking: None,
             },
             image_dev_sum: 0.0,
             image_dev_count: 0,
+            tracking: matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_))
+                .then(TrackingSums::default),
         }
     }
 
@@ -191,6 +226,19 @@ impl MetricsAccumulator {
                 None => {}
             }
         }
+        if let Some(t) = &mut self.tracking {
+            (t.last_sum, t.last_count) = (0.0, 0);
+            for (px, truth) in cam.measured.px.iter().zip(&cam.true_px) {
+                if let (Some(px), Some(truth)) = (px, truth) {
+                    let e = (*px - *truth).norm();
+                    t.sum += e;
+                    t.count += 1;
+                    t.max = t.max.max(e);
+                    t.last_sum += e;
+                    t.last_count += 1;
+                }
+            }
+        }
         if applied {
             if let Some(last) = self.last_twist {
                 let d = *rec.twist - last;
@@ -212,6 +260,11 @@ impl MetricsAccumulator {
         if self.image_dev_count > 0 {
             self.m.mean_image_deviation_px = self.image_dev_sum / self.image_dev_count as f64;
         }
+        self.m.tracking = self.tracking.map(|t| TrackingErrors {
+            mean_px: t.sum / t.count as f64,
+            max_px: if t.count > 0 { t.max } else { f64::NAN },
+            final_mean_px: t.last_sum / t.last_count as f64,
+        });
         self.m
     }
 }

@@ -4,7 +4,7 @@ pub mod json;
 mod metrics;
 mod robot;
 
-pub use metrics::{Metrics, MetricsAccumulator};
+pub use metrics::{Metrics, MetricsAccumulator, TrackingErrors};
 pub use robot::Robot;
 
 use crate::control::{

@@ -345,6 +345,51 @@ fn a_textured_run_converges_and_logs_its_tracking_error() {
         }
     }
     assert!(drift > 0.2, "the tracks did not drift ({drift} px)");
+    // summary.json's tracking errors are those of features.csv's rows, and `servo compare`
+    // reports them.
+    let (mut sum, mut count, mut max) = (0.0, 0u64, 0.0f64);
+    let mut last = (u64::MAX, 0.0, 0u64);
+    for row in text.lines().skip(1) {
+        let c: Vec<&str> = row.split(',').collect();
+        let cell = |k: usize| c[k].parse::<f64>().ok();
+        let (Some(u), Some(v), Some(ut), Some(vt)) = (cell(4), cell(5), cell(6), cell(7)) else {
+            continue;
+        };
+        let e = (u - ut).hypot(v - vt);
+        let step: u64 = c[0].parse().unwrap();
+        if step != last.0 {
+            last = (step, 0.0, 0);
+        }
+        (sum, count, max) = (sum + e, count + 1, max.max(e));
+        (last.1, last.2) = (last.1 + e, last.2 + 1);
+    }
+    let summary = servo::log::Summary::read(&dir.path().join("a/summary.json")).unwrap();
+    let tracking = summary
+        .metrics
+        .tracking
+        .expect("a run on images has tracking errors");
+    for (got, want) in [
+        (tracking.mean_px, sum / count as f64),
+        (tracking.max_px, max),
+        (tracking.final_mean_px, last.1 / last.2 as f64),
+    ] {
+        assert!(
+            (got - want).abs() < 1e-5,
+            "{got} against features.csv's {want}"
+        );
+    }
+    assert!(
+        tracking.mean_px > 0.01 && tracking.max_px > drift,
+        "{tracking:?}"
+    );
+    let rows = servo::compare::collect(dir.path()).unwrap();
+    let header = servo::compare::header(&rows);
+    assert_eq!(&header[header.len() - 3..], servo::compare::TRACKING);
+    let table = servo::compare::text_table(&rows);
+    assert!(
+        table.contains(&format!("{:.4}", tracking.mean_px)),
+        "{table}"
+    );
 }
 
 /// The image mode's fields, each refused with its location and what to do.

@@ -449,11 +449,12 @@ fn compare_tabulates_every_law_of_a_scene() {
     let mut rd = csv::Reader::from_path(csv_path).unwrap();
     assert_eq!(
         rd.headers().unwrap().iter().collect::<Vec<_>>(),
-        servo::compare::header()
+        servo::compare::header(&rows)
     );
-    // The metric columns are named as in a batch's runs.csv.
+    // The metric columns are named as in a batch's runs.csv, and a run on points has no
+    // tracking columns.
     let runs = servo::batch::runs_header(&[]);
-    for column in &servo::compare::header()[3..] {
+    for column in &servo::compare::header(&rows)[3..] {
         assert!(runs.contains(column), "{column} is not a runs.csv column");
     }
     assert_eq!(rd.records().count(), 3);
@@ -940,7 +941,7 @@ fn compare_csv_keeps_the_summaries_full_precision() {
             other => summary["metrics"][other].as_f64(),
         };
         // Every real-valued column (after law, status, steps; view_exits is a count).
-        for column in servo::compare::header()[3..]
+        for column in servo::compare::header(&rows)[3..]
             .iter()
             .filter(|&&c| c != "view_exits")
         {
