@@ -250,40 +250,41 @@ impl Camera {
         self.pixel_maps
             .extend(self.maps.iter().map(|m| m.g * k_inv));
         let (maps, pixel_maps) = (&self.maps, &self.pixel_maps);
+        let textures = &self.textures;
         for j in 0..height {
             let row = j * width;
-            let v = j as f64 + 0.5;
-            for i in 0..width {
-                let at = row + i;
-                let id = seen[at];
+            let seen = &seen[row..row + width];
+            let out = &mut self.irradiance[row..row + width];
+            let mut i = 0;
+            // Span by span of one plane (or of none).
+            while i < width {
+                let id = seen[i];
+                let end = seen[i..]
+                    .iter()
+                    .position(|&s| s != id)
+                    .map_or(width, |n| i + n);
+                let span = &mut out[i..end];
                 if id == 0 {
-                    self.irradiance[at] = BACKGROUND_GREY;
-                    continue;
-                }
-                let plane = id as usize - 1;
-                let texture = &self.textures[plane];
-                self.irradiance[at] = if rays.is_empty() {
-                    let g = &pixel_maps[plane];
-                    let u = i as f64 + 0.5;
-                    let hx = g[(0, 0)] * u + g[(0, 1)] * v + g[(0, 2)];
-                    let hy = g[(1, 0)] * u + g[(1, 1)] * v + g[(1, 2)];
-                    let w = 1.0 / (g[(2, 0)] * u + g[(2, 1)] * v + g[(2, 2)]);
-                    let (x, y) = (hx * w, hy * w);
-                    // dq/du = (g1u - x g3u, g2u - y g3u) / w, and the same for v.
-                    let (xu, yu) = (g[(0, 0)] - x * g[(2, 0)], g[(1, 0)] - y * g[(2, 0)]);
-                    let (xv, yv) = (g[(0, 1)] - x * g[(2, 1)], g[(1, 1)] - y * g[(2, 1)]);
-                    let footprint2 = (xu * xu + yu * yu).max(xv * xv + yv * yv) * w * w;
-                    texture.sample(x, y, footprint2)
+                    span.fill(BACKGROUND_GREY);
+                } else if rays.is_empty() {
+                    let plane = id as usize - 1;
+                    pinhole_span(&textures[plane], &pixel_maps[plane], i, j, span);
                 } else {
-                    let m = &maps[plane];
-                    let r = &rays[at];
-                    let h = m.g * r;
-                    let (x, y) = (h.x / h.z, h.y / h.z);
-                    // Distance along the unit ray d / (n . r), stretched by 1 / cos(incidence).
-                    let cos2 = h.z * h.z;
-                    let footprint = self.pixel_angle[at] as f64 * m.distance / cos2;
-                    texture.sample(x, y, footprint * footprint)
-                };
+                    let plane = id as usize - 1;
+                    let (texture, m) = (&textures[plane], &maps[plane]);
+                    let rays = &rays[row + i..row + end];
+                    let angles = &self.pixel_angle[row + i..row + end];
+                    for ((o, r), &angle) in span.iter_mut().zip(rays).zip(angles) {
+                        let h = m.g * r;
+                        let (x, y) = (h.x / h.z, h.y / h.z);
+                        // Distance along the unit ray d / (n . r), stretched by
+                        // 1 / cos(incidence).
+                        let cos2 = h.z * h.z;
+                        let footprint = angle as f64 * m.distance / cos2;
+                        *o = texture.sample(x, y, footprint * footprint);
+                    }
+                }
+                i = end;
             }
         }
     }
@@ -313,6 +314,31 @@ impl Camera {
                 self.irradiance[j * width + i] = sum;
             }
         }
+    }
+}
+
+/// The grey levels of the pixels `i0..` of row `j` that see the plane of `texture` through a
+/// pinhole, `g` its map from pixels (module doc), into `out`. Along a row the map's three
+/// rows are affine in `u`, stepped by their `u` column.
+#[inline]
+fn pinhole_span(texture: &MipMap, g: &Matrix3<f64>, i0: usize, j: usize, out: &mut [f32]) {
+    let (u, v) = (i0 as f64 + 0.5, j as f64 + 0.5);
+    let mut hx = g[(0, 0)] * u + g[(0, 1)] * v + g[(0, 2)];
+    let mut hy = g[(1, 0)] * u + g[(1, 1)] * v + g[(1, 2)];
+    let mut hz = g[(2, 0)] * u + g[(2, 1)] * v + g[(2, 2)];
+    let (gx, gy, gz) = (g[(0, 0)], g[(1, 0)], g[(2, 0)]);
+    let (gxv, gyv, gzv) = (g[(0, 1)], g[(1, 1)], g[(2, 1)]);
+    for o in out {
+        let w = 1.0 / hz;
+        let (x, y) = (hx * w, hy * w);
+        // dq/du = (g1u - x g3u, g2u - y g3u) / w, and the same for v.
+        let (xu, yu) = (gx - x * gz, gy - y * gz);
+        let (xv, yv) = (gxv - x * gzv, gyv - y * gzv);
+        let footprint2 = (xu * xu + yu * yu).max(xv * xv + yv * yv) * w * w;
+        *o = texture.sample(x, y, footprint2);
+        hx += gx;
+        hy += gy;
+        hz += gz;
     }
 }
 
