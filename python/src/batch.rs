@@ -140,7 +140,7 @@ pub(crate) fn batch<'py>(
         )));
     }
     let table = PyList::empty(py);
-    for row in batches::aggregate(&outcome.rows) {
+    for row in &outcome.aggregates {
         let d = PyDict::new(py);
         d.set_item("law", &row.law)?;
         for column in &batches::aggregate_header()[1..] {

@@ -3,7 +3,8 @@
 //! The baseline is TOML, one table per law, keys named as the columns of `aggregate.csv`,
 //! values a comparison as a string: `convergence_rate = ">= 0.98"`.
 
-use super::table::{aggregate, aggregate_header, read_runs, AggregateRow, LawName, RunRow};
+use super::aggregate::{aggregate, aggregate_header, AggregateRow};
+use super::table::{read_runs, LawName, RunRow};
 use crate::control::LawKind;
 use crate::log::Summary;
 use std::fmt;

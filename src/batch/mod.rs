@@ -4,7 +4,9 @@
 //! Run `i` of a batch with seed `S` uses the seed `splitmix64(S, i)` for its start pose and its
 //! noise, so its result depends on `(S, i)` only: not on `--jobs`, nor on the sharding.
 
+mod aggregate;
 mod check;
+mod consolidate;
 mod error;
 mod laws;
 mod lock;
@@ -13,22 +15,19 @@ mod run;
 mod starts;
 mod table;
 
+pub use aggregate::{aggregate, aggregate_header, AggregateRow};
 pub use check::{check, CheckError, CheckReport};
 pub use error::BatchError;
 pub use laws::{BatchLaw, LawFactory};
 pub use merge::{merge, MergeError};
 pub use run::run_batch;
 pub use starts::{draw_start, run_scene, run_seed};
-pub use table::{
-    aggregate, aggregate_header, read_runs, runs_header, write_tables, AggregateRow, LawName,
-    RunRow, RunStatus,
-};
+pub use table::{read_runs, runs_header, write_tables, LawName, RunRow, RunStatus};
 
 use crate::scene::Scene;
 use std::path::{Path, PathBuf};
 
-/// Most runs one `servo batch` process takes (its rows are held until the tables are
-/// written): more is cut into shards.
+/// Most runs one `servo batch` process takes: more is cut into shards.
 pub const MAX_SHARD_RUNS: u64 = 10_000_000;
 
 /// Most worker threads of a batch (`--jobs` above is clamped): one run a core is the point, and
@@ -222,8 +221,8 @@ impl BatchState {
 /// How a batch call ended.
 #[derive(Debug, Clone)]
 pub struct BatchOutcome {
-    /// Every row written, sorted by run then law.
-    pub rows: Vec<RunRow>,
+    /// The per-law aggregates written (`aggregate.csv`).
+    pub aggregates: Vec<AggregateRow>,
     /// What `batch.json` says of the batch.
     pub state: BatchState,
 }

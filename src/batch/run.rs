@@ -1,9 +1,11 @@
 //! Running a batch: its folder (new, or resumed and checked), its runs in parallel, each
 //! journaled as it finishes, then its tables.
 
+use super::aggregate::write_aggregates;
+use super::consolidate::{self, consolidate, WINDOW};
 use super::error::BatchError;
 use super::starts::{run_scene, run_seed, run_values};
-use super::table::{read_runs, write_tables, RunRow, RunStatus};
+use super::table::{RunRow, RunStatus};
 use super::MAX_JOBS;
 use super::{
     lock, run_dir, table, BatchLaw, BatchOptions, BatchOutcome, BatchState, Logs, LogsRecord,
@@ -128,14 +130,9 @@ fn guarded<T>(body: impl FnOnce() -> T) -> Result<T, String> {
     })
 }
 
-/// The rows a resumed batch folder `work` already holds (its `runs.csv` and journal, each run
-/// and law once), refused unless it holds this batch: the same scene file and servo, runs,
-/// seed, laws and shard as `state`.
-fn resumed_rows(
-    work: &Path,
-    opts: &BatchOptions,
-    state: &BatchState,
-) -> Result<Vec<RunRow>, BatchError> {
+/// Refuses to resume the batch folder `work` unless it holds this batch: the same scene file
+/// and servo, log options, runs, seed, laws and shard as `state`.
+fn check_resumable(work: &Path, opts: &BatchOptions, state: &BatchState) -> Result<(), BatchError> {
     let old = BatchState::read(work)
         .map_err(|e| std::io::Error::other(format!("cannot resume {}: {e}", opts.out.display())))?;
     if let Some((field, was, now)) = old.provenance.mismatch(&state.provenance) {
@@ -166,35 +163,98 @@ fn resumed_rows(
             old.shard
         )));
     }
-    let mut done = Vec::new();
-    if work.join("runs.csv").exists() {
-        done = read_runs(&work.join("runs.csv"))?;
-    }
-    done.extend(table::read_journal(work)?);
-    let mut seen = std::collections::HashSet::new();
-    done.retain(|r| seen.insert((r.run, r.law.clone())));
-    Ok(done)
+    Ok(())
 }
 
-/// The shard's runs and laws not in `done`, and how many the shard has in all. The shard
-/// `k/m` runs `k-1, k-1+m, ...` (stepping, not filtering all of `0..runs`: a shard of 2^64 - 1
-/// runs in 2^64 - 1 slices is one run).
-fn shard_jobs<'a>(opts: &'a BatchOptions, done: &[RunRow]) -> (Vec<(u64, &'a BatchLaw)>, u64) {
-    let (k, m) = opts.shard;
-    let shard_runs = (k - 1..opts.runs).step_by(usize::try_from(m).unwrap_or(usize::MAX));
-    let finished: std::collections::HashSet<(u64, &str)> =
-        done.iter().map(|r| (r.run, r.law.name())).collect();
-    let mut total = 0u64;
-    let jobs = shard_runs
-        .flat_map(|i| opts.laws.iter().map(move |l| (i, l)))
-        .inspect(|_| total += 1)
-        .filter(|(i, l)| !finished.contains(&(*i, l.name())))
-        .collect();
-    (jobs, total)
+/// The jobs of a batch's shard, one bit each for whether it is done: job `j` is the shard's
+/// `j / L`-th run and its `j % L`-th law (`L` laws). The shard `k/m` runs `k-1, k-1+m, ...`.
+struct Jobs<'a> {
+    laws: &'a [BatchLaw],
+    first: u64,
+    step: u64,
+    total: u64,
+    done: Vec<u64>,
+    finished: u64,
+}
+
+impl<'a> Jobs<'a> {
+    fn new(opts: &'a BatchOptions) -> Self {
+        let (k, m) = opts.shard;
+        // (Counted, not enumerated: a shard of 2^64 - 1 runs in 2^64 - 1 slices is one run.)
+        let slices = if opts.runs >= k {
+            (opts.runs - k) / m + 1
+        } else {
+            0
+        };
+        let total = slices.saturating_mul(opts.laws.len() as u64);
+        Self {
+            laws: &opts.laws,
+            first: k - 1,
+            step: m,
+            total,
+            done: vec![0; total.div_ceil(64) as usize],
+            finished: 0,
+        }
+    }
+
+    /// The run and law of job `j`.
+    fn job(&self, j: u64) -> (u64, &'a BatchLaw) {
+        let l = self.laws.len() as u64;
+        (self.first + j / l * self.step, &self.laws[(j % l) as usize])
+    }
+
+    /// Marks the job of `row` done, refusing a row that is none of the shard's jobs.
+    fn mark(&mut self, row: &RunRow) -> std::io::Result<()> {
+        let law = self.laws.iter().position(|l| l.name() == row.law.name());
+        let slice = row
+            .run
+            .checked_sub(self.first)
+            .filter(|d| d % self.step == 0)
+            .map(|d| d / self.step);
+        let j = match (slice, law) {
+            (Some(s), Some(l)) => s
+                .checked_mul(self.laws.len() as u64)
+                .and_then(|x| x.checked_add(l as u64))
+                .filter(|&j| j < self.total),
+            _ => None,
+        };
+        let Some(j) = j else {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "run {} of {} is not a run of this batch or shard: not a table servo wrote \
+                     for it",
+                    row.run, row.law
+                ),
+            ));
+        };
+        let (word, bit) = ((j / 64) as usize, j % 64);
+        if self.done[word] & (1 << bit) == 0 {
+            self.done[word] |= 1 << bit;
+            self.finished += 1;
+        }
+        Ok(())
+    }
+
+    /// The next window of at most [`WINDOW`] jobs not done, from job `*from` on (moved past
+    /// them).
+    fn window(&self, from: &mut u64) -> Vec<(u64, &'a BatchLaw)> {
+        let mut window = Vec::with_capacity(WINDOW.min(self.total as usize));
+        while *from < self.total && window.len() < WINDOW {
+            let j = *from;
+            *from += 1;
+            if self.done[(j / 64) as usize] & (1 << (j % 64)) == 0 {
+                window.push(self.job(j));
+            }
+        }
+        window
+    }
 }
 
 /// Runs a batch (or its shard) and writes `runs.csv`, `aggregate.csv` and `aggregate.md` into
-/// `opts.out`. Returns the rows, sorted by run then law.
+/// `opts.out`, holding no more than a window of rows ([`WINDOW`]) in memory: each run's row
+/// is journaled as it finishes, and the tables are written from the journal and the folder's
+/// `runs.csv` at the end (a resumed batch's at its start too).
 pub fn run_batch(
     scene: &Scene,
     opts: &BatchOptions,
@@ -214,7 +274,8 @@ pub fn run_batch(
         runs_sha256: None,
         logs: LogsRecord::of(opts.logs, &opts.log_options),
     };
-    let mut done: Vec<RunRow> = Vec::new();
+    let mut jobs = Jobs::new(opts);
+    let varied: Vec<&'static str> = scene.batch.vary.iter().map(|v| v.variable.name).collect();
     // A new batch is created under a temporary name and, once its batch.json says what it is
     // and that it is not complete, renamed to its final name (`--force` replacing a batch
     // folder servo wrote, whole); from then on it is written in place, like a resumed one.
@@ -231,14 +292,19 @@ pub fn run_batch(
         OutputDir::create(&opts.out, opts.force, Kind::Batch)?
     };
     let mut held = None;
+    state.total = jobs.total;
     if resuming {
         held = Some(lock::BatchLock::acquire(dir.path())?);
-        done = resumed_rows(dir.path(), opts, &state)?;
+        check_resumable(dir.path(), opts, &state)?;
+        // The runs it holds, in one sorted runs.csv (its journal's merged in), each marked
+        // done: a resumed batch journals only the runs of this call.
+        let written = consolidate(dir.path(), &varied, &state.laws, |row| jobs.mark(row))?;
+        state.done = written.rows;
+        state.runs_sha256 = Some(written.sha256);
+        state.write(dir.path())?;
+        remove_journal(dir.path())?;
         crate::log::remove_stale_run_files(&dir.path().join("runs"));
     }
-    let (jobs, total) = shard_jobs(opts, &done);
-    state.total = total;
-    state.done = done.len() as u64;
     let dir = if resuming {
         dir
     } else {
@@ -253,86 +319,95 @@ pub fn run_batch(
         OutputDir::in_place(&target, Kind::Batch)?
     };
     let work = dir.path().to_path_buf();
-    let varied: Vec<&'static str> = scene.batch.vary.iter().map(|v| v.variable.name).collect();
     let journal = table::Journal::open(&work, &varied)?;
-    let fresh = run_jobs(scene, opts, &jobs, &work, &journal, interrupt)?;
-    let mut rows = done;
-    rows.extend(fresh);
-    rows.sort_by(|a, b| (a.run, a.law.name()).cmp(&(b.run, b.law.name())));
-    state.done = rows.len() as u64;
+    run_jobs(scene, opts, &jobs, &work, &journal, interrupt)?;
+    drop(journal);
+    let written = consolidate(&work, &varied, &state.laws, |_| Ok(()))?;
+    let aggregates = consolidate::aggregates(&work, &state.laws)?;
+    write_aggregates(&work, &aggregates)?;
+    state.done = written.rows;
     state.complete = state.done == state.total;
-    state.runs_sha256 = Some(write_tables(&work, &rows)?);
+    state.runs_sha256 = Some(written.sha256);
     crate::log::write_atomic(&work.join("scene.toml"), scene.source.as_bytes())?;
     state.write(&work)?;
     // Every journaled run is in runs.csv now.
-    drop(journal);
-    std::fs::remove_file(work.join(table::JOURNAL)).map_err(|e| {
-        std::io::Error::new(
-            e.kind(),
-            format!("cannot remove {}: {e}", work.join(table::JOURNAL).display()),
-        )
-    })?;
+    remove_journal(&work)?;
     dir.commit()?;
     drop(held);
-    Ok(BatchOutcome { rows, state })
+    Ok(BatchOutcome { aggregates, state })
 }
 
-/// Runs `jobs` (run, law) in parallel on `opts.jobs` threads, each finished run appended to
-/// `journal` at once. The first failure of the batch's own output (a run's logs, the journal)
-/// starts no run after it and is returned (exit 1), the finished runs kept for `--resume`; a
-/// run cut short by `interrupt` is not finished (it is redone on resume).
+/// Removes the batch folder `dir`'s journal, once its rows are in its `runs.csv`.
+fn remove_journal(dir: &Path) -> std::io::Result<()> {
+    let path = dir.join(table::JOURNAL);
+    match std::fs::remove_file(&path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(std::io::Error::new(
+            e.kind(),
+            format!("cannot remove {}: {e}", path.display()),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Runs the jobs not done in parallel on `opts.jobs` threads, window by window ([`WINDOW`] in
+/// run order, the next started once the last is journaled), each finished run appended to
+/// `journal` at once and then dropped. The first failure of the batch's own output (a run's
+/// logs, the journal) starts no run after it and is returned (exit 1), the finished runs kept
+/// for `--resume`; a run cut short by `interrupt` is not finished (it is redone on resume).
 fn run_jobs(
     scene: &Scene,
     opts: &BatchOptions,
-    jobs: &[(u64, &BatchLaw)],
+    jobs: &Jobs,
     work: &Path,
     journal: &table::Journal,
     interrupt: Option<&AtomicBool>,
-) -> Result<Vec<RunRow>, BatchError> {
+) -> Result<(), BatchError> {
     use rayon::prelude::*;
     let journal_error: std::sync::Mutex<Option<std::io::Error>> = std::sync::Mutex::new(None);
     let stop = AtomicBool::new(false);
-    let bar = progress_bar(opts, jobs.len() as u64);
+    let bar = progress_bar(opts, jobs.total - jobs.finished);
     let counts = Counts::new(&opts.laws);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.jobs.clamp(1, MAX_JOBS))
         .build()
         .map_err(|e| std::io::Error::other(e.to_string()))?;
-    let fresh: Vec<RunRow> = pool.install(|| {
-        jobs.par_iter()
-            .filter_map(|&(i, law)| {
-                if stop.load(Ordering::Relaxed)
-                    || interrupt.is_some_and(|f| f.load(Ordering::Relaxed))
-                {
-                    return None;
+    let halted =
+        || stop.load(Ordering::Relaxed) || interrupt.is_some_and(|f| f.load(Ordering::Relaxed));
+    let mut from = 0;
+    loop {
+        let window = jobs.window(&mut from);
+        if window.is_empty() || halted() {
+            break;
+        }
+        pool.install(|| {
+            window.par_iter().for_each(|&(i, law)| {
+                if halted() {
+                    return;
                 }
                 let row = match run_one(scene, law, i, opts, work, interrupt) {
-                    Ok(row) if row.status == RunStatus::Ended(sim::Status::Interrupted) => {
-                        return None
-                    }
+                    Ok(row) if row.status == RunStatus::Ended(sim::Status::Interrupted) => return,
                     Ok(row) => journal.append(&row).map(|()| row),
                     Err(e) => Err(e),
                 };
-                let row = match row {
-                    Ok(row) => row,
+                match row {
+                    Ok(row) => {
+                        counts.add(law.name(), row.status.converged());
+                        if let Some(b) = &bar {
+                            b.inc(1);
+                            b.set_message(counts.message());
+                        }
+                    }
                     Err(e) => {
                         stop.store(true, Ordering::Relaxed);
                         journal_error
                             .lock()
                             .unwrap_or_else(|e| e.into_inner())
                             .get_or_insert(e);
-                        return None;
                     }
-                };
-                counts.add(law.name(), row.status.converged());
-                if let Some(b) = &bar {
-                    b.inc(1);
-                    b.set_message(counts.message());
                 }
-                Some(row)
             })
-            .collect()
-    });
+        });
+    }
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -341,7 +416,7 @@ fn run_jobs(
         .unwrap_or_else(|e| e.into_inner())
     {
         Some(e) => Err(e.into()),
-        None => Ok(fresh),
+        None => Ok(()),
     }
 }
 
@@ -408,6 +483,7 @@ impl Counts {
 
 #[cfg(test)]
 mod tests {
+    use super::super::table::{read_runs, write_tables};
     use super::*;
     use crate::control::LawKind;
 

@@ -227,126 +227,6 @@ impl RunRow {
     }
 }
 
-/// A statistic of one law's runs.
-#[derive(Debug, Clone, Copy)]
-enum Stat {
-    /// The number of runs.
-    Runs,
-    /// The number of converged runs.
-    Converged,
-    /// Converged runs over runs.
-    ConvergenceRate,
-    /// The nearest-rank quantile of the converged runs' steps.
-    Steps(f64),
-    /// The nearest-rank quantile of a metric over the runs that have it.
-    Quantile(Metric, f64),
-    /// The sum of a metric over the runs.
-    Sum(Metric),
-    /// The largest value of a metric.
-    Max(Metric),
-}
-
-/// The statistics of `aggregate.csv`, each with its column (the bounds `servo check` reads):
-/// one list, so a column's name and its value cannot drift apart.
-const AGGREGATES: [(&str, Stat); 15] = [
-    ("runs", Stat::Runs),
-    ("converged", Stat::Converged),
-    ("convergence_rate", Stat::ConvergenceRate),
-    ("median_steps", Stat::Steps(0.5)),
-    ("p95_steps", Stat::Steps(0.95)),
-    ("median_err_t", Stat::Quantile(Metric::ErrT, 0.5)),
-    ("p95_err_t", Stat::Quantile(Metric::ErrT, 0.95)),
-    ("median_err_r_deg", Stat::Quantile(Metric::ErrRDeg, 0.5)),
-    ("p95_err_r_deg", Stat::Quantile(Metric::ErrRDeg, 0.95)),
-    (
-        "median_max_path_deviation",
-        Stat::Quantile(Metric::MaxPathDeviation, 0.5),
-    ),
-    (
-        "median_path_length_ratio",
-        Stat::Quantile(Metric::PathLengthRatio, 0.5),
-    ),
-    (
-        "median_image_deviation_px",
-        Stat::Quantile(Metric::MeanImageDeviationPx, 0.5),
-    ),
-    (
-        "median_reference_deviation_px",
-        Stat::Quantile(Metric::MaxReferenceDeviationPx, 0.5),
-    ),
-    ("view_exits", Stat::Sum(Metric::ViewExits)),
-    ("max_twist_jump", Stat::Max(Metric::MaxTwistJump)),
-];
-
-/// The columns of `aggregate.csv`: `law`, then one a statistic.
-pub fn aggregate_header() -> [&'static str; AGGREGATES.len() + 1] {
-    let mut names = std::iter::once("law").chain(AGGREGATES.iter().map(|&(name, _)| name));
-    std::array::from_fn(|_| names.next().expect("one name a column"))
-}
-
-/// One law's aggregate: the [`aggregate_header`] columns after `law`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AggregateRow {
-    /// The law, by name.
-    pub law: String,
-    /// The values of the columns after `law`, `None` where undefined.
-    pub values: [Option<f64>; AGGREGATES.len()],
-}
-
-impl AggregateRow {
-    /// The value of an aggregate column.
-    pub fn get(&self, column: &str) -> Option<f64> {
-        AGGREGATES
-            .iter()
-            .position(|&(c, _)| c == column)
-            .and_then(|i| self.values[i])
-    }
-}
-
-impl Stat {
-    /// The statistic over one law's runs `rs` (not empty).
-    fn of(self, rs: &[&RunRow]) -> Option<f64> {
-        use crate::stats::percentile;
-        let sorted = |f: &dyn Fn(&RunRow) -> Option<f64>| {
-            crate::stats::sorted(rs.iter().filter_map(|r| f(r)).collect())
-        };
-        let converged = rs.iter().filter(|r| r.status.converged()).count();
-        match self {
-            Stat::Runs => Some(rs.len() as f64),
-            Stat::Converged => Some(converged as f64),
-            Stat::ConvergenceRate => Some(converged as f64 / rs.len() as f64),
-            Stat::Steps(q) => percentile(
-                &sorted(&|r: &RunRow| r.status.converged().then_some(r.steps as f64)),
-                q,
-            ),
-            Stat::Quantile(m, q) => percentile(&sorted(&|r: &RunRow| r.metric(m)), q),
-            Stat::Sum(m) => Some(rs.iter().filter_map(|r| r.metric(m)).sum()),
-            Stat::Max(m) => sorted(&|r: &RunRow| r.metric(m)).last().copied(),
-        }
-    }
-}
-
-/// Per-law aggregates of run rows, by law name. Steps statistics are over converged runs;
-/// error statistics over every run that has them.
-pub fn aggregate(rows: &[RunRow]) -> Vec<AggregateRow> {
-    let mut laws: Vec<&str> = Vec::new();
-    for r in rows {
-        if !laws.contains(&r.law.name()) {
-            laws.push(r.law.name());
-        }
-    }
-    laws.sort();
-    laws.iter()
-        .map(|&law| {
-            let rs: Vec<&RunRow> = rows.iter().filter(|r| r.law.name() == law).collect();
-            AggregateRow {
-                law: law.to_string(),
-                values: AGGREGATES.map(|(_, stat)| stat.of(&rs)),
-            }
-        })
-        .collect()
-}
-
 /// Writes `runs.csv`, `aggregate.csv` and `aggregate.md` into `dir`; returns the SHA-256 of
 /// `runs.csv` (hex), which `batch.json` records.
 pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<String> {
@@ -360,36 +240,7 @@ pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<String> {
         .map_err(|e| io::Error::other(e.to_string()))?;
     write_atomic(&dir.join("runs.csv"), &runs)?;
     let digest = crate::log::scene_sha256(&runs);
-    let agg = aggregate(rows);
-    let cell = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
-    let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(aggregate_header())?;
-    for a in &agg {
-        w.write_record(std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| cell(v))))?;
-    }
-    write_atomic(
-        &dir.join("aggregate.csv"),
-        &w.into_inner()
-            .map_err(|e| io::Error::other(e.to_string()))?,
-    )?;
-    let short = |v: Option<f64>| {
-        v.map_or_else(
-            || "-".to_string(),
-            |x| {
-                if x.fract() == 0.0 && x.abs() < 1e9 {
-                    format!("{x}")
-                } else {
-                    format!("{x:.4}")
-                }
-            },
-        )
-    };
-    let md = crate::log::markdown::table(
-        &aggregate_header(),
-        agg.iter()
-            .map(|a| std::iter::once(a.law.clone()).chain(a.values.iter().map(|&v| short(v)))),
-    );
-    write_atomic(&dir.join("aggregate.md"), md.as_bytes())?;
+    super::aggregate::write_aggregates(dir, &super::aggregate::aggregate(rows))?;
     Ok(digest)
 }
 
@@ -490,59 +341,82 @@ pub fn read_journal(dir: &Path) -> io::Result<Vec<RunRow>> {
 }
 
 fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result<Vec<RunRow>> {
-    let bad = |what: String| {
-        io::Error::new(
-            io::ErrorKind::InvalidData,
-            format!("{}: {what}", path.display()),
-        )
-    };
-    let mut rd = csv::Reader::from_reader(input);
-    let header: Vec<String> = rd
-        .headers()
-        .map_err(|e| bad(e.to_string()))?
-        .iter()
-        .map(String::from)
-        .collect();
-    // The varied parameters are the columns between the metrics and the reason.
-    let fixed = RUNS_PREFIX.len() + Metric::ALL.len();
-    let varied: Option<Vec<&'static str>> = header
-        .get(fixed..header.len().saturating_sub(1))
-        .unwrap_or_default()
-        .iter()
-        .map(|c| vary::variable(c).map(|v| v.name))
-        .collect();
-    let columns = runs_header(varied.as_deref().unwrap_or_default());
-    if header != columns {
-        return Err(bad(
-            "not a runs.csv of this version (its columns differ)".into()
-        ));
+    Rows::new(input, path, known)?.collect()
+}
+
+/// The rows of a `runs.csv` or a journal, read one at a time (the columns checked first).
+pub struct Rows<R: io::Read> {
+    rd: csv::Reader<R>,
+    columns: Vec<&'static str>,
+    varied: Vec<&'static str>,
+    known: Vec<String>,
+    path: std::path::PathBuf,
+    line: usize,
+}
+
+impl<R: io::Read> Rows<R> {
+    /// The rows of `input` (read from `path`, for the messages); laws built-in or in `known`.
+    pub fn new(input: R, path: &Path, known: &[String]) -> io::Result<Self> {
+        let mut rd = csv::Reader::from_reader(input);
+        let header: Vec<String> = rd
+            .headers()
+            .map_err(|e| bad(path, e.to_string()))?
+            .iter()
+            .map(String::from)
+            .collect();
+        // The varied parameters are the columns between the metrics and the reason.
+        let fixed = RUNS_PREFIX.len() + Metric::ALL.len();
+        let varied: Option<Vec<&'static str>> = header
+            .get(fixed..header.len().saturating_sub(1))
+            .unwrap_or_default()
+            .iter()
+            .map(|c| vary::variable(c).map(|v| v.name))
+            .collect();
+        let columns = runs_header(varied.as_deref().unwrap_or_default());
+        if header != columns {
+            return Err(bad(
+                path,
+                "not a runs.csv of this version (its columns differ)".into(),
+            ));
+        }
+        Ok(Self {
+            rd,
+            columns,
+            varied: varied.unwrap_or_default(),
+            known: known.to_vec(),
+            path: path.to_path_buf(),
+            line: 1,
+        })
     }
-    let varied = varied.unwrap_or_default();
-    let mut rows = Vec::new();
-    for (line, rec) in rd.records().enumerate() {
-        let rec = rec.map_err(|e| bad(e.to_string()))?;
-        // The cells by column name (the header is `runs_header(varied)`, checked above).
-        let cell = |name: &str| -> &str {
-            let at = columns.iter().position(|c| *c == name);
-            &rec[at.expect("a column of the header")]
+
+    fn parse(&self, rec: &csv::StringRecord) -> io::Result<RunRow> {
+        let (line, columns, path) = (self.line, &self.columns, &self.path);
+        let bad = |what: String| bad(path, what);
+        // The cells by column (the header is `runs_header(varied)`, checked above).
+        let at = |name: &str| match RUNS_PREFIX.iter().position(|c| *c == name) {
+            Some(i) => i,
+            None if name == REASON => columns.len() - 1,
+            None => columns.iter().position(|c| *c == name).expect("a column"),
         };
-        let num = |name: &str| -> io::Result<Option<f64>> {
-            let s = cell(name);
+        let cell = |name: &str| -> &str { &rec[at(name)] };
+        let num_at = |i: usize| -> io::Result<Option<f64>> {
+            let s = &rec[i];
             if s.is_empty() {
                 Ok(None)
             } else {
                 s.parse().map(Some).map_err(|_| {
                     bad(format!(
-                        "row {}: column {name} is not a number: {s:?}",
-                        line + 2
+                        "row {line}: column {} is not a number: {s:?}",
+                        columns[i]
                     ))
                 })
             }
         };
+        let num = |name: &str| num_at(at(name));
         let int = |name: &str| -> io::Result<u64> {
             cell(name)
                 .parse()
-                .map_err(|_| bad(format!("row {}: column {name} is not an integer", line + 2)))
+                .map_err(|_| bad(format!("row {line}: column {name} is not an integer")))
         };
         let mut pose = [None; 7];
         for (p, name) in pose.iter_mut().zip(POSE) {
@@ -554,9 +428,10 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
             .all(Option::is_some)
             .then(|| pose.map(|p| p.unwrap_or_default()));
         let mut metrics = [None; Metric::ALL.len()];
-        for (value, m) in metrics.iter_mut().zip(Metric::ALL) {
-            *value = num(m.name())?;
+        for (i, value) in metrics.iter_mut().enumerate() {
+            *value = num_at(RUNS_PREFIX.len() + i)?;
         }
+        let known = &self.known;
         let law = LawName::parse(cell("law"), known).ok_or_else(|| {
             let others = if known.is_empty() {
                 String::new()
@@ -564,19 +439,17 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
                 format!(" or one of its batch's ({})", known.join(", "))
             };
             bad(format!(
-                "row {}: column law: unknown law {:?}: a built-in law{others}",
-                line + 2,
+                "row {line}: column law: unknown law {:?}: a built-in law{others}",
                 cell("law")
             ))
         })?;
         let status = RunStatus::from_name(cell("status")).ok_or_else(|| {
             bad(format!(
-                "row {}: column status: unknown status {:?}",
-                line + 2,
+                "row {line}: column status: unknown status {:?}",
                 cell("status")
             ))
         })?;
-        rows.push(RunRow {
+        Ok(RunRow {
             run: int("run")?,
             law,
             seed: int("seed")?,
@@ -584,18 +457,41 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
             status,
             steps: int("steps")?,
             metrics,
-            varied: varied
+            varied: self
+                .varied
                 .iter()
                 .map(|&name| {
                     num(name)?
                         .map(|v| (name, v))
-                        .ok_or_else(|| bad(format!("row {}: column {name} is empty", line + 2)))
+                        .ok_or_else(|| bad(format!("row {line}: column {name} is empty")))
                 })
                 .collect::<io::Result<_>>()?,
             reason: cell(REASON).to_string(),
-        });
+        })
     }
-    Ok(rows)
+}
+
+impl<R: io::Read> Iterator for Rows<R> {
+    type Item = io::Result<RunRow>;
+
+    fn next(&mut self) -> Option<io::Result<RunRow>> {
+        let mut rec = csv::StringRecord::new();
+        match self.rd.read_record(&mut rec) {
+            Ok(false) => None,
+            Err(e) => Some(Err(bad(&self.path, e.to_string()))),
+            Ok(true) => {
+                self.line += 1;
+                Some(self.parse(&rec))
+            }
+        }
+    }
+}
+
+fn bad(path: &Path, what: String) -> io::Error {
+    io::Error::new(
+        io::ErrorKind::InvalidData,
+        format!("{}: {what}", path.display()),
+    )
 }
 
 #[cfg(test)]

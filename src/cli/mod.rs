@@ -284,7 +284,7 @@ fn run_batch(a: BatchArgs) -> Result<ExitCode, CliError> {
             "{}",
             std::fs::read_to_string(opts.out.join("aggregate.md")).unwrap_or_default()
         );
-        eprintln!("{} runs -> {}", done.rows.len(), opts.out.display());
+        eprintln!("{} runs -> {}", done.state.done, opts.out.display());
     }
     Ok(ExitCode::SUCCESS)
 }

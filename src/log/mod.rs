@@ -19,8 +19,8 @@ use csv_log::CsvLog;
 use mcap_log::McapLog;
 pub use metric::Metric;
 pub use output::{
-    create_dirs_within, create_new, is_figure, remove_stale_run_files, write_atomic, Kind,
-    OutputDir, FIGURES, FIGURES_FOLDER, RUN_FILES,
+    create_dirs_within, create_new, is_figure, remove_stale_run_files, write_atomic,
+    write_atomic_with, Kind, OutputDir, FIGURES, FIGURES_FOLDER, RUN_FILES,
 };
 pub use provenance::{scene_sha256, Provenance};
 pub use summary::{ReconstructedPlane, Summary};

@@ -534,22 +534,32 @@ pub fn create_new(path: &Path) -> io::Result<File> {
 /// over `path` (a link at `path` is replaced, never followed). A failed write leaves `path` as
 /// it was and removes the temporary file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// [`write_atomic`] of what `write` writes, streamed through a buffer (for a file too large to
+/// hold): its result once the file is in place.
+pub fn write_atomic_with<T>(
+    path: &Path,
+    write: impl FnOnce(&mut io::BufWriter<&mut File>) -> io::Result<T>,
+) -> io::Result<T> {
     let (parent, name) = split(path)?;
     let (tmp, mut file) = fresh_sibling(&parent, &name, "partial", |p| {
         OpenOptions::new().write(true).create_new(true).open(p)
     })?;
-    let written = file
-        .write_all(bytes)
-        .and_then(|()| file.sync_data())
-        .and_then(|()| std::fs::rename(&tmp, path));
-    if let Err(e) = written {
+    let written = (|| {
+        let mut w = io::BufWriter::with_capacity(1 << 16, &mut file);
+        let out = write(&mut w)?;
+        w.flush()?;
+        drop(w);
+        file.sync_data()?;
+        std::fs::rename(&tmp, path)?;
+        Ok(out)
+    })();
+    written.map_err(|e: io::Error| {
         let _ = std::fs::remove_file(&tmp);
-        return Err(error(
-            e.kind(),
-            format!("cannot write {}: {e}", path.display()),
-        ));
-    }
-    Ok(())
+        error(e.kind(), format!("cannot write {}: {e}", path.display()))
+    })
 }
 
 /// Creates the folders of `rel` below `base` (a folder servo writes into), refusing a link or a

@@ -27,10 +27,9 @@ fn jobs_and_shards_do_not_change_the_results() {
     let scene = common::shipped("paper-fig4.toml");
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
-    let rows = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None)
-        .unwrap()
-        .rows;
-    assert_eq!(rows.len(), 24);
+    let done = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None).unwrap();
+    let rows = batch::read_runs(&whole.join("runs.csv")).unwrap();
+    assert_eq!((rows.len(), done.state.done), (24, 24));
     let serial = tmp.path().join("serial");
     batch::run_batch(&scene, &options(serial.clone(), (1, 1), 1), None).unwrap();
     assert_eq!(
@@ -176,16 +175,16 @@ fn every_row_of_runs_csv_has_its_runs_reason() {
     opts.runs = 4;
     let done = batch::run_batch(&scene, &opts, None).unwrap();
     assert!(done.state.complete);
-    assert_eq!(done.rows.len(), 8);
+    assert_eq!(done.state.done, 8);
     let rows = servo::batch::read_runs(&tmp.path().join("b/runs.csv")).unwrap();
     assert_eq!(rows.len(), 8);
     for r in &rows {
-        let summary = done
-            .rows
-            .iter()
-            .find(|d| d.run == r.run && d.law == r.law)
-            .unwrap();
-        assert_eq!(r.reason, summary.reason, "run {} {}", r.run, r.law);
+        // The reason of the run itself, run again on its own.
+        let s = batch::run_scene(&scene, opts.seed, r.run).unwrap();
+        let law: servo::control::LawKind = r.law.name().parse().unwrap();
+        let mut c = servo::control::make_controller(law, &s.setup());
+        let out = servo::sim::run(&s, c.as_mut(), &mut servo::sim::NoRecorder, None).unwrap();
+        assert_eq!(r.reason, out.reason, "run {} {}", r.run, r.law);
         assert!(!r.reason.is_empty(), "run {} {}: no reason", r.run, r.law);
     }
     assert!(
@@ -799,12 +798,10 @@ fn a_varied_batch_draws_each_runs_values_from_its_seed() {
     .unwrap();
     let scene = servo::scene::Scene::load(&file).unwrap();
     let whole = tmp.path().join("whole");
-    let rows = batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None)
-        .unwrap()
-        .rows;
-    let plain = batch::run_batch(&base, &options(tmp.path().join("plain"), (1, 1), 2), None)
-        .unwrap()
-        .rows;
+    batch::run_batch(&scene, &options(whole.clone(), (1, 1), 2), None).unwrap();
+    let rows = batch::read_runs(&whole.join("runs.csv")).unwrap();
+    batch::run_batch(&base, &options(tmp.path().join("plain"), (1, 1), 2), None).unwrap();
+    let plain = batch::read_runs(&tmp.path().join("plain/runs.csv")).unwrap();
     let csv = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(
@@ -1102,4 +1099,58 @@ fn merge_refuses_a_shard_whose_scene_toml_was_edited() {
     }
     assert!(!out.exists());
     batch::merge(&shards, &tmp.path().join("merged"), false, false).unwrap();
+}
+
+/// `servo batch` holds no row a run (issue 34.10: 0.9 KB a row, 9 GB at the cap): the
+/// largest resident memory of a batch of 160,000 runs is that of one of 20,000 (the rows
+/// merged from the journal through a bounded window, the quantiles found over passes of
+/// `runs.csv`).
+#[test]
+fn a_batch_of_160000_runs_holds_the_memory_of_20000() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string("configs/paper-fig4.toml").unwrap();
+    let scene = tmp.path().join("short.toml");
+    // Two steps a run: the batch's own bookkeeping is what is measured.
+    assert!(text.contains("max_steps = 2000"));
+    std::fs::write(&scene, text.replace("max_steps = 2000", "max_steps = 2")).unwrap();
+    // (Reaped by `wait4`, which also reports the child's largest resident size.)
+    #[allow(clippy::zombie_processes)]
+    let peak_kb = |runs: u64, out: &str| -> i64 {
+        let child = Command::new(env!("CARGO_BIN_EXE_servo"))
+            .args([
+                "batch",
+                scene.to_str().unwrap(),
+                "--law",
+                "proposed",
+                "--logs",
+                "none",
+            ])
+            .args([
+                "--jobs",
+                "2",
+                "--quiet",
+                "--runs",
+                &runs.to_string(),
+                "--out",
+            ])
+            .arg(tmp.path().join(out))
+            .spawn()
+            .unwrap();
+        let (mut status, mut usage) = (0, unsafe { std::mem::zeroed::<libc::rusage>() });
+        // SAFETY: waits for the child just spawned, into locals of the right types.
+        let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+        assert_eq!(pid, child.id() as i32);
+        assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0);
+        usage.ru_maxrss
+    };
+    let small = peak_kb(20_000, "small");
+    let large = peak_kb(160_000, "large");
+    // Holding its rows, the larger batch took 130 MB more.
+    assert!(
+        large - small < 8_000,
+        "160,000 runs peaked at {large} KB, 20,000 at {small} KB"
+    );
+    let rows = batch::read_runs(&tmp.path().join("large/runs.csv")).unwrap();
+    assert_eq!(rows.len(), 160_000);
+    assert!(rows.windows(2).all(|w| w[0].run < w[1].run));
 }
