@@ -34,6 +34,12 @@ impl Vision {
                 .parse::<EstimatorKind>()
                 .map_err(|e| PyValueError::new_err(e.to_string()))?;
         }
+        if params.estimator == EstimatorKind::Filtered {
+            return Err(PyValueError::new_err(
+                "the filtered estimator predicts from the twists the loop applies: run it in \
+                 servo.Simulation or servo.run; Vision takes joint, fused or single-plane",
+            ));
+        }
         Ok(Vision {
             pipeline: Pipeline::new(
                 params,

@@ -5,13 +5,15 @@
 use super::Setup;
 use super::TwistSource;
 use super::{ControlError, Diagnostics, Lost, Observation, Stage};
+use crate::geometry::Pose;
 use crate::geometry::{Normalized, Pixel, Twist};
 use crate::model::PlaneLabel;
+use crate::vision::filter::{GoalPoint, PoseFilter};
 use crate::vision::{
     Estimate, EstimatorKind, GoalPlanes, ObserveStage, Pipeline, PlaneChoice, PlaneSet, Scale,
-    VisionParams,
+    VisionParams, MIN_WEIGHT,
 };
-use nalgebra::{Point2, Vector3};
+use nalgebra::{Point2, Rotation3, UnitQuaternion, Vector3};
 
 /// One step's estimate, with the planes it was made from: everything a law reads of the step.
 #[derive(Debug, Clone, Copy)]
@@ -105,6 +107,9 @@ pub struct HomographyEstimator {
     feature_plane: Vec<usize>,
     /// The planes' names, for events.
     plane_names: Vec<String>,
+    /// The filter of the filtered estimator, and its points (reused).
+    filter: Option<PoseFilter>,
+    points: Vec<GoalPoint>,
 }
 
 impl HomographyEstimator {
@@ -135,6 +140,9 @@ impl HomographyEstimator {
             image_dt: setup.image_period_s,
             feature_plane: PlaneLabel::feature_planes(setup.planes),
             plane_names: setup.planes.iter().map(|p| p.name.clone()).collect(),
+            filter: (kind == EstimatorKind::Filtered)
+                .then(|| PoseFilter::new(params.filter.params(setup.camera.fx, setup.camera.fy))),
+            points: Vec::with_capacity(setup.planes.iter().map(|p| p.features.len()).sum()),
         }
     }
 
@@ -212,8 +220,22 @@ impl HomographyEstimator {
                     },
                     None => TwistSource::Fused { rule: est.rule },
                 };
-                diag.motion = Some(est.motion);
                 let d_hat = self.scale.distance(&planes, est)?;
+                diag.pose_sd = None;
+                if let Some(filter) = &mut self.filter {
+                    let goal = self.scale.goal_planes();
+                    let (sd, restarted) =
+                        filtered(filter, &planes, goal, est, d_hat, &mut self.points);
+                    diag.pose_sd = sd;
+                    if restarted {
+                        diag.events.push(format!(
+                            "step {}: the filter's prediction lost the images; it starts again \
+                             from the joint estimate",
+                            obs.step
+                        ));
+                    }
+                }
+                diag.motion = Some(est.motion);
                 diag.lap(Stage::Motion);
                 Ok(Step {
                     est,
@@ -234,7 +256,65 @@ impl HomographyEstimator {
     /// angular velocity over the period.
     pub fn applied(&mut self, twist: &Twist) {
         self.pipeline.applied(&twist.angular(), self.dt);
+        // The filter's motion model: the twist held until the next image.
+        if let Some(f) = &mut self.filter {
+            f.predict(twist, self.image_dt);
+        }
     }
+}
+
+/// The filtered estimator's step on the joint estimate `est` (its translation `t/d d_hat` in
+/// the run's scale): once the scale is fixed and a goal plane known, every feature of a plane
+/// with a known goal plane and weights that keep it becomes a [`GoalPoint`] (`X* = x* / (pi*^T
+/// x*)`), the filter corrects its prediction with them (or starts from the joint estimate), and
+/// its pose replaces the estimate's motion. Returns the pose's standard deviations (`None`,
+/// the joint estimate kept, before the filter runs) and whether the filter started again.
+fn filtered(
+    filter: &mut PoseFilter,
+    planes: &PlaneSet,
+    goal: &GoalPlanes,
+    est: &mut Estimate,
+    d_hat: f64,
+    points: &mut Vec<GoalPoint>,
+) -> (Option<[f64; 6]>, bool) {
+    if !goal.is_fixed() && !filter.is_running() {
+        return (None, false);
+    }
+    points.clear();
+    for i in 0..planes.len() {
+        let weight = planes.row(i).product();
+        let Some(pi) = goal.plane(i).filter(|_| weight >= MIN_WEIGHT) else {
+            continue;
+        };
+        let (current, at_goal) = planes.correspondences(i);
+        for (x, g) in current.iter().zip(at_goal) {
+            let ray = Vector3::new(g.x, g.y, 1.0);
+            let inverse_depth = pi.dot(&ray);
+            if inverse_depth > 1e-9 {
+                points.push(GoalPoint {
+                    current: *x,
+                    goal: ray / inverse_depth,
+                    weight,
+                });
+            }
+        }
+    }
+    let seed = Pose::from_parts(
+        (est.motion.t_over_d * d_hat).into(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(est.motion.r)),
+    );
+    // Without a correction (too few points), the prediction.
+    let restarted = filter.update(&seed, points).is_some_and(|u| u.restarted);
+    let Some((pose, p)) = filter.state() else {
+        return (None, false);
+    };
+    est.set_pose(
+        pose.rotation.to_rotation_matrix().matrix(),
+        &pose.translation.vector,
+        d_hat,
+        goal,
+    );
+    (Some(std::array::from_fn(|k| p[(k, k)].sqrt())), restarted)
 }
 
 /// Ends a per-plane stage on the step's stopwatch.

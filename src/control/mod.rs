@@ -271,6 +271,9 @@ pub struct Diagnostics {
     pub events: Vec<String>,
     /// The motion `(R, t/d, n)` the law estimated, when it estimates one.
     pub motion: Option<crate::vision::Motion>,
+    /// The standard deviations of the filtered estimator's pose at this step (translation in
+    /// the run's scale, metres, then rotation, radians; current camera frame), when it has one.
+    pub pose_sd: Option<[f64; 6]>,
     /// The stopwatch of the step's stages, when the loop times them (`servo bench`).
     pub clock: Option<StageClock>,
 }
@@ -284,6 +287,7 @@ impl Diagnostics {
             source: TwistSource::None,
             events: Vec::with_capacity(4),
             motion: None,
+            pose_sd: None,
             clock: None,
         }
     }

@@ -26,6 +26,10 @@ const STEPS_HEADER: &str = "step,t,x,y,z,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz,err_t,err
 /// The columns `steps.csv` adds with `[robot]`: the commanded twist (`vx` to `wz` are then the
 /// executed one).
 const COMMANDED_COLUMNS: &str = ",vx_cmd,vy_cmd,vz_cmd,wx_cmd,wy_cmd,wz_cmd";
+/// The columns `steps.csv` adds with `[vision] estimator = "filtered"`: the filter's pose
+/// standard deviations (translation in the run's scale, m; rotation, rad; current camera
+/// frame), empty at a step without a filtered pose.
+const POSE_SD_COLUMNS: &str = ",sd_tx,sd_ty,sd_tz,sd_rx,sd_ry,sd_rz";
 const FEATURES_HEADER: &str = "step,feature,plane,visible,u,v,u_true,v_true,u_goal,v_goal\n";
 
 /// Writers of the three CSV tables.
@@ -47,6 +51,8 @@ pub struct CsvLog {
     ints: itoa::Buffer,
     /// Whether `steps.csv` has the commanded twist's columns (`[robot]`).
     commanded: bool,
+    /// Whether it has the filter's pose standard deviations (`estimator = "filtered"`).
+    filtered: bool,
 }
 
 /// Creates `dir/name` for writing and writes its header (so that even an empty table has its
@@ -93,6 +99,7 @@ fn text_field(text: &str) -> io::Result<Vec<u8>> {
 impl CsvLog {
     /// Creates the three files in `dir` and writes their headers.
     pub fn create(dir: &Path, scene: &crate::scene::Scene) -> io::Result<Self> {
+        let filtered = scene.vision().estimator == crate::vision::EstimatorKind::Filtered;
         let plane_fields: Vec<Vec<u8>> = scene
             .planes
             .iter()
@@ -116,11 +123,18 @@ impl CsvLog {
             steps: create(
                 dir,
                 "steps.csv",
-                &if scene.robot.is_some() {
-                    STEPS_HEADER.replace('\n', &format!("{COMMANDED_COLUMNS}\n"))
-                } else {
-                    STEPS_HEADER.to_string()
-                },
+                &STEPS_HEADER.replace(
+                    '\n',
+                    &format!(
+                        "{}{}\n",
+                        if scene.robot.is_some() {
+                            COMMANDED_COLUMNS
+                        } else {
+                            ""
+                        },
+                        if filtered { POSE_SD_COLUMNS } else { "" }
+                    ),
+                ),
             )?,
             features: RowBlock::new(create_file(dir, "features.csv", FEATURES_HEADER)?),
             weights: create(
@@ -136,6 +150,7 @@ impl CsvLog {
             floats: zmij::Buffer::new(),
             ints: itoa::Buffer::new(),
             commanded: scene.robot.is_some(),
+            filtered,
         })
     }
 
@@ -189,6 +204,12 @@ impl CsvLog {
         out.write_all(&self.sources[at].1)?;
         if self.commanded {
             write_floats(out, &mut self.floats, &rec.commanded.to_array())?;
+        }
+        if self.filtered {
+            match rec.pose_sd {
+                Some(sd) => write_floats(out, &mut self.floats, &sd)?,
+                None => out.write_all(b",,,,,,")?,
+            }
         }
         out.write_all(b"\n")
     }

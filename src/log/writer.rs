@@ -130,6 +130,7 @@ struct Snapshot {
     goal_px: Vec<Option<Pixel>>,
     weights: Vec<WeightRow>,
     source: TwistSource,
+    pose_sd: Option<[f64; 6]>,
     events: Vec<String>,
     /// Whether this is the run's final row.
     last: bool,
@@ -156,6 +157,7 @@ impl Snapshot {
             goal_px: Vec::with_capacity(n),
             weights: Vec::with_capacity(scene.planes.len()),
             source: TwistSource::None,
+            pose_sd: None,
             events: Vec::new(),
             last: false,
             image: None,
@@ -178,6 +180,7 @@ impl Snapshot {
         copy_into(&mut self.goal_px, rec.goal_px);
         copy_into(&mut self.weights, rec.weights);
         self.source = rec.source;
+        self.pose_sd = rec.pose_sd;
         copy_into(&mut self.events, rec.events);
         self.last = rec.last;
     }
@@ -195,6 +198,7 @@ impl Snapshot {
             goal_px: &self.goal_px,
             weights: &self.weights,
             source: self.source,
+            pose_sd: self.pose_sd,
             events: &self.events,
             last: self.last,
             image: self.image.map(|i| images[i].view()),

@@ -31,6 +31,36 @@ pub(super) fn finite(path: FieldPath, values: &[f64]) -> Result<(), Invalid> {
     }
 }
 
+/// The filtered estimator's beliefs (`[vision] filter_*`), by default those the scene's noise
+/// and arm imply: the pixel noise of `[noise]` (at least [`MIN_FILTER_SIGMA_PX`]: a
+/// measurement is never exact), its drift over the image period (`drift_sigma` a control
+/// period, a random walk), and an executed twist that differs from the commanded one by half
+/// of it with `[robot]` (a lag or a latency), exactly without.
+fn filter_belief(
+    v: &spec::VisionSpec,
+    noise: &Noise,
+    robot: Option<&RobotParams>,
+) -> Result<crate::vision::filter::FilterBelief, Invalid> {
+    let at = root("vision");
+    let periods = robot.map_or(1, |r| r.camera_every) as f64;
+    let given = |key: &'static str, value: Option<f64>| {
+        value.map(|x| non_negative(at.key(key), x)).transpose()
+    };
+    Ok(crate::vision::filter::FilterBelief {
+        pixel_sigma_px: match given("filter_pixel_sigma", v.filter_pixel_sigma)? {
+            Some(x) => positive(at.key("filter_pixel_sigma"), x)?,
+            None => noise.pixel_sigma.max(MIN_FILTER_SIGMA_PX),
+        },
+        drift_px: given("filter_drift_sigma", v.filter_drift_sigma)?
+            .unwrap_or(noise.drift_sigma * periods.sqrt()),
+        twist_error: given("filter_twist_error", v.filter_twist_error)?
+            .unwrap_or(if robot.is_some() { 0.5 } else { 0.0 }),
+    })
+}
+
+/// The least pixel noise the filtered estimator believes by default, pixels.
+pub const MIN_FILTER_SIGMA_PX: f64 = 0.05;
+
 pub(super) fn positive(path: FieldPath, value: f64) -> Result<f64, Invalid> {
     finite(path.clone(), &[value])?;
     if value > 0.0 {
@@ -400,8 +430,10 @@ pub(super) fn build(
         estimator: match spec.vision.estimator {
             spec::Estimator::Joint => EstimatorKind::Joint,
             spec::Estimator::Fused => EstimatorKind::Fused,
+            spec::Estimator::Filtered => EstimatorKind::Filtered,
         },
         goal_normal: spec.vision.goal_normal,
+        filter: filter_belief(&spec.vision, &noise, robot.as_ref())?,
     };
     let b = &spec.batch;
     let at = root("batch");

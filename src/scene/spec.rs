@@ -174,9 +174,14 @@ impl Default for WeightsSpec {
 pub struct VisionSpec {
     /// Trimmed refit of each homography against outlying features.
     pub robust: bool,
-    /// `"joint"` (all planes at once, maximum likelihood) or `"fused"` (the paper: decompose
-    /// `H_res` alone).
+    /// `"joint"` (all planes at once, maximum likelihood), `"fused"` (the paper: decompose
+    /// `H_res` alone) or `"filtered"` (a Kalman filter of the pose on the joint estimate).
     pub estimator: Estimator,
+    /// The filtered estimator's beliefs: a measured coordinate's standard deviation (pixels),
+    /// the tracks' drift an image (pixels) and the executed twist's error (a fraction).
+    pub filter_pixel_sigma: Option<f64>,
+    pub filter_drift_sigma: Option<f64>,
+    pub filter_twist_error: Option<f64>,
     /// The planes' normals in the goal frame that pick between two visible decompositions:
     /// `"learned"` (default), `"truth"` (the scene's, as from a teaching step) or `"off"`.
     pub goal_normal: GoalNormalMode,
@@ -187,6 +192,9 @@ impl Default for VisionSpec {
         Self {
             robust: false,
             estimator: Estimator::Joint,
+            filter_pixel_sigma: None,
+            filter_drift_sigma: None,
+            filter_twist_error: None,
             goal_normal: GoalNormalMode::Learned,
         }
     }
@@ -199,6 +207,7 @@ pub use crate::vision::goal_normal::GoalNormalMode;
 pub enum Estimator {
     Joint,
     Fused,
+    Filtered,
 }
 
 #[derive(Debug, Deserialize)]

@@ -23,14 +23,19 @@ pub enum EstimatorKind {
     /// One physical plane's homography at a time, switched when it degenerates (the
     /// single-homography baselines).
     SinglePlane,
+    /// The joint estimate until the run's scale is fixed, then an iterated extended Kalman
+    /// filter of the pose (`filter.rs`): predicted by the commanded twist, corrected by every
+    /// known plane's points.
+    Filtered,
 }
 
 impl EstimatorKind {
     /// Every estimator, in the order of the documentation.
-    pub const ALL: [EstimatorKind; 3] = [
+    pub const ALL: [EstimatorKind; 4] = [
         EstimatorKind::Joint,
         EstimatorKind::Fused,
         EstimatorKind::SinglePlane,
+        EstimatorKind::Filtered,
     ];
 
     /// The estimator's name.
@@ -39,6 +44,7 @@ impl EstimatorKind {
             EstimatorKind::Joint => "joint",
             EstimatorKind::Fused => "fused",
             EstimatorKind::SinglePlane => "single-plane",
+            EstimatorKind::Filtered => "filtered",
         }
     }
 }
@@ -254,6 +260,31 @@ impl Estimate {
     /// maximum-likelihood cost of any motion on the step's measurements.
     pub fn joint_models(&self) -> &[PlaneModel] {
         &self.joint_models
+    }
+
+    /// The motion replaced by the pose `c*Tc = (R, t)` (`t` in the run's scale, `d_hat` the
+    /// distance [`Scale`](super::Scale) gave: `t/d = t / d_hat`), and every plane whose goal
+    /// plane `pi*` is known given the motion it implies, `m_i = |t| n_i / d_i` with `n_i / d_i
+    /// = R^T pi* / (1 - pi*^T t)` (a plane at the camera's centre keeps its own).
+    pub fn set_pose(
+        &mut self,
+        r: &Matrix3<f64>,
+        t: &Vector3<f64>,
+        d_hat: f64,
+        goal: &super::GoalPlanes,
+    ) {
+        self.motion.r = *r;
+        self.motion.t_over_d = t / d_hat;
+        let s = t.norm();
+        for (i, plane) in self.planes.iter_mut().enumerate() {
+            let Some(pi) = goal.plane(i).filter(|_| plane.h.is_some()) else {
+                continue;
+            };
+            let den = 1.0 - pi.dot(t);
+            if den.abs() > 1e-9 {
+                plane.joint_m = Some(r.transpose() * pi * (s / den));
+            }
+        }
     }
 
     /// The sign of the translation gauge flipped: `(t^, m_i)` and `(-t^, -m_i)` give the same

@@ -6,6 +6,7 @@ mod choice;
 pub mod decomposition;
 mod estimator;
 pub mod estimators;
+pub mod filter;
 pub mod goal_normal;
 pub mod gram;
 pub mod homography;
@@ -59,6 +60,8 @@ pub struct VisionParams {
     pub estimator: EstimatorKind,
     /// Where the planes' goal normals come from ([`goal_normal::GoalNormal`]).
     pub goal_normal: GoalNormalMode,
+    /// What the filtered estimator believes of its measurements and motion.
+    pub filter: filter::FilterBelief,
 }
 
 impl Default for VisionParams {
@@ -77,6 +80,7 @@ impl Default for VisionParams {
             robust: false,
             estimator: EstimatorKind::Joint,
             goal_normal: GoalNormalMode::Learned,
+            filter: filter::FilterBelief::default(),
         }
     }
 }

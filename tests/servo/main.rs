@@ -11,6 +11,7 @@ mod claims;
 mod control_laws;
 mod estimate;
 mod faults;
+mod filtered;
 mod fuzz;
 mod geometry;
 mod images;

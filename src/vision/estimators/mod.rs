@@ -26,7 +26,11 @@ pub fn make_estimator(
     choice: PlaneChoice,
 ) -> Box<dyn Estimator> {
     match kind {
-        EstimatorKind::Joint => Box::new(JointEstimator::new(planes, features, goal_normal, given)),
+        // (The filtered estimator's filter runs on the joint estimate, beside the scale that
+        // knows the goal planes: `control::HomographyEstimator`.)
+        EstimatorKind::Joint | EstimatorKind::Filtered => {
+            Box::new(JointEstimator::new(planes, features, goal_normal, given))
+        }
         EstimatorKind::Fused => Box::new(FusedEstimator::new(planes, features, goal_normal, given)),
         EstimatorKind::SinglePlane => Box::new(SinglePlaneEstimator::new(
             planes,
