@@ -371,6 +371,9 @@ def test_the_vision_pipeline_runs_either_estimator(tmp_path):
     assert abs(np.linalg.det(out["single-plane"]["R"]) - 1.0) < 1e-3
     with pytest.raises(ValueError, match="single-plane"):
         servo.Vision(s, estimator="best")
+    # The filtered estimator needs the loop's twists: not a pipeline of one frame.
+    with pytest.raises(ValueError, match="servo.Simulation"):
+        servo.Vision(s, estimator="filtered")
 
 
 def test_the_gymnasium_environment_runs_an_episode_to_the_goal(tmp_path):

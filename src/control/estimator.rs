@@ -107,9 +107,10 @@ pub struct HomographyEstimator {
     feature_plane: Vec<usize>,
     /// The planes' names, for events.
     plane_names: Vec<String>,
-    /// The filter of the filtered estimator, and its points (reused).
+    /// The filter of the filtered estimator, its points and the known goal planes (reused).
     filter: Option<PoseFilter>,
     points: Vec<GoalPoint>,
+    known: Vec<(usize, Vector3<f64>)>,
 }
 
 impl HomographyEstimator {
@@ -140,9 +141,15 @@ impl HomographyEstimator {
             image_dt: setup.image_period_s,
             feature_plane: PlaneLabel::feature_planes(setup.planes),
             plane_names: setup.planes.iter().map(|p| p.name.clone()).collect(),
-            filter: (kind == EstimatorKind::Filtered)
-                .then(|| PoseFilter::new(params.filter.params(setup.camera.fx, setup.camera.fy))),
+            filter: (kind == EstimatorKind::Filtered).then(|| {
+                let features = setup.planes.iter().map(|p| p.features.len()).sum();
+                PoseFilter::new(
+                    params.filter.params(setup.camera.fx, setup.camera.fy),
+                    features,
+                )
+            }),
             points: Vec::with_capacity(setup.planes.iter().map(|p| p.features.len()).sum()),
+            known: Vec::with_capacity(setup.planes.len()),
         }
     }
 
@@ -224,8 +231,8 @@ impl HomographyEstimator {
                 diag.pose_sd = None;
                 if let Some(filter) = &mut self.filter {
                     let goal = self.scale.goal_planes();
-                    let (sd, restarted) =
-                        filtered(filter, &planes, goal, est, d_hat, &mut self.points);
+                    let buffers = (&mut self.points, &mut self.known);
+                    let (sd, restarted) = filtered(filter, &planes, goal, est, d_hat, buffers);
                     diag.pose_sd = sd;
                     if restarted {
                         diag.events.push(format!(
@@ -265,46 +272,48 @@ impl HomographyEstimator {
 
 /// The filtered estimator's step on the joint estimate `est` (its translation `t/d d_hat` in
 /// the run's scale): once the scale is fixed and a goal plane known, every feature of a plane
-/// with a known goal plane and weights that keep it becomes a [`GoalPoint`] (`X* = x* / (pi*^T
-/// x*)`), the filter corrects its prediction with them (or starts from the joint estimate), and
-/// its pose replaces the estimate's motion. Returns the pose's standard deviations (`None`,
-/// the joint estimate kept, before the filter runs) and whether the filter started again.
+/// whose weights keep it becomes a [`GoalPoint`], the planes with a known goal plane are
+/// offered to the filter, the filter corrects its prediction with them (or starts from the
+/// joint estimate), and its pose replaces the estimate's motion, its planes the plane motions.
+/// Returns the pose's standard deviations (`None`, the joint estimate kept, before the filter
+/// runs) and whether the filter started again.
 fn filtered(
     filter: &mut PoseFilter,
     planes: &PlaneSet,
     goal: &GoalPlanes,
     est: &mut Estimate,
     d_hat: f64,
-    points: &mut Vec<GoalPoint>,
+    (points, known): (&mut Vec<GoalPoint>, &mut Vec<(usize, Vector3<f64>)>),
 ) -> (Option<[f64; 6]>, bool) {
     if !goal.is_fixed() && !filter.is_running() {
         return (None, false);
     }
     points.clear();
+    known.clear();
     for i in 0..planes.len() {
         let weight = planes.row(i).product();
-        let Some(pi) = goal.plane(i).filter(|_| weight >= MIN_WEIGHT) else {
+        if weight < MIN_WEIGHT {
             continue;
-        };
-        let (current, at_goal) = planes.correspondences(i);
-        for (x, g) in current.iter().zip(at_goal) {
-            let ray = Vector3::new(g.x, g.y, 1.0);
-            let inverse_depth = pi.dot(&ray);
-            if inverse_depth > 1e-9 {
-                points.push(GoalPoint {
-                    current: *x,
-                    goal: ray / inverse_depth,
-                    weight,
-                });
-            }
         }
+        if let Some(pi) = goal.plane(i) {
+            known.push((i, pi));
+        }
+        let (current, at_goal) = planes.correspondences(i);
+        points.extend(current.iter().zip(at_goal).map(|(x, g)| GoalPoint {
+            current: *x,
+            ray: Vector3::new(g.x, g.y, 1.0),
+            plane: i,
+            weight,
+        }));
     }
     let seed = Pose::from_parts(
         (est.motion.t_over_d * d_hat).into(),
         UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(est.motion.r)),
     );
     // Without a correction (too few points), the prediction.
-    let restarted = filter.update(&seed, points).is_some_and(|u| u.restarted);
+    let restarted = filter
+        .update(&seed, points, known)
+        .is_some_and(|u| u.restarted);
     let Some((pose, p)) = filter.state() else {
         return (None, false);
     };
@@ -312,7 +321,7 @@ fn filtered(
         pose.rotation.to_rotation_matrix().matrix(),
         &pose.translation.vector,
         d_hat,
-        goal,
+        |i| filter.plane(i).or_else(|| goal.plane(i)),
     );
     (Some(std::array::from_fn(|k| p[(k, k)].sqrt())), restarted)
 }

@@ -264,20 +264,20 @@ impl Estimate {
 
     /// The motion replaced by the pose `c*Tc = (R, t)` (`t` in the run's scale, `d_hat` the
     /// distance [`Scale`](super::Scale) gave: `t/d = t / d_hat`), and every plane whose goal
-    /// plane `pi*` is known given the motion it implies, `m_i = |t| n_i / d_i` with `n_i / d_i
-    /// = R^T pi* / (1 - pi*^T t)` (a plane at the camera's centre keeps its own).
+    /// plane `pi*` is known (`goal`) given the motion it implies, `m_i = |t| n_i / d_i` with
+    /// `n_i / d_i = R^T pi* / (1 - pi*^T t)` (a plane at the camera's centre keeps its own).
     pub fn set_pose(
         &mut self,
         r: &Matrix3<f64>,
         t: &Vector3<f64>,
         d_hat: f64,
-        goal: &super::GoalPlanes,
+        goal: impl Fn(usize) -> Option<Vector3<f64>>,
     ) {
         self.motion.r = *r;
         self.motion.t_over_d = t / d_hat;
         let s = t.norm();
         for (i, plane) in self.planes.iter_mut().enumerate() {
-            let Some(pi) = goal.plane(i).filter(|_| plane.h.is_some()) else {
+            let Some(pi) = goal(i).filter(|_| plane.h.is_some()) else {
                 continue;
             };
             let den = 1.0 - pi.dot(t);

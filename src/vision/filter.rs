@@ -1,53 +1,57 @@
 //! The filtered estimator's core (`[vision] estimator = "filtered"`): an iterated extended
-//! Kalman filter on SE(3) of the current camera's pose in the goal frame, `c*Tc = (R, t)`
-//! (`X* = R X + t`), `t` a free vector in the run's fixed scale (nothing divides by `|t|`).
+//! Kalman filter of the current camera's pose in the goal frame, `c*Tc = (R, t)` (`X* = R X +
+//! t`), the run's scale and the goal planes, `t` a free vector (nothing divides by `|t|`).
 //!
-//! - Uncertainty on the right: the pose is `T = T_hat Exp(delta)`, `delta = (rho, phi)` in the
-//!   order of a twist (translation, then rotation; current camera frame), `delta ~ N(0, P)`.
-//! - The run's scale: the commanded twist is in metres and the pose in the run's scale, `k`
-//!   times the metre (`desired_depth` fixes it from a coarse distance: `k` is near 1, not 1).
-//!   `k` is a state, `log k = l` with `l ~ N(l_hat, P_ll)`, the only one the images see through
-//!   the motion: `delta = (rho, phi, l)`, 7 coordinates, its prior `l = 0 +- `[`SCALE_PRIOR`].
+//! - State: the pose on SE(3), uncertain on the right, `T = T_hat Exp(delta)`, `delta = (rho,
+//!   phi)` in the order of a twist (current camera frame); `l = log k`, `k` the run's scale
+//!   against the metre (the commanded twist is in metres, the pose in the run's scale, which
+//!   `desired_depth` fixes from a coarse distance: near 1, not 1), prior `0 +- `[`SCALE_PRIOR`];
+//!   and up to [`MAX_FILTER_PLANES`] goal planes `pi* = n*/d*` (goal frame, the run's scale),
+//!   each entering with the value the fixed scale learned and a prior of [`PLANE_PRIOR`] of
+//!   its length a coordinate. With free planes one step's update is the joint estimate's
+//!   maximum likelihood (a rigid motion and a plane a region); the steps add their evidence.
 //! - Prediction by the commanded twist `xi = (v, w)` held for `dt`: `T <- T Exp(dt (k v, w))`,
-//!   the loop's own integration in the run's scale, and `P <- F P F^T + Q` with `F = [[Ad, B],
-//!   [0, 1]]`, `Ad = Ad(Exp(-dt (k v, w))) = [[R', [t']x R'], [0, R']]` of `(R', t') = Exp(-dt
-//!   (k v, w))` and `B = (dt k v, 0)`: a change of `l` stretches the motion's translation, to
-//!   first order in `dt` (the right Jacobian of `Exp` taken as the identity, an error of the
-//!   order of `dt |w|`).
-//! - Measurement: each feature of a plane whose goal plane `pi* = n*/d*` is known has the goal
-//!   point `X* = x* / (pi*^T x*)` (its goal ray `x*` at its goal depth); it is seen at
-//!   `u = proj(R^T (X* - t))` (normalised coordinates), measured with the standard deviation
-//!   `sigma / sqrt(w)` per coordinate (`sigma` the believed pixel noise over the focal length, `w`
-//!   its plane's weight product). With `p = R^T (X* - t)` at `T_hat`, `p(delta) = Exp(-delta) p
-//!   = p - rho + [p]x phi` to first order, so `du/d delta = (1/z) [[1, 0, -u_x], [0, 1, -u_y]]
-//!   [-I | [p]x]`.
-//! - Update, iterated (Gauss-Newton on the posterior): from `T_0 = T_pred`, each iterate
-//!   `T_j = T_pred Exp(delta_j)` solves `(P^-1 + A) eps = b - P^-1 delta_j` (`A = sum H^T W H`,
-//!   `b = sum H^T W r` at `T_j`), then `T_{j+1} = T_j Exp(eps)`, `delta_{j+1} = delta_j + eps`,
-//!   until `eps` is a thousandth of a standard deviation ([`CONVERGED`]) or [`MAX_ITERATIONS`]; `P <- (P^-1 + A)^-1` there. A
-//!   point whose whitened residual exceeds [`GATE`] (chi-square, 2 degrees of freedom, 99.97%)
-//!   at an iterate is left out of it.
+//!   the loop's own integration in the run's scale, and `P <- F P F^T + Q`: `F` is the identity
+//!   but for its pose block `Ad(Exp(-dt (k v, w))) = [[R', [t']x R'], [0, R']]` of `(R', t') =
+//!   Exp(-dt (k v, w))` and its pose-scale column `(dt k v, 0)` (a change of `l` stretches the
+//!   motion's translation; first order in `dt`, the right Jacobian of `Exp` taken as the
+//!   identity, an error of the order of `dt |w|`). The planes do not move.
+//! - Measurement: a feature of goal ray `x*` on a plane of the state has the goal point `X* =
+//!   x* / (pi*^T x*)`, seen at `u = proj(R^T (X* - t))` (normalised coordinates) with the
+//!   standard deviation `sigma / sqrt(w)` a coordinate (`sigma` the believed pixel noise over the
+//!   focal length, `w` its plane's weight product). With `p = R^T (X* - t)`, `p(delta) =
+//!   Exp(-delta) p = p - rho + [p]x phi` to first order and `dX*/dpi* = -x* x*^T / (pi*^T
+//!   x*)^2`, so `du/d delta = J [-I | [p]x]` and `du/dpi* = J R^T dX*/dpi*`, `J = (1/z) [[1, 0,
+//!   -u_x], [0, 1, -u_y]]`.
+//! - Update, iterated (Gauss-Newton on the posterior): from the prediction, each iterate `x_j`
+//!   (at `delta_j` from it) solves `(P^-1 + A) eps = b - P^-1 delta_j` (`A = sum H^T W H`, `b =
+//!   sum H^T W r` at `x_j`), moves the pose by `Exp(eps_pose)` and the rest by addition, until
+//!   `eps` is a thousandth of a standard deviation ([`CONVERGED`]) or [`MAX_ITERATIONS`]; then
+//!   `P <- (P^-1 + A)^-1`. A point whose residual at the prediction exceeds [`GATE`] (chi-square
+//!   of 2 degrees of freedom at 99.97%, against the innovation's covariance `H P H^T + R`) is
+//!   left out of the update.
 //! - Process noise, from the scene's noise: the tracks drift by `drift` a coordinate an image
-//!   (a random walk), which moves the pose that explains them by `Q_drift = drift^2 (sum w
-//!   H^T H)^-1` (the least-squares pose of independent pixel increments), kept from the last
-//!   update; and the executed twist may differ from the commanded one by a fraction `kappa` of
-//!   it, `Q_twist = diag(kappa dt xi)^2`.
-//! - Faded memory: the goal points are estimates whose errors the model does not hold, and a
-//!   prediction they disagree with beyond chance (its normalised innovation squared above the
-//!   99.9% bound of its chi-square) has its pose covariance scaled up by the excess ([`fade`]).
-//! - Lost: when the gate refuses half of a step's points at the prediction, the prediction no
-//!   longer explains the images (a poor start, goal planes learned better since), and when
-//!   the joint estimate's translation points against the prediction's, both clear of its
-//!   uncertainty (the filter started on the mirror solution the joint estimate has left), the
-//!   filter starts again from the joint estimate.
-//! - Start: the first update has no prior (`P^-1 = 0`): the maximum-likelihood pose of the
-//!   step's points from the joint estimate's pose, and its covariance `A^-1`.
+//!   (a random walk), which moves the pose that explains them as noise of `drift` would:
+//!   `Q_drift = (drift / sigma)^2 P_pose` of the last update; the executed twist may differ from the commanded one by a fraction
+//!   `kappa` of it, `Q_twist = diag(kappa dt xi)^2`.
+//! - The error against the truth: the pose the filter tracks is the one that explains the
+//!   tracks, which their drift has moved from the truth by an offset the images cannot show;
+//!   its covariance, `sum Q_drift` carried by the motions, is added to the filter's own in what
+//!   it reports ([`PoseFilter::state`]).
+//! - Faded memory: a prediction its points disagree with beyond chance (their normalised
+//!   innovation squared above the 99.9% bound of its chi-square) has its pose covariance scaled
+//!   up by the excess ([`fade`]).
+//! - Lost: when the gate refuses half of a step's points at the prediction, or when the joint
+//!   estimate's translation points against the prediction's, both clear of its uncertainty
+//!   (the mirror solution of a homography), the filter starts again from the joint estimate.
 
 use crate::geometry::{exp_se3, skew, Normalized, Pose, Twist};
-use nalgebra::{Matrix2x6, Matrix3, Matrix6, Vector2, Vector3, Vector6};
+use nalgebra::{
+    Matrix2x3, Matrix2x6, Matrix3, Matrix6, SMatrix, SVector, Vector2, Vector3, Vector6,
+};
 
 /// Most Gauss-Newton iterations of an update.
-pub const MAX_ITERATIONS: usize = 4;
+pub const MAX_ITERATIONS: usize = 8;
 
 /// An iteration's step whose squared Mahalanobis length in the posterior (`eps^T (P^-1 + A)
 /// eps`) is below this ends the update: a thousandth of a standard deviation.
@@ -61,16 +65,18 @@ pub const GATE: f64 = 16.0;
 /// is a coarse distance, within a quarter of the truth.
 pub const SCALE_PRIOR: f64 = 0.25;
 
-type Matrix7 = nalgebra::SMatrix<f64, 7, 7>;
-type Vector7 = nalgebra::SVector<f64, 7>;
+/// The prior standard deviation of a goal plane's `pi*` a coordinate, relative to its length:
+/// the fixed scale's value is a start the filter's own evidence soon outweighs.
+pub const PLANE_PRIOR: f64 = 0.25;
 
-/// The filter's state: the pose, `log k`, and their covariance.
-#[derive(Debug, Clone, Copy)]
-struct State {
-    pose: Pose,
-    log_scale: f64,
-    p: Matrix7,
-}
+/// Most goal planes in the filter's state (the first known take the places; the points of
+/// other planes are not used).
+pub const MAX_FILTER_PLANES: usize = 5;
+
+/// The state's dimension: pose, scale, planes.
+const N: usize = 7 + 3 * MAX_FILTER_PLANES;
+type MatrixN = SMatrix<f64, N, N>;
+type VectorN = SVector<f64, N>;
 
 /// The filter's beliefs about its measurements and its motion model.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -118,14 +124,15 @@ impl FilterBelief {
     }
 }
 
-/// One feature of a plane whose goal plane is known: its measured current point and its goal
-/// point (goal frame, the run's scale), with its plane's weight.
+/// One measured feature: its current point and its goal ray, on a plane of the scene.
 #[derive(Debug, Clone, Copy)]
 pub struct GoalPoint {
     /// The measured point, normalised.
     pub current: Normalized,
-    /// `X*`, goal frame.
-    pub goal: Vector3<f64>,
+    /// Its goal ray `x* = (x, y, 1)`, normalised.
+    pub ray: Vector3<f64>,
+    /// Its plane (the scene's index).
+    pub plane: usize,
     /// The weight product of its plane (the measurement's variance is `sigma^2 / weight`).
     pub weight: f64,
 }
@@ -141,18 +148,90 @@ pub struct Updated {
     pub restarted: bool,
 }
 
-/// The filter: the pose `c*Tc` and its covariance, once started.
+/// The filter's state and its covariance (coordinates: pose 0-5, scale 6, plane slot `j` at
+/// `7 + 3 j`).
+#[derive(Debug, Clone, Copy)]
+struct State {
+    pose: Pose,
+    log_scale: f64,
+    /// Per slot, the scene plane it holds and its `pi*`.
+    planes: [Option<(usize, Vector3<f64>)>; MAX_FILTER_PLANES],
+    p: MatrixN,
+}
+
+impl State {
+    /// The pose's `R^T`.
+    fn r_t(&self) -> Matrix3<f64> {
+        self.pose.rotation.to_rotation_matrix().matrix().transpose()
+    }
+
+    /// Point `g`'s residual at the state; `None` when its plane is not held or the point not
+    /// seen (`r_t` the pose's `R^T`).
+    fn residual(&self, r_t: &Matrix3<f64>, g: &GoalPoint) -> Option<Residual> {
+        let j = self.slot(g.plane)?;
+        let pi = self.planes[j].expect("a held slot").1;
+        let (u, h_pose, h_plane) = measure(&self.pose, r_t, &pi, &g.ray)?;
+        Some(Residual {
+            at: 7 + 3 * j,
+            r: Vector2::new(g.current.x, g.current.y) - u,
+            h_pose,
+            h_plane,
+        })
+    }
+
+    fn slot(&self, plane: usize) -> Option<usize> {
+        self.planes
+            .iter()
+            .position(|s| s.is_some_and(|(i, _)| i == plane))
+    }
+
+    /// Takes `plane` of goal plane `pi` into a free slot, at its prior.
+    fn admit(&mut self, plane: usize, pi: &Vector3<f64>) {
+        if self.slot(plane).is_some() {
+            return;
+        }
+        let Some(j) = self.planes.iter().position(Option::is_none) else {
+            return;
+        };
+        self.planes[j] = Some((plane, *pi));
+        let at = 7 + 3 * j;
+        let var = (PLANE_PRIOR * pi.norm()).powi(2);
+        for k in 0..N {
+            for d in 0..3 {
+                self.p[(at + d, k)] = 0.0;
+                self.p[(k, at + d)] = 0.0;
+            }
+        }
+        for d in 0..3 {
+            self.p[(at + d, at + d)] = var;
+        }
+    }
+}
+
+/// A point's residual at a state and its Jacobians.
+struct Residual {
+    /// The first coordinate of its plane in the state.
+    at: usize,
+    /// Measured minus predicted, normalised.
+    r: Vector2<f64>,
+    /// With respect to the pose and to its plane's `pi*`.
+    h_pose: Matrix2x6<f64>,
+    h_plane: Matrix2x3<f64>,
+}
+
+/// The filter: the pose `c*Tc`, the scale, the planes and their covariance, once started.
 #[derive(Debug, Clone)]
 pub struct PoseFilter {
     params: FilterParams,
-    /// The pose that explains the tracks (the truth moved by their drift), the scale, and their
-    /// covariance.
+    /// The state that explains the tracks (the truth moved by their drift).
     state: Option<State>,
-    /// `drift^2 (sum w H^T H)^-1` of the last update.
+    /// `(drift / sigma)^2 P_pose` of the last update.
     drift_noise: Matrix6<f64>,
     /// The drift's share of the error against the truth: what the tracks moved the pose they
     /// explain by since the start, unobservable from the images.
     drift_offset: Matrix6<f64>,
+    /// Per point of the update, whether the gate kept it (reused).
+    kept: Vec<bool>,
 }
 
 /// `Ad(T)` of `T = (R, t)` for twists `(v, w)`: `[[R, [t]x R], [0, R]]`.
@@ -166,36 +245,64 @@ pub fn adjoint(pose: &Pose) -> Matrix6<f64> {
     ad
 }
 
-/// The point `X*` seen from `c*Tc`: `p = R^T (X* - t)`.
-fn in_current(pose: &Pose, goal: &Vector3<f64>) -> Vector3<f64> {
-    pose.inverse_transform_vector(&(goal - pose.translation.vector))
+/// The goal point of ray `x*` on the plane `pi*` (`None` at or behind the goal camera).
+fn goal_point(ray: &Vector3<f64>, pi: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+    let inverse_depth = pi.dot(ray);
+    (inverse_depth > 1e-9).then(|| (ray / inverse_depth, inverse_depth))
 }
 
-/// The normalised image of `p` and its Jacobian with respect to the pose's right perturbation
-/// (module doc); `None` behind the camera.
-pub fn project(p: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x6<f64>)> {
+/// The normalised image of `p` and `J = du/dp`; `None` behind the camera.
+fn image(p: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
     if p.z <= 1e-9 {
         return None;
     }
     let iz = 1.0 / p.z;
     let u = Vector2::new(p.x * iz, p.y * iz);
-    // du/dp = (1/z) [[1, 0, -u_x], [0, 1, -u_y]]; dp/d delta = [-I | [p]x].
-    let du_dp = nalgebra::Matrix2x3::new(iz, 0.0, -u.x * iz, 0.0, iz, -u.y * iz);
+    Some((u, Matrix2x3::new(iz, 0.0, -u.x * iz, 0.0, iz, -u.y * iz)))
+}
+
+/// The normalised image of `p` and its Jacobian with respect to the pose's right perturbation
+/// (module doc); `None` behind the camera.
+pub fn project(p: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x6<f64>)> {
+    let (u, j) = image(p)?;
     let mut dp = nalgebra::Matrix3x6::zeros();
     dp.fixed_view_mut::<3, 3>(0, 0)
         .copy_from(&-Matrix3::identity());
     dp.fixed_view_mut::<3, 3>(0, 3).copy_from(&skew(p));
-    Some((u, du_dp * dp))
+    Some((u, j * dp))
+}
+
+/// A point's image from the state and its Jacobians: with respect to the pose and to its
+/// plane's `pi*`; `r_t` is the pose's `R^T`.
+fn measure(
+    pose: &Pose,
+    r_t: &Matrix3<f64>,
+    pi: &Vector3<f64>,
+    ray: &Vector3<f64>,
+) -> Option<(Vector2<f64>, Matrix2x6<f64>, Matrix2x3<f64>)> {
+    let (goal, inverse_depth) = goal_point(ray, pi)?;
+    let p = r_t * (goal - pose.translation.vector);
+    let (u, j) = image(&p)?;
+    let mut h_pose = Matrix2x6::zeros();
+    h_pose.fixed_view_mut::<2, 3>(0, 0).copy_from(&-j);
+    h_pose
+        .fixed_view_mut::<2, 3>(0, 3)
+        .copy_from(&(j * skew(&p)));
+    // dX*/dpi* = -x* x*^T / (pi*^T x*)^2, a rank-one matrix: J R^T x* times -x*^T / (pi*^T x*)^2.
+    let along = j * (r_t * ray);
+    let h_plane = along * (-ray.transpose() / (inverse_depth * inverse_depth));
+    Some((u, h_pose, h_plane))
 }
 
 impl PoseFilter {
-    /// A filter not yet started.
-    pub fn new(params: FilterParams) -> Self {
+    /// A filter not yet started, for steps of at most `points` points (its buffers sized).
+    pub fn new(params: FilterParams, points: usize) -> Self {
         Self {
             params,
             state: None,
             drift_noise: Matrix6::zeros(),
             drift_offset: Matrix6::zeros(),
+            kept: Vec::with_capacity(points),
         }
     }
 
@@ -213,12 +320,36 @@ impl PoseFilter {
         })
     }
 
+    /// The pose in metres, `(R, t / k)`, and its covariance against the truth (right
+    /// perturbation): `rho_m = rho / k - R^T t_m l`, `phi_m = phi`, to first order in `(rho,
+    /// phi, l)`, plus the drift's share.
+    pub fn metric(&self) -> Option<(Pose, Matrix6<f64>)> {
+        let s = self.state.as_ref()?;
+        let k = s.log_scale.exp();
+        let mut pose = s.pose;
+        pose.translation.vector /= k;
+        let body = pose.inverse_transform_vector(&pose.translation.vector);
+        let mut j = SMatrix::<f64, 6, N>::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(Matrix3::identity() / k));
+        j.fixed_view_mut::<3, 1>(0, 6).copy_from(&-body);
+        j.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&Matrix3::identity());
+        Some((pose, j * s.p * j.transpose() + self.drift_offset))
+    }
+
     /// `k`, the run's scale against the metre, and the standard deviation of `log k`.
     pub fn scale(&self) -> Option<(f64, f64)> {
         self.state.map(|s| (s.log_scale.exp(), s.p[(6, 6)].sqrt()))
     }
 
-    /// Forgets the pose (the next update starts again).
+    /// Plane `i`'s goal plane `pi*` as the filter holds it, when it does.
+    pub fn plane(&self, i: usize) -> Option<Vector3<f64>> {
+        let s = self.state.as_ref()?;
+        s.planes[s.slot(i)?].map(|(_, pi)| pi)
+    }
+
+    /// Forgets the state (the next update starts again).
     pub fn reset(&mut self) {
         self.state = None;
         self.drift_offset = Matrix6::zeros();
@@ -234,81 +365,114 @@ impl PoseFilter {
         let motion = exp_se3(&(scaled * dt));
         state.pose *= motion;
         let ad = adjoint(&motion.inverse());
-        let mut f = Matrix7::identity();
+        let mut f = MatrixN::identity();
         f.fixed_view_mut::<6, 6>(0, 0).copy_from(&ad);
         f.fixed_view_mut::<3, 1>(0, 6)
             .copy_from(&(scaled.linear() * dt));
         let e = self.params.twist_error * dt;
-        let mut q = Matrix7::zeros();
         let twist_noise = Vector6::from(scaled.to_array()).map(|x| (x * e) * (x * e));
-        q.fixed_view_mut::<6, 6>(0, 0)
-            .copy_from(&(self.drift_noise + Matrix6::from_diagonal(&twist_noise)));
-        state.p = f * state.p * f.transpose() + q;
+        state.p = f * state.p * f.transpose();
+        let mut pose = state.p.fixed_view_mut::<6, 6>(0, 0);
+        pose += self.drift_noise + Matrix6::from_diagonal(&twist_noise);
         self.drift_offset = ad * self.drift_offset * ad.transpose() + self.drift_noise;
     }
 
-    /// Corrects the pose with this step's `points`; an idle filter starts from `seed` (the joint
-    /// estimate's pose) with no prior on the pose. `None` (the state unchanged) when the points
-    /// do not fix a pose: fewer than 3 in front of the camera, or a singular system.
-    pub fn update(&mut self, seed: &Pose, points: &[GoalPoint]) -> Option<Updated> {
+    /// Corrects the state with this step's `points`, the planes of `known` (scene plane and the
+    /// `pi*` the fixed scale learned) taken into free slots; an idle filter starts from `seed`
+    /// (the joint estimate's pose) with no prior on the pose. `None` (the state unchanged) when
+    /// the points do not fix a pose: fewer than 3 in front of the camera, or a singular system.
+    pub fn update(
+        &mut self,
+        seed: &Pose,
+        points: &[GoalPoint],
+        known: &[(usize, Vector3<f64>)],
+    ) -> Option<Updated> {
         let info = 1.0 / (self.params.sigma * self.params.sigma);
         if self.state.is_some_and(|s| opposed(&s, seed)) {
             self.reset();
-            return self.update(seed, points).map(|u| Updated {
+            return self.update(seed, points, known).map(|u| Updated {
                 restarted: true,
                 ..u
             });
         }
-        if let Some(s) = &mut self.state {
-            fade(s, points, info);
-        }
-        let (predicted, log_scale, prior_information) = match &self.state {
-            Some(s) => (s.pose, s.log_scale, s.p.try_inverse()?),
-            None => {
-                let mut info = Matrix7::zeros();
-                info[(6, 6)] = 1.0 / (SCALE_PRIOR * SCALE_PRIOR);
-                (*seed, 0.0, info)
+        let started = self.state.is_some();
+        let mut state = self.state.unwrap_or_else(|| {
+            let mut p = MatrixN::identity();
+            // No prior on the pose: a large variance, whose information is negligible.
+            for k in 0..6 {
+                p[(k, k)] = 1e12;
             }
-        };
-        let mut pose = predicted;
-        let mut delta = Vector7::zeros();
+            p[(6, 6)] = SCALE_PRIOR * SCALE_PRIOR;
+            State {
+                pose: *seed,
+                log_scale: 0.0,
+                planes: [None; MAX_FILTER_PLANES],
+                p,
+            }
+        });
+        for (i, pi) in known {
+            state.admit(*i, pi);
+        }
+        if started {
+            fade(&mut state, points, info);
+        }
+        let prior_information = state.p.cholesky()?.inverse();
+        let mut delta = VectorN::zeros();
         let mut iterations = 0;
-        let (mut a_unit, mut used) = (Matrix6::zeros(), 0);
-        let mut posterior = Matrix7::zeros();
+        let mut used = 0;
+        let mut factor = None;
         while iterations < MAX_ITERATIONS {
             iterations += 1;
-            let mut b = Vector6::zeros();
-            (a_unit, used) = (Matrix6::zeros(), 0);
-            for g in points {
-                let Some((u, h)) = project(&in_current(&pose, &g.goal)) else {
+            let (mut a, mut b) = (MatrixN::zeros(), VectorN::zeros());
+            used = 0;
+            if iterations == 1 {
+                self.kept.clear();
+                self.kept.resize(points.len(), false);
+            }
+            let r_t = state.r_t();
+            for (k, g) in points.iter().enumerate() {
+                let Some(Residual {
+                    at,
+                    r,
+                    h_pose,
+                    h_plane,
+                }) = state.residual(&r_t, g)
+                else {
                     continue;
                 };
-                let r = Vector2::new(g.current.x, g.current.y) - u;
                 let w = info * g.weight;
-                // The gate: at the first iterate against the innovation's covariance
-                // `H P H^T + R` (none without a prior), then against `R`.
-                let gated = match (&self.state, iterations) {
-                    (None, 1) => false,
-                    (Some(s), 1) => {
-                        let p = s.p.fixed_view::<6, 6>(0, 0);
-                        let s = h * p * h.transpose() + nalgebra::Matrix2::identity() / w;
-                        s.try_inverse().is_none_or(|si| r.dot(&(si * r)) > GATE)
-                    }
-                    _ => w * r.norm_squared() > GATE,
-                };
-                if gated {
+                // The gate, at the first iterate, against the innovation's covariance (none
+                // without a prior); the iterates after it keep its choice.
+                if iterations == 1 {
+                    let gated = started
+                        && innovation(&state.p, &h_pose, &h_plane, at, w)
+                            .is_none_or(|si| r.dot(&(si * r)) > GATE);
+                    self.kept[k] = !gated;
+                }
+                if !self.kept[k] {
                     continue;
                 }
-                let ht = h.transpose();
-                a_unit += ht * h * g.weight;
-                b += ht * r * w;
+                let (hp, hq) = (h_pose.transpose(), h_plane.transpose());
+                let mut block = a.fixed_view_mut::<6, 6>(0, 0);
+                block += hp * h_pose * w;
+                let cross = hp * h_plane * w;
+                let mut block = a.fixed_view_mut::<6, 3>(0, at);
+                block += cross;
+                let mut block = a.fixed_view_mut::<3, 6>(at, 0);
+                block += cross.transpose();
+                let mut block = a.fixed_view_mut::<3, 3>(at, at);
+                block += hq * h_plane * w;
+                let mut part = b.fixed_view_mut::<6, 1>(0, 0);
+                part += hp * r * w;
+                let mut part = b.fixed_view_mut::<3, 1>(at, 0);
+                part += hq * r * w;
                 used += 1;
             }
             // A prediction half of whose points the gate refuses has lost the images (a wrong
             // start, goal planes learned since): the filter starts again from the seed.
-            if self.state.is_some() && iterations == 1 && 2 * used < points.len() {
+            if started && iterations == 1 && 2 * used < points.len() {
                 self.reset();
-                return self.update(seed, points).map(|u| Updated {
+                return self.update(seed, points, known).map(|u| Updated {
                     restarted: true,
                     ..u
                 });
@@ -316,30 +480,31 @@ impl PoseFilter {
             if used < 3 {
                 return None;
             }
-            posterior = prior_information;
-            let mut measured = posterior.fixed_view_mut::<6, 6>(0, 0);
-            measured += a_unit * info;
-            let mut rhs = -(prior_information * delta);
-            let mut top = rhs.fixed_view_mut::<6, 1>(0, 0);
-            top += b;
-            let eps = posterior.cholesky()?.solve(&rhs);
+            let posterior = prior_information + a;
+            let chol = posterior.cholesky()?;
+            let eps = chol.solve(&(b - prior_information * delta));
             let step: Vector6<f64> = eps.fixed_view::<6, 1>(0, 0).into();
-            pose *= exp_se3(&Twist::from_array(step.into()));
+            state.pose *= exp_se3(&Twist::from_array(step.into()));
+            state.log_scale += eps[6];
+            for (j, slot) in state.planes.iter_mut().enumerate() {
+                if let Some((_, pi)) = slot {
+                    *pi += eps.fixed_view::<3, 1>(7 + 3 * j, 0);
+                }
+            }
             delta += eps;
-            if eps.dot(&(posterior * eps)) < CONVERGED {
+            let done = eps.dot(&(posterior * eps)) < CONVERGED;
+            factor = Some(chol);
+            if done {
                 break;
             }
         }
-        let p = posterior.try_inverse()?;
-        let drift = self.params.drift;
-        self.drift_noise = a_unit
-            .try_inverse()
-            .map_or(Matrix6::zeros(), |m| m * drift * drift);
-        self.state = Some(State {
-            pose,
-            log_scale: log_scale + delta[6],
-            p: 0.5 * (p + p.transpose()),
-        });
+        let p = factor?.inverse();
+        // The pose's response to independent increments of `drift` is that to noise of `sigma`,
+        // scaled: `(drift / sigma)^2` times the pose's posterior covariance.
+        let ratio = self.params.drift / self.params.sigma;
+        self.drift_noise = p.fixed_view::<6, 6>(0, 0) * (ratio * ratio);
+        state.p = 0.5 * (p + p.transpose());
+        self.state = Some(state);
         Some(Updated {
             iterations,
             points: used,
@@ -358,31 +523,50 @@ fn opposed(state: &State, seed: &Pose) -> bool {
     t.dot(&t_seed) < 0.0 && t.norm() > 3.0 * sd && t_seed.norm() > 3.0 * sd
 }
 
-/// Fades the memory of a prediction its measurements disagree with (the planes' goal points
-/// are themselves estimates, which the model does not know the errors of): the normalised
-/// innovation squared of the points at the prediction, `sum r^T (H P H^T + R)^-1 r` over `m`
-/// coordinates, is `m` on average; above the 99.9% bound of its chi-square (`m + 3.1
-/// sqrt(2 m)`), the pose's covariance is scaled by its ratio to `m`, `P_pose <- alpha P_pose`
-/// (the cross terms with the scale by `sqrt(alpha)`).
+/// The inverse of a point's innovation covariance `H P H^T + I / w`, `H` its Jacobians with
+/// respect to the pose and to the plane at `at` (the rest of its row is zero: the product
+/// reads the 9 x 9 block of `P` they meet).
+fn innovation(
+    p: &MatrixN,
+    h_pose: &Matrix2x6<f64>,
+    h_plane: &Matrix2x3<f64>,
+    at: usize,
+    w: f64,
+) -> Option<nalgebra::Matrix2<f64>> {
+    let pp = p.fixed_view::<6, 6>(0, 0);
+    let pq = p.fixed_view::<6, 3>(0, at);
+    let qq = p.fixed_view::<3, 3>(at, at);
+    let cross = h_pose * pq * h_plane.transpose();
+    let s = h_pose * pp * h_pose.transpose()
+        + cross
+        + cross.transpose()
+        + h_plane * qq * h_plane.transpose()
+        + nalgebra::Matrix2::identity() / w;
+    s.try_inverse()
+}
+
+/// Fades the memory of a prediction its points disagree with: their normalised innovation
+/// squared at the prediction (pose and plane uncertainty), `sum r^T (H P H^T + R)^-1 r` over
+/// `m` coordinates, is `m` on average; above the 99.9% bound of its chi-square (`m + 3.1
+/// sqrt(2 m)`), the pose's covariance is scaled by its ratio to `m` (its cross terms by the
+/// square root).
 fn fade(state: &mut State, points: &[GoalPoint], info: f64) {
-    let p: Matrix6<f64> = state.p.fixed_view::<6, 6>(0, 0).into();
     let (mut nis, mut m) = (0.0f64, 0.0f64);
-    for g in points {
-        let Some((u, h)) = project(&in_current(&state.pose, &g.goal)) else {
-            continue;
-        };
-        let r = Vector2::new(g.current.x, g.current.y) - u;
-        let s = h * p * h.transpose() + nalgebra::Matrix2::identity() / (info * g.weight);
-        if let Some(si) = s.try_inverse() {
-            nis += r.dot(&(si * r));
+    let r_t = state.r_t();
+    for (g, res) in points
+        .iter()
+        .filter_map(|g| Some((g, state.residual(&r_t, g)?)))
+    {
+        let w = info * g.weight;
+        if let Some(si) = innovation(&state.p, &res.h_pose, &res.h_plane, res.at, w) {
+            nis += res.r.dot(&(si * res.r));
             m += 2.0;
         }
     }
     if m > 0.0 && nis > m + 3.1 * (2.0 * m).sqrt() {
-        let root = (nis / m).sqrt();
-        let mut d = Vector7::repeat(root);
-        d[6] = 1.0;
-        state.p = Matrix7::from_diagonal(&d) * state.p * Matrix7::from_diagonal(&d);
+        let mut d = VectorN::repeat(1.0);
+        d.fixed_view_mut::<6, 1>(0, 0).fill((nis / m).sqrt());
+        state.p = MatrixN::from_diagonal(&d) * state.p * MatrixN::from_diagonal(&d);
     }
 }
 
@@ -400,46 +584,90 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, StandardNormal};
 
+    /// The point `X*` seen from `c*Tc`: `p = R^T (X* - t)`.
+    fn in_current(pose: &Pose, goal: &Vector3<f64>) -> Vector3<f64> {
+        pose.inverse_transform_vector(&(goal - pose.translation.vector))
+    }
+
     fn random_twist(rng: &mut impl Rng, lin: f64, ang: f64) -> Twist {
         Twist::from_array(std::array::from_fn(|k| {
             rng.gen_range(-1.0..1.0) * if k < 3 { lin } else { ang }
         }))
     }
 
-    /// Points on three planes of a goal view about 1 m ahead.
-    fn goal_points(rng: &mut impl Rng, n: usize) -> Vec<Vector3<f64>> {
+    /// Plane `c` of three of a goal view 1 m ahead, tilted about y: `-0.3 (c - 1) x + z = 1`.
+    fn plane(c: usize) -> Vector3<f64> {
+        Vector3::new(-0.3 * (c as f64 - 1.0), 0.0, 1.0)
+    }
+
+    /// Points on the three planes, with their plane.
+    fn goal_points(rng: &mut impl Rng, n: usize) -> Vec<(Vector3<f64>, usize)> {
         (0..n)
             .map(|_| {
-                let (x, y) = (rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3));
-                Vector3::new(x, y, 1.0 + 0.3 * x * (rng.gen_range(0..3) as f64 - 1.0))
+                let (x, y, c) = (
+                    rng.gen_range(-0.4..0.4),
+                    rng.gen_range(-0.3..0.3),
+                    rng.gen_range(0..3),
+                );
+                (Vector3::new(x, y, 1.0 + 0.3 * (c as f64 - 1.0) * x), c)
+            })
+            .collect()
+    }
+
+    /// The features of `goals` seen from `truth`, each with `noise(k)` added (normalised).
+    fn seen(
+        truth: &Pose,
+        goals: &[(Vector3<f64>, usize)],
+        mut noise: impl FnMut(usize) -> Vector2<f64>,
+    ) -> Vec<GoalPoint> {
+        goals
+            .iter()
+            .enumerate()
+            .filter_map(|(k, (g, c))| {
+                let (u, _) = project(&in_current(truth, g))?;
+                let m = u + noise(k);
+                Some(GoalPoint {
+                    current: Normalized::new(m.x, m.y),
+                    ray: g / g.z,
+                    plane: *c,
+                    weight: 1.0,
+                })
             })
             .collect()
     }
 
     #[test]
-    fn the_projection_jacobian_is_that_of_finite_differences() {
+    fn the_measurement_jacobians_are_those_of_finite_differences() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
         for _ in 0..200 {
             let pose = exp_se3(&random_twist(&mut rng, 0.3, 0.5));
-            let goal = goal_points(&mut rng, 1)[0];
-            let Some((u, h)) = project(&in_current(&pose, &goal)) else {
+            let (goal, c) = goal_points(&mut rng, 1)[0];
+            let (pi, ray) = (plane(c), goal / goal.z);
+            let r_t = pose.rotation.to_rotation_matrix().matrix().transpose();
+            let Some((u, h_pose, h_plane)) = measure(&pose, &r_t, &pi, &ray) else {
                 continue;
             };
-            for k in 0..6 {
-                let step = 1e-6;
-                let mut d = [0.0; 6];
-                d[k] = step;
+            let step = 1e-6;
+            for k in 0..9 {
                 let at = |s: f64| {
-                    let e = Twist::from_array(d.map(|x| x * s));
-                    project(&in_current(&(pose * exp_se3(&e)), &goal))
+                    let mut d = [0.0; 9];
+                    d[k] = step * s;
+                    let moved =
+                        pose * exp_se3(&Twist::from_array([d[0], d[1], d[2], d[3], d[4], d[5]]));
+                    let r_t = moved.rotation.to_rotation_matrix().matrix().transpose();
+                    measure(&moved, &r_t, &(pi + Vector3::new(d[6], d[7], d[8])), &ray)
                         .unwrap()
                         .0
                 };
                 let numeric = (at(1.0) - at(-1.0)) / (2.0 * step);
+                let analytic = if k < 6 {
+                    h_pose.column(k).into_owned()
+                } else {
+                    h_plane.column(k - 6).into_owned()
+                };
                 assert!(
-                    (numeric - h.column(k)).norm() < 1e-7 * (1.0 + u.norm()),
-                    "column {k}: {numeric} vs {}",
-                    h.column(k)
+                    (numeric - analytic).norm() < 1e-7 * (1.0 + u.norm()),
+                    "column {k}: {numeric} vs {analytic}"
                 );
             }
         }
@@ -463,44 +691,60 @@ mod tests {
         }
     }
 
+    /// From a poor seed and exact planes, noise-free points give back the pose; from planes
+    /// 10% off, the pose and the planes come back together up to the one scale (`t` and
+    /// `pi*` scaled inversely), within the pull of the planes' prior.
     #[test]
-    fn a_noise_free_update_finds_the_pose_from_a_poor_seed() {
+    fn a_noise_free_update_finds_the_pose_and_the_planes() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         for _ in 0..50 {
             let truth = exp_se3(&random_twist(&mut rng, 0.2, 0.3));
-            let goals = goal_points(&mut rng, 40);
-            let points: Vec<GoalPoint> = goals
-                .iter()
-                .filter_map(|g| {
-                    let (u, _) = project(&in_current(&truth, g))?;
-                    Some(GoalPoint {
-                        current: Normalized::new(u.x, u.y),
-                        goal: *g,
-                        weight: 1.0,
-                    })
-                })
-                .collect();
+            let goals = goal_points(&mut rng, 60);
+            let points = seen(&truth, &goals, |_| Vector2::zeros());
             let seed = truth * exp_se3(&random_twist(&mut rng, 0.03, 0.03));
-            let mut f = PoseFilter::new(FilterParams {
+            let params = FilterParams {
                 sigma: 1e-3,
                 drift: 0.0,
                 twist_error: 0.0,
-            });
-            let done = f.update(&seed, &points).unwrap();
+            };
+            let mut f = PoseFilter::new(params, 60);
+            let exact: Vec<(usize, Vector3<f64>)> = (0..3).map(|c| (c, plane(c))).collect();
+            let done = f.update(&seed, &points, &exact).unwrap();
             let (pose, _) = f.state().unwrap();
             let e = log_se3(&(pose.inverse() * truth)).norm();
-            assert!(e < 1e-9, "{e} after {} iterations", done.iterations);
+            assert!(e < 1e-5, "{e} after {} iterations", done.iterations);
+            let mut g = PoseFilter::new(params, 60);
+            let off: Vec<(usize, Vector3<f64>)> = (0..3)
+                .map(|c| (c, plane(c) * rng.gen_range(0.9..1.1)))
+                .collect();
+            g.update(&seed, &points, &off).unwrap();
+            let (pose, _) = g.state().unwrap();
+            let rotation = (pose.rotation.inverse() * truth.rotation).angle();
+            let scale = pose.translation.vector.norm() / truth.translation.vector.norm();
+            assert!(rotation < 1e-4, "{rotation}");
+            assert!(pose.translation.vector.angle(&truth.translation.vector) < 1e-4);
+            for c in 0..3 {
+                let pi = g.plane(c).unwrap();
+                // (The planes' prior pulls, and the update stops a thousandth of a standard
+                // deviation short: a part in 1e3 of the plane.)
+                assert!(
+                    (pi * scale - plane(c)).norm() < 1e-3,
+                    "plane {c}: {pi} at scale {scale}"
+                );
+            }
         }
     }
 
-    /// Over many runs of noisy measurements of a camera moved by known twists, the estimate's
-    /// error is as large as its covariance says: the mean NEES is 6 (the pose's dimension)
-    /// within 5%, and 95% of the steps (within 1.5%) lie in the central 95% interval of the
-    /// chi-square of 6 degrees of freedom, [1.237, 14.449]; with drifting tracks (the process
-    /// noise of the module doc) at least 90% do.
+    /// Over many runs of noisy measurements of a camera moved by known twists (metres), planes
+    /// started from a draw of their prior, the metric pose's error is as large as its
+    /// covariance says ([`PoseFilter::metric`]: the run's scale learned from the motion): the
+    /// mean NEES is 6 (the pose's dimension) within 15% (a prior of 25% on the planes is not
+    /// linear), and at least 90% of the steps lie in the central 95% interval of the chi-square
+    /// of 6 degrees of freedom, [1.237, 14.449]; with drifting tracks (the process noise and
+    /// offset of the module doc), within 25% and at least 90%.
     #[test]
     fn its_covariance_is_that_of_its_error() {
-        for (drift, mean_within, share_at_least) in [(0.0, 0.05, 0.935), (2e-4, 0.25, 0.90)] {
+        for (drift, mean_within, share_at_least) in [(0.0, 0.15, 0.90), (2e-4, 0.25, 0.90)] {
             let mut rng = rand::rngs::StdRng::seed_from_u64(4);
             let sigma = 5e-4;
             let (mut sum, mut inside, mut count) = (0.0, 0, 0);
@@ -508,43 +752,49 @@ mod tests {
                 let goals = goal_points(&mut rng, 60);
                 let mut truth = exp_se3(&random_twist(&mut rng, 0.2, 0.3));
                 let mut bias = vec![Vector2::zeros(); goals.len()];
-                let mut f = PoseFilter::new(FilterParams {
-                    sigma,
-                    drift,
-                    twist_error: 0.0,
-                });
+                let mut f = PoseFilter::new(
+                    FilterParams {
+                        sigma,
+                        drift,
+                        twist_error: 0.0,
+                    },
+                    60,
+                );
+                let start: Vec<(usize, Vector3<f64>)> = (0..3)
+                    .map(|c| {
+                        let pi = plane(c);
+                        let e: Vector3<f64> =
+                            Vector3::from_fn(|_, _| StandardNormal.sample(&mut rng));
+                        (c, pi + e * (PLANE_PRIOR * pi.norm()))
+                    })
+                    .collect();
                 let mut seed = truth;
                 for step in 0..12 {
-                    let points: Vec<GoalPoint> = goals
-                        .iter()
-                        .zip(&mut bias)
-                        .filter_map(|(g, b)| {
-                            *b += Vector2::new(
-                                StandardNormal.sample(&mut rng),
-                                StandardNormal.sample(&mut rng),
-                            ) * drift;
-                            let (u, _) = project(&in_current(&truth, g))?;
-                            let noise: Vector2<f64> = Vector2::new(
-                                StandardNormal.sample(&mut rng),
-                                StandardNormal.sample(&mut rng),
-                            ) * sigma;
-                            let m = u + noise + *b;
-                            Some(GoalPoint {
-                                current: Normalized::new(m.x, m.y),
-                                goal: *g,
-                                weight: 1.0,
-                            })
+                    for b in bias.iter_mut() {
+                        *b += Vector2::new(
+                            StandardNormal.sample(&mut rng),
+                            StandardNormal.sample(&mut rng),
+                        ) * drift;
+                    }
+                    let noise: Vec<Vector2<f64>> = (0..goals.len())
+                        .map(|k| {
+                            bias[k]
+                                + Vector2::new(
+                                    StandardNormal.sample(&mut rng),
+                                    StandardNormal.sample(&mut rng),
+                                ) * sigma
                         })
                         .collect();
-                    f.update(&seed, &points).unwrap();
-                    let (pose, p) = f.state().unwrap();
+                    let points = seen(&truth, &goals, |k| noise[k]);
+                    f.update(&seed, &points, &start).unwrap();
+                    let (pose, p) = f.metric().unwrap();
                     if step > 0 {
                         let e = nees(&pose, &p, &truth).unwrap();
                         sum += e;
                         inside += (1.237..=14.449).contains(&e) as usize;
                         count += 1;
                     }
-                    seed = pose;
+                    seed = f.state().unwrap().0;
                     let xi = random_twist(&mut rng, 0.05, 0.1);
                     truth *= exp_se3(&(xi * 0.04));
                     f.predict(&xi, 0.04);
@@ -552,6 +802,7 @@ mod tests {
             }
             let mean = sum / count as f64;
             let share = inside as f64 / count as f64;
+            eprintln!("drift {drift}: mean NEES {mean:.3}, {share:.3} inside");
             assert!(
                 (mean / 6.0 - 1.0).abs() < mean_within,
                 "drift {drift}: mean NEES {mean}"

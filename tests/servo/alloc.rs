@@ -57,9 +57,16 @@ impl Recorder for Snapshots {
 /// (the final row carries the stop reason, formatted once) that had no event, those of steps
 /// with events beyond one per event, and the steps run.
 fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
+    allocations_with(scene, law, "")
+}
+
+/// [`allocations_per_run`] of the scene with `toml` written over it.
+fn allocations_with(scene: &str, law: LawKind, toml: &str) -> (u64, u64, usize) {
     // Every max_steps run (no stop threshold).
     let s = common::shipped(scene)
-        .with("[stop]\ntranslation = 0.0\n[control]\nmax_steps = 400")
+        .with(&format!(
+            "[stop]\ntranslation = 0.0\n[control]\nmax_steps = 400\n{toml}"
+        ))
         .unwrap();
     let mut c = make_controller(law, &s.setup());
     let mut snaps = Snapshots(Vec::with_capacity(1000));
@@ -108,6 +115,18 @@ fn the_servo_step_allocates_nothing_after_the_first() {
             ));
             assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
         }
+    }
+    // The filtered estimator: fixed-size matrices, its buffers made at the first steps.
+    for scene in ["four-planes.toml", "paper-fig4.toml"] {
+        let (quiet, beyond, steps) = allocations_with(
+            scene,
+            LawKind::Proposed,
+            "[vision]\nestimator = \"filtered\"",
+        );
+        report.push(format!(
+            "{scene} proposed filtered: {steps} steps, {quiet} + {beyond}"
+        ));
+        assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
     }
     println!("{}", report.join("\n"));
 }

@@ -131,7 +131,9 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[control]\nswitch_det = -0.5\n[[plane]]\nname = \"A\""), "bad.toml:15:14: control.switch_det: must be zero or positive, got -0.5"),
         (edit("[[plane]]\nname = \"A\"", "[weights]\ndet_sigma = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: weights.det_sigma: must be positive, got 0"),
         (edit("[[plane]]\nname = \"A\"", "[weights]\nmax_bases = 0\n[[plane]]\nname = \"A\""), "bad.toml:15:13: weights.max_bases: must be at least 1"),
-        (edit("[[plane]]\nname = \"A\"", "[vision]\nestimator = \"best\"\n[[plane]]\nname = \"A\""), "bad.toml:15:13: vision.estimator: unknown variant `best`, expected `joint` or `fused`"),
+        (edit("[[plane]]\nname = \"A\"", "[vision]\nestimator = \"best\"\n[[plane]]\nname = \"A\""), "bad.toml:15:13: vision.estimator: unknown variant `best`, expected one of `joint`, `fused`, `filtered`"),
+        (edit("[[plane]]\nname = \"A\"", "[vision]\nfilter_pixel_sigma = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:22: vision.filter_pixel_sigma: must be positive, got 0"),
+        (edit("[[plane]]\nname = \"A\"", "[vision]\nfilter_drift_sigma = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:22: vision.filter_drift_sigma: must be zero or positive, got -1"),
         (
             edit("[[plane]]\nname = \"A\"", "[batch]\nposition_box = [0.1, -0.1, 0.1]\n[[plane]]\nname = \"A\""),
             "bad.toml:15:22: batch.position_box[1]: must be zero or positive, got -0.1",
