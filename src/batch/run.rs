@@ -252,7 +252,7 @@ impl<'a> Jobs<'a> {
 }
 
 /// Runs a batch (or its shard) and writes `runs.csv`, `aggregate.csv` and `aggregate.md` into
-/// `opts.out`, holding no more than a window of rows ([`WINDOW`]) in memory: each run's row
+/// `opts.out`, holding no more than a window of rows (`WINDOW`) in memory: each run's row
 /// is journaled as it finishes, and the tables are written from the journal and the folder's
 /// `runs.csv` at the end (a resumed batch's at its start too).
 pub fn run_batch(
@@ -349,7 +349,7 @@ fn remove_journal(dir: &Path) -> std::io::Result<()> {
     }
 }
 
-/// Runs the jobs not done in parallel on `opts.jobs` threads, window by window ([`WINDOW`] in
+/// Runs the jobs not done in parallel on `opts.jobs` threads, window by window (`WINDOW` in
 /// run order, the next started once the last is journaled), each finished run appended to
 /// `journal` at once and then dropped. The first failure of the batch's own output (a run's
 /// logs, the journal) starts no run after it and is returned (exit 1), the finished runs kept

@@ -40,7 +40,7 @@
 //!   it reports ([`PoseFilter::state`]).
 //! - Faded memory: a prediction its points disagree with beyond chance (their normalised
 //!   innovation squared above the 99.9% bound of its chi-square) has its pose covariance scaled
-//!   up by the excess ([`fade`]).
+//!   up by the excess (`fade`).
 //! - Lost: when the gate refuses half of a step's points at the prediction, or when the joint
 //!   estimate's translation points against the prediction's, both clear of its uncertainty
 //!   (the mirror solution of a homography), the filter starts again from the joint estimate.

@@ -59,15 +59,194 @@ pub struct Viewpoint {
     centre: Vector3<f64>,
     /// `centre_side[j]`: signed distance of the centre to plane `j`.
     centre_side: Vec<f64>,
-    /// `may_hide[i * planes + j]`: whether polygon `j` can cross a line of sight to a feature
-    /// of plane `i` (false for `i = j`). A pair that cannot is not tested feature by feature.
-    may_hide: Vec<bool>,
-    /// `hideable[i]`: whether any polygon may hide a feature of plane `i`.
-    hideable: Vec<bool>,
+    /// The polygons `j` that can cross a line of sight to a feature of plane `i`,
+    /// `occluders[occluder_start[i]..occluder_start[i + 1]]` (never `i`). A pair not listed is
+    /// not tested feature by feature.
+    occluders: Vec<u32>,
+    occluder_start: Vec<usize>,
+    /// The screen bins that find the pairs worth testing ([`Bins`]).
+    bins: Bins,
     /// The faces of the cone of rays from the centre through each polygon, as unit normals
     /// pointing into the cone (zero for a degenerate face), polygon `j`'s from
     /// `World::face_start[j]`.
     faces: Vec<Vector3<f64>>,
+}
+
+/// A box of normalised image coordinates `(x/z, y/z)` of the camera: `[lo, hi]`.
+#[derive(Debug, Clone, Copy)]
+struct ScreenBox {
+    lo: Point2<f64>,
+    hi: Point2<f64>,
+}
+
+/// Nearest depth a box is made for: a polygon or a plane's features with a point nearer the
+/// camera's plane (or behind it) may be anywhere on the screen.
+const BOX_NEAR: f64 = 1e-6;
+
+/// The box of `points` (camera frame) on the screen, widened for points within `pad` metres
+/// of their convex hull; `None` when a point is nearer than [`BOX_NEAR`] (or than twice `pad`).
+fn screen_box(points: impl Iterator<Item = Vector3<f64>>, pad: f64) -> Option<ScreenBox> {
+    let mut b = ScreenBox {
+        lo: Point2::new(f64::INFINITY, f64::INFINITY),
+        hi: Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+    };
+    let mut near = f64::INFINITY;
+    for p in points {
+        if p.z.is_nan() || p.z <= BOX_NEAR {
+            return None;
+        }
+        near = near.min(p.z);
+        let q = Point2::new(p.x / p.z, p.y / p.z);
+        b.lo = b.lo.inf(&q);
+        b.hi = b.hi.sup(&q);
+    }
+    // A point within `pad` of the hull moves its image by at most about `pad (1 + |q|) / z`:
+    // twice that, at the nearest depth less `pad`.
+    if near <= 2.0 * pad {
+        return None;
+    }
+    let reach = b.lo.coords.abs().sup(&b.hi.coords.abs()).max();
+    let widen = 2.0 * pad * (1.0 + reach) / (near - pad);
+    b.lo -= nalgebra::Vector2::repeat(widen);
+    b.hi += nalgebra::Vector2::repeat(widen);
+    (b.lo.x <= b.hi.x && b.lo.y <= b.hi.y).then_some(b)
+}
+
+/// A grid over the screen of the polygons' boxes, rebuilt each viewpoint: polygon `j` can hide
+/// a feature `f` only if `f`'s ray meets it, so (both in front of the camera) `f`'s image lies
+/// in `j`'s image, and a plane's features are tested against the polygons whose boxes meet
+/// theirs. A polygon or a feature box without a box (reaching behind the camera) meets all.
+#[derive(Debug, Clone, Default)]
+struct Bins {
+    /// Per polygon, its box (`None`: anywhere).
+    polygons: Vec<Option<ScreenBox>>,
+    /// Per plane, the box of its features (`None`: anywhere, or no feature).
+    features: Vec<Option<ScreenBox>>,
+    /// The grid: `side x side` cells over `[lo, lo + side cell]`.
+    lo: Point2<f64>,
+    cell: f64,
+    side: usize,
+    /// Per cell, its polygons `items[start[c]..start[c + 1]]`.
+    start: Vec<usize>,
+    items: Vec<u32>,
+    /// Polygons without a box.
+    anywhere: Vec<u32>,
+    /// Per cell, where its next polygon goes while the grid is filled.
+    fill: Vec<usize>,
+    /// The plane each polygon was last listed for (deduplication).
+    stamp: Vec<usize>,
+}
+
+impl Bins {
+    /// The cells a box covers, clamped to the grid.
+    fn cells(
+        &self,
+        b: &ScreenBox,
+    ) -> (
+        std::ops::RangeInclusive<usize>,
+        std::ops::RangeInclusive<usize>,
+    ) {
+        let index =
+            |v: f64, lo: f64| (((v - lo) / self.cell).floor().max(0.0) as usize).min(self.side - 1);
+        (
+            index(b.lo.x, self.lo.x)..=index(b.hi.x, self.lo.x),
+            index(b.lo.y, self.lo.y)..=index(b.hi.y, self.lo.y),
+        )
+    }
+
+    /// Fills the grid with the polygons' boxes, over the features' boxes.
+    fn build(&mut self) {
+        let n = self.polygons.len();
+        self.anywhere.clear();
+        self.anywhere.reserve(n);
+        self.stamp.clear();
+        self.stamp.resize(n, usize::MAX);
+        let (mut lo, mut hi) = (
+            Point2::new(f64::INFINITY, f64::INFINITY),
+            Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+        );
+        for b in self.features.iter().flatten() {
+            lo = lo.inf(&b.lo);
+            hi = hi.sup(&b.hi);
+        }
+        let extent = (hi - lo).max();
+        // About one polygon a cell: sqrt(n) cells a side, at most 64.
+        self.side = ((n as f64).sqrt().ceil() as usize).clamp(1, 64);
+        self.lo = lo;
+        self.cell = if extent.is_finite() && extent > 0.0 {
+            extent / self.side as f64
+        } else {
+            1.0
+        };
+        let cells = self.side * self.side;
+        self.start.clear();
+        self.start.resize(cells + 1, 0);
+        for (j, b) in self.polygons.iter().enumerate() {
+            match b {
+                None => self.anywhere.push(j as u32),
+                Some(b) => {
+                    let (xs, ys) = self.cells(b);
+                    for y in ys {
+                        for x in xs.clone() {
+                            self.start[y * self.side + x + 1] += 1;
+                        }
+                    }
+                }
+            }
+        }
+        for c in 0..cells {
+            self.start[c + 1] += self.start[c];
+        }
+        self.items.clear();
+        // (Room for every polygon in every cell, once: no step reallocates it.)
+        self.items.reserve(n * cells);
+        self.items.resize(self.start[cells], 0);
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.start);
+        for (j, b) in self.polygons.iter().enumerate() {
+            if let Some(b) = b {
+                let (xs, ys) = self.cells(b);
+                for y in ys {
+                    for x in xs.clone() {
+                        let c = y * self.side + x;
+                        self.items[self.fill[c]] = j as u32;
+                        self.fill[c] += 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Calls `each` once for every polygon whose box may meet plane `i`'s features' box.
+    fn candidates(&mut self, i: usize, mut each: impl FnMut(usize)) {
+        let Some(b) = self.features[i] else {
+            (0..self.polygons.len()).for_each(each);
+            return;
+        };
+        for &j in &self.anywhere {
+            each(j as usize);
+        }
+        let (xs, ys) = self.cells(&b);
+        for y in ys {
+            for x in xs.clone() {
+                let c = y * self.side + x;
+                for &j in &self.items[self.start[c]..self.start[c + 1]] {
+                    let j = j as usize;
+                    if self.stamp[j] != i
+                        && self.polygons[j].is_some_and(|p| {
+                            p.lo.x <= b.hi.x
+                                && b.lo.x <= p.hi.x
+                                && p.lo.y <= b.hi.y
+                                && b.lo.y <= p.hi.y
+                        })
+                    {
+                        self.stamp[j] = i;
+                        each(j);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Relative margin of the cone test of [`World::update_viewpoint`]: a pair is ruled out only
@@ -121,8 +300,9 @@ impl World {
     }
 
     /// Prepares `view` for the camera pose `wTc`, once a step, so that the per-feature
-    /// occlusion test runs only for the pairs of planes where it can succeed. Polygon `j` can
-    /// hide a feature of plane `i` only if (1) the centre and some of those features are
+    /// occlusion test runs only for the pairs of planes where it can succeed. The pairs are
+    /// those whose screen boxes meet ([`Bins`]: near-linear in the planes), then polygon `j`
+    /// can hide a feature of plane `i` only if (1) the centre and some of those features are
     /// strictly on opposite sides of `j`'s plane (the per-feature test's first condition, from
     /// the scene's constant sides), and (2) those features can be inside the cone of rays from
     /// the centre through `j`: not when the corners of their bounding rectangle are all
@@ -150,25 +330,50 @@ impl World {
         for plane in &self.planes {
             cone_faces(&centre, plane.polygon.vertices(), &mut view.faces);
         }
-        view.may_hide.clear();
-        view.hideable.clear();
+        // The screen boxes of the polygons and of each plane's features (their rectangle,
+        // widened by its slack), in the camera's normalised coordinates.
+        let to_camera = |p: &Vector3<f64>| rotation_camera_from_world * (p - centre);
+        let bins = &mut view.bins;
+        bins.polygons.clear();
+        bins.polygons.extend(
+            self.planes
+                .iter()
+                .map(|p| screen_box(p.polygon.vertices().iter().map(to_camera), 0.0)),
+        );
+        bins.features.clear();
+        bins.features.extend(self.reach.iter().map(|r| {
+            r.as_ref()
+                .and_then(|(corners, slack)| screen_box(corners.iter().map(to_camera), *slack))
+        }));
+        bins.build();
+        view.occluders.clear();
+        // (Room for every pair, once: no step reallocates it.)
+        view.occluders.reserve(n * n);
+        view.occluder_start.clear();
+        view.occluder_start.push(0);
         for i in 0..n {
             let reach = self.reach[i]
                 .as_ref()
                 .map(|reach| (reach.0, cone_margin(&centre, reach)));
-            for j in 0..n {
-                let (da, (lo, hi)) = (view.centre_side[j], self.side_range[i * n + j]);
+            let (occluders, faces_all) = (&mut view.occluders, &view.faces);
+            let side = &view.centre_side;
+            let first = occluders.len();
+            view.bins.candidates(i, |j| {
+                let (da, (lo, hi)) = (side[j], self.side_range[i * n + j]);
                 let faces =
-                    &view.faces[self.face_start[j]..][..self.planes[j].polygon.vertices().len()];
+                    &faces_all[self.face_start[j]..][..self.planes[j].polygon.vertices().len()];
                 let may = i != j
                     && ((da > 0.0 && lo < 0.0) || (da < 0.0 && hi > 0.0))
                     && reach.is_some_and(|(corners, margin)| {
                         !outside_cone(faces, &centre, &corners, margin)
                     });
-                view.may_hide.push(may);
-            }
-            let row = &view.may_hide[i * n..];
-            view.hideable.push(row.iter().any(|&may| may));
+                if may {
+                    occluders.push(j as u32);
+                }
+            });
+            // In polygon order, as every pair was tested.
+            occluders[first..].sort_unstable();
+            view.occluder_start.push(occluders.len());
         }
     }
 
@@ -223,21 +428,20 @@ impl World {
         let Some(px) = in_view else {
             return Sight::OutOfView;
         };
-        let n = self.planes.len();
         if !plane.two_sided && view.centre_side[feature.plane] <= 0.0 {
             return Sight::Hidden;
         }
-        let may_hide = &view.may_hide[feature.plane * n..(feature.plane + 1) * n];
-        let occluded = view.hideable[feature.plane]
-            && (0..n).any(|j| {
-                may_hide[j]
-                    && self.planes[j].polygon.blocks_segment_from(
-                        &view.centre,
-                        &feature.position,
-                        view.centre_side[j],
-                        self.planes[j].polygon.signed_distance(&feature.position),
-                    )
-            });
+        let i = feature.plane;
+        let occluders = &view.occluders[view.occluder_start[i]..view.occluder_start[i + 1]];
+        let occluded = occluders.iter().any(|&j| {
+            let j = j as usize;
+            self.planes[j].polygon.blocks_segment_from(
+                &view.centre,
+                &feature.position,
+                view.centre_side[j],
+                self.planes[j].polygon.signed_distance(&feature.position),
+            )
+        });
         if occluded {
             Sight::Hidden
         } else {

@@ -1104,7 +1104,8 @@ fn merge_refuses_a_shard_whose_scene_toml_was_edited() {
 /// `servo batch` holds no row a run (issue 34.10: 0.9 KB a row, 9 GB at the cap): the
 /// largest resident memory of a batch of 160,000 runs is that of one of 20,000 (the rows
 /// merged from the journal through a bounded window, the quantiles found over passes of
-/// `runs.csv`).
+/// `runs.csv`): 1.6 MB apart on a quiet machine, within 32 MB whatever the load (holding its
+/// rows, the larger took 130 MB more).
 #[test]
 fn a_batch_of_160000_runs_holds_the_memory_of_20000() {
     let tmp = tempfile::tempdir().unwrap();
@@ -1145,9 +1146,8 @@ fn a_batch_of_160000_runs_holds_the_memory_of_20000() {
     };
     let small = peak_kb(20_000, "small");
     let large = peak_kb(160_000, "large");
-    // Holding its rows, the larger batch took 130 MB more.
     assert!(
-        large - small < 8_000,
+        large - small < 32_000,
         "160,000 runs peaked at {large} KB, 20,000 at {small} KB"
     );
     let rows = batch::read_runs(&tmp.path().join("large/runs.csv")).unwrap();
