@@ -301,7 +301,7 @@ impl World {
 
     /// Prepares `view` for the camera pose `wTc`, once a step, so that the per-feature
     /// occlusion test runs only for the pairs of planes where it can succeed. The pairs are
-    /// those whose screen boxes meet ([`Bins`]: near-linear in the planes), then polygon `j`
+    /// those whose screen boxes meet (`Bins`: near-linear in the planes), then polygon `j`
     /// can hide a feature of plane `i` only if (1) the centre and some of those features are
     /// strictly on opposite sides of `j`'s plane (the per-feature test's first condition, from
     /// the scene's constant sides), and (2) those features can be inside the cone of rays from
