@@ -419,7 +419,7 @@ impl PoseFilter {
         let prior_information = state.p.cholesky()?.inverse();
         let mut delta = VectorN::zeros();
         let mut iterations = 0;
-        let mut used = 0;
+        let (mut used, mut seen) = (0, 0);
         let mut factor = None;
         while iterations < MAX_ITERATIONS {
             iterations += 1;
@@ -444,6 +444,7 @@ impl PoseFilter {
                 // The gate, at the first iterate, against the innovation's covariance (none
                 // without a prior); the iterates after it keep its choice.
                 if iterations == 1 {
+                    seen += 1;
                     let gated = started
                         && innovation(&state.p, &h_pose, &h_plane, at, w)
                             .is_none_or(|si| r.dot(&(si * r)) > GATE);
@@ -468,9 +469,10 @@ impl PoseFilter {
                 part += hq * r * w;
                 used += 1;
             }
-            // A prediction half of whose points the gate refuses has lost the images (a wrong
-            // start, goal planes learned since): the filter starts again from the seed.
-            if started && iterations == 1 && 2 * used < points.len() {
+            // A prediction half of whose points (on its planes, in front of the camera) the
+            // gate refuses has lost the images (a wrong start, goal planes learned since): the
+            // filter starts again from the seed.
+            if started && iterations == 1 && 2 * used < seen {
                 self.reset();
                 return self.update(seed, points, known).map(|u| Updated {
                     restarted: true,
@@ -732,6 +734,41 @@ mod tests {
                     "plane {c}: {pi} at scale {scale}"
                 );
             }
+        }
+    }
+
+    /// Points of planes the filter does not hold (no goal plane known, or no slot left) are
+    /// neither used nor counted against the prediction: a filter holding one plane of three
+    /// follows a moving camera without starting again.
+    #[test]
+    fn the_points_of_planes_not_held_do_not_lose_the_prediction() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
+        let goals = goal_points(&mut rng, 90);
+        let mut truth = exp_se3(&random_twist(&mut rng, 0.2, 0.3));
+        let params = FilterParams {
+            sigma: 5e-4,
+            drift: 0.0,
+            twist_error: 0.0,
+        };
+        let mut f = PoseFilter::new(params, 90);
+        let held = [(1, plane(1))];
+        for step in 0..20 {
+            let noise = |_| {
+                Vector2::new(
+                    StandardNormal.sample(&mut rng),
+                    StandardNormal.sample(&mut rng),
+                ) * 5e-4
+            };
+            let points = seen(&truth, &goals, noise);
+            let done = f.update(&truth, &points, &held).unwrap();
+            assert!(!done.restarted, "step {step}");
+            assert!(
+                done.points < points.len() / 2,
+                "only plane 1's points are used"
+            );
+            let xi = random_twist(&mut rng, 0.05, 0.1);
+            truth *= exp_se3(&(xi * 0.04));
+            f.predict(&xi, 0.04);
         }
     }
 
