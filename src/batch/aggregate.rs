@@ -290,27 +290,26 @@ impl LawStats {
 /// Per-law aggregates of run rows, by law name. Steps statistics are over converged runs;
 /// error statistics over every run that has them; sums in the rows' order.
 pub fn aggregate<R: Borrow<RunRow>>(rows: &[R]) -> Vec<AggregateRow> {
-    aggregate_passes(
-        || Ok(rows.iter().map(|r| Ok(r.borrow().clone()))),
-        COLLECTED,
-    )
-    .expect("rows in memory read without error")
+    aggregate_passes(|| Ok(rows.iter().map(|r| Ok(r.borrow()))), COLLECTED)
+        .expect("rows in memory read without error")
 }
 
 /// [`aggregate`] of the rows `pass()` yields, each call a new pass over the same rows in the
 /// same order, in memory bounded in their number (`limit` keys a quantile; module doc).
-pub fn aggregate_passes<I>(
+pub fn aggregate_passes<I, R>(
     mut pass: impl FnMut() -> io::Result<I>,
     limit: usize,
 ) -> io::Result<Vec<AggregateRow>>
 where
-    I: Iterator<Item = io::Result<RunRow>>,
+    I: Iterator<Item = io::Result<R>>,
+    R: Borrow<RunRow>,
 {
     let mut laws: Vec<LawStats> = Vec::new();
     let mut first = true;
     loop {
         for row in pass()? {
             let row = row?;
+            let row = row.borrow();
             let at = match laws.iter().position(|l| l.law == row.law.name()) {
                 Some(at) => at,
                 None if first => {
@@ -346,7 +345,7 @@ where
                 if s.answer.is_some() {
                     continue;
                 }
-                if let Some(v) = listed(AGGREGATES[*i].1, &row) {
+                if let Some(v) = listed(AGGREGATES[*i].1, row) {
                     let k = key(v);
                     if s.matches(k) {
                         s.add(k, first, limit);

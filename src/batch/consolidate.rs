@@ -8,13 +8,13 @@
 //! [`REORDER`] rows puts them in order; a row found out of order beyond it is an error, never
 //! a table silently unsorted.
 
-use super::table::{Rows, RunRow, JOURNAL};
+use super::table::{journal_rows, Rows, RunRow, JOURNAL};
 use crate::log::write_atomic_with;
 use sha2::{Digest, Sha256};
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
 use std::fs::File;
-use std::io::{self, BufReader, Read, Seek, Write};
+use std::io::{self, BufReader, Write};
 use std::path::Path;
 
 /// Jobs a batch runs at once, in run order: its journal's rows are never further from their
@@ -52,42 +52,6 @@ impl Ord for Keyed {
     fn cmp(&self, other: &Self) -> Ordering {
         self.key().cmp(&other.key())
     }
-}
-
-/// The rows of a batch folder's journal up to its last whole line (a line cut by a kill in
-/// the middle of its write is dropped: that run is redone); `None` without a journal.
-fn journal(dir: &Path, known: &[String]) -> io::Result<Option<Rows<io::Take<BufReader<File>>>>> {
-    let path = dir.join(JOURNAL);
-    let named = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
-    let mut file = match File::open(&path) {
-        Ok(f) => f,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(named(e)),
-    };
-    let whole = last_line_end(&mut file).map_err(named)?;
-    file.rewind().map_err(named)?;
-    Ok(Some(Rows::new(
-        BufReader::new(file).take(whole),
-        &path,
-        known,
-    )?))
-}
-
-/// The length of `file` up to and with its last newline (0 without one), read from its end.
-fn last_line_end(file: &mut File) -> io::Result<u64> {
-    let mut end = file.metadata()?.len();
-    let mut chunk = vec![0u8; 1 << 16];
-    while end > 0 {
-        let start = end.saturating_sub(chunk.len() as u64);
-        let part = &mut chunk[..(end - start) as usize];
-        file.seek(io::SeekFrom::Start(start))?;
-        file.read_exact(part)?;
-        if let Some(i) = part.iter().rposition(|&b| b == b'\n') {
-            return Ok(start + i as u64 + 1);
-        }
-        end = start;
-    }
-    Ok(0)
 }
 
 /// The rows of `rows` in order, through a heap of [`REORDER`].
@@ -172,7 +136,7 @@ pub fn consolidate(
     };
     let mut old = old.into_iter().flatten().peekable();
     let mut new = Reordered {
-        rows: journal(dir, known)?.into_iter().flatten(),
+        rows: journal_rows(dir, known)?.into_iter().flatten(),
         heap: BinaryHeap::new(),
         last: None,
         what: dir.join(JOURNAL).display().to_string(),

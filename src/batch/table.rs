@@ -6,7 +6,8 @@ use crate::geometry::Pose;
 use crate::log::{write_atomic, Metric, Summary};
 use crate::scene::vary::{self, Varied};
 use crate::sim::Status;
-use std::io;
+use std::fs::File;
+use std::io::{self, BufReader, Read, Seek};
 use std::path::Path;
 
 /// The columns of the start pose, `[x, y, z, qw, qx, qy, qz]`.
@@ -330,14 +331,49 @@ impl Journal {
 /// The runs a batch's journal lists (none without one). A last line cut by a kill in the
 /// middle of its write is dropped: that run is redone.
 pub fn read_journal(dir: &Path) -> io::Result<Vec<RunRow>> {
+    match journal_rows(dir, &known_laws(dir)?)? {
+        Some(rows) => rows.collect(),
+        None => Ok(Vec::new()),
+    }
+}
+
+/// The rows of a batch folder's journal up to its last whole line (a line cut by a kill in
+/// the middle of its write is dropped: that run is redone); `None` without a journal.
+pub(super) fn journal_rows(
+    dir: &Path,
+    known: &[String],
+) -> io::Result<Option<Rows<io::Take<BufReader<File>>>>> {
     let path = dir.join(JOURNAL);
-    let text = match std::fs::read(&path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(io::Error::new(e.kind(), format!("{}: {e}", path.display()))),
+    let named = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
+    let mut file = match File::open(&path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(named(e)),
     };
-    let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    parse_runs(&text[..whole], &path, &known_laws(dir)?)
+    let whole = last_line_end(&mut file).map_err(named)?;
+    file.rewind().map_err(named)?;
+    Ok(Some(Rows::new(
+        BufReader::new(file).take(whole),
+        &path,
+        known,
+    )?))
+}
+
+/// The length of `file` up to and with its last newline (0 without one), read from its end.
+fn last_line_end(file: &mut File) -> io::Result<u64> {
+    let mut end = file.metadata()?.len();
+    let mut chunk = vec![0u8; 1 << 16];
+    while end > 0 {
+        let start = end.saturating_sub(chunk.len() as u64);
+        let part = &mut chunk[..(end - start) as usize];
+        file.seek(io::SeekFrom::Start(start))?;
+        file.read_exact(part)?;
+        if let Some(i) = part.iter().rposition(|&b| b == b'\n') {
+            return Ok(start + i as u64 + 1);
+        }
+        end = start;
+    }
+    Ok(0)
 }
 
 fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result<Vec<RunRow>> {

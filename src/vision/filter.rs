@@ -338,11 +338,6 @@ impl PoseFilter {
         Some((pose, j * s.p * j.transpose() + self.drift_offset))
     }
 
-    /// `k`, the run's scale against the metre, and the standard deviation of `log k`.
-    pub fn scale(&self) -> Option<(f64, f64)> {
-        self.state.map(|s| (s.log_scale.exp(), s.p[(6, 6)].sqrt()))
-    }
-
     /// Plane `i`'s goal plane `pi*` as the filter holds it, when it does.
     pub fn plane(&self, i: usize) -> Option<Vector3<f64>> {
         let s = self.state.as_ref()?;
