@@ -41,7 +41,8 @@ pub enum Lost {
     NoVisibleDecomposition,
     /// The camera is at the virtual plane (`|det H|` below 1e-6).
     AtVirtualPlane,
-    /// The reference point is behind the current or the goal camera (virtual parallax).
+    /// The reference point is behind the current or the goal camera (virtual parallax), or
+    /// behind the camera the commands in flight lead to (latency compensation).
     ReferenceBehindCamera,
     /// The reference point is behind the goal camera (2 1/2 D).
     ReferenceBehindGoal,

@@ -4,7 +4,7 @@
 
 use super::Setup;
 use super::TwistSource;
-use super::{ControlError, Diagnostics, Lost, Observation, Stage};
+use super::{ControlError, Diagnostics, Lost, Observation, PoseBelief, Stage};
 use crate::geometry::Pose;
 use crate::geometry::{Normalized, Pixel, Twist};
 use crate::model::PlaneLabel;
@@ -13,7 +13,7 @@ use crate::vision::{
     Estimate, EstimatorKind, GoalPlanes, ObserveStage, Pipeline, PlaneChoice, PlaneSet, Scale,
     VisionParams, MIN_WEIGHT,
 };
-use nalgebra::{Point2, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Point2, Rotation3, UnitQuaternion, Vector3};
 
 /// One step's estimate, with the planes it was made from: everything a law reads of the step.
 #[derive(Debug, Clone, Copy)]
@@ -26,9 +26,33 @@ pub struct Step<'a> {
     /// `t = (t/d) d_hat` ([`Scale::distance`]).
     pub d_hat: f64,
     feature_plane: &'a [usize],
+    /// With latency compensation, the motion of the commands in flight (`cTc'`, the run's
+    /// scale): from the image's camera to the one the twist will act on.
+    ahead: Option<Pose>,
 }
 
 impl Step<'_> {
+    /// The rotation `c*Rc` the twist acts on: the estimate's, carried by the commands in flight
+    /// with latency compensation (`R R_m`).
+    pub fn rotation(&self) -> Matrix3<f64> {
+        let r = self.est.motion.r;
+        match &self.ahead {
+            None => r,
+            Some(m) => r * m.rotation.to_rotation_matrix().matrix(),
+        }
+    }
+
+    /// Feature `f`'s normalised point `x` and depth `z` (the run's scale), as the camera the
+    /// twist acts on will see it: `P' = R_m^T (z x - t_m)` with latency compensation, as they
+    /// are without. `None` when the point would be behind that camera.
+    pub fn ahead(&self, x: &Normalized, z: f64) -> Option<(Normalized, f64)> {
+        let Some(m) = &self.ahead else {
+            return Some((*x, z));
+        };
+        let p = m.inverse_transform_point(&nalgebra::Point3::new(x.x * z, x.y * z, z));
+        (p.z > 1e-9).then(|| (Normalized::new(p.x / p.z, p.y / p.z), p.z))
+    }
+
     /// The plane in use (the single-plane estimator).
     pub fn plane(&self) -> Option<usize> {
         self.est.plane_in_use()
@@ -40,9 +64,14 @@ impl Step<'_> {
     }
 
     /// The translation `t` of the current camera in the goal frame (`C*TC`), metres in the
-    /// run's scale: `(t/d) d_hat`.
+    /// run's scale: `(t/d) d_hat`; with latency compensation that of the camera the twist acts
+    /// on, `t + R t_m`.
     pub fn translation(&self) -> Vector3<f64> {
-        self.est.motion.t_over_d * self.d_hat
+        let t = self.est.motion.t_over_d * self.d_hat;
+        match &self.ahead {
+            None => t,
+            Some(m) => t + self.est.motion.r * m.translation.vector,
+        }
     }
 
     /// Depth of feature `f` at normalised `x`, from its own plane `i`: all planes share `t`,
@@ -111,6 +140,49 @@ pub struct HomographyEstimator {
     filter: Option<PoseFilter>,
     points: Vec<GoalPoint>,
     known: Vec<(usize, Vector3<f64>)>,
+    in_flight: InFlight,
+}
+
+/// The commands in flight, for latency compensation: the last `[control]
+/// latency_compensation_steps` commanded twists, one a control period, oldest at `next` (at
+/// rest before the first).
+#[derive(Debug)]
+struct InFlight {
+    twists: Vec<Twist>,
+    next: usize,
+    /// The twist the law last commanded, held until the next.
+    command: Twist,
+}
+
+impl InFlight {
+    fn new(steps: usize) -> Self {
+        Self {
+            twists: vec![Twist::zeros(); steps],
+            next: 0,
+            command: Twist::zeros(),
+        }
+    }
+
+    /// A control period went by with the held command sent.
+    fn period(&mut self) {
+        if let Some(slot) = self.twists.get_mut(self.next) {
+            *slot = self.command;
+            self.next = (self.next + 1) % self.twists.len();
+        }
+    }
+
+    /// The motion `cTc'` the commands make over `dt` each, oldest first, their translation
+    /// taken to the run's scale by `k` (`Exp(dt (k v, w))` in turn); `None` without latency
+    /// compensation.
+    fn motion(&self, dt: f64, k: f64) -> Option<Pose> {
+        if self.twists.is_empty() {
+            return None;
+        }
+        let (older, newer) = self.twists.split_at(self.next);
+        Some(newer.iter().chain(older).fold(Pose::identity(), |m, xi| {
+            m * crate::geometry::exp_se3(&(Twist::new(xi.linear() * k, xi.angular()) * dt))
+        }))
+    }
 }
 
 impl HomographyEstimator {
@@ -150,6 +222,7 @@ impl HomographyEstimator {
             }),
             points: Vec::with_capacity(setup.planes.iter().map(|p| p.features.len()).sum()),
             known: Vec::with_capacity(setup.planes.len()),
+            in_flight: InFlight::new(c.latency_compensation_steps),
         }
     }
 
@@ -228,12 +301,12 @@ impl HomographyEstimator {
                     None => TwistSource::Fused { rule: est.rule },
                 };
                 let d_hat = self.scale.distance(&planes, est)?;
-                diag.pose_sd = None;
+                diag.pose_belief = None;
                 if let Some(filter) = &mut self.filter {
                     let goal = self.scale.goal_planes();
                     let buffers = (&mut self.points, &mut self.known);
                     let (sd, restarted) = filtered(filter, &planes, goal, est, d_hat, buffers);
-                    diag.pose_sd = sd;
+                    diag.pose_belief = sd;
                     if restarted {
                         diag.events.push(format!(
                             "step {}: the filter's prediction lost the images; it starts again \
@@ -244,11 +317,19 @@ impl HomographyEstimator {
                 }
                 diag.motion = Some(est.motion);
                 diag.lap(Stage::Motion);
+                // The run's scale against the metre: the filter's, or the one `desired_depth`
+                // states.
+                let k = self
+                    .filter
+                    .as_ref()
+                    .and_then(PoseFilter::scale)
+                    .unwrap_or(1.0);
                 Ok(Step {
                     est,
                     planes,
                     d_hat,
                     feature_plane: &self.feature_plane,
+                    ahead: self.in_flight.motion(self.dt, k),
                 })
             })
             .map_err(|e| ControlError::from(Lost::Vision(e)));
@@ -259,23 +340,30 @@ impl HomographyEstimator {
         (seen, step)
     }
 
-    /// The twist the loop applied after this step: the estimator carries its rotations by its
-    /// angular velocity over the period.
+    /// The twist the law commanded at this image (latency compensation keeps it in flight).
+    pub fn commanded(&mut self, twist: &Twist) {
+        self.in_flight.command = *twist;
+    }
+
+    /// The twist the loop applied for a control period: the estimator carries its rotations by
+    /// its angular velocity over the period, the filter its pose, and the held command goes in
+    /// flight.
     pub fn applied(&mut self, twist: &Twist) {
         self.pipeline.applied(&twist.angular(), self.dt);
-        // The filter's motion model: the twist held until the next image.
         if let Some(f) = &mut self.filter {
-            f.predict(twist, self.image_dt);
+            f.predict(twist, self.dt);
         }
+        self.in_flight.period();
     }
 }
 
 /// The filtered estimator's step on the joint estimate `est` (its translation `t/d d_hat` in
-/// the run's scale): once the scale is fixed and a goal plane known, every feature of a plane
+/// the run's scale): once the scale is fixed and a goal plane known, and the filter's start
+/// images have gone by ([`PoseFilter::may_start`]), every feature of a plane
 /// whose weights keep it becomes a [`GoalPoint`], the planes with a known goal plane are
 /// offered to the filter, the filter corrects its prediction with them (or starts from the
 /// joint estimate), and its pose replaces the estimate's motion, its planes the plane motions.
-/// Returns the pose's standard deviations (`None`, the joint estimate kept, before the filter
+/// Returns the pose and its uncertainty (`None`, the joint estimate kept, before the filter
 /// runs) and whether the filter started again.
 fn filtered(
     filter: &mut PoseFilter,
@@ -284,8 +372,9 @@ fn filtered(
     est: &mut Estimate,
     d_hat: f64,
     (points, known): (&mut Vec<GoalPoint>, &mut Vec<(usize, Vector3<f64>)>),
-) -> (Option<[f64; 6]>, bool) {
-    if !goal.is_fixed() && !filter.is_running() {
+) -> (Option<PoseBelief>, bool) {
+    let running = filter.is_running() || (goal.is_fixed() && filter.may_start());
+    if !running {
         return (None, false);
     }
     points.clear();
@@ -323,7 +412,13 @@ fn filtered(
         d_hat,
         |i| filter.plane(i).or_else(|| goal.plane(i)),
     );
-    (Some(std::array::from_fn(|k| p[(k, k)].sqrt())), restarted)
+    let (goal_from_camera_m, covariance_m) = filter.metric().expect("a running filter");
+    let belief = PoseBelief {
+        goal_from_camera_m,
+        covariance_m,
+        sd: std::array::from_fn(|k| p[(k, k)].sqrt()),
+    };
+    (Some(belief), restarted)
 }
 
 /// Ends a per-plane stage on the step's stopwatch.

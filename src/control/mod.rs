@@ -196,6 +196,9 @@ pub struct ControlParams {
     pub ibvs_depth: IbvsDepth,
     /// `[control] translation_gate`.
     pub translation_gate: bool,
+    /// `[control] latency_compensation_steps`: the latency the laws with a pose estimate
+    /// (pbvs, 2.5d, proposed) believe, control periods (0: none).
+    pub latency_compensation_steps: usize,
     /// The three features of virtual parallax's virtual plane (`None`: chosen).
     pub triplet: Option<[usize; 3]>,
     /// Scale-free `|det H|` below which the single-homography laws switch planes.
@@ -271,11 +274,23 @@ pub struct Diagnostics {
     pub events: Vec<String>,
     /// The motion `(R, t/d, n)` the law estimated, when it estimates one.
     pub motion: Option<crate::vision::Motion>,
-    /// The standard deviations of the filtered estimator's pose at this step (translation in
-    /// the run's scale, metres, then rotation, radians; current camera frame), when it has one.
-    pub pose_sd: Option<[f64; 6]>,
+    /// The filtered estimator's pose and its uncertainty at this step, when it has one.
+    pub pose_belief: Option<PoseBelief>,
     /// The stopwatch of the step's stages, when the loop times them (`servo bench`).
     pub clock: Option<StageClock>,
+}
+
+/// The filtered estimator's pose `c*Tc` at a step and its uncertainty (right perturbation
+/// `(rho, phi)`, current camera frame: `T = T_hat Exp(delta)`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseBelief {
+    /// The pose in metres, `(R, t / k)` (`k` the filter's run scale against the metre).
+    pub goal_from_camera_m: Pose,
+    /// Its covariance: `rho` in metres, `phi` in radians.
+    pub covariance_m: nalgebra::Matrix6<f64>,
+    /// The standard deviations of `(rho, phi)` in the run's scale (metres of the run, then
+    /// radians): the `sd_*` columns of `steps.csv`.
+    pub sd: [f64; 6],
 }
 
 impl Diagnostics {
@@ -287,7 +302,7 @@ impl Diagnostics {
             source: TwistSource::None,
             events: Vec::with_capacity(4),
             motion: None,
-            pose_sd: None,
+            pose_belief: None,
             clock: None,
         }
     }

@@ -74,11 +74,9 @@ impl Controller for Pbvs {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        Ok(pbvs_twist(
-            &step.est.motion.r,
-            &step.translation(),
-            self.gains,
-        ))
+        let twist = pbvs_twist(&step.rotation(), &step.translation(), self.gains);
+        self.estimator.commanded(&twist);
+        Ok(twist)
     }
 
     fn applied(&mut self, twist: &Twist) {

@@ -29,7 +29,7 @@
 
 use super::estimator::{HomographyEstimator, ReferencePoint, Step};
 use super::Setup;
-use super::{ControlError, Controller, Diagnostics, Observation, PlaneReconstruction, Stage};
+use super::{ControlError, Controller, Diagnostics, Lost, Observation, PlaneReconstruction, Stage};
 use crate::geometry::{theta_u, Normalized, Twist};
 use crate::vision::EstimatorKind;
 use nalgebra::{Matrix2, Vector2, Vector3};
@@ -166,9 +166,10 @@ impl Controller for Proposed {
         diag: &mut Diagnostics,
     ) -> Result<Twist, ControlError> {
         let step = self.estimator.step(obs, diag)?;
-        let twist = self.law.control(obs, &step);
+        let twist = self.law.control(obs, &step)?;
+        self.estimator.commanded(&twist);
         diag.lap(Stage::Control);
-        twist
+        Ok(twist)
     }
 
     fn applied(&mut self, twist: &Twist) {
@@ -180,7 +181,7 @@ impl ProposedLaw {
     /// The control half of the law (eqs. 4-9) on this step's estimate: the twist from the
     /// motion and the reference point.
     fn control(&mut self, obs: &Observation, step: &Step) -> Result<Twist, ControlError> {
-        let r = step.est.motion.r;
+        let r = step.rotation();
         let measured = step.translation();
         let fused = self.gated && step.plane().is_none();
         let t = if fused {
@@ -194,7 +195,9 @@ impl ProposedLaw {
         }
         let w_z = -self.gains.z * theta_u(&r).z;
         let (f, x, x_goal) = step.reference(&mut self.reference, obs)?;
-        let z = step.depth(f, &x);
+        let (x, z) = step
+            .ahead(&x, step.depth(f, &x))
+            .ok_or(Lost::ReferenceBehindCamera)?;
         let w_xy = point_rotation(&x, &x_goal, z, &v, w_z, self.gains.xy);
         Ok(Twist::new(v, Vector3::new(w_xy.x, w_xy.y, w_z)))
     }

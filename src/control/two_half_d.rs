@@ -61,15 +61,20 @@ impl Controller for TwoHalfD {
             return Err(Lost::ReferenceBehindGoal.into());
         }
         let z = step.depth(f, &x);
-        Ok(two_half_d_twist(
-            &x,
+        // With latency compensation, the point as the camera the twist acts on will see it:
+        // its depth ratio follows its depth.
+        let (x_ahead, z_ahead) = step.ahead(&x, z).ok_or(Lost::ReferenceBehindCamera)?;
+        let twist = two_half_d_twist(
+            &x_ahead,
             &x_goal,
-            ratio,
-            z,
-            &step.est.motion.r,
+            ratio * (z / z_ahead),
+            z_ahead,
+            &step.rotation(),
             self.gain_v,
             self.gain_w,
-        ))
+        );
+        self.estimator.commanded(&twist);
+        Ok(twist)
     }
 
     fn applied(&mut self, twist: &Twist) {

@@ -206,8 +206,8 @@ impl CsvLog {
             write_floats(out, &mut self.floats, &rec.commanded.to_array())?;
         }
         if self.filtered {
-            match rec.pose_sd {
-                Some(sd) => write_floats(out, &mut self.floats, &sd)?,
+            match &rec.pose_belief {
+                Some(b) => write_floats(out, &mut self.floats, &b.sd)?,
                 None => out.write_all(b",,,,,,")?,
             }
         }

@@ -15,6 +15,7 @@
 //! | `/camera_path` | `foxglove.SceneUpdate` (the camera path so far, at most 1024 points) | every 5 steps and the last |
 //! | `/events` | `foxglove.Log` (how the run ended, switches) | when they happen |
 //! | `/camera/image` | `foxglove.CompressedImage` (PNG: the planes as the camera sees them) | every `image_every` steps and the last |
+//! | `/filter/pose` | `servoposebelief.ServoPoseBelief` (the filtered estimator's pose and covariance) | every step with a filtered pose, only with `[vision] estimator = "filtered"` |
 //!
 //! "Every step" means every logged step ([`LogOptions::log_every`]); the cadences of `/scene`,
 //! `/camera/goal`, `/camera/trails` and `/camera_path` count logged steps.
@@ -85,6 +86,22 @@ pub struct PlaneWeight {
 #[derive(Debug, Clone, foxglove::Encode)]
 pub struct ServoWeights {
     pub planes: Vec<PlaneWeight>,
+}
+
+/// The filtered estimator's pose of the camera in the goal frame, `c*Tc`, in metres (the
+/// translation divided by the filter's run scale), and its covariance: right perturbation
+/// `T = T_hat Exp(delta)`, `delta = (rho, phi)` in the current camera frame (metres, radians),
+/// row-major 6 x 6.
+#[derive(Debug, Clone, foxglove::Encode)]
+pub struct ServoPoseBelief {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub qw: f64,
+    pub qx: f64,
+    pub qy: f64,
+    pub qz: f64,
+    pub covariance: Vec<f64>,
 }
 
 /// A picture of `/camera/image` is rendered again once a polygon corner has moved by this many
@@ -162,6 +179,9 @@ pub struct McapLog {
     path_channel: Topic<SceneUpdate>,
     events: Topic<Log>,
     image: Topic<CompressedImage>,
+    /// `/filter/pose`, with the filtered estimator only (no channel otherwise), and its
+    /// message's buffer.
+    pose_belief: Option<(Topic<ServoPoseBelief>, ServoPoseBelief)>,
     /// The view of `/camera/image`, with its cadence (`None`: no images).
     renderer: Option<Renderer>,
     image_every: u32,
@@ -286,6 +306,21 @@ impl McapLog {
             path_channel: Topic::new(&context, "/camera_path"),
             events: Topic::new(&context, "/events"),
             image: Topic::new(&context, "/camera/image"),
+            pose_belief: (scene.vision().estimator == crate::vision::EstimatorKind::Filtered).then(
+                || {
+                    let message = ServoPoseBelief {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.0,
+                        qw: 1.0,
+                        qx: 0.0,
+                        qy: 0.0,
+                        qz: 0.0,
+                        covariance: Vec::with_capacity(36),
+                    };
+                    (Topic::new(&context, "/filter/pose"), message)
+                },
+            ),
             renderer: (log_options.image_every > 0).then(|| scene.renderer()),
             image_every: log_options.image_every,
             next_image: 0,
@@ -371,6 +406,19 @@ impl McapLog {
             ns,
         )?;
         self.log_weights(rec, ns)?;
+        if let (Some((topic, message)), Some(b)) = (&mut self.pose_belief, &rec.pose_belief) {
+            let (t, q) = (
+                b.goal_from_camera_m.translation.vector,
+                b.goal_from_camera_m.rotation,
+            );
+            (message.x, message.y, message.z) = (t.x, t.y, t.z);
+            (message.qw, message.qx, message.qy, message.qz) = (q.w, q.i, q.j, q.k);
+            message.covariance.clear();
+            message
+                .covariance
+                .extend(b.covariance_m.transpose().iter().copied());
+            topic.log(&mut self.buf, message, ns)?;
+        }
         for e in rec.events {
             self.event(log::Level::Info, e)?;
         }

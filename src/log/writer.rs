@@ -130,7 +130,7 @@ struct Snapshot {
     goal_px: Vec<Option<Pixel>>,
     weights: Vec<WeightRow>,
     source: TwistSource,
-    pose_sd: Option<[f64; 6]>,
+    pose_belief: Option<crate::control::PoseBelief>,
     events: Vec<String>,
     /// Whether this is the run's final row.
     last: bool,
@@ -157,7 +157,7 @@ impl Snapshot {
             goal_px: Vec::with_capacity(n),
             weights: Vec::with_capacity(scene.planes.len()),
             source: TwistSource::None,
-            pose_sd: None,
+            pose_belief: None,
             events: Vec::new(),
             last: false,
             image: None,
@@ -180,7 +180,7 @@ impl Snapshot {
         copy_into(&mut self.goal_px, rec.goal_px);
         copy_into(&mut self.weights, rec.weights);
         self.source = rec.source;
-        self.pose_sd = rec.pose_sd;
+        self.pose_belief = rec.pose_belief;
         copy_into(&mut self.events, rec.events);
         self.last = rec.last;
     }
@@ -198,7 +198,7 @@ impl Snapshot {
             goal_px: &self.goal_px,
             weights: &self.weights,
             source: self.source,
-            pose_sd: self.pose_sd,
+            pose_belief: self.pose_belief,
             events: &self.events,
             last: self.last,
             image: self.image.map(|i| images[i].view()),

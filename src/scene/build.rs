@@ -55,6 +55,9 @@ fn filter_belief(
             .unwrap_or(noise.drift_sigma * periods.sqrt()),
         twist_error: given("filter_twist_error", v.filter_twist_error)?
             .unwrap_or(if robot.is_some() { 0.5 } else { 0.0 }),
+        start_images: v
+            .filter_start_images
+            .map_or(crate::vision::filter::START_IMAGES, |n| n as usize),
     })
 }
 
@@ -348,6 +351,17 @@ pub(super) fn build(
         fixed_scale: k.scale == spec::ScaleSpec::Fixed,
         ibvs_depth: k.ibvs_depth,
         translation_gate: k.translation_gate,
+        latency_compensation_steps: if k.latency_compensation_steps > MAX_LATENCY_STEPS {
+            return Err((
+                ctl.key("latency_compensation_steps"),
+                format!(
+                    "at most {MAX_LATENCY_STEPS} control periods, got {}",
+                    k.latency_compensation_steps
+                ),
+            ));
+        } else {
+            k.latency_compensation_steps as usize
+        },
         switch_det: non_negative(ctl.key("switch_det"), k.switch_det)?,
         triplet: match k.triplet {
             None => None,

@@ -182,6 +182,8 @@ pub struct VisionSpec {
     pub filter_pixel_sigma: Option<f64>,
     pub filter_drift_sigma: Option<f64>,
     pub filter_twist_error: Option<f64>,
+    /// Images the filtered estimator waits, once the scale is fixed, before it starts.
+    pub filter_start_images: Option<u32>,
     /// The planes' normals in the goal frame that pick between two visible decompositions:
     /// `"learned"` (default), `"truth"` (the scene's, as from a teaching step) or `"off"`.
     pub goal_normal: GoalNormalMode,
@@ -195,6 +197,7 @@ impl Default for VisionSpec {
             filter_pixel_sigma: None,
             filter_drift_sigma: None,
             filter_twist_error: None,
+            filter_start_images: None,
             goal_normal: GoalNormalMode::Learned,
         }
     }
@@ -429,6 +432,9 @@ pub struct ControlSpec {
     /// The fused `proposed` law holds each step's translation to its prediction from the last
     /// step and the commanded twist (default false: the paper's law).
     pub translation_gate: bool,
+    /// The latency the laws with a pose estimate believe, control periods: they act on the
+    /// pose predicted by the commands in flight (default 0: on the image's pose).
+    pub latency_compensation_steps: u32,
 }
 
 #[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq, Default)]
@@ -469,6 +475,7 @@ impl Default for ControlSpec {
             scale: ScaleSpec::Paper,
             ibvs_depth: crate::control::IbvsDepth::Estimated,
             translation_gate: false,
+            latency_compensation_steps: 0,
         }
     }
 }

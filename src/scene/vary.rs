@@ -37,7 +37,7 @@ pub struct Variable {
 }
 
 /// Every parameter `[batch.vary]` can draw.
-pub const VARIABLES: [Variable; 19] = [
+pub const VARIABLES: [Variable; 20] = [
     Variable {
         name: "fx_error",
         table: "calibration",
@@ -117,6 +117,11 @@ pub const VARIABLES: [Variable; 19] = [
         name: "desired_depth",
         table: "control",
         domain: Domain::Positive,
+    },
+    Variable {
+        name: "latency_compensation_steps",
+        table: "control",
+        domain: Domain::Periods,
     },
     Variable {
         name: "latency_steps",

@@ -94,8 +94,8 @@ pub struct StepRecord<'a> {
     pub weights: &'a [WeightRow],
     /// Where the twist comes from.
     pub source: TwistSource,
-    /// The filtered estimator's pose standard deviations (`Diagnostics::pose_sd`).
-    pub pose_sd: Option<[f64; 6]>,
+    /// The filtered estimator's pose and its uncertainty (`Diagnostics::pose_belief`).
+    pub pose_belief: Option<crate::control::PoseBelief>,
     /// Events of the step (switches), in words.
     pub events: &'a [String],
     /// Whether this is the run's final row.
@@ -246,7 +246,7 @@ fn run_loop(
             diag.weights.clear();
             diag.source = TwistSource::None;
             diag.motion = None;
-            diag.pose_sd = None;
+            diag.pose_belief = None;
         }
         let (stop, twist) = if errors.translation < scene.stop.translation
             && errors.rotation_deg < scene.stop.rotation_deg
@@ -366,7 +366,7 @@ fn run_loop(
             goal_px: &goal_px,
             weights: &diag.weights,
             source: diag.source,
-            pose_sd: diag.pose_sd,
+            pose_belief: diag.pose_belief,
             events: &diag.events,
             last: stop.is_some(),
             image: sensor.image(),

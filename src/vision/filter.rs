@@ -10,8 +10,8 @@
 //!   each entering with the value the fixed scale learned and a prior of [`PLANE_PRIOR`] of
 //!   its length a coordinate. With free planes one step's update is the joint estimate's
 //!   maximum likelihood (a rigid motion and a plane a region); the steps add their evidence.
-//! - Prediction by the commanded twist `xi = (v, w)` held for `dt`: `T <- T Exp(dt (k v, w))`,
-//!   the loop's own integration in the run's scale, and `P <- F P F^T + Q`: `F` is the identity
+//! - Prediction by the applied twist `xi = (v, w)` of each control period `dt`: `T <- T Exp(dt
+//!   (k v, w))`, the loop's own integration in the run's scale, and `P <- F P F^T + Q`: `F` is the identity
 //!   but for its pose block `Ad(Exp(-dt (k v, w))) = [[R', [t']x R'], [0, R']]` of `(R', t') =
 //!   Exp(-dt (k v, w))` and its pose-scale column `(dt k v, 0)` (a change of `l` stretches the
 //!   motion's translation; first order in `dt`, the right Jacobian of `Exp` taken as the
@@ -23,6 +23,8 @@
 //!   Exp(-delta) p = p - rho + [p]x phi` to first order and `dX*/dpi* = -x* x*^T / (pi*^T
 //!   x*)^2`, so `du/d delta = J [-I | [p]x]` and `du/dpi* = J R^T dX*/dpi*`, `J = (1/z) [[1, 0,
 //!   -u_x], [0, 1, -u_y]]`.
+//! - Start: [`START_IMAGES`] images after the run's scale is fixed, from the joint estimate
+//!   ([`PoseFilter::may_start`]).
 //! - Update, iterated (Gauss-Newton on the posterior): from the prediction, each iterate `x_j`
 //!   (at `delta_j` from it) solves `(P^-1 + A) eps = b - P^-1 delta_j` (`A = sum H^T W H`, `b =
 //!   sum H^T W r` at `x_j`), moves the pose by `Exp(eps_pose)` and the rest by addition, until
@@ -31,9 +33,11 @@
 //!   of 2 degrees of freedom at 99.97%, against the innovation's covariance `H P H^T + R`) is
 //!   left out of the update.
 //! - Process noise, from the scene's noise: the tracks drift by `drift` a coordinate an image
-//!   (a random walk), which moves the pose that explains them as noise of `drift` would:
-//!   `Q_drift = (drift / sigma)^2 P_pose` of the last update; the executed twist may differ from the commanded one by a fraction
-//!   `kappa` of it, `Q_twist = diag(kappa dt xi)^2`.
+//!   (a random walk of every track), which moves the pose that explains them as one image's
+//!   estimate would move under noise of `drift`: `Q_drift = (drift / sigma)^2 P_1`, `P_1` the
+//!   pose covariance of the last update's points alone, each plane known to its covariance
+//!   (`one_image_pose_covariance`); the executed twist may differ from the commanded one by a
+//!   fraction `kappa` of it, `Q_twist = diag(kappa dt xi)^2`.
 //! - The error against the truth: the pose the filter tracks is the one that explains the
 //!   tracks, which their drift has moved from the truth by an offset the images cannot show;
 //!   its covariance, `sum Q_drift` carried by the motions, is added to the filter's own in what
@@ -45,9 +49,10 @@
 //!   estimate's translation points against the prediction's, both clear of its uncertainty
 //!   (the mirror solution of a homography), the filter starts again from the joint estimate.
 
+use super::cholesky::Cholesky;
 use crate::geometry::{exp_se3, skew, Normalized, Pose, Twist};
 use nalgebra::{
-    Matrix2x3, Matrix2x6, Matrix3, Matrix6, SMatrix, SVector, Vector2, Vector3, Vector6,
+    Matrix2, Matrix2x3, Matrix2x6, Matrix3, Matrix6, SMatrix, SVector, Vector2, Vector3, Vector6,
 };
 
 /// Most Gauss-Newton iterations of an update.
@@ -78,6 +83,14 @@ const N: usize = 7 + 3 * MAX_FILTER_PLANES;
 type MatrixN = SMatrix<f64, N, N>;
 type VectorN = SVector<f64, N>;
 
+/// Images the filter waits by default, once the run's scale is fixed, before it starts from the
+/// joint estimate: the first estimates are made from the farthest poses, where a small
+/// patch's rotation and translation trade against each other over the widest valley, and the
+/// goal planes' first samples weigh the most; a filter started there tracks the basin it
+/// started in. Over 10 starts of `four-planes` at 0.5 px, 0, 3, 5, 10 and 20 images give a
+/// mean NEES of 397, 274, 357, 11.7 and 11.6 (docs/laws.md).
+pub const START_IMAGES: usize = 10;
+
 /// The filter's beliefs about its measurements and its motion model.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FilterParams {
@@ -87,10 +100,13 @@ pub struct FilterParams {
     pub drift: f64,
     /// The executed twist's error, a fraction of the commanded twist.
     pub twist_error: f64,
+    /// Images to wait, once the scale is fixed, before starting ([`START_IMAGES`]).
+    pub start_images: usize,
 }
 
-/// What the filtered estimator believes of its measurements and of its motion model, in pixels
-/// (`[vision] filter_pixel_sigma`, `filter_drift_sigma`, `filter_twist_error`).
+/// What the filtered estimator believes of its measurements and of its motion model, in pixels,
+/// and when it starts (`[vision] filter_pixel_sigma`, `filter_drift_sigma`,
+/// `filter_twist_error`, `filter_start_images`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FilterBelief {
     /// Standard deviation of a measured coordinate, pixels.
@@ -99,6 +115,8 @@ pub struct FilterBelief {
     pub drift_px: f64,
     /// The executed twist's error, a fraction of the commanded twist.
     pub twist_error: f64,
+    /// Images to wait, once the scale is fixed, before starting.
+    pub start_images: usize,
 }
 
 impl Default for FilterBelief {
@@ -107,6 +125,7 @@ impl Default for FilterBelief {
             pixel_sigma_px: 0.5,
             drift_px: 0.0,
             twist_error: 0.0,
+            start_images: START_IMAGES,
         }
     }
 }
@@ -120,6 +139,7 @@ impl FilterBelief {
             sigma: self.pixel_sigma_px / f,
             drift: self.drift_px / f,
             twist_error: self.twist_error,
+            start_images: self.start_images,
         }
     }
 }
@@ -179,6 +199,12 @@ impl State {
         })
     }
 
+    /// The coordinates in use: pose, scale and the held slots (a prefix: a slot is taken by
+    /// the first free one and freed only with the whole state).
+    fn dim(&self) -> usize {
+        7 + 3 * self.planes.iter().take_while(|s| s.is_some()).count()
+    }
+
     fn slot(&self, plane: usize) -> Option<usize> {
         self.planes
             .iter()
@@ -209,6 +235,7 @@ impl State {
 }
 
 /// A point's residual at a state and its Jacobians.
+#[derive(Debug, Clone, Copy)]
 struct Residual {
     /// The first coordinate of its plane in the state.
     at: usize,
@@ -217,6 +244,51 @@ struct Residual {
     /// With respect to the pose and to its plane's `pi*`.
     h_pose: Matrix2x6<f64>,
     h_plane: Matrix2x3<f64>,
+}
+
+/// A point linearised at the prediction.
+#[derive(Debug, Clone, Copy)]
+struct Linearised {
+    /// Its index in the step's points.
+    index: usize,
+    res: Residual,
+    /// Its information, `w / sigma^2`.
+    w: f64,
+    /// Its innovation's covariance `H P H^T + I / w` in three parts, so that a fading of the
+    /// pose's covariance by `s^2` (its cross terms by `s`) is `s^2 pose + s cross + rest`.
+    innovation: Innovation,
+    /// Whether the gate keeps it.
+    kept: bool,
+}
+
+/// `H P H^T + I / w` of a point, by the blocks of `P` it meets.
+#[derive(Debug, Clone, Copy)]
+struct Innovation {
+    /// `H_pose P_pose H_pose^T`.
+    pose: Matrix2<f64>,
+    /// `H_pose P_pose,plane H_plane^T` and its transpose.
+    cross: Matrix2<f64>,
+    /// `H_plane P_plane H_plane^T + I / w`.
+    rest: Matrix2<f64>,
+}
+
+impl Innovation {
+    fn new(p: &MatrixN, res: &Residual, w: f64) -> Self {
+        let pp = p.fixed_view::<6, 6>(0, 0);
+        let pq = p.fixed_view::<6, 3>(0, res.at);
+        let qq = p.fixed_view::<3, 3>(res.at, res.at);
+        let cross = res.h_pose * pq * res.h_plane.transpose();
+        Self {
+            pose: res.h_pose * pp * res.h_pose.transpose(),
+            cross: cross + cross.transpose(),
+            rest: res.h_plane * qq * res.h_plane.transpose() + Matrix2::identity() / w,
+        }
+    }
+
+    /// The inverse covariance with the pose's covariance faded by `s2` (1: as it is).
+    fn inverse(&self, s2: f64) -> Option<Matrix2<f64>> {
+        (self.pose * s2 + self.cross * s2.sqrt() + self.rest).try_inverse()
+    }
 }
 
 /// The filter: the pose `c*Tc`, the scale, the planes and their covariance, once started.
@@ -230,8 +302,10 @@ pub struct PoseFilter {
     /// The drift's share of the error against the truth: what the tracks moved the pose they
     /// explain by since the start, unobservable from the images.
     drift_offset: Matrix6<f64>,
-    /// Per point of the update, whether the gate kept it (reused).
-    kept: Vec<bool>,
+    /// The step's points linearised at the prediction (reused).
+    linearised: Vec<Linearised>,
+    /// Images seen since the scale was fixed, while idle.
+    waited: usize,
 }
 
 /// `Ad(T)` of `T = (R, t)` for twists `(v, w)`: `[[R, [t]x R], [0, R]]`.
@@ -302,8 +376,16 @@ impl PoseFilter {
             state: None,
             drift_noise: Matrix6::zeros(),
             drift_offset: Matrix6::zeros(),
-            kept: Vec::with_capacity(points),
+            linearised: Vec::with_capacity(points),
+            waited: 0,
         }
+    }
+
+    /// Whether an idle filter may start at this image, the run's scale being fixed: after
+    /// [`FilterParams::start_images`] images (each call counts one).
+    pub fn may_start(&mut self) -> bool {
+        self.waited += 1;
+        self.waited > self.params.start_images
     }
 
     /// Whether it has a pose.
@@ -338,6 +420,11 @@ impl PoseFilter {
         Some((pose, j * s.p * j.transpose() + self.drift_offset))
     }
 
+    /// The run's scale against the metre, `k = exp(l)`, once started.
+    pub fn scale(&self) -> Option<f64> {
+        self.state.map(|s| s.log_scale.exp())
+    }
+
     /// Plane `i`'s goal plane `pi*` as the filter holds it, when it does.
     pub fn plane(&self, i: usize) -> Option<Vector3<f64>> {
         let s = self.state.as_ref()?;
@@ -360,13 +447,17 @@ impl PoseFilter {
         let motion = exp_se3(&(scaled * dt));
         state.pose *= motion;
         let ad = adjoint(&motion.inverse());
-        let mut f = MatrixN::identity();
+        // F = diag(F_core, I): only the rows and columns of pose and scale change.
+        let mut f = SMatrix::<f64, 7, 7>::identity();
         f.fixed_view_mut::<6, 6>(0, 0).copy_from(&ad);
         f.fixed_view_mut::<3, 1>(0, 6)
             .copy_from(&(scaled.linear() * dt));
+        let rows: SMatrix<f64, 7, N> = f * state.p.fixed_view::<7, N>(0, 0);
+        state.p.fixed_view_mut::<7, N>(0, 0).copy_from(&rows);
+        let cols: SMatrix<f64, N, 7> = state.p.fixed_view::<N, 7>(0, 0) * f.transpose();
+        state.p.fixed_view_mut::<N, 7>(0, 0).copy_from(&cols);
         let e = self.params.twist_error * dt;
         let twist_noise = Vector6::from(scaled.to_array()).map(|x| (x * e) * (x * e));
-        state.p = f * state.p * f.transpose();
         let mut pose = state.p.fixed_view_mut::<6, 6>(0, 0);
         pose += self.drift_noise + Matrix6::from_diagonal(&twist_noise);
         self.drift_offset = ad * self.drift_offset * ad.transpose() + self.drift_noise;
@@ -384,11 +475,7 @@ impl PoseFilter {
     ) -> Option<Updated> {
         let info = 1.0 / (self.params.sigma * self.params.sigma);
         if self.state.is_some_and(|s| opposed(&s, seed)) {
-            self.reset();
-            return self.update(seed, points, known).map(|u| Updated {
-                restarted: true,
-                ..u
-            });
+            return self.restart(seed, points, known);
         }
         let started = self.state.is_some();
         let mut state = self.state.unwrap_or_else(|| {
@@ -408,78 +495,72 @@ impl PoseFilter {
         for (i, pi) in known {
             state.admit(*i, pi);
         }
-        if started {
-            fade(&mut state, points, info);
-        }
-        let prior_information = state.p.cholesky()?.inverse();
-        let mut delta = VectorN::zeros();
-        let mut iterations = 0;
-        let (mut used, mut seen) = (0, 0);
-        let mut factor = None;
-        while iterations < MAX_ITERATIONS {
-            iterations += 1;
-            let (mut a, mut b) = (MatrixN::zeros(), VectorN::zeros());
-            used = 0;
-            if iterations == 1 {
-                self.kept.clear();
-                self.kept.resize(points.len(), false);
-            }
-            let r_t = state.r_t();
-            for (k, g) in points.iter().enumerate() {
-                let Some(Residual {
-                    at,
-                    r,
-                    h_pose,
-                    h_plane,
-                }) = state.residual(&r_t, g)
-                else {
-                    continue;
-                };
+        let n = state.dim();
+        // Every point on a held plane and in front of the camera, linearised at the prediction
+        // once: the memory's fading, the gate and the first iterate read it.
+        self.linearised.clear();
+        let r_t = state.r_t();
+        for (index, g) in points.iter().enumerate() {
+            if let Some(res) = state.residual(&r_t, g) {
                 let w = info * g.weight;
-                // The gate, at the first iterate, against the innovation's covariance (none
-                // without a prior); the iterates after it keep its choice.
-                if iterations == 1 {
-                    seen += 1;
-                    let gated = started
-                        && innovation(&state.p, &h_pose, &h_plane, at, w)
-                            .is_none_or(|si| r.dot(&(si * r)) > GATE);
-                    self.kept[k] = !gated;
-                }
-                if !self.kept[k] {
-                    continue;
-                }
-                let (hp, hq) = (h_pose.transpose(), h_plane.transpose());
-                let mut block = a.fixed_view_mut::<6, 6>(0, 0);
-                block += hp * h_pose * w;
-                let cross = hp * h_plane * w;
-                let mut block = a.fixed_view_mut::<6, 3>(0, at);
-                block += cross;
-                let mut block = a.fixed_view_mut::<3, 6>(at, 0);
-                block += cross.transpose();
-                let mut block = a.fixed_view_mut::<3, 3>(at, at);
-                block += hq * h_plane * w;
-                let mut part = b.fixed_view_mut::<6, 1>(0, 0);
-                part += hp * r * w;
-                let mut part = b.fixed_view_mut::<3, 1>(at, 0);
-                part += hq * r * w;
-                used += 1;
+                self.linearised.push(Linearised {
+                    index,
+                    res,
+                    w,
+                    innovation: Innovation::new(&state.p, &res, w),
+                    kept: true,
+                });
+            }
+        }
+        let seen = self.linearised.len();
+        if started {
+            let s2 = fade(&mut state, &self.linearised);
+            // The gate, at the prediction, against the innovation's covariance (none without a
+            // prior); the iterates after it keep its choice.
+            let mut used = 0;
+            for l in &mut self.linearised {
+                l.kept = l
+                    .innovation
+                    .inverse(s2)
+                    .is_some_and(|si| l.res.r.dot(&(si * l.res.r)) <= GATE);
+                used += usize::from(l.kept);
             }
             // A prediction half of whose points (on its planes, in front of the camera) the
             // gate refuses has lost the images (a wrong start, goal planes learned since): the
             // filter starts again from the seed.
-            if started && iterations == 1 && 2 * used < seen {
-                self.reset();
-                return self.update(seed, points, known).map(|u| Updated {
-                    restarted: true,
-                    ..u
-                });
+            if 2 * used < seen {
+                return self.restart(seed, points, known);
             }
+        }
+        let mut prior_information = MatrixN::zeros();
+        Cholesky::new(&state.p, n)?.inverse_into(&mut prior_information);
+        let mut delta = VectorN::zeros();
+        let mut iterations = 0;
+        let mut used = 0;
+        let mut factor = None;
+        let mut information = MatrixN::zeros();
+        while iterations < MAX_ITERATIONS {
+            iterations += 1;
+            let mut normal = Normal::default();
+            if iterations == 1 {
+                for l in self.linearised.iter().filter(|l| l.kept) {
+                    normal.add(&l.res, l.w);
+                }
+            } else {
+                let r_t = state.r_t();
+                for l in self.linearised.iter().filter(|l| l.kept) {
+                    if let Some(res) = state.residual(&r_t, &points[l.index]) {
+                        normal.add(&res, l.w);
+                    }
+                }
+            }
+            used = normal.points;
             if used < 3 {
                 return None;
             }
-            let posterior = prior_information + a;
-            let chol = posterior.cholesky()?;
-            let eps = chol.solve(&(b - prior_information * delta));
+            let chol = Cholesky::new(&(prior_information + normal.a), n)?;
+            let rhs = normal.b - prior_information * delta;
+            let eps = chol.solve(&rhs);
             let step: Vector6<f64> = eps.fixed_view::<6, 1>(0, 0).into();
             state.pose *= exp_se3(&Twist::from_array(step.into()));
             state.log_scale += eps[6];
@@ -489,18 +570,26 @@ impl PoseFilter {
                 }
             }
             delta += eps;
-            let done = eps.dot(&(posterior * eps)) < CONVERGED;
             factor = Some(chol);
-            if done {
+            information = normal.a;
+            // eps^T (P^-1 + A) eps, the posterior's matrix times eps being the right-hand side.
+            if eps.dot(&rhs) < CONVERGED {
                 break;
             }
         }
-        let p = factor?.inverse();
-        // The pose's response to independent increments of `drift` is that to noise of `sigma`,
-        // scaled: `(drift / sigma)^2` times the pose's posterior covariance.
+        let mut p = state.p;
+        factor?.inverse_into(&mut p);
+        // The drift moves every track at once: the pose that explains the tracks moves as one
+        // image's estimate would under noise of `drift` (its increments are new each image, the
+        // step's earlier images do not average them out): `(drift / sigma)^2` times the pose
+        // covariance of this image's points alone, the planes known as well as they are now.
         let ratio = self.params.drift / self.params.sigma;
-        self.drift_noise = p.fixed_view::<6, 6>(0, 0) * (ratio * ratio);
-        state.p = 0.5 * (p + p.transpose());
+        if ratio > 0.0 {
+            let single = one_image_pose_covariance(&information, &p, &state)
+                .unwrap_or_else(|| p.fixed_view::<6, 6>(0, 0).into());
+            self.drift_noise = single * (ratio * ratio);
+        }
+        state.p = p;
         self.state = Some(state);
         Some(Updated {
             iterations,
@@ -508,6 +597,74 @@ impl PoseFilter {
             restarted: false,
         })
     }
+
+    /// Starts again from `seed`: the prediction lost the images.
+    fn restart(
+        &mut self,
+        seed: &Pose,
+        points: &[GoalPoint],
+        known: &[(usize, Vector3<f64>)],
+    ) -> Option<Updated> {
+        self.reset();
+        self.update(seed, points, known).map(|u| Updated {
+            restarted: true,
+            ..u
+        })
+    }
+}
+
+/// The normal equations of an iterate, `A = sum H^T W H`, `b = sum H^T W r`, over its points.
+struct Normal {
+    a: MatrixN,
+    b: VectorN,
+    points: usize,
+}
+
+impl Default for Normal {
+    fn default() -> Self {
+        Self {
+            a: MatrixN::zeros(),
+            b: VectorN::zeros(),
+            points: 0,
+        }
+    }
+}
+
+impl Normal {
+    /// Adds a point of residual `res` and information `w`: it meets the pose and its plane.
+    fn add(&mut self, res: &Residual, w: f64) {
+        let (hp, hq) = (res.h_pose.transpose(), res.h_plane.transpose());
+        let at = res.at;
+        self.points += 1;
+        let mut part = self.b.fixed_view_mut::<6, 1>(0, 0);
+        part += hp * res.r * w;
+        let mut part = self.b.fixed_view_mut::<3, 1>(at, 0);
+        part += hq * res.r * w;
+        let mut block = self.a.fixed_view_mut::<6, 6>(0, 0);
+        block += hp * res.h_pose * w;
+        let cross = hp * res.h_plane * w;
+        let mut block = self.a.fixed_view_mut::<6, 3>(0, at);
+        block += cross;
+        let mut block = self.a.fixed_view_mut::<3, 6>(at, 0);
+        block += cross.transpose();
+        let mut block = self.a.fixed_view_mut::<3, 3>(at, at);
+        block += hq * res.h_plane * w;
+    }
+}
+
+/// The pose covariance one image's points give, `(A_pp - sum_j A_pj (A_jj + P_jj^-1)^-1
+/// A_jp)^-1` from their information `a` (pose and plane blocks: a point meets the pose and its
+/// plane only) with each held plane known to its covariance in `p`; `None` when singular.
+fn one_image_pose_covariance(a: &MatrixN, p: &MatrixN, state: &State) -> Option<Matrix6<f64>> {
+    let mut s: Matrix6<f64> = a.fixed_view::<6, 6>(0, 0).into();
+    for j in 0..(state.dim() - 7) / 3 {
+        let at = 7 + 3 * j;
+        let plane_information = p.fixed_view::<3, 3>(at, at).into_owned().try_inverse()?;
+        let a_jj = a.fixed_view::<3, 3>(at, at) + plane_information;
+        let a_pj = a.fixed_view::<6, 3>(0, at);
+        s -= a_pj * a_jj.try_inverse()? * a_pj.transpose();
+    }
+    s.try_inverse()
 }
 
 /// Whether the seed's translation (the joint estimate's, made from this step's homographies
@@ -520,51 +677,29 @@ fn opposed(state: &State, seed: &Pose) -> bool {
     t.dot(&t_seed) < 0.0 && t.norm() > 3.0 * sd && t_seed.norm() > 3.0 * sd
 }
 
-/// The inverse of a point's innovation covariance `H P H^T + I / w`, `H` its Jacobians with
-/// respect to the pose and to the plane at `at` (the rest of its row is zero: the product
-/// reads the 9 x 9 block of `P` they meet).
-fn innovation(
-    p: &MatrixN,
-    h_pose: &Matrix2x6<f64>,
-    h_plane: &Matrix2x3<f64>,
-    at: usize,
-    w: f64,
-) -> Option<nalgebra::Matrix2<f64>> {
-    let pp = p.fixed_view::<6, 6>(0, 0);
-    let pq = p.fixed_view::<6, 3>(0, at);
-    let qq = p.fixed_view::<3, 3>(at, at);
-    let cross = h_pose * pq * h_plane.transpose();
-    let s = h_pose * pp * h_pose.transpose()
-        + cross
-        + cross.transpose()
-        + h_plane * qq * h_plane.transpose()
-        + nalgebra::Matrix2::identity() / w;
-    s.try_inverse()
-}
-
 /// Fades the memory of a prediction its points disagree with: their normalised innovation
 /// squared at the prediction (pose and plane uncertainty), `sum r^T (H P H^T + R)^-1 r` over
 /// `m` coordinates, is `m` on average; above the 99.9% bound of its chi-square (`m + 3.1
 /// sqrt(2 m)`), the pose's covariance is scaled by its ratio to `m` (its cross terms by the
-/// square root).
-fn fade(state: &mut State, points: &[GoalPoint], info: f64) {
+/// square root). Returns the scale (1 without fading).
+fn fade(state: &mut State, points: &[Linearised]) -> f64 {
     let (mut nis, mut m) = (0.0f64, 0.0f64);
-    let r_t = state.r_t();
-    for (g, res) in points
-        .iter()
-        .filter_map(|g| Some((g, state.residual(&r_t, g)?)))
-    {
-        let w = info * g.weight;
-        if let Some(si) = innovation(&state.p, &res.h_pose, &res.h_plane, res.at, w) {
-            nis += res.r.dot(&(si * res.r));
+    for l in points {
+        if let Some(si) = l.innovation.inverse(1.0) {
+            nis += l.res.r.dot(&(si * l.res.r));
             m += 2.0;
         }
     }
-    if m > 0.0 && nis > m + 3.1 * (2.0 * m).sqrt() {
-        let mut d = VectorN::repeat(1.0);
-        d.fixed_view_mut::<6, 1>(0, 0).fill((nis / m).sqrt());
-        state.p = MatrixN::from_diagonal(&d) * state.p * MatrixN::from_diagonal(&d);
+    if !(m > 0.0 && nis > m + 3.1 * (2.0 * m).sqrt()) {
+        return 1.0;
     }
+    let s2 = nis / m;
+    let s = s2.sqrt();
+    let mut rows = state.p.fixed_view_mut::<6, N>(0, 0);
+    rows *= s;
+    let mut cols = state.p.fixed_view_mut::<N, 6>(0, 0);
+    cols *= s;
+    s2
 }
 
 /// The normalised estimation error squared of `estimate` (with covariance `p`, right
@@ -703,6 +838,7 @@ mod tests {
                 sigma: 1e-3,
                 drift: 0.0,
                 twist_error: 0.0,
+                start_images: 0,
             };
             let mut f = PoseFilter::new(params, 60);
             let exact: Vec<(usize, Vector3<f64>)> = (0..3).map(|c| (c, plane(c))).collect();
@@ -744,6 +880,7 @@ mod tests {
             sigma: 5e-4,
             drift: 0.0,
             twist_error: 0.0,
+            start_images: 0,
         };
         let mut f = PoseFilter::new(params, 90);
         let held = [(1, plane(1))];
@@ -789,6 +926,7 @@ mod tests {
                         sigma,
                         drift,
                         twist_error: 0.0,
+                        start_images: 0,
                     },
                     60,
                 );

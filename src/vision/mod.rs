@@ -3,6 +3,7 @@
 //! `H_res = sum lambda_i H_i` (eq. 3), and its decomposition.
 
 mod choice;
+mod cholesky;
 pub mod decomposition;
 mod estimator;
 pub mod estimators;

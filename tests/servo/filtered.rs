@@ -5,6 +5,7 @@ use crate::common;
 
 use servo::control::{make_controller, LawKind};
 use servo::sim::{self, Recorder, Status, StepRecord};
+use servo::vision::filter::nees;
 
 /// Each step's applied twist, its distance to the goal, and the filter's standard deviations.
 #[derive(Default)]
@@ -19,7 +20,7 @@ impl Recorder for Steps {
             self.speeds
                 .push((rec.twist.linear().norm(), rec.errors.translation));
         }
-        self.sd.push(rec.pose_sd);
+        self.sd.push(rec.pose_belief.map(|b| b.sd));
         Ok(())
     }
 }
@@ -52,7 +53,8 @@ fn the_proposed_law_converges_on_the_filtered_estimate() {
             .iter()
             .position(Option::is_some)
             .expect("a filtered pose");
-        assert!(first < 5, "{name}: the filter starts at step {first}");
+        let latest = servo::vision::filter::START_IMAGES + 3;
+        assert!(first <= latest, "{name}: the filter starts at step {first}");
         let sd: Vec<[f64; 6]> = steps.sd[first..steps.sd.len() - 1]
             .iter()
             .map(|s| s.unwrap_or_else(|| panic!("{name}: a step without a filtered pose")))
@@ -152,6 +154,9 @@ struct Watched {
     /// is more than 2 cm from the goal (`far`) or within 2 cm.
     errors: Vec<(f64, f64)>,
     far: bool,
+    /// Per step with a filtered pose: the normalised estimation error squared of its metric
+    /// pose against the truth.
+    nees: Vec<f64>,
 }
 
 impl servo::control::Controller for Watched {
@@ -178,6 +183,11 @@ impl servo::control::Controller for Watched {
             let direction = m.t_over_d.angle(&t).to_degrees();
             self.errors.push((rotation, direction));
         }
+        if let Some(b) = &diag.pose_belief {
+            if let Some(e) = nees(&b.goal_from_camera_m, &b.covariance_m, &goal_from_camera) {
+                self.nees.push(e);
+            }
+        }
         twist
     }
 
@@ -190,12 +200,31 @@ impl servo::control::Controller for Watched {
     }
 }
 
+/// The proposed law watched over 10 starts of `base` (batch seed 5): every step's rotation and
+/// translation direction errors where the camera is `far` (more than 2 cm from the goal) or
+/// not, and every filtered pose's NEES.
+fn watch(base: &servo::scene::Scene, far: bool) -> (Vec<(f64, f64)>, Vec<f64>) {
+    let (mut errors, mut nees) = (Vec::new(), Vec::new());
+    for i in 0..10 {
+        let scene = servo::batch::run_scene(base, 5, i).expect("a start");
+        let mut w = Watched {
+            law: make_controller(LawKind::Proposed, &scene.setup()),
+            errors: Vec::new(),
+            far,
+            nees: Vec::new(),
+        };
+        sim::run(&scene, &mut w, &mut sim::NoRecorder, None).unwrap();
+        errors.extend(w.errors);
+        nees.extend(w.nees);
+    }
+    (errors, nees)
+}
+
 /// The filtered estimate against the joint one in the closed loop, over 10 starts of
 /// `paper-fig4` and `four-planes` at 0.3 and 0.5 px: the mean rotation error and the mean error
 /// of the translation's direction of the proposed law's estimate, within 2 cm of the goal and
-/// farther. On `paper-fig4` the filter is the more accurate on both everywhere; on
-/// `four-planes` on the rotation within 2 cm, and otherwise at most 4 times less accurate
-/// (docs/laws.md has the figures).
+/// farther: the filter is the more accurate on both, everywhere (docs/laws.md has the
+/// figures).
 #[test]
 fn the_filtered_estimate_against_the_joint_one() {
     for name in ["paper-fig4.toml", "four-planes.toml"] {
@@ -207,17 +236,7 @@ fn the_filtered_estimate_against_the_joint_one() {
                             "[vision]\nestimator = \"{estimator}\"\n[noise]\npixel_sigma = {sigma}"
                         ))
                         .unwrap();
-                    let mut all = Vec::new();
-                    for i in 0..10 {
-                        let scene = servo::batch::run_scene(&base, 5, i).expect("a start");
-                        let mut w = Watched {
-                            law: make_controller(LawKind::Proposed, &scene.setup()),
-                            errors: Vec::new(),
-                            far,
-                        };
-                        sim::run(&scene, &mut w, &mut sim::NoRecorder, None).unwrap();
-                        all.extend(w.errors);
-                    }
+                    let (all, _) = watch(&base, far);
                     let n = all.len() as f64;
                     (
                         all.iter().map(|e| e.0).sum::<f64>() / n,
@@ -230,19 +249,184 @@ fn the_filtered_estimate_against_the_joint_one() {
                  translation direction {:.3} deg joint, {:.3} filtered",
                 joint.0, filtered.0, joint.1, filtered.1
             );
-                if name == "paper-fig4.toml" {
-                    assert!(
-                        filtered.0 < joint.0 && filtered.1 < joint.1,
-                        "{name} {sigma} {far}"
-                    );
-                } else {
-                    assert!(far || filtered.0 < joint.0, "{name} {sigma} px, near");
-                    assert!(
-                        filtered.0 <= 4.0 * joint.0 && filtered.1 <= 4.0 * joint.1,
-                        "{name} {sigma} px {far}"
-                    );
-                }
+                assert!(
+                    filtered.0 < joint.0 && filtered.1 < joint.1,
+                    "{name} {sigma} px, far {far}"
+                );
             }
         }
     }
+}
+
+/// With a new image every 3 control periods, the filter predicts by the twist of each period
+/// (one period each): on `paper-fig4` at 0.5 px, far from the goal, over 10 starts, its mean
+/// rotation error is 0.81 times the joint estimate's (a filter that moved by a whole image
+/// period at each control period would be at 0.97).
+#[test]
+fn the_filter_predicts_period_by_period_between_images() {
+    let mean = |estimator: &str| {
+        let base = common::shipped("paper-fig4.toml")
+            .with(&format!(
+                "[vision]\nestimator = \"{estimator}\"\n[noise]\npixel_sigma = 0.5\n[robot]\n\
+                 camera_every = 3"
+            ))
+            .unwrap();
+        let (errors, _) = watch(&base, true);
+        errors.iter().map(|e| e.0).sum::<f64>() / errors.len() as f64
+    };
+    let (joint, filtered) = (mean("joint"), mean("filtered"));
+    eprintln!("camera_every 3: mean rotation error {joint:.4} deg joint, {filtered:.4} filtered");
+    assert!(filtered < 0.9 * joint, "{filtered} vs {joint}");
+}
+
+/// The filter's covariance in the closed loop: the normalised estimation error squared of its
+/// metric pose against the truth (6 degrees of freedom), per step, over 10 starts of
+/// `paper-fig4` and `four-planes` at 0.3 and 0.5 px. At least 75% of the steps fall within the
+/// 95% chi-square interval [1.237, 14.449] and at most 5% above its 99% bound 16.81 (the
+/// misses are on the cautious side: a plane's weight product below 1 inflates its believed
+/// noise); a filter started at the first image with the scale fixed had 57-84% inside and
+/// its 95th percentile at 19-2,550 (docs/laws.md).
+#[test]
+fn the_filtered_covariance_against_the_truth_in_the_loop() {
+    for name in ["paper-fig4.toml", "four-planes.toml"] {
+        for sigma in [0.3, 0.5] {
+            let base = common::shipped(name)
+                .with(&format!(
+                    "[vision]\nestimator = \"filtered\"\n[noise]\npixel_sigma = {sigma}"
+                ))
+                .unwrap();
+            let (_, all) = watch(&base, true);
+            let n = all.len() as f64;
+            let inside = all.iter().filter(|e| (1.237..=14.449).contains(*e)).count() as f64 / n;
+            let above = all.iter().filter(|e| **e > 16.81).count() as f64 / n;
+            let mean = all.iter().sum::<f64>() / n;
+            let mut sorted = all.clone();
+            sorted.sort_by(f64::total_cmp);
+            eprintln!(
+                "{name} {sigma} px: {} steps, {:.1}% inside, {:.1}% above the 99% bound, mean \
+                 NEES {mean:.2}, median {:.2}, p95 {:.1}",
+                all.len(),
+                100.0 * inside,
+                100.0 * above,
+                sorted[sorted.len() / 2],
+                sorted[sorted.len() * 95 / 100]
+            );
+            assert!(all.len() > 1000, "{name} {sigma}: {} steps", all.len());
+            assert!(inside >= 0.75, "{name} {sigma}: {inside}");
+            assert!(above <= 0.05, "{name} {sigma}: {above}");
+        }
+    }
+}
+
+/// The fields of a `/filter/pose` message, read by hand from its protobuf bytes (fields 1-7
+/// doubles, field 8 repeated doubles, packed or not): the pose `(x, y, z, qw, qx, qy, qz)` and
+/// the covariance.
+fn pose_belief(bytes: &[u8]) -> ([f64; 7], Vec<f64>) {
+    let (mut pose, mut covariance, mut at) = ([0.0; 7], Vec::new(), 0);
+    let double = |b: &[u8]| f64::from_le_bytes(b.try_into().unwrap());
+    let varint = |at: &mut usize| {
+        let (mut v, mut shift) = (0u64, 0);
+        loop {
+            let b = bytes[*at];
+            *at += 1;
+            v |= u64::from(b & 0x7f) << shift;
+            shift += 7;
+            if b < 0x80 {
+                return v as usize;
+            }
+        }
+    };
+    while at < bytes.len() {
+        let key = varint(&mut at);
+        match (key >> 3, key & 7) {
+            (field @ 1..=7, 1) => {
+                pose[field - 1] = double(&bytes[at..at + 8]);
+                at += 8;
+            }
+            (8, 1) => {
+                covariance.push(double(&bytes[at..at + 8]));
+                at += 8;
+            }
+            (8, 2) => {
+                let len = varint(&mut at);
+                covariance.extend(bytes[at..at + len].chunks(8).map(double));
+                at += len;
+            }
+            other => panic!("unexpected field {other:?}"),
+        }
+    }
+    (pose, covariance)
+}
+
+/// `run.mcap` of a filtered run carries `/filter/pose` at every step `steps.csv` has the
+/// filter's standard deviations: a unit quaternion, a symmetric positive definite 6 x 6
+/// covariance whose rotation block's standard deviations are `steps.csv`'s `sd_rx..sd_rz` (the
+/// rotation does not depend on the scale), and a translation within 3 standard deviations of
+/// the truth's (`x, y, z` of the goal-to-camera pose). A run of the joint estimate has no
+/// such channel.
+#[test]
+fn the_mcap_carries_the_filtered_pose_and_its_covariance() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = filtered("paper-fig4.toml");
+    let opts = common::run_options(dir.path().join("f"));
+    servo::experiment::run(&scene, LawKind::Proposed, &opts, None).unwrap();
+    let steps = std::fs::read_to_string(dir.path().join("f/steps.csv")).unwrap();
+    let header: Vec<&str> = steps.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let sd_rows: Vec<Vec<f64>> = steps
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| !f[col("sd_rx")].is_empty())
+        .map(|f| {
+            ["sd_rx", "sd_ry", "sd_rz", "x", "y", "z"]
+                .iter()
+                .map(|c| f[col(c)].parse().unwrap())
+                .collect()
+        })
+        .collect();
+    let bytes = std::fs::read(dir.path().join("f/run.mcap")).unwrap();
+    let beliefs: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == "/filter/pose")
+        .map(|m| pose_belief(&m.data))
+        .collect();
+    assert!(beliefs.len() > 100, "{} messages", beliefs.len());
+    assert_eq!(beliefs.len(), sd_rows.len());
+    let mut within = 0;
+    for ((pose, cov), row) in beliefs.iter().zip(&sd_rows) {
+        let c = nalgebra::Matrix6::from_row_slice(cov);
+        assert!((c - c.transpose()).amax() <= 1e-12 * c.amax());
+        assert!(c.cholesky().is_some(), "positive definite");
+        let q = nalgebra::Vector4::new(pose[3], pose[4], pose[5], pose[6]);
+        assert!((q.norm() - 1.0).abs() < 1e-9);
+        for k in 0..3 {
+            let sd = c[(3 + k, 3 + k)].sqrt();
+            assert!((sd - row[k]).abs() <= 1e-6 * row[k], "{sd} vs {}", row[k]);
+        }
+        // The goal is at the world's origin with no rotation: the truth's `goal_from_camera`
+        // is the logged `world_from_camera`.
+        let sd_t = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt();
+        let e =
+            ((pose[0] - row[3]).powi(2) + (pose[1] - row[4]).powi(2) + (pose[2] - row[5]).powi(2))
+                .sqrt();
+        within += usize::from(e <= 3.0 * sd_t);
+    }
+    assert!(
+        within * 10 >= beliefs.len() * 9,
+        "{within} of {}",
+        beliefs.len()
+    );
+    let joint = common::run_options(dir.path().join("j"));
+    servo::experiment::run(
+        &common::shipped("paper-fig4.toml"),
+        LawKind::Proposed,
+        &joint,
+        None,
+    )
+    .unwrap();
+    let bytes = std::fs::read(dir.path().join("j/run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(summary.channels.values().all(|c| c.topic != "/filter/pose"));
 }

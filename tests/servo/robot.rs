@@ -1,6 +1,7 @@
 //! `[robot]`: latency, lag and limits of the arm, against their theory.
 
 use crate::common;
+use nalgebra::Vector6;
 use servo::sim::{Recorder, StepRecord};
 
 /// Every row's translation error, and its executed and commanded twists.
@@ -143,11 +144,21 @@ fn a_broken_robot_table_gives_its_located_error() {
             "robot.camera_every: a whole number of control periods from 1 to 1000, got 0",
         ),
         ("latency = 2", "unknown field `latency`"),
+        (
+            "[control]\nlatency_compensation_steps = 1001",
+            "control.latency_compensation_steps: at most 1000 control periods, got 1001",
+        ),
+        (
+            "[control]\nlatency_compensation_steps = -1",
+            "control.latency_compensation_steps",
+        ),
     ] {
-        let text = common::scene_text(
-            "position = [0.1, 0.0, -0.3]",
-            &format!("[robot]\n{table}\n"),
-        );
+        let table = if table.starts_with('[') {
+            table.to_string()
+        } else {
+            format!("[robot]\n{table}")
+        };
+        let text = common::scene_text("position = [0.1, 0.0, -0.3]", &format!("{table}\n"));
         let err = common::refusal(&text);
         assert!(err.contains(want), "{table}: {err}");
     }
@@ -249,5 +260,117 @@ fn a_gain_sweep_in_a_batch_finds_the_delay_boundary() {
             (found / bound - 1.0).abs() < 0.02,
             "d = {d}: boundary {found} against {bound}"
         );
+    }
+}
+
+/// Every row's true pose and the law's command.
+#[derive(Default)]
+struct Poses {
+    world_from_camera: Vec<servo::geometry::Pose>,
+    commanded: Vec<servo::geometry::Twist>,
+}
+
+impl Recorder for Poses {
+    fn record(&mut self, rec: &StepRecord) -> std::io::Result<()> {
+        self.world_from_camera.push(*rec.world_from_camera);
+        self.commanded.push(*rec.commanded);
+        Ok(())
+    }
+}
+
+/// `law` on a fronto-parallel plane 1 m ahead of the goal (`desired_depth` exact, no noise: its
+/// estimate is the true pose) under a delay of `latency` periods, believing `compensation`.
+fn delayed(law: &str, latency: u32, compensation: u32) -> Poses {
+    let text = format!(
+        r#"
+name = "ahead"
+{camera}
+[goal]
+position = [0.0, 0.0, 0.0]
+[start]
+position = [0.08, -0.05, -0.1]
+theta_u_deg = [4.0, -6.0, 12.0]
+[[plane]]
+name = "wall"
+vertices = [[-0.4, -0.3, 1.0], [0.4, -0.3, 1.0], [0.4, 0.3, 1.0], [-0.4, 0.3, 1.0]]
+features = {{ grid = [5, 5] }}
+[control]
+law = "{law}"
+gain = 2.0
+dt = 0.04
+max_steps = 40
+desired_depth = 1.0
+latency_compensation_steps = {compensation}
+[stop]
+translation = 0.0
+[robot]
+latency_steps = {latency}
+"#,
+        camera = common::CAMERA
+    );
+    let scene = common::parse(&text);
+    let mut law = servo::control::make_controller(scene.control().law, &scene.setup());
+    let mut rows = Poses::default();
+    servo::sim::run(&scene, law.as_mut(), &mut rows, None).unwrap();
+    rows
+}
+
+/// Latency compensation: the command of step `k` is the 3D law at the pose it will act on,
+/// step `k + 2`'s (its estimate carried by the two commands in flight), to 1e-9; without it,
+/// the law acts on step `k`'s pose, which differs from step `k + 2`'s by far more.
+#[test]
+fn with_latency_compensation_the_law_acts_on_the_pose_its_twist_will_meet() {
+    let gains = servo::control::Gains { v: 2.0, w: 2.0 };
+    let law_at = |pose: &servo::geometry::Pose| {
+        let r = pose.rotation.to_rotation_matrix().into_inner();
+        servo::control::pbvs_twist(&r, &pose.translation.vector, gains)
+    };
+    let compensated = delayed("pbvs", 2, 2);
+    let n = compensated.commanded.len();
+    assert!(n > 30, "{n} rows");
+    for k in 0..n - 3 {
+        let want = law_at(&compensated.world_from_camera[k + 2]);
+        let got = compensated.commanded[k];
+        let e = (Vector6::from(got.to_array()) - Vector6::from(want.to_array())).amax();
+        assert!(e < 1e-9, "step {k}: {e}");
+    }
+    let plain = delayed("pbvs", 2, 0);
+    let at_image = law_at(&plain.world_from_camera[5]);
+    assert!(
+        (Vector6::from(plain.commanded[5].to_array()) - Vector6::from(at_image.to_array())).amax()
+            < 1e-9
+    );
+    let ahead = law_at(&plain.world_from_camera[7]);
+    let gap =
+        (Vector6::from(plain.commanded[5].to_array()) - Vector6::from(ahead.to_array())).amax();
+    assert!(gap > 1e-3, "{gap}");
+}
+
+/// Latency compensation of the laws that read a reference point: the point and its depth are
+/// carried to the camera the twist will act on, so that under a delay of `d` periods believed
+/// exactly, the camera follows the undelayed run's path `d` steps late (the first `d` at
+/// rest), to 1e-9 m, for 2 1/2 D and the proposed law, `d` = 1 and 3.
+#[test]
+fn a_compensated_delay_follows_the_undelayed_path_late() {
+    for law in ["2.5d", "proposed"] {
+        let undelayed = delayed(law, 0, 0);
+        for d in [1usize, 3] {
+            let late = delayed(law, d as u32, d as u32);
+            for j in 0..30 {
+                let (a, b) = (
+                    &undelayed.world_from_camera[j],
+                    &late.world_from_camera[j + d],
+                );
+                let e = (a.translation.vector - b.translation.vector).amax()
+                    + a.rotation.angle_to(&b.rotation);
+                assert!(e < 1e-9, "{law}, delay {d}, step {j}: {e}");
+            }
+            // Without compensation the path is another.
+            let plain = delayed(law, d as u32, 0);
+            let gap = (undelayed.world_from_camera[20].translation.vector
+                - plain.world_from_camera[20 + d].translation.vector)
+                .amax();
+            assert!(gap > 1e-4, "{law}, delay {d}: {gap}");
+        }
     }
 }

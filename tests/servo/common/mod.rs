@@ -4,18 +4,21 @@
 use servo::scene::Scene;
 use std::path::Path;
 
-/// A noise-free two-plane scene; `start` and `extra` are TOML spliced in.
-pub fn scene_text(start: &str, extra: &str) -> String {
-    format!(
-        r#"
-name = "test"
-[camera]
+/// The test scenes' camera: 640 x 480, f = 800 px, centred.
+pub const CAMERA: &str = "[camera]
 width = 640
 height = 480
 fx = 800.0
 fy = 800.0
 cx = 320.0
-cy = 240.0
+cy = 240.0";
+
+/// A noise-free two-plane scene; `start` and `extra` are TOML spliced in.
+pub fn scene_text(start: &str, extra: &str) -> String {
+    format!(
+        r#"
+name = "test"
+{CAMERA}
 [goal]
 position = [0.0, 0.0, 0.0]
 [start]
