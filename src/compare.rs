@@ -21,11 +21,7 @@ pub const METRICS: [Metric; 9] = [
 
 /// The columns of a run on images (`[sensor] kind = "klt"`), after [`METRICS`]: its tracking
 /// errors ([`TrackingErrors`]), present when any compared run has them.
-pub const TRACKING: [&str; 3] = [
-    "mean_tracking_error_px",
-    "max_tracking_error_px",
-    "final_tracking_error_px",
-];
+pub const TRACKING: [&str; 3] = TrackingErrors::COLUMNS;
 
 /// One row of the comparison.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,10 +69,7 @@ impl Row {
         tracked: bool,
         cell: impl Fn(Option<Metric>, Option<f64>) -> String,
     ) -> Vec<String> {
-        let tracking = self
-            .tracking
-            .as_ref()
-            .map(|t| [t.mean_px, t.max_px, t.final_mean_px].map(|x| x.is_finite().then_some(x)));
+        let tracking = self.tracking.as_ref().map(TrackingErrors::cells);
         let tracking = tracking.unwrap_or([None; TRACKING.len()]);
         [
             self.law.clone(),

@@ -117,14 +117,14 @@ impl<W: Write> Write for Hashing<W> {
     }
 }
 
-/// Writes the batch folder `dir`'s `runs.csv` (columns of `varied`) from the rows of its
+/// Writes the batch folder `dir`'s `runs.csv` (with the `columns`) from the rows of its
 /// `runs.csv` and of its journal, sorted by run then law, the first of two rows of one run and
 /// law kept (a row both in `runs.csv` and in a journal not yet removed); `each` sees every row
 /// written, in order, and may refuse it. The journal is left in place (removed by the caller
 /// once `batch.json` records the new table).
 pub fn consolidate(
     dir: &Path,
-    varied: &[&'static str],
+    columns: &super::table::Columns,
     known: &[String],
     mut each: impl FnMut(&RunRow) -> io::Result<()>,
 ) -> io::Result<Written> {
@@ -149,7 +149,7 @@ pub fn consolidate(
         };
         let mut rows = 0u64;
         let mut csv = csv::Writer::from_writer(&mut out);
-        csv.write_record(super::runs_header(varied))?;
+        csv.write_record(super::runs_header(columns))?;
         let mut last: Option<(u64, String)> = None;
         loop {
             // The smaller of the two heads, the old table's first on a tie.

@@ -22,7 +22,7 @@ pub use laws::{BatchLaw, LawFactory};
 pub use merge::{merge, MergeError};
 pub use run::run_batch;
 pub use starts::{draw_start, run_scene, run_seed};
-pub use table::{read_runs, runs_header, write_tables, LawName, RunRow, RunStatus};
+pub use table::{read_runs, runs_header, write_tables, Columns, LawName, RunRow, RunStatus};
 
 use crate::scene::Scene;
 use std::path::{Path, PathBuf};

@@ -30,6 +30,7 @@ fn run_one(
 ) -> std::io::Result<RunRow> {
     let values = run_values(scene, opts.seed, run);
     let vary = &scene.batch.vary;
+    let images = table::on_images(scene);
     // Drawing the run's scene is guarded like the run: a bug there ends this run `panicked`,
     // not the batch.
     let failed = |status, reason: String| {
@@ -42,6 +43,7 @@ fn run_one(
             reason,
         )
         .with_varied(vary, &values)
+        .with_tracking(images)
     };
     let s = match guarded(|| run_scene(scene, opts.seed, run)) {
         Ok(Some(s)) => s,
@@ -99,7 +101,8 @@ fn run_one(
     match outcome {
         Ok(Ok(summary)) => Ok(
             RunRow::from_summary(run, law.law_name(), Some(&start), &summary)
-                .with_varied(vary, &values),
+                .with_varied(vary, &values)
+                .with_tracking(images),
         ),
         // The run's logs could not be written: the batch's own output failed.
         Ok(Err(why)) => Err(std::io::Error::other(format!(
@@ -114,7 +117,8 @@ fn run_one(
             RunStatus::Panicked,
             message,
         )
-        .with_varied(vary, &values)),
+        .with_varied(vary, &values)
+        .with_tracking(images)),
     }
 }
 
@@ -275,7 +279,7 @@ pub fn run_batch(
         logs: LogsRecord::of(opts.logs, &opts.log_options),
     };
     let mut jobs = Jobs::new(opts);
-    let varied: Vec<&'static str> = scene.batch.vary.iter().map(|v| v.variable.name).collect();
+    let columns = table::Columns::of(scene);
     // A new batch is created under a temporary name and, once its batch.json says what it is
     // and that it is not complete, renamed to its final name (`--force` replacing a batch
     // folder servo wrote, whole); from then on it is written in place, like a resumed one.
@@ -298,7 +302,7 @@ pub fn run_batch(
         check_resumable(dir.path(), opts, &state)?;
         // The runs it holds, in one sorted runs.csv (its journal's merged in), each marked
         // done: a resumed batch journals only the runs of this call.
-        let written = consolidate(dir.path(), &varied, &state.laws, |row| jobs.mark(row))?;
+        let written = consolidate(dir.path(), &columns, &state.laws, |row| jobs.mark(row))?;
         state.done = written.rows;
         state.runs_sha256 = Some(written.sha256);
         state.write(dir.path())?;
@@ -319,10 +323,10 @@ pub fn run_batch(
         OutputDir::in_place(&target, Kind::Batch)?
     };
     let work = dir.path().to_path_buf();
-    let journal = table::Journal::open(&work, &varied)?;
+    let journal = table::Journal::open(&work, &columns)?;
     run_jobs(scene, opts, &jobs, &work, &journal, interrupt)?;
     drop(journal);
-    let written = consolidate(&work, &varied, &state.laws, |_| Ok(()))?;
+    let written = consolidate(&work, &columns, &state.laws, |_| Ok(()))?;
     let aggregates = consolidate::aggregates(&work, &state.laws)?;
     write_aggregates(&work, &aggregates)?;
     state.done = written.rows;

@@ -22,22 +22,54 @@ const RUNS_PREFIX: [&str; 12] = [
 /// a run without a summary, why).
 const REASON: &str = "reason";
 
-/// The columns of `runs.csv`: [`RUNS_PREFIX`], every [`Metric`], the parameters of
-/// `[batch.vary]` (`varied`, none without), then [`REASON`].
-pub fn runs_header(varied: &[&'static str]) -> Vec<&'static str> {
+/// The columns of a batch on images (`[sensor] kind = "klt"`), after the metrics: its tracking
+/// errors (`summary.json`'s `metrics.tracking`), pixels.
+const TRACKING: [&str; 3] = crate::sim::TrackingErrors::COLUMNS;
+
+/// Whether `scene` runs on images (`[sensor] kind = "klt"`): its rows have [`TRACKING`].
+pub fn on_images(scene: &crate::scene::Scene) -> bool {
+    matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_))
+}
+
+/// The columns of a batch's `runs.csv` beyond the fixed ones.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Columns {
+    /// Whether it has the [`TRACKING`] columns (a batch on images).
+    pub tracking: bool,
+    /// The parameters of `[batch.vary]` (none without).
+    pub varied: Vec<&'static str>,
+}
+
+impl Columns {
+    /// Those of a batch of `scene`.
+    pub fn of(scene: &crate::scene::Scene) -> Self {
+        Self {
+            tracking: on_images(scene),
+            varied: scene.batch.vary.iter().map(|v| v.variable.name).collect(),
+        }
+    }
+
+    /// Those of rows (the first's: every row of a batch has the same).
+    fn of_rows(rows: &[RunRow]) -> Self {
+        rows.first().map_or_else(Self::default, |r| Self {
+            tracking: r.tracking.is_some(),
+            varied: r.varied.iter().map(|&(n, _)| n).collect(),
+        })
+    }
+}
+
+/// The columns of `runs.csv`: [`RUNS_PREFIX`], every [`Metric`], the [`TRACKING`] errors of a
+/// batch on images, the parameters of `[batch.vary]`, then [`REASON`].
+pub fn runs_header(columns: &Columns) -> Vec<&'static str> {
+    let tracking: &[&'static str] = if columns.tracking { &TRACKING } else { &[] };
     RUNS_PREFIX
         .iter()
         .copied()
         .chain(Metric::ALL.iter().map(|m| m.name()))
-        .chain(varied.iter().copied())
+        .chain(tracking.iter().copied())
+        .chain(columns.varied.iter().copied())
         .chain(std::iter::once(REASON))
         .collect()
-}
-
-/// The varied parameters of rows (those of the first: every row of a batch has the same).
-fn varied_names(rows: &[RunRow]) -> Vec<&'static str> {
-    rows.first()
-        .map_or(Vec::new(), |r| r.varied.iter().map(|&(n, _)| n).collect())
 }
 
 /// How a run of a batch ended (the `status` column of `runs.csv`): the closed loop's status,
@@ -144,6 +176,9 @@ pub struct RunRow {
     pub steps: u64,
     /// Every [`Metric`] by [`Metric::index`], `None` when undefined.
     pub metrics: [Option<f64>; Metric::ALL.len()],
+    /// In a batch on images, the run's [`TRACKING`] errors (`None` each when undefined: no
+    /// feature measured, or no summary); `None` in a batch on points.
+    pub tracking: Option<[Option<f64>; 3]>,
     /// The run's values of `[batch.vary]`, by parameter (empty without).
     pub varied: Vec<(&'static str, f64)>,
     /// What ended the run, in words.
@@ -166,6 +201,11 @@ impl RunRow {
             status: RunStatus::Ended(s.status),
             steps: s.steps as u64,
             metrics: Metric::ALL.map(|m| m.of(s)),
+            tracking: s
+                .metrics
+                .tracking
+                .as_ref()
+                .map(crate::sim::TrackingErrors::cells),
             varied: Vec::new(),
             reason: s.reason.clone(),
         }
@@ -188,6 +228,7 @@ impl RunRow {
             status,
             steps: 0,
             metrics: [None; Metric::ALL.len()],
+            tracking: None,
             varied: Vec::new(),
             reason,
         }
@@ -207,6 +248,7 @@ impl RunRow {
         c.push(self.status.name().to_string());
         c.push(self.steps.to_string());
         c.extend(self.metrics.iter().map(|&m| num(m)));
+        c.extend(self.tracking.iter().flatten().map(|&t| num(t)));
         c.extend(self.varied.iter().map(|&(_, v)| v.to_string()));
         c.push(self.reason.clone());
         c
@@ -222,6 +264,17 @@ impl RunRow {
         self
     }
 
+    /// The row in a batch on `images` or not: the [`TRACKING`] columns, empty for a run
+    /// without a summary, or none.
+    pub fn with_tracking(mut self, images: bool) -> Self {
+        self.tracking = if images {
+            Some(self.tracking.unwrap_or_default())
+        } else {
+            None
+        };
+        self
+    }
+
     /// The run's value of `metric` (`None` when undefined).
     pub fn metric(&self, metric: Metric) -> Option<f64> {
         self.metrics[metric.index()]
@@ -232,7 +285,7 @@ impl RunRow {
 /// `runs.csv` (hex), which `batch.json` records.
 pub fn write_tables(dir: &Path, rows: &[RunRow]) -> io::Result<String> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(runs_header(&varied_names(rows)))?;
+    w.write_record(runs_header(&Columns::of_rows(rows)))?;
     for r in rows {
         w.write_record(r.cells())?;
     }
@@ -276,10 +329,9 @@ pub struct Journal {
 }
 
 impl Journal {
-    /// Opens the journal of the batch folder `dir` for appending (created with its header, the
-    /// `varied` parameters among its columns, when absent); a symbolic link there is refused,
-    /// never followed.
-    pub fn open(dir: &Path, varied: &[&'static str]) -> io::Result<Self> {
+    /// Opens the journal of the batch folder `dir` for appending (created with the header of
+    /// `columns`, when absent); a symbolic link there is refused, never followed.
+    pub fn open(dir: &Path, columns: &Columns) -> io::Result<Self> {
         let path = dir.join(JOURNAL);
         let failed = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
         let exists = match std::fs::symlink_metadata(&path) {
@@ -301,7 +353,7 @@ impl Journal {
             .map_err(failed)?;
         if !exists {
             use std::io::Write;
-            file.write_all((runs_header(varied).join(",") + "\n").as_bytes())
+            file.write_all((runs_header(columns).join(",") + "\n").as_bytes())
                 .map_err(failed)?;
         }
         Ok(Self {
@@ -384,7 +436,7 @@ fn parse_runs(input: impl io::Read, path: &Path, known: &[String]) -> io::Result
 pub struct Rows<R: io::Read> {
     rd: csv::Reader<R>,
     columns: Vec<&'static str>,
-    varied: Vec<&'static str>,
+    extra: Columns,
     known: Vec<String>,
     path: std::path::PathBuf,
     line: usize,
@@ -400,15 +452,25 @@ impl<R: io::Read> Rows<R> {
             .iter()
             .map(String::from)
             .collect();
-        // The varied parameters are the columns between the metrics and the reason.
-        let fixed = RUNS_PREFIX.len() + Metric::ALL.len();
+        // After the metrics, the tracking errors of a batch on images; the varied parameters
+        // are the columns between those and the reason.
+        let mut fixed = RUNS_PREFIX.len() + Metric::ALL.len();
+        let tracking =
+            header.get(fixed..fixed + TRACKING.len()) == Some(&TRACKING.map(String::from)[..]);
+        if tracking {
+            fixed += TRACKING.len();
+        }
         let varied: Option<Vec<&'static str>> = header
             .get(fixed..header.len().saturating_sub(1))
             .unwrap_or_default()
             .iter()
             .map(|c| vary::variable(c).map(|v| v.name))
             .collect();
-        let columns = runs_header(varied.as_deref().unwrap_or_default());
+        let extra = Columns {
+            tracking,
+            varied: varied.unwrap_or_default(),
+        };
+        let columns = runs_header(&extra);
         if header != columns {
             return Err(bad(
                 path,
@@ -418,7 +480,7 @@ impl<R: io::Read> Rows<R> {
         Ok(Self {
             rd,
             columns,
-            varied: varied.unwrap_or_default(),
+            extra,
             known: known.to_vec(),
             path: path.to_path_buf(),
             line: 1,
@@ -428,7 +490,7 @@ impl<R: io::Read> Rows<R> {
     fn parse(&self, rec: &csv::StringRecord) -> io::Result<RunRow> {
         let (line, columns, path) = (self.line, &self.columns, &self.path);
         let bad = |what: String| bad(path, what);
-        // The cells by column (the header is `runs_header(varied)`, checked above).
+        // The cells by column (the header is `runs_header(&self.extra)`, checked above).
         let at = |name: &str| match RUNS_PREFIX.iter().position(|c| *c == name) {
             Some(i) => i,
             None if name == REASON => columns.len() - 1,
@@ -467,6 +529,13 @@ impl<R: io::Read> Rows<R> {
         for (i, value) in metrics.iter_mut().enumerate() {
             *value = num_at(RUNS_PREFIX.len() + i)?;
         }
+        let tracking = match self.extra.tracking {
+            false => None,
+            true => {
+                let first = RUNS_PREFIX.len() + Metric::ALL.len();
+                Some([num_at(first)?, num_at(first + 1)?, num_at(first + 2)?])
+            }
+        };
         let known = &self.known;
         let law = LawName::parse(cell("law"), known).ok_or_else(|| {
             let others = if known.is_empty() {
@@ -493,7 +562,9 @@ impl<R: io::Read> Rows<R> {
             status,
             steps: int("steps")?,
             metrics,
+            tracking,
             varied: self
+                .extra
                 .varied
                 .iter()
                 .map(|&name| {
@@ -537,7 +608,10 @@ mod tests {
     #[test]
     fn the_pose_columns_are_those_of_the_header_and_each_metric_is_named_once() {
         assert_eq!(RUNS_PREFIX[3..10], POSE);
-        let header = runs_header(&[]);
+        let header = runs_header(&Columns {
+            tracking: true,
+            varied: vec!["gain", "k1"],
+        });
         let unique: std::collections::BTreeSet<&&str> = header.iter().collect();
         assert_eq!(unique.len(), header.len(), "{header:?}");
     }

@@ -78,6 +78,20 @@ pub struct TrackingErrors {
     pub final_mean_px: f64,
 }
 
+impl TrackingErrors {
+    /// Their columns in `servo compare` and in a batch's `runs.csv`.
+    pub const COLUMNS: [&'static str; 3] = [
+        "mean_tracking_error_px",
+        "max_tracking_error_px",
+        "final_tracking_error_px",
+    ];
+
+    /// Their cells in [`TrackingErrors::COLUMNS`]' order, `None` where undefined.
+    pub fn cells(&self) -> [Option<f64>; 3] {
+        [self.mean_px, self.max_px, self.final_mean_px].map(|x| x.is_finite().then_some(x))
+    }
+}
+
 /// Sums of [`TrackingErrors`] over the steps.
 #[derive(Debug, Clone, Default)]
 struct TrackingSums {

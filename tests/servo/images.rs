@@ -627,3 +627,74 @@ fn each_photometric_effect_is_what_it_says() {
         "{off} pixels are not the mean of the renders along the motion"
     );
 }
+
+/// A batch on images has each run's tracking errors in `runs.csv`, after the metrics, exactly
+/// its `summary.json`'s `metrics.tracking`; two shards merge to the whole batch's tables.
+#[test]
+fn a_batch_on_images_tables_its_tracking_errors() {
+    let scene = common::shipped("paper-fig4-images.toml")
+        .with("[control]\nmax_steps = 12")
+        .unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let options = |out: std::path::PathBuf, shard: (u64, u64)| servo::batch::BatchOptions {
+        runs: 3,
+        laws: vec![servo::control::LawKind::Proposed.into()],
+        shard,
+        logs: servo::batch::Logs::Summary,
+        ..common::batch_options(out)
+    };
+    let whole = tmp.path().join("whole");
+    servo::batch::run_batch(&scene, &options(whole.clone(), (1, 1)), None).unwrap();
+    let text = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let first = header
+        .iter()
+        .position(|h| *h == "mean_tracking_error_px")
+        .expect("the tracking columns");
+    assert_eq!(
+        header[first..first + 3],
+        [
+            "mean_tracking_error_px",
+            "max_tracking_error_px",
+            "final_tracking_error_px"
+        ]
+    );
+    assert_eq!(header[first - 1], "max_twist_jump_w", "after the metrics");
+    let rows = servo::batch::read_runs(&whole.join("runs.csv")).unwrap();
+    assert_eq!(rows.len(), 3);
+    for (row, line) in rows.iter().zip(text.lines().skip(1)) {
+        let summary: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(servo::batch::run_dir(&whole, row.run, "proposed").join("summary.json"))
+                .unwrap(),
+        )
+        .unwrap();
+        let tracking = &summary["metrics"]["tracking"];
+        let cells: Vec<&str> = line.split(',').collect();
+        for (k, key) in ["mean_px", "max_px", "final_mean_px"].iter().enumerate() {
+            let want = tracking[key].as_f64().expect("a tracking error");
+            assert!(want > 0.0 && want < 20.0, "{key}: {want}");
+            assert_eq!(
+                cells[first + k].parse::<f64>().unwrap(),
+                want,
+                "run {}",
+                row.run
+            );
+            assert_eq!(row.tracking.unwrap()[k], Some(want));
+        }
+    }
+    let shards: Vec<std::path::PathBuf> = (1..=2)
+        .map(|k| tmp.path().join(format!("shard{k}")))
+        .collect();
+    for (k, dir) in shards.iter().enumerate() {
+        servo::batch::run_batch(&scene, &options(dir.clone(), (k as u64 + 1, 2)), None).unwrap();
+    }
+    let merged = tmp.path().join("merged");
+    servo::batch::merge(&shards, &merged, false, false).unwrap();
+    for f in ["runs.csv", "aggregate.csv"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(merged.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}

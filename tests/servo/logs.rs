@@ -451,9 +451,12 @@ fn compare_tabulates_every_law_of_a_scene() {
         rd.headers().unwrap().iter().collect::<Vec<_>>(),
         servo::compare::header(&rows)
     );
-    // The metric columns are named as in a batch's runs.csv, and a run on points has no
-    // tracking columns.
-    let runs = servo::batch::runs_header(&[]);
+    // The metric columns are named as in a batch's runs.csv (that of a batch on images, which
+    // has the tracking columns), and a run on points has no tracking columns.
+    let runs = servo::batch::runs_header(&servo::batch::Columns {
+        tracking: true,
+        varied: Vec::new(),
+    });
     for column in &servo::compare::header(&rows)[3..] {
         assert!(runs.contains(column), "{column} is not a runs.csv column");
     }
