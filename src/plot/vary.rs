@@ -34,17 +34,74 @@ struct Bin {
     median_err_t: Option<f64>,
 }
 
-/// The bins of `law`'s runs over their values `value` (runs without one left out), `[lo, hi]`
-/// cut into [`BINS`] equal bins (empty bins left out).
-fn bins(rows: &[&RunRow], value: &dyn Fn(&RunRow) -> Option<f64>, lo: f64, hi: f64) -> Vec<Bin> {
-    let width = (hi - lo) / BINS as f64;
-    (0..BINS)
-        .filter_map(|b| {
-            let (a, z) = (lo + width * b as f64, lo + width * (b + 1) as f64);
+/// How the drawn values are cut into bins.
+#[derive(Debug, Clone, PartialEq)]
+enum Cuts {
+    /// At most [`BINS`] distinct values (a whole number of periods, say): a bin each, at it.
+    Values(Vec<f64>),
+    /// `[lo, hi]` in [`BINS`] equal bins.
+    Equal(f64, f64),
+}
+
+impl Cuts {
+    /// The cuts of `values` (`None` without any).
+    fn of(values: impl Iterator<Item = f64>) -> Option<Cuts> {
+        let mut distinct: Vec<f64> = Vec::with_capacity(BINS + 1);
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for v in values {
+            (lo, hi) = (lo.min(v), hi.max(v));
+            if distinct.len() <= BINS && !distinct.contains(&v) {
+                distinct.push(v);
+            }
+        }
+        if lo > hi {
+            return None;
+        }
+        Some(if distinct.len() <= BINS {
+            distinct.sort_by(f64::total_cmp);
+            Cuts::Values(distinct)
+        } else {
+            Cuts::Equal(lo, hi)
+        })
+    }
+
+    /// Each bin's `(from, to, centre)`: a value `v` is in it when `from <= v < to` (`<= to` for
+    /// the last), or `v == from` for a bin of one value.
+    fn bins(&self) -> Vec<(f64, f64, f64)> {
+        match self {
+            Cuts::Values(values) => values.iter().map(|&v| (v, v, v)).collect(),
+            Cuts::Equal(lo, hi) => {
+                let width = (hi - lo) / BINS as f64;
+                (0..BINS)
+                    .map(|b| {
+                        let (a, z) = (lo + width * b as f64, lo + width * (b + 1) as f64);
+                        (a, z, 0.5 * (a + z))
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// The bins of `law`'s runs over their values `value` (runs without one left out), by `cuts`
+/// (empty bins left out).
+fn bins(rows: &[&RunRow], value: &dyn Fn(&RunRow) -> Option<f64>, cuts: &Cuts) -> Vec<Bin> {
+    let edges = cuts.bins();
+    let last = edges.len() - 1;
+    edges
+        .iter()
+        .enumerate()
+        .filter_map(|(b, &(a, z, centre))| {
             let inside: Vec<&&RunRow> = rows
                 .iter()
                 .filter(|r| {
-                    value(r).is_some_and(|v| v >= a && (v < z || (b + 1 == BINS && v <= z)))
+                    value(r).is_some_and(|v| {
+                        if a == z {
+                            v == a
+                        } else {
+                            v >= a && (v < z || (b == last && v <= z))
+                        }
+                    })
                 })
                 .collect();
             if inside.is_empty() {
@@ -57,7 +114,7 @@ fn bins(rows: &[&RunRow], value: &dyn Fn(&RunRow) -> Option<f64>, lo: f64, hi: f
                     .collect(),
             );
             Some(Bin {
-                centre: 0.5 * (a + z),
+                centre,
                 runs: inside.len(),
                 converged: inside.iter().filter(|r| r.status.converged()).count(),
                 median_err_t: crate::stats::percentile(&errors, 0.5),
@@ -201,18 +258,15 @@ fn rate_figures(
     out: &Path,
     st: &Style,
 ) -> Result<Vec<PathBuf>> {
-    let values = runs.iter().filter_map(|r| (against.value)(r));
-    let (lo, hi) = values.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
-    if lo > hi {
+    let Some(cuts) = Cuts::of(runs.iter().filter_map(|r| (against.value)(r))) else {
         return Ok(Vec::new()); // no run has a value
-    }
-    let hi = if hi > lo { hi } else { lo + 1.0 };
+    };
     let size = st.size((8.0, 5.0));
     let per_law: Vec<(&str, Vec<Bin>)> = law_names(runs)
         .into_iter()
         .map(|law| {
             let rows: Vec<&RunRow> = runs.iter().filter(|r| r.law.name() == law).collect();
-            (law, bins(&rows, against.value, lo, hi))
+            (law, bins(&rows, against.value, &cuts))
         })
         .collect();
     let mut rate_lines = Vec::new();
@@ -310,7 +364,61 @@ fn rate_figures(
 
 #[cfg(test)]
 mod tests {
-    use super::wilson;
+    use super::{bins, wilson, Cuts, BINS};
+    use crate::batch::{RunRow, RunStatus};
+    use crate::sim::Status;
+
+    /// Runs of the values `values`, every third converged.
+    fn runs(values: &[f64]) -> Vec<RunRow> {
+        values
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let status = if i % 3 == 0 {
+                    Status::Converged
+                } else {
+                    Status::Lost
+                };
+                let mut r = RunRow::failed(
+                    i as u64,
+                    crate::control::LawKind::Proposed.into(),
+                    0,
+                    None,
+                    RunStatus::Ended(status),
+                    String::new(),
+                );
+                r.varied = vec![("latency_steps", v)];
+                r
+            })
+            .collect()
+    }
+
+    /// Whole numbers of at most [`BINS`] values get a bin each, at the value; more values
+    /// (or fractions), equal bins over their range. Every run is in one bin.
+    #[test]
+    fn few_distinct_values_get_a_bin_each_and_many_share_equal_bins() {
+        let value = |r: &RunRow| Some(r.varied[0].1);
+        let few: Vec<f64> = (0..60).map(|i| f64::from(i % 5)).collect();
+        let cuts = Cuts::of(few.iter().copied()).unwrap();
+        assert_eq!(cuts, Cuts::Values(vec![0.0, 1.0, 2.0, 3.0, 4.0]));
+        let rows = runs(&few);
+        let refs: Vec<&RunRow> = rows.iter().collect();
+        let b = bins(&refs, &value, &cuts);
+        assert_eq!(
+            b.iter().map(|b| b.centre).collect::<Vec<_>>(),
+            [0.0, 1.0, 2.0, 3.0, 4.0]
+        );
+        assert!(b.iter().all(|b| b.runs == 12 && b.converged == 4));
+        let many: Vec<f64> = (0..90).map(|i| f64::from(i) / 10.0).collect();
+        let cuts = Cuts::of(many.iter().copied()).unwrap();
+        assert_eq!(cuts, Cuts::Equal(0.0, 8.9));
+        let rows = runs(&many);
+        let refs: Vec<&RunRow> = rows.iter().collect();
+        let b = bins(&refs, &value, &cuts);
+        assert_eq!(b.len(), BINS);
+        assert_eq!(b.iter().map(|b| b.runs).sum::<usize>(), 90);
+        assert!(Cuts::of(std::iter::empty()).is_none());
+    }
 
     /// Against the textbook values of the Wilson interval (Newcombe 1998, table I).
     #[test]
