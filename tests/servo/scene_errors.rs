@@ -134,6 +134,7 @@ fn each_broken_scene_gives_its_error() {
         (edit("[[plane]]\nname = \"A\"", "[vision]\nestimator = \"best\"\n[[plane]]\nname = \"A\""), "bad.toml:15:13: vision.estimator: unknown variant `best`, expected one of `joint`, `fused`, `filtered`"),
         (edit("[[plane]]\nname = \"A\"", "[vision]\nfilter_pixel_sigma = 0.0\n[[plane]]\nname = \"A\""), "bad.toml:15:22: vision.filter_pixel_sigma: must be positive, got 0"),
         (edit("[[plane]]\nname = \"A\"", "[vision]\nfilter_drift_sigma = -1.0\n[[plane]]\nname = \"A\""), "bad.toml:15:22: vision.filter_drift_sigma: must be zero or positive, got -1"),
+        (edit("[[plane]]\nname = \"A\"", "[vision]\nfilter_start_images = -1\n[[plane]]\nname = \"A\""), "bad.toml:15:23: vision.filter_start_images: invalid value: integer `-1`"),
         (
             edit("[[plane]]\nname = \"A\"", "[batch]\nposition_box = [0.1, -0.1, 0.1]\n[[plane]]\nname = \"A\""),
             "bad.toml:15:22: batch.position_box[1]: must be zero or positive, got -0.1",
