@@ -305,8 +305,8 @@ impl HomographyEstimator {
                 if let Some(filter) = &mut self.filter {
                     let goal = self.scale.goal_planes();
                     let buffers = (&mut self.points, &mut self.known);
-                    let (sd, restarted) = filtered(filter, &planes, goal, est, d_hat, buffers);
-                    diag.pose_belief = sd;
+                    let (belief, restarted) = filtered(filter, &planes, goal, est, d_hat, buffers);
+                    diag.pose_belief = belief;
                     if restarted {
                         diag.events.push(format!(
                             "step {}: the filter's prediction lost the images; it starts again \
