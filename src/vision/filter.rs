@@ -88,7 +88,8 @@ type VectorN = SVector<f64, N>;
 /// patch's rotation and translation trade against each other over the widest valley, and the
 /// goal planes' first samples weigh the most; a filter started there tracks the basin it
 /// started in. Over 10 starts of `four-planes` at 0.5 px, 0, 3, 5, 10 and 20 images give a
-/// mean NEES of 397, 274, 357, 11.7 and 11.6 (docs/laws.md).
+/// mean closed-loop NEES of 397, 184, 321, 7.0 and 5.1; 20 images leave the near-goal speed
+/// on `paper-fig4` at 5.3 times the oracle's against 2.8 (docs/laws.md).
 pub const START_IMAGES: usize = 10;
 
 /// The filter's beliefs about its measurements and its motion model.
