@@ -284,8 +284,8 @@ fn the_filter_predicts_period_by_period_between_images() {
 /// `paper-fig4` and `four-planes` at 0.3 and 0.5 px. At least 75% of the steps fall within the
 /// 95% chi-square interval [1.237, 14.449] and at most 5% above its 99% bound 16.81 (the
 /// misses are on the cautious side: a plane's weight product below 1 inflates its believed
-/// noise); a filter started at the first image with the scale fixed had 57-84% inside and
-/// its 95th percentile at 19-2,550 (docs/laws.md).
+/// noise); started at the first image with the scale fixed (`filter_start_images = 0`) it has
+/// 66-74% inside and 2.4-19.8% above (docs/laws.md).
 #[test]
 fn the_filtered_covariance_against_the_truth_in_the_loop() {
     for name in ["paper-fig4.toml", "four-planes.toml"] {
