@@ -216,7 +216,7 @@ fn step_times_until(
 
 /// Times the stages of `law` on `scene`.
 pub fn bench(scene: &Scene, law: LawKind, options: &BenchOptions) -> BenchReport {
-    let images = matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_));
+    let images = scene.on_images();
     let stages = reported_stages(law, images);
     let (rows, runs) = step_times_until(
         scene,

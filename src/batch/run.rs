@@ -30,7 +30,7 @@ fn run_one(
 ) -> std::io::Result<RunRow> {
     let values = run_values(scene, opts.seed, run);
     let vary = &scene.batch.vary;
-    let images = table::on_images(scene);
+    let images = scene.on_images();
     // Drawing the run's scene is guarded like the run: a bug there ends this run `panicked`,
     // not the batch.
     let failed = |status, reason: String| {

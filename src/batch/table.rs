@@ -26,11 +26,6 @@ const REASON: &str = "reason";
 /// errors (`summary.json`'s `metrics.tracking`), pixels.
 const TRACKING: [&str; 3] = crate::sim::TrackingErrors::COLUMNS;
 
-/// Whether `scene` runs on images (`[sensor] kind = "klt"`): its rows have [`TRACKING`].
-pub fn on_images(scene: &crate::scene::Scene) -> bool {
-    matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_))
-}
-
 /// The columns of a batch's `runs.csv` beyond the fixed ones.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct Columns {
@@ -44,7 +39,7 @@ impl Columns {
     /// Those of a batch of `scene`.
     pub fn of(scene: &crate::scene::Scene) -> Self {
         Self {
-            tracking: on_images(scene),
+            tracking: scene.on_images(),
             varied: scene.batch.vary.iter().map(|v| v.variable.name).collect(),
         }
     }

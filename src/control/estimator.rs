@@ -28,7 +28,7 @@ pub struct Step<'a> {
     feature_plane: &'a [usize],
     /// With latency compensation, the motion of the commands in flight (`cTc'`, the run's
     /// scale): from the image's camera to the one the twist will act on.
-    ahead: Option<Pose>,
+    motion_ahead: Option<Pose>,
 }
 
 impl Step<'_> {
@@ -36,7 +36,7 @@ impl Step<'_> {
     /// with latency compensation (`R R_m`).
     pub fn rotation(&self) -> Matrix3<f64> {
         let r = self.est.motion.r;
-        match &self.ahead {
+        match &self.motion_ahead {
             None => r,
             Some(m) => r * m.rotation.to_rotation_matrix().matrix(),
         }
@@ -46,7 +46,7 @@ impl Step<'_> {
     /// twist acts on will see it: `P' = R_m^T (z x - t_m)` with latency compensation, as they
     /// are without. `None` when the point would be behind that camera.
     pub fn ahead(&self, x: &Normalized, z: f64) -> Option<(Normalized, f64)> {
-        let Some(m) = &self.ahead else {
+        let Some(m) = &self.motion_ahead else {
             return Some((*x, z));
         };
         let p = m.inverse_transform_point(&nalgebra::Point3::new(x.x * z, x.y * z, z));
@@ -68,7 +68,7 @@ impl Step<'_> {
     /// on, `t + R t_m`.
     pub fn translation(&self) -> Vector3<f64> {
         let t = self.est.motion.t_over_d * self.d_hat;
-        match &self.ahead {
+        match &self.motion_ahead {
             None => t,
             Some(m) => t + self.est.motion.r * m.translation.vector,
         }
@@ -329,7 +329,7 @@ impl HomographyEstimator {
                     planes,
                     d_hat,
                     feature_plane: &self.feature_plane,
-                    ahead: self.in_flight.motion(self.dt, k),
+                    motion_ahead: self.in_flight.motion(self.dt, k),
                 })
             })
             .map_err(|e| ControlError::from(Lost::Vision(e)));

@@ -528,10 +528,7 @@ pub fn figures(dir: &Path, out: &Path, st: &Style) -> Result<Vec<PathBuf>> {
     files.extend(figure!(out, "camera-path", st.size((11.0, 5.8)), |root| {
         draw_paths(root, st, &path_title, &paths, run.scene.as_ref())
     })?);
-    let images = run
-        .scene
-        .as_ref()
-        .is_some_and(|s| matches!(s.sensor_kind(), crate::model::SensorKind::Klt(_)));
+    let images = run.scene.as_ref().is_some_and(|s| s.on_images());
     if let (true, Some(features)) = (images, &run.features) {
         files.extend(figure!(
             out,

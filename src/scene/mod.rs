@@ -282,6 +282,11 @@ impl Scene {
         &self.sensor
     }
 
+    /// Whether its features are tracked on rendered images (`[sensor] kind = "klt"`).
+    pub fn on_images(&self) -> bool {
+        matches!(self.sensor, SensorKind::Klt(_))
+    }
+
     /// The sensor this scene's runs measure with, seeded by `[noise] seed`: the synthetic
     /// tracker of `[noise]`, or the image tracker of `[sensor] kind = "klt"` (a new sensor is
     /// one implementation of [`Sensor`] and its arm here).

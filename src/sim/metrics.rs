@@ -174,8 +174,7 @@ impl MetricsAccumulator {
             },
             image_dev_sum: 0.0,
             image_dev_count: 0,
-            tracking: matches!(scene.sensor_kind(), crate::model::SensorKind::Klt(_))
-                .then(TrackingSums::default),
+            tracking: scene.on_images().then(TrackingSums::default),
         }
     }
 
