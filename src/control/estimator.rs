@@ -373,6 +373,7 @@ fn filtered(
     d_hat: f64,
     (points, known): (&mut Vec<GoalPoint>, &mut Vec<(usize, Vector3<f64>)>),
 ) -> (Option<PoseBelief>, bool) {
+    filter.image();
     let running = filter.is_running() || (goal.is_fixed() && filter.may_start());
     if !running {
         return (None, false);

@@ -39,9 +39,13 @@
 //!   (`one_image_pose_covariance`); the executed twist may differ from the commanded one by a
 //!   fraction `kappa` of it, `Q_twist = diag(kappa dt xi)^2`.
 //! - The error against the truth: the pose the filter tracks is the one that explains the
-//!   tracks, which their drift has moved from the truth by an offset the images cannot show;
-//!   its covariance, `sum Q_drift` carried by the motions, is added to the filter's own in what
-//!   it reports ([`PoseFilter::state`]).
+//!   tracks, which their drift has moved from the truth by an offset the images cannot show.
+//!   After `n` images of the run every track has drifted by `n drift^2` a coordinate, each on
+//!   its own, and the pose that explains them is off as one image's estimate under that noise:
+//!   `O = n (drift / sigma)^2 P_1`, through this image's geometry (not the sum of the past
+//!   increments through the geometries they were drawn at: a pixel offset seen from nearer
+//!   moves the pose less). `O` is added to the filter's own covariance in what it reports
+//!   ([`PoseFilter::state`], [`PoseFilter::metric`]), the two counted as independent.
 //! - Faded memory: a prediction its points disagree with beyond chance (their normalised
 //!   innovation squared above the 99.9% bound of its chi-square) has its pose covariance scaled
 //!   up by the excess (`fade`).
@@ -88,7 +92,7 @@ type VectorN = SVector<f64, N>;
 /// patch's rotation and translation trade against each other over the widest valley, and the
 /// goal planes' first samples weigh the most; a filter started there tracks the basin it
 /// started in. Over 10 starts of `four-planes` at 0.5 px, 0, 3, 5, 10 and 20 images give a
-/// mean closed-loop NEES of 397, 184, 321, 7.0 and 5.1; 20 images leave the near-goal speed
+/// mean closed-loop NEES of 1079, 336, 403, 7.9 and 5.0; 20 images leave the near-goal speed
 /// on `paper-fig4` at 5.3 times the oracle's against 2.8 (docs/laws.md).
 pub const START_IMAGES: usize = 10;
 
@@ -181,22 +185,18 @@ struct State {
 }
 
 impl State {
-    /// The pose's `R^T`.
-    fn r_t(&self) -> Matrix3<f64> {
-        self.pose.rotation.to_rotation_matrix().matrix().transpose()
-    }
-
     /// Point `g`'s residual at the state; `None` when its plane is not held or the point not
-    /// seen (`r_t` the pose's `R^T`).
-    fn residual(&self, r_t: &Matrix3<f64>, g: &GoalPoint) -> Option<Residual> {
+    /// seen (`view` the state's pose, [`View::of`]).
+    fn residual(&self, view: &View, g: &GoalPoint) -> Option<Residual> {
         let j = self.slot(g.plane)?;
         let pi = self.planes[j].expect("a held slot").1;
-        let (u, h_pose, h_plane) = measure(&self.pose, r_t, &pi, &g.ray)?;
+        let m = measure(view, &pi, &g.ray)?;
         Some(Residual {
             at: 7 + 3 * j,
-            r: Vector2::new(g.current.x, g.current.y) - u,
-            h_pose,
-            h_plane,
+            r: Vector2::new(g.current.x, g.current.y) - m.u,
+            h_pose: m.h_pose,
+            along: m.along,
+            c: m.c,
         })
     }
 
@@ -242,9 +242,11 @@ struct Residual {
     at: usize,
     /// Measured minus predicted, normalised.
     r: Vector2<f64>,
-    /// With respect to the pose and to its plane's `pi*`.
+    /// With respect to the pose.
     h_pose: Matrix2x6<f64>,
-    h_plane: Matrix2x3<f64>,
+    /// With respect to its plane's `pi*`, the rank-one `along c^T` ([`Measured`]).
+    along: Vector2<f64>,
+    c: Vector3<f64>,
 }
 
 /// A point linearised at the prediction.
@@ -278,11 +280,13 @@ impl Innovation {
         let pp = p.fixed_view::<6, 6>(0, 0);
         let pq = p.fixed_view::<6, 3>(0, res.at);
         let qq = p.fixed_view::<3, 3>(res.at, res.at);
-        let cross = res.h_pose * pq * res.h_plane.transpose();
+        // H_plane = along c^T: H_pose P_pq c along^T and (c^T P_qq c) along along^T.
+        let cross = (res.h_pose * (pq * res.c)) * res.along.transpose();
         Self {
             pose: res.h_pose * pp * res.h_pose.transpose(),
             cross: cross + cross.transpose(),
-            rest: res.h_plane * qq * res.h_plane.transpose() + Matrix2::identity() / w,
+            rest: res.along * res.along.transpose() * res.c.dot(&(qq * res.c))
+                + Matrix2::identity() / w,
         }
     }
 
@@ -301,8 +305,11 @@ pub struct PoseFilter {
     /// `(drift / sigma)^2 P_pose` of the last update.
     drift_noise: Matrix6<f64>,
     /// The drift's share of the error against the truth: what the tracks moved the pose they
-    /// explain by since the start, unobservable from the images.
+    /// explain by since the run's first image, unobservable from the images.
     drift_offset: Matrix6<f64>,
+    /// The run's images so far ([`PoseFilter::image`]): each track's drift is a random walk of
+    /// as many increments.
+    images: usize,
     /// The step's points linearised at the prediction (reused).
     linearised: Vec<Linearised>,
     /// Images seen since the scale was fixed, while idle.
@@ -318,12 +325,6 @@ pub fn adjoint(pose: &Pose) -> Matrix6<f64> {
     ad.fixed_view_mut::<3, 3>(0, 3).copy_from(&(skew(&t) * r));
     ad.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
     ad
-}
-
-/// The goal point of ray `x*` on the plane `pi*` (`None` at or behind the goal camera).
-fn goal_point(ray: &Vector3<f64>, pi: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
-    let inverse_depth = pi.dot(ray);
-    (inverse_depth > 1e-9).then(|| (ray / inverse_depth, inverse_depth))
 }
 
 /// The normalised image of `p` and `J = du/dp`; `None` behind the camera.
@@ -347,26 +348,78 @@ pub fn project(p: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x6<f64>)> {
     Some((u, j * dp))
 }
 
-/// A point's image from the state and its Jacobians: with respect to the pose and to its
-/// plane's `pi*`; `r_t` is the pose's `R^T`.
-fn measure(
-    pose: &Pose,
-    r_t: &Matrix3<f64>,
-    pi: &Vector3<f64>,
-    ray: &Vector3<f64>,
-) -> Option<(Vector2<f64>, Matrix2x6<f64>, Matrix2x3<f64>)> {
-    let (goal, inverse_depth) = goal_point(ray, pi)?;
-    let p = r_t * (goal - pose.translation.vector);
-    let (u, j) = image(&p)?;
-    let mut h_pose = Matrix2x6::zeros();
-    h_pose.fixed_view_mut::<2, 3>(0, 0).copy_from(&-j);
-    h_pose
-        .fixed_view_mut::<2, 3>(0, 3)
-        .copy_from(&(j * skew(&p)));
-    // dX*/dpi* = -x* x*^T / (pi*^T x*)^2, a rank-one matrix: J R^T x* times -x*^T / (pi*^T x*)^2.
-    let along = j * (r_t * ray);
-    let h_plane = along * (-ray.transpose() / (inverse_depth * inverse_depth));
-    Some((u, h_pose, h_plane))
+/// The state's pose as the measurement reads it: `R^T` and `R^T t`.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    r_t: Matrix3<f64>,
+    r_t_t: Vector3<f64>,
+}
+
+impl View {
+    fn of(pose: &Pose) -> Self {
+        let r_t = pose.rotation.to_rotation_matrix().matrix().transpose();
+        Self {
+            r_t,
+            r_t_t: r_t * pose.translation.vector,
+        }
+    }
+}
+
+/// A point's image from the state and its Jacobians.
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    /// The normalised image `u = (x, y)`.
+    u: Vector2<f64>,
+    /// `du/d delta`: `[[-1/z, 0, x/z, x y, -(1 + x^2), y], [0, -1/z, y/z, 1 + y^2, -x y, -x]]`
+    /// (`J [-I | [p]x]` written out, `p = (X, Y, z)` the point in the current camera).
+    h_pose: Matrix2x6<f64>,
+    /// `du/dpi* = along c^T`, rank one: `along = J R^T x*`, `c = -x* / (pi*^T x*)^2`.
+    along: Vector2<f64>,
+    c: Vector3<f64>,
+}
+
+impl Measured {
+    /// `du/dpi*` as a matrix.
+    #[cfg(test)]
+    fn h_plane(&self) -> Matrix2x3<f64> {
+        self.along * self.c.transpose()
+    }
+}
+
+/// The image of the goal ray `x*` on the plane `pi*` from the pose `view`, with its Jacobians:
+/// `p = R^T (X* - t) = R^T x* / (pi*^T x*) - R^T t`; `None` behind either camera.
+fn measure(view: &View, pi: &Vector3<f64>, ray: &Vector3<f64>) -> Option<Measured> {
+    let inverse_depth = pi.dot(ray);
+    if inverse_depth <= 1e-9 {
+        return None;
+    }
+    let q = view.r_t * ray;
+    let p = q / inverse_depth - view.r_t_t;
+    if p.z <= 1e-9 {
+        return None;
+    }
+    let iz = 1.0 / p.z;
+    let (x, y) = (p.x * iz, p.y * iz);
+    let h_pose = Matrix2x6::new(
+        -iz,
+        0.0,
+        x * iz,
+        x * y,
+        -(1.0 + x * x),
+        y,
+        0.0,
+        -iz,
+        y * iz,
+        1.0 + y * y,
+        -x * y,
+        -x,
+    );
+    Some(Measured {
+        u: Vector2::new(x, y),
+        h_pose,
+        along: Vector2::new(q.x - x * q.z, q.y - y * q.z) * iz,
+        c: ray * (-1.0 / (inverse_depth * inverse_depth)),
+    })
 }
 
 impl PoseFilter {
@@ -377,6 +430,7 @@ impl PoseFilter {
             state: None,
             drift_noise: Matrix6::zeros(),
             drift_offset: Matrix6::zeros(),
+            images: 0,
             linearised: Vec::with_capacity(points),
             waited: 0,
         }
@@ -405,7 +459,7 @@ impl PoseFilter {
 
     /// The pose in metres, `(R, t / k)`, and its covariance against the truth (right
     /// perturbation): `rho_m = rho / k - R^T t_m l`, `phi_m = phi`, to first order in `(rho,
-    /// phi, l)`, plus the drift's share.
+    /// phi, l)`, plus the drift's share (its `rho` over `k` likewise).
     pub fn metric(&self) -> Option<(Pose, Matrix6<f64>)> {
         let s = self.state.as_ref()?;
         let k = s.log_scale.exp();
@@ -418,7 +472,11 @@ impl PoseFilter {
         j.fixed_view_mut::<3, 1>(0, 6).copy_from(&-body);
         j.fixed_view_mut::<3, 3>(3, 3)
             .copy_from(&Matrix3::identity());
-        Some((pose, j * s.p * j.transpose() + self.drift_offset))
+        // `o` in metres: its `rho` over `k`.
+        let mut d = Matrix6::identity();
+        d.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(Matrix3::identity() / k));
+        Some((pose, j * s.p * j.transpose() + d * self.drift_offset * d))
     }
 
     /// The run's scale against the metre, `k = exp(l)`, once started.
@@ -432,10 +490,14 @@ impl PoseFilter {
         s.planes[s.slot(i)?].map(|(_, pi)| pi)
     }
 
-    /// Forgets the state (the next update starts again).
+    /// Counts one image of the run (every image, whether or not the filter runs).
+    pub fn image(&mut self) {
+        self.images += 1;
+    }
+
+    /// Forgets the state (the next update starts again; the tracks keep their drift).
     pub fn reset(&mut self) {
         self.state = None;
-        self.drift_offset = Matrix6::zeros();
     }
 
     /// The commanded twist `xi` (current camera frame, metres) held for `dt` seconds.
@@ -461,7 +523,8 @@ impl PoseFilter {
         let twist_noise = Vector6::from(scaled.to_array()).map(|x| (x * e) * (x * e));
         let mut pose = state.p.fixed_view_mut::<6, 6>(0, 0);
         pose += self.drift_noise + Matrix6::from_diagonal(&twist_noise);
-        self.drift_offset = ad * self.drift_offset * ad.transpose() + self.drift_noise;
+        // The offset moves with the camera until the next image sets it.
+        self.drift_offset = ad * self.drift_offset * ad.transpose();
     }
 
     /// Corrects the state with this step's `points`, the planes of `known` (scene plane and the
@@ -500,9 +563,9 @@ impl PoseFilter {
         // Every point on a held plane and in front of the camera, linearised at the prediction
         // once: the memory's fading, the gate and the first iterate read it.
         self.linearised.clear();
-        let r_t = state.r_t();
+        let view = View::of(&state.pose);
         for (index, g) in points.iter().enumerate() {
-            if let Some(res) = state.residual(&r_t, g) {
+            if let Some(res) = state.residual(&view, g) {
                 let w = info * g.weight;
                 self.linearised.push(Linearised {
                     index,
@@ -539,18 +602,20 @@ impl PoseFilter {
         let mut iterations = 0;
         let mut used = 0;
         let mut factor = None;
-        let mut information = MatrixN::zeros();
+        let mut normal = Normal::default();
         while iterations < MAX_ITERATIONS {
             iterations += 1;
-            let mut normal = Normal::default();
+            // The posterior's normal equations: the prior's information and its pull back to
+            // the prediction, then the points'.
+            normal.start(&prior_information, &delta);
             if iterations == 1 {
                 for l in self.linearised.iter().filter(|l| l.kept) {
                     normal.add(&l.res, l.w);
                 }
             } else {
-                let r_t = state.r_t();
+                let view = View::of(&state.pose);
                 for l in self.linearised.iter().filter(|l| l.kept) {
-                    if let Some(res) = state.residual(&r_t, &points[l.index]) {
+                    if let Some(res) = state.residual(&view, &points[l.index]) {
                         normal.add(&res, l.w);
                     }
                 }
@@ -559,9 +624,8 @@ impl PoseFilter {
             if used < 3 {
                 return None;
             }
-            let chol = Cholesky::new(&(prior_information + normal.a), n)?;
-            let rhs = normal.b - prior_information * delta;
-            let eps = chol.solve(&rhs);
+            let chol = Cholesky::new(&normal.a, n)?;
+            let eps = chol.solve(&normal.b);
             let step: Vector6<f64> = eps.fixed_view::<6, 1>(0, 0).into();
             state.pose *= exp_se3(&Twist::from_array(step.into()));
             state.log_scale += eps[6];
@@ -572,9 +636,8 @@ impl PoseFilter {
             }
             delta += eps;
             factor = Some(chol);
-            information = normal.a;
             // eps^T (P^-1 + A) eps, the posterior's matrix times eps being the right-hand side.
-            if eps.dot(&rhs) < CONVERGED {
+            if eps.dot(&normal.b) < CONVERGED {
                 break;
             }
         }
@@ -586,9 +649,14 @@ impl PoseFilter {
         // covariance of this image's points alone, the planes known as well as they are now.
         let ratio = self.params.drift / self.params.sigma;
         if ratio > 0.0 {
-            let single = one_image_pose_covariance(&information, &p, &state)
-                .unwrap_or_else(|| p.fixed_view::<6, 6>(0, 0).into());
+            let single =
+                one_image_pose_covariance(&normal.information(&prior_information, n), &p, &state)
+                    .unwrap_or_else(|| p.fixed_view::<6, 6>(0, 0).into());
             self.drift_noise = single * (ratio * ratio);
+            // Each track has drifted by `drift^2` a coordinate an image of the run so far, on
+            // its own: the pose that explains them is off by what that noise, through this
+            // image's geometry, moves a one-image estimate by.
+            self.drift_offset = self.drift_noise * self.images as f64;
         }
         state.p = p;
         self.state = Some(state);
@@ -614,7 +682,8 @@ impl PoseFilter {
     }
 }
 
-/// The normal equations of an iterate, `A = sum H^T W H`, `b = sum H^T W r`, over its points.
+/// The normal equations of an iterate, `(P^-1 + sum H^T W H) eps = sum H^T W r - P^-1 delta`,
+/// over its points (the matrix's upper triangle, which the factorisation reads).
 struct Normal {
     a: MatrixN,
     b: VectorN,
@@ -632,24 +701,45 @@ impl Default for Normal {
 }
 
 impl Normal {
-    /// Adds a point of residual `res` and information `w`: it meets the pose and its plane.
+    /// Starts from the prior: its information and its pull `-P^-1 delta` at `delta` from the
+    /// prediction.
+    fn start(&mut self, prior_information: &MatrixN, delta: &VectorN) {
+        self.a.copy_from(prior_information);
+        self.b = -(prior_information * delta);
+        self.points = 0;
+    }
+
+    /// Adds a point of residual `res` and information `w` to the upper triangle: it meets the
+    /// pose and its plane, `H = [H_pose | along c^T]`.
     fn add(&mut self, res: &Residual, w: f64) {
-        let (hp, hq) = (res.h_pose.transpose(), res.h_plane.transpose());
+        let h = &res.h_pose;
+        let wh = h * w;
         let at = res.at;
         self.points += 1;
         let mut part = self.b.fixed_view_mut::<6, 1>(0, 0);
-        part += hp * res.r * w;
+        part += wh.transpose() * res.r;
         let mut part = self.b.fixed_view_mut::<3, 1>(at, 0);
-        part += hq * res.r * w;
+        part += res.c * (res.along.dot(&res.r) * w);
         let mut block = self.a.fixed_view_mut::<6, 6>(0, 0);
-        block += hp * res.h_pose * w;
-        let cross = hp * res.h_plane * w;
+        block += wh.tr_mul(h);
+        let g = wh.tr_mul(&res.along);
         let mut block = self.a.fixed_view_mut::<6, 3>(0, at);
-        block += cross;
-        let mut block = self.a.fixed_view_mut::<3, 6>(at, 0);
-        block += cross.transpose();
+        block += g * res.c.transpose();
+        let wc = res.c * (res.along.norm_squared() * w);
         let mut block = self.a.fixed_view_mut::<3, 3>(at, at);
-        block += hq * res.h_plane * w;
+        block += wc * res.c.transpose();
+    }
+
+    /// The points' information `sum H^T W H` over the leading `n` coordinates, whole (the
+    /// upper triangle gathered, mirrored).
+    fn information(&self, prior_information: &MatrixN, n: usize) -> MatrixN {
+        let mut a = self.a - prior_information;
+        for j in 0..n {
+            for i in 0..j {
+                a[(j, i)] = a[(i, j)];
+            }
+        }
+        a
     }
 }
 
@@ -776,10 +866,10 @@ mod tests {
             let pose = exp_se3(&random_twist(&mut rng, 0.3, 0.5));
             let (goal, c) = goal_points(&mut rng, 1)[0];
             let (pi, ray) = (plane(c), goal / goal.z);
-            let r_t = pose.rotation.to_rotation_matrix().matrix().transpose();
-            let Some((u, h_pose, h_plane)) = measure(&pose, &r_t, &pi, &ray) else {
+            let Some(m) = measure(&View::of(&pose), &pi, &ray) else {
                 continue;
             };
+            let (u, h_pose, h_plane) = (m.u, m.h_pose, m.h_plane());
             let step = 1e-6;
             for k in 0..9 {
                 let at = |s: f64| {
@@ -787,10 +877,13 @@ mod tests {
                     d[k] = step * s;
                     let moved =
                         pose * exp_se3(&Twist::from_array([d[0], d[1], d[2], d[3], d[4], d[5]]));
-                    let r_t = moved.rotation.to_rotation_matrix().matrix().transpose();
-                    measure(&moved, &r_t, &(pi + Vector3::new(d[6], d[7], d[8])), &ray)
-                        .unwrap()
-                        .0
+                    measure(
+                        &View::of(&moved),
+                        &(pi + Vector3::new(d[6], d[7], d[8])),
+                        &ray,
+                    )
+                    .unwrap()
+                    .u
                 };
                 let numeric = (at(1.0) - at(-1.0)) / (2.0 * step);
                 let analytic = if k < 6 {
@@ -911,10 +1004,10 @@ mod tests {
     /// mean NEES is 6 (the pose's dimension) within 15% (a prior of 25% on the planes is not
     /// linear), and at least 90% of the steps lie in the central 95% interval of the chi-square
     /// of 6 degrees of freedom, [1.237, 14.449]; with drifting tracks (the process noise and
-    /// offset of the module doc), within 25% and at least 90%.
+    /// offset of the module doc) likewise.
     #[test]
     fn its_covariance_is_that_of_its_error() {
-        for (drift, mean_within, share_at_least) in [(0.0, 0.15, 0.90), (2e-4, 0.25, 0.90)] {
+        for (drift, mean_within, share_at_least) in [(0.0, 0.15, 0.90), (2e-4, 0.15, 0.90)] {
             let mut rng = rand::rngs::StdRng::seed_from_u64(4);
             let sigma = 5e-4;
             let (mut sum, mut inside, mut count) = (0.0, 0, 0);
@@ -957,6 +1050,7 @@ mod tests {
                         })
                         .collect();
                     let points = seen(&truth, &goals, |k| noise[k]);
+                    f.image();
                     f.update(&seed, &points, &start).unwrap();
                     let (pose, p) = f.metric().unwrap();
                     if step > 0 {

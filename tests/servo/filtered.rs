@@ -200,12 +200,22 @@ impl servo::control::Controller for Watched {
     }
 }
 
-/// The proposed law watched over 10 starts of `base` (batch seed 5): every step's rotation and
+/// Starts a figure of this file is measured over: 10, or `SERVO_FILTER_STARTS` (the 100-start
+/// figures of docs/laws.md: `SERVO_FILTER_STARTS=100 cargo test --release --test servo
+/// filtered -- --nocapture`).
+fn starts() -> u64 {
+    std::env::var("SERVO_FILTER_STARTS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10)
+}
+
+/// The proposed law watched over [`starts`] starts of `base` (batch seed 5): every step's rotation and
 /// translation direction errors where the camera is `far` (more than 2 cm from the goal) or
 /// not, and every filtered pose's NEES.
 fn watch(base: &servo::scene::Scene, far: bool) -> (Vec<(f64, f64)>, Vec<f64>) {
     let (mut errors, mut nees) = (Vec::new(), Vec::new());
-    for i in 0..10 {
+    for i in 0..starts() {
         let scene = servo::batch::run_scene(base, 5, i).expect("a start");
         let mut w = Watched {
             law: make_controller(LawKind::Proposed, &scene.setup()),
@@ -280,12 +290,11 @@ fn the_filter_predicts_period_by_period_between_images() {
 }
 
 /// The filter's covariance in the closed loop: the normalised estimation error squared of its
-/// metric pose against the truth (6 degrees of freedom), per step, over 10 starts of
-/// `paper-fig4` and `four-planes` at 0.3 and 0.5 px. At least 75% of the steps fall within the
-/// 95% chi-square interval [1.237, 14.449] and at most 5% above its 99% bound 16.81 (the
-/// misses are on the cautious side: a plane's weight product below 1 inflates its believed
-/// noise); started at the first image with the scale fixed (`filter_start_images = 0`) it has
-/// 66-74% inside and 2.4-19.8% above (docs/laws.md).
+/// metric pose against the truth (6 degrees of freedom), per step, over [`starts`] starts of
+/// `paper-fig4` and `four-planes` at 0.3 and 0.5 px. At least 85% of the steps fall within the
+/// 95% chi-square interval [1.237, 14.449], at most 7.5% below it (a covariance three times too
+/// cautious has a third of its steps there) and at most 5% above its 99% bound 16.81 (89-97%,
+/// 1.6-5.0% and 0.6-4.3% over 10 starts; 89-93%, 5-7% and 1.4-3.2% over 100: docs/laws.md).
 #[test]
 fn the_filtered_covariance_against_the_truth_in_the_loop() {
     for name in ["paper-fig4.toml", "four-planes.toml"] {
@@ -299,20 +308,23 @@ fn the_filtered_covariance_against_the_truth_in_the_loop() {
             let n = all.len() as f64;
             let inside = all.iter().filter(|e| (1.237..=14.449).contains(*e)).count() as f64 / n;
             let above = all.iter().filter(|e| **e > 16.81).count() as f64 / n;
+            let below = all.iter().filter(|e| **e < 1.237).count() as f64 / n;
             let mean = all.iter().sum::<f64>() / n;
             let mut sorted = all.clone();
             sorted.sort_by(f64::total_cmp);
             eprintln!(
-                "{name} {sigma} px: {} steps, {:.1}% inside, {:.1}% above the 99% bound, mean \
-                 NEES {mean:.2}, median {:.2}, p95 {:.1}",
+                "{name} {sigma} px: {} steps, {:.1}% inside, {:.1}% below, {:.1}% above the 99% \
+                 bound, mean NEES {mean:.2}, median {:.2}, p95 {:.1}",
                 all.len(),
                 100.0 * inside,
+                100.0 * below,
                 100.0 * above,
                 sorted[sorted.len() / 2],
                 sorted[sorted.len() * 95 / 100]
             );
             assert!(all.len() > 1000, "{name} {sigma}: {} steps", all.len());
-            assert!(inside >= 0.75, "{name} {sigma}: {inside}");
+            assert!(inside >= 0.85, "{name} {sigma}: {inside}");
+            assert!(below <= 0.075, "{name} {sigma}: {below}");
             assert!(above <= 0.05, "{name} {sigma}: {above}");
         }
     }
