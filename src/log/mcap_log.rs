@@ -91,7 +91,11 @@ pub struct ServoWeights {
 /// The filtered estimator's pose of the camera in the goal frame, `c*Tc`, in metres (the
 /// translation divided by the filter's run scale), and its covariance: right perturbation
 /// `T = T_hat Exp(delta)`, `delta = (rho, phi)` in the current camera frame (metres, radians),
-/// row-major 6 x 6.
+/// row-major 6 x 6. Then the pose against the truth, which only the log knows: the errors of
+/// its translation (mm) and rotation (deg) and the sizes its covariance expects of them, `sqrt`
+/// of the trace of its translation and rotation blocks (the root mean square of an error of
+/// that covariance), and its normalised estimation error squared `e^T P^-1 e`, `e = Log(T_hat^-1
+/// T)` (chi-square of 6 degrees of freedom when the covariance is honest).
 #[derive(Debug, Clone, foxglove::Encode)]
 pub struct ServoPoseBelief {
     pub x: f64,
@@ -102,6 +106,11 @@ pub struct ServoPoseBelief {
     pub qy: f64,
     pub qz: f64,
     pub covariance: Vec<f64>,
+    pub error_translation_mm: f64,
+    pub expected_translation_mm: f64,
+    pub error_rotation_deg: f64,
+    pub expected_rotation_deg: f64,
+    pub nees: f64,
 }
 
 /// A picture of `/camera/image` is rendered again once a polygon corner has moved by this many
@@ -197,6 +206,8 @@ pub struct McapLog {
     /// The last step logged and its camera pose (the last picture is of it).
     last_step: u32,
     last_pose: Pose,
+    /// The truth's goal frame, for `/filter/pose`'s errors.
+    goal_from_world: Pose,
     /// Steps logged so far: the cadence of the slower topics.
     records: u32,
     tf_message: FrameTransforms,
@@ -317,6 +328,11 @@ impl McapLog {
                         qy: 0.0,
                         qz: 0.0,
                         covariance: Vec::with_capacity(36),
+                        error_translation_mm: 0.0,
+                        expected_translation_mm: 0.0,
+                        error_rotation_deg: 0.0,
+                        expected_rotation_deg: 0.0,
+                        nees: 0.0,
                     };
                     (Topic::new(&context, "/filter/pose"), message)
                 },
@@ -330,6 +346,7 @@ impl McapLog {
             last_measured: vec![None; scene.features().len()],
             last_step: 0,
             last_pose: scene.world_from_start,
+            goal_from_world: scene.world_from_goal.inverse(),
             records: 0,
             _context: context,
             handle: Some(handle),
@@ -417,6 +434,19 @@ impl McapLog {
             message
                 .covariance
                 .extend(b.covariance_m.transpose().iter().copied());
+            let truth = self.goal_from_world * rec.world_from_camera;
+            let trace = |at: usize| {
+                (0..3)
+                    .map(|k| b.covariance_m[(at + k, at + k)])
+                    .sum::<f64>()
+            };
+            message.error_translation_mm = (t - truth.translation.vector).norm() * 1e3;
+            message.expected_translation_mm = trace(0).sqrt() * 1e3;
+            message.error_rotation_deg = q.angle_to(&truth.rotation).to_degrees();
+            message.expected_rotation_deg = trace(3).sqrt().to_degrees();
+            message.nees =
+                crate::vision::filter::nees(&b.goal_from_camera_m, &b.covariance_m, &truth)
+                    .unwrap_or(f64::NAN);
             topic.log(&mut self.buf, message, ns)?;
         }
         for e in rec.events {

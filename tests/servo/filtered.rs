@@ -332,9 +332,10 @@ fn the_filtered_covariance_against_the_truth_in_the_loop() {
 
 /// The fields of a `/filter/pose` message, read by hand from its protobuf bytes (fields 1-7
 /// doubles, field 8 repeated doubles, packed or not): the pose `(x, y, z, qw, qx, qy, qz)` and
-/// the covariance.
-fn pose_belief(bytes: &[u8]) -> ([f64; 7], Vec<f64>) {
-    let (mut pose, mut covariance, mut at) = ([0.0; 7], Vec::new(), 0);
+/// the covariance; then fields 9-13, doubles: the errors against the truth, what the covariance
+/// expects of them, and the NEES.
+fn pose_belief(bytes: &[u8]) -> ([f64; 7], Vec<f64>, [f64; 5]) {
+    let (mut pose, mut covariance, mut truth, mut at) = ([0.0; 7], Vec::new(), [0.0; 5], 0);
     let double = |b: &[u8]| f64::from_le_bytes(b.try_into().unwrap());
     let varint = |at: &mut usize| {
         let (mut v, mut shift) = (0u64, 0);
@@ -364,18 +365,24 @@ fn pose_belief(bytes: &[u8]) -> ([f64; 7], Vec<f64>) {
                 covariance.extend(bytes[at..at + len].chunks(8).map(double));
                 at += len;
             }
+            (field @ 9..=13, 1) => {
+                truth[field - 9] = double(&bytes[at..at + 8]);
+                at += 8;
+            }
             other => panic!("unexpected field {other:?}"),
         }
     }
-    (pose, covariance)
+    (pose, covariance, truth)
 }
 
 /// `run.mcap` of a filtered run carries `/filter/pose` at every step `steps.csv` has the
 /// filter's standard deviations: a unit quaternion, a symmetric positive definite 6 x 6
 /// covariance whose rotation block's standard deviations are `steps.csv`'s `sd_rx..sd_rz` (the
 /// rotation does not depend on the scale), and a translation within 3 standard deviations of
-/// the truth's (`x, y, z` of the goal-to-camera pose). A run of the joint estimate has no
-/// such channel.
+/// the truth's (`x, y, z` of the goal-to-camera pose). Its errors against the truth are those
+/// of that pose against `steps.csv`'s, what its covariance expects of them the square roots of
+/// its blocks' traces, and its NEES that of the pose, covariance and truth. A run of the joint
+/// estimate has no such channel.
 #[test]
 fn the_mcap_carries_the_filtered_pose_and_its_covariance() {
     let dir = tempfile::tempdir().unwrap();
@@ -391,10 +398,12 @@ fn the_mcap_carries_the_filtered_pose_and_its_covariance() {
         .map(|l| l.split(',').collect::<Vec<_>>())
         .filter(|f| !f[col("sd_rx")].is_empty())
         .map(|f| {
-            ["sd_rx", "sd_ry", "sd_rz", "x", "y", "z"]
-                .iter()
-                .map(|c| f[col(c)].parse().unwrap())
-                .collect()
+            [
+                "sd_rx", "sd_ry", "sd_rz", "x", "y", "z", "qw", "qx", "qy", "qz",
+            ]
+            .iter()
+            .map(|c| f[col(c)].parse().unwrap())
+            .collect()
         })
         .collect();
     let bytes = std::fs::read(dir.path().join("f/run.mcap")).unwrap();
@@ -407,7 +416,7 @@ fn the_mcap_carries_the_filtered_pose_and_its_covariance() {
     assert!(beliefs.len() > 100, "{} messages", beliefs.len());
     assert_eq!(beliefs.len(), sd_rows.len());
     let mut within = 0;
-    for ((pose, cov), row) in beliefs.iter().zip(&sd_rows) {
+    for ((pose, cov, truth), row) in beliefs.iter().zip(&sd_rows) {
         let c = nalgebra::Matrix6::from_row_slice(cov);
         assert!((c - c.transpose()).amax() <= 1e-12 * c.amax());
         assert!(c.cholesky().is_some(), "positive definite");
@@ -424,6 +433,38 @@ fn the_mcap_carries_the_filtered_pose_and_its_covariance() {
             ((pose[0] - row[3]).powi(2) + (pose[1] - row[4]).powi(2) + (pose[2] - row[5]).powi(2))
                 .sqrt();
         within += usize::from(e <= 3.0 * sd_t);
+        let [error_t_mm, expected_t_mm, error_r_deg, expected_r_deg, logged_nees] = *truth;
+        assert!(
+            (error_t_mm - 1e3 * e).abs() <= 1e-5 * (1.0 + error_t_mm),
+            "{error_t_mm} vs {e}"
+        );
+        assert!((expected_t_mm - 1e3 * sd_t).abs() <= 1e-9 * expected_t_mm);
+        let sd_r = (c[(3, 3)] + c[(4, 4)] + c[(5, 5)]).sqrt().to_degrees();
+        assert!((expected_r_deg - sd_r).abs() <= 1e-9 * sd_r);
+        let quaternion = |q: &[f64]| {
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                q[0], q[1], q[2], q[3],
+            ))
+        };
+        let (estimate, actual) = (quaternion(&pose[3..7]), quaternion(&row[6..10]));
+        let r = estimate.angle_to(&actual).to_degrees();
+        assert!(
+            (error_r_deg - r).abs() <= 1e-4 * (1.0 + r),
+            "{error_r_deg} vs {r}"
+        );
+        let pose_of = |t: &[f64], q| {
+            servo::geometry::Pose::from_parts(nalgebra::Translation3::new(t[0], t[1], t[2]), q)
+        };
+        let recomputed = nees(
+            &pose_of(&pose[..3], estimate),
+            &c,
+            &pose_of(&row[3..6], actual),
+        )
+        .unwrap();
+        assert!(
+            (logged_nees - recomputed).abs() <= 1e-3 * (1.0 + recomputed),
+            "{logged_nees} vs {recomputed}"
+        );
     }
     assert!(
         within * 10 >= beliefs.len() * 9,
@@ -441,4 +482,30 @@ fn the_mcap_carries_the_filtered_pose_and_its_covariance() {
     let bytes = std::fs::read(dir.path().join("j/run.mcap")).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     assert!(summary.channels.values().all(|c| c.topic != "/filter/pose"));
+    // The filtered run's layout plots the four errors and sizes, in its layout tree; the joint
+    // run's has no such plot.
+    let layout = |run: &str| -> serde_json::Value {
+        let text = std::fs::read_to_string(dir.path().join(run).join("foxglove-layout.json"));
+        serde_json::from_str(&text.unwrap()).unwrap()
+    };
+    let filtered_layout = layout("f");
+    let paths: Vec<&str> = filtered_layout["configById"]["Plot!filter"]["paths"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["value"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        paths,
+        [
+            "/filter/pose.error_translation_mm",
+            "/filter/pose.expected_translation_mm",
+            "/filter/pose.error_rotation_deg",
+            "/filter/pose.expected_rotation_deg"
+        ]
+    );
+    assert!(filtered_layout["layout"]
+        .to_string()
+        .contains("\"Plot!filter\""));
+    assert!(!layout("j").to_string().contains("Plot!filter"));
 }
