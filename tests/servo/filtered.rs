@@ -83,10 +83,10 @@ fn the_proposed_law_converges_on_the_filtered_estimate() {
 }
 
 /// Near the goal (3 to 6 mm) the filtered estimate's translation is less each step's noise:
-/// over 20 starts of each shipped scene of the fused laws, held for 500 steps, the proposed
-/// law's largest speed there, over the oracle law's median speed there (`pbvs-oracle`, on the
-/// true pose), is at most the joint estimate's (on `generic-planes` the same within 1%;
-/// docs/laws.md has the figures).
+/// over twice [`starts`] starts of each shipped scene of the fused laws, held for 500 steps,
+/// the proposed law's largest speed there, over the oracle law's median speed there
+/// (`pbvs-oracle`, on the true pose), is at most the joint estimate's (docs/laws.md has the
+/// figures).
 #[test]
 fn the_filtered_estimate_lowers_the_near_goal_speed() {
     for name in [
@@ -103,7 +103,7 @@ fn the_filtered_estimate_lowers_the_near_goal_speed() {
                 ))
                 .unwrap();
             let mut speeds = Vec::new();
-            for i in 0..20 {
+            for i in 0..2 * starts() {
                 let scene = servo::batch::run_scene(&base, 3, i).expect("a start");
                 let mut c = make_controller(law, &scene.setup());
                 let mut steps = Steps::default();
@@ -293,8 +293,8 @@ fn the_filter_predicts_period_by_period_between_images() {
 /// metric pose against the truth (6 degrees of freedom), per step, over [`starts`] starts of
 /// `paper-fig4` and `four-planes` at 0.3 and 0.5 px. At least 85% of the steps fall within the
 /// 95% chi-square interval [1.237, 14.449], at most 7.5% below it (a covariance three times too
-/// cautious has a third of its steps there) and at most 5% above its 99% bound 16.81 (89-97%,
-/// 1.6-5.0% and 0.6-4.3% over 10 starts; 89-93%, 5-7% and 1.4-3.2% over 100: docs/laws.md).
+/// cautious has more than a quarter of its steps there) and at most 5% above its 99% bound 16.81 (89-97%,
+/// 1.5-5.3% and 0.6-3.4% over 10 starts; 89-91%, 6-7% and 1.4-3.2% over 100: docs/laws.md).
 #[test]
 fn the_filtered_covariance_against_the_truth_in_the_loop() {
     for name in ["paper-fig4.toml", "four-planes.toml"] {
