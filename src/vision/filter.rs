@@ -1197,13 +1197,13 @@ mod tests {
     /// Over many runs of noisy measurements of a camera moved by known twists (metres), planes
     /// started from a draw of their prior, the metric pose's error is as large as its
     /// covariance says ([`PoseFilter::metric`]: the run's scale learned from the motion): the
-    /// mean NEES is 6 (the pose's dimension) within 20% (a prior of 25% on the planes is not
-    /// linear), and at least 90% of the steps lie in the central 95% interval of the chi-square
-    /// of 6 degrees of freedom, [1.237, 14.449]; with drifting tracks (the process noise and
-    /// offset of the module doc) likewise.
+    /// mean NEES is 6 (the pose's dimension) within 17% (6.96: a prior of 25% on the planes is
+    /// not linear), and at least 90% of the steps lie in the central 95% interval of the
+    /// chi-square of 6 degrees of freedom, [1.237, 14.449]; with drifting tracks (the process
+    /// noise and offset of the module doc), within 15% (5.31) and at least 90%.
     #[test]
     fn its_covariance_is_that_of_its_error() {
-        for (drift, mean_within, share_at_least) in [(0.0, 0.20, 0.90), (2e-4, 0.20, 0.90)] {
+        for (drift, mean_within, share_at_least) in [(0.0, 0.17, 0.90), (2e-4, 0.15, 0.90)] {
             let mut rng = rand::rngs::StdRng::seed_from_u64(4);
             let sigma = 5e-4;
             let (mut sum, mut inside, mut count) = (0.0, 0, 0);
