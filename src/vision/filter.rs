@@ -596,11 +596,10 @@ impl PoseFilter {
         if started {
             let s2 = fade(&mut state, &self.linearised);
             // The gate, at the prediction, against the innovation's covariance (none without a
-            // prior); the iterates after it keep its choice. Then each plane's test: its kept
-            // points' normalised innovation squared, over their `m` coordinates, above the
-            // 99.9% bound of its chi-square has the plane's noise scaled up by its ratio to `m`
-            // (the paper's reprojection test, against the filter's own uncertainty: a plane
-            // whose tracks have moved together, which its own homography cannot show).
+            // prior); the iterates after it keep its choice. Then each plane's test over its
+            // kept points ([`PlaneTest`]: the paper's reprojection test, against the filter's
+            // own uncertainty, for a plane whose tracks have moved together, which its own
+            // homography cannot show) scales up the noise of a plane beyond its bounds.
             let mut used = 0;
             let mut tests = [PlaneTest::default(); MAX_FILTER_PLANES];
             for l in &mut self.linearised {
