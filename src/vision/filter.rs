@@ -275,6 +275,9 @@ struct Linearised {
     /// Its innovation's covariance `H P H^T + I / w` in three parts, so that a fading of the
     /// pose's covariance by `s^2` (its cross terms by `s`) is `s^2 pose + s cross + rest`.
     innovation: Innovation,
+    /// Its normalised innovation squared at the prediction, `r^T (H P H^T + I / w)^-1 r`
+    /// (`None`: a singular covariance).
+    nis: Option<f64>,
     /// Whether the gate keeps it.
     kept: bool,
 }
@@ -305,9 +308,11 @@ impl Innovation {
         }
     }
 
-    /// The inverse covariance with the pose's covariance faded by `s2` (1: as it is).
-    fn inverse(&self, s2: f64) -> Option<Matrix2<f64>> {
-        (self.pose * s2 + self.cross * s2.sqrt() + self.rest).try_inverse()
+    /// `r^T S^-1 r` of the residual `r`, with the pose's covariance faded by `s2` (1: as it
+    /// is); `None` when `S` is singular.
+    fn nis(&self, r: &Vector2<f64>, s2: f64) -> Option<f64> {
+        let s = self.pose * s2 + self.cross * s2.sqrt() + self.rest;
+        s.try_inverse().map(|si| r.dot(&(si * r)))
     }
 }
 
@@ -582,11 +587,13 @@ impl PoseFilter {
         for (index, g) in points.iter().enumerate() {
             if let Some(res) = state.residual(&view, g) {
                 let w = info * g.weight;
+                let innovation = Innovation::new(&state.p, &res, w);
                 self.linearised.push(Linearised {
                     index,
                     res,
                     w,
-                    innovation: Innovation::new(&state.p, &res, w),
+                    nis: innovation.nis(&res.r, 1.0),
+                    innovation,
                     kept: true,
                 });
             }
@@ -603,10 +610,13 @@ impl PoseFilter {
             let mut used = 0;
             let mut tests = [PlaneTest::default(); MAX_FILTER_PLANES];
             for l in &mut self.linearised {
-                let nis = l
-                    .innovation
-                    .inverse(s2)
-                    .map_or(f64::INFINITY, |si| l.res.r.dot(&(si * l.res.r)));
+                // Without fading, the one computed at the linearisation.
+                let nis = if s2 == 1.0 {
+                    l.nis
+                } else {
+                    l.innovation.nis(&l.res.r, s2)
+                };
+                let nis = nis.unwrap_or(f64::INFINITY);
                 l.kept = nis <= GATE;
                 if l.kept {
                     tests[l.res.slot()].add(l, nis);
@@ -887,9 +897,9 @@ fn bound(m: f64) -> f64 {
 fn fade(state: &mut State, points: &[Linearised]) -> f64 {
     let mut tests = [(0.0f64, 0.0f64); MAX_FILTER_PLANES];
     for l in points {
-        if let Some(si) = l.innovation.inverse(1.0) {
+        if let Some(nis) = l.nis {
             let test = &mut tests[l.res.slot()];
-            (test.0, test.1) = (test.0 + l.res.r.dot(&(si * l.res.r)), test.1 + 2.0);
+            (test.0, test.1) = (test.0 + nis, test.1 + 2.0);
         }
     }
     let mut ratios = [0.0f64; MAX_FILTER_PLANES];

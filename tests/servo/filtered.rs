@@ -26,8 +26,13 @@ impl Recorder for Steps {
 }
 
 fn filtered(scene: &str) -> servo::scene::Scene {
+    with_estimator(scene, "filtered", "")
+}
+
+/// The shipped `scene` with `[vision] estimator` set and the TOML `extra` spliced in.
+fn with_estimator(scene: &str, estimator: &str, extra: &str) -> servo::scene::Scene {
     common::shipped(scene)
-        .with("[vision]\nestimator = \"filtered\"")
+        .with(&format!("[vision]\nestimator = \"{estimator}\"\n{extra}"))
         .unwrap()
 }
 
@@ -96,12 +101,11 @@ fn the_filtered_estimate_lowers_the_near_goal_speed() {
         "generic-planes.toml",
     ] {
         let near = |estimator: &str, law: LawKind| {
-            let base = common::shipped(name)
-                .with(&format!(
-                    "[vision]\nestimator = \"{estimator}\"\n[stop]\ntranslation = 1e-9\n\
-                     rotation_deg = 1e-9\n[control]\nmax_steps = 500"
-                ))
-                .unwrap();
+            let base = with_estimator(
+                name,
+                estimator,
+                "[stop]\ntranslation = 1e-9\nrotation_deg = 1e-9\n[control]\nmax_steps = 500",
+            );
             let mut speeds = Vec::new();
             for i in 0..2 * starts() {
                 let scene = servo::batch::run_scene(&base, 3, i).expect("a start");
@@ -241,11 +245,8 @@ fn the_filtered_estimate_against_the_joint_one() {
         for sigma in [0.3, 0.5] {
             for far in [true, false] {
                 let mean = |estimator: &str| {
-                    let base = common::shipped(name)
-                        .with(&format!(
-                            "[vision]\nestimator = \"{estimator}\"\n[noise]\npixel_sigma = {sigma}"
-                        ))
-                        .unwrap();
+                    let noise = format!("[noise]\npixel_sigma = {sigma}");
+                    let base = with_estimator(name, estimator, &noise);
                     let (all, _) = watch(&base, far);
                     let n = all.len() as f64;
                     (
@@ -275,12 +276,11 @@ fn the_filtered_estimate_against_the_joint_one() {
 #[test]
 fn the_filter_predicts_period_by_period_between_images() {
     let mean = |estimator: &str| {
-        let base = common::shipped("paper-fig4.toml")
-            .with(&format!(
-                "[vision]\nestimator = \"{estimator}\"\n[noise]\npixel_sigma = 0.5\n[robot]\n\
-                 camera_every = 3"
-            ))
-            .unwrap();
+        let base = with_estimator(
+            "paper-fig4.toml",
+            estimator,
+            "[noise]\npixel_sigma = 0.5\n[robot]\ncamera_every = 3",
+        );
         let (errors, _) = watch(&base, true);
         errors.iter().map(|e| e.0).sum::<f64>() / errors.len() as f64
     };
@@ -299,11 +299,7 @@ fn the_filter_predicts_period_by_period_between_images() {
 fn the_filtered_covariance_against_the_truth_in_the_loop() {
     for name in ["paper-fig4.toml", "four-planes.toml"] {
         for sigma in [0.3, 0.5] {
-            let base = common::shipped(name)
-                .with(&format!(
-                    "[vision]\nestimator = \"filtered\"\n[noise]\npixel_sigma = {sigma}"
-                ))
-                .unwrap();
+            let base = with_estimator(name, "filtered", &format!("[noise]\npixel_sigma = {sigma}"));
             let (_, all) = watch(&base, true);
             let n = all.len() as f64;
             let inside = all.iter().filter(|e| (1.237..=14.449).contains(*e)).count() as f64 / n;
