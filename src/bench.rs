@@ -152,7 +152,7 @@ pub const LAW_STAGES: [ReportedStage; 3] = [
     PROPOSED_STAGES[6],
 ];
 
-/// The sensor's stages on images (`[sensor] kind = "klt"`), in place of `measure`.
+/// The sensor's stages on images (`[sensor] kind = "klt"` or `"esm"`), in place of `measure`.
 pub const IMAGE_STAGES: [ReportedStage; 2] = [
     (
         "render",
@@ -161,7 +161,8 @@ pub const IMAGE_STAGES: [ReportedStage; 2] = [
     ),
     (
         "track",
-        "Lucas-Kanade forward and back of every track, visibility of every feature",
+        "the tracker: Lucas-Kanade forward and back of every track (klt) or each plane's \
+         alignment (esm), visibility of every feature",
         &[Stage::Measure],
     ),
 ];

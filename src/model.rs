@@ -296,6 +296,40 @@ pub struct KltParams {
     pub photometric: Photometric,
 }
 
+/// The ESM tracker's parameters (`[sensor] kind = "esm"`), validated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EsmParams {
+    /// Where the features come from.
+    pub features: FeatureSource,
+    /// Side of the window a detected corner's neighbourhood must have on its plane, pixels.
+    pub window_px: usize,
+    /// Most ESM iterations a plane and frame.
+    pub iterations: usize,
+    /// Most template pixels a plane (a regular grid over its region in the goal image).
+    pub pixels_per_plane: usize,
+    /// Least zero-mean normalised cross-correlation of a kept plane's template and frame.
+    pub min_correlation: f64,
+    /// Least share of a plane's template pixels that must be seen for it to be kept.
+    pub min_visible: f64,
+    /// Whether a lost plane back in view starts again.
+    pub redetect: bool,
+    /// The image's photometric effects.
+    pub photometric: Photometric,
+}
+
+/// What a detection of corners in the goal image needs of the sensor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// The goal image's photometric effects (its noise and motion are left out).
+    pub photometric: Photometric,
+    /// Side of the window a corner's neighbourhood must have on one plane, pixels.
+    pub window_px: usize,
+    /// Most features a plane.
+    pub per_plane: usize,
+    /// Least distance between two features, pixels.
+    pub min_spacing_px: u32,
+}
+
 /// What measures the features (`[sensor] kind`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SensorKind {
@@ -303,6 +337,36 @@ pub enum SensorKind {
     Points,
     /// Lucas-Kanade tracking on rendered images of the textured planes.
     Klt(KltParams),
+    /// Each plane's homography aligned on rendered images by ESM.
+    Esm(EsmParams),
+}
+
+impl SensorKind {
+    /// Whether it measures on rendered images.
+    pub fn on_images(&self) -> bool {
+        !matches!(self, SensorKind::Points)
+    }
+
+    /// The corner detection its features come from (`features = "detected"`), if any.
+    pub fn detection(&self) -> Option<Detection> {
+        let (source, photometric, window_px) = match self {
+            SensorKind::Points => return None,
+            SensorKind::Klt(k) => (k.features, k.photometric, k.window_px),
+            SensorKind::Esm(e) => (e.features, e.photometric, e.window_px),
+        };
+        match source {
+            FeatureSource::Scene => None,
+            FeatureSource::Detected {
+                per_plane,
+                min_spacing_px,
+            } => Some(Detection {
+                photometric,
+                window_px,
+                per_plane,
+                min_spacing_px,
+            }),
+        }
+    }
 }
 
 /// The arm between a law and its camera (`[robot]`), validated: how the commanded twist is

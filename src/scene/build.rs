@@ -8,9 +8,7 @@ use super::spec::{self, SceneSpec};
 use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{Brown, Distortion, Fisheye, Intrinsics, Pixel, Pose};
-use crate::model::{
-    BelievedCamera, FeatureSource, Noise, Plane, PlaneLabel, RobotParams, SensorKind, TrueCamera,
-};
+use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, RobotParams, SensorKind, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
 
 /// A field and what is wrong with it.
@@ -159,16 +157,15 @@ pub(super) fn build(
         ));
     }
     let sensor = super::imaging::sensor(spec.sensor.as_ref())?;
-    let detected = match sensor {
-        SensorKind::Klt(k) => match k.features {
-            FeatureSource::Detected {
-                per_plane,
-                min_spacing_px,
-            } => Some((k, per_plane, min_spacing_px)),
-            FeatureSource::Scene => None,
-        },
-        SensorKind::Points => None,
-    };
+    if matches!(sensor, SensorKind::Esm(_)) && true_lens.is_some() {
+        return Err((
+            root("sensor").key("kind"),
+            "the esm tracker warps each plane's pixels by a homography, which a distorting \
+             lens bends: remove [camera] distortion, or track with kind = \"klt\""
+                .into(),
+        ));
+    }
+    let detected = sensor.detection();
     if spec.planes.len() > super::MAX_PLANES {
         return Err((
             root("plane").index(super::MAX_PLANES),
@@ -232,29 +229,22 @@ pub(super) fn build(
             texture,
         });
     }
-    if let Some((k, per_plane, spacing)) = detected {
+    if let Some(detection) = detected {
         let camera = TrueCamera::with_lens(camera, true_lens);
-        let found = crate::world::detect_features(
-            camera,
-            &planes,
-            &goal,
-            &k,
-            per_plane,
-            spacing,
-            MIN_PLANE_FEATURES,
-        )
-        .map_err(|e| {
-            (
-                root("plane").index(e.plane).key("texture"),
-                format!(
-                    "plane {:?} shows {} corner(s) of its texture in the goal image, whose \
+        let found =
+            crate::world::detect_features(camera, &planes, &goal, &detection, MIN_PLANE_FEATURES)
+                .map_err(|e| {
+                (
+                    root("plane").index(e.plane).key("texture"),
+                    format!(
+                        "plane {:?} shows {} corner(s) of its texture in the goal image, whose \
                      tracking windows ({} px) lie on it; a homography needs at least \
                      {MIN_PLANE_FEATURES}: give it more texture or contrast, or lower \
                      [sensor] min_spacing_px or window_px",
-                    planes[e.plane].name, e.found, k.window_px
-                ),
-            )
-        })?;
+                        planes[e.plane].name, e.found, detection.window_px
+                    ),
+                )
+            })?;
         for (plane, on) in planes.iter_mut().zip(found) {
             let first = features.len();
             features.extend(on);
@@ -282,8 +272,8 @@ pub(super) fn build(
         stuck_rate: probability(root("noise").key("stuck_rate"), n.stuck_rate)?,
         swap_rate: probability(root("noise").key("swap_rate"), n.swap_rate)?,
     };
-    if let SensorKind::Klt(_) = sensor {
-        // The image tracker's errors come from its images, not from these.
+    if sensor.on_images() {
+        // An image tracker's errors come from its images, not from these.
         let synthetic = [
             ("pixel_sigma", noise.pixel_sigma > 0.0),
             ("drift_sigma", noise.drift_sigma > 0.0),
@@ -297,8 +287,8 @@ pub(super) fn build(
             return Err((
                 root("noise").key(key),
                 format!(
-                    "[noise] {key} is the synthetic tracker's; the klt sensor's errors come from \
-                     its images (their noise: [sensor] read_noise, full_well): remove it, or \
+                    "[noise] {key} is the synthetic tracker's; an image sensor's errors come \
+                     from its images (their noise: [sensor] read_noise, full_well): remove it, or \
                      use [sensor] kind = \"points\""
                 ),
             ));

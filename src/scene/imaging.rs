@@ -5,7 +5,9 @@ use super::build::{finite, non_negative, positive, root, Invalid};
 use super::error::FieldPath;
 use super::spec::{SensorSpec, TextureSpec};
 use crate::geometry::Polygon;
-use crate::model::{FeatureSource, KltParams, Pattern, Photometric, SensorKind, Texture};
+use crate::model::{
+    EsmParams, FeatureSource, KltParams, Pattern, Photometric, SensorKind, Texture,
+};
 use std::path::Path;
 
 /// Largest texture image file read, bytes.
@@ -16,6 +18,13 @@ pub const MAX_TEXTURE_PIXELS: u64 = 4096 * 4096;
 
 /// Most pyramid levels of the tracker.
 pub const MAX_LEVELS: u32 = 8;
+
+/// Fewest template pixels a plane of the ESM tracker (its eight parameters and the
+/// illumination's two need many more than ten).
+pub const MIN_TEMPLATE_PIXELS: u32 = 50;
+
+/// Most template pixels a plane of the ESM tracker.
+pub const MAX_TEMPLATE_PIXELS: u32 = 100_000;
 
 /// Largest tracking window side, pixels.
 pub const MAX_WINDOW_PX: u32 = 63;
@@ -198,15 +207,51 @@ pub(super) fn sensor(spec: Option<&SensorSpec>) -> Result<SensorKind, Invalid> {
         return Ok(SensorKind::Points);
     };
     let at = root("sensor");
-    match s.kind.as_str() {
+    let esm = match s.kind.as_str() {
         "points" => return Ok(SensorKind::Points),
-        "klt" => {}
+        "klt" => false,
+        "esm" => true,
         other => {
             return Err((
                 at.key("kind"),
-                format!("unknown sensor {other:?}: use \"points\" or \"klt\""),
+                format!("unknown sensor {other:?}: use \"points\", \"klt\" or \"esm\""),
             ))
         }
+    };
+    // A field of the other tracker, set away from its default, would be silently unused.
+    let default = SensorSpec::default();
+    let klt_only = [
+        ("levels", s.levels != default.levels),
+        (
+            "fb_threshold_px",
+            s.fb_threshold_px != default.fb_threshold_px,
+        ),
+        ("min_eigen", s.min_eigen != default.min_eigen),
+    ];
+    let esm_only = [
+        (
+            "pixels_per_plane",
+            s.pixels_per_plane != default.pixels_per_plane,
+        ),
+        (
+            "min_correlation",
+            s.min_correlation != default.min_correlation,
+        ),
+        ("min_visible", s.min_visible != default.min_visible),
+    ];
+    let (others, theirs) = if esm {
+        (&klt_only, "klt")
+    } else {
+        (&esm_only, "esm")
+    };
+    if let Some((key, _)) = others.iter().find(|(_, set)| *set) {
+        return Err((
+            at.key(key),
+            format!(
+                "{key} is the {theirs} tracker's, unused by kind = {:?}: remove it",
+                s.kind
+            ),
+        ));
     }
     let features = match s.features.as_str() {
         "scene" => FeatureSource::Scene,
@@ -260,6 +305,64 @@ pub(super) fn sensor(spec: Option<&SensorSpec>) -> Result<SensorKind, Invalid> {
             format!("from 1 to 1000, got {}", s.iterations),
         ));
     }
+    let photometric = photometric(s)?;
+    if esm {
+        if !(MIN_TEMPLATE_PIXELS..=MAX_TEMPLATE_PIXELS).contains(&s.pixels_per_plane) {
+            return Err((
+                at.key("pixels_per_plane"),
+                format!(
+                    "from {MIN_TEMPLATE_PIXELS} to {MAX_TEMPLATE_PIXELS} template pixels a \
+                     plane, got {}",
+                    s.pixels_per_plane
+                ),
+            ));
+        }
+        finite(at.key("min_correlation"), &[s.min_correlation])?;
+        if !(s.min_correlation > -1.0 && s.min_correlation < 1.0) {
+            return Err((
+                at.key("min_correlation"),
+                format!(
+                    "a correlation above -1 and below 1, got {}",
+                    s.min_correlation
+                ),
+            ));
+        }
+        finite(at.key("min_visible"), &[s.min_visible])?;
+        if !(s.min_visible > 0.0 && s.min_visible <= 1.0) {
+            return Err((
+                at.key("min_visible"),
+                format!(
+                    "a share of the template above 0 and at most 1, got {}",
+                    s.min_visible
+                ),
+            ));
+        }
+        return Ok(SensorKind::Esm(EsmParams {
+            features,
+            window_px: s.window_px as usize,
+            iterations: s.iterations as usize,
+            pixels_per_plane: s.pixels_per_plane as usize,
+            min_correlation: s.min_correlation,
+            min_visible: s.min_visible,
+            redetect: s.redetect,
+            photometric,
+        }));
+    }
+    Ok(SensorKind::Klt(KltParams {
+        features,
+        window_px: s.window_px as usize,
+        levels: s.levels as usize,
+        iterations: s.iterations as usize,
+        fb_threshold_px: positive(at.key("fb_threshold_px"), s.fb_threshold_px)?,
+        min_eigen: non_negative(at.key("min_eigen"), s.min_eigen)?,
+        redetect: s.redetect,
+        photometric,
+    }))
+}
+
+/// `[sensor]`'s photometric effects, validated.
+fn photometric(s: &SensorSpec) -> Result<Photometric, Invalid> {
+    let at = root("sensor");
     if !(1..=MAX_BLUR_SAMPLES).contains(&s.blur_samples) {
         return Err((
             at.key("blur_samples"),
@@ -283,22 +386,13 @@ pub(super) fn sensor(spec: Option<&SensorSpec>) -> Result<SensorKind, Invalid> {
             ),
         ));
     }
-    Ok(SensorKind::Klt(KltParams {
-        features,
-        window_px: s.window_px as usize,
-        levels: s.levels as usize,
-        iterations: s.iterations as usize,
-        fb_threshold_px: positive(at.key("fb_threshold_px"), s.fb_threshold_px)?,
-        min_eigen: non_negative(at.key("min_eigen"), s.min_eigen)?,
-        redetect: s.redetect,
-        photometric: Photometric {
-            read_noise: non_negative(at.key("read_noise"), s.read_noise)?,
-            full_well: non_negative(at.key("full_well"), s.full_well)?,
-            gain_amplitude: s.gain_amplitude,
-            gain_period_s: positive(at.key("gain_period_s"), s.gain_period_s)?,
-            defocus_sigma_px: defocus,
-            exposure_s: non_negative(at.key("exposure_s"), s.exposure_s)?,
-            blur_samples: s.blur_samples as usize,
-        },
-    }))
+    Ok(Photometric {
+        read_noise: non_negative(at.key("read_noise"), s.read_noise)?,
+        full_well: non_negative(at.key("full_well"), s.full_well)?,
+        gain_amplitude: s.gain_amplitude,
+        gain_period_s: positive(at.key("gain_period_s"), s.gain_period_s)?,
+        defocus_sigma_px: defocus,
+        exposure_s: non_negative(at.key("exposure_s"), s.exposure_s)?,
+        blur_samples: s.blur_samples as usize,
+    })
 }

@@ -19,7 +19,7 @@ use crate::control::ControlParams;
 use crate::geometry::Pose;
 use crate::model::{BelievedCamera, PlaneLabel, RobotParams, SensorKind, Taught, TrueCamera};
 use crate::vision::VisionParams;
-use crate::world::{KltTracker, Sensor, SyntheticTracker, World};
+use crate::world::{EsmTracker, KltTracker, Sensor, SyntheticTracker, World};
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
 
@@ -282,18 +282,27 @@ impl Scene {
         &self.sensor
     }
 
-    /// Whether its features are tracked on rendered images (`[sensor] kind = "klt"`).
+    /// Whether its features are measured on rendered images (`[sensor] kind = "klt"` or
+    /// `"esm"`).
     pub fn on_images(&self) -> bool {
-        matches!(self.sensor, SensorKind::Klt(_))
+        self.sensor.on_images()
     }
 
     /// The sensor this scene's runs measure with, seeded by `[noise] seed`: the synthetic
-    /// tracker of `[noise]`, or the image tracker of `[sensor] kind = "klt"` (a new sensor is
+    /// tracker of `[noise]`, or the image trackers of `[sensor] kind = "klt"` and `"esm"` (a new sensor is
     /// one implementation of [`Sensor`] and its arm here).
     pub fn sensor(&self) -> Box<dyn Sensor> {
         match self.sensor {
             SensorKind::Points => Box::new(SyntheticTracker::new(self.noise, self.features.len())),
             SensorKind::Klt(params) => Box::new(KltTracker::new(
+                self.camera,
+                &self.planes,
+                self.features.len(),
+                params,
+                self.setup().image_period_s,
+                self.noise.seed,
+            )),
+            SensorKind::Esm(params) => Box::new(EsmTracker::new(
                 self.camera,
                 &self.planes,
                 self.features.len(),

@@ -289,7 +289,8 @@ pub struct TextureSpec {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSpec {
-    /// `"points"` (exact projections + `[noise]`) or `"klt"` (tracking on images).
+    /// `"points"` (exact projections + `[noise]`), `"klt"` (points tracked on images) or
+    /// `"esm"` (each plane's homography aligned on images).
     pub kind: String,
     /// `"scene"` (the planes' feature points) or `"detected"` (corners of the goal image).
     pub features: String,
@@ -301,6 +302,9 @@ pub struct SensorSpec {
     pub fb_threshold_px: f64,
     pub min_eigen: f64,
     pub redetect: bool,
+    pub pixels_per_plane: u32,
+    pub min_correlation: f64,
+    pub min_visible: f64,
     pub read_noise: f64,
     pub full_well: f64,
     pub gain_amplitude: f64,
@@ -323,6 +327,9 @@ impl Default for SensorSpec {
             fb_threshold_px: 0.5,
             min_eigen: 1e-3,
             redetect: false,
+            pixels_per_plane: 2000,
+            min_correlation: 0.5,
+            min_visible: 0.5,
             read_noise: 0.0,
             full_well: 0.0,
             gain_amplitude: 0.0,

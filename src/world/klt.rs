@@ -16,11 +16,11 @@
 //! simulator's knowledge that the patch is occluded). With `redetect`, a lost feature back in
 //! view starts again at its true pixel.
 
-use super::photo::Camera;
+use super::photo::{Camera, Shutter};
 use super::sensor::{Frame, Sensor, SensorImage};
 use super::{Sight, Viewpoint, World};
 use crate::geometry::{Pixel, Pose};
-use crate::model::{Feature, KltParams, Plane, TrueCamera};
+use crate::model::{Detection, Feature, KltParams, Plane, TrueCamera};
 use image_lk::GrayImage;
 use optical_flow_lk::{TrackParams, TrackStatus, TrackerContext};
 
@@ -29,7 +29,7 @@ const HALF: f32 = 0.5;
 
 /// The image tracker of `[sensor] kind = "klt"`.
 pub struct KltTracker {
-    camera: Camera,
+    shutter: Shutter,
     params: KltParams,
     context: TrackerContext,
     /// The frame being tracked into.
@@ -42,20 +42,13 @@ pub struct KltTracker {
     points: Vec<(f32, f32)>,
     index: Vec<usize>,
     view: Viewpoint,
-    /// The pose of the last frame and how many frames were taken.
-    last_pose: Option<Pose>,
-    frames: u64,
-    /// Seconds between two images.
-    period_s: f64,
-    /// Nanoseconds the last frame took to render.
-    render_ns: u64,
 }
 
 impl std::fmt::Debug for KltTracker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("KltTracker")
             .field("params", &self.params)
-            .field("frames", &self.frames)
+            .field("frames", &self.shutter.frames())
             .finish_non_exhaustive()
     }
 }
@@ -73,7 +66,10 @@ impl KltTracker {
     ) -> Self {
         let (width, height) = (camera.width, camera.height);
         Self {
-            camera: Camera::new(camera, planes, params.photometric, seed),
+            shutter: Shutter::new(
+                Camera::new(camera, planes, params.photometric, seed),
+                period_s,
+            ),
             params,
             context: TrackerContext::new(),
             frame: GrayImage::new(width, height),
@@ -82,10 +78,6 @@ impl KltTracker {
             points: Vec::with_capacity(features),
             index: Vec::with_capacity(features),
             view: Viewpoint::default(),
-            last_pose: None,
-            frames: 0,
-            period_s,
-            render_ns: 0,
         }
     }
 
@@ -108,16 +100,8 @@ impl Sensor for KltTracker {
     }
 
     fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame) {
-        let t = self.frames as f64 * self.period_s;
-        let started = std::time::Instant::now();
-        self.camera.shoot(
-            world_from_camera,
-            self.last_pose.as_ref(),
-            t,
-            self.period_s,
-            &mut self.frame,
-        );
-        self.render_ns = started.elapsed().as_nanos() as u64;
+        let first = self.shutter.frames() == 0;
+        self.shutter.take(world_from_camera, &mut self.frame);
         self.context.advance(&self.frame, self.params.levels);
         self.points.clear();
         self.index.clear();
@@ -150,7 +134,6 @@ impl Sensor for KltTracker {
         }
         world.update_viewpoint(world_from_camera, &mut self.view);
         frame.measured.visible = 0;
-        let first = self.frames == 0;
         for f in 0..world.features().len() {
             let sight = world.classify_from(&self.view, f);
             frame.out_of_view[f] = sight == Sight::OutOfView;
@@ -173,12 +156,10 @@ impl Sensor for KltTracker {
                 self.tracks[f].map(|(x, y)| Pixel::new((x + HALF) as f64, (y + HALF) as f64));
             frame.measured.visible += usize::from(frame.measured.px[f].is_some());
         }
-        self.last_pose = Some(*world_from_camera);
-        self.frames += 1;
     }
 
     fn render_ns(&self) -> u64 {
-        self.render_ns
+        self.shutter.render_ns()
     }
 
     fn image(&self) -> Option<SensorImage<'_>> {
@@ -206,21 +187,20 @@ pub struct TooFewCorners {
 
 /// The features a detection finds in the goal image of `planes` seen through `camera` from
 /// `wTg`: Shi-Tomasi corners (at least [`QUALITY`] of the strongest on their plane,
-/// `min_spacing_px` apart) whose whole
-/// tracking window lies on one plane's region, the strongest `per_plane` of each plane, each
+/// `min_spacing_px` apart) whose whole `window_px` window lies on one plane's region, the
+/// strongest `per_plane` of each plane, each
 /// back-projected onto its plane (the ray of its pixel through the true lens). Their order:
 /// plane by plane, strongest first. A plane with fewer than `least` is an error.
 pub fn detect_features(
     camera: TrueCamera,
     planes: &[Plane],
     world_from_goal: &Pose,
-    params: &KltParams,
-    per_plane: usize,
-    min_spacing_px: u32,
+    detection: &Detection,
     least: usize,
 ) -> Result<Vec<Vec<Feature>>, TooFewCorners> {
+    let (per_plane, min_spacing_px) = (detection.per_plane, detection.min_spacing_px);
     // The goal image is taught clean: no noise, no motion.
-    let mut clean = params.photometric;
+    let mut clean = detection.photometric;
     (clean.read_noise, clean.full_well, clean.exposure_s) = (0.0, 0.0, 0.0);
     let mut photo = Camera::new(camera, planes, clean, 0);
     let (width, height) = photo.size();
@@ -231,7 +211,7 @@ pub fn detect_features(
     // plane those within [`QUALITY`] of its strongest: a plane's own edges against another
     // surface do not count, and a plane of weak texture keeps its own best corners.
     let corners = optical_flow_lk::good_features_to_track(&image, 1e-7, min_spacing_px);
-    let half = (params.window_px / 2 + 1) as i64;
+    let half = (detection.window_px / 2 + 1) as i64;
     let (w, h) = (width as i64, height as i64);
     let on_one_plane = |x: i64, y: i64| -> Option<usize> {
         if x < half || y < half || x + half >= w || y + half >= h {

@@ -1,12 +1,15 @@
 //! The simulated world: which features a camera sees, what its images show, and the trackers
-//! that measure them (synthetic noise on exact projections, or Lucas-Kanade on rendered images).
+//! that measure them (synthetic noise on exact projections, or Lucas-Kanade and ESM on rendered
+//! images).
 
+mod esm;
 mod klt;
 mod photo;
 mod render;
 mod sensor;
 mod texture;
 
+pub use esm::{Aligned, EsmTracker};
 pub use klt::{detect_features, KltTracker, TooFewCorners};
 pub use photo::{Camera, BACKGROUND_GREY};
 pub use render::{Picture, Renderer, PALETTE_LEN, PLANE_COLORS};

@@ -33,6 +33,62 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 /// The grey level of what no plane covers.
 pub const BACKGROUND_GREY: f32 = 40.0;
 
+/// A [`Camera`] taking one frame every `period_s` seconds, as an image sensor does: the time of
+/// each frame, the pose of the last (whose motion the next blurs over), and how long the last
+/// took to render (`servo bench`'s render stage).
+#[derive(Debug, Clone)]
+pub(super) struct Shutter {
+    camera: Camera,
+    period_s: f64,
+    last_pose: Option<Pose>,
+    frames: u64,
+    render_ns: u64,
+}
+
+impl Shutter {
+    /// A shutter on `camera`, one frame every `period_s` seconds.
+    pub(super) fn new(camera: Camera, period_s: f64) -> Self {
+        Self {
+            camera,
+            period_s,
+            last_pose: None,
+            frames: 0,
+            render_ns: 0,
+        }
+    }
+
+    /// The next frame, taken at `wTc`, into `out` (`width x height` bytes, row by row).
+    pub(super) fn take(&mut self, world_from_camera: &Pose, out: &mut [u8]) {
+        let t = self.frames as f64 * self.period_s;
+        let started = std::time::Instant::now();
+        self.camera.shoot(
+            world_from_camera,
+            self.last_pose.as_ref(),
+            t,
+            self.period_s,
+            out,
+        );
+        self.render_ns = started.elapsed().as_nanos() as u64;
+        self.last_pose = Some(*world_from_camera);
+        self.frames += 1;
+    }
+
+    /// Frames taken so far.
+    pub(super) fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Nanoseconds the last frame took to render.
+    pub(super) fn render_ns(&self) -> u64 {
+        self.render_ns
+    }
+
+    /// The plane each pixel of the last frame shows, as [`Camera::planes_seen`].
+    pub(super) fn seen(&self) -> &[u16] {
+        self.camera.seen()
+    }
+}
+
 /// Renders grey frames of a scene's textured planes (buffers made once).
 #[derive(Debug, Clone)]
 pub struct Camera {
@@ -150,6 +206,11 @@ impl Camera {
     /// The plane each pixel seen from `wTc` shows, its index + 1 (0: none), row by row.
     pub fn planes_seen(&mut self, world_from_camera: &Pose) -> &[u16] {
         self.renderer.planes_seen(world_from_camera)
+    }
+
+    /// The plane each pixel of the last frame shows, as [`Camera::planes_seen`].
+    pub(super) fn seen(&self) -> &[u16] {
+        self.renderer.seen()
     }
 
     /// The frame taken at `wTc` at time `t_s` into `out` (`width x height` bytes, row by row),

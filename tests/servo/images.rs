@@ -7,9 +7,9 @@ use crate::common;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use servo::geometry::{exp_se3, Pose, Twist};
-use servo::model::Photometric;
+use servo::model::{Photometric, SensorKind};
 use servo::scene::Scene;
-use servo::world::{Camera, Frame, MipMap};
+use servo::world::{Aligned, Camera, EsmTracker, Frame, MipMap, Sensor};
 
 /// The scene text of one fronto-parallel textured square at `z = 1` seen by a camera of focal
 /// `f` pixels.
@@ -186,6 +186,19 @@ fn each_pixel_shows_the_texture_where_an_independent_ray_cast_meets_it() {
     }
 }
 
+/// A random pose about `goal` (up to 5 cm and 0.1 rad a component) and the pose one control
+/// period (40 ms) of a twist of up to 0.15 m/s and 0.3 rad/s later.
+fn known_motion(rng: &mut impl Rng, goal: &Pose) -> (Pose, Pose) {
+    let start = *goal
+        * exp_se3(&Twist::from_array(std::array::from_fn(|k| {
+            rng.gen_range(-1.0..1.0) * if k < 3 { 0.05 } else { 0.1 }
+        })));
+    let motion = Twist::from_array(std::array::from_fn(|k| {
+        rng.gen_range(-1.0..1.0) * if k < 3 { 0.15 } else { 0.3 }
+    }));
+    (start, start * exp_se3(&(motion * 0.04)))
+}
+
 /// Tracked positions on noise-free frames of known motion (random small twists from random
 /// poses about the goal of two shipped scenes, each feature's truth its exact projection):
 /// median error below 0.05 px and 95th percentile below 0.2 px, the accuracy target.
@@ -200,15 +213,7 @@ fn the_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
         let world = scene.world();
         for _ in 0..6 {
             let mut sensor = scene.sensor();
-            let start = *scene.world_from_goal()
-                * exp_se3(&Twist::from_array(std::array::from_fn(|k| {
-                    rng.gen_range(-1.0..1.0) * if k < 3 { 0.05 } else { 0.1 }
-                })));
-            // One control period of a twist of up to 0.15 m/s and 0.3 rad/s.
-            let motion = Twist::from_array(std::array::from_fn(|k| {
-                rng.gen_range(-1.0..1.0) * if k < 3 { 0.15 } else { 0.3 }
-            }));
-            let next = start * exp_se3(&(motion * 0.04));
+            let (start, next) = known_motion(&mut rng, scene.world_from_goal());
             let mut frame = Frame::with_features(world.features().len());
             sensor.measure(&world, &start, &mut frame);
             sensor.measure(&world, &next, &mut frame);
@@ -226,6 +231,194 @@ fn the_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
         median < 0.05 && p95 < 0.2,
         "median {median:.4} px, p95 {p95:.4} px"
     );
+}
+
+/// The sensor of `scene` replayed over the first `steps` poses of the run in `run`: every
+/// tracking error `features.csv` logs is the measured pixel minus the true one the sensor
+/// reports, and a feature not measured is logged without pixels. The measurements checked and
+/// their largest error, px.
+fn logged_tracking_errors(scene: &Scene, run: &std::path::Path, steps: usize) -> (usize, f64) {
+    let table = std::fs::read_to_string(run.join("features.csv")).unwrap();
+    let poses = std::fs::read_to_string(run.join("steps.csv")).unwrap();
+    let world = scene.world();
+    let mut sensor = scene.sensor();
+    sensor.goal_image(&world, scene.world_from_goal());
+    let mut rows = table
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>());
+    let mut frame = Frame::with_features(world.features().len());
+    let (mut checked, mut largest) = (0, 0.0f64);
+    for line in poses.lines().skip(1).take(steps) {
+        let c: Vec<f64> = line
+            .split(',')
+            .take(9)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        let pose = Pose::from_parts(
+            Vector3::new(c[2], c[3], c[4]).into(),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(c[5], c[6], c[7], c[8])),
+        );
+        sensor.measure(&world, &pose, &mut frame);
+        for f in 0..world.features().len() {
+            let row = rows.next().unwrap();
+            let cell = |k: usize| row[k].parse::<f64>().ok();
+            match (frame.measured.px[f], frame.true_px[f]) {
+                (Some(m), Some(t)) => {
+                    let logged = nalgebra::Vector2::new(
+                        cell(4).unwrap() - cell(6).unwrap(),
+                        cell(5).unwrap() - cell(7).unwrap(),
+                    );
+                    assert!(
+                        (logged - (m - t)).norm() < 2e-6,
+                        "step {}, feature {f}",
+                        c[0]
+                    );
+                    checked += 1;
+                    largest = largest.max((m - t).norm());
+                }
+                _ => assert!(
+                    cell(4).is_none(),
+                    "step {}, feature {f}: logged but not measured",
+                    c[0]
+                ),
+            }
+        }
+    }
+    (checked, largest)
+}
+
+/// The ESM tracker of `scene` (a shipped scene made `kind = "esm"`, noise-free unless `noisy`),
+/// its goal image taught.
+fn esm_tracker(name: &str, noisy: bool) -> (Scene, servo::world::World, EsmTracker) {
+    let quiet = if noisy {
+        ""
+    } else {
+        "read_noise = 0.0\nfull_well = 0.0\n"
+    };
+    let scene = common::shipped(name)
+        .with(&format!(
+            "[sensor]\nkind = \"esm\"\n{quiet}[noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n"
+        ))
+        .unwrap();
+    let SensorKind::Esm(params) = *scene.sensor_kind() else {
+        panic!("not an ESM scene")
+    };
+    let world = scene.world();
+    let mut tracker = EsmTracker::new(
+        *scene.true_camera(),
+        scene.planes(),
+        world.features().len(),
+        params,
+        0.04,
+        3,
+    );
+    tracker.goal_image(&world, scene.world_from_goal());
+    (scene, world, tracker)
+}
+
+/// ESM on noise-free frames of known motion (random poses about the goal of two shipped
+/// scenes, one control period of a random twist, each plane started at its true homography):
+/// its features, carried by their plane's aligned homography, against their exact projections
+/// in the second frame: median below 0.05 px and 95th percentile below 0.2 px, the issue's
+/// accuracy target; and each aligned homography against the true one at the plane's features.
+#[test]
+fn the_esm_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+    let mut errors = vec![];
+    for name in ["paper-fig4-esm.toml", "four-planes.toml"] {
+        for _ in 0..6 {
+            let (scene, world, mut tracker) = esm_tracker(name, false);
+            let (start, next) = known_motion(&mut rng, scene.world_from_goal());
+            let mut frame = Frame::with_features(world.features().len());
+            tracker.measure(&world, &start, &mut frame);
+            tracker.measure(&world, &next, &mut frame);
+            for (i, plane) in scene.planes().iter().enumerate() {
+                let Some(h) = tracker.homography(i) else {
+                    continue;
+                };
+                let truth = tracker.true_homography(i, &next);
+                for f in plane.features.clone() {
+                    let (Some(m), Some(t)) = (frame.measured.px[f], frame.true_px[f]) else {
+                        continue;
+                    };
+                    errors.push((m - t).norm());
+                    // The carried pixel is the aligned homography's image of the goal pixel,
+                    // and the true homography carries it onto the exact projection.
+                    let goal = world.observe(scene.world_from_goal(), f).unwrap();
+                    let carry = |h: &nalgebra::Matrix3<f64>| {
+                        let q = h * Vector3::new(goal.x, goal.y, 1.0);
+                        servo::geometry::Pixel::new(q.x / q.z, q.y / q.z)
+                    };
+                    assert!((carry(&h) - m).norm() < 1e-9, "feature {f}");
+                    assert!((carry(&truth) - t).norm() < 1e-6, "feature {f}");
+                }
+            }
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let (median, p95) = (errors[errors.len() / 2], errors[errors.len() * 95 / 100]);
+    assert!(errors.len() > 300, "{} tracks", errors.len());
+    assert!(
+        median < 0.05 && p95 < 0.2,
+        "median {median:.4} px, p95 {p95:.4} px"
+    );
+}
+
+/// At the goal, on frames with the shipped scene's read and shot noise, the aligned planes
+/// stay on the truth: the four well-textured patches' features within 0.05 px, frame after
+/// frame. Aligning on the unsmoothed frame fails it (0.07-0.13 px on A, B and D): a bilinear
+/// sample's noise variance is four times lower at a cell's centre than on a pixel, which pulls
+/// an alignment towards half-pixel shifts.
+#[test]
+fn noise_does_not_pull_the_esm_alignment_off_the_truth() {
+    let (scene, world, mut tracker) = esm_tracker("paper-fig4-esm.toml", true);
+    let mut frame = Frame::with_features(world.features().len());
+    let goal = *scene.world_from_goal();
+    let mut worst = [0.0f64; 5];
+    for _ in 0..6 {
+        tracker.measure(&world, &goal, &mut frame);
+        for (i, plane) in scene.planes().iter().enumerate() {
+            assert!(
+                matches!(tracker.outcomes()[i], Some(Aligned::Kept { .. })),
+                "plane {i}: {:?}",
+                tracker.outcomes()[i]
+            );
+            for f in plane.features.clone() {
+                let (m, t) = (frame.measured.px[f].unwrap(), frame.true_px[f].unwrap());
+                worst[i] = worst[i].max((m - t).norm());
+            }
+        }
+    }
+    assert!(worst[..4].iter().all(|&e| e < 0.05), "{worst:?}");
+    // The faint strip E (contrast 0.06) is the least precise, but stays within a pixel.
+    assert!(worst[4] < 1.0, "{worst:?}");
+}
+
+/// The shipped ESM scene: proposed, pbvs and 2.5d all converge within its 5 mm / 0.3 deg stop,
+/// and every logged tracking error is the measured pixel minus the true one the sensor reported.
+#[test]
+fn an_esm_run_converges_and_logs_its_tracking_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = common::shipped("paper-fig4-esm.toml");
+    for law in [
+        servo::control::LawKind::Proposed,
+        servo::control::LawKind::Pbvs,
+        servo::control::LawKind::TwoHalfD,
+    ] {
+        let options = common::run_options(dir.path().join(law.to_string()));
+        let report = servo::experiment::run(&scene, law, &options, None).unwrap();
+        assert_eq!(
+            report.summary.status,
+            servo::sim::Status::Converged,
+            "{law}: {}",
+            report.summary.reason
+        );
+        let tracking = report.summary.metrics.tracking.expect("tracking errors");
+        assert!(tracking.mean_px < 0.1, "{law}: {tracking:?}");
+    }
+    let (checked, _) = logged_tracking_errors(&scene, &dir.path().join("proposed"), 40);
+    assert!(checked > 1000, "{checked} measurements checked");
 }
 
 /// The shipped scene on images: proposed converges, the same seed gives the same bytes, and
@@ -296,54 +489,8 @@ fn a_textured_run_converges_and_logs_its_tracking_error() {
         assert!(svg.contains(text), "the figure lacks {text:?}");
     }
     // The frames the sensor reports, step by step, against the table.
-    let world = scene.world();
-    let mut sensor = scene.sensor();
+    let (_, drift) = logged_tracking_errors(&scene, &dir.path().join("a"), 40);
     let text = String::from_utf8(read("a")).unwrap();
-    let mut rows = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>());
-    let mut frame = Frame::with_features(world.features().len());
-    let mut drift: f64 = 0.0;
-    let steps = std::fs::read_to_string(dir.path().join("a/steps.csv")).unwrap();
-    for line in steps.lines().skip(1).take(40) {
-        let c: Vec<f64> = line
-            .split(',')
-            .take(9)
-            .map(|v| v.parse().unwrap())
-            .collect();
-        let pose = Pose::from_parts(
-            Vector3::new(c[2], c[3], c[4]).into(),
-            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(c[5], c[6], c[7], c[8])),
-        );
-        sensor.measure(&world, &pose, &mut frame);
-        for f in 0..world.features().len() {
-            let row = rows.next().unwrap();
-            let cell = |k: usize| row[k].parse::<f64>().ok();
-            match (frame.measured.px[f], frame.true_px[f]) {
-                (Some(m), Some(t)) => {
-                    let (u, v, ut, vt) = (
-                        cell(4).unwrap(),
-                        cell(5).unwrap(),
-                        cell(6).unwrap(),
-                        cell(7).unwrap(),
-                    );
-                    let logged = nalgebra::Vector2::new(u - ut, v - vt);
-                    assert!(
-                        (logged - (m - t)).norm() < 2e-6,
-                        "step {}, feature {f}",
-                        c[0]
-                    );
-                    drift = drift.max((m - t).norm());
-                }
-                _ => assert!(
-                    cell(4).is_none(),
-                    "step {}, feature {f}: logged but not measured",
-                    c[0]
-                ),
-            }
-        }
-    }
     assert!(drift > 0.2, "the tracks did not drift ({drift} px)");
     // summary.json's tracking errors are those of features.csv's rows, and `servo compare`
     // reports them.
@@ -419,11 +566,46 @@ fn the_image_fields_are_refused_where_they_are_wrong() {
             "[sensor]\nkind = \"klt\"\nfeatures = \"detected\"\n",
             "remove this plane's features",
         ),
+        (
+            "[sensor]\nkind = \"esm\"\nlevels = 4\n",
+            "levels is the klt tracker's",
+        ),
+        (
+            "[sensor]\nkind = \"klt\"\npixels_per_plane = 500\n",
+            "pixels_per_plane is the esm tracker's",
+        ),
+        (
+            "[sensor]\nkind = \"esm\"\npixels_per_plane = 10\n",
+            "sensor.pixels_per_plane",
+        ),
+        (
+            "[sensor]\nkind = \"esm\"\nmin_correlation = 1.0\n",
+            "sensor.min_correlation",
+        ),
+        (
+            "[sensor]\nkind = \"esm\"\nmin_visible = 0.0\n",
+            "sensor.min_visible",
+        ),
+        (
+            "[sensor]\nkind = \"esm\"\n[noise]\ndrift_sigma = 0.1\n",
+            "noise.drift_sigma",
+        ),
     ];
     for (extra, want) in cases {
         let why = common::refusal(&base(extra));
         assert!(why.contains(want), "{extra}: {why}");
     }
+    // ESM's warp is a homography of pixels, which a lens bends.
+    let lens = base("[sensor]\nkind = \"esm\"\n").replacen(
+        "cy = 240.0",
+        "cy = 240.0\ndistortion = { model = \"brown\", k1 = -0.2 }",
+        1,
+    );
+    let why = common::refusal(&lens);
+    assert!(
+        why.contains("sensor.kind") && why.contains("distorting"),
+        "{why}"
+    );
     let texture = |t: &str| {
         common::scene_text("position = [0.0, 0.0, -0.1]", "").replacen(
             "features = { grid = [4, 4] }",
