@@ -131,6 +131,15 @@ impl Distortion {
         }
     }
 
+    /// `D(x)` and its Jacobian `dD/dx` at the pinhole point `x`.
+    pub fn distort_with_jacobian(&self, x: &Normalized) -> (Normalized, Matrix2<f64>) {
+        let (d, j) = match self {
+            Distortion::Brown(b) => b.with_jacobian(x.x, x.y),
+            Distortion::Fisheye(f) => f.with_jacobian(&Vector2::new(x.x, x.y)),
+        };
+        (Normalized::new(d.x, d.y), j)
+    }
+
     /// The inverse of the Jacobian `dD/dx` at the pinhole point `x`, row-major (`None` where
     /// it is singular).
     pub fn inverse_jacobian(&self, x: &Normalized) -> Option<[f64; 4]> {

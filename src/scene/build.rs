@@ -8,7 +8,7 @@ use super::spec::{self, SceneSpec};
 use super::{name_rule, BatchSpec, Scene, Stop, MAX_DT, MIN_PLANE_FEATURES};
 use crate::control::{ControlParams, LawKind};
 use crate::geometry::{Brown, Distortion, Fisheye, Intrinsics, Pixel, Pose};
-use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, RobotParams, SensorKind, TrueCamera};
+use crate::model::{BelievedCamera, Noise, Plane, PlaneLabel, RobotParams, TrueCamera};
 use crate::vision::{EstimatorKind, VisionParams};
 
 /// A field and what is wrong with it.
@@ -157,14 +157,6 @@ pub(super) fn build(
         ));
     }
     let sensor = super::imaging::sensor(spec.sensor.as_ref())?;
-    if matches!(sensor, SensorKind::Esm(_)) && true_lens.is_some() {
-        return Err((
-            root("sensor").key("kind"),
-            "the esm tracker warps each plane's pixels by a homography, which a distorting \
-             lens bends: remove [camera] distortion, or track with kind = \"klt\""
-                .into(),
-        ));
-    }
     let detected = sensor.detection();
     if spec.planes.len() > super::MAX_PLANES {
         return Err((

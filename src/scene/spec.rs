@@ -329,7 +329,7 @@ impl Default for SensorSpec {
             redetect: false,
             pixels_per_plane: 2000,
             min_correlation: 0.5,
-            min_visible: 0.5,
+            min_visible: 0.25,
             read_noise: 0.0,
             full_well: 0.0,
             gain_amplitude: 0.0,

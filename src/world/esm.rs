@@ -5,41 +5,44 @@
 //! by that homography, and the laws see them as any tracker's.
 //!
 //! The model, plane by plane: template pixels `p` of the clean goal image `T` (a regular grid
-//! over the plane's region, away from its border), the frame `I`, the homography `H` (goal
-//! pixels to frame pixels, servo's pixel coordinates: the top-left pixel's centre at
-//! `(0.5, 0.5)`) and an affine change of illumination `(a, b)`. The residual
-//! `r(p) = I(pi(H p)) - a T(p) - b` is minimised (the illumination on the clean template's
-//! side, so that the frame's noise does not shrink the gain) over `H <- H N^-1 exp(sum_k x_k A_k) N` (`A_k`
-//! the eight generators of sl(3), so `det H` stays 1; `N` moves the template's centroid to 0 and
-//! scales its RMS radius to 1) and `a <- a + x_9`, `b <- b + x_10`. ESM's Jacobian averages the
-//! warped frame's gradient and the template's, `J_k = s (grad_p I_w + a grad T) / 2 . dp_k`
-//! (`grad_p I_w = grad I(q) dq/dp` of the warped frame in template coordinates, `dp_k` the
-//! motion of the normalised point under `A_k`, `s` the RMS radius): the Gauss-Newton step on it
-//! converges quadratically without the Hessian's second derivatives. `I` and its gradient are
-//! those of the bilinear interpolant (its four pixels), the template's gradient its central
-//! differences. Pixels whose warped position leaves the image, or lands where the renderer
-//! shows another surface (the simulator's knowledge that the region is occluded there), are
-//! left out.
+//! over the plane's region, away from its border), each with its ray's pinhole coordinates
+//! `m = D^-1(K^-1 p)` through the true lens (`D` the identity for a pinhole; servo's pixel
+//! coordinates, the top-left pixel's centre at `(0.5, 0.5)`); the frame `I`; the homography `H`
+//! from the goal's pinhole coordinates to the frame's (a plane's rays map by a homography
+//! whatever the lens), so that `p` lands at `q = K D(pi(H m))`; and an affine change of
+//! illumination `(a, b)`. The residual `r(p) = I(q) - a T(p) - b` is minimised (the
+//! illumination on the clean template's side, so that the frame's noise does not shrink the
+//! gain) over `H <- H N^-1 exp(sum_k x_k A_k) N` (`A_k` the eight generators of sl(3), so
+//! `det H` stays 1; `N` moves the template's centroid to 0 and scales its RMS radius `s` to 1)
+//! and `a <- a + x_9`, `b <- b + x_10`. ESM's Jacobian averages the warped frame's gradient and
+//! the template's, `J_k = s (grad_m I_w + a grad_m T) / 2 . d_k` (`grad_m I_w = grad I(q)
+//! dq/dm` of the warped frame, `grad_m T = grad T(p) K dD/dm` of the template, `d_k` the motion
+//! of the normalised point under `A_k`): the Gauss-Newton step on it converges quadratically
+//! without the Hessian's second derivatives. `I` and its gradient are those of the bilinear
+//! interpolant (its four pixels), the template's gradient its central differences. Pixels
+//! whose warped position leaves the image, or lands where the renderer shows another surface
+//! (the simulator's knowledge that the region is occluded there), are left out.
 //!
 //! A plane starts at its true homography in the first frame that shows `min_visible` of its
-//! template (as a detection against the goal image would place it) and is then only tracked. It is lost, for good unless `redetect`,
-//! when fewer than `min_visible` of its template pixels are seen, when the aligned frame and its
-//! template correlate by less than `min_correlation` (zero-mean normalised cross-correlation,
-//! blind to the gain and bias and to the texture's contrast), or when the step fails (a singular system, a non-finite
-//! homography). With `redetect`, a lost plane starts again at its true homography once
-//! `min_visible` of its template is seen.
+//! template (as a detection against the goal image would place it) and is then only tracked.
+//! It is lost, for good unless `redetect`, when fewer than `min_visible` of its template pixels
+//! are seen, when the aligned frame and its template correlate by less than `min_correlation`
+//! (zero-mean normalised cross-correlation, blind to the gain and bias and to the texture's
+//! contrast), or when the step fails (a singular system, a non-finite homography). With
+//! `redetect`, a lost plane starts again at its true homography once `min_visible` of its
+//! template is seen.
 //!
 //! Each feature is measured while its plane is tracked, its point is seen (not out of view or
-//! hidden) and its carried pixel `pi(H p*)` lies in the image. A plane's carried points are
-//! consistent with one homography by construction: the paper's reprojection weight sees no
+//! hidden) and its carried pixel `K D(pi(H m*))` lies in the image. A plane's carried points
+//! are consistent with one homography by construction: the paper's reprojection weight sees no
 //! error on them, while the determinant and area weights apply as on any tracker's points.
 
 use super::photo::{Camera, Shutter};
 use super::sensor::{Frame, Sensor, SensorImage};
 use super::{Sight, Viewpoint, World};
-use crate::geometry::{Pixel, Pose};
+use crate::geometry::{Normalized, Pixel, Pose};
 use crate::model::{EsmParams, Plane, TrueCamera};
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector3};
 
 /// The unknowns of one plane's step: eight of the homography, the illumination's gain and bias.
 const UNKNOWNS: usize = 10;
@@ -55,30 +58,34 @@ const CONVERGED_PX: f64 = 1e-3;
 /// One pixel of a plane's template.
 #[derive(Debug, Clone, Copy)]
 struct TemplatePixel {
-    /// Its centre, servo's pixel coordinates.
-    u: f64,
-    v: f64,
-    /// Its normalised coordinates, `N (u, v)`.
+    /// The pinhole coordinates `m = D^-1(K^-1 p)` of its centre's ray.
+    mu: f64,
+    mv: f64,
+    /// Its template coordinates, `N m`.
     un: f64,
     vn: f64,
-    /// Its grey level and gradient (central differences), grey levels and grey levels a pixel.
+    /// Its grey level, and its gradient with respect to `m` (central differences in pixels,
+    /// times `dp/dm = K dD/dm`).
     grey: f64,
     gu: f64,
     gv: f64,
 }
 
-/// A plane's template: its pixels and its normalisation `N` (centroid, RMS radius).
+/// A plane's template: its pixels and its normalisation `N` (centroid and RMS radius of their
+/// pinhole coordinates).
 #[derive(Debug, Clone, Default)]
 struct Template {
     pixels: Vec<TemplatePixel>,
     centre: (f64, f64),
     scale: f64,
+    /// The RMS radius in pixels (`scale` times the mean focal length).
+    scale_px: f64,
 }
 
 /// A plane's tracked state.
 #[derive(Debug, Clone, Copy)]
 struct Alignment {
-    /// Goal pixels to frame pixels, `det = 1`.
+    /// The goal's pinhole coordinates to the frame's, `det = 1`.
     h: Matrix3<f64>,
     /// The illumination's gain and bias.
     gain: f64,
@@ -125,9 +132,11 @@ pub struct EsmTracker {
     outcomes: Vec<Option<Aligned>>,
     /// Per plane, whether it was ever started (a plane starts once, unless `redetect`).
     acquired: Vec<bool>,
-    /// Per feature, its plane and its pixel in the goal image.
+    /// Per feature, its plane, and its pixel in the goal image and that pixel's pinhole
+    /// coordinates.
     plane_of: Vec<usize>,
     goal_px: Vec<Option<Pixel>>,
+    goal_ray: Vec<Option<Normalized>>,
     world_from_goal: Pose,
     /// Per feature, whether it was measured at the last frame, and whether it was lost on it.
     measured: Vec<bool>,
@@ -145,7 +154,7 @@ impl std::fmt::Debug for EsmTracker {
 }
 
 impl EsmTracker {
-    /// A tracker of `features` features on `planes` seen through `camera` (a pinhole), one image
+    /// A tracker of `features` features on `planes` seen through `camera`, one image
     /// every `period_s` seconds, the noise seeded by `seed`.
     pub fn new(
         camera: TrueCamera,
@@ -181,6 +190,7 @@ impl EsmTracker {
             acquired: vec![false; planes.len()],
             plane_of,
             goal_px: vec![None; features],
+            goal_ray: vec![None; features],
             world_from_goal: Pose::identity(),
             measured: vec![false; features],
             lost: vec![false; features],
@@ -193,22 +203,42 @@ impl EsmTracker {
         &self.outcomes
     }
 
-    /// Plane `i`'s homography from the goal image to the last frame, if tracked.
+    /// Plane `i`'s homography from the goal's pinhole coordinates to the last frame's, if
+    /// tracked.
     pub fn homography(&self, i: usize) -> Option<Matrix3<f64>> {
         self.alignments[i].map(|a| a.h)
     }
 
-    /// Plane `i`'s true homography from the goal image to the view from `wTc`, `det = 1`:
-    /// `K (R + t n^T / d) K^-1`, `(R, t)` the camera from the goal and `n . P = d` the plane in
-    /// the goal's frame.
+    /// Plane `i`'s true homography from the goal's pinhole coordinates to those of the view
+    /// from `wTc`, `det = 1`: `R + t n^T / d`, `(R, t)` the camera from the goal and
+    /// `n . P = d` the plane in the goal's frame.
     pub fn true_homography(&self, i: usize, world_from_camera: &Pose) -> Matrix3<f64> {
         let (n, d) = self.planes[i].in_camera(&self.world_from_goal);
         let camera_from_goal = world_from_camera.inverse() * self.world_from_goal;
         let r = camera_from_goal.rotation.to_rotation_matrix().into_inner();
         let t = camera_from_goal.translation.vector;
-        let k = self.true_camera.k();
-        let k_inv = k.try_inverse().unwrap_or_else(Matrix3::identity);
-        unit_determinant(k * (r + t * n.transpose() / d) * k_inv)
+        unit_determinant(r + t * n.transpose() / d)
+    }
+
+    /// The frame's pixel where the homography `h` (pinhole coordinates) carries the goal pixel
+    /// `px`: `K D(pi(h D^-1(K^-1 px)))` through the true lens.
+    pub fn carry(&self, h: &Matrix3<f64>, px: &Pixel) -> Option<Pixel> {
+        let m = self.true_camera.ray_of(px)?;
+        self.carry_ray(h, &m)
+    }
+
+    /// The frame's pixel of the goal's pinhole point `m` carried by `h`.
+    fn carry_ray(&self, h: &Matrix3<f64>, m: &Normalized) -> Option<Pixel> {
+        let q = h * Vector3::new(m.x, m.y, 1.0);
+        if q.z <= 0.0 {
+            return None;
+        }
+        let m = Normalized::new(q.x / q.z, q.y / q.z);
+        let distorted = match self.true_camera.lens() {
+            Some(lens) => lens.distort(&m),
+            None => m,
+        };
+        Some(self.true_camera.to_pixel(&distorted))
     }
 
     /// The share of plane `i`'s template that `h` carries onto the frame's pixels of that
@@ -222,22 +252,29 @@ impl EsmTracker {
         let inside = t
             .pixels
             .iter()
-            .filter(|p| self.lands(h, p.u, p.v, id, seen).is_some())
+            .filter(|p| self.lands(h, p.mu, p.mv, id, seen).is_some())
             .count();
         inside as f64 / t.pixels.len() as f64
     }
 
-    /// Where `h` carries the goal pixel `(u, v)` in the frame, if its bilinear cell lies in
-    /// the image and the renderer shows plane `id` there.
+    /// Where `h` carries the goal's pinhole point `(u, v)` in the frame, if its bilinear cell
+    /// lies in the image and the renderer shows plane `id` there.
     fn lands(&self, h: &Matrix3<f64>, u: f64, v: f64, id: u16, seen: &[u16]) -> Option<Landing> {
         let w = h[(2, 0)] * u + h[(2, 1)] * v + h[(2, 2)];
         if w.is_nan() || w <= 0.0 {
             return None;
         }
-        let (qu, qv) = (
+        let m = Normalized::new(
             (h[(0, 0)] * u + h[(0, 1)] * v + h[(0, 2)]) / w,
             (h[(1, 0)] * u + h[(1, 1)] * v + h[(1, 2)]) / w,
         );
+        // Through the lens: the pixel and `dq/dm`.
+        let (distorted, lens) = match self.true_camera.lens() {
+            Some(l) => l.distort_with_jacobian(&m),
+            None => (m, Matrix2::identity()),
+        };
+        let q = self.true_camera.to_pixel(&distorted);
+        let (qu, qv) = (q.x, q.y);
         // The array's coordinates: pixel centres at integers.
         let (x, y) = (qu - 0.5, qv - 0.5);
         if !(x >= 0.0 && y >= 0.0 && x < (self.width - 1) as f64 && y < (self.height - 1) as f64) {
@@ -248,10 +285,12 @@ impl EsmTracker {
         if seen[cv * self.width + cu] != id {
             return None;
         }
+        let (fx, fy) = (self.true_camera.fx, self.true_camera.fy);
         Some(Landing {
-            qu,
-            qv,
+            mu: m.x,
+            mv: m.y,
             w,
+            dq_dm: Matrix2::new(fx, 0.0, 0.0, fy) * lens,
             cell: y0 * self.width + x0,
             fx: x - x0 as f64,
             fy: y - y0 as f64,
@@ -260,7 +299,8 @@ impl EsmTracker {
 
     /// Aligns plane `i` on the frame from `start`: Gauss-Newton steps on ESM's Jacobian, each
     /// halved (at most [`HALVINGS`] times) while it does not lower the residual, until a step
-    /// moves the template by less than [`CONVERGED_PX`].
+    /// moves the template by less than [`CONVERGED_PX`]; where no halving of ESM's step lowers
+    /// it, on the cost's own Jacobian from the best alignment met, until that fails too.
     fn align(&self, i: usize, start: Alignment, seen: &[u16]) -> (Aligned, Alignment) {
         let t = &self.templates[i];
         let least = (self.params.min_visible * t.pixels.len() as f64).max(1.0);
@@ -269,8 +309,9 @@ impl EsmTracker {
         let mut best: Option<(Fit, Alignment)> = None;
         let mut step = SVector::<f64, UNKNOWNS>::zeros();
         let mut halvings = 0;
+        let mut jacobian = Jacobian::Esm;
         for iteration in 0..self.params.iterations {
-            let (fit, jtj, jtr) = self.evaluate(i, &a, seen);
+            let (fit, jtj, jtr) = self.evaluate(i, &a, seen, jacobian);
             if (fit.count as f64) < least {
                 return (Aligned::Unseen, a);
             }
@@ -279,7 +320,14 @@ impl EsmTracker {
                 // template's): near the optimum it can overshoot and cycle.
                 halvings += 1;
                 step *= 0.5;
-                if halvings > HALVINGS || t.scale * step.fixed_rows::<8>(0).norm() < CONVERGED_PX {
+                if halvings > HALVINGS || t.scale_px * step.fixed_rows::<8>(0).norm() < CONVERGED_PX
+                {
+                    if jacobian == Jacobian::Esm {
+                        // Where ESM's direction does not descend (a faint texture under noise),
+                        // the cost's own Gauss-Newton steps go on from the best alignment.
+                        (jacobian, a, best, halvings) = (Jacobian::GaussNewton, from, None, 0);
+                        continue;
+                    }
                     return self.judge(b, iteration, from);
                 }
                 match apply(t, &from, &step) {
@@ -288,13 +336,19 @@ impl EsmTracker {
                 }
                 continue;
             }
+            // The cost's own steps converge at first order only: they stop once a step gains
+            // less than [`GAINED`] of the residual.
+            let gained = best.map_or(f64::INFINITY, |(b, _)| (b.rms - fit.rms) / b.rms);
+            if jacobian == Jacobian::GaussNewton && gained < GAINED {
+                return self.judge(fit, iteration + 1, a);
+            }
             best = Some((fit, a));
             halvings = 0;
             let Some(chol) = jtj.cholesky() else {
                 return (Aligned::Failed, a);
             };
             step = -chol.solve(&jtr);
-            if t.scale * step.fixed_rows::<8>(0).norm() < CONVERGED_PX {
+            if t.scale_px * step.fixed_rows::<8>(0).norm() < CONVERGED_PX {
                 return self.judge(fit, iteration + 1, a);
             }
             match apply(t, &a, &step) {
@@ -308,12 +362,13 @@ impl EsmTracker {
         }
     }
 
-    /// Plane `i`'s fit at `a` and its normal equations `J^T J`, `J^T r` (ESM's Jacobian).
+    /// Plane `i`'s fit at `a` and its normal equations `J^T J`, `J^T r` on `jacobian`.
     fn evaluate(
         &self,
         i: usize,
         a: &Alignment,
         seen: &[u16],
+        jacobian: Jacobian,
     ) -> (
         Fit,
         SMatrix<f64, UNKNOWNS, UNKNOWNS>,
@@ -326,7 +381,7 @@ impl EsmTracker {
         let mut jtr = SVector::<f64, UNKNOWNS>::zeros();
         let mut sums = Sums::default();
         for p in &t.pixels {
-            let Some(l) = self.lands(h, p.u, p.v, id, seen) else {
+            let Some(l) = self.lands(h, p.mu, p.mv, id, seen) else {
                 continue;
             };
             let grey = |k: usize| f64::from(frame[k]);
@@ -337,19 +392,30 @@ impl EsmTracker {
             let value = top + l.fy * (bottom - top);
             let iu = (1.0 - l.fy) * (i10 - i00) + l.fy * (i11 - i01);
             let iv = bottom - top;
-            // The warped frame's gradient in the template's coordinates: grad I dq/dp.
+            // The warped frame's gradient in the goal's pinhole coordinates:
+            // grad I (dq/dm') (dm'/dm), `m' = pi(H m)`.
+            let j = &l.dq_dm;
+            let (su, sv) = (
+                iu * j[(0, 0)] + iv * j[(1, 0)],
+                iu * j[(0, 1)] + iv * j[(1, 1)],
+            );
             let (a00, a01) = (
-                (h[(0, 0)] - l.qu * h[(2, 0)]) / l.w,
-                (h[(0, 1)] - l.qu * h[(2, 1)]) / l.w,
+                (h[(0, 0)] - l.mu * h[(2, 0)]) / l.w,
+                (h[(0, 1)] - l.mu * h[(2, 1)]) / l.w,
             );
             let (a10, a11) = (
-                (h[(1, 0)] - l.qv * h[(2, 0)]) / l.w,
-                (h[(1, 1)] - l.qv * h[(2, 1)]) / l.w,
+                (h[(1, 0)] - l.mv * h[(2, 0)]) / l.w,
+                (h[(1, 1)] - l.mv * h[(2, 1)]) / l.w,
             );
-            let (wu, wv) = (iu * a00 + iv * a10, iu * a01 + iv * a11);
-            // ESM: the mean of the two gradients, the template's with the current gain.
-            let gu = 0.5 * t.scale * (wu + a.gain * p.gu);
-            let gv = 0.5 * t.scale * (wv + a.gain * p.gv);
+            let (wu, wv) = (su * a00 + sv * a10, su * a01 + sv * a11);
+            let (gu, gv) = match jacobian {
+                // The mean of the two gradients, the template's with the current gain.
+                Jacobian::Esm => (
+                    0.5 * t.scale * (wu + a.gain * p.gu),
+                    0.5 * t.scale * (wv + a.gain * p.gv),
+                ),
+                Jacobian::GaussNewton => (t.scale * wu, t.scale * wv),
+            };
             let (x, y) = (p.un, p.vn);
             // Motion of the normalised point under each generator of sl(3).
             let row: [f64; UNKNOWNS] = [
@@ -400,6 +466,20 @@ impl EsmTracker {
 
 /// Most halvings of one step.
 const HALVINGS: usize = 4;
+
+/// A step on the cost's own Jacobian that lowers the RMS residual by less than this share of
+/// it ends the alignment.
+const GAINED: f64 = 1e-3;
+
+/// The Jacobian a step is taken on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Jacobian {
+    /// ESM's: the mean of the warped frame's gradient and the template's.
+    Esm,
+    /// The cost's own: the warped frame's gradient alone (first order, but a descent
+    /// direction).
+    GaussNewton,
+}
 
 /// How well a plane's template matches the frame at an alignment.
 #[derive(Debug, Clone, Copy)]
@@ -464,13 +544,15 @@ fn apply(t: &Template, a: &Alignment, x: &SVector<f64, UNKNOWNS>) -> Option<Alig
     })
 }
 
-/// Where a template pixel lands in the frame: its position `(qu, qv)`, the homogeneous scale
-/// `w`, the top-left pixel of its bilinear cell and its fractions.
+/// Where a template pixel lands in the frame: its pinhole coordinates `(mu, mv)`, the
+/// homogeneous scale `w`, the Jacobian of the pixel with respect to `m`, the top-left pixel of
+/// its bilinear cell and its fractions.
 #[derive(Debug, Clone, Copy)]
 struct Landing {
-    qu: f64,
-    qv: f64,
+    mu: f64,
+    mv: f64,
     w: f64,
+    dq_dm: Matrix2<f64>,
     cell: usize,
     fx: f64,
     fy: f64,
@@ -522,16 +604,18 @@ fn unit_determinant(h: Matrix3<f64>) -> Matrix3<f64> {
     h / det.cbrt()
 }
 
-/// The template of each plane from the clean goal image `grey` and its plane buffer `seen`:
-/// the pixels keeping [`MARGIN`] pixels of their own plane on every side, on a grid of stride
-/// `ceil(sqrt(region / most))`.
+/// The template of each plane from the clean goal image `grey` and its plane buffer `seen`,
+/// seen through `camera`: the pixels keeping [`MARGIN`] pixels of their own plane on every
+/// side, on a grid of stride `ceil(sqrt(region / most))`, each with its ray's pinhole
+/// coordinates and its gradient with respect to them.
 fn templates(
     grey: &[f32],
     seen: &[u16],
-    width: usize,
+    camera: &TrueCamera,
     planes: usize,
     most: usize,
 ) -> Vec<Template> {
+    let width = camera.width as usize;
     let height = grey.len() / width;
     let (w, h) = (width as i64, height as i64);
     let inside = |x: i64, y: i64, id: u16| {
@@ -541,6 +625,28 @@ fn templates(
             && y + MARGIN < h
             && (y - MARGIN..=y + MARGIN)
                 .all(|j| (x - MARGIN..=x + MARGIN).all(|i| seen[(j * w + i) as usize] == id))
+    };
+    let at = |x: i64, y: i64| f64::from(grey[(y * w + x) as usize]);
+    // A pixel's ray and its grey level's gradient with respect to the ray's pinhole
+    // coordinates, `grad_p T K dD/dm`.
+    let pixel = |x: i64, y: i64| -> Option<(f64, f64, f64, f64, f64)> {
+        let m = camera.ray_of(&Pixel::new(x as f64 + 0.5, y as f64 + 0.5))?;
+        let lens = match camera.lens() {
+            Some(l) => l.distort_with_jacobian(&m).1,
+            None => Matrix2::identity(),
+        };
+        let j = Matrix2::new(camera.fx, 0.0, 0.0, camera.fy) * lens;
+        let (gu, gv) = (
+            0.5 * (at(x + 1, y) - at(x - 1, y)),
+            0.5 * (at(x, y + 1) - at(x, y - 1)),
+        );
+        Some((
+            m.x,
+            m.y,
+            at(x, y),
+            gu * j[(0, 0)] + gv * j[(1, 0)],
+            gu * j[(0, 1)] + gv * j[(1, 1)],
+        ))
     };
     (0..planes)
         .map(|plane| {
@@ -553,20 +659,11 @@ fn templates(
                 return Template::default();
             }
             let stride = ((region as f64 / most as f64).sqrt().ceil() as i64).max(1);
-            let at = |x: i64, y: i64| f64::from(grey[(y * w + x) as usize]);
             let pixels: Vec<(f64, f64, f64, f64, f64)> = (0..h)
                 .step_by(stride as usize)
                 .flat_map(|y| (0..w).step_by(stride as usize).map(move |x| (x, y)))
                 .filter(|&(x, y)| inside(x, y, id))
-                .map(|(x, y)| {
-                    (
-                        x as f64 + 0.5,
-                        y as f64 + 0.5,
-                        at(x, y),
-                        0.5 * (at(x + 1, y) - at(x - 1, y)),
-                        0.5 * (at(x, y + 1) - at(x, y - 1)),
-                    )
-                })
+                .filter_map(|(x, y)| pixel(x, y))
                 .collect();
             if pixels.is_empty() {
                 return Template::default();
@@ -576,21 +673,22 @@ fn templates(
                 pixels.iter().map(|p| p.0).sum::<f64>() / n,
                 pixels.iter().map(|p| p.1).sum::<f64>() / n,
             );
+            let focal = 0.5 * (camera.fx + camera.fy);
             let scale = (pixels
                 .iter()
                 .map(|p| (p.0 - centre.0).powi(2) + (p.1 - centre.1).powi(2))
                 .sum::<f64>()
                 / n)
                 .sqrt()
-                .max(1.0);
+                .max(1.0 / focal);
             Template {
                 pixels: pixels
                     .iter()
-                    .map(|&(u, v, grey, gu, gv)| TemplatePixel {
-                        u,
-                        v,
-                        un: (u - centre.0) / scale,
-                        vn: (v - centre.1) / scale,
+                    .map(|&(mu, mv, grey, gu, gv)| TemplatePixel {
+                        mu,
+                        mv,
+                        un: (mu - centre.0) / scale,
+                        vn: (mv - centre.1) / scale,
                         grey,
                         gu,
                         gv,
@@ -598,6 +696,7 @@ fn templates(
                     .collect(),
                 centre,
                 scale,
+                scale_px: scale * focal,
             }
         })
         .collect()
@@ -617,13 +716,18 @@ impl Sensor for EsmTracker {
         self.templates = templates(
             &self.smooth,
             photo.seen(),
-            self.width,
+            &self.true_camera,
             self.planes.len(),
             self.params.pixels_per_plane,
         );
         let view = world.viewpoint(world_from_goal);
         self.goal_px = (0..world.features().len())
             .map(|f| world.observe_from(&view, f))
+            .collect();
+        self.goal_ray = self
+            .goal_px
+            .iter()
+            .map(|px| self.true_camera.ray_of(px.as_ref()?))
             .collect();
         self.goal_px.clone()
     }
@@ -660,12 +764,10 @@ impl Sensor for EsmTracker {
         for f in 0..world.features().len() {
             let sight = world.classify_from(&self.view, f);
             frame.out_of_view[f] = sight == Sight::OutOfView;
-            let carried = match (sight, self.alignments[self.plane_of[f]], self.goal_px[f]) {
-                (Sight::Measured(_), Some(a), Some(g)) => {
-                    let q = a.h * Vector3::new(g.x, g.y, 1.0);
-                    let px = Pixel::new(q.x / q.z, q.y / q.z);
-                    (q.z > 0.0 && px.x >= 0.0 && px.y >= 0.0 && px.x < w && px.y < h).then_some(px)
-                }
+            let carried = match (sight, self.alignments[self.plane_of[f]], self.goal_ray[f]) {
+                (Sight::Measured(_), Some(a), Some(m)) => self
+                    .carry_ray(&a.h, &m)
+                    .filter(|px| px.x >= 0.0 && px.y >= 0.0 && px.x < w && px.y < h),
                 _ => None,
             };
             frame.measured.px[f] = carried;

@@ -326,7 +326,11 @@ fn esm_tracker(name: &str, noisy: bool) -> (Scene, servo::world::World, EsmTrack
 fn the_esm_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
     let mut rng = rand::rngs::StdRng::seed_from_u64(8);
     let mut errors = vec![];
-    for name in ["paper-fig4-esm.toml", "four-planes.toml"] {
+    for name in [
+        "paper-fig4-esm.toml",
+        "four-planes.toml",
+        "four-planes-lens.toml",
+    ] {
         for _ in 0..6 {
             let (scene, world, mut tracker) = esm_tracker(name, false);
             let (start, next) = known_motion(&mut rng, scene.world_from_goal());
@@ -346,10 +350,7 @@ fn the_esm_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
                     // The carried pixel is the aligned homography's image of the goal pixel,
                     // and the true homography carries it onto the exact projection.
                     let goal = world.observe(scene.world_from_goal(), f).unwrap();
-                    let carry = |h: &nalgebra::Matrix3<f64>| {
-                        let q = h * Vector3::new(goal.x, goal.y, 1.0);
-                        servo::geometry::Pixel::new(q.x / q.z, q.y / q.z)
-                    };
+                    let carry = |h| tracker.carry(h, &goal).unwrap();
                     assert!((carry(&h) - m).norm() < 1e-9, "feature {f}");
                     assert!((carry(&truth) - t).norm() < 1e-6, "feature {f}");
                 }
@@ -367,7 +368,7 @@ fn the_esm_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
 
 /// At the goal, on frames with the shipped scene's read and shot noise, the aligned planes
 /// stay on the truth: the four well-textured patches' features within 0.05 px, frame after
-/// frame. Aligning on the unsmoothed frame fails it (0.07-0.13 px on A, B and D): a bilinear
+/// frame. Aligning on the unsmoothed frame fails it (0.10-0.19 px on A, B and D): a bilinear
 /// sample's noise variance is four times lower at a cell's centre than on a pixel, which pulls
 /// an alignment towards half-pixel shifts.
 #[test]
@@ -396,28 +397,44 @@ fn noise_does_not_pull_the_esm_alignment_off_the_truth() {
 }
 
 /// The shipped ESM scene: proposed, pbvs and 2.5d all converge within its 5 mm / 0.3 deg stop,
-/// and every logged tracking error is the measured pixel minus the true one the sensor reported.
+/// and every logged tracking error is the measured pixel minus the true one the sensor reported;
+/// through a distorting lens, proposed converges too.
 #[test]
 fn an_esm_run_converges_and_logs_its_tracking_error() {
     let dir = tempfile::tempdir().unwrap();
+    // A run of `law` on `scene` into `name`, converged: its tracking errors.
+    let converged = |scene: &Scene, law: servo::control::LawKind, name: &str| {
+        let options = common::run_options(dir.path().join(name));
+        let report = servo::experiment::run(scene, law, &options, None).unwrap();
+        assert_eq!(
+            report.summary.status,
+            servo::sim::Status::Converged,
+            "{name}: {}",
+            report.summary.reason
+        );
+        report.summary.metrics.tracking.expect("tracking errors")
+    };
     let scene = common::shipped("paper-fig4-esm.toml");
     for law in [
         servo::control::LawKind::Proposed,
         servo::control::LawKind::Pbvs,
         servo::control::LawKind::TwoHalfD,
     ] {
-        let options = common::run_options(dir.path().join(law.to_string()));
-        let report = servo::experiment::run(&scene, law, &options, None).unwrap();
-        assert_eq!(
-            report.summary.status,
-            servo::sim::Status::Converged,
-            "{law}: {}",
-            report.summary.reason
-        );
-        let tracking = report.summary.metrics.tracking.expect("tracking errors");
+        let tracking = converged(&scene, law, &law.to_string());
         assert!(tracking.mean_px < 0.1, "{law}: {tracking:?}");
     }
     let (checked, _) = logged_tracking_errors(&scene, &dir.path().join("proposed"), 40);
+    // Through a distorting lens (four-planes-lens: Brown, k1 = -0.28), the warp runs on the
+    // rays' pinhole coordinates: the loop converges within 2 mm and 0.2 deg on aligned points.
+    let lens = common::shipped("four-planes-lens.toml")
+        .with(
+            "[sensor]\nkind = \"esm\"\nread_noise = 1.0\nfull_well = 10000.0\n\
+             [noise]\npixel_sigma = 0.0\ndrift_sigma = 0.0\n\
+             [stop]\ntranslation = 0.002\nrotation_deg = 0.2\n[control]\nmax_steps = 1000\n",
+        )
+        .unwrap();
+    let tracking = converged(&lens, servo::control::LawKind::Proposed, "lens");
+    assert!(tracking.final_mean_px < 0.05, "{tracking:?}");
     assert!(checked > 1000, "{checked} measurements checked");
 }
 
@@ -595,17 +612,6 @@ fn the_image_fields_are_refused_where_they_are_wrong() {
         let why = common::refusal(&base(extra));
         assert!(why.contains(want), "{extra}: {why}");
     }
-    // ESM's warp is a homography of pixels, which a lens bends.
-    let lens = base("[sensor]\nkind = \"esm\"\n").replacen(
-        "cy = 240.0",
-        "cy = 240.0\ndistortion = { model = \"brown\", k1 = -0.2 }",
-        1,
-    );
-    let why = common::refusal(&lens);
-    assert!(
-        why.contains("sensor.kind") && why.contains("distorting"),
-        "{why}"
-    );
     let texture = |t: &str| {
         common::scene_text("position = [0.0, 0.0, -0.1]", "").replacen(
             "features = { grid = [4, 4] }",
