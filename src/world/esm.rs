@@ -132,10 +132,8 @@ pub struct EsmTracker {
     outcomes: Vec<Option<Aligned>>,
     /// Per plane, whether it was ever started (a plane starts once, unless `redetect`).
     acquired: Vec<bool>,
-    /// Per feature, its plane, and its pixel in the goal image and that pixel's pinhole
-    /// coordinates.
+    /// Per feature, its plane, and the pinhole coordinates of its pixel in the goal image.
     plane_of: Vec<usize>,
-    goal_px: Vec<Option<Pixel>>,
     goal_ray: Vec<Option<Normalized>>,
     world_from_goal: Pose,
     /// Per feature, whether it was measured at the last frame, and whether it was lost on it.
@@ -189,7 +187,6 @@ impl EsmTracker {
             outcomes: vec![None; planes.len()],
             acquired: vec![false; planes.len()],
             plane_of,
-            goal_px: vec![None; features],
             goal_ray: vec![None; features],
             world_from_goal: Pose::identity(),
             measured: vec![false; features],
@@ -721,15 +718,14 @@ impl Sensor for EsmTracker {
             self.params.pixels_per_plane,
         );
         let view = world.viewpoint(world_from_goal);
-        self.goal_px = (0..world.features().len())
+        let goal_px: Vec<Option<Pixel>> = (0..world.features().len())
             .map(|f| world.observe_from(&view, f))
             .collect();
-        self.goal_ray = self
-            .goal_px
+        self.goal_ray = goal_px
             .iter()
             .map(|px| self.true_camera.ray_of(px.as_ref()?))
             .collect();
-        self.goal_px.clone()
+        goal_px
     }
 
     fn measure(&mut self, world: &World, world_from_camera: &Pose, frame: &mut Frame) {

@@ -128,6 +128,12 @@ fn the_servo_step_allocates_nothing_after_the_first() {
         ));
         assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
     }
+    // The ESM tracker on images: its templates made at the goal image, its buffers at start.
+    let (quiet, beyond, steps) = allocations_with("paper-fig4-esm.toml", LawKind::Proposed, "");
+    report.push(format!(
+        "paper-fig4-esm proposed: {steps} steps, {quiet} + {beyond}"
+    ));
+    assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
     println!("{}", report.join("\n"));
 }
 
