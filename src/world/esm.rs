@@ -226,16 +226,8 @@ impl EsmTracker {
 
     /// The frame's pixel of the goal's pinhole point `m` carried by `h`.
     fn carry_ray(&self, h: &Matrix3<f64>, m: &Normalized) -> Option<Pixel> {
-        let q = h * Vector3::new(m.x, m.y, 1.0);
-        if q.z <= 0.0 {
-            return None;
-        }
-        let m = Normalized::new(q.x / q.z, q.y / q.z);
-        let distorted = match self.true_camera.lens() {
-            Some(lens) => lens.distort(&m),
-            None => m,
-        };
-        Some(self.true_camera.to_pixel(&distorted))
+        self.true_camera
+            .image_of(&(h * Vector3::new(m.x, m.y, 1.0)))
     }
 
     /// The share of plane `i`'s template that `h` carries onto the frame's pixels of that
@@ -265,12 +257,7 @@ impl EsmTracker {
             (h[(0, 0)] * u + h[(0, 1)] * v + h[(0, 2)]) / w,
             (h[(1, 0)] * u + h[(1, 1)] * v + h[(1, 2)]) / w,
         );
-        // Through the lens: the pixel and `dq/dm`.
-        let (distorted, lens) = match self.true_camera.lens() {
-            Some(l) => l.distort_with_jacobian(&m),
-            None => (m, Matrix2::identity()),
-        };
-        let q = self.true_camera.to_pixel(&distorted);
+        let (q, dq_dm) = pixel_of(&self.true_camera, &m);
         let (qu, qv) = (q.x, q.y);
         // The array's coordinates: pixel centres at integers.
         let (x, y) = (qu - 0.5, qv - 0.5);
@@ -282,12 +269,11 @@ impl EsmTracker {
         if seen[cv * self.width + cu] != id {
             return None;
         }
-        let (fx, fy) = (self.true_camera.fx, self.true_camera.fy);
         Some(Landing {
             mu: m.x,
             mv: m.y,
             w,
-            dq_dm: Matrix2::new(fx, 0.0, 0.0, fy) * lens,
+            dq_dm,
             cell: y0 * self.width + x0,
             fx: x - x0 as f64,
             fy: y - y0 as f64,
@@ -595,6 +581,19 @@ fn smooth(grey: &[u8], out: &mut [f32], scratch: &mut [u16], width: usize) {
     }
 }
 
+/// The pixel `K D(m)` where `camera` images the pinhole point `m`, and its Jacobian
+/// `dq/dm = K dD/dm` (`K`'s focal lengths; `dD/dm` the identity for a pinhole).
+fn pixel_of(camera: &TrueCamera, m: &Normalized) -> (Pixel, Matrix2<f64>) {
+    let (distorted, lens) = match camera.lens() {
+        Some(l) => l.distort_with_jacobian(m),
+        None => (*m, Matrix2::identity()),
+    };
+    (
+        camera.to_pixel(&distorted),
+        Matrix2::new(camera.fx, 0.0, 0.0, camera.fy) * lens,
+    )
+}
+
 /// `h` scaled to determinant 1 (its sign kept when positive).
 fn unit_determinant(h: Matrix3<f64>) -> Matrix3<f64> {
     let det = h.determinant();
@@ -628,11 +627,7 @@ fn templates(
     // coordinates, `grad_p T K dD/dm`.
     let pixel = |x: i64, y: i64| -> Option<(f64, f64, f64, f64, f64)> {
         let m = camera.ray_of(&Pixel::new(x as f64 + 0.5, y as f64 + 0.5))?;
-        let lens = match camera.lens() {
-            Some(l) => l.distort_with_jacobian(&m).1,
-            None => Matrix2::identity(),
-        };
-        let j = Matrix2::new(camera.fx, 0.0, 0.0, camera.fy) * lens;
+        let j = pixel_of(camera, &m).1;
         let (gu, gv) = (
             0.5 * (at(x + 1, y) - at(x - 1, y)),
             0.5 * (at(x, y + 1) - at(x, y - 1)),
