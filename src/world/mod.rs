@@ -3,6 +3,7 @@
 //! images).
 
 mod esm;
+mod float_int;
 mod klt;
 mod photo;
 mod render;

@@ -12,11 +12,18 @@
 //! the two levels about it and linearly between them: a grazing plane is blurred, not
 //! aliased.
 
+use super::float_int;
 use crate::geometry::Polygon;
 use crate::model::{Pattern, Texture};
 use nalgebra::Point2;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Points [`MipMap::sample_lanes`] samples at once.
+pub const LANES: usize = 8;
+
+/// The largest squared footprint, in texels^2, that [`MipMap::reads_finest`] accepts.
+const FINEST_MARGIN: f64 = 0.999;
 
 /// Most texels along a side of a procedural texture's level 0.
 pub const MAX_TEXELS_ACROSS: usize = 2048;
@@ -36,10 +43,50 @@ struct Level {
     texels: Vec<f32>,
 }
 
+/// A [`Level`] laid out for sampling: each of its rows followed by one more texel, and its rows
+/// by one more row, holding what a bilinear sample reads past the last texel (the last one's
+/// value for a pattern, which holds its edge; the first one's for an image, which repeats), so
+/// that a sample's four texels are `i`, `i + 1`, `i + stride` and `i + stride + 1` wherever it
+/// falls.
+#[derive(Debug, Clone)]
+struct Padded {
+    width: usize,
+    height: usize,
+    /// `width + 1`.
+    stride: usize,
+    /// `(width + 1) x (height + 1)` grey levels, row-major.
+    texels: Vec<f32>,
+}
+
+impl Padded {
+    fn of(l: &Level, repeats: bool) -> Self {
+        let beyond = |n: usize| if repeats { 0 } else { n - 1 };
+        let column = |i: usize| if i < l.width { i } else { beyond(l.width) };
+        let row = |j: usize| if j < l.height { j } else { beyond(l.height) };
+        let texels = (0..=l.height)
+            .flat_map(|j| (0..=l.width).map(move |i| l.texels[row(j) * l.width + column(i)]))
+            .collect();
+        Self {
+            width: l.width,
+            height: l.height,
+            stride: l.width + 1,
+            texels,
+        }
+    }
+
+    /// The four texels about texel `i` (row-major in the padded grid): `(i, i + 1)` and the
+    /// same one row up.
+    #[inline(always)]
+    fn quad(&self, i: usize) -> [f32; 4] {
+        let t = &self.texels[i..i + self.stride + 2];
+        [t[0], t[1], t[self.stride], t[self.stride + 1]]
+    }
+}
+
 /// A plane's texture, ready to sample (see the module's conventions).
 #[derive(Debug, Clone)]
 pub struct MipMap {
-    levels: Vec<Level>,
+    levels: Vec<Padded>,
     /// `(x0, y0)`: the flat coordinates of level 0's lower corner, metres.
     origin: Point2<f64>,
     /// Level 0's texel side `s`, metres.
@@ -58,7 +105,7 @@ pub struct MipMap {
 pub fn log2_approx(x: f32) -> f32 {
     let bits = x.to_bits();
     let exponent = ((bits >> 23) & 0xff) as i32 - 127;
-    let fraction = (bits & 0x7f_ffff) as f32 / (1u32 << 23) as f32;
+    let fraction = (bits & 0x7f_ffff) as i32 as f32 / (1u32 << 23) as f32;
     exponent as f32 + fraction
 }
 
@@ -126,7 +173,7 @@ impl MipMap {
             levels.push(halve(last));
         }
         Self {
-            levels,
+            levels: levels.iter().map(|l| Padded::of(l, repeats)).collect(),
             origin: lo,
             texel_m,
             per_texel: 1.0 / texel_m,
@@ -162,39 +209,152 @@ impl MipMap {
         a + (b - a) * t
     }
 
+    /// [`MipMap::sample`] of [`LANES`] points at once, into `out` (the same values, bit for bit):
+    /// where every lane reads the same level below the pyramid's top from a pattern, the
+    /// coordinates, cells and blends are worked out lane by lane in arrays (which the compiler
+    /// keeps in vector registers) and only the texel reads are one at a time; elsewhere each
+    /// lane is sampled on its own.
+    #[inline(always)]
+    pub fn sample_lanes(
+        &self,
+        x: &[f64; LANES],
+        y: &[f64; LANES],
+        footprint2_m2: &[f64; LANES],
+        out: &mut [f32; LANES],
+    ) {
+        let mut u = [0.0f32; LANES];
+        let mut v = [0.0f32; LANES];
+        let mut lod = [0.0f32; LANES];
+        for k in 0..LANES {
+            u[k] = ((x[k] - self.origin.x) * self.per_texel) as f32;
+            v[k] = ((y[k] - self.origin.y) * self.per_texel) as f32;
+            lod[k] = 0.5 * log2_approx(((footprint2_m2[k] * self.per_texel2) as f32).max(1.0));
+        }
+        let top = (self.levels.len() - 1) as f32;
+        let level = lod[0] as usize;
+        let shared = (0..LANES)
+            .all(|k| lod[k] < top && lod[k] as usize == level && !u[k].is_nan() && !v[k].is_nan());
+        if self.repeats || !shared {
+            for k in 0..LANES {
+                out[k] = self.sample(x[k], y[k], footprint2_m2[k]);
+            }
+            return;
+        }
+        let mut t = [0.0f32; LANES];
+        for k in 0..LANES {
+            t[k] = lod[k] - level as f32;
+        }
+        let a = self.bilinear_lanes(level, &u, &v);
+        if t.iter().all(|&t| t == 0.0) {
+            *out = a;
+            return;
+        }
+        let b = self.bilinear_lanes(level + 1, &u, &v);
+        for k in 0..LANES {
+            // `a + (b - a) 0` is `a`: the lanes at a level's exact footprint are as sampled.
+            out[k] = a[k] + (b[k] - a[k]) * t[k];
+        }
+    }
+
+    /// Whether a sample whose squared footprint is at most `footprint2_m2` reads the finest
+    /// level alone: below a texel by a margin that no rounding of the footprint it bounds
+    /// crosses, so that its level is exactly 0.
+    #[inline(always)]
+    pub fn reads_finest(&self, footprint2_m2: f64) -> bool {
+        footprint2_m2 * self.per_texel2 < FINEST_MARGIN
+    }
+
+    /// [`MipMap::sample_lanes`] of points whose footprints all read the finest level alone
+    /// ([`MipMap::reads_finest`]): the same values, bit for bit.
+    #[inline(always)]
+    pub fn sample_finest_lanes(&self, x: &[f64; LANES], y: &[f64; LANES], out: &mut [f32; LANES]) {
+        let mut u = [0.0f32; LANES];
+        let mut v = [0.0f32; LANES];
+        for k in 0..LANES {
+            u[k] = ((x[k] - self.origin.x) * self.per_texel) as f32;
+            v[k] = ((y[k] - self.origin.y) * self.per_texel) as f32;
+        }
+        if self.repeats || (0..LANES).any(|k| u[k].is_nan() || v[k].is_nan()) {
+            for k in 0..LANES {
+                out[k] = self.sample(x[k], y[k], 0.0);
+            }
+            return;
+        }
+        *out = self.bilinear_lanes(0, &u, &v);
+    }
+
+    /// [`MipMap::bilinear`] of [`LANES`] points of one level of a pattern (the edge held).
+    #[inline(always)]
+    fn bilinear_lanes(&self, level: usize, u: &[f32; LANES], v: &[f32; LANES]) -> [f32; LANES] {
+        let l = &self.levels[level];
+        let scale = 1.0 / (1u32 << level) as f32;
+        let (stride, last_u, last_v) =
+            (l.stride as f32, (l.width - 1) as f32, (l.height - 1) as f32);
+        let mut at = [0.0f32; LANES];
+        let mut tu = [0.0f32; LANES];
+        let mut tv = [0.0f32; LANES];
+        for k in 0..LANES {
+            // In float arithmetic throughout (exact on these integers), which vectorises where
+            // a float's conversion to an integer, with its saturation, does not.
+            let fu = (u[k] * scale - 0.5).clamp(0.0, last_u);
+            let fv = (v[k] * scale - 0.5).clamp(0.0, last_v);
+            let (u0, v0) = (float_int::truncate(fu), float_int::truncate(fv));
+            tu[k] = fu - u0;
+            tv[k] = fv - v0;
+            at[k] = v0 * stride + u0;
+        }
+        let mut texel = [[0.0f32; LANES]; 4];
+        for k in 0..LANES {
+            let quad = l.quad(float_int::integer(at[k]) as usize);
+            for c in 0..4 {
+                texel[c][k] = quad[c];
+            }
+        }
+        let mut out = [0.0f32; LANES];
+        for k in 0..LANES {
+            let top = texel[0][k] + (texel[1][k] - texel[0][k]) * tu[k];
+            let bottom = texel[2][k] + (texel[3][k] - texel[2][k]) * tu[k];
+            out[k] = top + (bottom - top) * tv[k];
+        }
+        out
+    }
+
     /// Bilinear grey level of `level` at level-0 texel coordinates `(u, v)` (texel `(i, j)`'s
     /// centre at `(i + 0.5, j + 0.5)`).
     #[inline(always)]
     fn bilinear(&self, level: usize, u: f32, v: f32) -> f32 {
         let l = &self.levels[level];
         let scale = 1.0 / (1u32 << level) as f32;
-        let (u0, u1, tu) = axis(u * scale - 0.5, l.width, self.repeats);
-        let (v0, v1, tv) = axis(v * scale - 0.5, l.height, self.repeats);
-        let (row0, row1) = (v0 * l.width, v1 * l.width);
-        let t = &l.texels;
-        let top = t[row0 + u0] + (t[row0 + u1] - t[row0 + u0]) * tu;
-        let bottom = t[row1 + u0] + (t[row1 + u1] - t[row1 + u0]) * tu;
+        let (u0, tu) = axis(u * scale - 0.5, l.width, self.repeats);
+        let (v0, tv) = axis(v * scale - 0.5, l.height, self.repeats);
+        let t = l.quad(v0 * l.stride + u0);
+        let top = t[0] + (t[1] - t[0]) * tu;
+        let bottom = t[2] + (t[3] - t[2]) * tu;
         top + (bottom - top) * tv
     }
 }
 
-/// The two texels about coordinate `f` along a side of `n` texels (texel `i`'s centre at `i`)
-/// and the second one's weight: repeated, or clamped to the edge texels (the coordinate held
-/// in `[0, n - 1]`, which gives the edge texel's value beyond it).
+/// The first of the two texels about coordinate `f` along a side of `n` texels (texel `i`'s
+/// centre at `i`; the second is the next, [`Padded`]) and the second one's weight: repeated,
+/// or clamped to the edge texels (the coordinate held in `[0, n - 1]`, which gives the edge
+/// texel's value beyond it).
 #[inline(always)]
-fn axis(f: f32, n: usize, repeats: bool) -> (usize, usize, f32) {
+fn axis(f: f32, n: usize, repeats: bool) -> (usize, f32) {
     if repeats {
         let side = n as f32;
         let f = (f - floor(f / side) as f32 * side).clamp(0.0, side);
         let i = (f as usize).min(n - 1);
-        (i, if i + 1 == n { 0 } else { i + 1 }, f - i as f32)
+        (i, f - i as f32)
     } else {
         // (NaN, from a degenerate footprint, is held at 0.)
         let f = f.clamp(0.0, (n - 1) as f32);
         let i = f as i32 as usize;
-        (i, (i + 1).min(n - 1), f - i as f32)
+        (i, f - i as f32)
     }
 }
+
+// A pattern's padded texel index is exact in `f32` arithmetic ([`float_int`]).
+const _: () = assert!((MAX_TEXELS_ACROSS + 1) * (MAX_TEXELS_ACROSS + 1) < float_int::EXACT_BELOW);
 
 /// `floor(x)` as an integer (saturating far outside `i64`), without a call into libm.
 #[inline]
@@ -391,23 +551,32 @@ mod tests {
         .unwrap()
     }
 
-    #[test]
-    fn each_level_keeps_the_mean_of_a_power_of_two_texture() {
-        let t = Texture::Pattern {
+    /// Value noise of period 0.05 m: 64 texels across a 0.4 m square.
+    fn noise() -> Texture {
+        Texture::Pattern {
             pattern: Pattern::Noise,
             scale_m: 0.05,
             contrast: 0.8,
             seed: 3,
-        };
+        }
+    }
+
+    #[test]
+    fn each_level_keeps_the_mean_of_a_power_of_two_texture() {
+        let t = noise();
         let m = MipMap::bake(&t, &square(0.4));
         assert_eq!(m.levels[0].width, 64);
-        let mean =
-            |l: &Level| l.texels.iter().map(|&v| v as f64).sum::<f64>() / l.texels.len() as f64;
+        let mean = |l: &Padded| {
+            let texels =
+                (0..l.height).flat_map(|j| (0..l.width).map(move |i| l.texels[j * l.stride + i]));
+            texels.map(|v| v as f64).sum::<f64>() / (l.width * l.height) as f64
+        };
         let m0 = mean(&m.levels[0]);
         for l in &m.levels {
             assert!((mean(l) - m0).abs() < 1e-3, "{} vs {m0}", mean(l));
         }
-        assert_eq!(m.levels.last().unwrap().texels.len(), 1);
+        let top = m.levels.last().unwrap();
+        assert_eq!((top.width, top.height), (1, 1));
     }
 
     #[test]
@@ -434,7 +603,7 @@ mod tests {
         let m = MipMap::bake(&t, &square(0.4));
         let s = m.texel_m();
         for (i, j) in [(0, 0), (3, 9), (20, 17), (31, 31)] {
-            let want = m.levels[0].texels[j * m.levels[0].width + i];
+            let want = m.levels[0].texels[j * m.levels[0].stride + i];
             let got = m.sample(
                 m.origin.x + (i as f64 + 0.5) * s,
                 m.origin.y + (j as f64 + 0.5) * s,
@@ -442,5 +611,142 @@ mod tests {
             );
             assert!((got - want).abs() < 1e-3, "({i}, {j}): {got} vs {want}");
         }
+    }
+
+    /// The same bits, NaN for NaN.
+    fn same(a: f32, b: f32) -> bool {
+        a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+    }
+
+    #[test]
+    fn the_lanes_give_each_sample_bit_for_bit() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        let image = Texture::Image {
+            luma: (0..35u8).map(|v| v * 7).collect(),
+            width: 7,
+            height: 5,
+            size_m: [0.07, 0.06],
+        };
+        let textures = [
+            (
+                Texture::Pattern {
+                    pattern: Pattern::Noise,
+                    scale_m: 0.02,
+                    contrast: 0.9,
+                    seed: 1,
+                },
+                0.4,
+            ),
+            (
+                Texture::Pattern {
+                    pattern: Pattern::Blobs,
+                    scale_m: 0.05,
+                    contrast: 1.0,
+                    seed: 2,
+                },
+                0.3,
+            ),
+            // One texel: a single level.
+            (
+                Texture::Pattern {
+                    pattern: Pattern::Checker,
+                    scale_m: 8.0,
+                    contrast: 0.5,
+                    seed: 0,
+                },
+                0.5,
+            ),
+            (image, 0.4),
+        ];
+        let (mut laned, mut finest) = (0, 0);
+        for (texture, side) in &textures {
+            let m = MipMap::bake(texture, &square(*side));
+            let s = m.texel_m();
+            for group in 0..20_000 {
+                // Footprints within one level (the lanes' own path) or anywhere from a tenth of
+                // a texel to past the top; points over the texture and beyond its edges.
+                let levels = -3.0..m.levels.len() as f64 + 1.0;
+                let level = rng.gen_range(levels.clone()).floor();
+                let mut footprint2: [f64; LANES] = std::array::from_fn(|_| {
+                    let l = if group % 2 == 0 {
+                        level + rng.gen::<f64>()
+                    } else {
+                        rng.gen_range(levels.clone())
+                    };
+                    (s * l.exp2()).powi(2)
+                });
+                let mut x: [f64; LANES] =
+                    std::array::from_fn(|_| m.origin.x + rng.gen_range(-0.2..1.2) * side);
+                let y: [f64; LANES] =
+                    std::array::from_fn(|_| m.origin.y + rng.gen_range(-0.2..1.2) * side);
+                if group % 97 == 0 {
+                    x[group % LANES] = f64::NAN;
+                }
+                if group % 89 == 0 {
+                    footprint2[(group / 89) % LANES] = f64::NAN;
+                }
+                let mut out = [0.0; LANES];
+                m.sample_lanes(&x, &y, &footprint2, &mut out);
+                for k in 0..LANES {
+                    let want = m.sample(x[k], y[k], footprint2[k]);
+                    assert!(same(out[k], want), "{k}: {} vs {want}", out[k]);
+                }
+                laned += 1;
+                let bound = footprint2.iter().copied().fold(0.0, f64::max);
+                if m.reads_finest(bound) {
+                    m.sample_finest_lanes(&x, &y, &mut out);
+                    for k in 0..LANES {
+                        let want = m.sample(x[k], y[k], footprint2[k]);
+                        assert!(same(out[k], want), "finest {k}: {} vs {want}", out[k]);
+                    }
+                    finest += 1;
+                }
+            }
+        }
+        assert!(finest > 5_000 && laned == 80_000, "{finest} {laned}");
+    }
+
+    #[test]
+    fn the_finest_level_is_read_exactly_where_the_footprint_is_below_a_texel() {
+        let m = MipMap::bake(&noise(), &square(0.4));
+        let s2 = m.texel_m() * m.texel_m();
+        assert!(m.reads_finest(0.998 * s2) && !m.reads_finest(0.9995 * s2));
+        assert!(!m.reads_finest(f64::NAN));
+        // At the bound, the level of the sample is 0: the sample at any smaller footprint.
+        let (x, y) = (m.origin.x + 0.1234, m.origin.y + 0.2345);
+        assert_eq!(
+            m.sample(x, y, 0.998 * s2).to_bits(),
+            m.sample(x, y, 0.0).to_bits()
+        );
+        assert_ne!(
+            m.sample(x, y, 4.0 * s2).to_bits(),
+            m.sample(x, y, 0.0).to_bits()
+        );
+    }
+
+    #[test]
+    fn the_padding_holds_the_edge_of_a_pattern_and_wraps_an_image() {
+        let image = Texture::Image {
+            luma: (0..12u8).map(|v| 10 * v).collect(),
+            width: 4,
+            height: 3,
+            size_m: [0.04, 0.03],
+        };
+        let m = MipMap::bake(&image, &square(0.2));
+        let l = &m.levels[0];
+        let at = |i: usize, j: usize| l.texels[j * l.stride + i];
+        for j in 0..3 {
+            assert_eq!(at(4, j), at(0, j));
+        }
+        assert_eq!(at(2, 3), at(2, 0));
+        assert_eq!(at(4, 3), at(0, 0));
+        let pattern = noise();
+        let m = MipMap::bake(&pattern, &square(0.4));
+        let l = &m.levels[1];
+        let at = |i: usize, j: usize| l.texels[j * l.stride + i];
+        let (w, h) = (l.width, l.height);
+        assert_eq!(at(w, 5), at(w - 1, 5));
+        assert_eq!(at(7, h), at(7, h - 1));
+        assert_eq!(at(w, h), at(w - 1, h - 1));
     }
 }
