@@ -57,11 +57,11 @@ impl Recorder for Snapshots {
 /// (the final row carries the stop reason, formatted once) that had no event, those of steps
 /// with events beyond one per event, and the steps run.
 fn allocations_per_run(scene: &str, law: LawKind) -> (u64, u64, usize) {
-    allocations_with(scene, law, "")
+    allocations_with(scene, law, "", 1)
 }
 
-/// [`allocations_per_run`] of the scene with `toml` written over it.
-fn allocations_with(scene: &str, law: LawKind, toml: &str) -> (u64, u64, usize) {
+/// [`allocations_per_run`] of the scene with `toml` written over it, from step `first` on.
+fn allocations_with(scene: &str, law: LawKind, toml: &str, first: usize) -> (u64, u64, usize) {
     // Every max_steps run (no stop threshold).
     let s = common::shipped(scene)
         .with(&format!(
@@ -78,7 +78,7 @@ fn allocations_with(scene: &str, law: LawKind, toml: &str) -> (u64, u64, usize) 
         out.status
     );
     let (mut quiet, mut beyond_events) = (0, 0);
-    for k in 1..n - 1 {
+    for k in first..n - 1 {
         let (added, events) = (snaps.0[k].0 - snaps.0[k - 1].0, snaps.0[k].1 as u64);
         if events == 0 {
             quiet += added;
@@ -122,6 +122,7 @@ fn the_servo_step_allocates_nothing_after_the_first() {
             scene,
             LawKind::Proposed,
             "[vision]\nestimator = \"filtered\"",
+            1,
         );
         report.push(format!(
             "{scene} proposed filtered: {steps} steps, {quiet} + {beyond}"
@@ -129,9 +130,17 @@ fn the_servo_step_allocates_nothing_after_the_first() {
         assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
     }
     // The ESM tracker on images: its templates made at the goal image, its buffers at start.
-    let (quiet, beyond, steps) = allocations_with("paper-fig4-esm.toml", LawKind::Proposed, "");
+    let (quiet, beyond, steps) = allocations_with("paper-fig4-esm.toml", LawKind::Proposed, "", 1);
     report.push(format!(
         "paper-fig4-esm proposed: {steps} steps, {quiet} + {beyond}"
+    ));
+    assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
+    // The Lucas-Kanade tracker: the optical-flow-lk crate makes its pyramids' and gradients'
+    // buffers at its first tracking call (step 1), and keeps them.
+    let (quiet, beyond, steps) =
+        allocations_with("paper-fig4-images.toml", LawKind::Proposed, "", 2);
+    report.push(format!(
+        "paper-fig4-images proposed: {steps} steps, {quiet} + {beyond} from step 2"
     ));
     assert!(quiet == 0 && beyond == 0, "{}", report.join("\n"));
     println!("{}", report.join("\n"));
