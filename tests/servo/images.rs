@@ -224,13 +224,7 @@ fn the_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
             }
         }
     }
-    errors.sort_by(f64::total_cmp);
-    let (median, p95) = (errors[errors.len() / 2], errors[errors.len() * 95 / 100]);
-    assert!(errors.len() > 300, "{} tracks", errors.len());
-    assert!(
-        median < 0.05 && p95 < 0.2,
-        "median {median:.4} px, p95 {p95:.4} px"
-    );
+    assert_within_the_tracking_targets(errors);
 }
 
 /// The sensor of `scene` replayed over the first `steps` poses of the run in `run`: every
@@ -357,13 +351,7 @@ fn the_esm_tracker_follows_known_motion_within_a_twentieth_of_a_pixel() {
             }
         }
     }
-    errors.sort_by(f64::total_cmp);
-    let (median, p95) = (errors[errors.len() / 2], errors[errors.len() * 95 / 100]);
-    assert!(errors.len() > 300, "{} tracks", errors.len());
-    assert!(
-        median < 0.05 && p95 < 0.2,
-        "median {median:.4} px, p95 {p95:.4} px"
-    );
+    assert_within_the_tracking_targets(errors);
 }
 
 /// At the goal, on frames with the shipped scene's read and shot noise, the aligned planes
@@ -885,4 +873,16 @@ fn a_batch_on_images_tables_its_tracking_errors() {
             "{f}"
         );
     }
+}
+
+/// The images issue's targets for a tracker on noise-free known motion: more than 300 tracked
+/// positions, their median error below 0.05 px and their 95th percentile below 0.2 px.
+fn assert_within_the_tracking_targets(mut errors: Vec<f64>) {
+    errors.sort_by(f64::total_cmp);
+    let (median, p95) = (errors[errors.len() / 2], errors[errors.len() * 95 / 100]);
+    assert!(errors.len() > 300, "{} tracks", errors.len());
+    assert!(
+        median < 0.05 && p95 < 0.2,
+        "median {median:.4} px, p95 {p95:.4} px"
+    );
 }
